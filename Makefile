@@ -1,0 +1,39 @@
+# Two commands do all the set-up on a fresh machine:
+#   make demo   create .venv, install janssen, fit the bundled default dataset
+#   make test   create .venv with the dev extras, run the test suite
+# PyMC 6 needs Python >= 3.12; .python-version selects it under pyenv.
+
+VENV   := .venv
+PY     := $(VENV)/bin/python
+OUT    ?= demo-output
+
+# First Python >= 3.12 found: an explicit python3.12/3.13, pyenv's, or python3.
+BOOTSTRAP_PYTHON ?= $(shell for p in python3.12 python3.13 \
+	"$$(pyenv which python 2>/dev/null)" python3; do \
+	  command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null \
+	  && { command -v $$p; break; }; done)
+
+.PHONY: demo test test-slow notebooks benchmark clean
+
+$(VENV)/.stamp-base: pyproject.toml
+	@test -n "$(BOOTSTRAP_PYTHON)" || { echo "error: need Python >= 3.12 (pyenv install 3.12)"; exit 2; }
+	$(BOOTSTRAP_PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.stamp-dev: $(VENV)/.stamp-base
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+demo: $(VENV)/.stamp-base
+	$(VENV)/bin/janssen fit --out $(OUT)
+
+test: $(VENV)/.stamp-dev
+	$(PY) -m pytest
+
+test-slow: $(VENV)/.stamp-dev
+	$(PY) -m pytest -m slow
+
+clean:
+	rm -rf $(VENV) $(OUT)

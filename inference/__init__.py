@@ -1,0 +1,1 @@
+"""Fitting engines, diagnostics, comparison, reports and the janssen command line."""

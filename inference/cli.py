@@ -1,0 +1,129 @@
+"""The ``janssen`` command line (DESIGN.md §6): a thin layer over the library.
+
+Each subcommand parses its options here and calls one function of the module
+that does the work, imported only when that subcommand runs, so that
+``janssen --help`` and ``janssen check`` start quickly. User mistakes
+(:class:`~.errors.InputError`) print one line and exit 2; failed diagnostics
+under ``--strict`` exit 3; anything else is a bug and exits 1.
+"""
+
+import argparse
+import importlib
+import sys
+
+from .errors import EXIT_BAD_INPUT, EXIT_DIAGNOSTICS, EXIT_FAILURE, DiagnosticsFailed, InputError
+
+__all__ = ["main", "build_parser"]
+
+ENGINES = ("nuts", "nutpie", "laplace", "advi", "grid")
+
+# subcommand -> (module in janssen.inference, function taking the parsed args)
+HANDLERS = {
+    "fit": ("fitting", "command_fit"),
+    "check": ("fitting", "command_check"),
+    "gap": ("gap", "command_gap"),
+    "simulate": ("simulation", "command_simulate"),
+    "events": ("events", "command_events"),
+    "sbc": ("calibration", "command_sbc"),
+    "benchmark": ("benchmark", "command_benchmark"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one line and exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _add_fit_options(p):
+    p.add_argument("--engine", choices=ENGINES, default="nuts",
+                   help="inference engine (default: nuts, PyMC's NUTS)")
+    p.add_argument("--draws", type=int, default=1000, help="posterior draws per chain")
+    p.add_argument("--tune", type=int, default=None, help="tuning steps per chain")
+    p.add_argument("--chains", type=int, default=2, help="number of chains")
+    p.add_argument("--seed", type=int, default=20261214, help="random seed")
+    p.add_argument("--ci-prob", type=float, default=0.94, help="credible interval mass")
+    p.add_argument("--prior", action="append", default=[], metavar="NAME=DIST(ARGS)",
+                   help="override a prior, e.g. --prior 'K=Normal(1.08, 0.1)'")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="fix a parameter (or a constant such as radius_m) to a value")
+    p.add_argument("--out", metavar="DIR", help="write posterior, summary and figures here")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--strict", action="store_true", help="exit 3 if diagnostics fail")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``janssen`` with all subcommands."""
+    parser = _Parser(prog="janssen", description=(
+        "Bayesian inference of wall friction in confined granular columns "
+        "(inverted Janssen model of Ovarlez, Kolb & Clément)."))
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("fit", help="fit CSV datasets (the bundled default if none)")
+    p.add_argument("files", nargs="*", metavar="FILE")
+    _add_fit_options(p)
+
+    p = sub.add_parser("check", help="validate files, name their scenes, list parameters")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--prior", action="append", default=[], metavar="NAME=DIST(ARGS)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("gap", help="K or µ: why the column strengthens less than the slider")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help="COLUMN.csv SLIDER.csv [STATIC.csv]")
+    _add_fit_options(p)
+
+    p = sub.add_parser("simulate", help="simulate a dataset from a design and parameters")
+    p.add_argument("scene", help="column, slider or stickslip")
+    p.add_argument("--design", required=True, metavar="DESIGN.csv")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--noise", type=float, default=0.0, metavar="REL",
+                   help="relative noise level (0: exact forward values)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+
+    p = sub.add_parser("events", help="slip events from a raw force record")
+    p.add_argument("trace", metavar="TRACE.csv")
+    p.add_argument("-o", "--output", required=True, metavar="EVENTS.csv")
+    p.add_argument("--velocity-um-s", type=float, default=None,
+                   help="driving velocity when the record has no velocity_um_s column")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("sbc", help="simulation-based calibration of a scene")
+    p.add_argument("scene")
+    p.add_argument("--sims", type=int, default=100)
+    p.add_argument("--engine", choices=ENGINES, default="nuts")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", metavar="DIR")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("benchmark", help="error against run time of the engines")
+    p.add_argument("--out", metavar="DIR", default="benchmark-output")
+    p.add_argument("--quick", action="store_true", help="tiny budgets (for CI)")
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run ``janssen``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    module_name, function_name = HANDLERS[args.command]
+    try:
+        module = importlib.import_module(f"{__package__}.{module_name}")
+        return getattr(module, function_name)(args) or 0
+    except InputError as err:
+        print(f"janssen: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except DiagnosticsFailed as err:
+        print(f"janssen: diagnostics failed: {err}", file=sys.stderr)
+        return EXIT_DIAGNOSTICS
+    except KeyboardInterrupt:
+        print("janssen: interrupted", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

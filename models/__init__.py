@@ -1,0 +1,35 @@
+"""Forward physics of the confined granular column and its probabilistic scenes.
+
+The physics functions run on NumPy arrays and PyTensor tensors alike.
+"""
+
+from .constants import PAPER, Constants
+from .friction import aging_exponent, mu_dynamic, mu_from_tilt, mu_static_aged
+from .janssen import (
+                      hydrostatic_weight,
+                      invert_janssen,
+                      janssen_argument,
+                      janssen_force,
+                      log_janssen_force,
+                      saturation_force,
+)
+from .special import dlog_exprel, exprel, log_exprel, log_exprel_prime
+from .stick import (
+                      HORIZON_S,
+                      Regime,
+                      StickSolution,
+                      solve_stick_time,
+                      stick_gap,
+                      stick_time_tensor,
+                      strength,
+)
+
+__all__ = [
+    "PAPER", "Constants",
+    "aging_exponent", "mu_dynamic", "mu_from_tilt", "mu_static_aged",
+    "hydrostatic_weight", "invert_janssen", "janssen_argument", "janssen_force",
+    "log_janssen_force", "saturation_force",
+    "dlog_exprel", "exprel", "log_exprel", "log_exprel_prime",
+    "HORIZON_S", "Regime", "StickSolution", "solve_stick_time", "stick_gap",
+    "stick_time_tensor", "strength",
+]

@@ -1,0 +1,77 @@
+"""Friction laws of the beads on the duralumin wall (DESIGN.md §2).
+
+Logs are base 10: the paper's ``α = 2·log(e)·H·K·βs/R`` implies it::
+
+    µd(V, RH) = µd_ref + b·log10(V/V_ref) + c_rh·(RH − RH_ref)
+    µs(t)     = µs0 + βs·log10(t / 1 s)          µs0 is µs at t = 1 s
+    µs        = tan θ                             tripod on a tilted plate
+    α         = 2·log10(e)·H·K·βs / R             effective power law S ∝ t^α
+
+All functions run on NumPy and PyTensor inputs and broadcast.
+"""
+
+import math
+
+from .backend import namespace
+from .constants import PAPER, Constants
+
+__all__ = ["mu_dynamic", "mu_static_aged", "aging_exponent", "mu_from_tilt"]
+
+LOG10_E = math.log10(math.e)
+
+
+def mu_dynamic(velocity_um_s, rh_pct=None, *, mu_ref, b, c_rh=0.0,
+               constants: Constants = PAPER):
+    """Dynamic friction coefficient ``µd(V, RH)`` (velocity strengthening).
+
+    Parameters
+    ----------
+    velocity_um_s : array_like or TensorVariable
+        Sliding velocity ``V`` [µm/s], positive.
+    rh_pct : array_like, optional
+        Relative humidity [%]; ``None`` means ``RH_ref`` (no humidity term).
+    mu_ref : float or TensorVariable
+        ``µd`` at ``V_ref`` and ``RH_ref`` [-].
+    b : float or TensorVariable
+        Velocity strengthening per decade of ``V`` [-].
+    c_rh : float or TensorVariable
+        Humidity slope [1/%].
+    constants : Constants
+        Supplies ``V_ref`` [µm/s] and ``RH_ref`` [%].
+    """
+    xp = namespace(velocity_um_s, rh_pct, mu_ref, b, c_rh)
+    mu = mu_ref + b * xp.log10(velocity_um_s / constants.v_ref_um_s)
+    if rh_pct is not None:
+        mu = mu + c_rh * (rh_pct - constants.rh_ref_pct)
+    return mu
+
+
+def mu_static_aged(stick_time_s, *, mu_s0, beta_s):
+    """Static friction after a stick time ``t``: ``µs0 + βs·log10(t / 1 s)``.
+
+    Parameters
+    ----------
+    stick_time_s : array_like or TensorVariable
+        Time at rest ``t`` [s], positive.
+    mu_s0 : float or TensorVariable
+        ``µs`` at ``t = 1 s`` [-].
+    beta_s : float or TensorVariable
+        Aging rate per decade of ``t`` [-].
+    """
+    xp = namespace(stick_time_s, mu_s0, beta_s)
+    return mu_s0 + beta_s * xp.log10(stick_time_s)
+
+
+def aging_exponent(height_m, *, K, beta_s, constants: Constants = PAPER):
+    """Effective power-law exponent ``α = 2·log10(e)·H·K·βs / R`` [-].
+
+    For a tall column the strength grows as ``S(t) ∝ t^α``; ``α < 1`` keeps
+    the stick-time problem concave (one slip per loading).
+    """
+    return 2.0 * LOG10_E * height_m * K * beta_s / constants.radius_m
+
+
+def mu_from_tilt(tilt_deg):
+    """Static friction of a tripod from its sliding angle ``θ`` [deg]: ``µs = tan θ``."""
+    xp = namespace(tilt_deg)
+    return xp.tan(tilt_deg * (math.pi / 180.0))

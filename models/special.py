@@ -1,0 +1,89 @@
+"""Stable special functions for the Janssen force: log exprel and its slope.
+
+``exprel(z) = (eᶻ − 1)/z`` with ``exprel(0) = 1`` is the Janssen profile
+(DESIGN.md §2). Likelihoods work on ``log exprel``, which must stay finite,
+with finite gradients, from ``z = 0`` exactly to ``|z| = 10⁴`` for both
+signs: the naive ``log(expm1(z)/z)`` overflows for ``z > 709``, is 0/0 at
+``z = 0`` and loses digits near 0. Each function here is one implementation
+that runs on NumPy arrays and PyTensor tensors (see :mod:`.backend`).
+
+Guards (each named, each tested at the edge it protects):
+
+``SERIES_BELOW``
+    Below this ``|z|`` a Taylor series replaces the closed form, which
+    cancels near 0. Both branches are evaluated (``where``/``switch``), so the
+    closed form is fed ``z = 1`` where the series is used: no 0/0 and no NaN
+    leaking into a gradient through the unused branch.
+``EXPM1_CAP``
+    ``1/expm1(z)`` is evaluated at ``min(z, 700)``: the value is already
+    ≈ 1e-304 there, and the cap keeps ``expm1`` from overflowing.
+"""
+
+from .backend import namespace
+
+__all__ = ["log_exprel", "exprel", "dlog_exprel", "log_exprel_prime", "SERIES_BELOW",
+           "EXPM1_CAP"]
+
+#: |z| below which Taylor series are used (truncation error < 1e-15 there).
+SERIES_BELOW = 0.05
+#: Argument cap for ``1/expm1(z)``, which is below 1e-304 (≈ 0) beyond it.
+EXPM1_CAP = 700.0
+
+
+def log_exprel(z):
+    """Natural log of ``exprel(z) = (eᶻ − 1)/z``, stable for all real ``z``.
+
+    Uses ``log exprel(z) = max(z, 0) + log((1 − e^{−|z|})/|z|)``, exact for
+    both signs and free of overflow, and near 0 the series of
+    ``z/2 + log(sinh(z/2)/(z/2))``.
+
+    Parameters
+    ----------
+    z : array_like or TensorVariable
+        Argument ``ε·x`` of the Janssen profile (dimensionless).
+
+    Returns
+    -------
+    same type as ``z``
+        ``log exprel(z)``; 0 at ``z = 0``, ``≈ z − log z`` for large ``z``,
+        ``≈ −log|z|`` for large negative ``z``.
+    """
+    xp = namespace(z)
+    z = xp.asarray(z)
+    small = xp.abs(z) < SERIES_BELOW
+    z2 = z * z
+    series = z / 2 + z2 / 24 * (1 - z2 / 120 * (1 - z2 / 63))
+    zc = xp.where(small, 1.0, z)  # guard: keep the closed form away from 0/0
+    a = xp.abs(zc)
+    closed = xp.maximum(zc, 0.0) + xp.log(-xp.expm1(-a)) - xp.log(a)
+    return xp.where(small, series, closed)
+
+
+def exprel(z):
+    """``exprel(z) = (eᶻ − 1)/z``, ``exprel(0) = 1`` (overflows only when the value does)."""
+    xp = namespace(z)
+    return xp.exp(log_exprel(z))
+
+
+def dlog_exprel(z):
+    """Derivative ``d log exprel(z) / dz = 1 + 1/expm1(z) − 1/z`` (positive).
+
+    Equal to ``½ + ½·coth(z/2) − 1/z``; ``½ + z/12 − z³/720 + z⁵/30240``
+    near 0; tends to 1 for large ``z`` and to ``−1/z`` for large negative
+    ``z``.
+    """
+    xp = namespace(z)
+    z = xp.asarray(z)
+    small = xp.abs(z) < SERIES_BELOW
+    z2 = z * z
+    series = 0.5 + z / 12 * (1 - z2 / 60 * (1 - z2 / 42))
+    zc = xp.where(small, 1.0, z)
+    # Guard: 1/expm1(z) < 1e-304 beyond EXPM1_CAP; capping avoids overflow.
+    closed = 1 + 1 / xp.expm1(xp.minimum(zc, EXPM1_CAP)) - 1 / zc
+    return xp.where(small, series, closed)
+
+
+def log_exprel_prime(z):
+    """Natural log of ``exprel'(z) = (eᶻ(z − 1) + 1)/z²`` (always positive)."""
+    xp = namespace(z)
+    return log_exprel(z) + xp.log(dlog_exprel(z))

@@ -1,0 +1,288 @@
+"""Stick-slip forward model: the stick time and the force at the slip.
+
+Equations (2) and (3) of the paper (DESIGN.md §2). After a slip the force on
+the piston is ``F_min``; while the column sticks it rises as
+``F_min + k V t``; the column slips when the load reaches its strength
+``S(t) = F₊₁(H; K µs(t))``, the Janssen force of eq. (1) with the aged static
+friction ``µs(t) = µs0 + βs log10 t``. The stick time is the root of::
+
+    g(t) = S(t) − F_min − k V t = 0,      F_max = F_min + k V t_stick
+
+``S`` depends on ``K`` and ``µs`` only through ``K µs(t) = p_s0 + q_s log10 t``
+with the identified products ``p_s0 = K µs0`` and ``q_s = K βs``, which are
+the arguments here.
+
+For ``α = 2 log10(e) H q_s / R < 1`` the strength grows slower than linearly
+and ``g`` is concave in ``t``: it has no root (no sticking: steady sliding)
+or two, and the slip is the larger root, where ``g`` falls through zero.
+Newton's method on ``t`` started to the right of that root,
+``t₀ = (S(t_h) − F_min)/(kV)`` with the horizon ``t_h = 10¹² s``, converges
+monotonically to it; if instead it walks past the maximum of ``g`` (slope
+``g′ ≥ 0`` while ``g < 0``) or below ``t = 0``, there is no root. The
+outcomes are typed (:class:`Regime`), never a NaN in a likelihood:
+
+- ``STICK_SLIP``: the larger root exists below the horizon;
+- ``STEADY``: ``g < 0`` for all ``t``: the strength never catches the load;
+- ``NEVER_SLIPS``: ``α ≥ 1`` (the strength can outgrow the load, outside the
+  concave regime this solver is valid in) or the root lies beyond the horizon.
+
+The NumPy solver :func:`solve_stick_time` is vectorised over rows. The
+PyTensor version :func:`stick_time_tensor` wraps it in a custom Op whose
+gradient is the implicit-function theorem, ``dt/dθ = −(∂g/∂θ)/(∂g/∂t)``,
+built from the same symbolic ``g`` (one implementation of the physics), so
+PyMC's NUTS can use it under the default backend.
+"""
+
+import math
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+
+from .backend import namespace
+from .constants import PAPER, Constants
+from .janssen import janssen_argument, log_janssen_force
+from .special import dlog_exprel
+
+__all__ = [
+    "Regime",
+    "StickSolution",
+    "HORIZON_S",
+    "strength",
+    "stick_gap",
+    "solve_stick_time",
+    "stick_time_tensor",
+]
+
+#: Longest stick time the solver looks for [s] (~30 000 years).
+HORIZON_S = 1e12
+#: Newton iterations at most (a double root at tangency converges linearly).
+MAX_ITER = 200
+#: Relative tolerance on the stick time.
+RTOL = 1e-13
+
+LN10 = math.log(10.0)
+
+
+class Regime(IntEnum):
+    """Typed outcome of the stick-time problem for one row."""
+
+    STICK_SLIP = 0
+    STEADY = 1
+    NEVER_SLIPS = 2
+
+
+class StickSolution(NamedTuple):
+    """Result of :func:`solve_stick_time` (arrays of the broadcast shape).
+
+    Attributes
+    ----------
+    t_stick_s : ndarray
+        Stick time [s]; NaN where ``regime != STICK_SLIP``.
+    force_max_N : ndarray
+        Force at the slip ``F_min + k V t_stick`` [N]; NaN likewise.
+    regime : ndarray of int8
+        :class:`Regime` code of each row.
+    """
+
+    t_stick_s: np.ndarray
+    force_max_N: np.ndarray
+    regime: np.ndarray
+
+
+def strength(t_s, *, height_m, p_s0, q_s, constants: Constants = PAPER):
+    """Strength ``S(t) = F₊₁(H; p_s0 + q_s log10 t)`` after sticking ``t`` seconds [N]."""
+    xp = namespace(t_s, height_m, p_s0, q_s)
+    p = p_s0 + q_s * xp.log10(t_s)
+    return xp.exp(log_janssen_force(height_m, p=p, direction=1, constants=constants))
+
+
+def stick_gap(t_s, *, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+              constants: Constants = PAPER):
+    """``g(t) = S(t) − F_min − k V t`` [N], eq. (2)–(3); the slip is its larger root.
+
+    Parameters
+    ----------
+    t_s : array_like or TensorVariable
+        Time since the last slip [s], positive.
+    velocity_um_s : array_like or TensorVariable
+        Driving velocity ``V`` [µm/s].
+    force_min_N : array_like or TensorVariable
+        Force after the slip ``F_min`` [N].
+    height_m : array_like or TensorVariable
+        Column height ``H`` [m].
+    p_s0, q_s : array_like or TensorVariable
+        ``K µs0`` and ``K βs`` [-].
+    constants : Constants
+        Geometry, densities and the probe stiffness ``k``.
+    """
+    load_rate = constants.stiffness_N_m * velocity_um_s * 1e-6
+    return strength(t_s, height_m=height_m, p_s0=p_s0, q_s=q_s, constants=constants) - (
+        force_min_N + load_rate * t_s
+    )
+
+
+def _gap_and_slope(t, load_rate, force_min, height, p_s0, q_s, constants):
+    """``g(t)`` and ``∂g/∂t`` in NumPy, sharing one evaluation of ``S``."""
+    log10_t = np.log10(t)
+    p = p_s0 + q_s * log10_t
+    s = np.exp(log_janssen_force(height, p=p, direction=1, constants=constants))
+    x = janssen_argument(height, p=p, constants=constants)
+    ds_dt = s * dlog_exprel(x) * (2.0 * height * q_s / (constants.radius_m * LN10)) / t
+    g = s - force_min - load_rate * t
+    return g, ds_dt - load_rate, s
+
+
+def solve_stick_time(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                     constants: Constants = PAPER) -> StickSolution:
+    """Stick time and ``F_max`` of the stick-slip cycle, vectorised over rows.
+
+    Parameters
+    ----------
+    velocity_um_s : array_like
+        Driving velocity ``V`` [µm/s], positive.
+    force_min_N : array_like
+        Force after the slip ``F_min`` [N], positive.
+    height_m : array_like
+        Column height ``H`` [m], positive.
+    p_s0 : array_like
+        ``K µs0``, strength parameter at ``t = 1 s`` [-].
+    q_s : array_like
+        ``K βs``, aging per decade of ``t`` [-], non-negative.
+    constants : Constants
+        Geometry, densities and the probe stiffness ``k``.
+
+    Returns
+    -------
+    StickSolution
+        ``t_stick_s`` and ``force_max_N`` (NaN where there is no slip) and
+        ``regime``. The root is found to ``RTOL`` relative, or to the
+        rounding noise of ``g`` where that is larger.
+
+    Raises
+    ------
+    ValueError
+        If ``q_s < 0`` (a strength that weakens with time is outside the
+        model) or an input is not finite.
+    """
+    v, fmin, h, p0, q = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(
+        velocity_um_s, force_min_N, height_m, p_s0, q_s))
+    if not all(np.all(np.isfinite(a)) for a in (v, fmin, h, p0, q)):
+        raise ValueError("solve_stick_time: inputs must be finite")
+    if np.any(q < 0):
+        raise ValueError("solve_stick_time: q_s = K·βs must be non-negative")
+    with np.errstate(over="ignore"):  # S(horizon) = inf just means "never slips"
+        return _solve(v, fmin, h, p0, q, constants)
+
+
+def _solve(v, fmin, h, p0, q, constants):
+    load_rate = constants.stiffness_N_m * v * 1e-6
+    alpha = 2.0 * h * q / (constants.radius_m * LN10)
+
+    strength_h = strength(HORIZON_S, height_m=h, p_s0=p0, q_s=q, constants=constants)
+    t = (strength_h - fmin) / load_rate  # g(t) <= 0 here: right of every root
+    steady = t <= 0
+    never = (alpha >= 1) | (t > HORIZON_S)
+    active = ~(steady | never)
+    t = np.where(active, t, 1.0)
+    for _ in range(MAX_ITER):
+        g, slope, s = _gap_and_slope(t, load_rate, fmin, h, p0, q, constants)
+        # Walking left past the maximum of g while g < 0: no root at all.
+        passed_peak = active & (g < 0) & (slope >= 0)
+        step = np.where(active & ~passed_peak, g / np.where(slope < 0, slope, -1.0), 0.0)
+        t_next = t - step
+        below_zero = active & ~passed_peak & (t_next <= 0)
+        lost = passed_peak | below_zero
+        steady |= lost
+        active &= ~lost
+        t = np.where(active, t_next, t)
+        noise = 8 * np.finfo(float).eps * (s + fmin) / np.abs(np.where(slope < 0, slope, -1.0))
+        if np.all(~active | (np.abs(step) <= RTOL * t + noise)):
+            break
+
+    regime = np.full(t.shape, Regime.STICK_SLIP, dtype=np.int8)
+    regime[steady] = Regime.STEADY
+    regime[never] = Regime.NEVER_SLIPS
+    t_stick = np.where(active, t, np.nan)
+    return StickSolution(t_stick, fmin + load_rate * t_stick, regime)
+
+
+_OP_CACHE: dict = {}
+
+
+def stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                      constants: Constants = PAPER):
+    """Stick time as a differentiable PyTensor expression.
+
+    Same arguments as :func:`solve_stick_time` (tensors or arrays). Returns
+    ``(t_stick_s, regime)``: rows without a slip have ``t_stick_s = 0``
+    (so ``F_max = F_min``, the zero-amplitude limit) and zero gradient; the
+    regime output carries no gradient. The gradient of ``t_stick_s`` is the
+    implicit-function-theorem one.
+    """
+    import pytensor.tensor as pt
+
+    inputs = pt.broadcast_arrays(*(pt.as_tensor_variable(a, dtype="float64") for a in (
+        velocity_um_s, force_min_N, height_m, p_s0, q_s)))
+    key = constants
+    if key not in _OP_CACHE:
+        _OP_CACHE[key] = _make_stick_op(constants)
+    t, regime = _OP_CACHE[key](*inputs)
+    return t, regime
+
+
+def _make_stick_op(constants: Constants):
+    import pytensor.tensor as pt
+    from pytensor.gradient import disconnected_grad
+    from pytensor.graph.basic import Apply
+    from pytensor.graph.op import Op
+
+    class StickTimeOp(Op):
+        """Larger root of ``g(t)``; perform is the vectorised NumPy solver."""
+
+        __props__ = ("constants",)
+
+        def __init__(self, constants):
+            self.constants = constants
+
+        def make_node(self, *inputs):
+            inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
+            ndim = inputs[0].ndim
+            t_type = pt.TensorType("float64", shape=(None,) * ndim)
+            r_type = pt.TensorType("int8", shape=(None,) * ndim)
+            return Apply(self, inputs, [t_type(), r_type()])
+
+        def perform(self, node, inputs, outputs):
+            v, fmin, h, p0, q = inputs
+            if np.any(q < 0) or not all(np.all(np.isfinite(a)) for a in inputs):
+                # A sampler proposal outside the model: no slip, not an error.
+                shape = np.shape(v)
+                outputs[0][0] = np.zeros(shape)
+                outputs[1][0] = np.full(shape, Regime.NEVER_SLIPS, dtype=np.int8)
+                return
+            sol = solve_stick_time(velocity_um_s=v, force_min_N=fmin, height_m=h,
+                                   p_s0=p0, q_s=q, constants=self.constants)
+            outputs[0][0] = np.where(sol.regime == Regime.STICK_SLIP, sol.t_stick_s, 0.0)
+            outputs[1][0] = sol.regime
+
+        def infer_shape(self, fgraph, node, shapes):
+            return [shapes[0], shapes[0]]
+
+        def connection_pattern(self, node):
+            return [[True, False] for _ in node.inputs]
+
+        def pullback(self, inputs, outputs, cotangents):
+            t, regime = outputs
+            g_out = cotangents[0]
+            ok = pt.eq(regime, Regime.STICK_SLIP)
+            # Hold t fixed (no recursion into this Op) and keep log10(t) finite.
+            t_fixed = pt.switch(ok, disconnected_grad(t), 1.0)
+            v, fmin, h, p0, q = inputs
+            g = stick_gap(t_fixed, velocity_um_s=v, force_min_N=fmin, height_m=h,
+                          p_s0=p0, q_s=q, constants=self.constants)
+            dg_dt = pt.grad(g.sum(), t_fixed)
+            weight = pt.switch(ok, -g_out / pt.switch(ok, dg_dt, -1.0), 0.0)
+            return pt.grad((disconnected_grad(weight) * g).sum(), list(inputs),
+                           disconnected_inputs="ignore", return_disconnected="zero")
+
+    return StickTimeOp(constants)
