@@ -9,6 +9,7 @@ under ``--strict`` exit 3; anything else is a bug and exits 1.
 
 import argparse
 import importlib
+import os
 import sys
 
 from .errors import EXIT_BAD_INPUT, EXIT_DIAGNOSTICS, EXIT_FAILURE, DiagnosticsFailed, InputError
@@ -122,6 +123,12 @@ def main(argv=None) -> int:
         return EXIT_DIAGNOSTICS
     except KeyboardInterrupt:
         print("janssen: interrupted", file=sys.stderr)
+        return EXIT_FAILURE
+    except Exception as err:  # a bug, not the user's mistake: say so, keep it short
+        if os.environ.get("JANSSEN_DEBUG"):
+            raise
+        print(f"janssen: internal error: {type(err).__name__}: {err} "
+              "(set JANSSEN_DEBUG=1 for the traceback)", file=sys.stderr)
         return EXIT_FAILURE
 
 

@@ -52,6 +52,8 @@ __all__ = [
     "stick_gap",
     "solve_stick_time",
     "stick_time_tensor",
+    "solve_peak_gap",
+    "peak_gap_tensor",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -207,6 +209,51 @@ def _solve(v, fmin, h, p0, q, constants):
     return StickSolution(t_stick, fmin + load_rate * t_stick, regime)
 
 
+#: Bisection steps for the maximum of g over log t (width 55 → 1e-14).
+PEAK_BISECTIONS = 52
+#: Shortest time searched for the maximum of g [s].
+PEAK_FLOOR_S = 1e-12
+
+
+def solve_peak_gap(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                   constants: Constants = PAPER):
+    """Time and value of the maximum of ``g(t)`` (how near the column is to sticking).
+
+    ``max g < 0`` means steady sliding: the strength never catches the load;
+    ``max g = 0`` is the stick-slip transition (the two roots merge). For a
+    concave ``g`` (``α < 1``) the maximum is where ``S′(t) = kV``, i.e. the
+    root of the decreasing ``φ(u) = log(α S D(x)) − log(kV) − u`` in
+    ``u = ln t``, with ``D = d log exprel/dx``; it is found by bisection on
+    ``[PEAK_FLOOR_S, HORIZON_S]`` (vectorised, a fixed number of steps).
+
+    Returns
+    -------
+    t_peak_s, gap_N : ndarray
+        Time of the maximum [s] (clipped to the search interval) and
+        ``g(t_peak)`` [N].
+    """
+    v, fmin, h, p0, q = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(
+        velocity_um_s, force_min_N, height_m, p_s0, q_s))
+    log_rate = np.log(constants.stiffness_N_m * v * 1e-6)
+    alpha = np.maximum(2.0 * h * q / (constants.radius_m * LN10), 1e-300)
+    lo = np.full(v.shape, math.log(PEAK_FLOOR_S))
+    hi = np.full(v.shape, math.log(HORIZON_S))
+    with np.errstate(over="ignore"):
+        for _ in range(PEAK_BISECTIONS):
+            u = 0.5 * (lo + hi)
+            p = p0 + q * u / LN10
+            x = janssen_argument(h, p=p, constants=constants)
+            phi = (np.log(alpha) + log_janssen_force(h, p=p, constants=constants)
+                   + np.log(dlog_exprel(x)) - log_rate - u)
+            rising = phi > 0
+            lo = np.where(rising, u, lo)
+            hi = np.where(rising, hi, u)
+        t_peak = np.exp(0.5 * (lo + hi))
+        gap = stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h,
+                        p_s0=p0, q_s=q, constants=constants)
+    return t_peak, gap
+
+
 _OP_CACHE: dict = {}
 
 
@@ -286,3 +333,57 @@ def _make_stick_op(constants: Constants):
                            disconnected_inputs="ignore", return_disconnected="zero")
 
     return StickTimeOp(constants)
+
+
+def peak_gap_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                    constants: Constants = PAPER):
+    """``max_t g(t)`` as a differentiable PyTensor expression [N].
+
+    The gradient follows the envelope theorem: at the maximum ``∂g/∂t = 0``,
+    so ``d max g/dθ = ∂g/∂θ`` evaluated at the fixed ``t_peak``. The Op
+    returns ``t_peak``; ``g`` is then built symbolically from the shared
+    :func:`stick_gap` with ``t_peak`` held constant.
+    """
+    import pytensor.tensor as pt
+    from pytensor.gradient import disconnected_grad
+
+    inputs = pt.broadcast_arrays(*(pt.as_tensor_variable(a, dtype="float64") for a in (
+        velocity_um_s, force_min_N, height_m, p_s0, q_s)))
+    key = ("peak", constants)
+    if key not in _OP_CACHE:
+        _OP_CACHE[key] = _make_peak_op(constants)
+    t_peak = disconnected_grad(_OP_CACHE[key](*inputs))
+    v, fmin, h, p0, q = inputs
+    return stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0,
+                     q_s=q, constants=constants)
+
+
+def _make_peak_op(constants: Constants):
+    import pytensor.tensor as pt
+    from pytensor.graph.basic import Apply
+    from pytensor.graph.op import Op
+
+    class PeakTimeOp(Op):
+        """Time of the maximum of ``g``; used only under ``disconnected_grad``."""
+
+        __props__ = ("constants",)
+
+        def __init__(self, constants):
+            self.constants = constants
+
+        def make_node(self, *inputs):
+            inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
+            out = pt.TensorType("float64", shape=(None,) * inputs[0].ndim)
+            return Apply(self, inputs, [out()])
+
+        def perform(self, node, inputs, outputs):
+            v, fmin, h, p0, q = inputs
+            t_peak, _ = solve_peak_gap(velocity_um_s=v, force_min_N=fmin, height_m=h,
+                                       p_s0=p0, q_s=np.maximum(q, 0.0),
+                                       constants=self.constants)
+            outputs[0][0] = t_peak
+
+        def infer_shape(self, fgraph, node, shapes):
+            return [shapes[0]]
+
+    return PeakTimeOp(constants)

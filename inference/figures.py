@@ -1,0 +1,189 @@
+"""Figures of a fit: data with posterior-predictive bands on physical axes.
+
+One figure per observed variable, on the paper's axes with units:
+
+- column: force [N] against height [mm] (Fig. 1b), or against velocity
+  [µm/s] when the velocity varies (Fig. 2a), one curve per direction/RH;
+- slider: µ against velocity (Fig. 3a);
+- stick-slip: F_max and F_min [N] against velocity (Fig. 2b), and the
+  inverted µs against stick time (Fig. 3b);
+- tripod: sliding angles [deg]; static Janssen: force against height;
+- a pair plot of the parameters.
+
+Bands are the 3 %–97 % (or ``ci_prob``) quantiles of the posterior
+predictive at each observed point, joined along the x axis.
+"""
+
+import numpy as np
+
+__all__ = ["fit_figures", "PPC_GROUP"]
+
+PPC_GROUP = "posterior_predictive"
+
+# observed variable -> (x column, x label, log x?, y transform, y label, grouping columns)
+_AXES = {
+    "obs_column": ("height_mm", "height H [mm]", False, np.exp, "force F [N]",
+                   ("direction", "velocity_um_s", "rh_pct")),
+    "obs_slider": ("velocity_um_s", "velocity V [µm/s]", True, None, "friction µ [-]",
+                   ("rh_pct",)),
+    "obs_stickslip": ("velocity_um_s", "velocity V [µm/s]", True, np.exp,
+                      "force at slip F_max [N]", ("rh_pct",)),
+    "obs_static_janssen": ("height_mm", "height H [mm]", False, np.exp, "force F [N]",
+                           ("direction",)),
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _draws(tree, name):
+    """Posterior-predictive draws of ``name`` as (samples, points)."""
+    da = tree[PPC_GROUP][name]
+    return np.asarray(da).reshape(-1, da.shape[-1])
+
+
+def _band_plot(ax, x, y_obs, draws, *, ci_prob, logx, label, color):
+    lo, med, hi = np.quantile(draws, [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2], axis=0)
+    order = np.argsort(x)
+    ax.fill_between(x[order], lo[order], hi[order], color=color, alpha=0.25, lw=0)
+    ax.plot(x[order], med[order], color=color, lw=1)
+    ax.plot(x, y_obs, "o", ms=3.5, color=color, label=label)
+    if logx:
+        ax.set_xscale("log")
+
+
+def _group_labels(frame, columns):
+    present = [c for c in columns if c in frame and frame[c].nunique() > 1]
+    if not present:
+        return [(np.ones(len(frame), bool), None)]
+    keys = frame[present].drop_duplicates().to_dict("records")
+    groups = []
+    for key in keys:
+        mask = np.logical_and.reduce([frame[c].to_numpy() == v for c, v in key.items()])
+        groups.append((mask, ", ".join(f"{c}={v:g}" for c, v in key.items())))
+    return groups
+
+
+def _observed_figure(plt, tree, name, frame, ci_prob, x_col=None):
+    x_default, xlabel, logx, transform, ylabel, groupers = _AXES[name]
+    x_col = x_col or x_default
+    if name == "obs_column" and frame["velocity_um_s"].nunique() > 1 \
+            if "velocity_um_s" in frame else False:
+        x_col, xlabel, logx = "velocity_um_s", "velocity V [µm/s]", True
+        groupers = ("direction", "height_mm", "rh_pct")
+    draws = _draws(tree, name)
+    y_obs = np.asarray(tree["observed_data"][name])
+    if transform is not None:
+        draws, y_obs = transform(draws), transform(y_obs)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    x = frame[x_col].to_numpy(dtype=float)
+    for i, (mask, label) in enumerate(_group_labels(frame, groupers)):
+        _band_plot(ax, x[mask], y_obs[mask], draws[:, mask], ci_prob=ci_prob, logx=logx,
+                   label=label or "data", color=colors[i % len(colors)])
+    if name == "obs_stickslip":
+        ax.plot(x, frame["force_min_N"], "v", ms=3.5, color="0.4", label="F_min (input)")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{name[4:]}: data and {100 * ci_prob:g}% posterior predictive")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _tripod_figure(plt, tree, frame, ci_prob):
+    draws = _draws(tree, "obs_tripod").ravel()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.hist(draws, bins=50, density=True, alpha=0.4, label="posterior predictive")
+    ax.hist(frame["tilt_deg"], bins=15, density=True, histtype="step", lw=2, label="data")
+    ax.set_xlabel("sliding angle θ [deg]")
+    ax.set_ylabel("density [1/deg]")
+    ax.set_title("tripod sliding angles")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _aging_figure(plt, tree, frame, constants):
+    """Inverted µs against stick time (the paper's Fig. 3b), with posterior spread."""
+    mu = np.asarray(tree["posterior"]["mu_s_inverted"])
+    mu = mu.reshape(-1, mu.shape[-1])
+    t = ((frame["force_max_N"] - frame["force_min_N"])
+         / (constants.stiffness_N_m * frame["velocity_um_s"] * 1e-6)).to_numpy()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    lo, med, hi = np.quantile(mu, [0.03, 0.5, 0.97], axis=0)
+    ax.errorbar(t, med, yerr=[med - lo, hi - med], fmt="o", ms=3.5, capsize=2,
+                label="inverted from F_max (spread from K)")
+    post = tree["posterior"]
+    if "beta_s" in post:
+        grid = np.logspace(np.log10(t.min()) - 0.3, np.log10(t.max()) + 0.3, 100)
+        mu0, beta = np.asarray(post["mu_s0"]).ravel(), np.asarray(post["beta_s"]).ravel()
+        curves = mu0[:, None] + beta[:, None] * np.log10(grid)[None, :]
+        clo, cmed, chi = np.quantile(curves, [0.03, 0.5, 0.97], axis=0)
+        ax.fill_between(grid, clo, chi, alpha=0.25, lw=0)
+        ax.plot(grid, cmed, lw=1, label="µs0 + βs log10 t (posterior)")
+    ax.set_xscale("log")
+    ax.set_xlabel("stick time t [s]")
+    ax.set_ylabel("static friction µs [-]")
+    ax.set_title("aging of the static friction")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _pair_figure(plt, tree, names):
+    names = [n for n in names if n in tree["posterior"]][:8]
+    n = len(names)
+    fig, axes = plt.subplots(n, n, figsize=(1.8 * n + 1, 1.8 * n + 1), squeeze=False)
+    values = {k: np.asarray(tree["posterior"][k]).ravel() for k in names}
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            ax = axes[i, j]
+            if j > i:
+                ax.axis("off")
+                continue
+            if i == j:
+                ax.hist(values[a], bins=30, color="C0", alpha=0.7)
+            else:
+                ax.plot(values[b], values[a], ".", ms=1, alpha=0.3, color="C0")
+            if i == n - 1:
+                ax.set_xlabel(b, fontsize=8)
+            else:
+                ax.set_xticklabels([])
+            if j == 0 and i != j:
+                ax.set_ylabel(a, fontsize=8)
+            ax.tick_params(labelsize=6)
+    fig.suptitle("posterior pair plot")
+    fig.tight_layout()
+    return fig
+
+
+def fit_figures(result, out_dir) -> list:
+    """Write the figures of ``result`` into ``out_dir``; returns their paths."""
+    plt = _plt()
+    spec, tree = result.spec, result.tree
+    written = []
+
+    def save(fig, stem):
+        path = out_dir / f"{stem}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+
+    for name, frame in spec.observed.items():
+        if name in _AXES:
+            save(_observed_figure(plt, tree, name, frame, result.ci_prob), name[4:])
+        elif name == "obs_tripod":
+            save(_tripod_figure(plt, tree, frame, result.ci_prob), "tripod")
+    if "obs_stickslip" in spec.observed and "mu_s_inverted" in tree["posterior"]:
+        save(_aging_figure(plt, tree, spec.observed["obs_stickslip"], spec.constants),
+             "aging")
+    if len(spec.parameters) >= 2:
+        save(_pair_figure(plt, tree, spec.parameters), "pairs")
+    return written

@@ -1,0 +1,303 @@
+"""``janssen fit`` and ``janssen check``: from CSV files to a posterior.
+
+:func:`fit` is the library entry point (datasets in, :class:`FitResult`
+out); :func:`command_fit` and :func:`command_check` are the thin command-line
+wrappers. The default dataset (no file given) is listed in
+:data:`DEFAULT_DATASETS`.
+"""
+
+import json
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import DiagnosticsFailed, InputError, UsageError
+
+__all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
+           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths"]
+
+#: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
+DEFAULT_DATASETS = ("column_height_16um.csv",)
+
+
+def default_paths() -> list[Path]:
+    """Paths of the bundled default datasets."""
+    from janssen.data import path
+
+    return [path(name) for name in DEFAULT_DATASETS]
+
+
+@dataclass
+class FitResult:
+    """Everything a fit produced.
+
+    Attributes
+    ----------
+    spec : ModelSpec
+    tree : xarray.DataTree
+        Posterior, sample stats, log likelihood, posterior predictive, observed data.
+    summary : dict
+        Per reported parameter: mean, sd, ci_low, ci_high, ess_bulk, r_hat.
+    diagnostics : dict
+        divergences, max_r_hat, min_ess_bulk, ok.
+    engine : str
+    ci_prob : float
+    timing : dict
+        wall_s (whole fit, compile included) and sample_s.
+    inputs : list of str
+        Files fitted.
+    """
+
+    spec: object
+    tree: object
+    summary: dict
+    diagnostics: dict
+    engine: str
+    ci_prob: float
+    timing: dict = field(default_factory=dict)
+    inputs: list = field(default_factory=list)
+
+
+def parse_settings(texts, constants):
+    """Split ``--set NAME=VALUE`` into fixed parameters and changed constants.
+
+    Returns
+    -------
+    fixed : dict
+        Parameter values.
+    constants : Constants
+        ``constants`` with the named constants replaced.
+    """
+    from janssen.models.constants import Constants
+
+    constant_names = set(Constants.__dataclass_fields__)
+    fixed, changes = {}, {}
+    for text in texts:
+        name, sep, value = text.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise UsageError(f"--set {text!r}: expected NAME=VALUE")
+        try:
+            number = float(value)
+        except ValueError:
+            raise UsageError(f"--set {text!r}: {value.strip()!r} is not a number") from None
+        if not math.isfinite(number):
+            raise UsageError(f"--set {text!r}: value must be finite")
+        (changes if name in constant_names else fixed)[name] = number
+    try:
+        constants = constants.with_values(**changes)
+    except ValueError as err:
+        raise UsageError(f"--set: {err}") from None
+    return fixed, constants
+
+
+def parse_priors(texts) -> dict:
+    """``--prior NAME=Dist(args)`` texts into ``{name: Prior}``."""
+    from janssen.models.priors import DEFAULT_PRIORS, parse_prior
+
+    priors = {}
+    for text in texts:
+        try:
+            name, prior = parse_prior(text)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+        if name not in DEFAULT_PRIORS:
+            raise UsageError(f"--prior {text!r}: unknown parameter {name!r}; known: "
+                             f"{', '.join(DEFAULT_PRIORS)}")
+        priors[name] = prior
+    return priors
+
+
+def _build(datasets, priors, fixed, constants):
+    from janssen.models.scenes import build_model, held_parameters
+
+    held = held_parameters(datasets)
+    for name in priors:
+        if name not in held:
+            raise UsageError(f"--prior {name}: not a parameter of this model "
+                             f"(it holds {', '.join(held)})")
+    try:
+        return build_model(datasets, priors=priors, fixed=fixed, constants=constants)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
+        priors=None, fixed=None, constants=None, ci_prob=0.94) -> FitResult:
+    """Fit the union model of ``datasets`` and summarise it.
+
+    Parameters
+    ----------
+    datasets : list of Dataset
+        From :func:`janssen.inference.loading.load_datasets`.
+    engine : str
+        Inference engine (see :mod:`.engines`).
+    draws, tune, chains, seed : int
+        Sampling budget and seed.
+    priors, fixed : dict, optional
+        Prior overrides and fixed parameter values.
+    constants : Constants, optional
+        Geometry and material constants (the paper's by default).
+    ci_prob : float
+        Credible interval mass.
+    """
+    import pymc as pm
+
+    from janssen.models.constants import PAPER
+
+    from .engines import EngineUnavailable, run_engine
+    from .summary import diagnostics, summarize
+
+    start = time.perf_counter()
+    constants = constants or PAPER
+    spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants)
+    try:
+        tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
+                                  chains=chains, seed=seed, initvals=spec.initvals)
+    except EngineUnavailable as err:
+        raise UsageError(str(err)) from None
+    pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
+    with warnings.catch_warnings():
+        # The model's Potentials are prior terms (the K·µ reparameterisation) and
+        # the steady-row likelihood; predictive draws given posterior draws do not
+        # depend on them, so PyMC's warning about them does not apply.
+        warnings.filterwarnings("ignore", message="The effect of Potentials")
+        pm.sample_posterior_predictive(tree, model=spec.model, extend_inferencedata=True,
+                                       random_seed=seed, progressbar=False)
+    summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
+    diag = diagnostics(tree, summary)
+    timing = {"wall_s": time.perf_counter() - start, **timing}
+    return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
+                     ci_prob=ci_prob, timing=timing,
+                     inputs=[str(ds.path) for ds in datasets])
+
+
+def result_json(result: FitResult) -> dict:
+    """The JSON object of DESIGN.md §6 for a fit."""
+    return {
+        "scene": result.spec.scenes,
+        "engine": result.engine,
+        "ci_prob": result.ci_prob,
+        "parameters": result.summary,
+        "diagnostics": result.diagnostics,
+        "fixed": result.spec.fixed,
+        "priors": {k: str(v) for k, v in result.spec.priors.items()},
+        "constants": result.spec.constants.as_dict(),
+        "timing": {k: round(v, 3) for k, v in result.timing.items()},
+        "inputs": result.inputs,
+    }
+
+
+def write_outputs(result: FitResult, out_dir) -> None:
+    """Posterior (netCDF), summary CSV, JSON and figures, all or nothing."""
+    import pandas as pd
+
+    from .figures import fit_figures
+    from .output import atomic_directory
+
+    with atomic_directory(out_dir) as tmp:
+        result.tree.to_netcdf(tmp / "posterior.nc")
+        pd.DataFrame(result.summary).T.rename_axis("parameter").to_csv(tmp / "summary.csv")
+        (tmp / "fit.json").write_text(json.dumps(result_json(result), indent=2) + "\n")
+        fit_figures(result, tmp)
+
+
+def _check_budget(args):
+    for name in ("draws", "chains"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name} must be at least 1")
+    if args.tune is not None and args.tune < 0:
+        raise UsageError("--tune must be non-negative")
+    if not 0 < args.ci_prob < 1:
+        raise UsageError("--ci-prob must be between 0 and 1")
+
+
+def _load(files):
+    from .loading import load_datasets
+
+    return load_datasets(files or default_paths())
+
+
+def command_fit(args) -> int:
+    """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
+    from janssen.models.constants import PAPER
+
+    from .summary import format_table
+
+    _check_budget(args)
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"--out {args.out}: exists and is not a directory")
+    datasets = _load(args.files)
+    fixed, constants = parse_settings(args.set, PAPER)
+    priors = parse_priors(args.prior)
+    result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
+                 chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
+                 constants=constants, ci_prob=args.ci_prob)
+    if args.out:
+        write_outputs(result, args.out)
+    d = result.diagnostics
+    if args.json:
+        print(json.dumps(result_json(result)))
+    else:
+        print(f"janssen fit: {', '.join(result.spec.scenes)} scene(s) from "
+              f"{len(result.inputs)} file(s), engine {result.engine}, "
+              f"{result.timing['wall_s']:.1f} s")
+        print(format_table(result.summary, result.ci_prob))
+        verdict = "ok" if d["ok"] else "FAILED"
+        print(f"diagnostics {verdict}: {d['divergences']} divergences, max R-hat "
+              f"{d['max_r_hat']:.3f}, min bulk ESS {d['min_ess_bulk']:.0f}")
+        if args.out:
+            print(f"outputs written to {args.out}")
+    if args.strict and not d["ok"]:
+        raise DiagnosticsFailed(f"divergences={d['divergences']}, max_r_hat="
+                                f"{d['max_r_hat']}, min_ess_bulk={d['min_ess_bulk']}")
+    return 0
+
+
+def command_check(args) -> int:
+    """``janssen check FILE...``: validate, name the scenes, list parameters and priors."""
+    from janssen.models.constants import PAPER
+    from janssen.models.priors import RATIONALE, prior_for
+    from janssen.models.scenes import PRODUCTS, held_parameters
+
+    from .loading import load_datasets
+
+    datasets = load_datasets(args.files)
+    fixed, constants = parse_settings(args.set, PAPER)
+    priors = parse_priors(args.prior)
+    held = held_parameters(datasets)
+    unknown = set(fixed) - set(held)
+    if unknown:
+        raise UsageError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
+                         f"model (it holds {', '.join(held)})")
+    rows = []
+    for name in held:
+        if name in fixed:
+            rows.append({"name": name, "fixed": fixed[name]})
+            continue
+        entry = {"name": name, "prior": str(prior_for(name, priors)),
+                 "why": RATIONALE.get(name, "")}
+        if name in PRODUCTS and "K" in held:
+            entry["sampled_as"] = f"{PRODUCTS[name]} = K·{name}"
+        rows.append(entry)
+    report = {"files": [{"path": str(ds.path), "scene": ds.scene, "kind": ds.kind,
+                         "rows": len(ds.frame)} for ds in datasets],
+              "scene": sorted({ds.scene for ds in datasets}), "parameters": rows,
+              "constants": constants.as_dict()}
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    for f in report["files"]:
+        print(f"{f['path']}: scene {f['scene']} ({f['kind']}), {f['rows']} rows")
+    print("parameters the model holds:")
+    for r in rows:
+        if "fixed" in r:
+            print(f"  {r['name']:<15} fixed at {r['fixed']:g}")
+        else:
+            extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""
+            print(f"  {r['name']:<15} {r['prior']:<45} {r['why']}{extra}")
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,99 @@
+"""Posterior summaries and the sampling diagnostics verdict.
+
+The summary of each scalar parameter is the dict of DESIGN.md §6: mean, sd,
+equal-tailed credible interval (``ci_low``, ``ci_high``) at ``ci_prob``,
+bulk ESS and rank-normalised split R-hat (ArviZ 1).
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table"]
+
+#: Diagnostics thresholds (Vehtari et al. 2021: R-hat < 1.01, ESS > 100 per chain).
+R_HAT_MAX = 1.01
+ESS_BULK_MIN = 400
+
+
+def _finite(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def summarize(tree, names, *, ci_prob=0.94, mcmc=True) -> dict:
+    """Summaries of the scalar posterior variables ``names``.
+
+    Parameters
+    ----------
+    tree : xarray.DataTree
+        Output of an engine (a ``posterior`` group with chain and draw dims).
+    names : list of str
+        Scalar variables to summarise.
+    ci_prob : float
+        Mass of the equal-tailed credible interval.
+    mcmc : bool
+        Whether ESS and R-hat are meaningful (False for independent draws
+        from an approximation; they are then reported as the draw count and
+        1.0 by ArviZ anyway, which we keep).
+
+    Returns
+    -------
+    dict
+        ``{name: {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}}``.
+    """
+    import arviz as az
+
+    table = az.summary(tree, var_names=list(names), ci_prob=ci_prob, ci_kind="eti",
+                       kind="all", round_to="none")
+    low, high = [c for c in table.columns if c.endswith("_lb")], \
+        [c for c in table.columns if c.endswith("_ub")]
+    out = {}
+    for name in names:
+        row = table.loc[name]
+        out[name] = {
+            "mean": _finite(row["mean"]),
+            "sd": _finite(row["sd"]),
+            "ci_low": _finite(row[low[0]]),
+            "ci_high": _finite(row[high[0]]),
+            "ess_bulk": _finite(row["ess_bulk"]),
+            "r_hat": _finite(row["r_hat"]),
+        }
+    return out
+
+
+def diagnostics(tree, summary: dict) -> dict:
+    """Divergences, worst R-hat and ESS, and the verdict ``ok``."""
+    divergences = 0
+    if "sample_stats" in tree.children and "diverging" in tree["sample_stats"]:
+        divergences = int(np.asarray(tree["sample_stats"]["diverging"]).sum())
+    r_hats = [s["r_hat"] for s in summary.values() if s["r_hat"] is not None]
+    esss = [s["ess_bulk"] for s in summary.values() if s["ess_bulk"] is not None]
+    max_r_hat = max(r_hats) if r_hats else None
+    min_ess = min(esss) if esss else None
+    ok = (divergences == 0 and max_r_hat is not None and max_r_hat < R_HAT_MAX
+          and min_ess is not None and min_ess >= ESS_BULK_MIN)
+    return {"divergences": divergences, "max_r_hat": max_r_hat, "min_ess_bulk": min_ess,
+            "ok": bool(ok)}
+
+
+def _fmt(x, width=11):
+    if x is None:
+        return f"{'—':>{width}}"
+    if x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e5):
+        return f"{x:>{width}.3e}"
+    return f"{x:>{width}.4g}"
+
+
+def format_table(summary: dict, ci_prob: float) -> str:
+    """The summary as an aligned text table (mean, sd, interval, ESS, R-hat)."""
+    pct = f"{100 * ci_prob:g}%"
+    head = (f"{'parameter':<16}{'mean':>11}{'sd':>11}{pct + ' low':>11}{pct + ' high':>11}"
+            f"{'ess_bulk':>10}{'r_hat':>7}")
+    lines = [head, "-" * len(head)]
+    for name, s in summary.items():
+        ess = f"{s['ess_bulk']:>10.0f}" if s["ess_bulk"] is not None else f"{'—':>10}"
+        rhat = f"{s['r_hat']:>7.3f}" if s["r_hat"] is not None else f"{'—':>7}"
+        lines.append(f"{name:<16}{_fmt(s['mean'])}{_fmt(s['sd'])}{_fmt(s['ci_low'])}"
+                     f"{_fmt(s['ci_high'])}{ess}{rhat}")
+    return "\n".join(lines)

@@ -1,0 +1,199 @@
+"""Priors of the friction parameters: defaults, parsing and evaluation.
+
+A prior is a small value object ``Prior(name, args)`` such as
+``Prior("TruncatedNormal", {"mu": 1.08, "sigma": 0.05, "lower": 0.0})``. It
+can be parsed from the command line (``--prior 'K=Normal(1.08, 0.1)'``),
+turned into a PyMC distribution, drawn from (for simulation-based
+calibration) and printed back. The defaults below are grounded in the
+paper's published values (DESIGN.md §1) or in physics (friction
+coefficients and the aging rate are positive).
+"""
+
+import math
+import re
+from dataclasses import dataclass, field
+
+__all__ = ["Prior", "DEFAULT_PRIORS", "POSITIVE", "parse_prior", "prior_for", "RATIONALE"]
+
+# Distribution name -> (positional argument names, whether support is positive).
+_DISTRIBUTIONS = {
+    "Normal": (("mu", "sigma"), False),
+    "StudentT": (("nu", "mu", "sigma"), False),
+    "TruncatedNormal": (("mu", "sigma", "lower", "upper"), None),  # by `lower`
+    "HalfNormal": (("sigma",), True),
+    "HalfCauchy": (("beta",), True),
+    "LogNormal": (("mu", "sigma"), True),
+    "Gamma": (("alpha", "beta"), True),
+    "Exponential": (("lam",), True),
+    "Uniform": (("lower", "upper"), None),
+}
+
+#: Parameters that must stay positive: their prior needs positive support.
+POSITIVE = frozenset({
+    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "K0",
+})
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A named PyMC distribution with its arguments."""
+
+    dist: str
+    args: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.dist not in _DISTRIBUTIONS:
+            raise ValueError(f"unknown distribution {self.dist!r}; "
+                             f"use one of {', '.join(_DISTRIBUTIONS)}")
+
+    def __hash__(self):
+        return hash((self.dist, tuple(sorted(self.args.items()))))
+
+    def __str__(self):
+        inner = ", ".join(f"{k}={v:g}" for k, v in self.args.items())
+        return f"{self.dist}({inner})"
+
+    @property
+    def positive(self) -> bool:
+        """True when the support lies in (0, ∞) or [0, ∞)."""
+        flag = _DISTRIBUTIONS[self.dist][1]
+        if flag is None:
+            return self.args.get("lower", -math.inf) >= 0
+        return flag
+
+    def pymc_dist(self):
+        """The unnamed PyMC distribution (``pm.X.dist(**args)``)."""
+        import pymc as pm
+
+        return getattr(pm, self.dist).dist(**self.args)
+
+    def center(self) -> float:
+        """A typical value (mean or median) used for initial values."""
+        a = self.args
+        if self.dist in ("Normal", "StudentT"):
+            return a["mu"]
+        if self.dist == "TruncatedNormal":
+            return max(a["mu"], a.get("lower", -math.inf) + 1e-3 * a["sigma"])
+        if self.dist == "HalfNormal":
+            return a["sigma"] * math.sqrt(2 / math.pi)
+        if self.dist == "HalfCauchy":
+            return a["beta"]
+        if self.dist == "LogNormal":
+            return math.exp(a["mu"])
+        if self.dist == "Gamma":
+            return a["alpha"] / a["beta"]
+        if self.dist == "Exponential":
+            return 1 / a["lam"]
+        return 0.5 * (a["lower"] + a["upper"])
+
+    def scale(self) -> float:
+        """A typical spread, used to scale unconstrained product variables."""
+        a = self.args
+        if "sigma" in a:
+            return a["sigma"] * (self.center() if self.dist == "LogNormal" else 1.0)
+        if self.dist == "Uniform":
+            return (a["upper"] - a["lower"]) / math.sqrt(12)
+        if self.dist == "Gamma":
+            return math.sqrt(a["alpha"]) / a["beta"]
+        return self.center()
+
+
+def _tn(mu, sigma, lower=0.0):
+    return Prior("TruncatedNormal", {"mu": mu, "sigma": sigma, "lower": lower})
+
+
+#: Default priors. Forces' noise is relative (on log F), friction noise absolute.
+DEFAULT_PRIORS = {
+    "K": _tn(1.08, 0.05),
+    "K0": _tn(1.08, 0.05),
+    "kappa": Prior("Normal", {"mu": 0.0, "sigma": 0.2}),
+    "mu_d_ref": _tn(0.15, 0.1),
+    "b": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
+    "b_col": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
+    "c_rh": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
+    "mu_s0": _tn(0.17, 0.1),
+    "beta_s": Prior("HalfNormal", {"sigma": 0.05}),
+    "c_rh_s": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
+    "mu_ref_slider": _tn(0.15, 0.1),
+    "b_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
+    "c_rh_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
+    "mu_s_static": _tn(0.17, 0.1),
+    "sigma_column": Prior("HalfNormal", {"sigma": 0.05}),
+    "sigma_slider": Prior("HalfNormal", {"sigma": 0.02}),
+    "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
+    "sigma_static": Prior("HalfNormal", {"sigma": 0.05}),
+    "sigma_tilt": Prior("HalfNormal", {"sigma": 1.0}),
+}
+
+#: Why each default is what it is (printed by ``janssen check``).
+RATIONALE = {
+    "K": "static Janssen + tripod: K = 1.08 ± 0.05 (paper)",
+    "K0": "as K, at V_ref",
+    "kappa": "K(V) slope per decade; ±0.2 covers the paper's gap (≈ −0.13)",
+    "mu_d_ref": "positive, weakly informative (paper: 0.13 at 16 µm/s)",
+    "b": "velocity strengthening per decade, either sign (paper: 0.01–0.03)",
+    "b_col": "column's own velocity strengthening (paper: 0.012)",
+    "c_rh": "humidity slope per % RH, either sign",
+    "mu_s0": "positive; tripod short-time µs = 0.17",
+    "beta_s": "aging rate per decade, positive (paper: 0.018)",
+    "c_rh_s": "humidity slope of µs0 per % RH",
+    "mu_ref_slider": "positive, weakly informative",
+    "b_slider": "slider velocity strengthening (paper: 0.027)",
+    "c_rh_slider": "slider humidity slope per % RH",
+    "mu_s_static": "positive; tripod µs = 0.170 ± 0.005",
+    "sigma_column": "relative force noise (on log F)",
+    "sigma_slider": "absolute noise of µ",
+    "sigma_stickslip": "relative noise of F_max (on log F_max)",
+    "sigma_static": "relative noise of static Janssen forces",
+    "sigma_tilt": "tripod angle noise [deg]",
+}
+
+_PRIOR_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([A-Za-z]+)\s*\((.*)\)\s*$")
+
+
+def parse_prior(text: str) -> tuple[str, Prior]:
+    """Parse ``NAME=Dist(a, b, key=c)`` into ``(NAME, Prior)``.
+
+    Raises
+    ------
+    ValueError
+        With a one-line message when the text is not of that form, the
+        distribution is unknown, an argument is not a number, or a parameter
+        that must be positive gets a prior with negative support.
+    """
+    m = _PRIOR_RE.match(text)
+    if not m:
+        raise ValueError(f"--prior {text!r}: expected NAME=Dist(args), "
+                         "e.g. K=TruncatedNormal(1.08, 0.1, lower=0)")
+    name, dist, inner = m.groups()
+    if dist not in _DISTRIBUTIONS:
+        raise ValueError(f"--prior {text!r}: unknown distribution {dist!r}; "
+                         f"use one of {', '.join(_DISTRIBUTIONS)}")
+    positional, _ = _DISTRIBUTIONS[dist]
+    args = {}
+    parts = [s.strip() for s in inner.split(",") if s.strip()]
+    for i, part in enumerate(parts):
+        key, _, value = part.rpartition("=")
+        key = key.strip() or (positional[i] if i < len(positional) else None)
+        if key not in positional:
+            raise ValueError(f"--prior {text!r}: {dist} takes {', '.join(positional)}")
+        try:
+            args[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--prior {text!r}: {value.strip()!r} is not a number") from None
+    prior = Prior(dist, args)
+    try:
+        prior.pymc_dist()
+    except Exception as err:  # PyMC's own argument checks
+        raise ValueError(f"--prior {text!r}: {err}") from None
+    if name in POSITIVE and not prior.positive:
+        raise ValueError(f"--prior {text!r}: {name} must be positive; use a prior with "
+                         "positive support (TruncatedNormal(..., lower=0), LogNormal, ...)")
+    return name, prior
+
+
+def prior_for(name: str, overrides: dict | None = None) -> Prior:
+    """The prior of parameter ``name``: an override if given, else the default."""
+    if overrides and name in overrides:
+        return overrides[name]
+    return DEFAULT_PRIORS[name]
