@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Regenerate every SIMULATED dataset in data/ from its design in data/designs/.
+#
+#   bash data/make_data.sh              # rewrites data/*.csv (from any directory)
+#   OUT=/tmp/x bash data/make_data.sh   # writes the files to /tmp/x instead
+#   JANSSEN=/path/to/janssen bash data/make_data.sh
+#
+# One `janssen simulate` command per file, each with its own seed; the output
+# is deterministic (tests/test_simulate.py checks it reproduces the bundled
+# files byte for byte). Parameter values and where they come from:
+# data/README.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-data}
+if [[ -z "${JANSSEN:-}" ]]; then
+    if [[ -x .venv/bin/janssen ]]; then JANSSEN=.venv/bin/janssen; else JANSSEN=janssen; fi
+fi
+D=data/designs
+
+# (a) Fig. 1b: force against height, both directions, 16 µm/s, RH 42 %.
+"$JANSSEN" simulate column --design $D/column_height_16um.csv \
+    --set K=1.08 --set mu_d_ref=0.11023 --set b=0.012 --set c_rh=0.002663 \
+    --noise 0.005 --seed 1 -o "$OUT/column_height_16um.csv"
+
+# (b) Fig. 2a: steady force against velocity at H = 77 mm, RH 42, 53, 62, 72 %.
+"$JANSSEN" simulate column --design $D/column_velocity_rh.csv \
+    --set K=1.08 --set mu_d_ref=0.11023 --set b=0.012 --set c_rh=0.002663 \
+    --noise 0.005 --seed 2 -o "$OUT/column_velocity_rh.csv"
+
+# (b') Fig. 2a, dry (RH 2 %): own level and the dry column b, no humidity slope.
+"$JANSSEN" simulate column --design $D/column_velocity_dry.csv \
+    --set K=1.08 --set mu_d_ref=0.11143 --set b=0.011 --set c_rh=0 \
+    --noise 0.005 --seed 3 -o "$OUT/column_velocity_dry.csv"
+
+# (c) Slider: friction coefficient against velocity, RH 40 % and dry.
+"$JANSSEN" simulate slider --design $D/slider_rh40.csv \
+    --set mu_ref_slider=0.09216 --set b_slider=0.027 --set c_rh_slider=0 \
+    --noise 0.03 --seed 4 -o "$OUT/slider_rh40.csv"
+"$JANSSEN" simulate slider --design $D/slider_dry.csv \
+    --set mu_ref_slider=0.09578 --set b_slider=0.024 --set c_rh_slider=0 \
+    --noise 0.03 --seed 5 -o "$OUT/slider_dry.csv"
+
+# (d) Fig. 3: stick-slip F_max (and F_min) against velocity, H = 77 mm, RH 45 %.
+"$JANSSEN" simulate stickslip --design $D/stickslip.csv \
+    --set K=1.08 --set mu_s0=0.125 --set beta_s=0.018 \
+    --noise 0.01 --seed 6 -o "$OUT/stickslip.csv"
+
+# (e) Tripod on a tilted duralumin plate: sliding angles, µs = 0.170.
+"$JANSSEN" simulate static --design $D/tripod.csv \
+    --set mu_s_static=0.17 \
+    --noise 0.03 --seed 7 -o "$OUT/tripod.csv"
+
+# (f) Static Janssen measurement (piston moved down, ε = −1): K·µs.
+"$JANSSEN" simulate static --design $D/static_janssen.csv \
+    --set K=1.08 --set mu_s_static=0.17 \
+    --noise 0.005 --seed 8 -o "$OUT/static_janssen.csv"

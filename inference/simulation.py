@@ -1,0 +1,496 @@
+"""Simulated datasets from a design and known parameters (``janssen simulate``).
+
+A *design* is a CSV of the controlled variables of an experiment (heights,
+velocities, humidities, the force after a slip); :func:`simulate` adds the
+observed columns of a scene computed with the forward models of
+:mod:`janssen.models` (DESIGN.md §2), optionally with measurement noise:
+
+========== ========================================= ==============================
+scene      design columns (optional in brackets)     observed columns added
+========== ========================================= ==============================
+column     height_mm [direction velocity_um_s        force_N = F_ε(H; K·µd(V, RH)),
+           rh_pct]                                   eq. (1)
+slider     velocity_um_s [rh_pct]                    mu = µ_slider(V, RH)
+stickslip  velocity_um_s force_min_N [height_mm      force_max_N, t_stick_s, regime,
+           rh_pct]                                   eqs. (2)–(3)
+static     tripod: any columns (e.g. ``trial``),     tilt_deg = atan(µs)
+           no height_mm
+static     static Janssen: height_mm [direction      force_N = F_ε(H; K·µs),
+           friction]                                 ε = −1 by default
+========== ========================================= ==============================
+
+Defaults for a missing optional column: ``direction`` +1 (column) or −1
+(static Janssen), ``velocity_um_s`` = V_ref and ``rh_pct`` = RH_ref (the
+velocity and humidity terms vanish), ``height_mm`` = 77 mm for stick-slip
+(the paper's 380 g column, H = 4.3 R).
+
+A design column that makes a parameter matter requires that parameter:
+``velocity_um_s`` needs ``b`` (column) and ``b_slider`` (slider),
+``rh_pct`` needs ``c_rh`` (column) and ``c_rh_slider`` (slider). In the
+stick-slip scene a humidity slope is optional: when ``c_rh`` is given and the
+design has ``rh_pct``, it acts on ``µs0`` as ``µs0 + c_rh·(RH − RH_ref)``;
+otherwise ``mu_s0`` is µs(1 s) at the design's humidity.
+
+Noise (``noise_rel`` = REL, one standard normal draw ``z`` per row and
+observed column from ``numpy.random.default_rng(seed)``):
+
+- forces (``force_N``, ``force_max_N``): multiplicative log-normal,
+  ``x·exp(REL·z)``;
+- ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x``;
+- ``t_stick_s`` follows the noisy ``force_max_N`` through the loading law,
+  ``t = (F_max − F_min)/(k V)``, as a stick time read off a force record
+  would (with ``--noise 0`` it is the forward root of g). With a noise large
+  against ``F_max − F_min`` a row can get ``F_max ≤ F_min``; it is written as
+  drawn and the summary line on stderr counts such rows.
+
+Stick-slip rows where the column slides steadily (no root of g, above the
+transition) get an empty ``force_max_N`` and ``t_stick_s`` and
+``regime = steady``; rows where it never slips (α ≥ 1, or a stick time beyond
+the solver's horizon) get ``regime = never-slips``; the others
+``regime = stick-slip``.
+"""
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..models import PAPER, Constants, Regime, janssen_force, mu_dynamic, solve_stick_time
+from .errors import InputError, UsageError
+from .output import atomic_file
+
+__all__ = [
+    "SCENES",
+    "PARAMETERS",
+    "CONSTANTS",
+    "OUTPUT_COLUMNS",
+    "STICK_HEIGHT_MM",
+    "simulate",
+    "read_design",
+    "parse_settings",
+    "command_simulate",
+]
+
+SCENES = ("column", "slider", "stickslip", "static")
+
+#: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
+PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
+              "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static")
+
+#: Constants that ``--set`` accepts (fields of :class:`~janssen.models.Constants`).
+CONSTANTS = tuple(PAPER.as_dict())
+
+#: Columns each scene adds (a design may not already hold them).
+OUTPUT_COLUMNS = {
+    "column": ("force_N",),
+    "slider": ("mu",),
+    "stickslip": ("force_max_N", "t_stick_s", "regime"),
+    "static": ("tilt_deg", "force_N"),
+}
+
+#: Column height of the stick-slip experiments when the design gives none [mm].
+STICK_HEIGHT_MM = 77.0
+
+REGIME_NAMES = {Regime.STICK_SLIP: "stick-slip", Regime.STEADY: "steady",
+                Regime.NEVER_SLIPS: "never-slips"}
+
+# Plausible ranges of design values: a value outside is a unit mistake (metres
+# in a mm column, m/s in a µm/s column), not an experiment.
+_RANGES = {
+    "height_mm": (1.0, 1e4, "mm"),
+    "velocity_um_s": (1e-6, 1e6, "µm/s"),
+    "force_min_N": (1e-4, 1e5, "N"),
+}
+
+#: Significant digits of the written values: 1e-10 relative, far below any
+#: noise, so ``--noise 0`` writes the forward values to that precision.
+DIGITS = 10
+
+
+# ---------------------------------------------------------------------------
+# reading and checking a design
+# ---------------------------------------------------------------------------
+
+
+def read_design(path) -> pd.DataFrame:
+    """Read a design CSV as text cells, indexed by spreadsheet row number.
+
+    The header is row 1, so the first data row has index 2; blank lines are
+    skipped but still counted. Cells are kept as the file spells them (they
+    are copied verbatim into the output); :func:`simulate` converts the ones
+    it needs. ``frame.attrs["file"]`` holds the path, for error messages.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, empty file, no data row, duplicated or
+        empty header, a delimiter other than ``,``, or a row whose number of
+        fields differs from the header's.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            lines = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise InputError("no such file", file=path) from None
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise InputError(f"cannot read the file ({err})", file=path) from None
+
+    numbered = [(i, row) for i, row in enumerate(lines, start=1) if any(c.strip() for c in row)]
+    if not numbered:
+        raise InputError("empty file (expected a header row)", file=path)
+    header_row, header = numbered[0]
+    header = [name.strip() for name in header]
+    if len(header) == 1:
+        for sep in (";", "\t", "|"):
+            if sep in header[0]:
+                raise InputError(f"wrong delimiter {sep!r}: columns must be separated by ','",
+                                 file=path, row=header_row)
+    for j, name in enumerate(header):
+        if not name:
+            raise InputError(f"header field {j + 1} is empty", file=path, row=header_row)
+        if name in header[:j]:
+            raise InputError("duplicated column in the header", file=path, row=header_row,
+                             column=name)
+    rows, index = [], []
+    for number, row in numbered[1:]:
+        if len(row) != len(header):
+            raise InputError(f"{len(row)} fields where the header has {len(header)}",
+                             file=path, row=number)
+        rows.append([c.strip() for c in row])
+        index.append(number)
+    if not rows:
+        raise InputError("no data rows below the header", file=path)
+    frame = pd.DataFrame(rows, columns=header, index=pd.Index(index, name="row"), dtype=object)
+    frame.attrs["file"] = str(path)
+    return frame
+
+
+def _where(design, position):
+    """File and row of the ``position``-th design row, for error messages."""
+    file = design.attrs.get("file")
+    row = int(design.index[position]) if file is not None else position + 2
+    return file, row
+
+
+def _numbers(design, name, *, default=None, rule=None):
+    """Column ``name`` of the design as floats, every cell checked.
+
+    ``rule`` is ``"positive"`` (with the plausible range of :data:`_RANGES`),
+    ``"rh"`` (0 to 100) or ``"direction"`` (+1 or −1). A missing column gives
+    ``default`` broadcast to the rows, or an error when ``default`` is None.
+    """
+    n = len(design)
+    if name not in design.columns:
+        if default is None:
+            raise InputError("missing design column", file=design.attrs.get("file"), column=name)
+        return np.full(n, float(default))
+    values = np.empty(n)
+    for i, cell in enumerate(design[name].to_numpy()):
+        file, row = _where(design, i)
+        if isinstance(cell, str) and not cell.strip():
+            raise InputError("empty cell", file=file, row=row, column=name)
+        try:
+            value = float(cell)
+        except (TypeError, ValueError):
+            raise InputError(f"not a number: {cell!r}", file=file, row=row, column=name) from None
+        if not math.isfinite(value):
+            raise InputError(f"not a finite number: {cell!r}", file=file, row=row, column=name)
+        if rule == "positive":
+            if value <= 0:
+                raise InputError(f"must be positive, got {cell}", file=file, row=row, column=name)
+            lo, hi, unit = _RANGES[name]
+            if not lo <= value <= hi:
+                raise InputError(f"{cell} {unit} is implausible (expected {lo:g} to {hi:g} "
+                                 f"{unit}; wrong unit?)", file=file, row=row, column=name)
+        elif rule == "rh" and not 0 <= value <= 100:
+            raise InputError(f"relative humidity must be in [0, 100] %, got {cell}",
+                             file=file, row=row, column=name)
+        elif rule == "direction" and value not in (1.0, -1.0):
+            raise InputError(f"direction must be +1 or -1, got {cell}",
+                             file=file, row=row, column=name)
+        values[i] = value
+    return values
+
+
+def _require(params, names, scene, reason=""):
+    missing = [n for n in names if n not in params]
+    if missing:
+        why = f" ({reason})" if reason else ""
+        raise UsageError(f"scene {scene} needs --set {', '.join(f'{n}=...' for n in missing)}"
+                         f"{why}")
+
+
+def _check_positive_mu(design, mu, what):
+    bad = np.flatnonzero(~(mu > 0))
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        raise InputError(f"{what} = {mu[bad[0]]:.4g} is not positive with these parameters",
+                         file=file, row=row)
+
+
+# ---------------------------------------------------------------------------
+# the scenes: forward values of the observed columns
+# ---------------------------------------------------------------------------
+
+
+def _friction_law(design, params, scene, *, mu_ref, b, c_rh, constants):
+    """µ(V, RH) of the column or slider law, requiring the slopes the design needs."""
+    _require(params, [mu_ref], scene)
+    has_v = "velocity_um_s" in design.columns
+    has_rh = "rh_pct" in design.columns
+    _require(params, [b] if has_v else [], scene, "the design has velocity_um_s")
+    _require(params, [c_rh] if has_rh else [], scene, "the design has rh_pct")
+    velocity = _numbers(design, "velocity_um_s", default=constants.v_ref_um_s, rule="positive")
+    rh = _numbers(design, "rh_pct", default=constants.rh_ref_pct, rule="rh")
+    return mu_dynamic(velocity, rh, mu_ref=params[mu_ref], b=params.get(b, 0.0),
+                      c_rh=params.get(c_rh, 0.0), constants=constants)
+
+
+def _column(design, params, constants):
+    _require(params, ["K"], "column")
+    height_m = _numbers(design, "height_mm", rule="positive") * 1e-3
+    direction = _numbers(design, "direction", default=1, rule="direction")
+    mu = _friction_law(design, params, "column", mu_ref="mu_d_ref", b="b", c_rh="c_rh",
+                       constants=constants)
+    _check_positive_mu(design, mu, "mu_d")
+    force = janssen_force(height_m, p=params["K"] * mu, direction=direction, constants=constants)
+    return {"force_N": force}
+
+
+def _slider(design, params, constants):
+    _numbers(design, "velocity_um_s", rule="positive")  # required in this scene
+    mu = _friction_law(design, params, "slider", mu_ref="mu_ref_slider", b="b_slider",
+                       c_rh="c_rh_slider", constants=constants)
+    _check_positive_mu(design, mu, "mu_slider")
+    return {"mu": mu}
+
+
+def _stickslip(design, params, constants):
+    _require(params, ["K", "mu_s0", "beta_s"], "stickslip")
+    if params["beta_s"] < 0:
+        raise UsageError(f"beta_s must be non-negative (aging strengthens), got {params['beta_s']}")
+    velocity = _numbers(design, "velocity_um_s", rule="positive")
+    force_min = _numbers(design, "force_min_N", rule="positive")
+    height_m = _numbers(design, "height_mm", default=STICK_HEIGHT_MM, rule="positive") * 1e-3
+    mu_s0 = np.full(len(design), params["mu_s0"])
+    if "c_rh" in params and "rh_pct" in design.columns:
+        rh = _numbers(design, "rh_pct", rule="rh")
+        mu_s0 = mu_s0 + params["c_rh"] * (rh - constants.rh_ref_pct)
+    elif "rh_pct" in design.columns:
+        _numbers(design, "rh_pct", rule="rh")  # checked, copied, not used
+    _check_positive_mu(design, mu_s0, "mu_s0")
+    K = params["K"]
+    sol = solve_stick_time(velocity_um_s=velocity, force_min_N=force_min, height_m=height_m,
+                           p_s0=K * mu_s0, q_s=K * params["beta_s"], constants=constants)
+    regime = np.array([REGIME_NAMES[Regime(r)] for r in sol.regime], dtype=object)
+    return {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
+
+
+def _static(design, params, constants):
+    _require(params, ["mu_s_static"], "static")
+    mu_s = params["mu_s_static"]
+    if not mu_s > 0:
+        raise UsageError(f"mu_s_static must be positive, got {mu_s}")
+    if "height_mm" not in design.columns:  # tripod on a tilted plate: µs = tan θ
+        return {"tilt_deg": np.full(len(design), math.degrees(math.atan(mu_s)))}
+    _require(params, ["K"], "static", "a static Janssen design (it has height_mm)")
+    height_m = _numbers(design, "height_mm", rule="positive") * 1e-3
+    direction = _numbers(design, "direction", default=-1, rule="direction")
+    force = janssen_force(height_m, p=params["K"] * mu_s, direction=direction,
+                          constants=constants)
+    return {"force_N": force}
+
+
+_FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip, "static": _static}
+
+# How each observed column is noised: "log" multiplicative log-normal, "abs"
+# additive normal with sd REL·value; absent: written noise-free.
+_NOISE = {"force_N": "log", "force_max_N": "log", "mu": "abs", "tilt_deg": "abs"}
+
+
+def _add_noise(observed, noise_rel, seed):
+    """Noise every noisy column of ``observed`` in place; columns draw in a fixed order."""
+    rng = np.random.default_rng(seed)
+    for name, values in observed.items():
+        kind = _NOISE.get(name)
+        if kind is None:
+            continue
+        z = rng.standard_normal(len(values))
+        if kind == "log":
+            observed[name] = values * np.exp(noise_rel * z)
+        else:
+            observed[name] = values + noise_rel * np.abs(values) * z
+
+
+def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0,
+             constants: Constants = PAPER) -> pd.DataFrame:
+    """Add a scene's observed columns to a design, from the forward models.
+
+    Parameters
+    ----------
+    scene : {"column", "slider", "stickslip", "static"}
+        Kind of experiment (see the module docstring for the columns).
+    design : DataFrame
+        Controlled variables, one row per measurement; numbers or numeric
+        text (as :func:`read_design` returns). Its columns are copied
+        unchanged into the result.
+    params : dict
+        Parameter name → value (DESIGN.md §6 names: ``K``, ``mu_d_ref``,
+        ``b``, ``c_rh``, ``mu_s0``, ``beta_s``, ``mu_ref_slider``,
+        ``b_slider``, ``c_rh_slider``, ``mu_s_static``). Parameters the scene
+        does not use are ignored.
+    noise_rel : float
+        Relative noise level REL ≥ 0; 0 gives the exact forward values.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    constants : Constants
+        Geometry and material constants.
+
+    Returns
+    -------
+    DataFrame
+        The design's columns followed by the observed ones (floats; NaN for
+        the ``force_max_N`` and ``t_stick_s`` of rows without stick-slip).
+
+    Raises
+    ------
+    InputError
+        Unknown scene or parameter, a missing parameter, a design column
+        missing or holding a bad value (file, row and column named), a
+        design that already holds an output column.
+    """
+    if scene not in SCENES:
+        raise UsageError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENES)}")
+    unknown = sorted(set(params) - set(PARAMETERS))
+    if unknown:
+        raise UsageError(f"unknown parameter {', '.join(unknown)}; valid: {', '.join(PARAMETERS)}")
+    if not (isinstance(noise_rel, (int, float)) and math.isfinite(noise_rel) and noise_rel >= 0):
+        raise UsageError(f"--noise must be a finite number >= 0, got {noise_rel}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {seed}")
+    if len(design) == 0:
+        raise InputError("the design has no rows", file=design.attrs.get("file"))
+    for name in OUTPUT_COLUMNS[scene]:
+        if name in design.columns:
+            raise InputError(f"the design already has {name!r}, an output of the {scene} scene",
+                             file=design.attrs.get("file"), column=name)
+
+    observed = _FORWARD[scene](design, params, constants)
+    if noise_rel > 0:
+        _add_noise(observed, float(noise_rel), int(seed))
+        if scene == "stickslip":  # the stick time of the observed F_max
+            load_rate = constants.stiffness_N_m * _numbers(design, "velocity_um_s") * 1e-6
+            observed["t_stick_s"] = (observed["force_max_N"]
+                                     - _numbers(design, "force_min_N")) / load_rate
+    result = design.reset_index(drop=True)
+    for name, values in observed.items():
+        result[name] = values
+    result.attrs = {}
+    return result
+
+
+# ---------------------------------------------------------------------------
+# the command line
+# ---------------------------------------------------------------------------
+
+
+def parse_settings(settings) -> tuple[dict, dict]:
+    """Split ``--set NAME=VALUE`` options into model parameters and constants.
+
+    Returns
+    -------
+    params : dict
+        Model parameter name → float.
+    constant_values : dict
+        Constant name (a :class:`Constants` field) → float.
+
+    Raises
+    ------
+    UsageError
+        Malformed option, unknown name (the message lists the valid ones),
+        a name set twice, or a value that is not a finite number.
+    """
+    params, constant_values = {}, {}
+    for item in settings or []:
+        name, sep, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not sep or not name:
+            raise UsageError(f"--set {item!r}: expected NAME=VALUE")
+        if name in PARAMETERS:
+            target = params
+        elif name in CONSTANTS:
+            target = constant_values
+        else:
+            raise UsageError(f"--set {name}: unknown name; parameters: {', '.join(PARAMETERS)}; "
+                             f"constants: {', '.join(CONSTANTS)}")
+        if name in target:
+            raise UsageError(f"--set {name} given twice")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--set {name}={text!r}: not a number") from None
+        if not math.isfinite(value):
+            raise UsageError(f"--set {name}={text!r}: not a finite number")
+        target[name] = value
+    return params, constant_values
+
+
+def _format(values) -> list:
+    """Cells of an output column: floats to :data:`DIGITS` digits, NaN as empty."""
+    if values.dtype == object:
+        return ["" if v is None else str(v) for v in values]
+    return ["" if not np.isfinite(v) else f"{v:.{DIGITS}g}" for v in values]
+
+
+def command_simulate(args) -> int:
+    """``janssen simulate SCENE --design DESIGN.csv --set NAME=VALUE... -o OUT.csv``.
+
+    Writes the design's cells verbatim followed by the observed columns; the
+    output appears only when complete (nothing is written on an error). A
+    one-line summary goes to stderr; nothing to stdout.
+    """
+    if args.scene not in SCENES:
+        raise UsageError(f"unknown scene {args.scene!r}; valid scenes: {', '.join(SCENES)}")
+    params, constant_values = parse_settings(args.set)
+    try:
+        constants = PAPER.with_values(**constant_values)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    design = read_design(args.design)
+    result = simulate(args.scene, design, params=params, noise_rel=args.noise, seed=args.seed,
+                      constants=constants)
+
+    table = design.reset_index(drop=True).copy()
+    table.attrs = {}
+    for name in result.columns[len(design.columns):]:
+        table[name] = _format(result[name].to_numpy())
+    with atomic_file(args.output) as tmp:
+        table.to_csv(tmp, index=False, lineterminator="\n")
+
+    unused = sorted(set(params) - _used_parameters(args.scene, design, params))
+    note = f"; unused parameters: {', '.join(unused)}" if unused else ""
+    if args.scene == "stickslip":
+        inverted = int(np.sum(result["force_max_N"].to_numpy()
+                              <= _numbers(design, "force_min_N")))
+        if inverted:
+            note += f"; warning: {inverted} rows with force_max_N <= force_min_N (noise)"
+    print(f"janssen simulate: {args.scene}, {len(table)} rows -> {args.output} "
+          f"(noise {args.noise:g}, seed {args.seed}){note}", file=sys.stderr)
+    return 0
+
+
+def _used_parameters(scene, design, params) -> set:
+    """Names of the parameters the scene read for this design (for the summary line)."""
+    cols = set(design.columns)
+    if scene == "column":
+        return {"K", "mu_d_ref"} | ({"b"} if "velocity_um_s" in cols else set()) | (
+            {"c_rh"} if "rh_pct" in cols else set())
+    if scene == "slider":
+        return {"mu_ref_slider", "b_slider"} | ({"c_rh_slider"} if "rh_pct" in cols else set())
+    if scene == "stickslip":
+        return {"K", "mu_s0", "beta_s"} | ({"c_rh"} if "rh_pct" in cols else set())
+    return {"mu_s_static"} | ({"K"} if "height_mm" in cols else set())
