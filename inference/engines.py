@@ -42,8 +42,9 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         Budget; ``tune`` defaults to ``draws``.
     seed : int
         Seed of every random number used, for reproducible output.
-    initvals : dict, optional
-        Starting point ``{variable: value}`` (constrained space).
+    initvals : list of dict, optional
+        Starting point of each chain ``{variable: value}`` (constrained
+        space); given, PyMC's own jitter is switched off.
 
     Returns
     -------
@@ -61,7 +62,7 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         tree = pm.sample(draws=draws, tune=tune, chains=chains,
                          cores=min(chains, os.cpu_count() or 1), random_seed=seed,
                          progressbar=False, compute_convergence_checks=False, model=model,
-                         initvals=initvals)
+                         initvals=initvals, init="adapt_diag" if initvals else "auto")
     elif engine == "nutpie":
         try:
             import nutpie  # noqa: F401

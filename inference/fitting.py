@@ -111,22 +111,27 @@ def parse_priors(texts) -> dict:
     return priors
 
 
-def _build(datasets, priors, fixed, constants):
+def _build(datasets, priors, fixed, constants, column_law="own"):
     from janssen.models.scenes import build_model, held_parameters
 
-    held = held_parameters(datasets)
+    try:
+        held = held_parameters(datasets, column_law=column_law)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     for name in priors:
         if name not in held:
             raise UsageError(f"--prior {name}: not a parameter of this model "
                              f"(it holds {', '.join(held)})")
     try:
-        return build_model(datasets, priors=priors, fixed=fixed, constants=constants)
+        return build_model(datasets, priors=priors, fixed=fixed, constants=constants,
+                           column_law=column_law)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
 
 def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
-        priors=None, fixed=None, constants=None, ci_prob=0.94) -> FitResult:
+        priors=None, fixed=None, constants=None, ci_prob=0.94,
+        column_law="own") -> FitResult:
     """Fit the union model of ``datasets`` and summarise it.
 
     Parameters
@@ -143,6 +148,9 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         Geometry and material constants (the paper's by default).
     ci_prob : float
         Credible interval mass.
+    column_law : str
+        How the column's wall friction relates to the slider's
+        (:data:`janssen.models.scenes.COLUMN_LAWS`).
     """
     import pymc as pm
 
@@ -153,10 +161,11 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
 
     start = time.perf_counter()
     constants = constants or PAPER
-    spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants)
+    spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
     try:
         tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
-                                  chains=chains, seed=seed, initvals=spec.initvals)
+                                  chains=chains, seed=seed,
+                                  initvals=spec.chain_initvals(chains, seed))
     except EngineUnavailable as err:
         raise UsageError(str(err)) from None
     pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)

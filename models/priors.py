@@ -30,7 +30,7 @@ _DISTRIBUTIONS = {
 
 #: Parameters that must stay positive: their prior needs positive support.
 POSITIVE = frozenset({
-    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "K0",
+    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static",
 })
 
 
@@ -105,7 +105,6 @@ def _tn(mu, sigma, lower=0.0):
 #: Default priors. Forces' noise is relative (on log F), friction noise absolute.
 DEFAULT_PRIORS = {
     "K": _tn(1.08, 0.05),
-    "K0": _tn(1.08, 0.05),
     "kappa": Prior("Normal", {"mu": 0.0, "sigma": 0.2}),
     "mu_d_ref": _tn(0.15, 0.1),
     "b": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
@@ -127,8 +126,7 @@ DEFAULT_PRIORS = {
 
 #: Why each default is what it is (printed by ``janssen check``).
 RATIONALE = {
-    "K": "static Janssen + tripod: K = 1.08 ± 0.05 (paper)",
-    "K0": "as K, at V_ref",
+    "K": "static Janssen + tripod: K = 1.08 ± 0.05 (paper); K at V_ref when K moves",
     "kappa": "K(V) slope per decade; ±0.2 covers the paper's gap (≈ −0.13)",
     "mu_d_ref": "positive, weakly informative (paper: 0.13 at 16 µm/s)",
     "b": "velocity strengthening per decade, either sign (paper: 0.01–0.03)",

@@ -52,6 +52,7 @@ from .priors import DEFAULT_PRIORS, Prior, prior_for
 __all__ = [
     "DEFAULT_HEIGHT_M",
     "PRODUCTS",
+    "COLUMN_LAWS",
     "ModelSpec",
     "held_parameters",
     "build_model",
@@ -60,6 +61,13 @@ __all__ = [
 
 #: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
 DEFAULT_HEIGHT_M = 0.077
+
+#: How the column's wall friction relates to the slider's (DESIGN.md §4):
+#: ``own``: its own law µd_ref + b·log10(V/V_ref) (no slider needed);
+#: ``shared``: K constant, the slider's b (and humidity slope), own level;
+#: ``K_moves``: the slider's b, K(V) = K + κ·log10(V/V_ref);
+#: ``mu_differs``: K constant, the column's own b_col.
+COLUMN_LAWS = ("own", "shared", "K_moves", "mu_differs")
 
 #: Friction parameters that enter a force only as ``K × parameter``, and the
 #: name of the sampled product.
@@ -70,6 +78,7 @@ PRODUCTS = {
     "mu_s0": "p_s0",
     "beta_s": "q_s",
     "c_rh_s": "q_rh_s",
+    "b_col": "q_bcol",
     "mu_s_static": "p_static",
 }
 
@@ -96,6 +105,9 @@ class ModelSpec:
     constants : Constants
     initvals : dict
         Starting point of the samplers (the paper's inversions of the data).
+    init_scales : dict
+        Typical scale of each free variable (from its prior), for jittering
+        the chains' starting points by a fraction of it.
     """
 
     model: object
@@ -106,6 +118,21 @@ class ModelSpec:
     observed: dict = field(default_factory=dict)
     constants: Constants = PAPER
     initvals: dict = field(default_factory=dict)
+    init_scales: dict = field(default_factory=dict)
+
+    def chain_initvals(self, chains: int, seed: int, *, spread: float = 0.1) -> list:
+        """One starting point per chain: the data-driven one, jittered by
+        ``spread`` × each variable's prior scale (PyMC's own ±1 jitter in the
+        unconstrained space would throw a b ~ 0.01 out to ±1)."""
+        rng = np.random.default_rng([seed, 0x1A55E])
+        points = []
+        for _ in range(chains):
+            point = {}
+            for name, value in self.initvals.items():
+                trial = value + spread * self.init_scales[name] * rng.uniform(-1, 1)
+                point[name] = trial if (value <= 0 or trial > 0) else value
+            points.append(point)
+        return points
 
 
 def _frames_by_kind(datasets):
@@ -126,15 +153,16 @@ def _stick_rows(frame):
     return frame[~steady & frame["force_max_N"].notna()]
 
 
-def held_parameters(datasets, *, fixed=None) -> list[str]:
+def held_parameters(datasets, *, column_law="own") -> list[str]:
     """Names of the parameters the model of ``datasets`` holds (free or fixed).
 
     Parameters
     ----------
     datasets : list of Dataset
         Loaded datasets (``.kind`` and ``.frame``).
-    fixed : dict, optional
-        Parameters fixed with ``--set``; they are still listed.
+    column_law : str
+        How the column's wall friction depends on velocity, see
+        :data:`COLUMN_LAWS`.
 
     Returns
     -------
@@ -145,18 +173,31 @@ def held_parameters(datasets, *, fixed=None) -> list[str]:
     names = []
     if {"column", "stickslip", "static_janssen"} & frames.keys():
         names.append("K")
+    slider_names = []
+    if "slider" in frames:
+        f = frames["slider"]
+        slider_names.append("mu_ref_slider")
+        slider_names += ["b_slider"] if _varies(f, "velocity_um_s") else []
+        slider_names += ["c_rh_slider"] if _varies(f, "rh_pct") else []
+        slider_names.append("sigma_slider")
+    if column_law != "own":
+        missing = [n for n in ("column", "slider") if n not in frames]
+        if missing or "b_slider" not in slider_names \
+                or not _varies(frames["column"], "velocity_um_s"):
+            raise ValueError(f"column law {column_law!r} needs column and slider data, "
+                             "each over several velocities")
     if "column" in frames:
         f = frames["column"]
         names.append("mu_d_ref")
-        names += ["b"] if _varies(f, "velocity_um_s") else []
-        names += ["c_rh"] if _varies(f, "rh_pct") else []
+        if _varies(f, "velocity_um_s"):
+            names += {"own": ["b"], "shared": [], "K_moves": ["kappa"],
+                      "mu_differs": ["b_col"]}[column_law]
+        # The column's humidity slope is the slider's when that is measured.
+        if _varies(f, "rh_pct") and not (column_law != "own"
+                                         and "c_rh_slider" in slider_names):
+            names.append("c_rh")
         names += [] if "force_sd_N" in f else ["sigma_column"]
-    if "slider" in frames:
-        f = frames["slider"]
-        names.append("mu_ref_slider")
-        names += ["b_slider"] if _varies(f, "velocity_um_s") else []
-        names += ["c_rh_slider"] if _varies(f, "rh_pct") else []
-        names.append("sigma_slider")
+    names += slider_names
     if "stickslip" in frames:
         f = frames["stickslip"]
         names.append("mu_s0")
@@ -180,6 +221,7 @@ class _Builder:
         self.constants = constants
         self.used_priors: dict[str, Prior] = {}
         self.initvals: dict[str, float] = {}
+        self.init_scales: dict[str, float] = {}
         self.reported: list[str] = []
         self.K = None
 
@@ -192,8 +234,11 @@ class _Builder:
         prior = prior_for(name, self.priors)
         self.used_priors[name] = prior
         self.reported.append(name)
-        if name in self.initial:
-            self.initvals[name] = self.initial[name]
+        start = self.initial.get(name, prior.center())
+        if prior.positive:
+            start = max(start, 1e-3 * prior.scale())
+        self.initvals[name] = start
+        self.init_scales[name] = prior.scale()
         return getattr(pm, prior.dist)(name, **prior.args)
 
     def times_k(self, name):
@@ -215,6 +260,7 @@ class _Builder:
         start = self.initial.get(product, k_center * prior.center())
         # Flat priors need a starting point: the data-driven one, else the prior's centre.
         self.initvals[product] = max(start, 1e-6) if prior.positive else start
+        self.init_scales[product] = k_center * prior.scale()
         z = pm.HalfFlat(product) if prior.positive else pm.Flat(product)
         mu = z / K
         # Joint prior of (K, µ) written in (K, z): π_µ(z/K) · |∂µ/∂z| = π_µ(z/K) / K.
@@ -224,31 +270,57 @@ class _Builder:
         return z
 
 
+def _least_squares(y, columns):
+    """Coefficients of ``y ≈ Σ c_j · columns[j]`` (finite rows only)."""
+    X = np.column_stack([np.broadcast_to(np.asarray(col, float), np.shape(y))
+                         for col in columns])
+    ok = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
+    if ok.sum() < len(columns):
+        return None
+    return np.linalg.lstsq(X[ok], np.asarray(y)[ok], rcond=None)[0]
+
+
+def _law_start(frame, y, names, c):
+    """Least-squares start of a linear friction law in log10 V and RH."""
+    columns, keys = [np.ones(len(frame))], [names[0]]
+    if len(names) > 1 and names[1] and _varies(frame, "velocity_um_s"):
+        columns.append(np.log10(frame["velocity_um_s"].to_numpy() / c.v_ref_um_s))
+        keys.append(names[1])
+    if len(names) > 2 and names[2] and _varies(frame, "rh_pct"):
+        columns.append(frame["rh_pct"].to_numpy() - c.rh_ref_pct)
+        keys.append(names[2])
+    coef = _least_squares(y, columns)
+    return {} if coef is None else dict(zip(keys, map(float, coef), strict=True))
+
+
 def _initial_values(frames, constants):
-    """Data-driven starting points: the paper's inversion of each force."""
-    init = {}
+    """Data-driven starting points: the paper's inversion of each force, and
+    least squares of the inverted ``K·µ`` on log10 V and RH."""
+    c, init = constants, {}
     if "column" in frames:
         f = frames["column"]
         p = invert_janssen(f["force_N"], f["height_mm"] * 1e-3, direction=f["direction"],
-                           constants=constants)
-        if np.isfinite(p).any():
-            init["p"] = float(np.nanmedian(p))
+                           constants=c)
+        law = _law_start(f, p, ("p", "q_b", "q_rh"), c)
+        init.update(law)
+        init["q_bcol"] = law.get("q_b", 0.0)
+    if "slider" in frames:
+        f = frames["slider"]
+        init.update(_law_start(f, f["mu"].to_numpy(),
+                               ("mu_ref_slider", "b_slider", "c_rh_slider"), c))
     if "stickslip" in frames:
         f = _stick_rows(frames["stickslip"])
         h = f["height_mm"] * 1e-3 if "height_mm" in f else DEFAULT_HEIGHT_M
-        kmu = invert_janssen(f["force_max_N"], h, constants=constants)
+        kmu = invert_janssen(f["force_max_N"], h, constants=c)
         t = ((f["force_max_N"] - f["force_min_N"])
-             / (constants.stiffness_N_m * f["velocity_um_s"] * 1e-6))
-        ok = np.isfinite(kmu) & (t > 0)
-        if ok.sum() >= 2 and np.ptp(np.log10(t[ok])) > 0:
-            slope, icpt = np.polyfit(np.log10(t[ok]), kmu[ok], 1)
-            init["p_s0"], init["q_s"] = float(icpt), float(max(slope, 1e-4))
-        elif ok.any():
-            init["p_s0"] = float(np.median(kmu[ok]))
+             / (c.stiffness_N_m * f["velocity_um_s"] * 1e-6)).to_numpy()
+        coef = _least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
+        if coef is not None:
+            init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
     if "static_janssen" in frames:
         f = frames["static_janssen"]
         p = invert_janssen(f["force_N"], f["height_mm"] * 1e-3, direction=f["direction"],
-                           constants=constants)
+                           constants=c)
         if np.isfinite(p).any():
             init["p_static"] = float(np.nanmedian(p))
     if "tripod" in frames:
@@ -256,7 +328,31 @@ def _initial_values(frames, constants):
     return init
 
 
-def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER) -> ModelSpec:
+def _column_product(b, f, held, slider, column_law, c):
+    """``K(V)·µ(V, RH)`` of the column rows under ``column_law``."""
+    decades = np.log10(f["velocity_um_s"].to_numpy() / c.v_ref_um_s)
+    d_rh = f["rh_pct"].to_numpy() - c.rh_ref_pct if "rh_pct" in f else 0.0
+    p = b.times_k("mu_d_ref")
+    if "c_rh" in held:
+        p = p + b.times_k("c_rh") * d_rh
+    elif column_law != "own" and "c_rh_slider" in held:
+        p = p + b.K * slider["c_rh"] * d_rh
+    if "b" in held:
+        p = p + b.times_k("b") * decades
+    if "b_col" in held:
+        p = p + b.times_k("b_col") * decades
+    if column_law == "shared" and "b_slider" in held:
+        p = p + b.K * slider["b"] * decades
+    if column_law == "K_moves":
+        # K(V) = K + κ·log10(V/V_ref) multiplies the slider-law friction.
+        kappa = b.plain("kappa") if "kappa" in held else 0.0
+        mu = p / b.K + slider["b"] * decades
+        p = (b.K + kappa * decades) * mu
+    return p
+
+
+def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
+                column_law: str = "own") -> ModelSpec:
     """Build the PyMC model of the union of the datasets' scenes.
 
     Parameters
@@ -269,6 +365,9 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
         ``{name: value}`` parameters fixed instead of sampled.
     constants : Constants
         Geometry and material constants.
+    column_law : str
+        How the column's wall friction relates to the slider's
+        (:data:`COLUMN_LAWS`); the gap analysis fits each.
 
     Returns
     -------
@@ -283,7 +382,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
 
     priors, fixed = dict(priors or {}), dict(fixed or {})
     frames = _frames_by_kind(datasets)
-    held = held_parameters(datasets)
+    held = held_parameters(datasets, column_law=column_law)
     unknown = set(fixed) - set(held) - set(PRODUCTS.values())
     if unknown:
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
@@ -295,32 +394,28 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     with pm.Model() as model:
         if "K" in held:
             b.K = b.plain("K")
+        slider = {}
+        if "slider" in frames:
+            f = frames["slider"]
+            slider["mu_ref"] = b.plain("mu_ref_slider")
+            slider["b"] = b.plain("b_slider") if "b_slider" in held else 0.0
+            slider["c_rh"] = b.plain("c_rh_slider") if "c_rh_slider" in held else 0.0
+            rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
+            mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=slider["mu_ref"],
+                            b=slider["b"], c_rh=slider["c_rh"], constants=c)
+            pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=b.plain("sigma_slider"),
+                      observed=f["mu"].to_numpy())
+            observed["obs_slider"] = f
         if "column" in frames:
             f = frames["column"]
-            h = f["height_mm"].to_numpy() * 1e-3
-            p = b.times_k("mu_d_ref")
-            if "b" in held:
-                p = p + b.times_k("b") * np.log10(f["velocity_um_s"].to_numpy() / c.v_ref_um_s)
-            if "c_rh" in held:
-                p = p + b.times_k("c_rh") * (f["rh_pct"].to_numpy() - c.rh_ref_pct)
-            log_f = log_janssen_force(h, p=p, direction=f["direction"].to_numpy(),
-                                      constants=c)
+            p = _column_product(b, f, held, slider, column_law, c)
+            log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
+                                      direction=f["direction"].to_numpy(), constants=c)
             sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
                 else b.plain("sigma_column")
             pm.Normal("obs_column", mu=log_f, sigma=sigma,
                       observed=np.log(f["force_N"].to_numpy()))
             observed["obs_column"] = f
-        if "slider" in frames:
-            f = frames["slider"]
-            mu_ref = b.plain("mu_ref_slider")
-            slope = b.plain("b_slider") if "b_slider" in held else 0.0
-            c_rh = b.plain("c_rh_slider") if "c_rh_slider" in held else 0.0
-            rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
-            mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=mu_ref, b=slope,
-                            c_rh=c_rh, constants=c)
-            pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=b.plain("sigma_slider"),
-                      observed=f["mu"].to_numpy())
-            observed["obs_slider"] = f
         if "stickslip" in frames:
             f = frames["stickslip"]
             h = f["height_mm"].to_numpy() * 1e-3 if "height_mm" in f else \
@@ -381,7 +476,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
 
     return ModelSpec(model=model, parameters=b.reported, fixed=fixed, priors=b.used_priors,
                      scenes=sorted({ds.scene for ds in datasets}), observed=observed,
-                     constants=constants, initvals=b.initvals)
+                     constants=constants, initvals=b.initvals,
+                     init_scales=b.init_scales)
 
 
 def default_prior_table(names):
