@@ -17,7 +17,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
 from janssen.inference.events import find_events  # noqa: E402
 from janssen.models import janssen_force, solve_stick_time  # noqa: E402
 from janssen.models.trace import simulate_trace  # noqa: E402
@@ -88,6 +87,8 @@ def plot(records, path):
                     label=r"$F_{max}$ (detected)")
             ax.plot(t_min, ev["force_min_N"], "^", color="tab:blue", ms=5,
                     label=r"$F_{min}$ (detected)")
+            lo, hi = np.min(f[keep]), np.max(f[keep])
+            ax.set_ylim(lo - 0.3 * (hi - lo), hi + 0.05 * (hi - lo))  # room for the legend
             title = (f"V = {v:g} µm/s: {s['n_events']} cycles, amplitude "
                      f"{s['amplitude_mean_N']:.3f} ± {s['amplitude_sd_N']:.3f} N, "
                      f"k_eff = {s['stiffness_eff_N_m']:.0f} N/m")

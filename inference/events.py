@@ -1,0 +1,504 @@
+"""Slip events from a raw force-probe record (the ``trace`` scene, DESIGN.md §3).
+
+A stick-slip record (Fig. 1a of Ovarlez, Kolb & Clément) is a sawtooth: the
+force rises at ``kV`` while the column sticks and drops abruptly at each slip
+from ``F_max`` to ``F_min``. :func:`find_events` reduces a record to one row
+per complete stick-slip cycle, or recognises steady sliding and reduces it to
+its mean force; ``janssen events`` (:func:`command_events`) runs it on a CSV.
+
+How a slip is found, and why it survives real records:
+
+1. Rows with a non-finite time or force are missing samples: dropped, which
+   leaves a gap in time (so NaN rows and time gaps are one case).
+2. Noise: ``σ_d = 1.4826 · MAD`` of the first differences, the robust sd of a
+   one-sample step. The median removes the loading increment ``kV dt`` and a
+   drift; the rare slips do not move a median. ``noise_sd_N = σ_d / √2``.
+   The thresholds below use ``max(σ_d, resolution)``, where the resolution is
+   the smallest non-zero deviation of a step from the median step: for a
+   quantised record (a digital probe, noise below one count) the MAD is 0
+   and one count is the noise scale.
+3. Steep steps: ``ΔF < −step_sigma · σ_d``. Steep steps closer than
+   ``max_slip_s`` are one candidate drop (a slip sampled in several steps).
+4. A candidate is a slip when the median force of ``level_samples`` samples
+   before it exceeds the median after it by ``n_sigma · σ_d`` (and by
+   ``min_drop_N``): a drop much larger than the noise that persists, so a
+   single spike up or down is not a slip.
+5. ``F_max`` is the largest of the ``edge_samples + 1`` samples ending at the
+   drop, ``F_min`` the smallest of those starting after it. The slip time is
+   the onset (the last sample before the drop) and the stick time of a cycle
+   runs from the end of the previous slip (the first sample after that drop)
+   to this onset, so times are good to a sampling interval whatever the
+   noise. The loading slope is a least-squares line over the cycle's
+   samples, all cycles at once with :func:`numpy.add.reduceat`.
+6. Only complete cycles are events: loading before the first slip (a start-up
+   transient, or a cycle whose start was not recorded) and after the last one
+   (a record ending mid-stick) is dropped, as is a slip whose last samples run
+   into the end of the record. A drop spanning a sampling gap longer than
+   ``max(max_slip_s, gap_factor · median dt)`` is a slip (it ends a cycle) but
+   its ``F_max`` and timing were not observed: its row and the next one (whose
+   start is uncertain) are dropped and counted in ``n_dropped``.
+
+Biases to know: the local extremes of noisy samples put ``F_max`` about one
+noise sd high and ``F_min`` about one low (``edge_samples = 3``); a drift adds
+``drift · t`` to the forces and ``drift`` to the loading slope.
+
+Every step is vectorised over samples; 10⁶ samples take under 0.1 s
+(``python -m janssen.inference.bench_events``).
+"""
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from ..models.constants import PAPER, Constants
+from .errors import InputError
+from .output import atomic_file
+
+__all__ = ["EventsResult", "find_events", "summary_table", "command_events", "EVENT_COLUMNS",
+           "MIN_SAMPLES"]
+
+#: Columns of :attr:`EventsResult.events`.
+EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
+                 "loading_slope_N_s", "amplitude_N"]
+#: Fewest usable samples for a record to be analysed.
+MIN_SAMPLES = 10
+#: MAD → standard deviation for Gaussian data.
+MAD_TO_SD = 1.4826
+
+
+class EventsResult(NamedTuple):
+    """The reduction of one force record at one velocity.
+
+    Attributes
+    ----------
+    events : DataFrame
+        One row per complete stick-slip cycle, columns :data:`EVENT_COLUMNS`:
+        slip onset ``t_slip_s`` [s]; ``force_max_N`` just before and
+        ``force_min_N`` just after the slip [N]; ``force_start_N``, the force
+        the cycle's loading started from (the previous slip's ``F_min``), so
+        that ``force_max_N ≈ force_start_N + kV t_stick_s`` is eq. (2)–(3);
+        ``t_stick_s`` [s]; ``loading_slope_N_s`` [N/s]; ``amplitude_N =
+        force_max_N − force_min_N`` [N]. Empty for a steady record.
+    regime : str
+        ``"stick-slip"`` (at least one slip found) or ``"steady"``.
+    summary : dict
+        Per-velocity summary, JSON-ready (NaN where undefined): ``velocity_um_s``,
+        ``regime``, ``n_samples``, ``n_slips`` (all slips found), ``n_events``
+        (rows of ``events``), ``n_dropped`` (cycles lost because a slip fell in
+        a sampling gap), mean and sd of ``force_max_N``, ``force_min_N``,
+        ``amplitude_N`` and ``t_stick_s`` (keys ``force_max_mean_N``,
+        ``force_max_sd_N``, ...), ``loading_slope_median_N_s``,
+        ``stiffness_eff_N_m`` (median loading slope / V) and
+        ``stiffness_probe_N_m`` (the k used), ``noise_sd_N``, and for a
+        steady record ``steady_force_N``, ``steady_force_sd_N`` (the sd of the
+        samples, not of the mean) and ``steady_start_s`` (end of the excluded
+        start-up).
+    """
+
+    events: pd.DataFrame
+    regime: str
+    summary: dict
+
+    @property
+    def n_events(self) -> int:
+        """Number of complete cycles."""
+        return len(self.events)
+
+
+def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = PAPER,
+                n_sigma=8.0, step_sigma=4.0, max_slip_s=0.05, gap_factor=2.5,
+                min_drop_N=0.0, edge_samples=3, level_samples=5) -> EventsResult:
+    """Find the slips of a force record and reduce it to stick-slip events.
+
+    Parameters
+    ----------
+    time_s, force_N : array_like
+        Sample times [s] (strictly increasing where finite; irregular
+        sampling and gaps allowed) and forces [N]; non-finite rows are
+        missing samples.
+    velocity_um_s : float, optional
+        Driving velocity ``V`` [µm/s]; needed only for the effective stiffness.
+    constants : Constants
+        Supplies the probe stiffness ``k`` the effective one is compared with.
+    n_sigma : float
+        A slip drops the force level by at least this many ``σ_d``.
+    step_sigma : float
+        A one-sample step below ``−step_sigma · σ_d`` is steep (may be a slip).
+    max_slip_s : float
+        Longest duration of a slip [s]; steep steps closer than this are one drop.
+    gap_factor : float
+        A sampling interval longer than ``max(max_slip_s, gap_factor · median
+        dt)`` across a drop means the slip was not observed.
+    min_drop_N : float
+        Absolute floor on the drop [N], for records whose noise is not white.
+    edge_samples : int
+        ``F_max``/``F_min`` are the extremes of ``edge_samples + 1`` samples
+        at the drop.
+    level_samples : int
+        Samples in the medians that confirm a drop persists.
+
+    Returns
+    -------
+    EventsResult
+
+    Raises
+    ------
+    ValueError
+        If the finite times are not strictly increasing or fewer than
+        :data:`MIN_SAMPLES` samples are usable.
+    """
+    t, f = _usable(time_s, force_N)
+    dt_med = float(np.median(np.diff(t)))
+    step = np.diff(f)
+    deviation = np.abs(step - np.median(step))
+    sigma_d = MAD_TO_SD * float(np.median(deviation))
+    # Guards where the MAD is 0: a quantised record (most steps equal; its
+    # resolution is the smallest non-zero deviation) or a noise-free one (a
+    # few ulps of the force scale). They set the thresholds, not noise_sd_N.
+    resolution = float(np.min(deviation[deviation > 0], initial=np.inf))
+    tiny = 64 * np.finfo(float).eps * float(np.max(np.abs(f)))
+    scale = max(sigma_d, resolution if math.isfinite(resolution) else 0.0, tiny)
+    slips = _find_slips(t, f, step, step_sigma * scale, max(n_sigma * scale, min_drop_N),
+                        max(max_slip_s, gap_factor * dt_med), max_slip_s,
+                        edge_samples, level_samples)
+    base = {"velocity_um_s": None if velocity_um_s is None else float(velocity_um_s),
+            "n_samples": int(t.size),
+            "n_slips": int(slips["peak"].size),
+            "noise_sd_N": sigma_d / math.sqrt(2.0)}
+    if slips["peak"].size == 0:
+        return _steady_result(t, f, base, n_sigma, constants)
+    events = _cycles(t, f, **slips)
+    return EventsResult(events, "stick-slip", _summarise(events, base, constants))
+
+
+def _usable(time_s, force_N):
+    """Finite rows as float arrays; checks the order and the count."""
+    t = np.asarray(time_s, dtype=float).ravel()
+    f = np.asarray(force_N, dtype=float).ravel()
+    if t.shape != f.shape:
+        raise ValueError(f"find_events: time ({t.size}) and force ({f.size}) differ in length")
+    keep = np.isfinite(t) & np.isfinite(f)
+    t, f = t[keep], f[keep]
+    if t.size < MIN_SAMPLES:
+        raise ValueError(f"find_events: no usable data ({t.size} finite samples, "
+                         f"need at least {MIN_SAMPLES})")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("find_events: time_s must be strictly increasing")
+    return t, f
+
+
+def _windows(index, lo, hi, n):
+    """Index windows ``index + lo .. index + hi`` (inclusive) clipped to ``[0, n)``."""
+    return np.clip(index[:, None] + np.arange(lo, hi + 1)[None, :], 0, n - 1)
+
+
+def _find_slips(t, f, step, step_thr, drop_thr, gap_s, max_slip_s, edge, level):
+    """The slips, as a dict of index arrays (one entry per slip).
+
+    ``onset``/``end``: the last sample before and the first after the drop;
+    ``peak``/``low``: the samples of ``F_max`` and ``F_min``; ``observed``:
+    the drop did not fall in a sampling gap.
+    """
+    n = f.size
+    steep = np.flatnonzero(step < -step_thr)  # step i goes from sample i to i + 1
+    if steep.size == 0:
+        none = np.empty(0, dtype=int)
+        return {"onset": none, "end": none, "peak": none, "low": none,
+                "observed": np.empty(0, dtype=bool)}
+    # Group steep steps: a new drop starts where the quiet time since the end
+    # of the previous steep step exceeds the longest slip.
+    new = np.concatenate([[True], t[steep[1:]] - t[steep[:-1] + 1] > max_slip_s])
+    onset = steep[new]
+    end = steep[np.concatenate([new[1:], [True]])] + 1
+    # The drop persists: medians of the levels either side differ by drop_thr;
+    # and the record goes on long enough after it to see the level.
+    before = np.median(f[_windows(onset, -(level - 1), 0, n)], axis=1)
+    after = np.median(f[_windows(end, 0, level - 1, n)], axis=1)
+    real = (before - after > drop_thr) & (end + level <= n)
+    onset, end = onset[real], end[real]
+    rows = np.arange(onset.size)
+    window = _windows(onset, -edge, 0, n)
+    peak = window[rows, np.argmax(f[window], axis=1)]
+    window = _windows(end, 0, edge, n)
+    low = window[rows, np.argmin(f[window], axis=1)]
+    return {"onset": onset, "end": end, "peak": peak, "low": low,
+            "observed": t[end] - t[onset] <= gap_s}
+
+
+def _cycles(t, f, *, onset, end, peak, low, observed):
+    """Event table of the complete cycles between consecutive slips.
+
+    Cycle ``k`` runs from the end of slip ``k − 1`` to the onset of slip ``k``.
+    """
+    k = np.arange(1, peak.size)
+    start, stop = end[k - 1], onset[k]
+    ok = observed[k] & observed[k - 1] & (stop > start)
+    k, start, stop = k[ok], start[ok], stop[ok]
+    return pd.DataFrame({
+        "t_slip_s": t[stop], "force_max_N": f[peak[k]], "force_min_N": f[low[k]],
+        "force_start_N": f[low[k - 1]], "t_stick_s": t[stop] - t[start],
+        "loading_slope_N_s": _loading_slopes(t, f, start, stop),
+        "amplitude_N": f[peak[k]] - f[low[k]]}, columns=EVENT_COLUMNS)
+
+
+def _loading_slopes(t, f, start, stop):
+    """Least-squares slope of ``f`` against ``t`` on each ``[start, stop]`` segment.
+
+    The segments are disjoint and ordered, so the sums of the normal equations
+    are :func:`numpy.add.reduceat` over the samples, all segments in one pass.
+    Time is taken from each segment's start to keep the sums well conditioned.
+    """
+    m = start.size
+    if m == 0:
+        return np.empty(0)
+    owner = np.zeros(f.size, dtype=np.int64)
+    owner[start] = 1
+    owner = np.maximum(np.cumsum(owner) - 1, 0)   # latest segment start at or before i
+    tau = t - t[start][owner]
+    bounds = np.column_stack([start, stop + 1]).ravel()
+
+    def sums(values):  # padded so that stop + 1 = n is a valid index
+        return np.add.reduceat(np.append(values, 0.0), bounds)[::2]
+
+    s1 = (stop - start + 1).astype(float)
+    st, sy, stt, sty = sums(tau), sums(f), sums(tau * tau), sums(tau * f)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (s1 * sty - st * sy) / (s1 * stt - st * st)
+
+
+def _steady_result(t, f, base, n_sigma, constants):
+    """Steady sliding: mean and sd of the force after the start-up transient.
+
+    The transient is the initial stretch below the record's median by more
+    than ``max(4 × robust spread, n_sigma × noise sd)``; it is excluded.
+    """
+    level = float(np.median(f))
+    spread = MAD_TO_SD * float(np.median(np.abs(f - level)))
+    reached = np.flatnonzero(f >= level - max(4 * spread, n_sigma * base["noise_sd_N"]))
+    steady = f[reached[0]:]
+    summary = _summarise(pd.DataFrame(columns=EVENT_COLUMNS, dtype=float), base, constants)
+    summary.update(regime="steady", steady_force_N=float(np.mean(steady)),
+                   steady_force_sd_N=float(np.std(steady, ddof=1)) if steady.size > 1 else math.nan,
+                   steady_start_s=float(t[reached[0]]))
+    return EventsResult(pd.DataFrame(columns=EVENT_COLUMNS, dtype=float), "steady", summary)
+
+
+def _summarise(events, base, constants):
+    """The per-velocity summary dict of an event table."""
+    def stat(column, fn):
+        values = events[column].to_numpy(dtype=float)
+        if fn == "sd":
+            return float(np.std(values, ddof=1)) if values.size > 1 else math.nan
+        return float(np.mean(values)) if values.size else math.nan
+
+    v = base["velocity_um_s"]
+    slope = float(np.nanmedian(events["loading_slope_N_s"])) if len(events) else math.nan
+    stiffness = slope / (v * 1e-6) if v else math.nan
+    summary = {"velocity_um_s": v, "regime": "stick-slip", **base,
+               "n_events": len(events), "n_dropped": max(base["n_slips"] - 1 - len(events), 0)}
+    for column in ("force_max_N", "force_min_N", "amplitude_N", "t_stick_s"):
+        name, unit = column.rsplit("_", 1)
+        summary[f"{name}_mean_{unit}"] = stat(column, "mean")
+        summary[f"{name}_sd_{unit}"] = stat(column, "sd")
+    summary.update(loading_slope_median_N_s=slope, stiffness_eff_N_m=stiffness,
+                   stiffness_probe_N_m=constants.stiffness_N_m,
+                   steady_force_N=math.nan, steady_force_sd_N=math.nan, steady_start_s=math.nan)
+    return summary
+
+
+def summary_table(results) -> pd.DataFrame:
+    """One row per record (velocity) of :attr:`EventsResult.summary`, sorted by V.
+
+    This is the hand-over to the stickslip scene (mean and sd of ``F_max``,
+    mean ``F_min``, number of events and mean stick time at each velocity)
+    and, for steady records, to the column scene (the steady force).
+    """
+    table = pd.DataFrame([r.summary for r in results])
+    return table.sort_values("velocity_um_s", kind="stable").reset_index(drop=True)
+
+
+# ---------------------------------------------------------------- command line
+
+REQUIRED = ("time_s", "force_N")
+OPTIONAL = ("velocity_um_s", "rh_pct", "height_mm", "displacement_um")  # the last is ignored
+
+
+def _read_trace(path):
+    """Read a trace CSV into a float DataFrame; :class:`InputError` on any user mistake.
+
+    Accepts a UTF-8 BOM, CRLF line ends and spaces around fields and names.
+    Empty cells are missing samples. (A stand-in until ``inference/loading.py``
+    provides the shared validation.)
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("file not found", file=path)
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as handle:
+            header = handle.readline()
+        frame = pd.read_csv(path, encoding="utf-8-sig", skipinitialspace=True)
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text file", file=path) from None
+    except pd.errors.EmptyDataError:
+        raise InputError("empty file", file=path) from None
+    except pd.errors.ParserError as err:
+        raise InputError(f"not a valid CSV file ({str(err).splitlines()[0]})",
+                         file=path) from None
+    names = [name.strip() for name in next(csv.reader([header]), [])]
+    frame.columns = [str(c).strip() for c in frame.columns]
+    duplicated = sorted({name for name in names if names.count(name) > 1})
+    if duplicated:
+        raise InputError("duplicated column in the header", file=path, row=1,
+                         column=duplicated[0])
+    for name in REQUIRED:
+        if name not in names:
+            hint = " (wrong delimiter? use commas)" if len(names) == 1 and any(
+                sep in names[0] for sep in ";\t") else ""
+            raise InputError(f"missing column{hint}", file=path, column=name)
+    unknown = [name for name in names if name not in REQUIRED + OPTIONAL]
+    if unknown:
+        raise InputError(f"unknown column (expected {', '.join(REQUIRED + OPTIONAL)})",
+                         file=path, row=1, column=unknown[0])
+    for name in names:
+        column = frame[name]
+        if column.dtype == object:  # text somewhere: strip, then blanks are missing samples
+            column = column.str.strip()
+            column = column.mask(column == "")
+        values = pd.to_numeric(column, errors="coerce")
+        bad = values.isna() & column.notna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise InputError(f"not a number: {frame[name].iloc[row]!r}", file=path,
+                             row=row + 2, column=name)
+        frame[name] = values.astype(float)
+    return frame
+
+
+def _check_trace(frame, path, velocity_option):
+    """Rules on the values; returns the usable rows and the velocity [µm/s]."""
+    t = frame["time_s"].to_numpy()
+    rows = np.flatnonzero(np.isfinite(t))
+    back = np.flatnonzero(np.diff(t[rows]) <= 0)
+    if back.size:
+        i = rows[back[0] + 1]
+        raise InputError(f"time_s not increasing ({t[i]:g} after {t[rows[back[0]]]:g})",
+                         file=path, row=int(i) + 2, column="time_s")
+    for name, ok, rule in (("height_mm", lambda x: x > 0, "must be positive"),
+                           ("rh_pct", lambda x: (x >= 0) & (x <= 100), "must be in [0, 100]")):
+        if name in frame:
+            x = frame[name].to_numpy()
+            bad = np.flatnonzero(np.isfinite(x) & ~ok(x))
+            if bad.size:
+                raise InputError(f"{rule} (got {x[bad[0]]:g})", file=path,
+                                 row=int(bad[0]) + 2, column=name)
+    usable = frame[np.isfinite(frame["time_s"]) & np.isfinite(frame["force_N"])]
+    if len(usable) < MIN_SAMPLES:
+        raise InputError(f"no usable data ({len(usable)} rows with a finite time_s and "
+                         f"force_N, need at least {MIN_SAMPLES})", file=path)
+    velocity = velocity_option
+    if "velocity_um_s" in frame:
+        v = frame["velocity_um_s"].to_numpy()
+        given = np.flatnonzero(np.isfinite(v))
+        if given.size:
+            differs = np.flatnonzero(np.abs(v[given] - v[given[0]]) > 1e-9 * abs(v[given[0]]))
+            if differs.size:
+                i = int(given[differs[0]])
+                raise InputError("velocity_um_s must be constant in a trace (one record, one V)",
+                                 file=path, row=i + 2, column="velocity_um_s")
+            column_v = float(v[given[0]])
+            if velocity is not None and not math.isclose(velocity, column_v, rel_tol=1e-9):
+                raise InputError(f"--velocity-um-s {velocity:g} contradicts the file's "
+                                 f"velocity_um_s {column_v:g}", file=path, column="velocity_um_s")
+            velocity = column_v
+    if velocity is None:
+        raise InputError("no velocity: add a velocity_um_s column or pass --velocity-um-s",
+                         file=path)
+    if not (math.isfinite(velocity) and velocity > 0):
+        raise InputError(f"velocity must be positive (got {velocity:g} um/s)", file=path,
+                         column="velocity_um_s")
+    return usable.reset_index(drop=True), velocity
+
+
+def _output_table(result, usable, velocity):
+    """EVENTS.csv: the events with their velocity (and height, RH at the slip);
+    for a steady record one row of the column scene (force_N, force_sd_N)."""
+    if result.regime == "steady":
+        s = result.summary
+        table = pd.DataFrame({"velocity_um_s": [velocity], "force_N": [s["steady_force_N"]],
+                              "force_sd_N": [s["steady_force_sd_N"]]})
+        extra = {name: [float(usable[name].median())] for name in ("height_mm", "rh_pct")
+                 if name in usable and usable[name].notna().any()}
+        return table.assign(**extra)
+    table = result.events.copy()
+    table.insert(0, "velocity_um_s", velocity)
+    time = usable["time_s"].to_numpy()
+    at = np.clip(np.searchsorted(time, table["t_slip_s"].to_numpy()), 0, len(time) - 1)
+    for name in ("height_mm", "rh_pct"):
+        if name in usable and usable[name].notna().any():
+            table[name] = usable[name].ffill().bfill().to_numpy()[at]
+    return table
+
+
+def _human(result, path, output, n_rows):
+    """A few lines a person reads first."""
+    s = result.summary
+    v = s["velocity_um_s"]
+    if result.regime == "steady":
+        return "\n".join([
+            f"{path}: steady sliding at V = {v:g} um/s (no slip in {s['n_samples']} samples)",
+            f"  mean force       {s['steady_force_N']:.4f} ± {s['steady_force_sd_N']:.4f} N (sd)",
+            f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
+            f"wrote {output} (1 row: force_N, force_sd_N for the column scene)"])
+    lines = [f"{path}: stick-slip at V = {v:g} um/s, {s['n_slips']} slips, "
+             f"{s['n_events']} complete cycles ({s['n_dropped']} dropped at sampling gaps)"]
+    if s["n_events"]:
+        k_rel = 100 * (s["stiffness_eff_N_m"] / s["stiffness_probe_N_m"] - 1)
+        lines += [
+            f"  slip amplitude   {s['amplitude_mean_N']:.4f} ± {_sd(s['amplitude_sd_N'])} N",
+            f"  F_max / F_min    {s['force_max_mean_N']:.4f} ± {_sd(s['force_max_sd_N'])} N / "
+            f"{s['force_min_mean_N']:.4f} ± {_sd(s['force_min_sd_N'])} N",
+            f"  stick time       {s['t_stick_mean_s']:.4g} ± {_sd(s['t_stick_sd_s'], '.3g')} s",
+            f"  loading slope    {s['loading_slope_median_N_s']:.4e} N/s (median) -> effective "
+            f"stiffness {s['stiffness_eff_N_m']:.5g} N/m (probe k = "
+            f"{s['stiffness_probe_N_m']:g} N/m, {k_rel:+.2f} %)"]
+    lines += [f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
+              f"wrote {output} ({n_rows} rows)"]
+    return "\n".join(lines)
+
+
+def _sd(value, fmt=".4f"):
+    return "n/a" if not math.isfinite(value) else format(value, fmt)
+
+
+def _jsonable(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    return value
+
+
+def command_events(args) -> int:
+    """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--json]``."""
+    if Path(args.output).is_dir():
+        raise InputError("output is a folder; give a file name such as EVENTS.csv",
+                         file=args.output)
+    frame = _read_trace(args.trace)
+    usable, velocity = _check_trace(frame, args.trace, args.velocity_um_s)
+    result = find_events(usable["time_s"], usable["force_N"], velocity_um_s=velocity)
+    table = _output_table(result, usable, velocity)
+    with atomic_file(args.output) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.10g")
+    if args.json:
+        payload = {"file": str(args.trace), "output": str(args.output),
+                   **{k: _jsonable(v) for k, v in result.summary.items()},
+                   "constants": PAPER.as_dict()}
+        print(json.dumps(payload))
+    else:
+        print(_human(result, args.trace, args.output, len(table)))
+    return 0
