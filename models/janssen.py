@@ -19,7 +19,7 @@ import numpy as np
 
 from .backend import namespace
 from .constants import PAPER, Constants
-from .special import dlog_exprel, log_exprel
+from .special import dlog_exprel, exprel, log_exprel
 
 __all__ = [
     "hydrostatic_weight",
@@ -71,9 +71,14 @@ def log_janssen_force(height_m, *, p, direction=1, constants: Constants = PAPER)
 
 
 def janssen_force(height_m, *, p, direction=1, constants: Constants = PAPER):
-    """Janssen force ``F_ε = W(H)·exprel(ε·2pH/R)`` on the piston [N], eq. (1)."""
-    xp = namespace(height_m, p, direction)
-    return xp.exp(log_janssen_force(height_m, p=p, direction=direction, constants=constants))
+    """Janssen force ``F_ε = W(H)·exprel(ε·2pH/R)`` on the piston [N], eq. (1).
+
+    Written as ``W·exp(log exprel)`` rather than ``exp(log F)`` so that ``p = 0``
+    gives ``W`` exactly (``exp(log W)`` is off by an ulp, which made the
+    hydrostatic force of ``ε = −1`` invert to NaN instead of ``p = 0``).
+    """
+    x = janssen_argument(height_m, p=p, constants=constants)
+    return hydrostatic_weight(height_m, constants=constants) * exprel(direction * x)
 
 
 def saturation_force(*, p, constants: Constants = PAPER):
@@ -110,8 +115,9 @@ def invert_janssen(force_N, height_m, *, direction=1, constants: Constants = PAP
     )
     # Solve log exprel(z) = log(F/W) for z = ε x; log exprel is increasing.
     target = np.log(force_N / hydrostatic_weight(height_m, constants=constants))
-    z = np.where(target > 0, target + np.log1p(target), -np.expm1(-target))  # rough start
-    z = np.where(target < 0, -np.exp(-target), z)
+    with np.errstate(invalid="ignore", over="ignore"):  # where() evaluates both branches
+        z = np.where(target > 0, target + np.log1p(target), -np.expm1(-target))  # rough start
+        z = np.where(target < 0, -np.exp(-target), z)
     for _ in range(max_iter):
         step = (log_exprel(z) - target) / dlog_exprel(z)
         z = z - step

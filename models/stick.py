@@ -300,17 +300,19 @@ def _make_stick_op(constants: Constants):
             return Apply(self, inputs, [t_type(), r_type()])
 
         def perform(self, node, inputs, outputs):
-            v, fmin, h, p0, q = inputs
-            if np.any(q < 0) or not all(np.all(np.isfinite(a)) for a in inputs):
-                # A sampler proposal outside the model: no slip, not an error.
-                shape = np.shape(v)
-                outputs[0][0] = np.zeros(shape)
-                outputs[1][0] = np.full(shape, Regime.NEVER_SLIPS, dtype=np.int8)
-                return
+            v, fmin, h, p0, q = np.broadcast_arrays(*inputs)
+            # A sampler proposal outside the model (q_s < 0 or a non-finite value) is a
+            # row with no slip, not an error, and must leave the other rows alone: such
+            # rows are solved with harmless placeholders (α ≫ 1) and marked NEVER_SLIPS.
+            finite = np.logical_and.reduce([np.isfinite(a) for a in (v, fmin, h, p0, q)])
+            outside = (q < 0) | ~finite
+            if np.any(outside):
+                v, fmin, h, p0, q = (np.where(outside, 1.0, a) for a in (v, fmin, h, p0, q))
             sol = solve_stick_time(velocity_um_s=v, force_min_N=fmin, height_m=h,
                                    p_s0=p0, q_s=q, constants=self.constants)
-            outputs[0][0] = np.where(sol.regime == Regime.STICK_SLIP, sol.t_stick_s, 0.0)
-            outputs[1][0] = sol.regime
+            regime = np.where(outside, Regime.NEVER_SLIPS, sol.regime).astype(np.int8)
+            outputs[0][0] = np.where(regime == Regime.STICK_SLIP, sol.t_stick_s, 0.0)
+            outputs[1][0] = regime
 
         def infer_shape(self, fgraph, node, shapes):
             return [shapes[0], shapes[0]]
