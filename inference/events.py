@@ -60,11 +60,11 @@ from .errors import InputError
 from .output import atomic_file
 
 __all__ = ["EventsResult", "find_events", "summary_table", "command_events", "EVENT_COLUMNS",
-           "MIN_SAMPLES"]
+           "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
 
 #: Columns of :attr:`EventsResult.events`.
 EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
-                 "loading_slope_N_s", "amplitude_N"]
+                 "loading_slope_N_s", "amplitude_N", "force_start_fit_N", "force_max_fit_N"]
 #: Fewest usable samples for a record to be analysed.
 MIN_SAMPLES = 10
 #: MAD → standard deviation for Gaussian data.
@@ -83,7 +83,12 @@ class EventsResult(NamedTuple):
         the cycle's loading started from (the previous slip's ``F_min``), so
         that ``force_max_N ≈ force_start_N + kV t_stick_s`` is eq. (2)–(3);
         ``t_stick_s`` [s]; ``loading_slope_N_s`` [N/s]; ``amplitude_N =
-        force_max_N − force_min_N`` [N]. Empty for a steady record.
+        force_max_N − force_min_N`` [N]; ``force_start_fit_N`` and
+        ``force_max_fit_N``, the least-squares loading line half a sampling
+        interval before the cycle's first sample and after its last: the
+        extremes of noisy samples are biased (by about one noise sd, outwards,
+        and by up to kV·dt for the unseen moment of the slip), the line's ends
+        are not, so fits use these. Empty for a steady record.
     regime : str
         ``"stick-slip"`` (at least one slip found) or ``"steady"``.
     summary : dict
@@ -239,15 +244,24 @@ def _cycles(t, f, *, onset, end, peak, low, observed):
     start, stop = end[k - 1], onset[k]
     ok = observed[k] & observed[k - 1] & (stop > start)
     k, start, stop = k[ok], start[ok], stop[ok]
+    slope, intercept = _loading_lines(t, f, start, stop)
+    # The slip began somewhere between the last loading sample and the next one
+    # (and the loading restarted between the first sample after the drop and the
+    # one before it): evaluate the line half an interval out, which removes the
+    # bias of about kV·dt/2 that the sample itself carries.
+    t_begin = 0.5 * (t[start - 1] + t[start]) - t[start]
+    t_slip = 0.5 * (t[stop] + t[np.minimum(stop + 1, t.size - 1)]) - t[start]
     return pd.DataFrame({
         "t_slip_s": t[stop], "force_max_N": f[peak[k]], "force_min_N": f[low[k]],
         "force_start_N": f[low[k - 1]], "t_stick_s": t[stop] - t[start],
-        "loading_slope_N_s": _loading_slopes(t, f, start, stop),
-        "amplitude_N": f[peak[k]] - f[low[k]]}, columns=EVENT_COLUMNS)
+        "loading_slope_N_s": slope, "amplitude_N": f[peak[k]] - f[low[k]],
+        "force_start_fit_N": intercept + slope * t_begin,
+        "force_max_fit_N": intercept + slope * t_slip}, columns=EVENT_COLUMNS)
 
 
-def _loading_slopes(t, f, start, stop):
-    """Least-squares slope of ``f`` against ``t`` on each ``[start, stop]`` segment.
+def _loading_lines(t, f, start, stop):
+    """Least-squares line of ``f`` against ``t − t[start]`` on each ``[start, stop]``
+    segment: ``(slope, intercept)``.
 
     The segments are disjoint and ordered, so the sums of the normal equations
     are :func:`numpy.add.reduceat` over the samples, all segments in one pass.
@@ -255,7 +269,7 @@ def _loading_slopes(t, f, start, stop):
     """
     m = start.size
     if m == 0:
-        return np.empty(0)
+        return np.empty(0), np.empty(0)
     owner = np.zeros(f.size, dtype=np.int64)
     owner[start] = 1
     owner = np.maximum(np.cumsum(owner) - 1, 0)   # latest segment start at or before i
@@ -268,7 +282,8 @@ def _loading_slopes(t, f, start, stop):
     s1 = (stop - start + 1).astype(float)
     st, sy, stt, sty = sums(tau), sums(f), sums(tau * tau), sums(tau * f)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return (s1 * sty - st * sy) / (s1 * stt - st * st)
+        slope = (s1 * sty - st * sy) / (s1 * stt - st * st)
+    return slope, (sy - slope * st) / s1
 
 
 def _steady_result(t, f, base, n_sigma, constants):
@@ -483,14 +498,63 @@ def _jsonable(value):
     return value
 
 
+def reduce_trace(path, *, velocity_um_s=None, constants: Constants = PAPER):
+    """Read a force record and reduce it: ``(EventsResult, usable samples, V)``."""
+    frame = _read_trace(path)
+    usable, velocity = _check_trace(frame, path, velocity_um_s)
+    result = find_events(usable["time_s"], usable["force_N"], velocity_um_s=velocity,
+                         constants=constants)
+    return result, usable, velocity
+
+
+def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER):
+    """A force record as a dataset the scenes can fit (DESIGN.md §3, trace).
+
+    A stick-slip record becomes a ``stickslip`` dataset with one row per
+    complete cycle: ``force_min_N`` is the force that cycle's loading started
+    from (the previous slip's F_min, so ``F_max = F_min + kV t_stick`` is
+    eqs. (2)–(3)) and ``force_max_N`` the force at its slip, both read off
+    the cycle's fitted loading line (unbiased by the noise); the
+    event-to-event spread thus enters the likelihood through the rows
+    themselves. A steady record becomes a ``column`` dataset of one row, its
+    mean force with ``force_sd_N`` the sd of the samples (the fluctuation, a
+    conservative uncertainty for the mean). Without a height column the
+    paper's H = 77 mm is used.
+    """
+    from janssen.models.scenes import DEFAULT_HEIGHT_M
+
+    from .loading import Dataset
+
+    result, usable, velocity = reduce_trace(path, velocity_um_s=velocity_um_s,
+                                            constants=constants)
+    table = _output_table(result, usable, velocity)
+    if "height_mm" not in table:
+        table["height_mm"] = DEFAULT_HEIGHT_M * 1e3
+    if result.regime == "steady":
+        frame = table[["height_mm", "velocity_um_s", "force_N", "force_sd_N"]
+                      + [c for c in ("rh_pct",) if c in table]].assign(direction=1.0)
+        kind = "column"
+    else:
+        if result.n_events == 0:
+            raise InputError("stick-slip record with no complete cycle to fit", file=path)
+        frame = pd.DataFrame({"velocity_um_s": table["velocity_um_s"],
+                              "force_min_N": table["force_start_fit_N"],
+                              "force_max_N": table["force_max_fit_N"],
+                              "height_mm": table["height_mm"],
+                              "regime": "stick-slip",
+                              **({"rh_pct": table["rh_pct"]} if "rh_pct" in table else {})})
+        kind = "stickslip"
+    frame = frame.reset_index(drop=True)
+    return Dataset(path=Path(path), scene=kind, kind=kind, frame=frame,
+                   rows=np.arange(2, len(frame) + 2))
+
+
 def command_events(args) -> int:
     """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--json]``."""
     if Path(args.output).is_dir():
         raise InputError("output is a folder; give a file name such as EVENTS.csv",
                          file=args.output)
-    frame = _read_trace(args.trace)
-    usable, velocity = _check_trace(frame, args.trace, args.velocity_um_s)
-    result = find_events(usable["time_s"], usable["force_N"], velocity_um_s=velocity)
+    result, usable, velocity = reduce_trace(args.trace, velocity_um_s=args.velocity_um_s)
     table = _output_table(result, usable, velocity)
     with atomic_file(args.output) as tmp:
         table.to_csv(tmp, index=False, float_format="%.10g")

@@ -17,7 +17,8 @@ from pathlib import Path
 from .errors import DiagnosticsFailed, InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
-           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths"]
+           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths",
+           "load_inputs"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
 DEFAULT_DATASETS = ("column_height_16um.csv",)
@@ -224,10 +225,14 @@ def _check_budget(args):
         raise UsageError("--ci-prob must be between 0 and 1")
 
 
-def _load(files):
-    from .loading import load_datasets
+def load_inputs(files) -> list:
+    """Datasets from CSV files; raw force records (traces) are reduced to their
+    slip events or steady mean first (:func:`.events.trace_dataset`)."""
+    from .events import trace_dataset
+    from .loading import load_dataset, sniff_kind
 
-    return load_datasets(files or default_paths())
+    return [trace_dataset(f) if sniff_kind(f) == "trace" else load_dataset(f)
+            for f in (files or default_paths())]
 
 
 def command_fit(args) -> int:
@@ -239,7 +244,7 @@ def command_fit(args) -> int:
     _check_budget(args)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
-    datasets = _load(args.files)
+    datasets = load_inputs(args.files)
     fixed, constants = parse_settings(args.set, PAPER)
     priors = parse_priors(args.prior)
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
@@ -272,9 +277,7 @@ def command_check(args) -> int:
     from janssen.models.priors import RATIONALE, prior_for
     from janssen.models.scenes import PRODUCTS, held_parameters
 
-    from .loading import load_datasets
-
-    datasets = load_datasets(args.files)
+    datasets = load_inputs(args.files)
     fixed, constants = parse_settings(args.set, PAPER)
     priors = parse_priors(args.prior)
     held = held_parameters(datasets)

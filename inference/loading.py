@@ -26,7 +26,7 @@ import pandas as pd
 from .errors import InputError
 
 __all__ = ["SceneSpec", "SCENES", "SCENE_NAMES", "LABEL_COLUMNS", "TEXT_COLUMNS", "Dataset",
-           "load_dataset", "load_datasets"]
+           "load_dataset", "load_datasets", "sniff_kind"]
 
 SCENE_NAMES = ("column", "slider", "stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
@@ -206,6 +206,18 @@ def load_dataset(path, *, expect=None) -> Dataset:
     frame = _parse_body(path, names, body, rows)
     frame = _check(path, spec, frame, body, rows)
     return Dataset(path=path, scene=spec.scene, kind=spec.kind, frame=frame, rows=rows)
+
+
+def sniff_kind(path) -> str:
+    """The kind of a file (``column``, ``trace``...) from its header alone.
+
+    Raises the same :class:`InputError` as :func:`load_dataset` for an
+    unreadable file or header; the body is not read.
+    """
+    path = Path(path)
+    text = _read_text(path)
+    header_row, header_line, _, _ = _split(path, text)
+    return _detect(path, _parse_header(path, header_line, header_row), header_row).kind
 
 
 def load_datasets(paths: Iterable, *, expect=None) -> list:

@@ -34,8 +34,8 @@ from .stick import Regime, solve_stick_time
 
 __all__ = ["SimulatedTrace", "simulate_trace", "EVENT_COLUMNS"]
 
-#: Columns of the true event table (the same as the detector's, see
-#: :func:`janssen.inference.events.find_events`).
+#: Columns of the true event table: the first seven of the detector's
+#: (:func:`janssen.inference.events.find_events` adds its loading-line ends).
 EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
                  "loading_slope_N_s", "amplitude_N"]
 
