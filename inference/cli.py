@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_options(p)
 
     p = sub.add_parser("simulate", help="simulate a dataset from a design and parameters")
-    p.add_argument("scene", help="column, slider or stickslip")
+    p.add_argument("scene", help="column, slider, stickslip or static (tripod / static Janssen)")
     p.add_argument("--design", required=True, metavar="DESIGN.csv")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     p.add_argument("--noise", type=float, default=0.0, metavar="REL",

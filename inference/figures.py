@@ -70,7 +70,7 @@ def _group_labels(frame, columns):
     return groups
 
 
-def _observed_figure(plt, tree, name, frame, ci_prob, x_col=None):
+def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, steady=None):
     x_default, xlabel, logx, transform, ylabel, groupers = _AXES[name]
     x_col = x_col or x_default
     if name == "obs_column" and frame["velocity_um_s"].nunique() > 1 \
@@ -89,6 +89,14 @@ def _observed_figure(plt, tree, name, frame, ci_prob, x_col=None):
                    label=label or "data", color=colors[i % len(colors)])
     if name == "obs_stickslip":
         ax.plot(x, frame["force_min_N"], "v", ms=3.5, color="0.4", label="F_min (input)")
+        if steady is not None:
+            ax.plot(steady["velocity_um_s"], steady["force_min_N"], "x", color="C3",
+                    label="steady sliding (no slip)")
+    if x_col == "height_mm":
+        # The hydrostatic weight W(H) = ρgπR²H separates ε = +1 from ε = −1.
+        grid = np.linspace(0, x.max(), 50)
+        ax.plot(grid, constants.weight_per_height_N_m * grid * 1e-3, "k--", lw=0.8,
+                label="hydrostatic W(H)")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(f"{name[4:]}: data and {100 * ci_prob:g}% posterior predictive")
@@ -178,7 +186,8 @@ def fit_figures(result, out_dir) -> list:
 
     for name, frame in spec.observed.items():
         if name in _AXES:
-            save(_observed_figure(plt, tree, name, frame, result.ci_prob), name[4:])
+            save(_observed_figure(plt, tree, name, frame, result.ci_prob, spec.constants,
+                                 steady=spec.observed.get("steady_rows")), name[4:])
         elif name == "obs_tripod":
             save(_tripod_figure(plt, tree, frame, result.ci_prob), "tripod")
     if "obs_stickslip" in spec.observed and "mu_s_inverted" in tree["posterior"]:
