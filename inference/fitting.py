@@ -7,7 +7,6 @@ wrappers. The default dataset (no file given) is listed in
 """
 
 import json
-import math
 import sys
 import time
 import warnings
@@ -65,6 +64,9 @@ class FitResult:
 def parse_settings(texts, constants):
     """Split ``--set NAME=VALUE`` into fixed parameters and changed constants.
 
+    Any parameter name with a prior (or a product such as ``p``) is accepted
+    here; whether this model holds it is checked when the model is built.
+
     Returns
     -------
     fixed : dict
@@ -72,22 +74,12 @@ def parse_settings(texts, constants):
     constants : Constants
         ``constants`` with the named constants replaced.
     """
-    from janssen.models.constants import Constants
+    from janssen.models.priors import DEFAULT_PRIORS
+    from janssen.models.scenes import PRODUCTS
 
-    constant_names = set(Constants.__dataclass_fields__)
-    fixed, changes = {}, {}
-    for text in texts:
-        name, sep, value = text.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise UsageError(f"--set {text!r}: expected NAME=VALUE")
-        try:
-            number = float(value)
-        except ValueError:
-            raise UsageError(f"--set {text!r}: {value.strip()!r} is not a number") from None
-        if not math.isfinite(number):
-            raise UsageError(f"--set {text!r}: value must be finite")
-        (changes if name in constant_names else fixed)[name] = number
+    from .settings import split_settings
+
+    fixed, changes = split_settings(texts, [*DEFAULT_PRIORS, *PRODUCTS.values()])
     try:
         constants = constants.with_values(**changes)
     except ValueError as err:
@@ -154,7 +146,6 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         (:data:`janssen.models.scenes.COLUMN_LAWS`).
     """
     import pymc as pm
-
     from janssen.models.constants import PAPER
 
     from .engines import EngineUnavailable, run_engine

@@ -61,6 +61,7 @@ import pandas as pd
 from ..models import PAPER, Constants, Regime, janssen_force, mu_dynamic, solve_stick_time
 from .errors import InputError, UsageError
 from .output import atomic_file
+from .settings import CONSTANTS, split_settings
 
 __all__ = [
     "SCENES",
@@ -81,7 +82,7 @@ PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static")
 
 #: Constants that ``--set`` accepts (fields of :class:`~janssen.models.Constants`).
-CONSTANTS = tuple(PAPER.as_dict())
+
 
 #: Columns each scene adds (a design may not already hold them).
 OUTPUT_COLUMNS = {
@@ -399,44 +400,9 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 
 
 def parse_settings(settings) -> tuple[dict, dict]:
-    """Split ``--set NAME=VALUE`` options into model parameters and constants.
-
-    Returns
-    -------
-    params : dict
-        Model parameter name → float.
-    constant_values : dict
-        Constant name (a :class:`Constants` field) → float.
-
-    Raises
-    ------
-    UsageError
-        Malformed option, unknown name (the message lists the valid ones),
-        a name set twice, or a value that is not a finite number.
-    """
-    params, constant_values = {}, {}
-    for item in settings or []:
-        name, sep, text = item.partition("=")
-        name, text = name.strip(), text.strip()
-        if not sep or not name:
-            raise UsageError(f"--set {item!r}: expected NAME=VALUE")
-        if name in PARAMETERS:
-            target = params
-        elif name in CONSTANTS:
-            target = constant_values
-        else:
-            raise UsageError(f"--set {name}: unknown name; parameters: {', '.join(PARAMETERS)}; "
-                             f"constants: {', '.join(CONSTANTS)}")
-        if name in target:
-            raise UsageError(f"--set {name} given twice")
-        try:
-            value = float(text)
-        except ValueError:
-            raise UsageError(f"--set {name}={text!r}: not a number") from None
-        if not math.isfinite(value):
-            raise UsageError(f"--set {name}={text!r}: not a finite number")
-        target[name] = value
-    return params, constant_values
+    """Split ``--set`` options into simulation parameters and constants
+    (:func:`.settings.split_settings` with :data:`PARAMETERS`)."""
+    return split_settings(settings, PARAMETERS)
 
 
 def _format(values) -> list:
