@@ -16,7 +16,7 @@ from pathlib import Path
 from .errors import DiagnosticsFailed, InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
-           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths",
+           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
            "load_inputs"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
@@ -145,13 +145,13 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         How the column's wall friction relates to the slider's
         (:data:`janssen.models.scenes.COLUMN_LAWS`).
     """
+    start = time.perf_counter()  # wall_s includes importing PyMC
     import pymc as pm
     from janssen.models.constants import PAPER
 
     from .engines import EngineUnavailable, run_engine
     from .summary import diagnostics, summarize
 
-    start = time.perf_counter()
     constants = constants or PAPER
     spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
     try:
@@ -206,7 +206,8 @@ def write_outputs(result: FitResult, out_dir) -> None:
         fit_figures(result, tmp)
 
 
-def _check_budget(args):
+def check_budget(args):
+    """Refuse a sampling budget that cannot work (one line, exit 2)."""
     for name in ("draws", "chains"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name} must be at least 1")
@@ -232,7 +233,7 @@ def command_fit(args) -> int:
 
     from .summary import format_table
 
-    _check_budget(args)
+    check_budget(args)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
     datasets = load_inputs(args.files)

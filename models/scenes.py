@@ -57,6 +57,7 @@ __all__ = [
     "held_parameters",
     "build_model",
     "default_prior_table",
+    "column_product",
 ]
 
 #: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
@@ -328,27 +329,39 @@ def _initial_values(frames, constants):
     return init
 
 
+def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0):
+    """The product ``K(V)·µ(V, RH)`` that the column's Janssen force sees.
+
+    ``(K + κ·d)·(µ_ref + b·d + c_rh·ΔRH)`` with ``d = log10(V/V_ref)`` and
+    ``ΔRH = RH − RH_ref``: the friction law of DESIGN.md §2 times a stress
+    redirection coefficient that moves with velocity in the ``K_moves`` law
+    (κ = 0 otherwise). Which ``b`` and ``c_rh`` are used is the law's choice
+    (:data:`COLUMN_LAWS`). NumPy or PyTensor, broadcasting.
+    """
+    return (K + kappa * decades) * (mu_ref + b * decades + c_rh * d_rh)
+
+
 def _column_product(b, f, held, slider, column_law, c):
-    """``K(V)·µ(V, RH)`` of the column rows under ``column_law``."""
+    """``K(V)·µ(V, RH)`` of the column rows under ``column_law`` (declares the variables)."""
     decades = np.log10(f["velocity_um_s"].to_numpy() / c.v_ref_um_s)
     d_rh = f["rh_pct"].to_numpy() - c.rh_ref_pct if "rh_pct" in f else 0.0
-    p = b.times_k("mu_d_ref")
-    if "c_rh" in held:
-        p = p + b.times_k("c_rh") * d_rh
-    elif column_law != "own" and "c_rh_slider" in held:
-        p = p + b.K * slider["c_rh"] * d_rh
+    K = b.K
+    mu_ref = b.times_k("mu_d_ref") / K
+    slope, kappa, c_rh = 0.0, 0.0, 0.0
     if "b" in held:
-        p = p + b.times_k("b") * decades
-    if "b_col" in held:
-        p = p + b.times_k("b_col") * decades
-    if column_law == "shared" and "b_slider" in held:
-        p = p + b.K * slider["b"] * decades
-    if column_law == "K_moves":
-        # K(V) = K + κ·log10(V/V_ref) multiplies the slider-law friction.
-        kappa = b.plain("kappa") if "kappa" in held else 0.0
-        mu = p / b.K + slider["b"] * decades
-        p = (b.K + kappa * decades) * mu
-    return p
+        slope = b.times_k("b") / K
+    elif "b_col" in held:
+        slope = b.times_k("b_col") / K
+    elif column_law in ("shared", "K_moves") and "b_slider" in held:
+        slope = slider["b"]
+    if "kappa" in held:
+        kappa = b.plain("kappa")
+    if "c_rh" in held:
+        c_rh = b.times_k("c_rh") / K
+    elif column_law != "own" and "c_rh_slider" in held:
+        c_rh = slider["c_rh"]
+    return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
+                          c_rh=c_rh, kappa=kappa)
 
 
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,

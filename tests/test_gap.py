@@ -1,0 +1,373 @@
+"""The gap analysis: K or µ (``janssen gap``, DESIGN.md §4).
+
+Simulated joint datasets whose truth is known (column + slider + tripod +
+static Janssen, small designs, fixed seeds):
+
+1. no gap: the column's wall friction is the slider's (same b);
+2. a paper-sized gap made by K(V): column force with
+   p = (K + κ·log10 V)·µ_slider(V), computed here with ``janssen_force``;
+3. a paper-sized gap made by a column-specific b (K constant).
+
+In (2) and (3) the gap must be found, and the verdict must not claim to
+tell K from µ: the column sees only K·µ over one decade of V at one RH,
+where (K + κd)(µ + b d) and K(µ + b_col d) are indistinguishable. The slow
+test shows the rule is not hard-wired: over five decades at 0.1 % noise the
+curvature of K(V)·µ(V) does separate them.
+
+Cost: three run_gap calls of three NUTS fits each (400 draws, 2 chains), one
+with a one-setting sensitivity (three more fits), and one command line end
+to end (five fits at 150 draws): about two minutes on two cores. The slow
+test (``-m slow``) adds about a minute.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from janssen.inference import gap
+from janssen.inference.cli import main
+from janssen.inference.loading import load_datasets
+from janssen.inference.simulation import simulate
+from janssen.models import PAPER, janssen_force, log_janssen_force
+
+#: Sampling budget of the recovery tests.
+BUDGET = dict(draws=400, tune=400, chains=2)
+
+K_TRUE, MU_S_STATIC = 1.08, 0.17
+SLIDER = {"mu_ref_slider": 0.09216, "b_slider": 0.027, "c_rh_slider": 0.0}
+#: κ that makes the column strengthen like the paper's b_col ≈ 0.012 over 10–100 µm/s.
+KAPPA_TRUE = -0.085
+COLUMN_V = np.repeat(np.logspace(1, 2, 6), 2)  # 10 … 100 µm/s, two runs each
+
+
+# ---------------------------------------------------------------------------
+# simulated datasets
+# ---------------------------------------------------------------------------
+
+
+def _write(folder, name, frame):
+    path = folder / name
+    frame.to_csv(path, index=False)
+    return path
+
+
+def _column_design(velocities=COLUMN_V):
+    return pd.DataFrame({"height_mm": 77.0, "velocity_um_s": velocities, "rh_pct": 40.0})
+
+
+def _slider_and_static(folder, *, seed):
+    slider = simulate("slider", pd.DataFrame({"velocity_um_s": np.repeat(np.logspace(-1, 2, 8),
+                                                                           2),
+                                              "rh_pct": 40.0}),
+                      params=SLIDER, noise_rel=0.03, seed=seed)
+    tripod = simulate("static", pd.DataFrame({"trial": np.arange(1, 17)}),
+                      params={"mu_s_static": MU_S_STATIC}, noise_rel=0.03, seed=seed + 1)
+    static = simulate("static", pd.DataFrame({"height_mm": np.linspace(20, 300, 10),
+                                              "friction": "static"}),
+                      params={"K": K_TRUE, "mu_s_static": MU_S_STATIC}, noise_rel=0.005,
+                      seed=seed + 2)
+    return [_write(folder, "slider.csv", slider), _write(folder, "tripod.csv", tripod),
+            _write(folder, "static_janssen.csv", static)]
+
+
+def _column_own_law(folder, *, b, mu_d_ref, seed, velocities=COLUMN_V, noise=0.005):
+    """Column with K constant and its own friction law µ_ref + b·log10 V."""
+    frame = simulate("column", _column_design(velocities),
+                     params={"K": K_TRUE, "mu_d_ref": mu_d_ref, "b": b, "c_rh": 0.0},
+                     noise_rel=noise, seed=seed)
+    return _write(folder, "column.csv", frame)
+
+
+def k_of_v_product(velocity_um_s, kappa=KAPPA_TRUE):
+    """The truth of scenario (2): p = (K + κ·log10 V)·µ_slider(V)."""
+    d = np.log10(velocity_um_s)
+    return (K_TRUE + kappa * d) * (SLIDER["mu_ref_slider"] + SLIDER["b_slider"] * d)
+
+
+def _column_k_of_v(folder, *, seed, velocities=COLUMN_V, noise=0.005):
+    design = _column_design(velocities)
+    force = janssen_force(design["height_mm"].to_numpy() * 1e-3,
+                          p=k_of_v_product(design["velocity_um_s"].to_numpy()))
+    z = np.random.default_rng(seed).standard_normal(len(design))
+    return _write(folder, "column.csv", design.assign(force_N=force * np.exp(noise * z)))
+
+
+def effective_b_col(velocities, p):
+    """b_col of the paper's definition: the slope of p/K on log10 V, K constant."""
+    return float(np.polyfit(np.log10(velocities), np.asarray(p) / K_TRUE, 1)[0])
+
+
+SCENARIOS = {
+    # name: (column maker, truth of delta_b, truth of κ or None)
+    "no_gap": (lambda f, s: _column_own_law(f, b=0.027, mu_d_ref=0.09216, seed=s), 0.0, 0.0),
+    "K_of_V": (lambda f, s: _column_k_of_v(f, seed=s),
+               SLIDER["b_slider"] - effective_b_col(COLUMN_V, k_of_v_product(COLUMN_V)),
+               KAPPA_TRUE),
+    "b_col": (lambda f, s: _column_own_law(f, b=0.012, mu_d_ref=0.11023, seed=s), 0.015, None),
+}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """``{scenario: [column, slider, tripod, static_janssen]}`` paths."""
+    out = {}
+    for i, (name, (make_column, _, _)) in enumerate(SCENARIOS.items()):
+        folder = tmp_path_factory.mktemp(name)
+        out[name] = [make_column(folder, 100 + 10 * i), *_slider_and_static(folder,
+                                                                             seed=200 + 10 * i)]
+    return out
+
+
+@pytest.fixture(scope="module")
+def results(files):
+    """run_gap of each scenario (b_col with a one-setting sensitivity)."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            sens = (("K", 3.0),) if name == "b_col" else ()
+            cache[name] = gap.run_gap(load_datasets(files[name]), seed=7, sensitivity=sens,
+                                      **BUDGET)
+        return cache[name]
+
+    return get
+
+
+def _recovered(summary, truth, what, n_sd=3.0):
+    miss = (summary["mean"] - truth) / summary["sd"]
+    assert abs(miss) < n_sd, (f"{what}: truth {truth:.4f}, posterior {summary['mean']:.4f} ± "
+                              f"{summary['sd']:.4f}, off by {miss:+.1f} sd")
+
+
+# ---------------------------------------------------------------------------
+# recovery and verdicts
+# ---------------------------------------------------------------------------
+
+
+def test_no_gap_when_the_column_strengthens_like_the_slider(results):
+    r = results("no_gap")
+    db = r.delta_b
+    assert db["ci_low"] <= 0.0 <= db["ci_high"], (
+        f"delta_b truth 0 not in its interval [{db['ci_low']:.4f}, {db['ci_high']:.4f}] "
+        f"(mean {db['mean']:.4f}, {db['mean'] / db['sd']:+.1f} sd)")
+    assert r.findings["status"] == "no gap", (r.findings, r.differences)
+    assert r.verdict.startswith("No gap"), r.verdict
+    _recovered(r.kappa, 0.0, "kappa (no gap)")
+    assert all(f.diagnostics["divergences"] == 0 for f in r.fits.values()), \
+        {law: f.diagnostics for law, f in r.fits.items()}
+
+
+@pytest.mark.parametrize("name", ["K_of_V", "b_col"])
+def test_a_paper_sized_gap_is_found_but_K_and_mu_are_not_told_apart(results, name):
+    r = results(name)
+    _, db_true, kappa_true = SCENARIOS[name]
+    _recovered(r.delta_b, db_true, f"delta_b ({name})")
+    assert r.delta_b["ci_low"] > 0, f"{name}: delta_b interval reaches 0: {r.delta_b}"
+    if kappa_true is not None:
+        _recovered(r.kappa, kappa_true, f"kappa ({name})")
+    assert r.findings["status"] == "gap", (r.findings, r.differences)
+    assert r.loo["shared"]["weight"] < 0.05, r.loo
+    assert not r.findings["separable"], (
+        f"{name}: verdict claims to tell K from µ on data that cannot: {r.differences}")
+    assert "the data cannot separate these" in r.verdict, r.verdict
+    assert r.verdict.startswith("There is a gap"), r.verdict
+
+
+def test_sensitivity_refits_report_the_shift_and_the_verdict(results):
+    r = results("b_col")
+    sens = r.sensitivity
+    (key,) = sens["settings"]
+    s = sens["settings"][key]
+    assert key == "K_sd_x3" and s["refit"] == list(gap.GAP_LAWS), sens
+    assert "sigma=0.15" in s["prior"], s["prior"]
+    # Tripod + static Janssen pin K far tighter than its prior: a wider prior moves nothing.
+    assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
+    assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
+    assert "Prior sensitivity: the verdict is the same" in r.verdict, r.verdict
+
+
+def test_loo_is_on_the_joint_pointwise_log_likelihood(results, files):
+    r = results("b_col")
+    tree = r.fits["mu_differs"].tree
+    joint = gap.joint_log_likelihood(tree)["log_likelihood"]["joint"]
+    n_rows = sum(len(pd.read_csv(p)) for p in files["b_col"])
+    assert joint.sizes["observation"] == n_rows == r.loo["mu_differs"]["n_observations"]
+    ll = tree["log_likelihood"]
+    np.testing.assert_allclose(joint.sum("observation"),
+                               sum(ll[v].sum([d for d in ll[v].dims
+                                              if d not in ("chain", "draw")])
+                                   for v in ll.data_vars), rtol=1e-12)
+    weights = [r.loo[law]["weight"] for law in gap.GAP_LAWS]
+    assert math.isclose(sum(weights), 1.0, abs_tol=1e-6), weights
+    for info in r.loo.values():
+        assert info["max_pareto_k"] <= info["max_pareto_k_psis"] + 1e-12, info
+
+
+@pytest.mark.parametrize("law", gap.GAP_LAWS)
+def test_column_friction_reproduces_the_models_likelihood(results, law):
+    """The NumPy mirror of the column law gives the model's own log-likelihood."""
+    fit = results("K_of_V").fits[law]
+    post, frame = fit.tree["posterior"], fit.spec.observed["obs_column"]
+    _, p = gap.column_friction(post, law, velocity_um_s=frame["velocity_um_s"],
+                               rh_pct=frame["rh_pct"], constants=PAPER)
+    mean = log_janssen_force(frame["height_mm"].to_numpy() * 1e-3, p=p,
+                             direction=frame["direction"].to_numpy())
+    sigma = np.asarray(post["sigma_column"]).reshape(-1, 1)
+    y = np.log(frame["force_N"].to_numpy())
+    mine = -0.5 * ((y - mean) / sigma) ** 2 - np.log(sigma) - 0.5 * math.log(2 * math.pi)
+    theirs = np.asarray(fit.tree["log_likelihood"]["obs_column"]).reshape(mine.shape)
+    np.testing.assert_allclose(mine, theirs, rtol=1e-9, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------
+# the decision rule, without sampling
+# ---------------------------------------------------------------------------
+
+
+def _diffs(shared, km):
+    return {"shared_vs_best": {"elpd_diff": shared[0], "se": shared[1], "best": "mu_differs"},
+            "K_moves_vs_mu_differs": {"elpd_diff": km[0], "se": km[1]}}
+
+
+@pytest.mark.parametrize("delta_b, shared, km, status, favoured", [
+    ((0.010, 0.020), (-25.0, 6.0), (-1.0, 2.0), "gap", None),
+    ((0.010, 0.020), (-25.0, 6.0), (-12.0, 3.0), "gap", "mu_differs"),
+    ((0.010, 0.020), (-25.0, 6.0), (9.0, 2.0), "gap", "K_moves"),
+    ((0.010, 0.020), (-25.0, 6.0), (-3.5, 0.5), "gap", None),   # > 2 se but below 4
+    ((-0.002, 0.004), (-1.0, 2.0), (0.5, 1.0), "no gap", None),
+    ((-0.002, 0.004), (1.0, 2.0), (0.5, 1.0), "no gap", None),  # shared best
+    ((0.010, 0.020), (-3.0, 2.0), (0.5, 1.0), "inconclusive", None),
+    ((-0.002, 0.004), (-30.0, 5.0), (0.5, 1.0), "inconclusive", None),
+])
+def test_decide(delta_b, shared, km, status, favoured):
+    f = gap.decide({"ci_low": delta_b[0], "ci_high": delta_b[1]}, _diffs(shared, km))
+    assert (f["status"], f["favoured"]) == (status, favoured), f
+    assert f["separable"] == (favoured is not None)
+
+
+def test_scaled_prior_scales_the_spread_and_keeps_the_location():
+    from janssen.models.priors import DEFAULT_PRIORS, Prior
+
+    k = gap.scaled_prior(DEFAULT_PRIORS["K"], 3.0)
+    assert k.dist == "TruncatedNormal" and k.args["mu"] == 1.08 and k.args["lower"] == 0.0
+    assert math.isclose(k.args["sigma"], 0.15)
+    u = gap.scaled_prior(Prior("Uniform", {"lower": -1.0, "upper": 1.0}), 3.0)
+    assert (u.args["lower"], u.args["upper"]) == (-3.0, 3.0)
+    # A positive parameter's prior keeps positive support when widened.
+    u = gap.scaled_prior(Prior("Uniform", {"lower": 0.5, "upper": 1.5}), 3.0)
+    assert (u.args["lower"], u.args["upper"]) == (0.0, 2.5)
+    assert gap.scaled_prior(Prior("Gamma", {"alpha": 2.0, "beta": 1.0}), 3.0) is None
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+JANSSEN = [sys.executable, "-m", "janssen.inference.cli"]
+
+
+def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
+    """``janssen gap --json --out`` in a subprocess. ``--set K=1.08`` keeps it cheap: the
+    K-prior sensitivity is then skipped (and says so), the κ settings refit K_moves only."""
+    out = tmp_path / "gap-out"
+    column, slider, tripod, _ = map(str, files["b_col"])
+    proc = subprocess.run([*JANSSEN, "gap", column, slider, tripod, "--json", "--set", "K=1.08",
+                           "--draws", "150", "--tune", "150", "--seed", "3", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)
+    assert {"delta_b", "kappa", "models", "sensitivity", "verdict"} <= set(report)
+    for name in ("delta_b", "kappa"):
+        assert set(report[name]) >= {"mean", "sd", "ci_low", "ci_high"}, report[name]
+    assert set(report["models"]) == set(gap.GAP_LAWS)
+    for m in report["models"].values():
+        assert all(isinstance(m[k], float) for k in ("elpd_loo", "se", "weight")), m
+    assert isinstance(report["verdict"], str) and "gap" in report["verdict"]
+    assert report["fixed"] == {"K": 1.08}
+    sens = report["sensitivity"]
+    assert set(sens["settings"]) == {"kappa_sd_x3", "kappa_sd_x1/3"}, sens
+    assert all(v["refit"] == ["K_moves"] for v in sens["settings"].values()), sens
+    assert len(sens["skipped"]) == 2 and all("K_sd" in s for s in sens["skipped"]), sens
+    written = {p.name for p in out.iterdir()}
+    assert written >= {"posterior_shared.nc", "posterior_K_moves.nc", "posterior_mu_differs.nc",
+                       "comparison.csv", "sensitivity.csv", "gap.json", "mu_velocity.png",
+                       "delta_b.png"}, written
+    assert json.loads((out / "gap.json").read_text()) == report
+    table = pd.read_csv(out / "comparison.csv", index_col="model")
+    assert set(table.index) == set(gap.GAP_LAWS) and "elpd_loo" in table
+
+
+def test_command_line_wrong_order_is_one_line_and_exit_2(files):
+    column, slider = map(str, files["b_col"][:2])
+    proc = subprocess.run([*JANSSEN, "gap", slider, column], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "first file must be a column file" in proc.stderr, proc.stderr
+
+
+def _one_velocity_column(folder):
+    frame = simulate("column", _column_design(np.full(4, 16.0)),
+                     params={"K": K_TRUE, "mu_d_ref": 0.11, "b": 0.012, "c_rh": 0.0},
+                     noise_rel=0.005, seed=1)
+    return _write(folder, "column_one_v.csv", frame)
+
+
+def _stickslip(folder):
+    frame = simulate("stickslip", pd.DataFrame({"velocity_um_s": [0.01, 0.1],
+                                                "force_min_N": 6.9, "height_mm": 77.0}),
+                     params={"K": K_TRUE, "mu_s0": 0.125, "beta_s": 0.018})
+    return _write(folder, "stickslip.csv", frame)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("column only", "needs COLUMN.csv SLIDER.csv"),
+    ("no slider", "needs a slider file"),
+    ("one velocity", "at one velocity"),
+    ("stickslip", "janssen gap takes a column file"),
+    ("unknown prior", "not a parameter of the gap models"),
+    ("bad draws", "--draws must be at least 1"),
+])
+def test_wrong_inputs_exit_2_with_one_line(files, tmp_path, capsys, case, message):
+    column, slider, tripod, _ = map(str, files["b_col"])
+    args = {
+        "column only": [column],
+        "no slider": [column, tripod],
+        "one velocity": [str(_one_velocity_column(tmp_path)), slider],
+        "stickslip": [column, slider, str(_stickslip(tmp_path))],
+        "unknown prior": [column, slider, "--prior", "b=Normal(0, 0.1)"],
+        "bad draws": [column, slider, "--draws", "0"],
+    }[case]
+    assert main(["gap", *args]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err, err
+
+
+# ---------------------------------------------------------------------------
+# the rule is not hard-wired: data that can separate K from µ
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("truth, favoured", [("K_of_V", "K_moves"), ("b_col", "mu_differs")])
+def test_five_decades_at_low_noise_separate_K_from_mu(tmp_path, truth, favoured):
+    """Over 10 nm/s … 100 µm/s the product (K + κd)(µ + b d) curves, K(µ + b_col d)
+    does not: with 0.1 % force noise LOO tells them apart, in the right direction."""
+    v = np.repeat(np.logspace(-2, 2, 9), 2)
+    if truth == "K_of_V":
+        column = _column_k_of_v(tmp_path, seed=5, velocities=v, noise=0.001)
+    else:
+        column = _column_own_law(tmp_path, b=0.012, mu_d_ref=0.11023, seed=5, velocities=v,
+                                 noise=0.001)
+    r = gap.run_gap(load_datasets([column, *_slider_and_static(tmp_path, seed=300)]), seed=11,
+                    sensitivity=(), **BUDGET)
+    assert r.findings["status"] == "gap", (r.findings, r.differences)
+    assert r.findings["favoured"] == favoured, (r.findings, r.differences)
+    assert f"the data favour {favoured}" in r.verdict, r.verdict
+
