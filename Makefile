@@ -35,5 +35,10 @@ test: $(VENV)/.stamp-dev
 test-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow
 
+# Execute the notebooks with full draws into notebook-output/ (executed .ipynb + PNGs).
+NOTEBOOK_DRAWS ?= 1000
+notebooks: $(VENV)/.stamp-dev
+	$(PY) notebooks/run.py --draws $(NOTEBOOK_DRAWS) --jobs 2 --out notebook-output
+
 clean:
-	rm -rf $(VENV) $(OUT)
+	rm -rf $(VENV) $(OUT) notebook-output

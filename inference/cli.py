@@ -111,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Run ``janssen``; returns the exit status."""
     args = build_parser().parse_args(argv)
+    os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
     module_name, function_name = HANDLERS[args.command]
     try:
         module = importlib.import_module(f"{__package__}.{module_name}")

@@ -34,9 +34,8 @@ _AXES = {
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
+    # No matplotlib.use() here: the command line sets MPLBACKEND=Agg, and a
+    # notebook keeps its inline backend.
     import matplotlib.pyplot as plt
 
     return plt

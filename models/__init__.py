@@ -30,6 +30,7 @@ __all__ = [
     "hydrostatic_weight", "invert_janssen", "janssen_argument", "janssen_force",
     "log_janssen_force", "saturation_force",
     "dlog_exprel", "exprel", "log_exprel", "log_exprel_prime",
-    "HORIZON_S", "Regime", "StickSolution", "solve_stick_time", "stick_gap",
+    "HORIZON_S", "Regime", "StickSolution", "solve_stick_time", "solve_peak_gap",
+    "peak_gap_tensor", "stick_gap",
     "stick_time_tensor", "strength",
 ]
