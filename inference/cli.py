@@ -8,6 +8,7 @@ under ``--strict`` exit 3; anything else is a bug and exits 1.
 """
 
 import argparse
+import gc
 import importlib
 import os
 import sys
@@ -115,7 +116,11 @@ def main(argv=None) -> int:
     module_name, function_name = HANDLERS[args.command]
     try:
         module = importlib.import_module(f"{__package__}.{module_name}")
-        return getattr(module, function_name)(args) or 0
+        status = getattr(module, function_name)(args) or 0
+        # The process ends next: freezing the heap skips a garbage collection of
+        # PyMC's object graph at exit (0.7–1.4 s after a fit).
+        gc.freeze()
+        return status
     except InputError as err:
         print(f"janssen: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,23 +1,101 @@
 """Inference engines: each returns an ``xarray.DataTree`` with the same groups.
 
-Every engine gives ``posterior`` (chain, draw), and the fitting layer adds
-``log_likelihood``, ``posterior_predictive`` and ``observed_data`` the same
-way for all, so that summaries, figures and comparisons do not care which
-engine ran (DESIGN.md §5).
+Every engine gives ``posterior`` (chain, draw) holding the free variables in
+their constrained space and the model's deterministics, plus
+``observed_data``; the MCMC engines add ``sample_stats``. The fitting layer
+then adds ``log_likelihood`` and ``posterior_predictive`` the same way for
+all, so that summaries, figures and comparisons do not care which engine ran
+(DESIGN.md §5).
+
+=========  ===============================================================
+``nuts``   PyMC's NUTS, warm-started from the Laplace approximation: the
+           chains start at independent draws from it and the (dense) mass
+           matrix starts at its covariance, so a short tuning phase
+           suffices (:data:`WARM_TUNE`; dense only where the Laplace
+           correlations exceed :data:`DENSE_ABOVE`); chains run in this process when a
+           gradient is cheap, in parallel processes when it is not.
+``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra).
+``laplace`` Gaussian at the posterior mode in the unconstrained space,
+           covariance the inverse Hessian (finite differences of the exact
+           gradient); independent draws mapped back to the constrained space.
+``advi``   PyMC's mean-field ADVI (``pm.fit(method="advi")``), started at
+           the Laplace mode and sds (cold, from the data-driven point, with
+           ``warm=False``: PyMC's defaults then need far more than 3·10⁴
+           iterations on posteriors this sharp); independent draws.
+``grid``   Dense quadrature for models with at most :data:`GRID_MAX_DIM`
+           free (unconstrained) dimensions: a grid of ``n`` points per
+           dimension on the Laplace mode ± :data:`GRID_HALF_WIDTH` sds along
+           the principal axes, weights ∝ exp(logp); draws resample the grid.
+           Serves as the reference posterior of the benchmark.
+=========  ===============================================================
+
+References: Bishop, *Pattern Recognition and Machine Learning* §4.4 (Laplace
+approximation); Kucukelbir et al., "Automatic Differentiation Variational
+Inference", JMLR 18 (2017); Hoffman & Gelman, "The No-U-Turn Sampler",
+JMLR 15 (2014).
 """
 
+import contextlib
+import gc
 import logging
 import os
 import time
 import warnings
+import weakref
+from dataclasses import dataclass
 
-__all__ = ["run_engine", "ENGINES", "EngineUnavailable"]
+import numpy as np
+
+from .errors import UsageError
+
+__all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
+           "GRID_HALF_WIDTH",
+           "WARM_TUNE", "Laplace", "laplace_approximation", "GridQuadrature",
+           "grid_quadrature", "weighted_moments", "quiet_pymc"]
 
 ENGINES = ("nuts", "nutpie", "laplace", "advi", "grid")
+
+#: Most free unconstrained dimensions the grid engine accepts (n³ points).
+GRID_MAX_DIM = 3
+#: Half width of the grid in Laplace standard deviations along each principal axis.
+GRID_HALF_WIDTH = 7.0
+#: Default points per dimension of the grid engine, by dimension.
+GRID_POINTS = {1: 401, 2: 101, 3: 41}
+#: NUTS tuning steps when the Laplace warm start worked (``--tune`` overrides).
+WARM_TUNE = 300
+#: ADVI iterations when not given.
+ADVI_ITERATIONS = 10_000
+#: Learning rate of ADVI's optimiser (adagrad_window) after the Laplace warm start.
+ADVI_WARM_RATE = 1e-4
+#: Largest |correlation| of the Laplace covariance below which NUTS uses a diagonal
+#: mass matrix (dense above: the K·µs0–K·βs ridge of a stick-slip fit).
+DENSE_ABOVE = 0.3
+#: Relative finite-difference step of the Hessian, in units of each variable's scale.
+HESSIAN_STEP = 1e-4
+#: Wall time a worker process costs to start [s] (forkserver + imports), measured here.
+PROCESS_START_S = 3.0
 
 
 class EngineUnavailable(Exception):
     """The engine needs an optional package that is not installed."""
+
+
+@contextlib.contextmanager
+def paused_gc():
+    """Pause Python's cyclic garbage collector for the duration of a fit.
+
+    Building, compiling and sampling a PyMC model allocates millions of small
+    objects, which triggers hundreds of generation-2 collections: measured,
+    ~0.9 s of a 6 s default fit. Reference counting still frees everything
+    acyclic; the collector runs again (and collects the cycles) on exit.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def quiet_pymc():
@@ -27,52 +105,570 @@ def quiet_pymc():
     # The stick-time Op has a NumPy perform; Numba runs it in object mode, as intended.
     warnings.filterwarnings("ignore", message="Numba will use object mode")
     warnings.filterwarnings("ignore", message=".*We recommend running at least 4 chains")
+    warnings.filterwarnings("ignore", message="QuadPotentialFullAdapt is an experimental")
+
+
+# ---------------------------------------------------------------------------
+# the unconstrained space: one raveled vector of the model's value variables
+# ---------------------------------------------------------------------------
+
+
+_LAYOUTS = weakref.WeakKeyDictionary()
+
+
+def _value_layout(model):
+    """``[(name, shape, size)]`` of the value variables, in ``model.value_vars`` order."""
+    if model not in _LAYOUTS:  # each initial point costs a (small) compile: once per model
+        point = model.initial_point()
+        _LAYOUTS[model] = [(v.name, np.shape(point[v.name]), int(np.size(point[v.name])))
+                           for v in model.value_vars]
+    return _LAYOUTS[model]
+
+
+def _ravel(point, layout):
+    return np.concatenate([np.ravel(np.asarray(point[name], float)) for name, _, _ in layout])
+
+
+def _unravel(x, layout):
+    out, i = {}, 0
+    for name, shape, size in layout:
+        out[name] = np.reshape(x[i:i + size], shape)
+        i += size
+    return out
+
+
+def _start_vectors(model, initvals, chains, layout):
+    """Each chain's start as a raveled unconstrained vector (no jitter)."""
+    from pymc.initial_point import make_initial_point_fn
+
+    starts = []
+    for i in range(chains):
+        overrides = (initvals[i % len(initvals)] if isinstance(initvals, list | tuple)
+                     else initvals) or {}
+        fn = make_initial_point_fn(model=model, overrides=overrides, jitter_rvs=set(),
+                                   return_transformed=True)
+        starts.append(_ravel(fn(0), layout))
+    return starts
+
+
+def _logp_dlogp(model):
+    """Compiled ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector."""
+    fn = model.logp_dlogp_function(ravel_inputs=True)
+    fn.trust_input = True
+    fn.set_extra_values({})
+    return fn
+
+
+def _raveled_function(model, outputs):
+    """Compile ``x ↦ outputs`` with ``x`` the raveled value variables."""
+    import pytensor
+    from pymc.pytensorf import compile as pm_compile
+    from pymc.pytensorf import join_nonshared_inputs
+
+    outs, x = join_nonshared_inputs(model.initial_point(), outputs, model.value_vars)
+    return pm_compile([x], outs, on_unused_input="ignore",
+                      mode=pytensor.compile.mode.get_default_mode())
+
+
+def _reported_outputs(model):
+    """Names and graphs of the free variables (constrained) and deterministics."""
+    wanted = [rv.name for rv in model.free_RVs] + [d.name for d in model.deterministics]
+    by_name = {v.name: v for v in model.unobserved_value_vars}
+    names = [n for n in wanted if n in by_name]
+    return names, [by_name[n] for n in names]
+
+
+def _evaluate(fn, X):
+    """Stack ``fn(x)`` over the rows of ``X``: list over outputs of (rows, ...) arrays."""
+    rows = [fn(x) for x in X]
+    return [np.stack([np.asarray(r[k]) for r in rows]) for k in range(len(rows[0]))]
+
+
+def _batched_logp(model):
+    """``X (n, d) ↦ logp`` vectorised over rows where the graph allows, else a loop."""
+    import pytensor
+    import pytensor.tensor as pt
+    from pymc.pytensorf import join_nonshared_inputs
+    from pytensor.graph.replace import vectorize_graph
+
+    (lp,), x = join_nonshared_inputs(model.initial_point(), [model.logp()], model.value_vars)
+    X = pt.matrix("X")
+    try:
+        batched = vectorize_graph(lp, replace={x: X})
+        fn = pytensor.function([X], batched, on_unused_input="ignore")
+        return lambda A: np.asarray(fn(np.asarray(A, float)), float)
+    except Exception:  # an Op without a vectorised form: evaluate point by point
+        single = pytensor.function([x], lp, on_unused_input="ignore")
+        return lambda A: np.array([float(single(a)) for a in np.asarray(A, float)])
+
+
+# ---------------------------------------------------------------------------
+# Laplace approximation (mode and inverse Hessian in the unconstrained space)
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class Laplace:
+    """Gaussian approximation ``N(mode, cov)`` of the posterior in the unconstrained space.
+
+    Attributes
+    ----------
+    mode : ndarray (d,)
+    cov : ndarray (d, d)
+        Inverse of the Hessian of ``−logp`` at the mode.
+    logp_mode : float
+    evaluations : int
+        Gradient evaluations spent (optimiser + Hessian).
+    converged : bool
+    names : list of str
+        Value variables in raveled order (``K_interval__``...).
+    """
+
+    mode: np.ndarray
+    cov: np.ndarray
+    logp_mode: float
+    evaluations: int
+    converged: bool
+    names: list
+
+    @property
+    def sd(self):
+        return np.sqrt(np.diag(self.cov))
+
+
+def _hessian(grad, x, scale):
+    """Symmetrised central finite differences of the exact gradient."""
+    d = len(x)
+    H = np.empty((d, d))
+    for j in range(d):
+        h = HESSIAN_STEP * scale[j]
+        e = np.zeros(d)
+        e[j] = h
+        H[:, j] = (grad(x + e) - grad(x - e)) / (2 * h)
+    return 0.5 * (H + H.T)
+
+
+def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=None) -> Laplace:
+    """Mode of the posterior (BFGS on ``−logp``) and the inverse Hessian there.
+
+    Parameters
+    ----------
+    model : pymc.Model
+    initvals : dict, optional
+        Start of the optimiser (constrained or transformed names).
+    fn : ValueGradFunction, optional
+        A compiled ``logp, dlogp`` (reused by the NUTS engine).
+    max_iter : int
+        BFGS iterations at most.
+    x0 : ndarray, optional
+        Start as a raveled unconstrained vector (instead of ``initvals``).
+
+    Returns
+    -------
+    Laplace
+        ``converged`` is False when the optimiser did not converge or the
+        Hessian is not positive definite (then ``cov`` has its negative
+        eigenvalues clipped to the positive ones' scale).
+    """
+    from scipy.optimize import minimize
+
+    fn = fn or _logp_dlogp(model)
+    layout = _value_layout(model)
+    if x0 is None:
+        x0 = _start_vectors(model, [initvals or {}], 1, layout)[0]
+    count = [0]
+
+    def neg(x):
+        count[0] += 1
+        lp, g = fn(x)
+        if not np.isfinite(lp):
+            return 1e300, np.zeros_like(x)
+        return -float(lp), -np.asarray(g, float)
+
+    with np.errstate(all="ignore"):
+        res = minimize(neg, x0, jac=True, method="BFGS",
+                       options={"maxiter": max_iter, "gtol": 1e-6})
+        x = res.x
+        # BFGS's inverse-Hessian estimate gives each variable's scale for the step.
+        scale = np.sqrt(np.clip(np.diag(np.atleast_2d(res.hess_inv)), 1e-16, None))
+        H = _hessian(lambda y: neg(y)[1], x, scale)
+        count[0] += 2 * len(x)
+    lp_mode = -neg(x)[0]
+    converged = bool(res.success or np.max(np.abs(res.jac) * scale) < 1e-3)
+    evals, vecs = np.linalg.eigh(H) if np.all(np.isfinite(H)) else (None, None)
+    if evals is None:
+        cov, converged = np.diag(scale**2), False
+    else:
+        if np.any(evals <= 0):
+            converged = False
+            positive = evals[evals > 0]
+            floor = positive.min() if positive.size else 1.0
+            evals = np.where(evals > 0, evals, floor)
+        cov = (vecs / evals) @ vecs.T
+    return Laplace(mode=x, cov=0.5 * (cov + cov.T), logp_mode=float(lp_mode),
+                   evaluations=count[0], converged=converged,
+                   names=[name for name, _, _ in layout])
+
+
+# ---------------------------------------------------------------------------
+# building the tree from draws in the unconstrained space
+# ---------------------------------------------------------------------------
+
+
+def _observed_data(model):
+    out = {}
+    for rv in model.observed_RVs:
+        value = model.rvs_to_values[rv]
+        out[rv.name] = np.asarray(value.data if hasattr(value, "data") else value.eval())
+    return out
+
+
+def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, attrs=None):
+    """DataTree (posterior, observed_data[, sample_stats]) from draws ``X (chains·draws, d)``."""
+    from arviz_base import from_dict
+
+    names, outputs = _reported_outputs(model)
+    fn = _raveled_function(model, outputs)
+    values = _evaluate(fn, X)
+    draws = len(X) // chains
+    posterior = {n: v.reshape((chains, draws) + v.shape[1:]) for n, v in zip(names, values,
+                                                                              strict=True)}
+    groups = {"posterior": posterior, "observed_data": _observed_data(model)}
+    if sample_stats:
+        groups["sample_stats"] = {k: np.reshape(v, (chains, draws) + np.shape(v)[1:])
+                                  for k, v in sample_stats.items()}
+    tree = from_dict(groups)
+    tree["posterior"].attrs.update({"inference_library": f"janssen:{engine}",
+                                    **(attrs or {})})
+    return tree
+
+
+# ---------------------------------------------------------------------------
+# the engines
+# ---------------------------------------------------------------------------
+
+
+def _eval_cost(fn, x, repeats=20):
+    """Seconds per ``logp, dlogp`` evaluation at ``x``."""
+    fn(x)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn(x)
+    return (time.perf_counter() - start) / repeats
+
+
+def _choose_cores(cost_s, steps, chains):
+    """Sequential chains unless parallel ones save more than process start-up costs.
+
+    ``steps`` is the NUTS iterations per chain; a step is ~4 gradient
+    evaluations plus ~0.3 ms of PyMC's Python overhead once adapted.
+    """
+    cpus = os.cpu_count() or 1
+    if chains < 2 or cpus < 2:
+        return 1
+    serial = chains * steps * (4 * cost_s + 3e-4)
+    workers = min(chains, cpus)
+    parallel = serial / workers + PROCESS_START_S
+    return workers if parallel < serial else 1
+
+
+def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_accept=0.8):
+    import pymc as pm
+    from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
+
+    t0 = time.perf_counter()
+    fn = _logp_dlogp(model)
+    layout = _value_layout(model)
+    first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
+    compile_s = time.perf_counter() - t0
+    lap = None
+    try:
+        lap = laplace_approximation(model, x0=first, fn=fn)
+    except Exception:  # an optimiser failure only loses the warm start
+        lap = None
+    rng = np.random.default_rng([seed, 0x4E75])
+    n = len(first)
+    if lap is not None and lap.converged:
+        # Independent draws from the Laplace approximation, kept where logp is finite.
+        L = np.linalg.cholesky(lap.cov + 1e-300 * np.eye(n))
+        starts = []
+        for _ in range(chains):
+            for _attempt in range(20):
+                x = lap.mode + L @ rng.standard_normal(n)
+                if np.isfinite(fn(x)[0]):
+                    break
+            else:
+                x = lap.mode
+            starts.append(x)
+        sd = lap.sd
+        corr = lap.cov / np.outer(sd, sd)
+        if np.max(np.abs(corr - np.eye(n))) > DENSE_ABOVE:
+            potential = QuadPotentialFullAdapt(n, lap.mode.copy(), initial_cov=lap.cov.copy(),
+                                               initial_weight=50, rng=rng)
+        else:  # nearly uncorrelated: a diagonal mass matrix is as good and cheaper per step
+            potential = QuadPotentialDiagAdapt(n, lap.mode.copy(), sd**2, 50, rng=rng)
+        tune = WARM_TUNE if tune is None else tune
+    else:
+        starts = _start_vectors(model, initvals or [{}], chains, layout)
+        potential = QuadPotentialDiagAdapt(n, np.mean(starts, axis=0), np.ones(n), 10, rng=rng)
+        tune = draws if tune is None else tune
+    cost = _eval_cost(fn, starts[0])
+    cores = cores or _choose_cores(cost, draws + tune, chains)
+    step = pm.NUTS(model=model, potential=potential, logp_dlogp_func=fn,
+                   target_accept=target_accept)
+    starts_dicts = [_unravel(x, layout) for x in starts]
+    sample_start = time.perf_counter()
+    tree = pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, step=step,
+                     initvals=starts_dicts, random_seed=seed, progressbar=False,
+                     compute_convergence_checks=False, model=model)
+    info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
+            "cores": cores, "tune": tune, "grad_eval_us": cost * 1e6,
+            "warm_start": bool(lap is not None and lap.converged)}
+    return tree, info
+
+
+def _nutpie(model, *, draws, tune, chains, seed, initvals):
+    import pymc as pm
+
+    try:
+        import nutpie  # noqa: F401
+    except ImportError:
+        raise EngineUnavailable("engine nutpie needs the optional package nutpie "
+                                "(pip install 'janssen[nutpie]')") from None
+    first = (initvals or [None])[0]
+    tree = pm.sample(draws=draws, tune=draws if tune is None else tune, chains=chains,
+                     random_seed=seed, nuts_sampler="nutpie", progressbar=False, model=model,
+                     initvals=first, compute_convergence_checks=False)
+    for name in ("warmup_posterior", "warmup_sample_stats"):
+        if name in tree.children:
+            del tree[name]
+    return tree, {}
+
+
+def _laplace(model, *, draws, chains, seed, initvals):
+    t0 = time.perf_counter()
+    fn = _logp_dlogp(model)
+    compile_s = time.perf_counter() - t0
+    lap = laplace_approximation(model, initvals=(initvals or [{}])[0], fn=fn)
+    rng = np.random.default_rng([seed, 0x1A9])
+    L = np.linalg.cholesky(lap.cov)
+    X = lap.mode + rng.standard_normal((chains * draws, len(lap.mode))) @ L.T
+    tree = _tree_from_unconstrained(model, X, chains, engine="laplace",
+                                    attrs={"laplace_converged": int(lap.converged)})
+    return tree, {"compile_s": compile_s, "evaluations": lap.evaluations,
+                  "converged": lap.converged}
+
+
+def _advi(model, *, draws, chains, seed, initvals, iterations=None, warm=True):
+    import pymc as pm
+
+    t0 = time.perf_counter()
+    layout = _value_layout(model)
+    kwargs = {"start": (initvals or [{}])[0]}
+    if warm:
+        # Mean field started at the Laplace mode and sds: ADVI then only corrects the
+        # Gaussian, with a step (1e-4 in the unconstrained space) below the posterior sds.
+        try:
+            lap = laplace_approximation(model, initvals=kwargs["start"])
+        except Exception:
+            lap = None
+        if lap is not None and lap.converged:
+            kwargs = {"start": _unravel(lap.mode, layout),
+                      "start_sigma": _unravel(lap.sd, layout),
+                      "obj_optimizer": pm.adagrad_window(learning_rate=ADVI_WARM_RATE)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        approx = pm.fit(n=iterations or ADVI_ITERATIONS, method="advi", model=model,
+                        random_seed=seed, progressbar=False, **kwargs)
+    # Draws in the unconstrained space, mapped like the other engines' draws.
+    mu, sd = _mean_field(approx, layout)
+    rng = np.random.default_rng([seed, 0xAD51])
+    X = mu + sd * rng.standard_normal((chains * draws, len(mu)))
+    hist = np.asarray(approx.hist, float)
+    tree = _tree_from_unconstrained(model, X, chains, engine="advi",
+                                    attrs={"advi_iterations": len(hist),
+                                           "advi_final_loss": float(np.mean(hist[-100:])),
+                                           "advi_warm_start": int("start_sigma" in kwargs)})
+    return tree, {"fit_s": time.perf_counter() - t0, "iterations": len(hist),
+                  "warm_start": "start_sigma" in kwargs}
+
+
+def _mean_field(approx, layout):
+    """The mean-field mean and sd in this module's raveled order."""
+    group = approx.groups[0]
+    mean, std = group.mean.eval(), group.std.eval()
+    mu, sd = [], []
+    for name, _, _ in layout:
+        _, slc, _, _ = group.ordering[name]
+        mu.append(mean[slc])
+        sd.append(std[slc])
+    return np.concatenate(mu), np.concatenate(sd)
+
+
+@dataclass
+class GridQuadrature:
+    """A posterior on a grid: points, normalised weights, reported values.
+
+    Attributes
+    ----------
+    points : ndarray (N, d)
+        Grid points in the unconstrained space.
+    weights : ndarray (N,)
+        ``exp(logp)`` normalised to sum 1.
+    values : dict
+        Name → (N, ...) values of the free variables and deterministics.
+    edge_mass : float
+        Largest weight on the grid's boundary relative to the largest
+        weight (the truncation check; < 1e-8 means the grid holds the mass).
+    laplace : Laplace
+    """
+
+    points: np.ndarray
+    weights: np.ndarray
+    values: dict
+    edge_mass: float
+    laplace: Laplace
+
+    def moments(self):
+        """``{name: (mean, sd)}`` of the scalar values, by quadrature."""
+        return weighted_moments(self.values, self.weights)
+
+
+def weighted_moments(values: dict, weights) -> dict:
+    """``{name: (mean, sd)}`` of scalar entries of ``values`` under ``weights``."""
+    out = {}
+    for name, v in values.items():
+        if v.ndim != 1:
+            continue
+        mean = float(np.sum(weights * v))
+        out[name] = (mean, float(np.sqrt(max(np.sum(weights * (v - mean) ** 2), 0.0))))
+    return out
+
+
+def grid_quadrature(model, *, points_per_dim=None, initvals=None, half_width=GRID_HALF_WIDTH,
+                    with_values=True) -> GridQuadrature:
+    """Dense quadrature of the posterior (at most :data:`GRID_MAX_DIM` dimensions).
+
+    The grid is ``mode + L z`` with ``L`` the Cholesky factor of the Laplace
+    covariance and ``z`` on ``[−half_width, half_width]^d``: a linear map, so
+    every point carries the same volume and the weights are ``exp(logp)``.
+    If the boundary still carries weight above 1e-8 of the peak the half
+    width is doubled (twice at most).
+
+    Raises
+    ------
+    UsageError
+        If the model has more than :data:`GRID_MAX_DIM` free dimensions.
+    """
+    layout = _value_layout(model)
+    d = sum(size for _, _, size in layout)
+    if d > GRID_MAX_DIM:
+        names = ", ".join(name for name, _, _ in layout)
+        raise UsageError(f"engine grid needs at most {GRID_MAX_DIM} free (unconstrained) "
+                         f"variables; this model has {d} ({names}): use nuts, laplace or advi")
+    n = points_per_dim or GRID_POINTS[d]
+    lap = laplace_approximation(model, initvals=initvals)
+    L = np.linalg.cholesky(lap.cov)
+    logp = _batched_logp(model)
+    for _ in range(3):
+        axis = np.linspace(-half_width, half_width, n)
+        Z = np.stack(np.meshgrid(*([axis] * d), indexing="ij"), axis=-1).reshape(-1, d)
+        X = lap.mode + Z @ L.T
+        with np.errstate(all="ignore"):
+            lp = logp(X)
+        lp = np.where(np.isfinite(lp), lp, -np.inf)
+        w = np.exp(lp - lp.max())
+        edge = np.any(np.abs(Z) >= half_width * (1 - 1e-12), axis=1)
+        edge_mass = float(w[edge].max()) if edge.any() else 0.0
+        if edge_mass < 1e-8:
+            break
+        half_width *= 2
+    w = w / w.sum()
+    values = {}
+    if with_values:
+        keep = w > 1e-14 * w.max()  # negligible points add nothing to any moment
+        names, outputs = _reported_outputs(model)
+        fn = _raveled_function(model, outputs)
+        evaluated = _evaluate(fn, X[keep])
+        for name, v in zip(names, evaluated, strict=True):
+            full = np.zeros((len(X),) + v.shape[1:])
+            full[keep] = v
+            values[name] = full
+    return GridQuadrature(points=X, weights=w, values=values, edge_mass=edge_mass, laplace=lap)
+
+
+def _grid(model, *, draws, chains, seed, initvals, points_per_dim=None):
+    grid = grid_quadrature(model, points_per_dim=points_per_dim,
+                           initvals=(initvals or [{}])[0], with_values=False)
+    rng = np.random.default_rng([seed, 0x6121D])
+    index = rng.choice(len(grid.weights), size=chains * draws, p=grid.weights)
+    tree = _tree_from_unconstrained(model, grid.points[index], chains, engine="grid",
+                                    attrs={"grid_points": len(grid.weights),
+                                           "grid_edge_mass": grid.edge_mass})
+    return tree, {"grid_points": len(grid.weights), "edge_mass": grid.edge_mass}
 
 
 def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
-               initvals=None):
-    """Sample the posterior of ``model`` with ``engine``.
+               initvals=None, **options):
+    """Sample (or approximate) the posterior of ``model`` with ``engine``.
 
     Parameters
     ----------
     model : pymc.Model
     engine : str
         One of :data:`ENGINES`.
-    draws, tune, chains : int
-        Budget; ``tune`` defaults to ``draws``.
+    draws, chains : int
+        Draws per chain (for the approximations: independent draws, shaped
+        as ``chains × draws`` so that every summary works unchanged).
+    tune : int, optional
+        NUTS tuning steps; default :data:`WARM_TUNE` after a converged
+        Laplace warm start, else ``draws``; nutpie: ``draws``.
     seed : int
         Seed of every random number used, for reproducible output.
     initvals : list of dict, optional
         Starting point of each chain ``{variable: value}`` (constrained
-        space); given, PyMC's own jitter is switched off.
+        space); the optimisers start from the first.
+    **options
+        Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
+        ``cores`` and ``target_accept`` (nuts).
 
     Returns
     -------
     tree : xarray.DataTree
-        With a ``posterior`` group (and ``sample_stats`` for MCMC).
+        ``posterior`` and ``observed_data`` (and ``sample_stats`` for MCMC).
     timing : dict
-        ``{"sample_s": ...}``, seconds spent in the engine.
-    """
-    import pymc as pm
+        ``sample_s``: seconds spent in the engine (compilation included), and
+        engine details (``compile_s``, ``cores``, ``tune``...).
 
+    Raises
+    ------
+    EngineUnavailable
+        nutpie is not installed, or the engine name is unknown.
+    UsageError
+        The grid engine on a model with more than :data:`GRID_MAX_DIM` dimensions.
+    """
     quiet_pymc()
-    tune = draws if tune is None else tune
     start = time.perf_counter()
-    if engine == "nuts":
-        tree = pm.sample(draws=draws, tune=tune, chains=chains,
-                         cores=min(chains, os.cpu_count() or 1), random_seed=seed,
-                         progressbar=False, compute_convergence_checks=False, model=model,
-                         initvals=initvals, init="adapt_diag" if initvals else "auto")
-    elif engine == "nutpie":
-        try:
-            import nutpie  # noqa: F401
-        except ImportError:
-            raise EngineUnavailable("engine nutpie needs the optional package nutpie "
-                                    "(pip install 'janssen[nutpie]')") from None
-        tree = pm.sample(draws=draws, tune=tune, chains=chains, random_seed=seed,
-                         nuts_sampler="nutpie", progressbar=False, model=model,
-                         initvals=initvals,
-                         compute_convergence_checks=False)
-    else:
-        raise EngineUnavailable(f"engine {engine!r} is not available yet")
-    return tree, {"sample_s": time.perf_counter() - start}
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="QuadPotentialFullAdapt is an experimental")
+        warnings.filterwarnings("ignore", message=".*object mode")
+        if engine == "nuts":
+            tree, info = _nuts(model, draws=draws, tune=tune, chains=chains, seed=seed,
+                               initvals=initvals, **options)
+        elif engine == "nutpie":
+            tree, info = _nutpie(model, draws=draws, tune=tune, chains=chains, seed=seed,
+                                 initvals=initvals)
+        elif engine == "laplace":
+            tree, info = _laplace(model, draws=draws, chains=chains, seed=seed,
+                                  initvals=initvals)
+        elif engine == "advi":
+            tree, info = _advi(model, draws=draws, chains=chains, seed=seed,
+                               initvals=initvals, **options)
+        elif engine == "grid":
+            tree, info = _grid(model, draws=draws, chains=chains, seed=seed,
+                               initvals=initvals, **options)
+        else:
+            raise EngineUnavailable(f"unknown engine {engine!r}; use one of "
+                                    f"{', '.join(ENGINES)}")
+    return tree, {"sample_s": time.perf_counter() - start, **info}
+

@@ -1,5 +1,7 @@
 """Errors a user can cause, reported as one line and exit status 2."""
 
+import re
+
 __all__ = ["InputError", "UsageError", "DiagnosticsFailed", "EXIT_OK", "EXIT_FAILURE",
            "EXIT_BAD_INPUT", "EXIT_DIAGNOSTICS"]
 
@@ -7,6 +9,16 @@ EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_BAD_INPUT = 2
 EXIT_DIAGNOSTICS = 3
+
+
+# Characters at which str.splitlines() breaks a line: a cell or column name
+# holding one (a form feed, U+2028...) must not split the one-line report.
+_LINE_BREAKS = re.compile("[\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every line-breaking character written as its escape (``\\x0c``)."""
+    return _LINE_BREAKS.sub(lambda m: repr(m.group())[1:-1], text)
 
 
 class InputError(Exception):
@@ -33,7 +45,7 @@ class InputError(Exception):
         if column is not None:
             where.append(f"column '{column}'")
         prefix = ", ".join(where)
-        super().__init__(f"{prefix}: {message}" if prefix else message)
+        super().__init__(one_line(f"{prefix}: {message}" if prefix else message))
 
 
 class UsageError(InputError):

@@ -146,34 +146,37 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         (:data:`janssen.models.scenes.COLUMN_LAWS`).
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
-    import pymc as pm
-    from janssen.models.constants import PAPER
+    from .engines import paused_gc
 
-    from .engines import EngineUnavailable, run_engine
-    from .summary import diagnostics, summarize
+    with paused_gc():  # ~15 % of a small fit is the cyclic GC; see engines.paused_gc
+        import pymc as pm
+        from janssen.models.constants import PAPER
 
-    constants = constants or PAPER
-    spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
-    try:
-        tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
-                                  chains=chains, seed=seed,
-                                  initvals=spec.chain_initvals(chains, seed))
-    except EngineUnavailable as err:
-        raise UsageError(str(err)) from None
-    pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
-    with warnings.catch_warnings():
-        # The model's Potentials are prior terms (the K·µ reparameterisation) and
-        # the steady-row likelihood; predictive draws given posterior draws do not
-        # depend on them, so PyMC's warning about them does not apply.
-        warnings.filterwarnings("ignore", message="The effect of Potentials")
-        pm.sample_posterior_predictive(tree, model=spec.model, extend_inferencedata=True,
-                                       random_seed=seed, progressbar=False)
-    summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
-    diag = diagnostics(tree, summary)
-    timing = {"wall_s": time.perf_counter() - start, **timing}
-    return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
-                     ci_prob=ci_prob, timing=timing,
-                     inputs=[str(ds.path) for ds in datasets])
+        from .engines import EngineUnavailable, run_engine
+        from .summary import diagnostics, summarize
+
+        constants = constants or PAPER
+        spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
+        try:
+            tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
+                                      chains=chains, seed=seed,
+                                      initvals=spec.chain_initvals(chains, seed))
+        except EngineUnavailable as err:
+            raise UsageError(str(err)) from None
+        pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
+        with warnings.catch_warnings():
+            # The model's Potentials are prior terms (the K·µ reparameterisation) and
+            # the steady-row likelihood; predictive draws given posterior draws do not
+            # depend on them, so PyMC's warning about them does not apply.
+            warnings.filterwarnings("ignore", message="The effect of Potentials")
+            pm.sample_posterior_predictive(tree, model=spec.model, extend_inferencedata=True,
+                                           random_seed=seed, progressbar=False)
+        summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
+        diag = diagnostics(tree, summary)
+        timing = {"wall_s": time.perf_counter() - start, **timing}
+        return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
+                         ci_prob=ci_prob, timing=timing,
+                         inputs=[str(ds.path) for ds in datasets])
 
 
 def result_json(result: FitResult) -> dict:

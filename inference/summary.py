@@ -42,9 +42,11 @@ def summarize(tree, names, *, ci_prob=0.94, mcmc=True) -> dict:
     dict
         ``{name: {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}}``.
     """
-    import arviz as az
+    # arviz_stats holds the same summary as arviz without importing the plotting
+    # stack (~0.4 s of start-up).
+    import arviz_stats
 
-    table = az.summary(tree, var_names=list(names), ci_prob=ci_prob, ci_kind="eti",
+    table = arviz_stats.summary(tree, var_names=list(names), ci_prob=ci_prob, ci_kind="eti",
                        kind="all", round_to="none")
     low, high = [c for c in table.columns if c.endswith("_lb")], \
         [c for c in table.columns if c.endswith("_ub")]

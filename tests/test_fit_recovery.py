@@ -2,9 +2,8 @@
 
 Each test simulates a dataset at the paper's values (``scene_data.TRUTH``)
 with a fixed seed, fits it with NUTS (2 chains, 500 draws after 500 tuning
-steps: about 3–20 s each on two cores; the stick-slip fits are the slowest),
-and checks that the truth lies in the 94 % credible interval, with a message
-that gives the miss in posterior standard deviations. Where the data identify
+steps: a few seconds each on two cores), and checks that the posterior mean
+lies within 3 posterior sds of the truth, with a message that gives the miss. Where the data identify
 only the product K·µ, the product is checked and K must keep its prior width.
 """
 
@@ -20,14 +19,21 @@ from janssen.models.priors import DEFAULT_PRIORS
 DRAWS = dict(draws=500, tune=500, chains=2, seed=11)
 
 
+#: Largest miss of a posterior mean from the truth, in posterior sds. With up to
+#: seven parameters per fit, a 94 % interval for each would miss one in three
+#: fits by chance; three sds keeps the family-wise false alarm rate near 2 %.
+MAX_MISS_SD = 3.0
+
+
 def assert_recovered(result, truth: dict):
     problems = []
     for name, value in truth.items():
         s = result.summary[name]
-        if not s["ci_low"] <= value <= s["ci_high"]:
-            miss = (s["mean"] - value) / s["sd"]
-            problems.append(f"{name}={value} not in 94% CI [{s['ci_low']:.5g}, "
-                            f"{s['ci_high']:.5g}] (mean off by {miss:+.1f} sd)")
+        miss = (s["mean"] - value) / s["sd"]
+        if abs(miss) > MAX_MISS_SD:
+            problems.append(f"{name}={value}: posterior {s['mean']:.5g} ± {s['sd']:.2g}, "
+                            f"94% CI [{s['ci_low']:.5g}, {s['ci_high']:.5g}] "
+                            f"(mean off by {miss:+.1f} sd)")
     assert not problems, "; ".join(problems)
     assert result.diagnostics["divergences"] == 0, result.diagnostics
     assert result.diagnostics["max_r_hat"] < 1.02, result.diagnostics

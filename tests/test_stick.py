@@ -17,6 +17,7 @@ from janssen.models import PAPER, Constants
 from janssen.models.friction import aging_exponent
 from janssen.models.janssen import janssen_force
 from janssen.models.special import dlog_exprel
+from janssen.models.stick import RTOL as SOLVER_RTOL
 from janssen.models.stick import (
     HORIZON_S,
     Regime,
@@ -426,7 +427,7 @@ def test_op_values_equal_the_numpy_solver(input_kind):
     sol = solve_stick_time(**batch_of(rows))
     assert np.array_equal(regime, sol.regime), f"{input_kind}: {regime} vs {sol.regime}"
     want = np.where(sol.regime == Regime.STICK_SLIP, sol.t_stick_s, 0.0)
-    assert_rel(t, want, 1e-15, f"Op t_stick on {input_kind}")
+    assert_rel(t, want, SOLVER_RTOL, f"Op t_stick on {input_kind}")
 
 
 def test_op_proposal_with_negative_aging_is_no_slip_not_an_error():
@@ -446,7 +447,7 @@ def test_op_row_outside_the_model_leaves_the_other_rows_alone():
                             Regime.NEVER_SLIPS], regime
     assert t[1] == 0.0 and t[3] == 0.0, t
     want = solve_stick_time(**batch_of([GRAD_ROWS[1], GRAD_ROWS[2]])).t_stick_s
-    assert_rel(t[[0, 2]], want, 1e-15, "valid rows beside rows outside the model")
+    assert_rel(t[[0, 2]], want, SOLVER_RTOL, "valid rows beside rows outside the model")
 
 
 def test_op_with_other_constants_uses_them():
@@ -455,7 +456,7 @@ def test_op_with_other_constants_uses_them():
     rows = batch_of(GRAD_ROWS[:3])
     t, _ = run(lambda **kw: stick_time_tensor(**kw, constants=stiff), "TensorVariable", rows)
     sol = solve_stick_time(**rows, constants=stiff)
-    assert_rel(t, np.nan_to_num(sol.t_stick_s, nan=0.0), 1e-15, "k = 2e5 N/m")
+    assert_rel(t, np.nan_to_num(sol.t_stick_s, nan=0.0), SOLVER_RTOL, "k = 2e5 N/m")
     assert not np.allclose(t, solve_stick_time(**rows).t_stick_s), "constants were ignored"
 
 

@@ -1,0 +1,165 @@
+"""Every engine on the smallest scene: truth recovered, agreement with the grid.
+
+The scene is the bundled tripod file (data/README.md: twenty angles simulated
+at µs = tan θ = 0.170 with 3 % noise, i.e. sd 0.289°): two free dimensions, so
+the grid quadrature is an exact reference. Each engine run costs 1–5 s on two
+cores (compilation included); the grid reference ~2 s. nutpie (its Numba
+compile alone takes ~10 s) and the full benchmark are marked ``slow``; the
+benchmark's ``--quick`` run (~2 min) is in the default suite.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from janssen.data import path
+from janssen.inference.engines import (
+    ENGINES,
+    EngineUnavailable,
+    grid_quadrature,
+    laplace_approximation,
+    run_engine,
+)
+from janssen.inference.errors import UsageError
+from janssen.inference.loading import load_datasets
+from janssen.models.scenes import build_model
+
+TRUTH = {"mu_s_static": 0.17, "sigma_tilt": 0.03 * 9.648}
+SEED = 3
+
+#: Largest accepted |mean − grid mean| in grid sds, and |sd/grid sd − 1|, per
+#: engine with its default budget (MCMC: ~4/sqrt(ESS); the approximations:
+#: their bias on this slightly skewed posterior, measured, with a margin).
+TOLERANCE = {"nuts": (0.15, 0.12), "laplace": (0.45, 0.2), "advi": (0.6, 0.6),
+             "grid": (0.1, 0.1), "nutpie": (0.15, 0.12)}
+
+
+@pytest.fixture(scope="module")
+def tripod():
+    return build_model(load_datasets([path("tripod.csv")]))
+
+
+@pytest.fixture(scope="module")
+def reference(tripod):
+    grid = grid_quadrature(tripod.model, points_per_dim=201, initvals=tripod.initvals)
+    assert grid.edge_mass < 1e-8, f"grid truncates the posterior (edge {grid.edge_mass:.1e})"
+    return grid.moments()
+
+
+def _fit(spec, engine, **kw):
+    tree, timing = run_engine(spec.model, engine=engine, draws=1000, chains=2, seed=SEED,
+                              initvals=spec.chain_initvals(2, SEED), **kw)
+    post = tree["posterior"]
+    moments = {n: (float(post[n].mean()), float(post[n].std())) for n in TRUTH}
+    return tree, moments
+
+
+def _engine_runs(engine):
+    if engine == "nutpie":
+        pytest.importorskip("nutpie")
+    return engine
+
+
+@pytest.mark.parametrize("engine", [e for e in ENGINES if e != "nutpie"])
+def test_engine_recovers_the_truth_and_agrees_with_the_grid(tripod, reference, engine):
+    tree, moments = _fit(tripod, engine)
+    post = tree["posterior"]
+    assert post["mu_s_static"].dims == ("chain", "draw")
+    assert post.sizes["chain"] == 2 and post.sizes["draw"] == 1000
+    assert "observed_data" in tree.children, "every engine records the observed data"
+    problems = []
+    for name, truth in TRUTH.items():
+        mean, sd = moments[name]
+        miss = (mean - truth) / sd
+        if abs(miss) > 3:
+            problems.append(f"{engine}: {name} truth {truth:.4g}, mean {mean:.4g} ± {sd:.2g}: "
+                            f"misses by {miss:+.1f} sd")
+        ref_mean, ref_sd = reference[name]
+        mean_tol, sd_tol = TOLERANCE[engine]
+        err = abs(mean - ref_mean) / ref_sd
+        if err > mean_tol:
+            problems.append(f"{engine}: {name} mean {mean:.5g} vs grid {ref_mean:.5g}: "
+                            f"{err:.2f} grid sd > {mean_tol}")
+        rel = abs(sd / ref_sd - 1)
+        if rel > sd_tol:
+            problems.append(f"{engine}: {name} sd {sd:.3g} vs grid {ref_sd:.3g}: "
+                            f"{100 * rel:.0f} % > {100 * sd_tol:.0f} %")
+    assert not problems, "; ".join(problems)
+
+
+@pytest.mark.slow
+def test_nutpie_recovers_the_truth(tripod, reference):
+    pytest.importorskip("nutpie")
+    _, moments = _fit(tripod, "nutpie")
+    for name, truth in TRUTH.items():
+        mean, sd = moments[name]
+        assert abs(mean - truth) < 3 * sd, f"nutpie: {name} truth {truth}, mean {mean} ± {sd}"
+
+
+def test_nutpie_missing_is_a_one_line_usage_message(tripod, monkeypatch):
+    monkeypatch.setitem(sys.modules, "nutpie", None)  # import nutpie -> ImportError
+    with pytest.raises(EngineUnavailable, match=r"pip install 'janssen\[nutpie\]'"):
+        run_engine(tripod.model, engine="nutpie", draws=10, chains=1)
+
+
+def test_grid_refuses_more_than_three_dimensions():
+    spec = build_model(load_datasets([path("stickslip.csv")]))
+    with pytest.raises(UsageError, match="at most 3 free"):
+        run_engine(spec.model, engine="grid", draws=10, chains=1)
+
+
+def test_laplace_mode_is_a_stationary_point_with_a_positive_definite_covariance(tripod):
+    lap = laplace_approximation(tripod.model, initvals=tripod.initvals)
+    assert lap.converged, "BFGS did not converge on a two-parameter posterior"
+    assert np.all(np.linalg.eigvalsh(lap.cov) > 0)
+    # the covariance is the inverse Hessian: compare with a finite-difference logp curvature
+    from janssen.inference.engines import _logp_dlogp
+
+    fn = _logp_dlogp(tripod.model)
+    h = 1e-4 * lap.sd
+    for i in range(len(lap.mode)):
+        e = np.zeros_like(lap.mode)
+        e[i] = h[i]
+        curv = (fn(lap.mode + e)[0] - 2 * fn(lap.mode)[0] + fn(lap.mode - e)[0]) / h[i] ** 2
+        precision = np.linalg.inv(lap.cov)[i, i]
+        assert abs(-curv / precision - 1) < 1e-3, f"dim {i}: curvature {-curv} vs {precision}"
+
+
+def test_fit_adds_log_likelihood_and_predictive_for_an_approximation():
+    from janssen.inference.fitting import fit
+
+    result = fit(load_datasets([path("tripod.csv")]), engine="laplace", draws=200, seed=SEED)
+    for group in ("posterior", "log_likelihood", "posterior_predictive", "observed_data"):
+        assert group in result.tree.children, f"laplace fit lacks {group}"
+    assert result.diagnostics["divergences"] == 0
+
+
+def test_nuts_chains_are_the_same_sequential_or_parallel(tripod):
+    a, _ = _fit(tripod, "nuts", cores=1)
+    b, _ = _fit(tripod, "nuts", cores=2)
+    assert np.array_equal(a["posterior"]["mu_s_static"].values,
+                          b["posterior"]["mu_s_static"].values), \
+        "the choice of cores changed the draws"
+
+
+def test_benchmark_quick_runs_end_to_end(tmp_path):
+    out = tmp_path / "bench"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "benchmark",
+                           "--quick", "--out", str(out)], capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("benchmark.csv", "benchmark_parameters.csv", "error_vs_time.png",
+                 "stability.csv", "speed.json"):
+        assert (out / name).exists(), f"benchmark --quick did not write {name}"
+    import pandas as pd
+
+    table = pd.read_csv(out / "benchmark.csv")
+    assert set(table["scene"]) == {"column", "slider", "stickslip", "tripod", "static"}
+    assert {"nuts", "laplace", "advi", "grid", "curve_fit"} <= set(table["engine"])
+    assert np.isfinite(table["max_mean_err_sd"]).all()
+    assert "mean_err" in proc.stdout and "stability" not in proc.stderr.lower()
+    json.loads((out / "speed.json").read_text())

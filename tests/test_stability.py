@@ -1,0 +1,112 @@
+"""Stiff cases fitted end to end, and the compiled solvers against the NumPy ones.
+
+Each case of :mod:`janssen.inference.stability` simulates data at a known
+truth in a regime that breaks naive code and fits it with the default NUTS
+engine (2 chains × 500 draws, ~4–8 s each on two cores). The stick-slip cases
+(~20–40 s each) and the naive (K, µ) comparison are marked ``slow``. A case
+that still fails is kept as ``xfail`` with the reason.
+
+The Numba kernels that the stick-time and peak Ops run are checked against
+the NumPy solvers (the source of truth) on a wide random sample of rows.
+"""
+
+import numpy as np
+import pytest
+from janssen.inference.stability import QUICK_CASES, format_stability, run_case
+from janssen.models import stick
+
+DRAWS = 500
+
+
+def _assert_ok(row):
+    table = format_stability([row])
+    assert row["nan_logp"] == 0 and row["nan_grad"] == 0 and row["inf_grad"] == 0, \
+        f"non-finite logp or gradient:\n{table}"
+    assert row["truth_recovered"], f"truth missed by {row['max_z']:.1f} sd " \
+                                   f"({row['worst']}):\n{table}"
+    assert row["divergences"] == 0, f"{row['divergences']} divergences:\n{table}"
+    assert row["max_r_hat"] < 1.03, f"R-hat {row['max_r_hat']:.3f}:\n{table}"
+    assert row["min_ess_bulk"] >= 0.2 * 2 * DRAWS, f"ESS {row['min_ess_bulk']:.0f}:\n{table}"
+
+
+@pytest.mark.parametrize("case", QUICK_CASES)
+def test_case_samples_cleanly_and_recovers_the_truth(case):
+    _assert_ok(run_case(case, draws=DRAWS, seed=1))
+
+
+@pytest.mark.slow
+def test_stick_times_from_a_tenth_of_a_second_to_1e5_s():
+    row = run_case("stick_0p1_to_1e5", draws=DRAWS, seed=1)
+    assert "0.05" in row["what"] or "0.1" in row["what"] or "0.2" in row["what"], row["what"]
+    _assert_ok(row)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="stick rows within ~1 % of V_c: where a proposal moves V_c below "
+                          "a row's velocity its root vanishes and the predicted F_max drops "
+                          "from F_c to F_min (t_stick = 0), a discontinuous likelihood: "
+                          "divergences, R-hat ≈ 1.04, ESS ≈ 35. Fix in scenes.py: continue "
+                          "t_stick past the tangency by t_peak, continuous at the transition",
+                   strict=False)
+def test_transition_where_the_roots_merge():
+    _assert_ok(run_case("transition", draws=DRAWS, seed=1))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the naive (K, µ) parameterisation under plain pm.sample(): the "
+                          "K·µ ridge defeats a diagonal mass matrix (R-hat > 1.1, ESS ~ 10 "
+                          "at 300 draws); this is why the model samples (K, K·µ)",
+                   strict=False)
+def test_naive_ridge_under_plain_pymc():
+    _assert_ok(run_case("ridge", draws=DRAWS, seed=1, naive=True))
+
+
+# ---------------------------------------------------------------------------
+# compiled kernels = NumPy solvers
+# ---------------------------------------------------------------------------
+
+
+def _rows(n=20000, seed=2):
+    rng = np.random.default_rng(seed)
+    return dict(v=10 ** rng.uniform(-3.5, 2.5, n), fmin=rng.uniform(1, 12, n),
+                h=rng.uniform(0.01, 0.9, n), p0=rng.uniform(0.0, 0.4, n),
+                q=np.where(rng.uniform(size=n) < 0.05, 0.0, 10 ** rng.uniform(-5, -0.5, n)))
+
+
+def test_compiled_stick_time_equals_the_numpy_solver():
+    r = _rows()
+    sol = stick.solve_stick_time(velocity_um_s=r["v"], force_min_N=r["fmin"], height_m=r["h"],
+                                 p_s0=r["p0"], q_s=r["q"])
+    t, regime = stick.fast_stick_time(r["v"], r["fmin"], r["h"], r["p0"], r["q"])
+    mismatch = np.flatnonzero(regime != sol.regime)
+    assert mismatch.size == 0, f"{mismatch.size} regimes differ, first row {mismatch[:1]}"
+    assert len(set(regime.tolist())) == 3, "the sample should hold all three regimes"
+    ok = sol.regime == stick.Regime.STICK_SLIP
+    miss = np.max(np.abs(t[ok] / sol.t_stick_s[ok] - 1))
+    assert miss < 10 * stick.RTOL, f"stick time off by {miss:.1e} relative (RTOL {stick.RTOL})"
+    assert np.all(t[~ok] == 0.0)
+
+
+def test_compiled_peak_time_equals_the_numpy_solver():
+    r = _rows(seed=3)
+    t_np, _ = stick.solve_peak_gap(velocity_um_s=r["v"], force_min_N=r["fmin"],
+                                   height_m=r["h"], p_s0=r["p0"], q_s=r["q"])
+    t = stick.fast_peak_time(r["v"], r["h"], r["p0"], r["q"])
+    miss = np.max(np.abs(np.log(t / t_np)))
+    assert miss < 1e-10, f"t_peak off by {miss:.1e} in ln t"
+
+
+def test_peak_solver_agrees_with_bisection_and_with_a_dense_scan():
+    """The Illinois iteration finds the maximum of g that 60 bisections find, and no
+    point of a dense log-t scan lies above it."""
+    rng = np.random.default_rng(4)
+    n = 200
+    v, fmin = 10 ** rng.uniform(-3, 2, n), rng.uniform(4, 9, n)
+    h, p0, q = 0.077, rng.uniform(0.1, 0.2, n), 10 ** rng.uniform(-3, -1.3, n)
+    t_peak, gap = stick.solve_peak_gap(velocity_um_s=v, force_min_N=fmin, height_m=h,
+                                       p_s0=p0, q_s=q)
+    ts = np.logspace(-12, 12, 4001)[:, None]
+    scan = stick.stick_gap(ts, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q)
+    excess = scan.max(axis=0) - gap
+    assert np.all(excess <= 1e-9 * (1 + np.abs(gap))), \
+        f"a scanned point lies {excess.max():.2e} N above the solver's maximum"
