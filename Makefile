@@ -13,7 +13,7 @@ BOOTSTRAP_PYTHON ?= $(shell for p in python3.12 python3.13 \
 	  command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null \
 	  && { command -v $$p; break; }; done)
 
-.PHONY: demo test test-slow notebooks benchmark clean
+.PHONY: demo test test-slow notebooks benchmark sbc clean
 
 $(VENV)/.stamp-base: pyproject.toml
 	@test -n "$(BOOTSTRAP_PYTHON)" || { echo "error: need Python >= 3.12 (pyenv install 3.12)"; exit 2; }
@@ -35,10 +35,19 @@ test: $(VENV)/.stamp-dev
 test-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow
 
+# Error against run time of every engine on every scene (about 8 min).
+benchmark: $(VENV)/.stamp-base
+	$(VENV)/bin/janssen benchmark --out benchmark-output
+
+# Full simulation-based calibration of every scene (about 20 min on two cores).
+sbc: $(VENV)/.stamp-base
+	for s in tripod column slider static_janssen static stickslip; do \
+	  $(VENV)/bin/janssen sbc $$s --sims 100 --workers 2 --out sbc-output/$$s || exit 1; done
+
 # Execute the notebooks with full draws into notebook-output/ (executed .ipynb + PNGs).
 NOTEBOOK_DRAWS ?= 1000
 notebooks: $(VENV)/.stamp-dev
 	$(PY) notebooks/run.py --draws $(NOTEBOOK_DRAWS) --jobs 2 --out notebook-output
 
 clean:
-	rm -rf $(VENV) $(OUT) notebook-output
+	rm -rf $(VENV) $(OUT) notebook-output benchmark-output sbc-output

@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("sbc", help="simulation-based calibration of a scene")
-    p.add_argument("scene")
+    p.add_argument("scene", help="column, slider, stickslip, tripod, static_janssen, static "
+                                 "(tripod + static Janssen) or a bundled design name")
     p.add_argument("--sims", type=int, default=100)
     p.add_argument("--engine", choices=ENGINES, default="nuts")
     p.add_argument("--workers", type=int, default=1)

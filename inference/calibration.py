@@ -1,0 +1,728 @@
+"""Simulation-based calibration (``janssen sbc``): does the inference return honest intervals?
+
+Talts et al.'s check (2018): draw parameters θ̃ from the prior, simulate a
+dataset ỹ from the model's own likelihood with the design of a bundled file,
+fit ỹ, and record the rank of θ̃ among L posterior draws. If the model is
+fitted correctly, every parameter's rank is uniform on {0, …, L}; a
+∪-shaped rank histogram means intervals too narrow, ∩ too wide, a slope a
+bias. Per parameter (each held parameter and the products p = K·µ the
+model reports) this module gives
+
+- a uniformity p-value, ArviZ's ECDF-based ``pot_c`` test (Tesso et al.
+  2026) on the randomised fractional ranks u = (rank + U)/(L + 1), U ~ U(0, 1)
+  (exactly uniform under the null, so the test for continuous PIT values
+  applies), and a χ² test on ten equal bins of u as a second opinion;
+- the coverage of the central 50 % and 94 % posterior intervals;
+- the ECDF-difference figure with 95 % simultaneous bands (Säilynoja,
+  Bürkner & Vehtari 2022, computed by ``arviz_stats.ecdf_utils.ecdf_pit``).
+
+The simulation. The design (controlled variables) of each bundled file
+``data/designs/NAME.csv`` goes through :func:`~.simulation.simulate` without
+noise; the noise is then the model's own (:mod:`janssen.models.scenes`):
+log-normal with the prior-drawn ``sigma_*`` on forces (``force_N``,
+``force_max_N``), absolute normal on µ and on the tripod angle [deg].
+(``simulate``'s ``noise_rel`` is relative on µ and on the angle, which is not
+the model's likelihood.) The simulated table is written as the CSV a user
+would bring and read back by :func:`~.loading.load_dataset`.
+
+Draws that give no usable data. Two kinds of draw are rejected and redrawn
+(each counted in the output, by reason):
+
+- *prior draws outside the physics*: ``simulate`` refuses parameters that
+  make a friction coefficient non-positive at a design point (a slider law
+  with b·log10(V) < −µ_ref at 100 µm/s, say). This is a condition on θ:
+  the simulated θ then come from the prior truncated to the physical
+  region, while the fit uses the untruncated prior, so the ranks are exactly
+  uniform only as far as the data rule that region out (they do when the
+  data are informative; the rejected fraction bounds the effect).
+- *simulated data a user's file could not hold*: the loader rejects the
+  table (a noisy F_max at or below F_min, µ outside (0, 2), every tilt below
+  π/2 as if in radians, a column that never slips), or its model holds other
+  parameters than the bundled file's (stick-slip data with fewer than two
+  stick-slip velocities hold no βs). This is a condition on ỹ alone, which
+  leaves p(θ | ỹ) unchanged: SBC on the accepted data stays exact.
+
+After :data:`MAX_ATTEMPTS` rejected draws, or a fit that raises, the
+simulation is recorded as failed and left out of the tests.
+
+Why not ``simuk`` (the ArviZ project's SBC package, 0.3). Its prior SBC
+draws θ̃ and ỹ with ``pm.sample_prior_predictive`` and refits with
+``pm.observe`` + ``pm.sample`` on the one model it is given. Here that
+fails on three counts: (1) the model samples the products z = K·µ as
+``Flat``/``HalfFlat`` variables whose prior is a ``Potential``;
+``sample_prior_predictive`` cannot draw them and ignores Potentials, so its
+θ̃ would not come from the prior; (2) the model is built from the data
+(which stick-slip rows stick, which parameters are held, data-driven start
+values), so it must be rebuilt for every ỹ, not re-observed; (3) it fits
+only with ``pm.sample``, not with this project's engines (Laplace, ADVI,
+grid, warm-started NUTS), and runs serially. What it does beyond the loop,
+the rank statistic and the ECDF test and bands, comes from ArviZ here too.
+
+Parallel runs. Simulation ``i`` of a scene depends only on ``(seed, i)``:
+its prior draws, noise and fit seed come from
+``numpy.random.SeedSequence([seed, crc32(designs)], spawn_key=(i, k))``.
+So the results are identical serially, on a local process pool
+(``--workers N``, spawned processes: a script calling :func:`run_sbc` with
+workers needs the usual ``if __name__ == "__main__":`` guard) and on a Dask
+cluster (``--scheduler ADDRESS``, the optional extra ``janssen[dask]``); the
+first n simulations of a longer run are those of a run with ``--sims n``;
+two scenes never share noise, two engines on one scene see the same data.
+
+References: Talts, Betancourt, Simpson, Vehtari & Gelman, "Validating
+Bayesian inference algorithms with simulation-based calibration",
+arXiv:1804.06788; Säilynoja, Bürkner & Vehtari, "Graphical test for
+discrete uniformity and its applications in goodness-of-fit evaluation and
+multiple sample comparison", Statistics and Computing 32 (2022); Tesso et
+al., "LOO-PIT predictive model checking", arXiv:2603.02928.
+"""
+
+import functools
+import json
+import math
+import re
+import sys
+import tempfile
+import threading
+import time
+import warnings
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, UsageError
+
+__all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "MAX_ATTEMPTS", "Task", "scene_designs",
+           "simulate_once", "run_sbc", "rank_tests", "sbc_json", "sbc_figure",
+           "format_sbc_table", "command_sbc"]
+
+#: Scene name → bundled designs (``data/designs/NAME.csv``) simulated together.
+#: Any single bundled design name (``column_velocity_rh``...) is accepted as well.
+SBC_SCENES = {
+    "column": ("column_height_16um",),
+    "slider": ("slider_rh40",),
+    "stickslip": ("stickslip",),
+    "tripod": ("tripod",),
+    "static_janssen": ("static_janssen",),
+    "static": ("tripod", "static_janssen"),
+}
+#: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
+RANK_DRAWS = 99
+#: Draws per rank draw: the fit draws L·THIN and every THIN-th is ranked (NUTS
+#: draws are autocorrelated); the coverage intervals use all of them.
+THIN = 10
+#: Rejected prior draws or datasets after which a simulation counts as failed.
+MAX_ATTEMPTS = 50
+#: Central interval masses whose coverage is reported.
+COVERAGE_LEVELS = (0.5, 0.94)
+#: Bins of the χ² test on the fractional ranks.
+CHI2_BINS = 10
+
+# kind of file → (scene of ``simulate``, observed column, noise kind, noise parameter)
+_KIND = {
+    "column": ("column", "force_N", "log", "sigma_column"),
+    "slider": ("slider", "mu", "abs", "sigma_slider"),
+    "stickslip": ("stickslip", "force_max_N", "log", "sigma_stickslip"),
+    "tripod": ("static", "tilt_deg", "abs", "sigma_tilt"),
+    "static_janssen": ("static", "force_N", "log", "sigma_static"),
+}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One simulation: everything a worker process needs (picklable)."""
+
+    designs: tuple
+    index: int
+    seed: int
+    engine: str = "nuts"
+    rank_draws: int = RANK_DRAWS
+    thin: int = THIN
+    tune: int | None = None
+    priors: tuple = ()
+    constants: object = None
+
+
+@dataclass
+class _Design:
+    name: str
+    kind: str
+    frame: object  # design cells as text (``read_design``)
+
+
+# --------------------------------------------------------------------------- designs
+
+def _design_names():
+    from janssen.data import DATA_DIR
+
+    return sorted(p.stem for p in (DATA_DIR / "designs").glob("*.csv"))
+
+
+def scene_designs(scene: str) -> tuple:
+    """Bundled design names of ``scene`` (a key of :data:`SBC_SCENES` or a design name).
+
+    Raises
+    ------
+    UsageError
+        For an unknown scene; the message lists the valid names.
+    """
+    if scene in SBC_SCENES:
+        return SBC_SCENES[scene]
+    if scene in _design_names():
+        return (scene,)
+    raise UsageError(f"unknown scene {scene!r} for sbc; use one of {', '.join(SBC_SCENES)} "
+                     f"or a bundled design: {', '.join(_design_names())}")
+
+
+@functools.lru_cache(maxsize=None)
+def _bundled(names: tuple):
+    """Designs and the datasets of the bundled files (for the held parameters)."""
+    from janssen.data import DATA_DIR
+
+    from .loading import load_dataset
+    from .simulation import read_design
+
+    datasets = [load_dataset(DATA_DIR / f"{n}.csv") for n in names]
+    designs = [_Design(n, ds.kind, read_design(DATA_DIR / "designs" / f"{n}.csv"))
+               for n, ds in zip(names, datasets, strict=True)]
+    return designs, datasets
+
+
+# --------------------------------------------------------------------------- prior draws
+
+@functools.lru_cache(maxsize=16)
+def _prior_sampler(items: tuple, thread: int):
+    """A compiled function drawing every ``(name, Prior)`` of ``items`` once.
+
+    Compiled once per process and thread (PyMC's ``pm.draw`` compiles on
+    every call, ~0.4 s); its random generators are reseeded for each
+    simulation, so threads of one Dask worker must not share it.
+    """
+    from pymc.pytensorf import compile as pm_compile
+    from pytensor.tensor.random.type import RandomGeneratorType
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fn = pm_compile([], [prior.pymc_dist() for _, prior in items], random_seed=0)
+    rngs = [v for v in fn.get_shared() if isinstance(v.type, RandomGeneratorType)]
+    return fn, rngs
+
+
+def _prior_draws(names, priors, seed_sequence):
+    """Generator of prior draws ``{name: value}`` of ``names``, reproducible from the seed."""
+    from janssen.models.priors import prior_for
+    from pymc.pytensorf import reseed_rngs
+
+    items = tuple((n, prior_for(n, priors)) for n in names)
+    fn, rngs = _prior_sampler(items, threading.get_ident())
+    reseed_rngs(rngs, [int(x) for x in seed_sequence.generate_state(4)])
+    while True:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            values = fn()
+        yield {n: float(v) for (n, _), v in zip(items, values, strict=True)}
+
+
+def _with_products(truth: dict) -> dict:
+    """Add the products ``p = K·µ``... that the model reports."""
+    from janssen.models.scenes import PRODUCTS
+
+    out = dict(truth)
+    if "K" in truth:
+        out.update({product: truth["K"] * truth[name] for name, product in PRODUCTS.items()
+                    if name in truth})
+    return out
+
+
+# --------------------------------------------------------------------------- simulation
+
+def _reason(err: InputError) -> str:
+    """A rejection reason without the numbers (so that reasons can be counted)."""
+    rule = re.sub(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", err.rule, flags=re.I)
+    return f"{err.column}: {rule}" if err.column else rule
+
+
+def _simulate_table(design: _Design, truth: dict, rng, constants):
+    """The file an experiment of ``design`` would give at ``truth``, with the model's noise."""
+    import pandas as pd
+
+    from .simulation import PARAMETERS, simulate
+
+    params = {n: truth.get(n, 0.0) for n in PARAMETERS}
+    if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
+        params["c_rh"] = truth.get("c_rh_s", 0.0)
+    table = simulate(_KIND[design.kind][0], design.frame, params=params, noise_rel=0.0,
+                     constants=constants)
+    _, column, kind, sigma_name = _KIND[design.kind]
+    z = rng.standard_normal(len(table))
+    sigma = truth[sigma_name]
+    exact = table[column].to_numpy(dtype=float)
+    table[column] = exact * np.exp(sigma * z) if kind == "log" else exact + sigma * z
+    if design.kind == "stickslip":  # the stick time of the noisy F_max (as simulate does)
+        v = pd.to_numeric(table["velocity_um_s"]).to_numpy()
+        fmin = pd.to_numeric(table["force_min_N"]).to_numpy()
+        table["t_stick_s"] = (table["force_max_N"] - fmin) / (constants.stiffness_N_m * v * 1e-6)
+    return table
+
+
+def _load_tables(tables, folder):
+    """Write the tables as CSV files and read them back as a user's files would be."""
+    from .loading import load_dataset
+
+    datasets = []
+    for name, table in tables:
+        path = Path(folder) / f"{name}.csv"
+        table.to_csv(path, index=False, na_rep="", lineterminator="\n")
+        datasets.append(load_dataset(path))
+    return datasets
+
+
+def _draw_data(designs, held, priors, constants, seeds, rejected):
+    """Prior draws and simulated datasets until one is usable; count the rejections."""
+    from janssen.models.scenes import held_parameters
+
+    draws = _prior_draws(held, priors, seeds[0])
+    rng = np.random.default_rng(seeds[1])
+    with tempfile.TemporaryDirectory(prefix="janssen-sbc-") as folder:
+        for attempt in range(1, MAX_ATTEMPTS + 1):
+            truth = next(draws)
+            try:
+                tables = [(d.name, _simulate_table(d, truth, rng, constants)) for d in designs]
+            except InputError as err:  # a condition on θ: outside the physics
+                key = _reason(err)
+                rejected["prior"][key] = rejected["prior"].get(key, 0) + 1
+                continue
+            try:
+                datasets = _load_tables(tables, folder)
+            except InputError as err:  # a condition on the data alone
+                key = _reason(err)
+                rejected["data"][key] = rejected["data"].get(key, 0) + 1
+                continue
+            now_held = held_parameters(datasets)
+            if now_held != held:
+                lost = sorted(set(held) - set(now_held))
+                key = f"the model of the data holds no {', '.join(lost)}" if lost else \
+                    f"the model of the data holds {', '.join(now_held)}"
+                rejected["data"][key] = rejected["data"].get(key, 0) + 1
+                continue
+            return truth, datasets, attempt
+    return None, None, MAX_ATTEMPTS
+
+
+def _seeds(seed: int, index: int, designs: tuple):
+    """Independent seed sequences of simulation ``index``: prior, noise, fit.
+
+    The designs enter the entropy so that two scenes run with the same seed
+    do not share their noise (their SBCs are then independent experiments);
+    the engine does not, so engines compared on one scene see the same data.
+    """
+    entropy = [seed, zlib.crc32(",".join(designs).encode())]
+    return [np.random.SeedSequence(entropy, spawn_key=(index, k)) for k in range(3)]
+
+
+def _fit_draws(datasets, task, fit_seed):
+    """Posterior draws ``{name: 1-d array}`` of the reported parameters, and fit stats."""
+    from janssen.models.constants import PAPER
+    from janssen.models.scenes import build_model
+
+    from .engines import run_engine
+
+    spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
+    tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * task.thin,
+                              tune=task.tune, chains=1, seed=fit_seed,
+                              initvals=spec.chain_initvals(1, fit_seed))
+    post = tree["posterior"]
+    draws = {n: np.asarray(post[n]).ravel() for n in spec.parameters}
+    stats = {"sample_s": timing.get("sample_s")}
+    if "sample_stats" in tree.children and "diverging" in tree["sample_stats"]:
+        stats["divergences"] = int(np.asarray(tree["sample_stats"]["diverging"]).sum())
+    return spec.parameters, draws, stats
+
+
+def simulate_once(task: Task) -> dict:
+    """Run simulation ``task.index``: draw, simulate, fit, rank. Never raises.
+
+    Returns
+    -------
+    dict
+        ``index``; ``rejected`` ({"prior": {reason: n}, "data": {reason: n}});
+        on success ``truth``, ``rank`` (0…L), ``in_50`` / ``in_94`` (truth
+        inside the central interval), ``mean``, ``sd`` per parameter and
+        ``divergences`` (NUTS); on failure ``error``. ``timing`` holds the
+        wall times (the only entries that differ between identical runs).
+    """
+    from .engines import quiet_pymc
+
+    quiet_pymc()
+    start = time.perf_counter()
+    designs, bundled = _bundled(task.designs)
+    from janssen.models.constants import PAPER
+    from janssen.models.scenes import held_parameters
+
+    held = held_parameters(bundled)
+    prior_seed, noise_seed, fit_seed = _seeds(task.seed, task.index, task.designs)
+    record = {"index": task.index, "rejected": {"prior": {}, "data": {}}}
+    truth, datasets, attempts = _draw_data(designs, held, dict(task.priors),
+                                           task.constants or PAPER,
+                                           (prior_seed, noise_seed), record["rejected"])
+    record["attempts"] = attempts
+    if truth is None:
+        record["error"] = f"no usable dataset in {MAX_ATTEMPTS} prior draws"
+        record["timing"] = {"wall_s": time.perf_counter() - start}
+        return record
+    try:
+        names, draws, stats = _fit_draws(datasets, task, int(fit_seed.generate_state(1)[0]))
+    except Exception as err:  # a failed fit is recorded, it must not stop the run
+        record["error"] = f"fit failed: {type(err).__name__}: {err}".splitlines()[0]
+        record["timing"] = {"wall_s": time.perf_counter() - start}
+        return record
+    truth = _with_products(truth)
+    record["truth"] = {n: truth[n] for n in names}
+    record["rank"] = {n: int(np.sum(draws[n][::task.thin][:task.rank_draws] < truth[n]))
+                      for n in names}
+    for level in COVERAGE_LEVELS:
+        q = [(1 - level) / 2, (1 + level) / 2]
+        record[f"in_{round(100 * level)}"] = {
+            n: bool(np.quantile(draws[n], q[0]) <= truth[n] <= np.quantile(draws[n], q[1]))
+            for n in names}
+    record["mean"] = {n: float(np.mean(draws[n])) for n in names}
+    record["sd"] = {n: float(np.std(draws[n])) for n in names}
+    if "divergences" in stats:
+        record["divergences"] = stats["divergences"]
+    record["timing"] = {"wall_s": time.perf_counter() - start, "sample_s": stats["sample_s"]}
+    return record
+
+
+# --------------------------------------------------------------------------- running
+
+def _map_local(tasks, workers, progress):
+    if workers == 1:
+        for task in tasks:
+            yield simulate_once(task)
+            progress()
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: a fresh interpreter per worker, no forked PyTensor/BLAS state
+    with ProcessPoolExecutor(max_workers=workers,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(simulate_once, t) for t in tasks]
+        for fut in as_completed(futures):
+            yield fut.result()
+            progress()
+
+
+def _map_dask(tasks, scheduler, progress):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise UsageError("--scheduler needs the optional package dask.distributed "
+                         "(pip install 'janssen[dask]')") from None
+    own = not isinstance(scheduler, Client)
+    try:
+        client = Client(scheduler, timeout="20s") if own else scheduler
+    except (OSError, TimeoutError, ValueError) as err:
+        raise UsageError(f"--scheduler {scheduler}: cannot connect "
+                         f"({str(err).splitlines()[0] if str(err) else type(err).__name__})"
+                         ) from None
+    try:
+        futures = client.map(simulate_once, tasks, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+            progress()
+    finally:
+        if own:
+            client.close()
+
+
+def _merge_rejections(records):
+    out = {"prior": {}, "data": {}}
+    for r in records:
+        for kind in out:
+            for reason, n in r["rejected"][kind].items():
+                out[kind][reason] = out[kind].get(reason, 0) + n
+    return out
+
+
+def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN, tune=None,
+            seed=0, workers=1, scheduler=None, priors=None, constants=None,
+            progress=None) -> dict:
+    """Simulation-based calibration of ``scene`` with ``sims`` simulations.
+
+    Parameters
+    ----------
+    scene : str
+        A key of :data:`SBC_SCENES` or a bundled design name.
+    sims : int
+        Number of simulations.
+    engine : str
+        Inference engine (:mod:`.engines`), one chain per fit.
+    rank_draws, thin : int
+        L, the draws the truth is ranked among, and the thinning: each fit
+        draws ``rank_draws · thin``.
+    tune : int, optional
+        NUTS tuning steps (the engine's default if None).
+    seed : int
+        Seed of everything; simulation ``i`` depends on ``(seed, i)`` only.
+    workers : int
+        Local processes (1: in this process).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address (or client) to run the simulations on.
+    priors : dict, optional
+        ``{name: Prior}`` overrides, used both to draw and to fit.
+    constants : Constants, optional
+        Geometry and material constants (the paper's by default).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each simulation.
+
+    Returns
+    -------
+    dict
+        ``scene``, ``designs``, ``sims``, ``completed``, ``engine``,
+        ``rank_draws``, ``thin``, ``seed``, ``parameters`` (per parameter:
+        ``p_value``, ``p_value_chi2``, ``coverage`` (94 %), ``coverage_50``,
+        ``coverage_94``), ``rejected``, ``failed``, ``records`` (one per
+        simulation, by index) and ``timing``.
+    """
+    from janssen.models.constants import PAPER
+    from janssen.models.scenes import build_model
+
+    from .engines import ENGINES
+
+    if sims < 1:
+        raise UsageError("--sims must be at least 1")
+    if workers < 1:
+        raise UsageError("--workers must be at least 1")
+    if scheduler is not None and workers != 1:
+        raise UsageError("give --workers N or --scheduler ADDRESS, not both")
+    if engine not in ENGINES:
+        raise UsageError(f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
+    if rank_draws < 1 or thin < 1:
+        raise UsageError("rank_draws and thin must be at least 1")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {seed}")
+    names = scene_designs(scene)
+    _, bundled = _bundled(names)
+    priors = dict(priors or {})
+    reported = build_model(bundled, priors=priors, constants=constants or PAPER).parameters
+    tasks = [Task(designs=names, index=i, seed=int(seed), engine=engine, rank_draws=rank_draws,
+                  thin=thin, tune=tune, priors=tuple(sorted(priors.items())),
+                  constants=constants) for i in range(sims)]
+    start, done = time.perf_counter(), [0]
+
+    def tick():
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], sims)
+
+    results = (_map_dask(tasks, scheduler, tick) if scheduler is not None
+               else _map_local(tasks, workers, tick))
+    records = sorted(results, key=lambda r: r["index"])
+    ok = [r for r in records if "error" not in r]
+    result = {
+        "scene": scene, "designs": list(names), "sims": sims, "completed": len(ok),
+        "engine": engine, "rank_draws": rank_draws, "thin": thin, "seed": int(seed),
+        "parameters": rank_tests(ok, reported, rank_draws=rank_draws, seed=int(seed)),
+        "rejected": _merge_rejections(records),
+        "failed": {r["index"]: r["error"] for r in records if "error" in r},
+        "records": records,
+        "timing": {"wall_s": time.perf_counter() - start,
+                   "fit_s_mean": (float(np.mean([r["timing"]["wall_s"] for r in ok]))
+                                  if ok else None),
+                   "workers": workers if scheduler is None else None,
+                   "scheduler": None if scheduler is None else str(scheduler)},
+    }
+    return result
+
+
+# --------------------------------------------------------------------------- statistics
+
+def fractional_ranks(ranks, *, rank_draws, seed):
+    """Randomised fractional ranks ``u = (rank + U)/(L + 1)``, exactly U(0, 1) under the null.
+
+    ``ranks`` is (simulations, parameters); ``U`` comes from ``seed``, one
+    per entry in simulation order.
+    """
+    ranks = np.asarray(ranks, float)
+    jitter = np.random.default_rng([seed, 0x5BC]).uniform(size=ranks.shape)
+    return (ranks + jitter) / (rank_draws + 1)
+
+
+def rank_tests(records, names, *, rank_draws, seed) -> dict:
+    """Uniformity p-values and interval coverage per parameter.
+
+    Returns
+    -------
+    dict
+        ``{name: {"p_value", "p_value_chi2", "coverage", "coverage_50",
+        "coverage_94", "mean_rank"}}`` (``None`` where no simulation
+        completed); ``coverage`` is the 94 % one.
+    """
+    from arviz_stats.base import array_stats
+    from scipy.stats import chisquare
+
+    out = {}
+    if not records:
+        return {n: dict.fromkeys(("p_value", "p_value_chi2", "coverage", "coverage_50",
+                                  "coverage_94", "mean_rank")) for n in names}
+    ranks = np.array([[r["rank"][n] for n in names] for r in records])
+    u = fractional_ranks(ranks, rank_draws=rank_draws, seed=seed)
+    p_ecdf = np.atleast_1d(array_stats.uniformity_test(u.T, axis=-1, method="pot_c")[0])
+    for j, n in enumerate(names):
+        counts = np.bincount(np.minimum((u[:, j] * CHI2_BINS).astype(int), CHI2_BINS - 1),
+                             minlength=CHI2_BINS)
+        cov = {lvl: float(np.mean([r[f"in_{lvl}"][n] for r in records])) for lvl in (50, 94)}
+        out[n] = {"p_value": float(p_ecdf[j]),
+                  "p_value_chi2": float(chisquare(counts).pvalue),
+                  "coverage": cov[94], "coverage_50": cov[50], "coverage_94": cov[94],
+                  "mean_rank": float(ranks[:, j].mean() / rank_draws)}
+    return out
+
+
+def sbc_json(result: dict) -> dict:
+    """The JSON object of DESIGN.md §6 (plus counts), without the per-simulation records."""
+    return {k: v for k, v in result.items() if k != "records"} | {
+        "timing": {k: (round(v, 3) if isinstance(v, float) else v)
+                   for k, v in result["timing"].items()}}
+
+
+# --------------------------------------------------------------------------- outputs
+
+def sbc_figure(result: dict, path, *, band_prob=0.95):
+    """ECDF of the fractional ranks minus the uniform CDF, with simultaneous bands.
+
+    One panel per parameter; the grey band holds the whole ECDF difference
+    with probability ``band_prob`` under uniform ranks (Säilynoja et al.
+    2022, ``arviz_stats.ecdf_utils.ecdf_pit``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from arviz_stats.ecdf_utils import ecdf_pit
+
+    names = list(result["parameters"])
+    ok = [r for r in result["records"] if "error" not in r]
+    ranks = np.array([[r["rank"][n] for n in names] for r in ok])
+    u = fractional_ranks(ranks, rank_draws=result["rank_draws"], seed=result["seed"])
+    ncols = min(len(names), 3)
+    nrows = math.ceil(len(names) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols, 2.9 * nrows), squeeze=False,
+                             sharex=True, sharey=True, layout="constrained")
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for j, (ax, name) in enumerate(zip(axes.flat, names, strict=False)):
+        x, ecdf, lo, hi = ecdf_pit(u[:, j], band_prob, 1000,
+                                   rng=np.random.default_rng([result["seed"], j]))
+        ax.fill_between(x, lo - x, hi - x, step="post", color="0.8", lw=0,
+                        label=f"{100 * band_prob:g} % simultaneous band")
+        ax.step(x, ecdf - x, where="post", color="C0", lw=1.3, label="ECDF − uniform")
+        ax.axhline(0, color="0.4", lw=0.7, ls=":")
+        s = result["parameters"][name]
+        ax.set_title(f"{name}: p = {s['p_value']:.2f}, 94 % coverage {s['coverage']:.2f}",
+                     fontsize=9)
+    for ax in axes[-1]:
+        ax.set_xlabel("fractional rank of the truth [-]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("ECDF difference [-]")
+    axes.flat[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"SBC of {result['scene']}: {len(ok)} simulations, engine {result['engine']}, "
+                 f"L = {result['rank_draws']}", fontsize=10)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def _records_table(result):
+    import pandas as pd
+
+    rows = []
+    for r in result["records"]:
+        row = {"index": r["index"], "attempts": r.get("attempts"), "error": r.get("error", "")}
+        for key in ("truth", "rank", "in_50", "in_94", "mean", "sd"):
+            row.update({f"{key}_{n}": v for n, v in r.get(key, {}).items()})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def write_sbc_outputs(result: dict, out_dir) -> list:
+    """``sbc.json``, ``simulations.csv`` (one row per simulation) and ``sbc_ecdf.png``."""
+    from .output import atomic_directory
+
+    with atomic_directory(out_dir) as tmp:
+        (tmp / "sbc.json").write_text(json.dumps(sbc_json(result), indent=2) + "\n")
+        _records_table(result).to_csv(tmp / "simulations.csv", index=False)
+        if result["completed"]:
+            sbc_figure(result, tmp / "sbc_ecdf.png")
+    return [Path(out_dir) / n for n in ("sbc.json", "simulations.csv", "sbc_ecdf.png")]
+
+
+def format_sbc_table(result: dict) -> str:
+    """The terminal report: a line of counts, a table, and a sentence."""
+    rej = result["rejected"]
+    n_prior, n_data = sum(rej["prior"].values()), sum(rej["data"].values())
+    head = (f"janssen sbc: {result['scene']} ({', '.join(result['designs'])}), "
+            f"{result['completed']}/{result['sims']} simulations, engine {result['engine']}, "
+            f"L = {result['rank_draws']}, seed {result['seed']}, "
+            f"{result['timing']['wall_s']:.0f} s")
+    lines = [head, f"redrawn: {n_prior} prior draws outside the physics, {n_data} simulated "
+                   f"datasets unusable; {len(result['failed'])} simulations failed"]
+    for kind in ("prior", "data"):
+        for reason, n in sorted(rej[kind].items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {n:>4} × {kind}: {reason}")
+    cols = f"{'parameter':<16}{'p (ECDF)':>10}{'p (chi2)':>10}{'cover 50%':>11}{'cover 94%':>11}"
+    lines += [cols, "-" * len(cols)]
+    params = result["parameters"]
+    for name, s in params.items():
+        if s["p_value"] is None:
+            lines.append(f"{name:<16}{'—':>10}")
+            continue
+        lines.append(f"{name:<16}{s['p_value']:>10.3f}{s['p_value_chi2']:>10.3f}"
+                     f"{s['coverage_50']:>11.2f}{s['coverage_94']:>11.2f}")
+    lines.append(_verdict(result))
+    return "\n".join(lines)
+
+
+def _verdict(result) -> str:
+    params = {n: s for n, s in result["parameters"].items() if s["p_value"] is not None}
+    if not params:
+        return "No simulation completed: nothing to test."
+    alpha = 0.05 / len(params)  # Bonferroni over the parameters
+    bad = [f"{n} (p = {s['p_value']:.3g})" for n, s in params.items() if s["p_value"] < alpha]
+    n = result["completed"]
+    half = 1.96 * math.sqrt(0.94 * 0.06 / n)
+    if bad:
+        return (f"Ranks NOT uniform for {', '.join(bad)} at the 5 % level over "
+                f"{len(params)} parameters: the inference is miscalibrated there.")
+    return (f"Ranks consistent with uniform for every parameter (smallest p = "
+            f"{min(s['p_value'] for s in params.values()):.3g}); with {n} simulations a "
+            f"calibrated 94 % interval covers {0.94 - half:.2f}–{min(0.94 + half, 1):.2f}.")
+
+
+def command_sbc(args) -> int:
+    """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"--out {args.out}: exists and is not a directory")
+    step = max(1, args.sims // 10)
+    t0 = time.perf_counter()
+
+    def progress(done, total):
+        if done % step == 0 or done == total:
+            print(f"janssen sbc: {done}/{total} simulations ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr, flush=True)
+
+    result = run_sbc(args.scene, sims=args.sims, engine=args.engine, seed=args.seed,
+                     workers=args.workers, scheduler=args.scheduler, progress=progress)
+    if args.out:
+        write_sbc_outputs(result, args.out)
+    if args.json:
+        print(json.dumps(sbc_json(result)))
+    else:
+        print(format_sbc_table(result))
+        if args.out:
+            print(f"outputs written to {args.out}")
+    if not result["completed"]:
+        raise RuntimeError(f"no simulation completed: {next(iter(result['failed'].values()))}")
+    return 0

@@ -1,0 +1,252 @@
+"""Simulation-based calibration (``janssen sbc``) and the reproducibility of fits.
+
+The default suite runs a small SBC of the cheapest scene (the tripod: two
+parameters; 40 simulations with NUTS, one chain, L = 39 rank draws; ~25 s on
+two cores) and checks that its ranks pass the uniformity test, that the
+same simulations come out identical on a local process pool and on a Dask
+cluster, that fits are reproducible in this process and in another, that
+rejected draws are counted, and ``janssen sbc`` end to end. About 60 s.
+
+The full SBC of every scene (100 simulations each, NUTS, L = 99, seed 0) is
+marked ``slow`` (``pytest -m slow -k full_sbc``, ~20 min on two cores); it
+is the command line
+
+    janssen sbc SCENE --sims 100 --workers 2 --out sbc-SCENE
+
+for SCENE in tripod, column, slider, static_janssen, static, stickslip:
+1.5, 1.5, 2.5, 3.5, 4 and 6 min on two idle cores.
+"""
+
+import json
+import math
+import multiprocessing
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+from janssen.data import path as data_path
+from janssen.inference import calibration as cal
+from janssen.inference.errors import UsageError
+from janssen.models.constants import PAPER
+
+SMALL = dict(engine="nuts", rank_draws=39, thin=5, tune=150, seed=7)
+
+
+def comparable(record):
+    """A simulation record without its wall times (the only entries that may differ)."""
+    return {k: v for k, v in record.items() if k != "timing"}
+
+
+@pytest.fixture(scope="module")
+def small_sbc():
+    return cal.run_sbc("tripod", sims=40, **SMALL)
+
+
+def test_small_sbc_of_the_tripod_is_calibrated(small_sbc):
+    r = small_sbc
+    assert r["completed"] == 40, r["failed"]
+    assert list(r["parameters"]) == ["mu_s_static", "sigma_tilt"]
+    for name, s in r["parameters"].items():
+        assert s["p_value"] > 0.01, f"{name}: ranks not uniform, p = {s['p_value']:.3g}"
+        assert s["p_value_chi2"] > 0.01, f"{name}: chi2 p = {s['p_value_chi2']:.3g}"
+        # Binomial(40, 0.94): below 30 has probability < 1e-3
+        assert s["coverage_94"] >= 0.75, f"{name}: 94 % intervals cover {s['coverage_94']}"
+        assert s["coverage"] == s["coverage_94"]
+    for rec in r["records"]:
+        assert set(rec["rank"]) == {"mu_s_static", "sigma_tilt"}
+        assert all(0 <= v <= SMALL["rank_draws"] for v in rec["rank"].values()), rec["rank"]
+        assert rec["divergences"] == 0, rec
+
+
+def test_json_has_the_contract_of_the_design(small_sbc):
+    out = json.loads(json.dumps(cal.sbc_json(small_sbc)))
+    assert out["scene"] == "tripod" and out["sims"] == 40
+    for s in out["parameters"].values():
+        assert {"p_value", "coverage"} <= set(s)
+        assert 0 <= s["p_value"] <= 1 and 0 <= s["coverage"] <= 1
+    assert "records" not in out
+    assert set(out["rejected"]) == {"prior", "data"}
+
+
+def test_table_and_figure(small_sbc, tmp_path):
+    text = cal.format_sbc_table(small_sbc)
+    assert "mu_s_static" in text and "cover 94%" in text and "Ranks" in text
+    files = cal.write_sbc_outputs(small_sbc, tmp_path / "sbc")
+    assert all(f.exists() for f in files), files
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "sbc" / "simulations.csv")
+    assert len(table) == 40 and "rank_mu_s_static" in table
+
+
+def test_a_process_pool_gives_the_serial_results(small_sbc):
+    parallel = cal.run_sbc("tripod", sims=4, workers=2, **SMALL)
+    assert [comparable(r) for r in parallel["records"]] == \
+        [comparable(r) for r in small_sbc["records"][:4]]
+
+
+def test_a_dask_cluster_gives_the_serial_results(small_sbc):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        result = cal.run_sbc("tripod", sims=3, scheduler=cluster.scheduler_address, **SMALL)
+    assert [comparable(r) for r in result["records"]] == \
+        [comparable(r) for r in small_sbc["records"][:3]]
+    assert result["timing"]["scheduler"] == cluster.scheduler_address
+
+
+def test_without_dask_the_scheduler_is_a_one_line_usage_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    with pytest.raises(UsageError) as err:
+        cal.run_sbc("tripod", sims=1, scheduler="tcp://127.0.0.1:8786")
+    assert "janssen[dask]" in str(err.value) and "\n" not in str(err.value)
+
+
+def _fit_summary(engine):
+    """A fit in whatever process runs this (module level: picklable for spawn)."""
+    from janssen.inference.fitting import fit, load_inputs
+
+    result = fit(load_inputs([data_path("tripod.csv")]), engine=engine, draws=150, tune=150,
+                 chains=2, seed=19)
+    return result.summary
+
+
+def test_a_fit_is_reproducible_here_and_in_another_process():
+    engines = ["nuts", "laplace"]
+    here = [_fit_summary(e) for e in engines]
+    assert [_fit_summary(e) for e in engines] == here, "the same inputs and seed differ"
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        there = list(pool.map(_fit_summary, engines))
+    for engine, a, b in zip(engines, here, there, strict=True):
+        assert a == b, f"{engine}: a fit in a spawned process differs from the same fit here"
+
+
+def test_noise_is_the_models_own():
+    """Forces: log-normal with sigma; slider µ: absolute sd sigma (not relative)."""
+    designs, _ = cal._bundled(("column_height_16um", "slider_rh40"))
+    column, slider = designs
+    rng = np.random.default_rng(3)
+    truth = {"K": 1.08, "mu_d_ref": 0.13, "sigma_column": 0.1, "mu_ref_slider": 0.1,
+             "b_slider": 0.02, "sigma_slider": 0.01}
+    exact = cal._simulate_table(column, {**truth, "sigma_column": 0.0}, rng, PAPER)
+    noisy = cal._simulate_table(column, truth, rng, PAPER)
+    log_res = np.log(noisy["force_N"] / exact["force_N"])
+    assert 0.06 < np.std(log_res) < 0.14, np.std(log_res)
+    exact = cal._simulate_table(slider, {**truth, "sigma_slider": 0.0}, rng, PAPER)
+    res = np.concatenate([cal._simulate_table(slider, truth, rng, PAPER)["mu"]
+                          - exact["mu"] for _ in range(20)])
+    assert abs(np.std(res) - 0.01) < 0.0015, np.std(res)
+    # absolute: the spread does not grow with µ (µ runs from 0.08 to 0.14 here)
+    big = np.abs(res.reshape(20, -1)).mean(axis=0)
+    assert np.corrcoef(exact["mu"], big)[0, 1] < 0.6
+
+
+def test_prior_draws_outside_the_physics_are_redrawn_and_counted():
+    """A wide prior on b_slider makes µ(V) negative at some velocity: simulate refuses."""
+    from janssen.models.priors import Prior
+    from janssen.models.scenes import held_parameters
+
+    designs, bundled = cal._bundled(("slider_rh40",))
+    held = held_parameters(bundled)
+    priors = {"b_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.2})}
+    rejected = {"prior": {}, "data": {}}
+    truth, datasets, attempts = cal._draw_data(designs, held, priors, PAPER,
+                                               cal._seeds(5, 0, ("x",))[:2], rejected)
+    assert truth is not None and attempts > 1, (attempts, rejected)
+    assert sum(rejected["prior"].values()) == attempts - 1 - sum(rejected["data"].values())
+    assert any("not positive" in reason for reason in rejected["prior"]), rejected
+    v = datasets[0].values("velocity_um_s")
+    assert np.all(truth["mu_ref_slider"] + truth["b_slider"] * np.log10(v) > 0)
+
+
+def test_data_that_hold_other_parameters_are_redrawn_and_counted(monkeypatch):
+    """µs(t) below µd at every t: the column never sticks, so its data hold no βs."""
+    from janssen.models.priors import Prior
+    from janssen.models.scenes import held_parameters
+
+    monkeypatch.setattr(cal, "MAX_ATTEMPTS", 6)
+    designs, bundled = cal._bundled(("stickslip",))
+    held = held_parameters(bundled)
+    priors = {"mu_s0": Prior("TruncatedNormal", {"mu": 0.03, "sigma": 0.005, "lower": 0.0}),
+              "beta_s": Prior("HalfNormal", {"sigma": 0.001})}
+    rejected = {"prior": {}, "data": {}}
+    truth, _, attempts = cal._draw_data(designs, held, priors, PAPER,
+                                        cal._seeds(5, 0, ("x",))[:2], rejected)
+    assert truth is None and attempts == cal.MAX_ATTEMPTS
+    assert rejected["data"] == {"the model of the data holds no beta_s": cal.MAX_ATTEMPTS}
+
+
+def test_a_failed_simulation_is_recorded_not_raised(monkeypatch):
+    from janssen.models.priors import Prior
+
+    monkeypatch.setattr(cal, "MAX_ATTEMPTS", 3)
+    priors = (("beta_s", Prior("HalfNormal", {"sigma": 0.001})),
+              ("mu_s0", Prior("TruncatedNormal", {"mu": 0.03, "sigma": 0.005, "lower": 0.0})))
+    record = cal.simulate_once(cal.Task(designs=("stickslip",), index=0, seed=1,
+                                        priors=priors))
+    assert "no usable dataset" in record["error"] and "rank" not in record
+
+
+def test_fractional_ranks_are_uniform_and_reproducible():
+    ranks = np.random.default_rng(0).integers(0, 100, size=(4000, 1))
+    u = cal.fractional_ranks(ranks, rank_draws=99, seed=3)
+    assert np.array_equal(u, cal.fractional_ranks(ranks, rank_draws=99, seed=3))
+    assert np.all((u > 0) & (u < 1))
+    assert np.all(np.floor(u * 100) == ranks)  # the jitter stays inside the rank's bin
+    assert abs(np.mean(u) - 0.5) < 0.02
+
+
+def test_the_uniformity_test_rejects_biased_ranks():
+    """Ranks piled at the top (posterior biased low) give a tiny p-value."""
+    records = [{"rank": {"x": int(r)}, "in_50": {"x": False}, "in_94": {"x": True}}
+               for r in np.random.default_rng(1).integers(70, 100, size=60)]
+    p = cal.rank_tests(records, ["x"], rank_draws=99, seed=0)["x"]
+    assert p["p_value"] < 1e-4 and p["p_value_chi2"] < 1e-4, p
+    assert math.isclose(p["coverage_50"], 0.0) and math.isclose(p["coverage"], 1.0)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["nosuch"], "unknown scene 'nosuch'"),
+    (["tripod", "--sims", "0"], "--sims must be at least 1"),
+    (["tripod", "--workers", "0"], "--workers must be at least 1"),
+    (["tripod", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not both"),
+])
+def test_bad_sbc_options_are_one_line_exit_2(args, needle, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "sbc", *args,
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                          timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert needle in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_janssen_sbc_end_to_end(tmp_path):
+    out = tmp_path / "sbc"
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "sbc", "tripod",
+                           "--sims", "2", "--engine", "laplace", "--seed", "4", "--json",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["scene"] == "tripod" and result["sims"] == 2 and result["engine"] == "laplace"
+    assert set(result["parameters"]) == {"mu_s_static", "sigma_tilt"}
+    assert {p.name for p in out.iterdir()} == {"sbc.json", "simulations.csv", "sbc_ecdf.png"}
+
+
+FULL_SCENES = ["tripod", "column", "slider", "static_janssen", "static", "stickslip"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", FULL_SCENES)
+def test_full_sbc(scene, tmp_path):
+    """100 simulations with NUTS (L = 99) on two workers: every parameter calibrated."""
+    result = cal.run_sbc(scene, sims=100, workers=2)
+    cal.write_sbc_outputs(result, tmp_path / scene)
+    assert result["completed"] >= 95, result["failed"]
+    alpha = 0.01 / len(result["parameters"])
+    for name, s in result["parameters"].items():
+        assert s["p_value"] > alpha, f"{scene} {name}: ranks not uniform, p = {s['p_value']:.3g}"
+        assert 0.86 <= s["coverage_94"] <= 1.0, f"{scene} {name}: 94 % coverage " \
+                                                f"{s['coverage_94']}"
