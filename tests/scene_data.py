@@ -7,7 +7,6 @@ is the module-level dict it used.
 
 import numpy as np
 import pandas as pd
-
 from janssen.inference.simulation import simulate
 
 #: The paper's values (DESIGN.md §1), as in data/README.md.

@@ -3,15 +3,15 @@
 Each test simulates a dataset at the paper's values (``scene_data.TRUTH``)
 with a fixed seed, fits it with NUTS (2 chains, 500 draws after 500 tuning
 steps: a few seconds each on two cores), and checks that the posterior mean
-lies within 3 posterior sds of the truth, with a message that gives the miss. Where the data identify
-only the product K·µ, the product is checked and K must keep its prior width.
+lies within 3 posterior sds of the truth, with a message that gives the miss.
+Where the data identify only the product K·µ, the product is checked and K
+must keep its prior width.
 """
 
 import math
 
 import pytest
 import scene_data as sd
-
 from janssen.inference.fitting import fit
 from janssen.inference.loading import load_datasets
 from janssen.models.priors import DEFAULT_PRIORS

@@ -5,7 +5,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import scene_data as sd
-
 from janssen.data import DATA_DIR
 from janssen.inference.loading import load_dataset, load_datasets
 from janssen.models.scenes import build_model, held_parameters

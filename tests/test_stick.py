@@ -17,7 +17,6 @@ from janssen.models import PAPER, Constants
 from janssen.models.friction import aging_exponent
 from janssen.models.janssen import janssen_force
 from janssen.models.special import dlog_exprel
-from janssen.models.stick import RTOL as SOLVER_RTOL
 from janssen.models.stick import (
     HORIZON_S,
     Regime,
@@ -26,6 +25,7 @@ from janssen.models.stick import (
     stick_time_tensor,
     strength,
 )
+from janssen.models.stick import RTOL as SOLVER_RTOL
 
 # The Op's perform is Python (the NumPy solver); under the Numba backend PyTensor says so.
 pytestmark = pytest.mark.filterwarnings("ignore:Numba will use object mode:UserWarning")

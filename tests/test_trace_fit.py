@@ -8,7 +8,6 @@ stick-slip scene; the aging rate must be recovered. About 20 s.
 import numpy as np
 import pandas as pd
 import pytest
-
 from janssen.inference.fitting import fit, load_inputs
 from janssen.models.trace import simulate_trace
 
