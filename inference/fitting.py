@@ -17,6 +17,7 @@ from .errors import DiagnosticsFailed, InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
+           "fit_options",
            "load_inputs"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
@@ -230,18 +231,27 @@ def load_inputs(files) -> list:
             for f in (files or default_paths())]
 
 
-def command_fit(args) -> int:
-    """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
-    from janssen.models.constants import PAPER
+def fit_options(args):
+    """The options ``fit`` and ``gap`` share, checked and parsed.
 
-    from .summary import format_table
+    Checks the budget and that ``--out`` is not a file, then parses ``--set``
+    and ``--prior``. Returns ``(fixed, constants, priors)``.
+    """
+    from janssen.models.constants import PAPER
 
     check_budget(args)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
-    datasets = load_inputs(args.files)
     fixed, constants = parse_settings(args.set, PAPER)
-    priors = parse_priors(args.prior)
+    return fixed, constants, parse_priors(args.prior)
+
+
+def command_fit(args) -> int:
+    """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
+    from .summary import format_table
+
+    fixed, constants, priors = fit_options(args)
+    datasets = load_inputs(args.files)
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                  constants=constants, ci_prob=args.ci_prob)

@@ -975,16 +975,10 @@ def _load_in_order(files):
 
 def command_gap(args) -> int:
     """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv]``: report, JSON, outputs."""
-    from janssen.models.constants import PAPER
+    from .fitting import fit_options
 
-    from .fitting import check_budget, parse_priors, parse_settings
-
-    check_budget(args)
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f"--out {args.out}: exists and is not a directory")
+    fixed, constants, priors = fit_options(args)
     datasets = _load_in_order(args.files)
-    fixed, constants = parse_settings(args.set, PAPER)
-    priors = parse_priors(args.prior)
     result = run_gap(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                      chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                      constants=constants, ci_prob=args.ci_prob)
