@@ -125,7 +125,7 @@ def _build(datasets, priors, fixed, constants, column_law="own"):
 
 def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         priors=None, fixed=None, constants=None, ci_prob=0.94,
-        column_law="own") -> FitResult:
+        column_law="own", predictive=True) -> FitResult:
     """Fit the union model of ``datasets`` and summarise it.
 
     Parameters
@@ -145,6 +145,10 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     column_law : str
         How the column's wall friction relates to the slider's
         (:data:`janssen.models.scenes.COLUMN_LAWS`).
+    predictive : bool
+        Add the ``log_likelihood`` and ``posterior_predictive`` groups (for
+        ``--out``, figures and LOO). Each compiles a function of its own, so
+        a summary-only fit (``janssen fit --json`` without ``--out``) skips them.
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
     from .engines import paused_gc
@@ -164,14 +168,16 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                       initvals=spec.chain_initvals(chains, seed))
         except EngineUnavailable as err:
             raise UsageError(str(err)) from None
-        pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
-        with warnings.catch_warnings():
-            # The model's Potentials are prior terms (the K·µ reparameterisation) and
-            # the steady-row likelihood; predictive draws given posterior draws do not
-            # depend on them, so PyMC's warning about them does not apply.
-            warnings.filterwarnings("ignore", message="The effect of Potentials")
-            pm.sample_posterior_predictive(tree, model=spec.model, extend_inferencedata=True,
-                                           random_seed=seed, progressbar=False)
+        if predictive:
+            pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
+            with warnings.catch_warnings():
+                # The model's Potentials are prior terms (the K·µ reparameterisation)
+                # and the steady-row likelihood; predictive draws given posterior draws
+                # do not depend on them, so PyMC's warning about them does not apply.
+                warnings.filterwarnings("ignore", message="The effect of Potentials")
+                pm.sample_posterior_predictive(tree, model=spec.model,
+                                               extend_inferencedata=True,
+                                               random_seed=seed, progressbar=False)
         summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
         diag = diagnostics(tree, summary)
         timing = {"wall_s": time.perf_counter() - start, **timing}
@@ -254,7 +260,7 @@ def command_fit(args) -> int:
     datasets = load_inputs(args.files)
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
-                 constants=constants, ci_prob=args.ci_prob)
+                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out))
     if args.out:
         write_outputs(result, args.out)
     d = result.diagnostics
