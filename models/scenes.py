@@ -364,6 +364,20 @@ def _column_product(b, f, held, slider, column_law, c):
                           c_rh=c_rh, kappa=kappa)
 
 
+def _janssen_forces(b, name, f, *, p, sigma_name, constants):
+    """Likelihood of measured Janssen forces: ``log F ~ Normal(log F_ε(H; p), σ)``,
+    with σ the per-point ``force_sd_N / force_N`` when given, else ``sigma_name``."""
+    import pymc as pm
+
+    from .janssen import log_janssen_force
+
+    log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
+                              direction=f["direction"].to_numpy(), constants=constants)
+    sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
+        else b.plain(sigma_name)
+    pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
+
+
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
                 column_law: str = "own") -> ModelSpec:
     """Build the PyMC model of the union of the datasets' scenes.
@@ -390,7 +404,6 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     import pytensor.tensor as pt
 
     from .friction import mu_dynamic
-    from .janssen import log_janssen_force
     from .stick import peak_gap_tensor, stick_time_tensor
 
     priors, fixed = dict(priors or {}), dict(fixed or {})
@@ -422,12 +435,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
         if "column" in frames:
             f = frames["column"]
             p = _column_product(b, f, held, slider, column_law, c)
-            log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
-                                      direction=f["direction"].to_numpy(), constants=c)
-            sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
-                else b.plain("sigma_column")
-            pm.Normal("obs_column", mu=log_f, sigma=sigma,
-                      observed=np.log(f["force_N"].to_numpy()))
+            _janssen_forces(b, "obs_column", f, p=p, sigma_name="sigma_column", constants=c)
             observed["obs_column"] = f
         if "stickslip" in frames:
             f = frames["stickslip"]
@@ -479,12 +487,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
             observed["obs_tripod"] = f
         if "static_janssen" in frames:
             f = frames["static_janssen"]
-            log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p_static,
-                                      direction=f["direction"].to_numpy(), constants=c)
-            sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
-                else b.plain("sigma_static")
-            pm.Normal("obs_static_janssen", mu=log_f, sigma=sigma,
-                      observed=np.log(f["force_N"].to_numpy()))
+            _janssen_forces(b, "obs_static_janssen", f, p=p_static, sigma_name="sigma_static",
+                            constants=c)
             observed["obs_static_janssen"] = f
 
     return ModelSpec(model=model, parameters=b.reported, fixed=fixed, priors=b.used_priors,
