@@ -15,6 +15,7 @@ predictive at each observed point, joined along the x axis.
 """
 
 import numpy as np
+from janssen.models.friction import mu_static_aged
 
 __all__ = ["fit_figures", "PPC_GROUP"]
 
@@ -117,22 +118,23 @@ def _tripod_figure(plt, tree, frame, ci_prob):
     return fig
 
 
-def _aging_figure(plt, tree, frame, constants):
+def _aging_figure(plt, tree, frame, constants, ci_prob):
     """Inverted µs against stick time (the paper's Fig. 3b), with posterior spread."""
     mu = np.asarray(tree["posterior"]["mu_s_inverted"])
     mu = mu.reshape(-1, mu.shape[-1])
     t = ((frame["force_max_N"] - frame["force_min_N"])
          / (constants.stiffness_N_m * frame["velocity_um_s"] * 1e-6)).to_numpy()
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    lo, med, hi = np.quantile(mu, [0.03, 0.5, 0.97], axis=0)
+    levels = [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2]
+    lo, med, hi = np.quantile(mu, levels, axis=0)
     ax.errorbar(t, med, yerr=[med - lo, hi - med], fmt="o", ms=3.5, capsize=2,
                 label="inverted from F_max (spread from K)")
     post = tree["posterior"]
     if "beta_s" in post:
         grid = np.logspace(np.log10(t.min()) - 0.3, np.log10(t.max()) + 0.3, 100)
         mu0, beta = np.asarray(post["mu_s0"]).ravel(), np.asarray(post["beta_s"]).ravel()
-        curves = mu0[:, None] + beta[:, None] * np.log10(grid)[None, :]
-        clo, cmed, chi = np.quantile(curves, [0.03, 0.5, 0.97], axis=0)
+        curves = mu_static_aged(grid[None, :], mu_s0=mu0[:, None], beta_s=beta[:, None])
+        clo, cmed, chi = np.quantile(curves, levels, axis=0)
         ax.fill_between(grid, clo, chi, alpha=0.25, lw=0)
         ax.plot(grid, cmed, lw=1, label="µs0 + βs log10 t (posterior)")
     ax.set_xscale("log")
@@ -190,8 +192,8 @@ def fit_figures(result, out_dir) -> list:
         elif name == "obs_tripod":
             save(_tripod_figure(plt, tree, frame, result.ci_prob), "tripod")
     if "obs_stickslip" in spec.observed and "mu_s_inverted" in tree["posterior"]:
-        save(_aging_figure(plt, tree, spec.observed["obs_stickslip"], spec.constants),
-             "aging")
+        save(_aging_figure(plt, tree, spec.observed["obs_stickslip"], spec.constants,
+                           result.ci_prob), "aging")
     if len(spec.parameters) >= 2:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
     return written
