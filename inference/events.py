@@ -6,44 +6,76 @@ from ``F_max`` to ``F_min``. :func:`find_events` reduces a record to one row
 per complete stick-slip cycle, or recognises steady sliding and reduces it to
 its mean force; ``janssen events`` (:func:`command_events`) runs it on a CSV.
 
-How a slip is found, and why it survives real records:
+How a slip is found, and why it survives real records (impulsive spikes of
+either sign, quantised force, slips that take tens to hundreds of samples,
+ringing after a slip, slips of very unequal size, gaps in the time stamps):
 
 1. Rows with a non-finite time or force are missing samples: dropped, which
-   leaves a gap in time (so NaN rows and time gaps are one case).
+   leaves a gap in time (so NaN rows and time gaps are one case). A
+   *sampling gap* is a time step longer than ``gap_factor`` (2.5) median
+   steps, and nothing else: how long a slip takes never makes it a gap.
 2. Noise: ``σ_d = 1.4826 · MAD`` of the first differences, the robust sd of a
    one-sample step. The median removes the loading increment ``kV dt`` and a
-   drift; the rare slips do not move a median. ``noise_sd_N = σ_d / √2``.
-   The thresholds below use ``max(σ_d, resolution)``, where the resolution is
-   the smallest non-zero deviation of a step from the median step: for a
-   quantised record (a digital probe, noise below one count) the MAD is 0
-   and one count is the noise scale.
-3. Steep steps: ``ΔF < −step_sigma · σ_d``. Steep steps closer than
-   ``max_slip_s`` are one candidate drop (a slip sampled in several steps).
-4. A candidate is a slip when the median force of ``level_samples`` samples
-   before it exceeds the median after it by ``n_sigma · σ_d`` (and by
-   ``min_drop_N``): a drop much larger than the noise that persists, so a
-   single spike up or down is not a slip.
-5. ``F_max`` is the largest of the ``edge_samples + 1`` samples ending at the
-   drop, ``F_min`` the smallest of those starting after it. The slip time is
-   the onset (the last sample before the drop) and the stick time of a cycle
-   runs from the end of the previous slip (the first sample after that drop)
-   to this onset, so times are good to a sampling interval whatever the
-   noise. The loading slope is a least-squares line over the cycle's
-   samples, all cycles at once with :func:`numpy.add.reduceat`.
+   drift; the rare slips and spikes do not move a median. ``noise_sd_N =
+   σ_d / √2``. The thresholds below use ``scale = max(σ_d, resolution)``,
+   where the resolution is the smallest non-zero deviation of a step from
+   the median step: for a quantised record (noise below one count) the MAD
+   is 0 and one count is the noise scale.
+3. Spikes: a running median over ``2·despike_samples + 1`` samples (7) is
+   blind to any excursion of at most ``despike_samples`` (3) samples, up or
+   down, yet keeps a step edge where it is (a median filter preserves
+   monotone edges). Slips are found on this spike-free force ``g``. For the
+   forces and loading lines, a raw sample is replaced by ``g`` only where it
+   departs from ``g`` by more than ``spike_sigma · scale`` (5) plus the
+   lag of the median on a ramp (``despike_samples`` median steps), a Hampel
+   filter: real samples are kept, spikes are not.
+4. Slips: a hysteresis (zig-zag) pass over the turning points of ``g``. A
+   slip is a fall from a maximum to the following minimum by more than
+   ``h = n_sigma · scale`` (8), with no rise of more than the rise threshold
+   in between, however many samples the fall takes: spikes neither make nor
+   break a slip, and a slow slip of 200 samples is one slip. ``h`` is about
+   twice the largest fall that the noise of ``g`` makes in 10⁶ samples of
+   white noise (``2 · 0.47σ · √(2 ln 10⁶) ≈ 3.7 σ_d``), so any slip well above
+   the noise is kept. After a fall of ``D`` a rise counts as reloading only
+   when it exceeds ``max(h, ring_fraction · D)`` (0.25): the ringing of a
+   slip is a damped oscillation whose rebound is a fraction of the drop that
+   excited it (a quarter is a damping ratio of 0.4), so it is merged into
+   its slip instead of making a slip of its own. The cost, stated: a reload
+   of less than a quarter of the previous drop followed by a new slip is
+   taken as one slip.
+5. Timing: the slip onset is the last sample within ``2 · scale`` of the
+   maximum before the fall, the end the first sample within ``2 · scale`` of
+   the minimum after it (the rounded top and bottom of a slow slip belong to
+   the stick). ``F_max`` is the largest of the ``edge_samples + 1`` (despiked)
+   samples ending at the onset, ``F_min`` the smallest of those starting at
+   the end. The slip time is the onset and the stick time of a cycle runs
+   from the end of the previous slip to this onset. The loading slope is a
+   least-squares line over the cycle's despiked samples, all cycles at once
+   with :func:`numpy.add.reduceat`.
 6. Only complete cycles are events: loading before the first slip (a start-up
    transient, or a cycle whose start was not recorded) and after the last one
-   (a record ending mid-stick) is dropped, as is a slip whose last samples run
-   into the end of the record. A drop spanning a sampling gap longer than
-   ``max(max_slip_s, gap_factor · median dt)`` is a slip (it ends a cycle) but
-   its ``F_max`` and timing were not observed: its row and the next one (whose
-   start is uncertain) are dropped and counted in ``n_dropped``.
+   (a record ending mid-stick) is dropped, as is a final fall whose minimum
+   is less than ``level_samples`` (5) samples from the end of the record
+   (its level after the slip is not seen). A slip with a sampling gap
+   between its onset and end is a slip (it ends a cycle) but its ``F_max``
+   and timing were not observed: its row and the next one (whose start is
+   uncertain) are dropped and counted in ``n_dropped``.
+7. Verdict: the record is *clean stick-slip* when the median loading slope
+   is within ``STIFFNESS_TOLERANCE`` (15 %) of ``kV``: a sticking slider
+   loads the spring at exactly ``kV`` (creep takes a few per cent), so a
+   slope far from it means the slider moves between slips (an oscillation
+   near the inertial regime) or ``k`` is wrong. The summary says so
+   (``clean_stick_slip``, ``verdict``) instead of reporting clean cycles.
 
 Biases to know: the local extremes of noisy samples put ``F_max`` about one
-noise sd high and ``F_min`` about one low (``edge_samples = 3``); a drift adds
-``drift · t`` to the forces and ``drift`` to the loading slope.
+noise sd high and ``F_min`` about one low (``edge_samples = 3``); on a sharp
+corner of a noise-free record the Hampel filter may lower ``F_max`` by up to
+``despike_samples · kV dt``; a drift adds ``drift · t`` to the forces and
+``drift`` to the loading slope.
 
-Every step is vectorised over samples; 10⁶ samples take under 0.1 s
-(``python -m janssen.inference.bench_events``).
+Every step is vectorised over samples except the hysteresis pass, a loop
+over the turning points of ``g`` (far fewer than the samples); 10⁶ samples
+take about 0.2 s (``python -m janssen.inference.bench_events``).
 """
 
 import csv
@@ -69,6 +101,9 @@ EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_s
 MIN_SAMPLES = 10
 #: MAD → standard deviation for Gaussian data.
 MAD_TO_SD = 1.4826
+#: Largest relative departure of the median loading slope from ``kV`` in
+#: clean stick-slip (a sticking slider loads the spring at exactly ``kV``).
+STIFFNESS_TOLERANCE = 0.15
 
 
 class EventsResult(NamedTuple):
@@ -99,7 +134,10 @@ class EventsResult(NamedTuple):
         ``amplitude_N`` and ``t_stick_s`` (keys ``force_max_mean_N``,
         ``force_max_sd_N``, ...), ``loading_slope_median_N_s``,
         ``stiffness_eff_N_m`` (median loading slope / V) and
-        ``stiffness_probe_N_m`` (the k used), ``noise_sd_N``, and for a
+        ``stiffness_probe_N_m`` (the k used), ``noise_sd_N``, ``n_spikes``
+        (raw samples replaced by the Hampel filter), ``slip_duration_median_s``
+        (onset to end), ``clean_stick_slip`` (True, False, or None when no
+        velocity was given) with a one-line ``verdict``, and for a
         steady record ``steady_force_N``, ``steady_force_sd_N`` (the sd of the
         samples, not of the mean) and ``steady_start_s`` (end of the excluded
         start-up).
@@ -116,9 +154,12 @@ class EventsResult(NamedTuple):
 
 
 def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = PAPER,
-                n_sigma=8.0, step_sigma=4.0, max_slip_s=0.05, gap_factor=2.5,
-                min_drop_N=0.0, edge_samples=3, level_samples=5) -> EventsResult:
+                n_sigma=8.0, gap_factor=2.5, min_drop_N=0.0, edge_samples=3,
+                level_samples=5, despike_samples=3, spike_sigma=5.0,
+                ring_fraction=0.25) -> EventsResult:
     """Find the slips of a force record and reduce it to stick-slip events.
+
+    The method and the reasons for each constant are in the module docstring.
 
     Parameters
     ----------
@@ -127,25 +168,33 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
         sampling and gaps allowed) and forces [N]; non-finite rows are
         missing samples.
     velocity_um_s : float, optional
-        Driving velocity ``V`` [µm/s]; needed only for the effective stiffness.
+        Driving velocity ``V`` [µm/s]; needed only for the effective stiffness
+        and the verdict.
     constants : Constants
-        Supplies the probe stiffness ``k`` the effective one is compared with.
+        Supplies the spring (probe) stiffness ``k`` [N/m] the effective one is
+        compared with.
     n_sigma : float
-        A slip drops the force level by at least this many ``σ_d``.
-    step_sigma : float
-        A one-sample step below ``−step_sigma · σ_d`` is steep (may be a slip).
-    max_slip_s : float
-        Longest duration of a slip [s]; steep steps closer than this are one drop.
+        A slip is a fall of the despiked force by more than ``n_sigma · σ_d``.
     gap_factor : float
-        A sampling interval longer than ``max(max_slip_s, gap_factor · median
-        dt)`` across a drop means the slip was not observed.
+        A time step longer than ``gap_factor`` median steps is a sampling gap.
     min_drop_N : float
-        Absolute floor on the drop [N], for records whose noise is not white.
+        Absolute floor on the fall of a slip [N], for records whose noise is
+        not white.
     edge_samples : int
         ``F_max``/``F_min`` are the extremes of ``edge_samples + 1`` samples
-        at the drop.
+        at the onset/end of the slip.
     level_samples : int
-        Samples in the medians that confirm a drop persists.
+        A final fall counts as a slip only if its minimum is at least this
+        many samples before the end of the record.
+    despike_samples : int
+        Longest spike [samples]; the running median spans ``2 ·
+        despike_samples + 1`` samples.
+    spike_sigma : float
+        A raw sample further than ``spike_sigma · σ_d`` (plus the median's lag
+        on a ramp) from the running median is a spike.
+    ring_fraction : float
+        After a fall ``D``, a rise smaller than ``ring_fraction · D`` is
+        ringing of that slip, not a reload.
 
     Returns
     -------
@@ -158,9 +207,11 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
         :data:`MIN_SAMPLES` samples are usable.
     """
     t, f = _usable(time_s, force_N)
-    dt_med = float(np.median(np.diff(t)))
+    dt = np.diff(t)
+    dt_med = float(np.median(dt))
     step = np.diff(f)
-    deviation = np.abs(step - np.median(step))
+    median_step = float(np.median(step))
+    deviation = np.abs(step - median_step)
     sigma_d = MAD_TO_SD * float(np.median(deviation))
     # Guards where the MAD is 0: a quantised record (most steps equal; its
     # resolution is the smallest non-zero deviation) or a noise-free one (a
@@ -168,17 +219,22 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
     resolution = float(np.min(deviation[deviation > 0], initial=np.inf))
     tiny = 64 * np.finfo(float).eps * float(np.max(np.abs(f)))
     scale = max(sigma_d, resolution if math.isfinite(resolution) else 0.0, tiny)
-    slips = _find_slips(t, f, step, step_sigma * scale, max(n_sigma * scale, min_drop_N),
-                        max(max_slip_s, gap_factor * dt_med), max_slip_s,
-                        edge_samples, level_samples)
+    despiked, clean = _despike(f, despike_samples,
+                               spike_sigma * scale + despike_samples * abs(median_step))
+    slips = _find_slips(despiked, max(n_sigma * scale, min_drop_N), ring_fraction,
+                        2.0 * scale, level_samples)
+    slips = _slip_edges(t, despiked, clean, dt > gap_factor * dt_med, slips, edge_samples)
     base = {"velocity_um_s": None if velocity_um_s is None else float(velocity_um_s),
             "n_samples": int(t.size),
             "n_slips": int(slips["peak"].size),
+            "n_spikes": int(np.count_nonzero(clean != f)),
             "noise_sd_N": sigma_d / math.sqrt(2.0)}
     if slips["peak"].size == 0:
         return _steady_result(t, f, base, n_sigma, constants)
-    events = _cycles(t, f, **slips)
-    return EventsResult(events, "stick-slip", _summarise(events, base, constants))
+    events = _cycles(t, clean, **slips)
+    summary = _summarise(events, base, constants)
+    summary.update(_verdict(summary, t[slips["end"]] - t[slips["onset"]]))
+    return EventsResult(events, "stick-slip", summary)
 
 
 def _usable(time_s, force_N):
@@ -202,37 +258,89 @@ def _windows(index, lo, hi, n):
     return np.clip(index[:, None] + np.arange(lo, hi + 1)[None, :], 0, n - 1)
 
 
-def _find_slips(t, f, step, step_thr, drop_thr, gap_s, max_slip_s, edge, level):
-    """The slips, as a dict of index arrays (one entry per slip).
+def _despike(f, half_width, threshold):
+    """``(g, clean)``: the running median of ``f`` over ``2 · half_width + 1``
+    samples, and ``f`` with the samples further than ``threshold`` from it
+    replaced by it (Hampel filter)."""
+    from scipy.ndimage import median_filter
 
-    ``onset``/``end``: the last sample before and the first after the drop;
-    ``peak``/``low``: the samples of ``F_max`` and ``F_min``; ``observed``:
-    the drop did not fall in a sampling gap.
+    g = median_filter(f, size=2 * half_width + 1, mode="nearest")
+    return g, np.where(np.abs(f - g) > threshold, g, f)
+
+
+def _turning_points(g):
+    """Indices of the local extremes of ``g`` (a plateau counts once, at its
+    first sample), with the first and last samples."""
+    step = np.diff(g)
+    moving = np.flatnonzero(step)
+    if moving.size == 0:
+        return np.array([0, g.size - 1])
+    sign = np.sign(step[moving])
+    turn = moving[np.flatnonzero(sign[1:] != sign[:-1])] + 1
+    return np.concatenate([[0], turn, [g.size - 1]])
+
+
+def _find_slips(g, drop, ring_fraction, near, level):
+    """Peaks and troughs of the slips of the despiked force ``g``.
+
+    A hysteresis pass over the turning points (module docstring, step 4):
+    returns ``{"peak", "trough"}``, index arrays, one entry per slip.
     """
-    n = f.size
-    steep = np.flatnonzero(step < -step_thr)  # step i goes from sample i to i + 1
-    if steep.size == 0:
-        none = np.empty(0, dtype=int)
-        return {"onset": none, "end": none, "peak": none, "low": none,
-                "observed": np.empty(0, dtype=bool)}
-    # Group steep steps: a new drop starts where the quiet time since the end
-    # of the previous steep step exceeds the longest slip.
-    new = np.concatenate([[True], t[steep[1:]] - t[steep[:-1] + 1] > max_slip_s])
-    onset = steep[new]
-    end = steep[np.concatenate([new[1:], [True]])] + 1
-    # The drop persists: medians of the levels either side differ by drop_thr;
-    # and the record goes on long enough after it to see the level.
-    before = np.median(f[_windows(onset, -(level - 1), 0, n)], axis=1)
-    after = np.median(f[_windows(end, 0, level - 1, n)], axis=1)
-    real = (before - after > drop_thr) & (end + level <= n)
-    onset, end = onset[real], end[real]
+    index = _turning_points(g)
+    values = g[index].tolist()
+    peaks, troughs = [], []
+    rising, best, at = True, values[0], 0
+    top = best
+    for j in range(1, len(values)):
+        x = values[j]
+        if rising:
+            if x > best:
+                best, at = x, j
+            elif best - x > drop:
+                peaks.append(at)
+                rising, top, best, at = False, best, x, j
+        else:
+            if x < best:
+                best, at = x, j
+            elif x - best > max(drop, ring_fraction * (top - best)):
+                troughs.append(at)
+                rising, best, at = True, x, j
+    # A final fall is a slip only if the level after it was seen for a while.
+    if not rising:
+        if g.size - 1 - index[at] >= level:
+            troughs.append(at)
+        else:
+            peaks.pop()
+    peak = index[np.asarray(peaks, dtype=int)]
+    trough = index[np.asarray(troughs, dtype=int)]
+    return {"peak": peak, "trough": trough, "near": near}
+
+
+def _slip_edges(t, g, clean, gap, slips, edge):
+    """Onset, end, ``F_max``/``F_min`` samples and gap flag of each slip.
+
+    ``onset``: the last sample within ``near`` of the peak before the fall;
+    ``end``: the first within ``near`` of the trough after it (both on the
+    despiked force); ``peak``/``low``: the samples of ``F_max`` and ``F_min``;
+    ``observed``: no sampling gap between onset and end.
+    """
+    peak, trough, near = slips["peak"], slips["trough"], slips["near"]
+    n = clean.size
+    onset = np.empty_like(peak)
+    end = np.empty_like(peak)
+    for i, (p, q) in enumerate(zip(peak.tolist(), trough.tolist(), strict=True)):
+        segment = g[p:q + 1]
+        onset[i] = p + np.flatnonzero(segment >= segment[0] - near)[-1]
+        tail = g[onset[i]:q + 1]
+        end[i] = onset[i] + np.flatnonzero(tail <= g[q] + near)[0]
     rows = np.arange(onset.size)
     window = _windows(onset, -edge, 0, n)
-    peak = window[rows, np.argmax(f[window], axis=1)]
+    high = window[rows, np.argmax(clean[window], axis=1)]
     window = _windows(end, 0, edge, n)
-    low = window[rows, np.argmin(f[window], axis=1)]
-    return {"onset": onset, "end": end, "peak": peak, "low": low,
-            "observed": t[end] - t[onset] <= gap_s}
+    low = window[rows, np.argmin(clean[window], axis=1)]
+    gaps = np.concatenate([[0], np.cumsum(gap)])   # gaps among the first i steps
+    observed = gaps[end] - gaps[onset] == 0
+    return {"onset": onset, "end": end, "peak": high, "low": low, "observed": observed}
 
 
 def _cycles(t, f, *, onset, end, peak, low, observed):
@@ -299,8 +407,30 @@ def _steady_result(t, f, base, n_sigma, constants):
     summary = _summarise(pd.DataFrame(columns=EVENT_COLUMNS, dtype=float), base, constants)
     summary.update(regime="steady", steady_force_N=float(np.mean(steady)),
                    steady_force_sd_N=float(np.std(steady, ddof=1)) if steady.size > 1 else math.nan,
-                   steady_start_s=float(t[reached[0]]))
+                   steady_start_s=float(t[reached[0]]), slip_duration_median_s=math.nan,
+                   clean_stick_slip=False, verdict="steady sliding: no slip in the record")
     return EventsResult(pd.DataFrame(columns=EVENT_COLUMNS, dtype=float), "steady", summary)
+
+
+def _verdict(summary, slip_s):
+    """Is this clean stick-slip at ``kV``? (module docstring, step 7)."""
+    k_eff, k = summary["stiffness_eff_N_m"], summary["stiffness_probe_N_m"]
+    extra = {"slip_duration_median_s": float(np.median(slip_s))}
+    if summary["n_events"] == 0:
+        return {**extra, "clean_stick_slip": False,
+                "verdict": "no complete stick-slip cycle in the record"}
+    if not math.isfinite(k_eff):
+        return {**extra, "clean_stick_slip": None,
+                "verdict": "loading slope not compared with kV (no velocity given)"}
+    ratio = k_eff / k
+    if abs(ratio - 1) > STIFFNESS_TOLERANCE:
+        return {**extra, "clean_stick_slip": False,
+                "verdict": f"not clean stick-slip at kV: the force rises between slips at "
+                           f"{ratio:.2f} kV (effective stiffness {k_eff:.4g} N/m against "
+                           f"k = {k:g} N/m; tolerance {100 * STIFFNESS_TOLERANCE:g} %), so the "
+                           f"slider moves between slips or k is wrong"}
+    return {**extra, "clean_stick_slip": True,
+            "verdict": f"clean stick-slip: loading at {ratio:.3f} kV"}
 
 
 def _summarise(events, base, constants):
