@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="EVENTS.csv")
     p.add_argument("--velocity-um-s", type=float, default=None,
                    help="driving velocity when the record has no velocity_um_s column")
+    p.add_argument("--stiffness-N-m", type=float, default=None, dest="stiffness_N_m",
+                   help="spring (probe) stiffness k the loading slope is compared with, "
+                        "as k*V (default: the paper's probe, 40000 N/m)")
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("sbc", help="simulation-based calibration of a scene")

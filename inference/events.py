@@ -600,7 +600,8 @@ def _human(result, path, output, n_rows):
             f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
             f"wrote {output} (1 row: force_N, force_sd_N for the column scene)"])
     lines = [f"{path}: stick-slip at V = {v:g} um/s, {s['n_slips']} slips, "
-             f"{s['n_events']} complete cycles ({s['n_dropped']} dropped at sampling gaps)"]
+             f"{s['n_events']} complete cycles ({s['n_dropped']} dropped at sampling gaps)",
+             f"  verdict          {s['verdict']}"]
     if s["n_events"]:
         k_rel = 100 * (s["stiffness_eff_N_m"] / s["stiffness_probe_N_m"] - 1)
         lines += [
@@ -610,7 +611,9 @@ def _human(result, path, output, n_rows):
             f"  stick time       {s['t_stick_mean_s']:.4g} ± {_sd(s['t_stick_sd_s'], '.3g')} s",
             f"  loading slope    {s['loading_slope_median_N_s']:.4e} N/s (median) -> effective "
             f"stiffness {s['stiffness_eff_N_m']:.5g} N/m (probe k = "
-            f"{s['stiffness_probe_N_m']:g} N/m, {k_rel:+.2f} %)"]
+            f"{s['stiffness_probe_N_m']:g} N/m, {k_rel:+.2f} %)",
+            f"  slip duration    {1e3 * s['slip_duration_median_s']:.3g} ms (median); "
+            f"{s['n_spikes']} spike samples replaced"]
     lines += [f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
               f"wrote {output} ({n_rows} rows)"]
     return "\n".join(lines)
@@ -680,18 +683,26 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER):
 
 
 def command_events(args) -> int:
-    """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--json]``."""
+    """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--stiffness-N-m K]
+    [--json]``."""
     if Path(args.output).is_dir():
         raise InputError("output is a folder; give a file name such as EVENTS.csv",
                          file=args.output)
-    result, usable, velocity = reduce_trace(args.trace, velocity_um_s=args.velocity_um_s)
+    constants = PAPER
+    stiffness = getattr(args, "stiffness_N_m", None)
+    if stiffness is not None:
+        if not (math.isfinite(stiffness) and stiffness > 0):
+            raise InputError(f"--stiffness-N-m must be positive (got {stiffness:g})")
+        constants = PAPER.with_values(stiffness_N_m=stiffness)
+    result, usable, velocity = reduce_trace(args.trace, velocity_um_s=args.velocity_um_s,
+                                            constants=constants)
     table = _output_table(result, usable, velocity)
     with atomic_file(args.output) as tmp:
         table.to_csv(tmp, index=False, float_format="%.10g")
     if args.json:
         payload = {"file": str(args.trace), "output": str(args.output),
                    **{k: _jsonable(v) for k, v in result.summary.items()},
-                   "constants": PAPER.as_dict()}
+                   "constants": constants.as_dict()}
         print(json.dumps(payload))
     else:
         print(_human(result, args.trace, args.output, len(table)))
