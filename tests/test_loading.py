@@ -64,9 +64,11 @@ def test_no_trailing_newline_and_quoted_cells(tmp_path):
     np.testing.assert_array_equal(data.values("force_N"), [5.5, 6.0])
 
 
-def test_column_names_ignore_case(tmp_path):
-    data = load_dataset(write(tmp_path, "Height_MM,Force_n\n77,5\n"))
-    assert data.columns[:2] == ("height_mm", "force_N")
+def test_column_names_are_case_sensitive_with_a_suggestion(tmp_path):
+    # units are case-sensitive (mN is not MN): a case variant is a near miss
+    message = load_error(write(tmp_path, "height_mm,force_n\n77,5\n"))
+    assert "did you mean 'force_N'" in message, message
+    assert_where(message, row=1, column="force_n")
 
 
 @pytest.mark.parametrize(("text", "scene", "kind"), [
@@ -181,28 +183,33 @@ BAD = [
     ("only comments", "# nothing\n# here\n", None, None, "no header"),
     ("header only", COLUMN, 1, None, "no data rows"),
     ("header and comments", COLUMN + "# later\n\n", 1, None, "no data rows"),
-    ("semicolons", "height_mm;force_N\n77;5\n", 1, None, "use commas"),
-    ("tabs", "height_mm\tforce_N\n77\t5\n", 1, None, "use commas"),
-    ("spaces", "height_mm force_N\n77 5\n", 1, None, "use commas"),
-    ("semicolon rows", COLUMN + "77;5\n", 2, "force_N", "use commas"),
+    ("bars", "height_mm|force_N\n77|5\n", 1, None, "wrong delimiter '|'"),
+    ("spaces", "height_mm force_N\n77 5\n", 1, None, "wrong delimiter ' '"),
+    ("two separators", "height_mm;force_N,rh_pct\n77;5;40\n", 1, None,
+     "cannot tell the separator"),
+    ("semicolon rows", COLUMN + "77;5\n", 2, "force_N", "fields separated by ';'"),
     ("empty header field", "height_mm,force_N,\n77,5,\n", 1, None, "empty"),
     ("duplicated column", "height_mm,force_N,force_N\n77,5,5\n", 1, "force_N", "duplicated"),
-    ("duplicated ignoring case", "height_mm,force_N,Force_N\n77,5,5\n", 1, "force_N",
-     "duplicated"),
-    ("unknown column", "height_mm,force_N,temperature_C\n77,5,20\n", 1, "temperature_C",
-     "unknown column"),
-    ("missing required", "height_mm,velocity_um_s\n77,16\n", 1, "force_N", "missing required"),
+    ("duplicated as an alias", "height_mm,force_N,rh_pct,rh_pct_dry\n77,5,1,1\n", 1,
+     "rh_pct", "duplicated"),
+    ("near miss of a name", "height_mm,force_N,heigth_mm\n77,5,20\n", 1, "heigth_mm",
+     "did you mean 'height_mm'"),
+    ("missing required", "height_mm,velocity_um_s\n77,16\n", 1, "force_N",
+     "missing column, required for a column file"),
     ("missing for static Janssen", "height_mm,friction\n77,static\n", 1, "force_N",
-     "missing required"),
+     "missing column, required for a static Janssen file"),
     ("missing for stickslip", "velocity_um_s,force_max_N\n1,6\n", 1, "force_min_N",
-     "missing required"),
+     "missing column, required for a stickslip file"),
     ("no scene", "foo,bar\n1,2\n", 1, None, "a column file needs height_mm, force_N"),
     ("ambiguous", "height_mm,force_N,velocity_um_s,force_max_N,force_min_N\n77,5,1,6,5\n",
      1, None, "several scenes"),
     ("mu and friction force", "velocity_um_s,mu,friction_force_N,normal_force_N\n1,.1,.2,2\n",
      1, "mu", "not both"),
     ("non-numeric", COLUMN + "77,5\n80,five\n", 3, "force_N", "'five' is not a number"),
-    ("decimal comma", COLUMN + "77,5\n80,\"5,5\"\n", 3, "force_N", "not a number"),
+    ("quoted decimal comma", COLUMN + "77,5\n80,\"5,5\"\n", 3, "force_N",
+     "a decimal comma? save the file with decimal points"),
+    ("decimal comma in a comma file", COLUMN + "77,5\n80,5,5\n", 3, None,
+     "decimal commas in a comma-separated file"),
     ("NaN required", COLUMN + "77,nan\n", 2, "force_N", "required"),
     ("empty required", COLUMN + "77,5\n,6\n", 3, "height_mm", "empty cell"),
     ("inf required", COLUMN + "77,inf\n", 2, "force_N", "not finite"),
@@ -217,14 +224,17 @@ BAD = [
     ("zero force min", STICK + "1,6,0\n", 2, "force_min_N", "not positive"),
     ("zero sd", COLUMN.strip() + ",force_sd_N\n77,5,0\n", 2, "force_sd_N", "not positive"),
     ("zero stick time", STICK.strip() + ",t_stick_s\n1,6,5,0\n", 2, "t_stick_s", "not positive"),
-    ("time step", "time_s,force_N\n0,5\n1,5\n1,5\n", 4, "time_s", "does not increase"),
-    ("time backwards", "time_s,force_N\n0,5\n1,5\n0.5,5\n", 4, "time_s", "does not increase"),
-    ("time not finite", "time_s,force_N\n0,5\nnan,5\n", 3, "time_s", "required"),
+    ("time step", "time_s,force_N\n0,5\n1,5\n1,5\n", 4, "time_s", "not increasing"),
+    ("time backwards", "time_s,force_N\n0,5\n1,5\n0.5,5\n", 4, "time_s", "not increasing"),
+    ("time backwards over a gap", "time_s,force_N\n0,5\n1,5\n,5\n0.5,5\n", 5, "time_s",
+     "not increasing"),
+    ("time infinite", "time_s,force_N\n0,5\ninf,5\n", 3, "time_s", "not finite"),
     ("RH above 100", "velocity_um_s,mu,rh_pct\n1,.1,40\n1,.1,140\n", 3, "rh_pct",
      "outside [0, 100]"),
     ("RH negative", "velocity_um_s,mu,rh_pct\n1,.1,-3\n", 2, "rh_pct", "outside [0, 100]"),
     ("RH fraction", "velocity_um_s,mu,rh_pct\n1,.1,0.42\n2,.1,0.53\n", 2, "rh_pct",
-     "looks like a fraction, expected percent"),
+     "a fraction? multiply by 100; if these are percent (a dry run, RH <= 1 %), name the "
+     "column rh_pct_dry"),
     ("direction", COLUMN.strip() + ",direction\n77,5,1\n80,5,0.5\n", 3, "direction",
      "not +1 or -1"),
     ("force max below min", STICK + "1,6,5\n1,4,5\n", 3, "force_max_N", "not above"),
@@ -280,10 +290,18 @@ def test_unreadable_file(tmp_path, monkeypatch):
     assert "Permission denied" in load_error(path)
 
 
-def test_not_utf8(tmp_path):
-    path = write(tmp_path, b"height_mm,force_N\n77,5\n# 16 \xb5m/s\n")
+def test_windows_1252_with_micro_sign_in_the_header_is_read(tmp_path):
+    # a spreadsheet's plain "CSV" export: Latin-1/Windows-1252, µ as byte 0xB5
+    path = write(tmp_path, b"height_mm,force_N,velocity_\xb5m_s\n77,5,16\n# 16 \xb5m/s\n")
+    data = load_dataset(path)
+    assert data.values("velocity_um_s").tolist() == [16.0]
+    assert any("Windows-1252" in n for n in data.notes), data.notes
+
+
+def test_neither_utf8_nor_windows_1252(tmp_path):
+    path = write(tmp_path, b"height_mm,force_N\n77,5\n# \x81\n")  # 0x81: undefined in both
     message = load_error(path)
-    assert "UTF-8" in message
+    assert "save it as CSV UTF-8" in message
     assert_where(message, row=3, column=None)
 
 

@@ -1,0 +1,810 @@
+"""One reader for every CSV the toolkit takes: measurements, force traces, designs.
+
+DESIGN.md §3. Everything a file may hold is in three tables of this module:
+
+- :data:`KINDS`, the kinds of file (one :class:`SceneSpec` each: its
+  required and optional columns, the defaults of the optional ones, the
+  columns whose empty cells are missing samples); a new kind of experiment is
+  one entry;
+- :data:`CELL_RULES`, the rules every cell of a column obeys (sign, range,
+  plausible units), the same for a measurement, a trace and a design;
+- :data:`ALIASES`, other spellings of a column that say the same thing
+  (``rh_pct_dry``: percent, even when every value is at most 1 %).
+
+:func:`read_table` reads a file into a :class:`Table` under these rules.
+Every rule a file can break is one :class:`~.errors.InputError` line naming
+the file, the row (the file's own line number: the header of a file without
+leading comments is row 1) and the column.
+
+What a file may look like:
+
+- UTF-8 with or without a BOM, or Windows-1252/Latin-1 (a spreadsheet's
+  "CSV" export, with ``µ`` in a header); CRLF or LF line ends; ``#`` comment
+  lines and blank lines anywhere (row numbers still count them);
+- comma-separated with decimal points, or, as a spreadsheet in a European
+  locale writes it, ``;``-separated (or tab-separated) with decimal commas
+  or decimal points. A file that mixes the two decimal marks, or a
+  comma-separated file whose rows hold more fields than its header (decimal
+  commas taken as separators), is refused with the conversion to make, never
+  guessed;
+- columns the toolkit does not know (sample ids, slip, time stamps, notes)
+  are ignored and listed in :attr:`Table.ignored`; a name close to a known
+  one (``force_n``, ``heigth_mm``, ``velocity_um_S``) is an error that says
+  "did you mean". Names are case-sensitive, as units are (mN is not MN).
+
+Speed: a 10⁶-row trace reads in about 0.3 s (pandas' C parser; NumPy finds
+the first bad row; only a file that fails is read again cell by cell to say
+where). ``python -m janssen.inference.reading`` measures it.
+"""
+
+import csv
+import difflib
+import io
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+
+__all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLUMNS",
+           "TEXT_COLUMNS", "KNOWN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES", "Table",
+           "read_table", "check_cells", "parse_numbers"]
+
+SCENE_NAMES = ("column", "slider", "stickslip", "static", "trace")
+# A free label any file may carry (the tripod design numbers its trials, and
+# ``janssen simulate`` copies a design's columns into its output); kept as text.
+LABEL_COLUMNS = ("trial",)
+TEXT_COLUMNS = frozenset({"regime", "friction", *LABEL_COLUMNS})
+REGIMES = ("stick-slip", "steady")
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """The columns of one kind of file.
+
+    Attributes
+    ----------
+    kind : str
+        ``column``, ``slider``, ``stickslip``, ``tripod``, ``static_janssen``
+        or ``trace``.
+    scene : str
+        The scene the kind belongs to (both ``tripod`` and ``static_janssen``
+        are the ``static`` scene).
+    required : tuple of tuple of str
+        Alternative sets of required columns; a header must hold one set
+        (the slider gives ``mu`` or ``friction_force_N`` with
+        ``normal_force_N``).
+    optional : tuple of str
+        Columns that may be present (besides :data:`LABEL_COLUMNS`, which
+        every kind accepts).
+    defaults : tuple of (str, value)
+        Columns added with this value when absent.
+    missing_ok : tuple of str
+        Columns whose empty or NaN cells are missing samples (kept as NaN),
+        not errors: a force record's dropped samples.
+    signed : tuple of str
+        Columns exempt from the sign rules of :data:`CELL_RULES` (a force
+        probe reads slightly negative around zero force).
+    detect : str, optional
+        A column whose presence alone decides this kind (``time_s`` for a
+        trace, ``friction`` for static Janssen).
+    """
+
+    kind: str
+    scene: str
+    required: tuple
+    optional: tuple = ()
+    defaults: tuple = ()
+    missing_ok: tuple = ()
+    signed: tuple = ()
+    detect: str | None = None
+
+    @property
+    def columns(self) -> tuple:
+        """Every column a file of this kind may hold, required ones first."""
+        seen = dict.fromkeys(c for alternative in self.required for c in alternative)
+        return tuple(seen) + tuple(c for c in (*self.optional, *LABEL_COLUMNS) if c not in seen)
+
+    @property
+    def label(self) -> str:
+        """The kind in words."""
+        return {"static_janssen": "static Janssen"}.get(self.kind, self.kind)
+
+    def describe(self) -> str:
+        """What the header needs, in words (for error messages)."""
+        sets = [", ".join(alternative) for alternative in self.required]
+        text = " or ".join(f"({s})" for s in sets) if len(sets) > 1 else sets[0]
+        return text + (" (friction = static)" if self.kind == "static_janssen" else "")
+
+
+KINDS = {
+    "column": SceneSpec(
+        kind="column", scene="column", required=(("height_mm", "force_N"),),
+        optional=("direction", "velocity_um_s", "rh_pct", "force_sd_N"),
+        defaults=(("direction", 1.0),)),
+    "slider": SceneSpec(
+        kind="slider", scene="slider",
+        required=(("velocity_um_s", "mu"), ("velocity_um_s", "friction_force_N", "normal_force_N")),
+        optional=("rh_pct",)),
+    "stickslip": SceneSpec(
+        kind="stickslip", scene="stickslip",
+        required=(("velocity_um_s", "force_max_N", "force_min_N"),),
+        optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N"),
+        defaults=(("regime", "stick-slip"),)),
+    "tripod": SceneSpec(kind="tripod", scene="static", required=(("tilt_deg",),)),
+    "static_janssen": SceneSpec(
+        kind="static_janssen", scene="static", required=(("height_mm", "force_N", "friction"),),
+        optional=("direction", "force_sd_N"), defaults=(("direction", -1.0),),
+        detect="friction"),
+    "trace": SceneSpec(
+        kind="trace", scene="trace", required=(("time_s", "force_N"),),
+        optional=("velocity_um_s", "rh_pct", "height_mm", "displacement_um"),
+        missing_ok=("time_s", "force_N", "velocity_um_s", "rh_pct", "height_mm",
+                    "displacement_um"),
+        signed=("force_N", "displacement_um"), detect="time_s"),
+}
+"""File kinds by name; :attr:`SceneSpec.scene` maps each kind to its scene."""
+
+#: Kinds a measurement file may be (all of :data:`KINDS`).
+MEASUREMENT_KINDS = tuple(KINDS)
+
+#: Every column name any kind knows, and the design-only ones (``janssen simulate``).
+KNOWN_COLUMNS = frozenset(c for spec in KINDS.values() for c in spec.columns)
+
+#: Other header spellings → (canonical name, what the spelling asserts).
+#: ``rh_pct_dry``: the values are percent even if all are ≤ 1 % (a dry run),
+#: which the fraction check would otherwise refuse.
+ALIASES = {"rh_pct_dry": ("rh_pct", "percent")}
+
+# Empty cells allowed on the steady rows of a stickslip file (simulate writes
+# these rows with an empty force_max_N, DESIGN.md §6).
+_EMPTY_WHEN_STEADY = frozenset({"force_max_N", "t_stick_s", "force_max_sd_N"})
+
+_NAN_WORDS = ("nan", "NaN", "NAN")
+_SKIP_LINE = re.compile(r"^[^\S\n]*(?:#|$)", re.M)   # blank or comment line
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)",
+                     re.IGNORECASE)
+# First bytes of a line that may be blank or a comment.
+_MAYBE_SKIPPED = np.frombuffer(b"#\n \t", dtype=np.uint8)
+_COMMA_NUMBER = re.compile(r"[+-]?\d*,\d+(?:[eE][+-]?\d+)?")
+# A decimal comma between digits, as a row of a comma-separated file shows it
+# when a European spreadsheet wrote its numbers.
+_DIGIT_COMMA_DIGIT = re.compile(r"\d,\d")
+#: How many data lines the dialect sniffer looks at (a whole 10⁶-row trace is
+#: not scanned twice; a later decimal comma is still caught cell by cell).
+SNIFF_LINES = 200
+#: Closeness (difflib ratio) above which an unknown column name is taken for
+#: a misspelt known one: catches ``heigth_mm`` (0.89), ``force`` (0.83),
+#: ``velocity`` (0.76); leaves ``slip_mm``, ``sample_id``, ``timestamp``.
+NEAR_MISS_RATIO = 0.75
+
+
+# ------------------------------------------------------------------ cell rules
+
+def _force_rules(what="force"):
+    return [(lambda v: v <= 0, what + " {v:g} N is not positive"),
+            (lambda v: np.abs(v) > 1e4,
+             what + " {v:g} N is implausibly large: looks like millinewtons, expected newtons")]
+
+
+_POSITIVE_SD = [(lambda v: v <= 0, "standard deviation {v:g} N is not positive")]
+
+#: Per-cell rules of each column, applied to finite values in this order:
+#: ``(bad(values) -> bool array, message)``. The plausible ranges catch a
+#: unit mistake (metres in a mm column, nm/s in a µm/s column), not physics:
+#: the paper's velocities span 5 nm/s to 100 µm/s, heights 1–20 cm.
+CELL_RULES = {
+    "height_mm": [
+        (lambda v: v <= 0, "height {v:g} mm is not positive"),
+        (lambda v: v < 1, "height {v:g} mm is implausibly small: looks like metres, "
+                          "expected millimetres"),
+        (lambda v: v > 5000, "height {v:g} mm is implausibly large: looks like micrometres, "
+                             "expected millimetres")],
+    "force_N": _force_rules(),
+    "force_max_N": _force_rules(),
+    "force_min_N": _force_rules(),
+    "friction_force_N": _force_rules(),
+    "normal_force_N": _force_rules(),
+    "force_sd_N": _POSITIVE_SD + _force_rules()[1:],
+    "force_max_sd_N": _POSITIVE_SD + _force_rules()[1:],
+    "velocity_um_s": [
+        (lambda v: v <= 0, "velocity {v:g} µm/s is not positive"),
+        (lambda v: v < 1e-4, "velocity {v:g} µm/s is implausibly slow (below 0.1 nm/s): "
+                             "looks like metres per second, expected µm/s"),
+        (lambda v: v > 1e5, "velocity {v:g} µm/s is implausibly fast (over 10 cm/s): "
+                            "looks like nm/s, expected µm/s")],
+    "rh_pct": [(lambda v: (v < 0) | (v > 100),
+                "relative humidity {v:g} % is outside [0, 100]")],
+    "direction": [(lambda v: (v != 1) & (v != -1), "direction {v:g} is not +1 or -1")],
+    "tilt_deg": [(lambda v: (v <= 0) | (v >= 90), "tilt {v:g}° is outside (0, 90) degrees")],
+    "mu": [(lambda v: (v <= 0) | (v >= 2), "friction coefficient {v:g} is outside (0, 2)")],
+    "t_stick_s": [(lambda v: v <= 0, "stick time {v:g} s is not positive")],
+}
+
+
+def check_cells(path, name, values, rows, *, signed=False):
+    """Apply :data:`CELL_RULES` of column ``name`` to its finite ``values``.
+
+    Parameters
+    ----------
+    path : Path
+        The file, for the message.
+    name : str
+        Canonical column name.
+    values : numpy.ndarray
+        Float values (NaN cells are skipped: whether they are allowed is the
+        caller's rule).
+    rows : numpy.ndarray
+        The file's line number of each value.
+    signed : bool
+        Skip the sign rules (a trace's force may read below zero).
+
+    Raises
+    ------
+    InputError
+        At the first cell that breaks a rule.
+    """
+    for rule, message in CELL_RULES.get(name, ()):
+        if signed and "not positive" in message:
+            continue
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(rule(values) & np.isfinite(values))
+        if bad.size:
+            i = bad[0]
+            raise InputError(message.format(v=values[i]), file=path, row=int(rows[i]),
+                             column=name)
+
+
+# --------------------------------------------------------------------- the table
+
+@dataclass(frozen=True, eq=False)
+class Table:
+    """A file read under the rules of its kind.
+
+    Attributes
+    ----------
+    path : Path
+    spec : SceneSpec or None
+        The kind (None for a design, whose columns are the caller's).
+    frame : pandas.DataFrame
+        The known columns under canonical names: numbers as float64 (NaN
+        where a cell is allowed empty), text columns as stripped strings.
+        For a design (``kind="design"``) every column, as the file's text
+        (numbers with a decimal point).
+    rows : numpy.ndarray
+        The file's line number of each row of ``frame``.
+    ignored : tuple of str
+        Columns the file holds that its kind does not use (as the header
+        spells them).
+    notes : tuple of str
+        How the file was read when it was not plain CSV ("';'-separated with
+        decimal commas", "Windows-1252").
+    percent : frozenset of str
+        Columns whose header asserts percent (:data:`ALIASES`).
+    """
+
+    path: Path
+    spec: SceneSpec | None
+    frame: pd.DataFrame
+    rows: np.ndarray
+    ignored: tuple = ()
+    notes: tuple = ()
+    percent: frozenset = frozenset()
+
+
+@dataclass(frozen=True)
+class _Dialect:
+    sep: str = ","
+    decimal: str = "."
+
+    def describe(self) -> str:
+        seps = {";": "';'-separated", "\t": "tab-separated", ",": "comma-separated"}
+        mark = "decimal commas" if self.decimal == "," else "decimal points"
+        return f"{seps[self.sep]} with {mark}"
+
+
+def read_table(path, kind=None, *, expect=None) -> Table:
+    """Read one CSV file under the rules of its kind.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : str, optional
+        A key of :data:`KINDS` to read the file as; ``"design"`` for a
+        design of ``janssen simulate`` (all columns kept as text, the
+        caller checks them with :func:`parse_numbers`); by default the kind
+        is detected from the header (DESIGN.md §3).
+    expect : str or iterable of str, optional
+        Scene or kind names the caller accepts; a file of another kind is an
+        error.
+
+    Returns
+    -------
+    Table
+
+    Raises
+    ------
+    InputError
+        For any rule the file breaks, with the file, row and column.
+    """
+    path = Path(path)
+    text, notes = _read_text(path)
+    header_row, header_line, body, rows = _split(path, text)
+    dialect = _sniff(path, header_line, body, header_row)
+    if dialect != _Dialect():
+        notes.append(f"read as {dialect.describe()}")
+    fields = _parse_header(path, header_line, header_row, dialect)
+    names, percent = _canonical_names(path, fields, header_row, keep_unknown=kind == "design")
+    if kind == "design":
+        frame = _parse_body(path, names, body, rows, dialect, text_only=True)
+        return Table(path=path, spec=None, frame=frame, rows=rows, notes=tuple(notes),
+                     percent=percent)
+    known = [n for n in names if n in KNOWN_COLUMNS]
+    spec = KINDS[kind] if kind is not None else _detect(path, known, header_row)
+    _check_required(path, spec, known, header_row)
+    if expect is not None:
+        wanted = {expect} if isinstance(expect, str) else set(expect)
+        if not wanted & {spec.scene, spec.kind}:
+            raise InputError(f"this is a {spec.label} file; expected "
+                             f"{' or '.join(sorted(wanted))}", file=path)
+    used = [n for n in names if n in spec.columns]
+    ignored = tuple(f for f, n in zip(fields, names, strict=True) if n not in spec.columns)
+    frame = _parse_body(path, names, body, rows, dialect, keep=used)
+    frame = _check(path, spec, frame, rows, body, dialect, percent, names)
+    return Table(path=path, spec=spec, frame=frame, rows=rows, ignored=ignored,
+                 notes=tuple(notes), percent=percent)
+
+
+# --------------------------------------------------------------------- reading
+
+def _read_text(path: Path):
+    """The file's text with LF line ends, and notes on how it was decoded."""
+    if not path.exists():
+        raise InputError("file not found", file=path)
+    if path.is_dir():
+        raise InputError("is a directory, expected a CSV file", file=path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise InputError(f"cannot be read ({err.strerror or err})", file=path) from None
+    if not data or data.isspace():
+        raise InputError("the file is empty", file=path)
+    if b"\x00" in data:
+        row = data[: data.index(b"\x00")].count(b"\n") + 1
+        raise InputError("holds NUL bytes: not a CSV text file (a spreadsheet or "
+                         "UTF-16 file? export it as CSV UTF-8)", file=path, row=row)
+    notes = []
+    try:
+        # (the utf-8-sig codec is several times slower than utf-8 on a large file)
+        text = data[3:].decode("utf-8") if data.startswith(b"\xef\xbb\xbf") \
+            else data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        # A spreadsheet's plain "CSV" export in Western Europe is Windows-1252
+        # (µ is byte 0xB5). Numbers are ASCII in every such encoding, so only
+        # header and label text depend on the choice.
+        try:
+            text = data.decode("cp1252")
+        except UnicodeDecodeError:
+            row = data[: err.start].count(b"\n") + 1
+            raise InputError(f"is not UTF-8 or Windows-1252 text (byte "
+                             f"0x{data[err.start]:02x}); save it as CSV UTF-8", file=path,
+                             row=row) from None
+        notes.append("decoded as Windows-1252 (not UTF-8)")
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    return text, notes
+
+
+class _Body:
+    """The data lines: text, UTF-8 bytes (ending in a newline) and the byte
+    position of each line end, computed once for every check that needs them."""
+
+    def __init__(self, text: str):
+        self.text = text
+        self.raw = text.encode("utf-8")
+        self.bytes = np.frombuffer(self.raw, dtype=np.uint8)
+        # the last line ends at the end of the data (no newline is stored)
+        self.ends = np.append(np.flatnonzero(self.bytes == ord("\n")), self.bytes.size)
+
+    def line(self, i) -> str:
+        start = 0 if i == 0 else int(self.ends[i - 1]) + 1
+        return self.raw[start:int(self.ends[i])].decode("utf-8")
+
+    def may_skip(self) -> bool:
+        """Whether a line may be blank or a comment, from its first byte (the
+        regex over a 10⁶-row body costs ~0.4 s, this a few ms)."""
+        first = self.bytes[np.concatenate(([0], self.ends[:-1] + 1))]
+        return bool(np.isin(first, _MAYBE_SKIPPED).any())
+
+
+def _split(path, text):
+    """Header line number and text; the data lines (comments dropped) and their
+    line numbers in the file."""
+    start, row = 0, 1
+    while True:
+        end = text.find("\n", start)
+        line = text[start:] if end < 0 else text[start:end]
+        if not _SKIP_LINE.match(line):
+            break
+        if end < 0:
+            raise InputError("the file is empty (no header, only comments or blank lines)",
+                             file=path)
+        start, row = end + 1, row + 1
+    body = _Body("" if end < 0 else text[end + 1:].rstrip())
+    if not body.text:
+        raise InputError("has a header but no data rows", file=path, row=row)
+    if body.may_skip() and _SKIP_LINE.search(body.text):
+        kept = [(i, s) for i, s in enumerate(body.text.split("\n")) if not _SKIP_LINE.match(s)]
+        rows = row + 1 + np.array([i for i, _ in kept], dtype=np.int64)
+        body = _Body("\n".join(s for _, s in kept))
+        if not body.text:
+            raise InputError("has a header but no data rows", file=path, row=row)
+    else:
+        rows = np.arange(row + 1, row + 1 + body.ends.size, dtype=np.int64)
+    return row, line, body, rows
+
+
+def _sniff(path, header, body, row) -> _Dialect:
+    """Separator and decimal mark, from the header and the first data lines."""
+    if "," in header and not any(s in header for s in ";\t"):
+        return _Dialect()
+    seps = [s for s in ";\t" if s in header]
+    if "," in header or len(seps) > 1:
+        raise InputError("cannot tell the separator: the header holds "
+                         f"{' and '.join(repr(s) for s in [',', *seps] if s in header)}; "
+                         "separate columns with ',' (or ';' throughout)", file=path, row=row)
+    if not seps:
+        if "|" in header:
+            raise InputError("wrong delimiter '|' in the header: separate columns with ','",
+                             file=path, row=row)
+        if " " in header.strip():
+            raise InputError("wrong delimiter ' ' (spaces) in the header: separate columns "
+                             "with ','", file=path, row=row)
+        return _Dialect()  # one column: nothing to separate
+    sep = seps[0]
+    head = body.text[:int(body.ends[min(SNIFF_LINES, body.ends.size) - 1])].split("\n")
+    cells = [c.strip().strip('"') for line in head for c in line.split(sep)]
+    commas = any(_COMMA_NUMBER.fullmatch(c) for c in cells)
+    return _Dialect(sep=sep, decimal="," if commas else ".")
+
+
+def _parse_header(path, line, row, dialect) -> list:
+    try:
+        fields = next(csv.reader([line], delimiter=dialect.sep, strict=True,
+                                 skipinitialspace=True))
+    except csv.Error as err:
+        raise InputError(f"the header is not valid CSV ({err})", file=path, row=row) from None
+    fields = [f.strip().lstrip("\ufeff").strip() for f in fields]
+    for i, f in enumerate(fields):
+        if not f:
+            raise InputError(f"header field {i + 1} is empty (a stray separator?)", file=path,
+                             row=row)
+    return fields
+
+
+def _normal(name: str) -> str:
+    # µ (U+00B5) and μ (U+03BC) are the "u" of um_s; a header written with
+    # either says the same unit.
+    return name.replace("\u00b5", "u").replace("\u03bc", "u")
+
+
+def _canonical_names(path, fields, row, *, keep_unknown):
+    """Canonical name of each header field (unknown ones as spelt), percent columns.
+
+    A near miss of a known name is an error; a duplicated column too.
+    """
+    known_lower = {}
+    for c in (*KNOWN_COLUMNS, *ALIASES):
+        known_lower.setdefault(c.lower(), c)
+    names, percent = [], set()
+    for i, field in enumerate(fields):
+        name = _normal(field)
+        if name in ALIASES:
+            name, what = ALIASES[name]
+            if what == "percent":
+                percent.add(name)
+        elif name not in KNOWN_COLUMNS:
+            guess = known_lower.get(name.lower()) or next(
+                iter(difflib.get_close_matches(name, sorted(KNOWN_COLUMNS), n=1,
+                                               cutoff=NEAR_MISS_RATIO)), None)
+            if guess is not None:
+                raise InputError(f"unknown column; did you mean '{guess}'? (names are "
+                                 "case-sensitive, units in them too)", file=path, row=row,
+                                 column=field)
+        if name in names:
+            raise InputError(f"duplicated column (fields {names.index(name) + 1} and {i + 1})",
+                             file=path, row=row, column=name)
+        names.append(name)
+    return names, frozenset(percent)
+
+
+def _detect(path, names, row) -> SceneSpec:
+    """The kind whose required columns the (known) header names hold (DESIGN.md §3)."""
+    have = set(names)
+    decided = [k for k, s in KINDS.items() if s.detect in have]
+    candidates = decided[:1] or [k for k, s in KINDS.items() if s.detect is None]
+    fits = [k for k in candidates if any(have.issuperset(a) for a in KINDS[k].required)]
+    needs = "; ".join(f"a {s.label} file needs {s.describe()}" for s in KINDS.values())
+    if len(fits) > 1:
+        raise InputError(f"the header fits several scenes ({', '.join(fits)}); drop the "
+                         f"columns of all but one: {needs}", file=path, row=row)
+    if fits:
+        return KINDS[fits[0]]
+    # the nearest alternative: fewest columns it does not use, then most required
+    # columns present, then fewest missing
+    scored = sorted((-len(have - set(KINDS[k].columns)), len(have & set(a)),
+                     -len(set(a) - have), k, a)
+                    for k in candidates for a in KINDS[k].required if have & set(a))
+    if scored and (len(scored) < 2 or scored[-2][:3] < scored[-1][:3]):
+        _check_required(path, KINDS[scored[-1][3]], names, row)
+    raise InputError(f"cannot tell the scene from the columns "
+                     f"({', '.join(names) or 'none known'}): {needs}", file=path, row=row)
+
+
+def _check_required(path, spec, names, row):
+    have = set(names)
+    if any(have.issuperset(a) for a in spec.required):
+        if spec.kind == "slider" and "mu" in have and \
+                have & {"friction_force_N", "normal_force_N"}:
+            raise InputError("give either mu or friction_force_N with normal_force_N, "
+                             "not both", file=path, row=row, column="mu")
+        return
+    best = max(spec.required, key=lambda a: len(have & set(a)))
+    missing = [c for c in best if c not in have]
+    word = "column" if len(missing) == 1 else f"columns {', '.join(missing)}"
+    raise InputError(f"missing {word}, required for a {spec.label} file (it needs "
+                     f"{spec.describe()})", file=path, row=row, column=missing[0])
+
+
+def _parse_body(path, names, body, rows, dialect, *, keep=None, text_only=False):
+    """The data as a frame: ``keep`` columns as float64 (text columns as str),
+    or every column as text (``text_only``); every row's field count checked."""
+    ncol, sep = len(names), dialect.sep
+    if '"' in body.text:
+        cells = _tokenize(path, body.text, rows, sep)
+        counts = np.fromiter(map(len, cells), dtype=np.int64, count=len(cells))
+    else:
+        cells = None
+        counts = _field_counts(body, ncol, sep)
+    bad = np.flatnonzero(counts != ncol)
+    if bad.size:
+        i, n = bad[0], int(counts[bad[0]])
+        line = body.line(i)
+        raise InputError(f"has {n} field{'s' * (n != 1)}, the header has {ncol}"
+                         f"{_count_hint(line, n, ncol, dialect)}",
+                         file=path, row=int(rows[i]), column=names[n] if n < ncol else None)
+    keep = list(names) if keep is None else keep
+    if cells is None and not text_only:
+        dtypes = {name: (np.float64 if name in keep and name not in TEXT_COLUMNS else str)
+                  for name in names}
+        # bytes parse ~30 % faster than a StringIO; skipping initial spaces costs
+        # another ~30 %, paid only by a file that holds spaces
+        spaces = b" " in body.raw or (sep != "\t" and b"\t" in body.raw)
+        try:
+            frame = pd.read_csv(io.BytesIO(body.raw), sep=sep, decimal=dialect.decimal,
+                                header=None, names=names, dtype=dtypes, usecols=keep,
+                                keep_default_na=False, na_values=["", *_NAN_WORDS],
+                                skipinitialspace=spaces, skip_blank_lines=False, engine="c",
+                                encoding="utf-8")
+            if len(frame) == len(rows):
+                return frame[keep]
+        except Exception:  # any parser failure: read again to say where
+            pass
+    if cells is None:
+        try:
+            text = pd.read_csv(io.BytesIO(body.raw), sep=sep, encoding="utf-8", header=None,
+                               names=names, dtype=str, keep_default_na=False, na_filter=False,
+                               skip_blank_lines=False, engine="c")
+        except Exception as err:  # a user's file must never give a traceback
+            raise InputError(f"cannot be read as CSV ({_first_line(err)})", file=path) from None
+        if len(text) != len(rows):
+            raise InputError("cannot be read as CSV (rows were lost while parsing)", file=path)
+    else:
+        text = pd.DataFrame(cells, columns=names, dtype=object)
+    if text_only:
+        frame = pd.DataFrame({n: _decimal_point(text[n].astype(str).str.strip(), dialect)
+                              for n in names})
+        return frame.set_axis(pd.Index(rows, name="row"))
+    return pd.DataFrame({name: text[name].astype(str).str.strip() if name in TEXT_COLUMNS
+                         else parse_numbers(path, name, text[name], rows,
+                                            decimal=dialect.decimal)
+                         for name in keep})
+
+
+def _field_counts(body, ncol, sep) -> np.ndarray:
+    """Number of fields of each line of ``body``.
+
+    The common case, every line with ``ncol - 1`` separators, is verified from
+    the positions alone (the k-th separator of line i lies between newlines
+    i − 1 and i); only a file that fails is counted line by line.
+    """
+    ends = body.ends
+    seps = np.flatnonzero(body.bytes == ord(sep))
+    k = ncol - 1
+    if k == 0:
+        if seps.size == 0:
+            return np.full(ends.size, ncol)
+    elif seps.size == k * ends.size:
+        grid = seps.reshape(ends.size, k)
+        if (grid[:, -1] < ends).all() and (grid[1:, 0] > ends[:-1]).all():
+            return np.full(ends.size, ncol)
+    return np.diff(np.searchsorted(seps, ends), prepend=0) + 1
+
+
+def _count_hint(line, n, ncol, dialect) -> str:
+    if dialect.sep == "," and n > ncol and _DIGIT_COMMA_DIGIT.search(line):
+        return (" (decimal commas in a comma-separated file? save it with decimal points, "
+                "or with ';' between columns)")
+    other = next((s for s in ";\t|" if s in line and s != dialect.sep), None)
+    if other:
+        return f" (fields separated by {other!r}? the header uses {dialect.sep!r})"
+    return ""
+
+
+def _decimal_point(cells: pd.Series, dialect) -> pd.Series:
+    """Numeric cells written with a decimal comma, rewritten with a point."""
+    if dialect.decimal != ",":
+        return cells
+    numeric = cells.str.fullmatch(_COMMA_NUMBER.pattern)
+    return cells.where(~numeric, cells.str.replace(",", ".", regex=False))
+
+
+def _tokenize(path, body: str, rows, sep) -> list:
+    """Cells of a file with quoted fields, by the csv module (slow, exact)."""
+    lines = body.split("\n")
+    reader = csv.reader(lines, delimiter=sep, strict=True, skipinitialspace=True)
+    cells = []
+    for i in range(len(lines)):
+        try:
+            fields = next(reader)
+        except csv.Error as err:
+            raise InputError(f"malformed quoting ({err})", file=path, row=int(rows[i])) from None
+        if reader.line_num != i + 1:
+            raise InputError("a quoted field runs past the end of the line", file=path,
+                             row=int(rows[i]))
+        cells.append(fields)
+    return cells
+
+
+def parse_numbers(path, name, strings, rows, *, decimal=".") -> np.ndarray:
+    """Float64 values of a text column; a cell that is not a number is an error.
+
+    Empty cells and ``nan`` give NaN (whether NaN is allowed is the caller's
+    rule). With ``decimal=","`` a cell must use the comma (``0,5``); a cell
+    with a decimal point in such a file is refused, as it may be a
+    thousands separator (``1.234,5``).
+    """
+    stripped = pd.Series(strings).astype(str).str.strip()
+    if decimal == ",":
+        pointed = stripped.str.contains(".", regex=False)
+        if pointed.any():
+            i = int(np.flatnonzero(pointed.to_numpy())[0])
+            raise InputError(f"'{stripped.iloc[i]}' has a decimal point in a file with "
+                             "decimal commas (a thousands separator?); export the file "
+                             "with one decimal mark and no thousands separators",
+                             file=path, row=int(rows[i]), column=name)
+        stripped = stripped.str.replace(",", ".", regex=False)
+    values = pd.to_numeric(stripped, errors="coerce").to_numpy(dtype=np.float64)
+    suspect = np.flatnonzero(np.isnan(values))
+    if suspect.size:
+        words = stripped.iloc[suspect]
+        ok = (words == "") | words.isin(_NAN_WORDS)
+        for i in suspect[~ok.to_numpy()]:
+            cell = stripped.iloc[i]
+            if not _NUMBER.fullmatch(cell):
+                hint = next((f"; fields separated by '{s}'? use commas" for s in ";\t|"
+                             if s in cell), "")
+                if decimal == "." and _COMMA_NUMBER.fullmatch(cell):
+                    hint = ("; a decimal comma? save the file with decimal points, or with "
+                            "';' between columns")
+                raise InputError(f"'{cell}' is not a number{hint}", file=path,
+                                 row=int(rows[i]), column=name)
+            values[i] = float(cell)
+    return values
+
+
+def _first_line(err) -> str:
+    return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+
+
+# -------------------------------------------------------------------- checking
+
+def _check(path, spec, frame, rows, body, dialect, percent, names) -> pd.DataFrame:
+    """Apply every rule of DESIGN.md §3 to the known columns."""
+    def fail(i, column, message):
+        raise InputError(message, file=path, row=int(rows[i]), column=column)
+
+    steady = np.zeros(len(frame), dtype=bool)
+    if "regime" in frame:
+        regime = frame["regime"].fillna("").str.strip().str.lower()
+        regime = regime.replace({"stickslip": "stick-slip", "stick_slip": "stick-slip",
+                                 "stick slip": "stick-slip"})
+        bad = np.flatnonzero(~regime.isin(REGIMES).to_numpy())
+        if bad.size:
+            fail(bad[0], "regime", f"regime '{regime.iloc[bad[0]]}' is not one of "
+                                   f"{', '.join(REGIMES)}")
+        frame["regime"] = regime
+        steady = (regime == "steady").to_numpy()
+    if "friction" in frame:
+        friction = frame["friction"].fillna("").str.strip().str.lower()
+        bad = np.flatnonzero((friction != "static").to_numpy())
+        if bad.size:
+            fail(bad[0], "friction", f"friction '{friction.iloc[bad[0]]}' is not 'static' "
+                                     "(a static Janssen file)")
+        frame["friction"] = friction
+    for name in LABEL_COLUMNS:
+        if name in frame:
+            frame[name] = frame[name].fillna("").str.strip()
+
+    required = {c for a in spec.required for c in a}
+    for name in frame.columns:
+        if name in TEXT_COLUMNS:
+            continue
+        v = frame[name].to_numpy()
+        if name in spec.missing_ok:
+            allowed = True
+        else:
+            allowed = steady if name in _EMPTY_WHEN_STEADY else False
+        bad = np.flatnonzero(~np.isfinite(v) & ~(np.isnan(v) & allowed))
+        if bad.size:
+            fail(bad[0], name, _not_finite(body, dialect, names.index(name), bad[0],
+                                           name in required))
+        check_cells(path, name, v, rows, signed=name in spec.signed)
+    _check_columns(frame, steady, fail, percent)
+    return frame
+
+
+def _check_columns(frame, steady, fail, percent):
+    """Rules on a whole column or between columns."""
+    if "rh_pct" in frame and "rh_pct" not in percent:
+        rh = frame["rh_pct"].to_numpy()
+        finite = rh[np.isfinite(rh)]
+        if finite.size and 0 < finite.max() <= 1:
+            fail(0, "rh_pct", "every relative humidity is within [0, 1]: a fraction? "
+                              "multiply by 100; if these are percent (a dry run, RH <= 1 %), "
+                              "name the column rh_pct_dry")
+    if "tilt_deg" in frame:
+        tilt = frame["tilt_deg"].to_numpy()
+        if tilt.max() < math.pi / 2:
+            fail(0, "tilt_deg", "every tilt is below π/2: looks like radians, expected degrees")
+    if "force_max_N" in frame and "force_min_N" in frame:
+        high, low = frame["force_max_N"].to_numpy(), frame["force_min_N"].to_numpy()
+        bad = np.flatnonzero(~steady & ~(high > low))
+        if bad.size:
+            i = bad[0]
+            fail(i, "force_max_N", f"force_max_N {high[i]:g} N is not above force_min_N "
+                                   f"{low[i]:g} N (the force at slip must exceed the force "
+                                   "after it)")
+    if "time_s" in frame:
+        t = frame["time_s"].to_numpy()
+        given = np.flatnonzero(np.isfinite(t))
+        back = np.flatnonzero(np.diff(t[given]) <= 0)
+        if back.size:
+            i, before = given[back[0] + 1], given[back[0]]
+            fail(i, "time_s", f"time_s not increasing: {t[i]:g} s after {t[before]:g} s")
+    if "friction_force_N" in frame and "normal_force_N" in frame:
+        mu = frame["friction_force_N"].to_numpy() / frame["normal_force_N"].to_numpy()
+        bad = np.flatnonzero((mu <= 0) | (mu >= 2))
+        if bad.size:
+            fail(bad[0], "friction_force_N", f"friction_force_N / normal_force_N = "
+                                             f"{mu[bad[0]]:g} is outside (0, 2)")
+
+
+def _not_finite(body, dialect, j, i, required) -> str:
+    """Why cell (i, j) of the file is not a finite number, in words."""
+    fields = next(csv.reader([body.line(i)], delimiter=dialect.sep,
+                             skipinitialspace=True))
+    cell = fields[j].strip()
+    if not cell:
+        what = "empty cell"
+    elif cell.lower().lstrip("+-") == "nan":
+        what = f"'{cell}' (not a number)"
+    else:
+        what = f"'{cell}' is not finite"
+    if required:
+        return f"{what} in a required column"
+    return f"{what}; fill every row of an optional column or remove it"
