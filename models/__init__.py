@@ -18,11 +18,23 @@ from .stick import (
                       HORIZON_S,
                       Regime,
                       StickSolution,
+                      solve_peak_gap,
                       solve_stick_time,
                       stick_gap,
-                      stick_time_tensor,
                       strength,
 )
+
+_TENSOR_FUNCTIONS = ("stick_time_tensor", "peak_gap_tensor")
+
+
+def __getattr__(name):
+    # The Ops' module imports pytensor (~0.5 s, `python -c "import pytensor.tensor"`),
+    # which NumPy-only use of janssen.models need not pay: loaded on first access.
+    if name in _TENSOR_FUNCTIONS:
+        from . import stick_ops
+
+        return getattr(stick_ops, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "PAPER", "Constants",

@@ -15,7 +15,8 @@ import math
 from .backend import namespace
 from .constants import PAPER, Constants
 
-__all__ = ["mu_dynamic", "mu_static_aged", "aging_exponent", "mu_from_tilt"]
+__all__ = ["mu_dynamic", "mu_static_aged", "aging_exponent", "aging_exponent_of_product",
+           "mu_from_tilt"]
 
 LOG10_E = math.log10(math.e)
 
@@ -68,7 +69,27 @@ def aging_exponent(height_m, *, K, beta_s, constants: Constants = PAPER):
     For a tall column the strength grows as ``S(t) ∝ t^α``; ``α < 1`` keeps
     the stick-time problem concave (one slip per loading).
     """
-    return 2.0 * LOG10_E * height_m * K * beta_s / constants.radius_m
+    return aging_exponent_of_product(height_m, K * beta_s, constants.radius_m)
+
+
+def aging_exponent_of_product(height_m, q_s, radius_m):
+    """``α = 2·log10(e)·H·q_s / R`` [-] from the identified product ``q_s = K·βs``.
+
+    The one writing of α: :func:`aging_exponent`, the stick-time solver
+    (:mod:`.stick_loops`, also compiled by Numba, which is why the arguments
+    are positional: Numba does not compile keyword-only ones) and the ``alpha``
+    deterministic of the stick-slip scene call it.
+
+    Parameters
+    ----------
+    height_m : float, array_like or TensorVariable
+        Column height ``H`` [m].
+    q_s : float, array_like or TensorVariable
+        ``K·βs``, aging per decade of the stick time [-].
+    radius_m : float
+        Column radius ``R`` [m].
+    """
+    return 2.0 * LOG10_E * height_m * q_s / radius_m
 
 
 def mu_from_tilt(tilt_deg):

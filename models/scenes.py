@@ -403,8 +403,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     import pymc as pm
     import pytensor.tensor as pt
 
-    from .friction import mu_dynamic
-    from .stick import peak_gap_tensor, stick_time_tensor
+    from .friction import aging_exponent_of_product, mu_dynamic
+    from .stick_ops import peak_gap_tensor, stick_time_tensor
 
     priors, fixed = dict(priors or {}), dict(fixed or {})
     frames = _frames_by_kind(datasets)
@@ -446,7 +446,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                 p_s0 = p_s0 + b.times_k("c_rh_s") * (f["rh_pct"].to_numpy() - c.rh_ref_pct)
             q_s = b.times_k("beta_s") if "beta_s" in held else 0.0
             if "beta_s" in held:
-                pm.Deterministic("alpha", 2 * math.log10(math.e) * h.mean() * q_s / c.radius_m)
+                pm.Deterministic("alpha", aging_exponent_of_product(h.mean(), q_s, c.radius_m))
             p_s0 = p_s0 * pt.ones(len(f))
             sigma = b.plain("sigma_stickslip") if "sigma_stickslip" in held else None
             stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy() \

@@ -21,13 +21,29 @@ Guards (each named, each tested at the edge it protects):
 
 from .backend import namespace
 
-__all__ = ["log_exprel", "exprel", "dlog_exprel", "log_exprel_prime", "SERIES_BELOW",
-           "EXPM1_CAP"]
+__all__ = ["log_exprel", "exprel", "dlog_exprel", "log_exprel_prime", "log_exprel_formula",
+           "dlog_exprel_formula", "SERIES_BELOW", "EXPM1_CAP"]
 
 #: |z| below which Taylor series are used (truncation error < 1e-15 there).
 SERIES_BELOW = 0.05
 #: Argument cap for ``1/expm1(z)``, which is below 1e-304 (≈ 0) beyond it.
 EXPM1_CAP = 700.0
+
+
+def log_exprel_formula(z, where, absolute, maximum, log, expm1):
+    """The one formula of ``log exprel``, written against the elementwise functions it uses.
+
+    :func:`log_exprel` passes NumPy's or PyTensor's functions; the stick-time
+    loops of :mod:`.stick_loops` pass scalar ones and compile this same
+    function with Numba (no second copy of the series or the guards).
+    """
+    small = absolute(z) < SERIES_BELOW
+    z2 = z * z
+    series = z / 2 + z2 / 24 * (1 - z2 / 120 * (1 - z2 / 63))
+    zc = where(small, 1.0, z)  # guard: keep the closed form away from 0/0
+    a = absolute(zc)
+    closed = maximum(zc, 0.0) + log(-expm1(-a)) - log(a)
+    return where(small, series, closed)
 
 
 def log_exprel(z):
@@ -49,20 +65,24 @@ def log_exprel(z):
         ``≈ −log|z|`` for large negative ``z``.
     """
     xp = namespace(z)
-    z = xp.asarray(z)
-    small = xp.abs(z) < SERIES_BELOW
-    z2 = z * z
-    series = z / 2 + z2 / 24 * (1 - z2 / 120 * (1 - z2 / 63))
-    zc = xp.where(small, 1.0, z)  # guard: keep the closed form away from 0/0
-    a = xp.abs(zc)
-    closed = xp.maximum(zc, 0.0) + xp.log(-xp.expm1(-a)) - xp.log(a)
-    return xp.where(small, series, closed)
+    return log_exprel_formula(xp.asarray(z), xp.where, xp.abs, xp.maximum, xp.log, xp.expm1)
 
 
 def exprel(z):
     """``exprel(z) = (eᶻ − 1)/z``, ``exprel(0) = 1`` (overflows only when the value does)."""
     xp = namespace(z)
     return xp.exp(log_exprel(z))
+
+
+def dlog_exprel_formula(z, where, absolute, minimum, expm1):
+    """The one formula of ``d log exprel/dz`` (see :func:`log_exprel_formula`)."""
+    small = absolute(z) < SERIES_BELOW
+    z2 = z * z
+    series = 0.5 + z / 12 * (1 - z2 / 60 * (1 - z2 / 42))
+    zc = where(small, 1.0, z)
+    # Guard: 1/expm1(z) < 1e-304 beyond EXPM1_CAP; capping avoids overflow.
+    closed = 1 + 1 / expm1(minimum(zc, EXPM1_CAP)) - 1 / zc
+    return where(small, series, closed)
 
 
 def dlog_exprel(z):
@@ -73,14 +93,7 @@ def dlog_exprel(z):
     ``z``.
     """
     xp = namespace(z)
-    z = xp.asarray(z)
-    small = xp.abs(z) < SERIES_BELOW
-    z2 = z * z
-    series = 0.5 + z / 12 * (1 - z2 / 60 * (1 - z2 / 42))
-    zc = xp.where(small, 1.0, z)
-    # Guard: 1/expm1(z) < 1e-304 beyond EXPM1_CAP; capping avoids overflow.
-    closed = 1 + 1 / xp.expm1(xp.minimum(zc, EXPM1_CAP)) - 1 / zc
-    return xp.where(small, series, closed)
+    return dlog_exprel_formula(xp.asarray(z), xp.where, xp.abs, xp.minimum, xp.expm1)
 
 
 def log_exprel_prime(z):

@@ -1,4 +1,4 @@
-"""Stiff cases fitted end to end, and the compiled solvers against the NumPy ones.
+"""Stiff cases fitted end to end, and the peak-of-g solver against bisection.
 
 Each case of :mod:`janssen.inference.stability` simulates data at a known
 truth in a regime that breaks naive code and fits it with the default NUTS
@@ -6,8 +6,8 @@ engine (2 chains × 500 draws, ~4–8 s each on two cores). The stick-slip cases
 (~20–40 s each) and the naive (K, µ) comparison are marked ``slow``. A case
 that still fails is kept as ``xfail`` with the reason.
 
-The Numba kernels that the stick-time and peak Ops run are checked against
-the NumPy solvers (the source of truth) on a wide random sample of rows.
+The compiled solver loops are checked against the same loops interpreted in
+``tests/test_stick.py``.
 """
 
 import numpy as np
@@ -62,38 +62,9 @@ def test_naive_ridge_under_plain_pymc():
 
 
 # ---------------------------------------------------------------------------
-# compiled kernels = NumPy solvers
+# the peak solver against bisection and a scan (the compiled loop = interpreted
+# loop checks are in tests/test_stick.py, beside the solver's other tests)
 # ---------------------------------------------------------------------------
-
-
-def _rows(n=20000, seed=2):
-    rng = np.random.default_rng(seed)
-    return dict(v=10 ** rng.uniform(-3.5, 2.5, n), fmin=rng.uniform(1, 12, n),
-                h=rng.uniform(0.01, 0.9, n), p0=rng.uniform(0.0, 0.4, n),
-                q=np.where(rng.uniform(size=n) < 0.05, 0.0, 10 ** rng.uniform(-5, -0.5, n)))
-
-
-def test_compiled_stick_time_equals_the_numpy_solver():
-    r = _rows()
-    sol = stick.solve_stick_time(velocity_um_s=r["v"], force_min_N=r["fmin"], height_m=r["h"],
-                                 p_s0=r["p0"], q_s=r["q"])
-    t, regime = stick.fast_stick_time(r["v"], r["fmin"], r["h"], r["p0"], r["q"])
-    mismatch = np.flatnonzero(regime != sol.regime)
-    assert mismatch.size == 0, f"{mismatch.size} regimes differ, first row {mismatch[:1]}"
-    assert len(set(regime.tolist())) == 3, "the sample should hold all three regimes"
-    ok = sol.regime == stick.Regime.STICK_SLIP
-    miss = np.max(np.abs(t[ok] / sol.t_stick_s[ok] - 1))
-    assert miss < 10 * stick.RTOL, f"stick time off by {miss:.1e} relative (RTOL {stick.RTOL})"
-    assert np.all(t[~ok] == 0.0)
-
-
-def test_compiled_peak_time_equals_the_numpy_solver():
-    r = _rows(seed=3)
-    t_np, _ = stick.solve_peak_gap(velocity_um_s=r["v"], force_min_N=r["fmin"],
-                                   height_m=r["h"], p_s0=r["p0"], q_s=r["q"])
-    t = stick.fast_peak_time(r["v"], r["h"], r["p0"], r["q"])
-    miss = np.max(np.abs(np.log(t / t_np)))
-    assert miss < 1e-10, f"t_peak off by {miss:.1e} in ln t"
 
 
 def test_peak_solver_agrees_with_bisection_and_with_a_dense_scan():

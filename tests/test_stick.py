@@ -20,12 +20,15 @@ from janssen.models.special import dlog_exprel
 from janssen.models.stick import (
     HORIZON_S,
     Regime,
+    peak_rows,
     solve_stick_time,
     stick_gap,
-    stick_time_tensor,
+    stick_rows,
     strength,
 )
 from janssen.models.stick import RTOL as SOLVER_RTOL
+from janssen.models.stick_loops import loops
+from janssen.models.stick_ops import stick_time_tensor
 
 # The Op's perform is Python (the NumPy solver); under the Numba backend PyTensor says so.
 pytestmark = pytest.mark.filterwarnings("ignore:Numba will use object mode:UserWarning")
@@ -541,3 +544,66 @@ def test_op_inside_a_pymc_model_has_finite_logp_and_dlogp():
         fd = (float(logp(up)) - float(logp(down))) / (2 * h)
         assert abs(grad[j] - fd) <= 1e-6 * max(abs(fd), 1.0), (
             f"dlogp/d{name} = {grad[j]!r} vs FD {fd!r}")
+
+
+# ---------------------------------------------------------------------------
+# one loop, two runners: compiled (Numba) = interpreted (Python)
+# ---------------------------------------------------------------------------
+# Moved from tests/test_stability.py, where the compiled kernels were a second copy
+# checked against a vectorised NumPy solver; the loops of stick_loops are now the
+# only copy, so the check is that Numba runs them as Python does.
+
+
+def _rows(n=20000, seed=2):
+    rng = np.random.default_rng(seed)
+    return dict(v=10 ** rng.uniform(-3.5, 2.5, n), fmin=rng.uniform(1, 12, n),
+                h=rng.uniform(0.01, 0.9, n), p0=rng.uniform(0.0, 0.4, n),
+                q=np.where(rng.uniform(size=n) < 0.05, 0.0, 10 ** rng.uniform(-5, -0.5, n)))
+
+
+def test_compiled_stick_time_equals_the_interpreted_loop():
+    """20 000 random rows (all three regimes): same regimes, times to 10·RTOL."""
+    r = _rows()
+    args = (r["v"], r["fmin"], r["h"], r["p0"], r["q"])
+    t_py, regime_py = stick_rows(*args, compiled=False)
+    t, regime = stick_rows(*args, compiled=True)
+    assert hasattr(loops().stick, "py_func"), "Numba did not compile the loops"
+    mismatch = np.flatnonzero(regime != regime_py)
+    assert mismatch.size == 0, f"{mismatch.size} regimes differ, first row {mismatch[:1]}"
+    assert len(set(regime.tolist())) == 3, "the sample should hold all three regimes"
+    ok = regime_py == Regime.STICK_SLIP
+    miss = np.max(np.abs(t[ok] / t_py[ok] - 1))
+    assert miss < 10 * SOLVER_RTOL, f"stick time off by {miss:.1e} relative (RTOL {SOLVER_RTOL})"
+    assert np.all(t[~ok] == 0.0) and np.all(t_py[~ok] == 0.0)
+
+
+def test_compiled_peak_time_equals_the_interpreted_loop():
+    r = _rows(seed=3)
+    args = (r["v"], r["h"], r["p0"], r["q"])
+    t_py = peak_rows(*args, compiled=False)
+    t = peak_rows(*args, compiled=True)
+    miss = np.max(np.abs(np.log(t / t_py)))
+    assert miss < 1e-10, f"t_peak off by {miss:.1e} in ln t"
+
+
+@pytest.mark.parametrize("runner", ["compiled", "interpreted"])
+def test_loop_log_exprel_is_the_array_function_at_its_guards(runner):
+    """The loops evaluate special.log_exprel_formula, the array function's formula: read
+    through the stick loop's start t0 = (wH·exprel(x) − F_min)/(kV) with no iteration
+    (x = 2 p_s0 H/R = p_s0 for H = R/2, q_s = 0, kV = 1 N/s), exprel at 0, the series
+    switch, the expm1 cap and −1e4 agrees with the array function to a few ulp of its
+    log."""
+    from janssen.models import special
+
+    z = np.array([0.0, 1e-300, -special.SERIES_BELOW, np.nextafter(special.SERIES_BELOW, 0),
+                  special.SERIES_BELOW, 1.0, -3.0, 300.0, special.EXPM1_CAP - 10, -1e4])
+    h, weight, f_min = R / 2.0, PAPER.weight_per_height_N_m, 1e-300
+    v = 1e6 / K_N_M
+    log_expected = np.log(weight * h) + special.log_exprel(z)
+    built = loops(compiled=runner == "compiled")
+    t0 = np.array([built.stick(np.array([v]), np.array([f_min]), np.array([h]),
+                               np.array([zi]), np.array([0.0]), R, weight, K_N_M, 1e300,
+                               0, 1e-13)[0][0] for zi in z])
+    miss = np.abs(t0 / np.exp(log_expected) - 1) / np.maximum(1.0, np.abs(log_expected))
+    assert np.all(miss < 8 * np.finfo(float).eps), \
+        f"{runner} loop exprel off by {miss.max():.1e} (per unit of log) at z = {z[miss.argmax()]}"

@@ -1,0 +1,232 @@
+"""The stick-time solver loops, written once and run interpreted or compiled.
+
+Two scalar iterations over the rows of a stick-slip problem (DESIGN.md §2,
+eqs. 2–3; the physics and the regimes are described in :mod:`.stick`):
+
+- :func:`build_loops` ``.stick``: Newton's method on ``g(t) = S(t) − F_min −
+  kVt`` started right of the larger root, with the typed outcomes of
+  :class:`.stick.Regime`;
+- :func:`build_loops` ``.peak``: the Illinois variant of regula falsi for the
+  maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971)).
+
+Both are built by :func:`build_loops` from one source: with ``jit =
+numba.njit`` they are compiled (the fast path, ~1 s of compilation once per
+process, then ~1 µs per row), with the identity they run as plain Python on
+the same floats (the reference, and the fallback where Numba does not work).
+The ``log exprel`` they evaluate is :func:`.special.log_exprel_formula`, the
+same function :func:`.special.log_exprel` runs on arrays and tensors, and α
+is :func:`.friction.aging_exponent_of_product`.
+
+Convergence rule (one, for every path): a Newton step ``|Δt| ≤ RTOL·t +
+8 ε (S + F_min)/|g′|`` (the relative tolerance, or the rounding noise of
+``g`` where larger) ends the iteration after one more, polishing step.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .friction import aging_exponent_of_product
+from .special import dlog_exprel_formula, log_exprel_formula
+
+__all__ = ["Loops", "build_loops", "loops", "interpreted_loops", "EXP_OVERFLOW_AT"]
+
+#: ``exp`` of an argument above this is taken as ``inf`` (the float64 overflow is at
+#: ≈ 709.78; plain Python raises there, Numba returns ``inf``: both paths now agree).
+EXP_OVERFLOW_AT = 709.0
+
+LN10 = math.log(10.0)
+EPS = float(np.finfo(float).eps)
+
+
+class Loops(NamedTuple):
+    """The two row loops (see :func:`build_loops` for their arguments)."""
+
+    stick: object
+    peak: object
+
+
+def _where(condition, a, b):
+    return a if condition else b
+
+
+def _absolute(x):
+    return abs(x)
+
+
+def _maximum(a, b):
+    return a if a > b else b
+
+
+def _minimum(a, b):
+    return a if a < b else b
+
+
+def _log(x):
+    # math.log raises on x ≤ 0 in Python; NaN / −inf as in NumPy and Numba instead.
+    if x > 0:
+        return math.log(x)
+    return -math.inf if x == 0 else math.nan
+
+
+def _exp(x):
+    return math.exp(x) if x < EXP_OVERFLOW_AT else math.inf
+
+
+def _expm1(x):
+    return math.expm1(x) if x < EXP_OVERFLOW_AT else math.inf
+
+
+def build_loops(jit) -> Loops:
+    """The stick-time and peak-time row loops, compiled by ``jit``.
+
+    Parameters
+    ----------
+    jit : callable
+        ``numba.njit`` for the compiled loops, or ``lambda f: f`` for the
+        same loops run by the Python interpreter.
+
+    Returns
+    -------
+    Loops
+        ``stick(v, fmin, h, p0, q, radius, weight, stiffness, horizon,
+        max_iter, rtol) -> (t, regime)`` over 1-d float arrays (``V`` [µm/s],
+        ``F_min`` [N], ``H`` [m], ``p_s0``, ``q_s`` ≥ 0, the column radius
+        [m], its weight per height [N/m], the probe stiffness [N/m], the
+        horizon [s]), with ``t = 0`` where the regime is not stick-slip; and
+        ``peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon,
+        max_iter, utol) -> t_peak`` [s].
+    """
+    where, absolute = jit(_where), jit(_absolute)
+    maximum, minimum, log, exp, expm1 = (jit(f) for f in (_maximum, _minimum, _log, _exp,
+                                                          _expm1))
+    log_exprel_of = jit(log_exprel_formula)
+    dlog_exprel_of = jit(dlog_exprel_formula)
+    alpha_of = jit(aging_exponent_of_product)
+
+    @jit
+    def log_exprel(z):
+        return log_exprel_of(z, where, absolute, maximum, log, expm1)
+
+    @jit
+    def dlog_exprel(z):
+        return dlog_exprel_of(z, where, absolute, minimum, expm1)
+
+    @jit
+    def stick(v, fmin, h, p0, q, radius, weight, stiffness, horizon, max_iter, rtol):
+        n = v.size
+        t_out = np.zeros(n)
+        regime = np.zeros(n, dtype=np.int8)
+        log_horizon = log(horizon) / LN10
+        for i in range(n):
+            rate = stiffness * v[i] * 1e-6
+            alpha = alpha_of(h[i], q[i], radius)
+            log_weight = log(weight * h[i])
+            x_h = 2.0 * (p0[i] + q[i] * log_horizon) * h[i] / radius
+            t = (exp(log_weight + log_exprel(x_h)) - fmin[i]) / rate  # g(t) ≤ 0: right of roots
+            if t <= 0:
+                regime[i] = 1  # STEADY: the strength never catches the load
+                continue
+            if alpha >= 1 or t > horizon:
+                regime[i] = 2  # NEVER_SLIPS
+                continue
+            ok = True
+            polish = False
+            for _ in range(max_iter):
+                x = 2.0 * (p0[i] + q[i] * log(t) / LN10) * h[i] / radius
+                s = exp(log_weight + log_exprel(x))
+                slope = s * dlog_exprel(x) * alpha / t - rate
+                g = s - fmin[i] - rate * t
+                if g < 0 and slope >= 0:  # walked left past the maximum of g: no root
+                    ok = False
+                    break
+                d = slope if slope < 0 else -1.0
+                step = g / d
+                t_next = t - step
+                if t_next <= 0:
+                    ok = False
+                    break
+                t = t_next
+                if polish:
+                    break
+                if abs(step) <= rtol * t + 8 * EPS * (s + fmin[i]) / abs(d):
+                    polish = True
+            if ok:
+                t_out[i] = t
+            else:
+                regime[i] = 1
+        return t_out, regime
+
+    @jit
+    def phi(u, log_alpha, log_rate, h, p0, q, radius, weight):
+        # φ(u) = log(α S D(x)) − log(kV) − u, positive while g rises in u = ln t.
+        x = 2.0 * (p0 + q * u / LN10) * h / radius
+        return (log_alpha + log(weight * h) + log_exprel(x) + log(dlog_exprel(x))
+                - log_rate - u)
+
+    @jit
+    def peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol):
+        n = v.size
+        t_out = np.empty(n)
+        for i in range(n):
+            log_alpha = log(maximum(alpha_of(h[i], q[i], radius), 1e-300))
+            log_rate = log(stiffness * v[i] * 1e-6)
+            lo, hi = u_floor, u_horizon
+            f_lo = phi(lo, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
+            f_hi = phi(hi, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
+            u = lo if f_lo <= 0 else hi  # φ of one sign throughout: the maximum is at an end
+            if f_lo > 0 and f_hi < 0:
+                kept = 0  # +1: hi moved last, −1: lo moved last
+                for _ in range(max_iter):
+                    trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
+                    f = phi(trial, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
+                    # Illinois: an end kept twice in a row has its φ halved, which
+                    # restores superlinear convergence where plain regula falsi stalls.
+                    if f < 0:
+                        if kept == 1:
+                            f_lo *= 0.5
+                        hi, f_hi, kept = trial, f, 1
+                    else:
+                        if kept == -1:
+                            f_hi *= 0.5
+                        lo, f_lo, kept = trial, f, -1
+                    u = trial
+                    if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
+                        break
+            t_out[i] = math.exp(u)
+        return t_out
+
+    return Loops(stick, peak)
+
+
+_LOOPS: list = []
+
+
+def interpreted_loops() -> Loops:
+    """The loops run by the Python interpreter (the reference; no compilation)."""
+    return build_loops(lambda f: f)
+
+
+def loops(*, compiled=True) -> Loops:
+    """The compiled loops (built once per process), or the interpreted ones.
+
+    Falls back to the interpreted loops, once and for the whole process, if
+    Numba cannot compile them.
+    """
+    if not compiled:
+        return interpreted_loops()
+    if not _LOOPS:
+        try:
+            # Imported here, not at the top: numba costs ~0.5 s of import (measured with
+            # `python -c "import numba"`) that `import janssen.models` need not pay.
+            import numba
+
+            built = build_loops(numba.njit(cache=False))  # closures: compiled per process
+            one = np.ones(1)
+            built.stick(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13)  # compile now,
+            built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)  # not mid-fit
+        except Exception:  # no working Numba: the same loops, interpreted
+            built = interpreted_loops()
+        _LOOPS.append(built)
+    return _LOOPS[0]
