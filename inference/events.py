@@ -78,7 +78,6 @@ over the turning points of ``g`` (far fewer than the samples); 10⁶ samples
 take about 0.2 s (``python -m janssen.inference.bench_events``).
 """
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -90,6 +89,7 @@ import pandas as pd
 from ..models.constants import PAPER, Constants
 from .errors import InputError
 from .output import atomic_file
+from .reading import KINDS, read_table
 
 __all__ = ["EventsResult", "find_events", "summary_table", "command_events", "EVENT_COLUMNS",
            "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
@@ -469,81 +469,27 @@ def summary_table(results) -> pd.DataFrame:
 
 # ---------------------------------------------------------------- command line
 
-REQUIRED = ("time_s", "force_N")
-OPTIONAL = ("velocity_um_s", "rh_pct", "height_mm", "displacement_um")  # the last is ignored
+REQUIRED = KINDS["trace"].required[0]
+OPTIONAL = KINDS["trace"].optional  # displacement_um is read and not used
 
 
 def _read_trace(path):
-    """Read a trace CSV into a float DataFrame; :class:`InputError` on any user mistake.
+    """Read a trace CSV with the shared reader (:func:`.reading.read_table`).
 
-    Accepts a UTF-8 BOM, CRLF line ends and spaces around fields and names.
-    Empty cells are missing samples. (A stand-in until ``inference/loading.py``
-    provides the shared validation.)
+    The rules are those of every file (:mod:`.reading`): BOM, CRLF, comment
+    lines, ``;`` with decimal commas, unknown columns ignored. Empty or NaN
+    times and forces are missing samples, kept as NaN here and dropped by
+    :func:`_check_trace`. Returns the :class:`~.reading.Table`.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("file not found", file=path)
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as handle:
-            header = handle.readline()
-        frame = pd.read_csv(path, encoding="utf-8-sig", skipinitialspace=True)
-    except UnicodeDecodeError:
-        raise InputError("not a UTF-8 text file", file=path) from None
-    except pd.errors.EmptyDataError:
-        raise InputError("empty file", file=path) from None
-    except pd.errors.ParserError as err:
-        raise InputError(f"not a valid CSV file ({str(err).splitlines()[0]})",
-                         file=path) from None
-    names = [name.strip() for name in next(csv.reader([header]), [])]
-    frame.columns = [str(c).strip() for c in frame.columns]
-    duplicated = sorted({name for name in names if names.count(name) > 1})
-    if duplicated:
-        raise InputError("duplicated column in the header", file=path, row=1,
-                         column=duplicated[0])
-    for name in REQUIRED:
-        if name not in names:
-            hint = " (wrong delimiter? use commas)" if len(names) == 1 and any(
-                sep in names[0] for sep in ";\t") else ""
-            raise InputError(f"missing column{hint}", file=path, column=name)
-    unknown = [name for name in names if name not in REQUIRED + OPTIONAL]
-    if unknown:
-        raise InputError(f"unknown column (expected {', '.join(REQUIRED + OPTIONAL)})",
-                         file=path, row=1, column=unknown[0])
-    for name in names:
-        column = frame[name]
-        if column.dtype == object:  # text somewhere: strip, then blanks are missing samples
-            column = column.str.strip()
-            column = column.mask(column == "")
-        values = pd.to_numeric(column, errors="coerce")
-        bad = values.isna() & column.notna()
-        if bad.any():
-            row = int(np.flatnonzero(bad.to_numpy())[0])
-            raise InputError(f"not a number: {frame[name].iloc[row]!r}", file=path,
-                             row=row + 2, column=name)
-        frame[name] = values.astype(float)
-    return frame
+    return read_table(path, kind="trace")
 
 
-def _check_trace(frame, path, velocity_option):
-    """Rules on the values; returns the usable rows and the velocity [µm/s]."""
-    t = frame["time_s"].to_numpy()
-    rows = np.flatnonzero(np.isfinite(t))
-    back = np.flatnonzero(np.diff(t[rows]) <= 0)
-    if back.size:
-        i = rows[back[0] + 1]
-        raise InputError(f"time_s not increasing ({t[i]:g} after {t[rows[back[0]]]:g})",
-                         file=path, row=int(i) + 2, column="time_s")
-    for name, ok, rule in (("height_mm", lambda x: x > 0, "must be positive"),
-                           ("rh_pct", lambda x: (x >= 0) & (x <= 100), "must be in [0, 100]")):
-        if name in frame:
-            x = frame[name].to_numpy()
-            bad = np.flatnonzero(np.isfinite(x) & ~ok(x))
-            if bad.size:
-                raise InputError(f"{rule} (got {x[bad[0]]:g})", file=path,
-                                 row=int(bad[0]) + 2, column=name)
-    usable = frame[np.isfinite(frame["time_s"]) & np.isfinite(frame["force_N"])]
-    if len(usable) < MIN_SAMPLES:
-        raise InputError(f"no usable data ({len(usable)} rows with a finite time_s and "
+def _check_trace(table, velocity_option):
+    """Rules of a record beyond its cells; returns the usable rows and V [µm/s]."""
+    frame, path, rows = table.frame, table.path, table.rows
+    usable = np.isfinite(frame["time_s"].to_numpy()) & np.isfinite(frame["force_N"].to_numpy())
+    if usable.sum() < MIN_SAMPLES:
+        raise InputError(f"no usable data ({int(usable.sum())} rows with a finite time_s and "
                          f"force_N, need at least {MIN_SAMPLES})", file=path)
     velocity = velocity_option
     if "velocity_um_s" in frame:
@@ -554,7 +500,7 @@ def _check_trace(frame, path, velocity_option):
             if differs.size:
                 i = int(given[differs[0]])
                 raise InputError("velocity_um_s must be constant in a trace (one record, one V)",
-                                 file=path, row=i + 2, column="velocity_um_s")
+                                 file=path, row=int(rows[i]), column="velocity_um_s")
             column_v = float(v[given[0]])
             if velocity is not None and not math.isclose(velocity, column_v, rel_tol=1e-9):
                 raise InputError(f"--velocity-um-s {velocity:g} contradicts the file's "
@@ -566,7 +512,7 @@ def _check_trace(frame, path, velocity_option):
     if not (math.isfinite(velocity) and velocity > 0):
         raise InputError(f"velocity must be positive (got {velocity:g} um/s)", file=path,
                          column="velocity_um_s")
-    return usable.reset_index(drop=True), velocity
+    return frame[usable].reset_index(drop=True), velocity
 
 
 def _output_table(result, usable, velocity):
@@ -631,16 +577,18 @@ def _jsonable(value):
     return value
 
 
-def reduce_trace(path, *, velocity_um_s=None, constants: Constants = PAPER):
-    """Read a force record and reduce it: ``(EventsResult, usable samples, V)``."""
-    frame = _read_trace(path)
-    usable, velocity = _check_trace(frame, path, velocity_um_s)
+def reduce_trace(path, *, velocity_um_s=None, constants: Constants = PAPER, table=None):
+    """Read a force record and reduce it: ``(EventsResult, usable samples, V)``.
+
+    ``table``: the record already read by :func:`_read_trace` (not read again).
+    """
+    usable, velocity = _check_trace(table or _read_trace(path), velocity_um_s)
     result = find_events(usable["time_s"], usable["force_N"], velocity_um_s=velocity,
                          constants=constants)
     return result, usable, velocity
 
 
-def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER):
+def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, table=None):
     """A force record as a dataset the scenes can fit (DESIGN.md §3, trace).
 
     A stick-slip record becomes a ``stickslip`` dataset with one row per
@@ -658,8 +606,10 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER):
 
     from .loading import Dataset
 
+    table = table or _read_trace(path)
+    read = {"ignored": table.ignored, "notes": table.notes, "given": tuple(table.frame.columns)}
     result, usable, velocity = reduce_trace(path, velocity_um_s=velocity_um_s,
-                                            constants=constants)
+                                            constants=constants, table=table)
     table = _output_table(result, usable, velocity)
     if "height_mm" not in table:
         table["height_mm"] = DEFAULT_HEIGHT_M * 1e3
@@ -679,7 +629,7 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER):
         kind = "stickslip"
     frame = frame.reset_index(drop=True)
     return Dataset(path=Path(path), scene=kind, kind=kind, frame=frame,
-                   rows=np.arange(2, len(frame) + 2))
+                   rows=np.arange(2, len(frame) + 2), **read)
 
 
 def command_events(args) -> int:

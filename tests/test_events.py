@@ -258,8 +258,9 @@ BAD_INPUTS = {
                             "row 22, column 'time_s': time_s not increasing"),
     "no velocity": ("time_s,force_N\n" + GOOD_ROWS, "no velocity"),
     "too few samples": ("time_s,force_N,velocity_um_s\n0,1,1\n0.1,1,1\n", "no usable data"),
-    "unknown column": ("time_s,force_N,colour\n0,1,red\n", "column 'colour': unknown column"),
-    "wrong delimiter": ("time_s;force_N\n0;1\n", "wrong delimiter"),
+    "near-miss column": ("time_s,force_n\n0,1\n", "column 'force_n': unknown column; did you "
+                         "mean 'force_N'"),
+    "wrong delimiter": ("time_s|force_N\n0|1\n", "wrong delimiter"),
 }
 
 
