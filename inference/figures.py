@@ -8,7 +8,11 @@ One figure per observed variable, on the paper's axes with units:
 - stick-slip: F_max and F_min [N] against velocity (Fig. 2b), and the
   inverted µs against stick time (Fig. 3b);
 - tripod: sliding angles [deg]; static Janssen: force against height;
-- a pair plot of the parameters.
+- a pair plot of the parameters;
+- ``adequacy.png``: standardized residuals against the covariate of each
+  observed variable, and the LOO-PIT histogram, titled with the adequacy
+  verdict (:mod:`.adequacy`). When the model misfits, every figure carries a
+  red "model misfit" note.
 
 Bands are the 3 %–97 % (or ``ci_prob``) quantiles of the posterior
 predictive at each observed point, joined along the x axis.
@@ -173,6 +177,47 @@ def _pair_figure(plt, tree, names):
     return fig
 
 
+def _adequacy_figure(plt, residuals, adequacy):
+    """Standardized residuals against each block's covariate, and the LOO-PIT histogram."""
+    n = len(residuals)
+    fig, axes = plt.subplots(1, n + 1, figsize=(3.6 * (n + 1), 3.4), squeeze=False)
+    for ax, (name, r) in zip(axes[0], residuals.items(), strict=False):
+        ax.axhspan(-2, 2, color="0.9", lw=0)
+        ax.axhline(0, color="0.5", lw=0.8)
+        ax.plot(r["x"], r["z"], "o", ms=3.5)
+        if name in ("obs_slider", "obs_stickslip") or r["x_label"].startswith("velocity"):
+            if np.all(r["x"] > 0) and r["x"].max() > 10 * r["x"].min():
+                ax.set_xscale("log")
+        ax.set_xlabel(r["x_label"])
+        ax.set_ylabel(f"standardized residual ({r['unit']}) [-]")
+        ax.set_title(name[4:], fontsize=9)
+    pit = np.concatenate([r["pit"] for r in residuals.values()])
+    ax = axes[0, -1]
+    ax.hist(pit[np.isfinite(pit)], bins=np.linspace(0, 1, 11), density=True, alpha=0.6)
+    ax.axhline(1, color="k", lw=0.8)
+    ax.set_xlabel("LOO-PIT [-]")
+    ax.set_ylabel("density [-]")
+    ax.set_title("uniform if the model fits", fontsize=9)
+    ok = adequacy.get("ok")
+    fig.suptitle(_wrap(adequacy.get("verdict", "")), fontsize=8,
+                 color="black" if ok else "C3")
+    fig.tight_layout()
+    return fig
+
+
+def _wrap(text, width=110):
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width))
+
+
+def _mark_misfit(fig, adequacy):
+    """A red note in the corner of a figure of a fit whose model misfits."""
+    if adequacy and adequacy.get("ok") is False:
+        fig.text(0.01, 0.995, "model misfit (see adequacy.png)", color="C3", fontsize=7,
+                 va="top", ha="left")
+
+
 def fit_figures(result, out_dir) -> list:
     """Write the figures of ``result`` into ``out_dir``; returns their paths."""
     plt = _plt()
@@ -180,6 +225,8 @@ def fit_figures(result, out_dir) -> list:
     written = []
 
     def save(fig, stem):
+        if stem != "adequacy":  # that one says it in its title
+            _mark_misfit(fig, result.adequacy)
         path = out_dir / f"{stem}.png"
         fig.savefig(path, dpi=120)
         plt.close(fig)
@@ -196,4 +243,6 @@ def fit_figures(result, out_dir) -> list:
                            result.ci_prob), "aging")
     if len(spec.parameters) >= 2:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
+    if result.residuals:
+        save(_adequacy_figure(plt, result.residuals, result.adequacy), "adequacy")
     return written

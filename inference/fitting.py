@@ -17,8 +17,7 @@ from .errors import DiagnosticsFailed, InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
-           "fit_options",
-           "load_inputs"]
+           "fit_options", "load_inputs", "ignored_columns", "assumed_columns", "input_note"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
 DEFAULT_DATASETS = ("column_height_16um.csv",)
@@ -50,6 +49,15 @@ class FitResult:
         wall_s (whole fit, compile included) and sample_s.
     inputs : list of str
         Files fitted.
+    adequacy : dict
+        Whether the model describes the data (:func:`.adequacy.assess`):
+        ``ok``, ``checks``, ``verdict``. ``diagnostics`` speaks of the sampler only.
+    residuals : dict
+        Standardized residuals and LOO-PIT per observed variable (for figures).
+    ignored : dict
+        File → columns it holds that the model does not use (not read).
+    assumed : dict
+        File → what its absent optional columns made the fit assume.
     """
 
     spec: object
@@ -60,6 +68,10 @@ class FitResult:
     ci_prob: float
     timing: dict = field(default_factory=dict)
     inputs: list = field(default_factory=list)
+    adequacy: dict = field(default_factory=dict)
+    residuals: dict = field(default_factory=dict, repr=False)
+    ignored: dict = field(default_factory=dict)
+    assumed: dict = field(default_factory=dict)
 
 
 def parse_settings(texts, constants):
@@ -157,6 +169,7 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         import pymc as pm
         from janssen.models.constants import PAPER
 
+        from .adequacy import assess
         from .engines import EngineUnavailable, run_engine
         from .summary import diagnostics, summarize
 
@@ -180,10 +193,15 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                                random_seed=seed, progressbar=False)
         summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
         diag = diagnostics(tree, summary)
-        timing = {"wall_s": time.perf_counter() - start, **timing}
+        adequacy_start = time.perf_counter()
+        adequacy, residuals = assess(spec, tree["posterior"])
+        timing = {"wall_s": time.perf_counter() - start, **timing,
+                  "adequacy_s": time.perf_counter() - adequacy_start}
         return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
                          ci_prob=ci_prob, timing=timing,
-                         inputs=[str(ds.path) for ds in datasets])
+                         inputs=[str(ds.path) for ds in datasets], adequacy=adequacy,
+                         residuals=residuals, ignored=ignored_columns(datasets),
+                         assumed=assumed_columns(datasets))
 
 
 def result_json(result: FitResult) -> dict:
@@ -194,12 +212,41 @@ def result_json(result: FitResult) -> dict:
         "ci_prob": result.ci_prob,
         "parameters": result.summary,
         "diagnostics": result.diagnostics,
+        "adequacy": {k: result.adequacy[k] for k in ("ok", "checks", "verdict")
+                     if k in result.adequacy},
         "fixed": result.spec.fixed,
         "priors": {k: str(v) for k, v in result.spec.priors.items()},
         "constants": result.spec.constants.as_dict(),
         "timing": {k: round(v, 3) for k, v in result.timing.items()},
         "inputs": result.inputs,
+        **({"assumed": result.assumed} if result.assumed else {}),
+        **({"ignored_columns": result.ignored} if result.ignored else {}),
     }
+
+
+def ignored_columns(datasets) -> dict:
+    """``{FILE: [column, ...]}`` of the columns each file holds and the model does
+    not use (DESIGN.md §6 ``ignored_columns``); files without any are left out."""
+    return {str(ds.path): list(ds.ignored) for ds in datasets if getattr(ds, "ignored", ())}
+
+
+def assumed_columns(datasets) -> dict:
+    """``{FILE: [assumption, ...]}`` for the optional columns a file lacks."""
+    from .loading import assumptions
+
+    out = {str(ds.path): assumptions(ds) for ds in datasets}
+    return {k: v for k, v in out.items() if v}
+
+
+def input_note(datasets) -> str | None:
+    """One note line for stderr: ignored columns and how unusual files were read."""
+    parts = []
+    for ds in datasets:
+        what = ([f"ignored columns {', '.join(ds.ignored)}"] if getattr(ds, "ignored", ())
+                else []) + list(getattr(ds, "notes", ()))
+        if what:
+            parts.append(f"{ds.path}: {'; '.join(what)}")
+    return f"janssen: note: {' | '.join(parts)}" if parts else None
 
 
 def write_outputs(result: FitResult, out_dir) -> None:
@@ -231,10 +278,15 @@ def load_inputs(files) -> list:
     """Datasets from CSV files; raw force records (traces) are reduced to their
     slip events or steady mean first (:func:`.events.trace_dataset`)."""
     from .events import trace_dataset
-    from .loading import load_dataset, sniff_kind
+    from .loading import dataset_from_table
+    from .reading import read_table
 
-    return [trace_dataset(f) if sniff_kind(f) == "trace" else load_dataset(f)
-            for f in (files or default_paths())]
+    datasets = []
+    for f in files or default_paths():
+        table = read_table(f)  # each file is read once
+        datasets.append(trace_dataset(f, table=table) if table.spec.kind == "trace"
+                        else dataset_from_table(table))
+    return datasets
 
 
 def fit_options(args):
@@ -254,10 +306,13 @@ def fit_options(args):
 
 def command_fit(args) -> int:
     """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
-    from .summary import format_table
+    from .summary import format_footer, format_table
 
     fixed, constants, priors = fit_options(args)
     datasets = load_inputs(args.files)
+    note = input_note(datasets)
+    if note:
+        print(note, file=sys.stderr)
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                  constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out))
@@ -271,14 +326,17 @@ def command_fit(args) -> int:
               f"{len(result.inputs)} file(s), engine {result.engine}, "
               f"{result.timing['wall_s']:.1f} s")
         print(format_table(result.summary, result.ci_prob))
-        verdict = "ok" if d["ok"] else "FAILED"
-        print(f"diagnostics {verdict}: {d['divergences']} divergences, max R-hat "
-              f"{d['max_r_hat']:.3f}, min bulk ESS {d['min_ess_bulk']:.0f}")
+        for path, what in result.assumed.items():
+            print(f"assumed for {path}: {'; '.join(what)}")
+        print(format_footer(d, result.adequacy))
         if args.out:
             print(f"outputs written to {args.out}")
     if args.strict and not d["ok"]:
         raise DiagnosticsFailed(f"divergences={d['divergences']}, max_r_hat="
                                 f"{d['max_r_hat']}, min_ess_bulk={d['min_ess_bulk']}")
+    if args.strict and not result.adequacy["ok"]:
+        # A model that does not describe the data is as unusable as a failed sampler.
+        raise DiagnosticsFailed(result.adequacy["verdict"])
     return 0
 
 
@@ -286,20 +344,31 @@ def command_check(args) -> int:
     """``janssen check FILE...``: validate, name the scenes, list parameters and priors."""
     from janssen.models.constants import PAPER
     from janssen.models.priors import RATIONALE, prior_for
-    from janssen.models.scenes import PRODUCTS, held_parameters
+    from janssen.models.scenes import PRODUCTS, fixable_products, held_parameters
 
     datasets = load_inputs(args.files)
     fixed, constants = parse_settings(args.set, PAPER)
     priors = parse_priors(args.prior)
     held = held_parameters(datasets)
-    unknown = set(fixed) - set(held)
+    products = fixable_products(datasets, held)
+    unknown = set(fixed) - set(held) - set(products)
     if unknown:
         raise UsageError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
+    for product, name in products.items():
+        if product in fixed and name in fixed:
+            raise UsageError(f"--set {name} and --set {product} (= K·{name}): give one")
+    note = input_note(datasets)
+    if note:
+        print(note, file=sys.stderr)
     rows = []
     for name in held:
         if name in fixed:
             rows.append({"name": name, "fixed": fixed[name]})
+            continue
+        if PRODUCTS.get(name) in fixed:
+            rows.append({"name": name, "fixed_product": PRODUCTS[name],
+                         "fixed": fixed[PRODUCTS[name]]})
             continue
         entry = {"name": name, "prior": str(prior_for(name, priors)),
                  "why": RATIONALE.get(name, "")}
@@ -309,15 +378,23 @@ def command_check(args) -> int:
     report = {"files": [{"path": str(ds.path), "scene": ds.scene, "kind": ds.kind,
                          "rows": len(ds.frame)} for ds in datasets],
               "scene": sorted({ds.scene for ds in datasets}), "parameters": rows,
-              "constants": constants.as_dict()}
+              "constants": constants.as_dict(),
+              **({"assumed": assumed_columns(datasets)} if assumed_columns(datasets) else {}),
+              **({"ignored_columns": ignored_columns(datasets)}
+                 if ignored_columns(datasets) else {})}
     if args.json:
         print(json.dumps(report))
         return 0
     for f in report["files"]:
         print(f"{f['path']}: scene {f['scene']} ({f['kind']}), {f['rows']} rows")
+    for path, what in report.get("assumed", {}).items():
+        print(f"assumed for {path}: {'; '.join(what)}")
     print("parameters the model holds:")
     for r in rows:
-        if "fixed" in r:
+        if "fixed_product" in r:
+            print(f"  {r['name']:<15} {r['fixed_product']} = K·{r['name']} fixed at "
+                  f"{r['fixed']:g} ({r['name']} = {r['fixed_product']}/K follows K)")
+        elif "fixed" in r:
             print(f"  {r['name']:<15} fixed at {r['fixed']:g}")
         else:
             extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""

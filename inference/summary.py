@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-__all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table"]
+__all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table",
+           "format_footer"]
 
 #: Diagnostics thresholds (Vehtari et al. 2021: R-hat < 1.01, ESS > 100 per chain).
 R_HAT_MAX = 1.01
@@ -98,4 +99,22 @@ def format_table(summary: dict, ci_prob: float) -> str:
         rhat = f"{s['r_hat']:>7.3f}" if s["r_hat"] is not None else f"{'—':>7}"
         lines.append(f"{name:<16}{_fmt(s['mean'])}{_fmt(s['sd'])}{_fmt(s['ci_low'])}"
                      f"{_fmt(s['ci_high'])}{ess}{rhat}")
+    return "\n".join(lines)
+
+
+def format_footer(diagnostics: dict, adequacy: dict | None = None) -> str:
+    """The lines under the table: the sampler's verdict, then the model's.
+
+    The first line speaks of the sampler only ("diagnostics ok: …"); the
+    second of whether the model describes the data ("model fits the data: …"
+    or "model misfit: …", :func:`.adequacy.verdict`).
+    """
+    d = diagnostics
+    word = "ok" if d["ok"] else "FAILED"
+    r_hat = "—" if d["max_r_hat"] is None else f"{d['max_r_hat']:.3f}"
+    ess = "—" if d["min_ess_bulk"] is None else f"{d['min_ess_bulk']:.0f}"
+    lines = [f"diagnostics {word} (sampler): {d['divergences']} divergences, max R-hat "
+             f"{r_hat}, min bulk ESS {ess}"]
+    if adequacy and "verdict" in adequacy:
+        lines.append(adequacy["verdict"])
     return "\n".join(lines)
