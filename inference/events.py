@@ -55,8 +55,12 @@ ringing after a slip, slips of very unequal size, gaps in the time stamps):
 6. Only complete cycles are events: loading before the first slip (a start-up
    transient, or a cycle whose start was not recorded) and after the last one
    (a record ending mid-stick) is dropped, as is a final fall whose minimum
-   is less than ``level_samples`` (5) samples from the end of the record
-   (its level after the slip is not seen). A slip with a sampling gap
+   is less than ``level_samples`` (7, the span of the running median)
+   samples from the end of the record (its level after the slip is not
+   seen). A fall also counts only if the medians of the ``level_samples``
+   before its onset and after its end differ by ``h``: two spikes closer
+   than the running median's span can leave a remnant a few samples wide
+   in ``g``, which this median ignores. A slip with a sampling gap
    between its onset and end is a slip (it ends a cycle) but its ``F_max``
    and timing were not observed: its row and the next one (whose start is
    uncertain) are dropped and counted in ``n_dropped``.
@@ -155,7 +159,7 @@ class EventsResult(NamedTuple):
 
 def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = PAPER,
                 n_sigma=8.0, gap_factor=2.5, min_drop_N=0.0, edge_samples=3,
-                level_samples=5, despike_samples=3, spike_sigma=5.0,
+                level_samples=7, despike_samples=3, spike_sigma=5.0,
                 ring_fraction=0.25) -> EventsResult:
     """Find the slips of a force record and reduce it to stick-slip events.
 
@@ -184,8 +188,9 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
         ``F_max``/``F_min`` are the extremes of ``edge_samples + 1`` samples
         at the onset/end of the slip.
     level_samples : int
-        A final fall counts as a slip only if its minimum is at least this
-        many samples before the end of the record.
+        Samples in the medians that confirm that a fall persists; a final fall
+        counts as a slip only if its minimum is at least this many samples
+        before the end of the record.
     despike_samples : int
         Longest spike [samples]; the running median spans ``2 ·
         despike_samples + 1`` samples.
@@ -221,9 +226,10 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
     scale = max(sigma_d, resolution if math.isfinite(resolution) else 0.0, tiny)
     despiked, clean = _despike(f, despike_samples,
                                spike_sigma * scale + despike_samples * abs(median_step))
-    slips = _find_slips(despiked, max(n_sigma * scale, min_drop_N), ring_fraction,
-                        2.0 * scale, level_samples)
-    slips = _slip_edges(t, despiked, clean, dt > gap_factor * dt_med, slips, edge_samples)
+    drop = max(n_sigma * scale, min_drop_N)
+    slips = _find_slips(despiked, drop, ring_fraction, 2.0 * scale, level_samples)
+    slips = _slip_edges(t, despiked, clean, dt > gap_factor * dt_med, slips, edge_samples,
+                        level_samples)
     base = {"velocity_um_s": None if velocity_um_s is None else float(velocity_um_s),
             "n_samples": int(t.size),
             "n_slips": int(slips["peak"].size),
@@ -313,16 +319,19 @@ def _find_slips(g, drop, ring_fraction, near, level):
             peaks.pop()
     peak = index[np.asarray(peaks, dtype=int)]
     trough = index[np.asarray(troughs, dtype=int)]
-    return {"peak": peak, "trough": trough, "near": near}
+    return {"peak": peak, "trough": trough, "near": near, "drop": drop}
 
 
-def _slip_edges(t, g, clean, gap, slips, edge):
+def _slip_edges(t, g, clean, gap, slips, edge, level):
     """Onset, end, ``F_max``/``F_min`` samples and gap flag of each slip.
 
     ``onset``: the last sample within ``near`` of the peak before the fall;
     ``end``: the first within ``near`` of the trough after it (both on the
     despiked force); ``peak``/``low``: the samples of ``F_max`` and ``F_min``;
-    ``observed``: no sampling gap between onset and end.
+    ``observed``: no sampling gap between onset and end. A fall whose
+    ``level`` samples before the onset and after the end (medians) differ by
+    less than the slip threshold is dropped: the remnant of a cluster of
+    spikes that beat the running median.
     """
     peak, trough, near = slips["peak"], slips["trough"], slips["near"]
     n = clean.size
@@ -333,6 +342,10 @@ def _slip_edges(t, g, clean, gap, slips, edge):
         onset[i] = p + np.flatnonzero(segment >= segment[0] - near)[-1]
         tail = g[onset[i]:q + 1]
         end[i] = onset[i] + np.flatnonzero(tail <= g[q] + near)[0]
+    before = np.median(g[_windows(onset, -(level - 1), 0, n)], axis=1)
+    after = np.median(g[_windows(end, 0, level - 1, n)], axis=1)
+    persists = before - after > slips["drop"]
+    onset, end = onset[persists], end[persists]
     rows = np.arange(onset.size)
     window = _windows(onset, -edge, 0, n)
     high = window[rows, np.argmax(clean[window], axis=1)]

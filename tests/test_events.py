@@ -14,6 +14,7 @@ the drop, good to ``4σ + kV·(edge_samples + 1)·dt``. The last tests run
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -277,3 +278,207 @@ def test_cli_bad_input(case, tmp_path):
     assert len(lines) == 1 and expected in lines[0], f"{case}: stderr {proc.stderr!r}"
     assert "Traceback" not in proc.stderr
     assert not out.exists() and not list(tmp_path.glob(".EVENTS*")), f"{case}: output written"
+
+
+# ------------------------------------------------ stress cases of real records, synthetic
+#
+# A piecewise-linear sawtooth built here (known truth, fixed seed): loading at kV for
+# each stick time, a slip falling linearly over ``slip_samples`` samples, then the
+# artefacts real records have. V = 20 um/s at 1 kHz: kV = 0.8 N/s, 0.8 mN a sample.
+
+RATE = PAPER.stiffness_N_m * 20e-6   # kV [N/s]
+DT = 1e-3
+
+
+def _sawtooth(drops, *, stick_s=0.6, slip_samples=1, noise=0.003, seed=0, ring=0.0,
+              ring_period_s=0.02, ring_decay_s=0.015, base=7.0):
+    """Record with the given slip drops [N]; returns (t, f, true onsets [s], true ends [s])."""
+    rng = np.random.default_rng(seed)
+    knots_t, knots_f, onsets, ends = [0.0], [base], [], []
+    for drop in drops:
+        t_on = knots_t[-1] + stick_s
+        f_on = knots_f[-1] + RATE * stick_s
+        t_end = t_on + slip_samples * DT
+        knots_t += [t_on, t_end]
+        knots_f += [f_on, f_on - drop]
+        onsets.append(t_on)
+        ends.append(t_end)
+    knots_t.append(knots_t[-1] + stick_s)
+    knots_f.append(knots_f[-1] + RATE * stick_s)
+    t = np.arange(0.0, knots_t[-1], DT)
+    f = np.interp(t, knots_t, knots_f)
+    for t_end, drop in zip(ends, drops, strict=True):   # damped ringing, first swing down
+        after = t >= t_end
+        tau = t[after] - t_end
+        f[after] -= ring * drop * np.exp(-tau / ring_decay_s) * np.cos(
+            2 * np.pi * tau / ring_period_s)
+    return t, f + noise * rng.normal(size=t.size), np.array(onsets), np.array(ends)
+
+
+def _spikes(f, rng, count, amplitude):
+    """Add ``count`` spikes of 1-3 samples and either sign, anywhere (also inside slips).
+
+    Spikes are placed at random, so some are closer than the 7 samples the running
+    median spans (two spikes can then beat the median: the persistence check must
+    catch them).
+    """
+    f = f.copy()
+    starts = np.sort(rng.choice(f.size // 7 - 1, size=count, replace=False)) * 7
+    for start in starts + rng.integers(0, 4, size=count):
+        width = int(rng.integers(1, 4))
+        f[start:start + width] += rng.choice([-1.0, 1.0]) * amplitude
+    return f
+
+
+def _onset_tol(noise, fall_per_sample):
+    """The onset is where the despiked force has fallen 2 noise-step sds (2√2 noise) below
+    its peak: that many samples into a slip falling at ``fall_per_sample`` [N], plus two
+    samples for the noise of the peak and the crossing."""
+    return (np.ceil(2 * np.sqrt(2) * noise / fall_per_sample) + 2) * DT
+
+
+def _onset_errors(result, onsets, *, tol_s):
+    """Every found slip time is within tol_s after a true onset (and one per true slip)."""
+    found = result.events["t_slip_s"].to_numpy()
+    true = onsets[1:]   # the first slip only starts the first cycle
+    assert found.size == true.size, f"{found.size} events found, {true.size} true cycles"
+    miss = found - true
+    assert np.all((miss >= -DT - 1e-9) & (miss <= tol_s)), (
+        f"slip times off by {miss.min() * 1e3:+.1f} to {miss.max() * 1e3:+.1f} ms "
+        f"(allowed -1 to +{tol_s * 1e3:.1f} ms)")
+
+
+def test_spikes_of_both_signs_neither_make_nor_break_slips():
+    drops = np.full(12, 0.4)
+    t, f, onsets, _ = _sawtooth(drops, slip_samples=60)
+    rng = np.random.default_rng(3)
+    # About 8 spikes a cycle (the real records have 2-4), 50 noise sds, a third of a slip.
+    spiked = _spikes(f, rng, count=100, amplitude=0.15)
+    result = find_events(t, spiked, velocity_um_s=20.0)
+    assert result.summary["n_slips"] == drops.size, (
+        f"{result.summary['n_slips']} slips with spikes, {drops.size} true")
+    # Onset: the despiked force has fallen 2 noise scales at 0.4/60 N a sample.
+    _onset_errors(result, onsets, tol_s=_onset_tol(0.003, 0.4 / 60))
+    slope = result.summary["loading_slope_median_N_s"]
+    assert abs(slope / RATE - 1) < 0.02, f"loading slope {slope / RATE - 1:+.2%} off kV"
+
+
+def test_slow_slip_of_200_samples_is_one_slip_not_a_gap():
+    drops = np.full(10, 0.5)
+    t, f, onsets, ends = _sawtooth(drops, slip_samples=200)
+    result = find_events(t, f, velocity_um_s=20.0)
+    s = result.summary
+    assert s["n_slips"] == drops.size and s["n_dropped"] == 0, (
+        f"{s['n_slips']} slips ({s['n_dropped']} dropped) for {drops.size} slips of 200 samples")
+    _onset_errors(result, onsets, tol_s=_onset_tol(0.003, 0.5 / 200))
+    assert abs(s["slip_duration_median_s"] - 0.2) < 0.01, (
+        f"slip duration {s['slip_duration_median_s'] * 1e3:.0f} ms, true 200 ms")
+
+
+def test_ringing_after_a_slip_is_not_another_slip():
+    """Ringing of 10 % of the drop: its rebound (~16 % of the drop, 64 mN) is 15 times
+    the noise threshold's worth of a slip, yet no slip is added."""
+    drops = np.full(10, 0.4)
+    t, f, onsets, _ = _sawtooth(drops, slip_samples=20, ring=0.1)
+    result = find_events(t, f, velocity_um_s=20.0)
+    assert result.summary["n_slips"] == drops.size, (
+        f"{result.summary['n_slips']} slips with ringing, {drops.size} true")
+    _onset_errors(result, onsets, tol_s=_onset_tol(0.003, 0.4 / 20))
+
+
+def test_quantised_spiky_slow_record():
+    """1 mN counts (noise below a count), spikes and 100-sample slips together."""
+    drops = np.full(10, 0.3)
+    t, f, onsets, _ = _sawtooth(drops, slip_samples=100, noise=0.0003)
+    f = _spikes(np.round(f / 1e-3) * 1e-3, np.random.default_rng(5), count=100,
+                amplitude=0.02)
+    result = find_events(t, f, velocity_um_s=20.0)
+    assert result.summary["n_slips"] == drops.size, (
+        f"{result.summary['n_slips']} slips in a quantised record, {drops.size} true")
+    _onset_errors(result, onsets, tol_s=_onset_tol(1e-3, 0.3 / 100))
+
+
+def test_unequal_slips_small_ones_well_above_noise_kept():
+    """Drops of 60 mN (14 noise-step sds) between drops of 0.45 N: all are slips."""
+    drops = np.tile([0.45, 0.06], 6)
+    t, f, onsets, _ = _sawtooth(drops, slip_samples=30)
+    result = find_events(t, f, velocity_um_s=20.0)
+    assert result.summary["n_slips"] == drops.size, (
+        f"{result.summary['n_slips']} slips, {drops.size} true (small ones lost?)")
+    _onset_errors(result, onsets, tol_s=_onset_tol(0.003, 0.06 / 30))
+    small = result.events["amplitude_N"].to_numpy()[::2]   # events start at slip 2
+    assert np.all(np.abs(small - 0.06) < 0.02), f"small amplitudes {small} N, true 0.06 N"
+
+
+def test_only_time_stamp_gaps_are_gaps():
+    """A gap in a loading phase loses nothing; a gap across a slip drops its two cycles;
+    slow slips elsewhere are not gaps."""
+    drops = np.full(10, 0.5)
+    t, f, onsets, ends = _sawtooth(drops, slip_samples=150)
+    keep = ~(((t > onsets[3] + 0.1) & (t < onsets[3] + 0.4))     # in a loading phase
+             | ((t > onsets[6] - 0.05) & (t < ends[6] + 0.05)))  # across slip 6
+    result = find_events(t[keep], f[keep], velocity_um_s=20.0)
+    s = result.summary
+    assert s["n_slips"] == drops.size, f"{s['n_slips']} slips, {drops.size} true"
+    assert s["n_dropped"] == 2, f"n_dropped = {s['n_dropped']}, expected 2 (slip 6 unseen)"
+    assert result.n_events == drops.size - 1 - 2
+
+
+# ------------------------------------------------------------------ the real records
+
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+K168, K1002, V_REAL = 168.0, 1002.0, 1100.0
+
+
+def _real(name, k):
+    record = pd.read_csv(REAL / name)
+    return find_events(record["time_s"], record["force_N"], velocity_um_s=V_REAL,
+                       constants=PAPER.with_values(stiffness_N_m=k))
+
+
+def test_real_stick_slip_record_matches_the_reference_catalogue():
+    """Against the independent catalogue (data/real/README.md: Gaussian smoothing and the
+    sign of dF/dt, checked by eye): the count of complete cycles within 10 %, each
+    found slip inside a catalogue slip, the loading slope within 15 % of kV."""
+    result = _real("spring_slider_k168_v1100.csv", K168)
+    reference = pd.read_csv(REAL / "spring_slider_k168_v1100_reference_slips.csv")
+    n_ref = len(reference) - 1
+    n = result.n_events
+    assert abs(n / n_ref - 1) <= 0.10, (
+        f"{n} complete cycles, reference {n_ref} ({n / n_ref - 1:+.1%})")
+    found = result.events["t_slip_s"].to_numpy()
+    start, end = reference["t_start_s"].to_numpy(), reference["t_end_s"].to_numpy()
+    inside = (found[:, None] >= start[None, :] - 0.005) & (found[:, None] <= end[None, :])
+    assert inside.any(axis=1).all(), (
+        f"slips at {found[~inside.any(axis=1)]} s are in no catalogue slip")
+    assert inside.sum(axis=0).max() == 1, "two found slips in one catalogue slip"
+    rate = K168 * V_REAL * 1e-6
+    slope = result.summary["loading_slope_median_N_s"]
+    assert abs(slope / rate - 1) <= 0.15, f"loading slope {slope / rate - 1:+.1%} off kV"
+    assert result.summary["clean_stick_slip"] is True, result.summary["verdict"]
+
+
+def test_real_near_inertial_record_is_not_called_clean_stick_slip():
+    result = _real("spring_slider_k1002_v1100.csv", K1002)
+    s = result.summary
+    assert s["clean_stick_slip"] is False, s["verdict"]
+    assert "not clean stick-slip" in s["verdict"], s["verdict"]
+    assert s["stiffness_eff_N_m"] < 0.85 * K1002, (
+        f"effective stiffness {s['stiffness_eff_N_m']:.0f} N/m, k = {K1002:g} N/m")
+
+
+def test_cli_real_record_with_stiffness(tmp_path):
+    out = tmp_path / "e.csv"
+    proc = _run(REAL / "spring_slider_k1002_v1100.csv", "-o", out, "--stiffness-N-m", K1002,
+                "--json")
+    assert proc.returncode == 0, proc.stderr
+    payload = json.loads(proc.stdout)
+    assert payload["stiffness_probe_N_m"] == K1002 and payload["clean_stick_slip"] is False
+    assert payload["constants"]["stiffness_N_m"] == K1002
+    proc = _run(REAL / "spring_slider_k168_v1100.csv", "-o", out, "--stiffness-N-m", K168)
+    assert proc.returncode == 0, proc.stderr
+    assert "clean stick-slip" in proc.stdout and "probe k = 168 N/m" in proc.stdout, proc.stdout
+    proc = _run(REAL / "spring_slider_k168_v1100.csv", "-o", tmp_path / "x.csv",
+                "--stiffness-N-m", -1)
+    assert proc.returncode == 2 and "--stiffness-N-m" in proc.stderr, proc.stderr
+    assert not (tmp_path / "x.csv").exists()
