@@ -12,7 +12,9 @@ One figure per observed variable, on the paper's axes with units:
 - ``adequacy.png``: standardized residuals against the covariate of each
   observed variable, and the LOO-PIT histogram, titled with the adequacy
   verdict (:mod:`.adequacy`). When the model misfits, every figure carries a
-  red "model misfit" note.
+  red "model misfit" note;
+- ``trace_<name>.png`` for each raw force record (trace) among the inputs:
+  the record with the slips the detector found (:func:`trace_figure`).
 
 Bands are the 3 %–97 % (or ``ci_prob``) quantiles of the posterior
 predictive at each observed point, joined along the x axis.
@@ -21,7 +23,7 @@ predictive at each observed point, joined along the x axis.
 import numpy as np
 from janssen.models.friction import mu_static_aged
 
-__all__ = ["fit_figures", "PPC_GROUP"]
+__all__ = ["fit_figures", "trace_figure", "PPC_GROUP"]
 
 PPC_GROUP = "posterior_predictive"
 
@@ -218,6 +220,54 @@ def _mark_misfit(fig, adequacy):
                  va="top", ha="left")
 
 
+def trace_figure(path, *, constants=None, plt=None):
+    """A force record with the slip events :func:`~.events.find_events` finds.
+
+    Top: the whole record [N] against time [s], each complete cycle's fitted
+    loading line, ``F_max`` (▼) at each slip onset and the force the cycle
+    started from (▲). Bottom: the first cycles enlarged, samples shown. The
+    title carries the summary's verdict (clean stick-slip at ``kV`` or not).
+    """
+    from janssen.models.constants import PAPER
+
+    from .events import reduce_trace
+
+    plt = plt or _plt()
+    result, usable, velocity = reduce_trace(path, constants=constants or PAPER)
+    t = usable["time_s"].to_numpy()
+    f = usable["force_N"].to_numpy()
+    events, s = result.events, result.summary
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5))
+    zoom = (t[0], t[-1])
+    if len(events) >= 2:
+        stick = events["t_stick_s"].to_numpy()
+        slip = events["t_slip_s"].to_numpy()
+        zoom = (slip[0] - 1.3 * stick[0], slip[min(5, slip.size - 1)] + 0.3 * stick[0])
+    for ax, (lo, hi), samples in ((axes[0], (t[0], t[-1]), False), (axes[1], zoom, True)):
+        inside = (t >= lo) & (t <= hi)
+        ax.plot(t[inside], f[inside], ".-" if samples else "-", lw=0.5, ms=1.5, color="0.55",
+                label="record")
+        shown = events[(events["t_slip_s"] >= lo) & (events["t_slip_s"] <= hi)]
+        start = shown["t_slip_s"] - shown["t_stick_s"]
+        for t0, t1, f0, f1 in zip(start, shown["t_slip_s"], shown["force_start_fit_N"],
+                                  shown["force_max_fit_N"], strict=True):
+            ax.plot([t0, t1], [f0, f1], color="C0", lw=1)
+        ax.plot(shown["t_slip_s"], shown["force_max_N"], "v", color="C3", ms=4,
+                label="F_max at slip onset")
+        ax.plot(start, shown["force_start_N"], "^", color="C2", ms=4,
+                label="cycle start (previous F_min)")
+        ax.set_xlim(lo, hi)
+        ax.set_ylabel("force F [N]")
+    axes[1].set_xlabel("time t [s]")
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[0].set_title(f"{getattr(path, 'name', path)}: V = {velocity:g} µm/s, "
+                      f"{s['n_slips']} slips, {s['n_events']} complete cycles\n"
+                      f"{s.get('verdict', result.regime)}", fontsize=8)
+    axes[1].set_title("first cycles, samples shown; blue: fitted loading lines", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def fit_figures(result, out_dir) -> list:
     """Write the figures of ``result`` into ``out_dir``; returns their paths."""
     plt = _plt()
@@ -245,4 +295,11 @@ def fit_figures(result, out_dir) -> list:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
     if result.residuals:
         save(_adequacy_figure(plt, result.residuals, result.adequacy), "adequacy")
+    from pathlib import Path
+
+    from .loading import sniff_kind
+
+    for path in map(Path, getattr(result, "inputs", [])):
+        if path.is_file() and sniff_kind(path) == "trace":
+            save(trace_figure(path, constants=spec.constants, plt=plt), f"trace_{path.stem}")
     return written

@@ -5,6 +5,8 @@ models/trace.py) are reduced to their slip events and fitted as the
 stick-slip scene; the aging rate must be recovered. About 20 s.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -58,3 +60,24 @@ def test_steady_trace_becomes_one_column_row(tmp_path):
     assert d.kind == "column" and len(d.frame) == 1
     assert abs(d.frame["force_N"].iloc[0] - 7.378) < 1e-3
     assert d.frame["height_mm"].iloc[0] == 77.0
+
+
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+
+
+def test_fit_of_a_real_record_runs_and_draws_the_record_with_its_events(tmp_path):
+    """The shipped real stick-slip record goes through ``janssen fit``'s path (reduce,
+    fit, figures): the figures include the record with the detected events."""
+    from janssen.inference.figures import fit_figures
+    from janssen.models.constants import PAPER
+
+    path = REAL / "spring_slider_k168_v1100.csv"
+    (dataset,) = load_inputs([path])
+    assert dataset.kind == "stickslip" and len(dataset.frame) >= 100, (
+        f"{dataset.kind} with {len(dataset.frame)} rows from the real record")
+    result = fit([dataset], engine="laplace", draws=200, chains=1, seed=1,
+                 constants=PAPER.with_values(stiffness_N_m=168.0), predictive=True)
+    written = {p.name for p in fit_figures(result, tmp_path)}
+    figure = tmp_path / "trace_spring_slider_k168_v1100.png"
+    assert figure.name in written, f"figures written: {sorted(written)}"
+    assert figure.stat().st_size > 20_000, f"trace figure only {figure.stat().st_size} bytes"
