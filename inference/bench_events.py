@@ -6,7 +6,9 @@ Times :func:`janssen.inference.events.find_events` on simulated stick-slip
 records at 1 µm/s sampled at 100 Hz (noise 3 mN, jitter, a slip every ~54 s)
 of 10⁴ to 10⁶ samples, the median of ``--repeats`` runs each, prints a table
 and writes ``DIR/bench_events.png`` (time against samples, log–log) and
-``DIR/bench_events.csv``.
+``DIR/bench_events.csv``. Then times it on the shipped real stick-slip record
+(``data/real``, 2 kHz, spikes, slow slips, quantised) repeated end to end to
+10⁶ samples (column ``record`` tells the two apart).
 """
 
 import argparse
@@ -47,7 +49,29 @@ def run_benchmark(sizes=SIZES, repeats=5, seed=0) -> pd.DataFrame:
         median = statistics.median(times)
         rows.append({"samples": t.size, "slips": result.summary["n_slips"], "median_s": median,
                      "min_s": min(times), "ns_per_sample": 1e9 * median / t.size})
+        rows[-1]["record"] = "simulated"
+    rows.append(_real_row(max(sizes), repeats))
     return pd.DataFrame(rows)
+
+
+def _real_row(n, repeats):
+    """Timing on the real k = 168 N/m record tiled to ``n`` samples."""
+    real = Path(__file__).resolve().parents[1] / "data" / "real" / "spring_slider_k168_v1100.csv"
+    record = pd.read_csv(real)
+    t0, f0 = record["time_s"].to_numpy(), record["force_N"].to_numpy()
+    copies = -(-n // t0.size)
+    period = t0[-1] + (t0[1] - t0[0])
+    t = (t0[None, :] + period * np.arange(copies)[:, None]).ravel()[:n]
+    f = np.tile(f0, copies)[:n]
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = find_events(t, f, velocity_um_s=1100.0)
+        times.append(time.perf_counter() - start)
+    median = statistics.median(times)
+    return {"samples": n, "slips": result.summary["n_slips"], "median_s": median,
+            "min_s": min(times), "ns_per_sample": 1e9 * median / n,
+            "record": "real, tiled"}
 
 
 def _plot(table, path):
@@ -57,9 +81,12 @@ def _plot(table, path):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
-    ax.loglog(table["samples"], table["median_s"], "o-", label="find_events (median)")
-    n = np.array([table["samples"].min(), table["samples"].max()])
-    ax.loglog(n, table["median_s"].iloc[-1] * n / n[-1], "--", color="0.6", label="∝ samples")
+    sim = table[table["record"] == "simulated"]
+    real = table[table["record"] != "simulated"]
+    ax.loglog(sim["samples"], sim["median_s"], "o-", label="find_events (median)")
+    ax.loglog(real["samples"], real["median_s"], "s", label="real record, tiled")
+    n = np.array([sim["samples"].min(), sim["samples"].max()])
+    ax.loglog(n, sim["median_s"].iloc[-1] * n / n[-1], "--", color="0.6", label="∝ samples")
     ax.set_xlabel("record length [samples]")
     ax.set_ylabel("wall time [s]")
     ax.set_title("slip detection, 1 µm/s at 100 Hz", fontsize=9)
