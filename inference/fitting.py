@@ -310,14 +310,14 @@ def command_fit(args) -> int:
 
     fixed, constants, priors = fit_options(args)
     datasets = load_inputs(args.files)
-    note = input_note(datasets)
-    if note:
-        print(note, file=sys.stderr)
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                  constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out))
     if args.out:
         write_outputs(result, args.out)
+    note = input_note(datasets)  # after the fit: a failed run prints its error line only
+    if note:
+        print(note, file=sys.stderr)
     d = result.diagnostics
     if args.json:
         print(json.dumps(result_json(result)))

@@ -11,7 +11,7 @@ from janssen.models.constants import PAPER
 
 from .errors import UsageError
 
-__all__ = ["CONSTANTS", "split_settings"]
+__all__ = ["CONSTANTS", "split_settings", "resolve_products"]
 
 #: Names of the constants that ``--set`` may change (fields of ``Constants``).
 CONSTANTS = tuple(PAPER.as_dict())
@@ -56,3 +56,31 @@ def split_settings(settings, parameters) -> tuple[dict, dict]:
             raise UsageError(f"--set {name}={text!r}: not a finite number")
         target[name] = value
     return params, constant_values
+
+
+def resolve_products(params, products) -> dict:
+    """Replace each product ``K × parameter`` in ``params`` by the parameter.
+
+    ``--set p=0.14`` means K·µd_ref = 0.14 in every command; where a command
+    needs the parameter itself (``simulate``), it is ``p / K``, so K must be
+    given too. A product and its parameter both given is an error.
+
+    Parameters
+    ----------
+    params : dict
+        Name → value, from :func:`split_settings`.
+    products : dict
+        Product name → parameter name (``{"p": "mu_d_ref", ...}``).
+    """
+    out = {k: v for k, v in params.items() if k not in products}
+    for product, name in products.items():
+        if product not in params:
+            continue
+        if name in params:
+            raise UsageError(f"--set {name} and --set {product} (= K·{name}): give one")
+        if "K" not in params:
+            raise UsageError(f"--set {product} (= K·{name}) needs --set K=... to give {name}")
+        if params["K"] == 0:
+            raise UsageError(f"--set {product} with K=0: {name} = {product}/K is undefined")
+        out[name] = params[product] / params["K"]
+    return out

@@ -50,10 +50,8 @@ the solver's horizon) get ``regime = never-slips``; the others
 ``regime = stick-slip``.
 """
 
-import csv
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -61,7 +59,8 @@ import pandas as pd
 from ..models import PAPER, Constants, Regime, janssen_force, mu_dynamic, solve_stick_time
 from .errors import InputError, UsageError
 from .output import atomic_file
-from .settings import CONSTANTS, split_settings
+from .reading import check_cells, parse_numbers, read_table
+from .settings import CONSTANTS, resolve_products, split_settings
 
 __all__ = [
     "SCENES",
@@ -81,6 +80,12 @@ SCENES = ("column", "slider", "stickslip", "static")
 PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static")
 
+#: Products ``K × parameter`` that ``--set`` accepts instead of the parameter
+#: (the names of ``janssen fit``): ``--set K=1.08 --set p=0.14`` is
+#: ``mu_d_ref = 0.14/1.08``.
+PRODUCTS = {"p": "mu_d_ref", "q_b": "b", "q_rh": "c_rh", "p_s0": "mu_s0", "q_s": "beta_s",
+            "p_static": "mu_s_static"}
+
 #: Constants that ``--set`` accepts (fields of :class:`~janssen.models.Constants`).
 
 
@@ -98,13 +103,6 @@ STICK_HEIGHT_MM = 77.0
 REGIME_NAMES = {Regime.STICK_SLIP: "stick-slip", Regime.STEADY: "steady",
                 Regime.NEVER_SLIPS: "never-slips"}
 
-# Plausible ranges of design values: a value outside is a unit mistake (metres
-# in a mm column, m/s in a µm/s column), not an experiment.
-_RANGES = {
-    "height_mm": (1.0, 1e4, "mm"),
-    "velocity_um_s": (1e-6, 1e6, "µm/s"),
-    "force_min_N": (1e-4, 1e5, "N"),
-}
 
 #: Significant digits of the written values: 1e-10 relative, far below any
 #: noise, so ``--noise 0`` writes the forward values to that precision.
@@ -117,56 +115,27 @@ DIGITS = 10
 
 
 def read_design(path) -> pd.DataFrame:
-    """Read a design CSV as text cells, indexed by spreadsheet row number.
+    """Read a design CSV as text cells, indexed by the file's row number.
 
-    The header is row 1, so the first data row has index 2; blank lines are
-    skipped but still counted. Cells are kept as the file spells them (they
-    are copied verbatim into the output); :func:`simulate` converts the ones
-    it needs. ``frame.attrs["file"]`` holds the path, for error messages.
+    The shared reader (:func:`.reading.read_table` with ``kind="design"``):
+    the header is row 1 (comment and blank lines are skipped but counted),
+    BOM, CRLF, ``;`` with decimal commas and Windows-1252 are read as for a
+    measurement file. Cells are kept as text (copied into the output; a
+    decimal comma becomes a point); :func:`simulate` converts the ones it
+    needs under the same cell rules as the loader. Every column is kept (a
+    design may carry labels), but a name close to a known one is an error.
+    ``frame.attrs["file"]`` holds the path, for error messages.
 
     Raises
     ------
     InputError
-        Missing or unreadable file, empty file, no data row, duplicated or
-        empty header, a delimiter other than ``,``, or a row whose number of
-        fields differs from the header's.
+        Missing or unreadable file, empty file, no data row, duplicated,
+        empty or misspelt header, an unreadable delimiter, or a row whose
+        number of fields differs from the header's.
     """
-    path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            lines = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise InputError("no such file", file=path) from None
-    except (OSError, UnicodeDecodeError, csv.Error) as err:
-        raise InputError(f"cannot read the file ({err})", file=path) from None
-
-    numbered = [(i, row) for i, row in enumerate(lines, start=1) if any(c.strip() for c in row)]
-    if not numbered:
-        raise InputError("empty file (expected a header row)", file=path)
-    header_row, header = numbered[0]
-    header = [name.strip() for name in header]
-    if len(header) == 1:
-        for sep in (";", "\t", "|"):
-            if sep in header[0]:
-                raise InputError(f"wrong delimiter {sep!r}: columns must be separated by ','",
-                                 file=path, row=header_row)
-    for j, name in enumerate(header):
-        if not name:
-            raise InputError(f"header field {j + 1} is empty", file=path, row=header_row)
-        if name in header[:j]:
-            raise InputError("duplicated column in the header", file=path, row=header_row,
-                             column=name)
-    rows, index = [], []
-    for number, row in numbered[1:]:
-        if len(row) != len(header):
-            raise InputError(f"{len(row)} fields where the header has {len(header)}",
-                             file=path, row=number)
-        rows.append([c.strip() for c in row])
-        index.append(number)
-    if not rows:
-        raise InputError("no data rows below the header", file=path)
-    frame = pd.DataFrame(rows, columns=header, index=pd.Index(index, name="row"), dtype=object)
-    frame.attrs["file"] = str(path)
+    table = read_table(path, kind="design")
+    frame = table.frame
+    frame.attrs["file"] = str(table.path)
     return frame
 
 
@@ -180,40 +149,27 @@ def _where(design, position):
 def _numbers(design, name, *, default=None, rule=None):
     """Column ``name`` of the design as floats, every cell checked.
 
-    ``rule`` is ``"positive"`` (with the plausible range of :data:`_RANGES`),
-    ``"rh"`` (0 to 100) or ``"direction"`` (+1 or −1). A missing column gives
-    ``default`` broadcast to the rows, or an error when ``default`` is None.
+    Cells obey the loader's rules (:data:`.reading.CELL_RULES`: sign, range
+    and plausible units) and must be finite. ``rule`` is kept for the
+    callers' reading; the rules come from the column's name. A missing
+    column gives ``default`` broadcast to the rows, or an error when
+    ``default`` is None.
     """
+    del rule  # the column's name decides its rules (one table for every reader)
     n = len(design)
+    file = design.attrs.get("file")
     if name not in design.columns:
         if default is None:
-            raise InputError("missing design column", file=design.attrs.get("file"), column=name)
+            raise InputError("missing design column", file=file, column=name)
         return np.full(n, float(default))
-    values = np.empty(n)
-    for i, cell in enumerate(design[name].to_numpy()):
-        file, row = _where(design, i)
-        if isinstance(cell, str) and not cell.strip():
-            raise InputError("empty cell", file=file, row=row, column=name)
-        try:
-            value = float(cell)
-        except (TypeError, ValueError):
-            raise InputError(f"not a number: {cell!r}", file=file, row=row, column=name) from None
-        if not math.isfinite(value):
-            raise InputError(f"not a finite number: {cell!r}", file=file, row=row, column=name)
-        if rule == "positive":
-            if value <= 0:
-                raise InputError(f"must be positive, got {cell}", file=file, row=row, column=name)
-            lo, hi, unit = _RANGES[name]
-            if not lo <= value <= hi:
-                raise InputError(f"{cell} {unit} is implausible (expected {lo:g} to {hi:g} "
-                                 f"{unit}; wrong unit?)", file=file, row=row, column=name)
-        elif rule == "rh" and not 0 <= value <= 100:
-            raise InputError(f"relative humidity must be in [0, 100] %, got {cell}",
-                             file=file, row=row, column=name)
-        elif rule == "direction" and value not in (1.0, -1.0):
-            raise InputError(f"direction must be +1 or -1, got {cell}",
-                             file=file, row=row, column=name)
-        values[i] = value
+    rows = np.asarray(design.index if file is not None else np.arange(2, n + 2))
+    values = parse_numbers(file, name, design[name].astype(str), rows)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        cell = str(design[name].iloc[bad[0]]).strip()
+        what = "empty cell" if not cell else f"not a finite number: {cell!r}"
+        raise InputError(what, file=file, row=int(rows[bad[0]]), column=name)
+    check_cells(file, name, values, rows)
     return values
 
 
@@ -402,7 +358,8 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 def parse_settings(settings) -> tuple[dict, dict]:
     """Split ``--set`` options into simulation parameters and constants
     (:func:`.settings.split_settings` with :data:`PARAMETERS`)."""
-    return split_settings(settings, PARAMETERS)
+    params, constant_values = split_settings(settings, (*PARAMETERS, *PRODUCTS))
+    return resolve_products(params, PRODUCTS), constant_values
 
 
 def _format(values) -> list:

@@ -55,6 +55,7 @@ __all__ = [
     "COLUMN_LAWS",
     "ModelSpec",
     "held_parameters",
+    "fixable_products",
     "build_model",
     "default_prior_table",
     "column_product",
@@ -154,6 +155,15 @@ def _stick_rows(frame):
     return frame[~steady & frame["force_max_N"].notna()]
 
 
+def fixable_products(datasets, held) -> dict:
+    """``{product: parameter}`` of the products ``K × parameter`` the model samples
+    (and ``--set`` may fix): those of held parameters that enter a force with K.
+    A tripod alone sees µs without K, so ``p_static`` needs static Janssen data."""
+    kinds = {ds.kind for ds in datasets}
+    return {PRODUCTS[n]: n for n in held if n in PRODUCTS and "K" in held
+            and (n != "mu_s_static" or "static_janssen" in kinds)}
+
+
 def held_parameters(datasets, *, column_law="own") -> list[str]:
     """Names of the parameters the model of ``datasets`` holds (free or fixed).
 
@@ -249,6 +259,18 @@ class _Builder:
 
         product = PRODUCTS[name]
         K = self.K
+        if name in self.fixed and product in self.fixed:
+            raise ValueError(f"--set {name} and --set {product} (= K·{name}): give one")
+        if product in self.fixed:
+            # The product fixed: µ = z/K follows K, and the joint prior of (K, µ)
+            # at this z is the conditional prior of K given z.
+            z = float(self.fixed[product])
+            if not isinstance(K, float):
+                pm.Potential(f"prior_{name}", pm.logp(prior_for(name, self.priors).pymc_dist(),
+                                                      z / K) - pt.log(K))
+                pm.Deterministic(name, z / K)
+                self.reported.append(name)
+            return z
         if name in self.fixed:
             value = K * float(self.fixed[name])
             if not isinstance(K, float):
@@ -343,8 +365,12 @@ def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0):
 
 def _column_product(b, f, held, slider, column_law, c):
     """``K(V)·µ(V, RH)`` of the column rows under ``column_law`` (declares the variables)."""
-    decades = np.log10(f["velocity_um_s"].to_numpy() / c.v_ref_um_s)
-    d_rh = f["rh_pct"].to_numpy() - c.rh_ref_pct if "rh_pct" in f else 0.0
+    # A file without velocity (or RH) is at one velocity: the law's terms in it
+    # vanish and mu_d_ref is the friction at that velocity (DESIGN.md §3).
+    decades = np.log10(f["velocity_um_s"].fillna(c.v_ref_um_s).to_numpy() / c.v_ref_um_s) \
+        if "velocity_um_s" in f else 0.0
+    d_rh = (f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() - c.rh_ref_pct) if "rh_pct" in f \
+        else 0.0
     K = b.K
     mu_ref = b.times_k("mu_d_ref") / K
     slope, kappa, c_rh = 0.0, 0.0, 0.0
@@ -409,7 +435,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     priors, fixed = dict(priors or {}), dict(fixed or {})
     frames = _frames_by_kind(datasets)
     held = held_parameters(datasets, column_law=column_law)
-    unknown = set(fixed) - set(held) - set(PRODUCTS.values())
+    unknown = set(fixed) - set(held) - set(fixable_products(datasets, held))
     if unknown:
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")

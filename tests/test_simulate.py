@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 from janssen.inference import cli
 from janssen.inference.errors import InputError
-from janssen.inference.simulation import PARAMETERS, read_design, simulate
+from janssen.inference.simulation import PARAMETERS, parse_settings, read_design, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"
@@ -263,7 +263,7 @@ GOOD_HEADER = ["height_mm", "direction"]
 
 BAD_CASES = {
     # name: (design text or None for a missing file, scene, settings, words in the message)
-    "missing file": (None, "column", COLUMN_SETS[:2], ["no such file"]),
+    "missing file": (None, "column", COLUMN_SETS[:2], ["file not found"]),
     "missing column": ("direction\n1\n", "column", COLUMN_SETS[:2], ["height_mm", "missing"]),
     "non-numeric": ("height_mm\n10\nabc\n", "column", COLUMN_SETS[:2],
                     ["row 3", "height_mm", "not a number"]),
@@ -276,15 +276,18 @@ BAD_CASES = {
                           ["K=1", "mu_s0=0.1", "beta_s=0.01"], ["row 2", "velocity_um_s"]),
     "zero force_min": ("velocity_um_s,force_min_N\n1,0\n", "stickslip",
                        ["K=1", "mu_s0=0.1", "beta_s=0.01"], ["row 2", "force_min_N"]),
-    "metres in mm": ("height_mm\n0.077\n", "column", COLUMN_SETS[:2], ["implausible"]),
+    "metres in mm": ("height_mm\n0.077\n", "column", COLUMN_SETS[:2],
+                     ["implausibly small", "looks like metres"]),
     "direction 2": ("height_mm,direction\n10,2\n", "column", COLUMN_SETS[:2],
                     ["row 2", "direction", "+1 or -1"]),
     "rh 120": ("height_mm,rh_pct\n10,120\n", "column", COLUMN_SETS, ["row 2", "rh_pct"]),
     "duplicated header": ("height_mm,height_mm\n10,20\n", "column", COLUMN_SETS[:2],
                           ["row 1", "duplicated"]),
-    "semicolons": ("height_mm;direction\n10;1\n", "column", COLUMN_SETS[:2], ["delimiter"]),
+    "bars": ("height_mm|direction\n10|1\n", "column", COLUMN_SETS[:2], ["wrong delimiter"]),
+    "near-miss name": ("heigth_mm\n10\n", "column", COLUMN_SETS[:2],
+                       ["row 1", "did you mean 'height_mm'"]),
     "ragged row": ("height_mm,direction\n10,1\n20\n", "column", COLUMN_SETS[:2],
-                   ["row 3", "fields"]),
+                   ["row 3", "1 field, the header has 2"]),
     "empty file": ("", "column", COLUMN_SETS[:2], ["empty"]),
     "header only": ("height_mm\n", "column", COLUMN_SETS[:2], ["no data rows"]),
     "output in design": ("height_mm,force_N\n10,1\n", "column", COLUMN_SETS[:2], ["force_N"]),
@@ -298,7 +301,7 @@ BAD_CASES = {
     "bad constant": ("height_mm\n10\n", "column", ["K=1", "mu_d_ref=0.1", "radius_m=-1"],
                      ["radius_m"]),
     "unknown scene": ("height_mm\n10\n", "columns", COLUMN_SETS[:2], ["scene", "slider"]),
-    "negative friction": ("height_mm,velocity_um_s\n10,1e-6\n", "column",
+    "negative friction": ("height_mm,velocity_um_s\n10,1e-3\n", "column",
                           ["K=1", "mu_d_ref=0.01", "b=0.012"], ["row 2", "not positive"]),
     "negative beta_s": ("velocity_um_s,force_min_N\n1,6\n", "stickslip",
                         ["K=1", "mu_s0=0.1", "beta_s=-0.01"], ["beta_s"]),
@@ -404,3 +407,49 @@ def test_bundled_parameters_reproduce_the_published_numbers():
     assert min(times) < 5 and max(times) > 2e4, (min(times), max(times))
     assert all(float(r["force_max_N"]) > float(r["force_min_N"]) for r in rows
                if r["force_max_N"])
+
+
+# ------------------------------------------------- one reader, one set of rules
+
+@pytest.mark.parametrize(("velocity", "accepted"), [(1e-5, False), (5e-3, True), (1e4, True),
+                                                    (2e5, False)])
+def test_design_plausibility_is_the_loaders(tmp_path, velocity, accepted):
+    """A velocity the loader refuses as a unit mistake, the design reader refuses
+    too (they used to disagree: 1e-6–1e6 µm/s against 1e-4–1e5)."""
+    from janssen.inference.loading import load_dataset
+
+    data = tmp_path / "slider.csv"
+    data.write_text(f"velocity_um_s,mu\n{velocity:g},0.1\n")
+    design = tmp_path / "design.csv"
+    design.write_text(f"velocity_um_s\n{velocity:g}\n")
+    outcomes = []
+    for run in (lambda: load_dataset(data),
+                lambda: simulate("slider", read_design(design),
+                                 params={"mu_ref_slider": 0.1, "b_slider": 0.01})):
+        try:
+            run()
+            outcomes.append(True)
+        except InputError:
+            outcomes.append(False)
+    assert outcomes == [accepted, accepted], f"V={velocity:g}: loader, design = {outcomes}"
+
+
+def test_a_european_design_is_read(tmp_path):
+    """';' with decimal commas: the cells are read as the numbers they mean."""
+    design = tmp_path / "design.csv"
+    design.write_text("height_mm;direction;velocity_um_s\n77,5;1;16\n")
+    frame = read_design(design)
+    assert frame["height_mm"].tolist() == ["77.5"], frame
+
+
+def test_set_product_in_simulate(tmp_path):
+    """``--set p=...`` means K·mu_d_ref in simulate as in fit: with K=1.08,
+    p=0.14 gives the forces of mu_d_ref = 0.14/1.08; p with mu_d_ref is refused."""
+    from janssen.inference.errors import UsageError
+
+    params, _ = parse_settings(["K=1.08", "p=0.14"])
+    assert params == {"K": 1.08, "mu_d_ref": pytest.approx(0.14 / 1.08, rel=1e-15)}
+    with pytest.raises(UsageError, match="give one"):
+        parse_settings(["K=1.08", "p=0.14", "mu_d_ref=0.13"])
+    with pytest.raises(UsageError, match="needs --set K"):
+        parse_settings(["p=0.14"])
