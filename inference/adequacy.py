@@ -288,7 +288,8 @@ def loo_pit(y, loc, scale, *, cap=WEIGHT_CAP):
     z = np.where(ok, z, 0.0)
     # log 1/p(y|θ) up to a constant per row: z²/2 + log σ.
     log_w = np.where(ok, 0.5 * z**2 + np.log(scale), -np.inf)
-    log_w -= np.max(log_w, axis=0, keepdims=True)
+    with np.errstate(invalid="ignore"):  # a row no draw predicts: all -inf
+        log_w -= np.max(log_w, axis=0, keepdims=True)
     w = np.where(ok, np.exp(log_w), 0.0)
     n_ok = ok.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
