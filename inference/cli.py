@@ -17,7 +17,7 @@ from .errors import EXIT_BAD_INPUT, EXIT_DIAGNOSTICS, EXIT_FAILURE, DiagnosticsF
 
 __all__ = ["main", "build_parser"]
 
-ENGINES = ("nuts", "nutpie", "laplace", "advi", "grid")
+from .engine_names import ENGINES  # the one definition; importing it costs nothing
 
 # subcommand -> (module in janssen.inference, function taking the parsed args)
 HANDLERS = {

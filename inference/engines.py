@@ -41,19 +41,24 @@ import logging
 import os
 import time
 import warnings
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
+from .engine_names import ENGINES
 from .errors import UsageError
+from .unconstrained import (
+    logp_dlogp,
+    ravel_point,
+    raveled_function,
+    unravel_point,
+    value_layout,
+)
 
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
            "GRID_HALF_WIDTH",
            "WARM_TUNE", "Laplace", "laplace_approximation", "GridQuadrature",
            "grid_quadrature", "weighted_moments", "quiet_pymc"]
-
-ENGINES = ("nuts", "nutpie", "laplace", "advi", "grid")
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
 GRID_MAX_DIM = 3
@@ -113,30 +118,6 @@ def quiet_pymc():
 # ---------------------------------------------------------------------------
 
 
-_LAYOUTS = weakref.WeakKeyDictionary()
-
-
-def _value_layout(model):
-    """``[(name, shape, size)]`` of the value variables, in ``model.value_vars`` order."""
-    if model not in _LAYOUTS:  # each initial point costs a (small) compile: once per model
-        point = model.initial_point()
-        _LAYOUTS[model] = [(v.name, np.shape(point[v.name]), int(np.size(point[v.name])))
-                           for v in model.value_vars]
-    return _LAYOUTS[model]
-
-
-def _ravel(point, layout):
-    return np.concatenate([np.ravel(np.asarray(point[name], float)) for name, _, _ in layout])
-
-
-def _unravel(x, layout):
-    out, i = {}, 0
-    for name, shape, size in layout:
-        out[name] = np.reshape(x[i:i + size], shape)
-        i += size
-    return out
-
-
 def _start_vectors(model, initvals, chains, layout):
     """Each chain's start as a raveled unconstrained vector (no jitter)."""
     from pymc.initial_point import make_initial_point_fn
@@ -147,27 +128,8 @@ def _start_vectors(model, initvals, chains, layout):
                      else initvals) or {}
         fn = make_initial_point_fn(model=model, overrides=overrides, jitter_rvs=set(),
                                    return_transformed=True)
-        starts.append(_ravel(fn(0), layout))
+        starts.append(ravel_point(fn(0), layout))
     return starts
-
-
-def _logp_dlogp(model):
-    """Compiled ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector."""
-    fn = model.logp_dlogp_function(ravel_inputs=True)
-    fn.trust_input = True
-    fn.set_extra_values({})
-    return fn
-
-
-def _raveled_function(model, outputs):
-    """Compile ``x ↦ outputs`` with ``x`` the raveled value variables."""
-    import pytensor
-    from pymc.pytensorf import compile as pm_compile
-    from pymc.pytensorf import join_nonshared_inputs
-
-    outs, x = join_nonshared_inputs(model.initial_point(), outputs, model.value_vars)
-    return pm_compile([x], outs, on_unused_input="ignore",
-                      mode=pytensor.compile.mode.get_default_mode())
 
 
 def _reported_outputs(model):
@@ -272,8 +234,8 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
     """
     from scipy.optimize import minimize
 
-    fn = fn or _logp_dlogp(model)
-    layout = _value_layout(model)
+    fn = fn or logp_dlogp(model)
+    layout = value_layout(model)
     if x0 is None:
         x0 = _start_vectors(model, [initvals or {}], 1, layout)[0]
     count = [0]
@@ -328,7 +290,7 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
     from arviz_base import from_dict
 
     names, outputs = _reported_outputs(model)
-    fn = _raveled_function(model, outputs)
+    fn = raveled_function(model, outputs)
     values = _evaluate(fn, X)
     draws = len(X) // chains
     posterior = {n: v.reshape((chains, draws) + v.shape[1:]) for n, v in zip(names, values,
@@ -377,8 +339,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_acce
     from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
 
     t0 = time.perf_counter()
-    fn = _logp_dlogp(model)
-    layout = _value_layout(model)
+    fn = logp_dlogp(model)
+    layout = value_layout(model)
     first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
     compile_s = time.perf_counter() - t0
     lap = None
@@ -416,7 +378,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_acce
     cores = cores or _choose_cores(cost, draws + tune, chains)
     step = pm.NUTS(model=model, potential=potential, logp_dlogp_func=fn,
                    target_accept=target_accept)
-    starts_dicts = [_unravel(x, layout) for x in starts]
+    starts_dicts = [unravel_point(x, layout) for x in starts]
     sample_start = time.perf_counter()
     tree = pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, step=step,
                      initvals=starts_dicts, random_seed=seed, progressbar=False,
@@ -447,7 +409,7 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals):
 
 def _laplace(model, *, draws, chains, seed, initvals):
     t0 = time.perf_counter()
-    fn = _logp_dlogp(model)
+    fn = logp_dlogp(model)
     compile_s = time.perf_counter() - t0
     lap = laplace_approximation(model, initvals=(initvals or [{}])[0], fn=fn)
     rng = np.random.default_rng([seed, 0x1A9])
@@ -463,7 +425,7 @@ def _advi(model, *, draws, chains, seed, initvals, iterations=None, warm=True):
     import pymc as pm
 
     t0 = time.perf_counter()
-    layout = _value_layout(model)
+    layout = value_layout(model)
     kwargs = {"start": (initvals or [{}])[0]}
     if warm:
         # Mean field started at the Laplace mode and sds: ADVI then only corrects the
@@ -473,8 +435,8 @@ def _advi(model, *, draws, chains, seed, initvals, iterations=None, warm=True):
         except Exception:
             lap = None
         if lap is not None and lap.converged:
-            kwargs = {"start": _unravel(lap.mode, layout),
-                      "start_sigma": _unravel(lap.sd, layout),
+            kwargs = {"start": unravel_point(lap.mode, layout),
+                      "start_sigma": unravel_point(lap.sd, layout),
                       "obj_optimizer": pm.adagrad_window(learning_rate=ADVI_WARM_RATE)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -560,7 +522,7 @@ def grid_quadrature(model, *, points_per_dim=None, initvals=None, half_width=GRI
     UsageError
         If the model has more than :data:`GRID_MAX_DIM` free dimensions.
     """
-    layout = _value_layout(model)
+    layout = value_layout(model)
     d = sum(size for _, _, size in layout)
     if d > GRID_MAX_DIM:
         names = ", ".join(name for name, _, _ in layout)
@@ -588,7 +550,7 @@ def grid_quadrature(model, *, points_per_dim=None, initvals=None, half_width=GRI
     if with_values:
         keep = w > 1e-14 * w.max()  # negligible points add nothing to any moment
         names, outputs = _reported_outputs(model)
-        fn = _raveled_function(model, outputs)
+        fn = raveled_function(model, outputs)
         evaluated = _evaluate(fn, X[keep])
         for name, v in zip(names, evaluated, strict=True):
             full = np.zeros((len(X),) + v.shape[1:])

@@ -39,6 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .unconstrained import (
+    forward_transforms,
+    logp_dlogp,
+    ravel_point,
+    to_unconstrained,
+    value_layout,
+)
+
 __all__ = ["CASES", "QUICK_CASES", "BENCH_QUICK_CASES", "make_case", "run_case", "run_stability",
            "format_stability", "naive_ridge_model", "Z_MAX", "CLOUD_SDS"]
 
@@ -162,20 +170,18 @@ def _datasets(frame):
 
 def _nonfinite(model, tree, lap, rng, n=200):
     """NaN and inf counts of logp and its gradient at posterior draws and over a cloud."""
-    from .engines import _logp_dlogp, _ravel, _value_layout
-
-    fn = _logp_dlogp(model)
-    layout = _value_layout(model)
+    fn = logp_dlogp(model)
+    layout = value_layout(model)
     post = tree["posterior"]
     # Posterior draws, mapped back to the value variables' unconstrained space.
-    forward = _forward_transform(model)
+    forward = forward_transforms(model)
     chains, draws = post.sizes["chain"], post.sizes["draw"]
     pick = rng.integers(0, chains * draws, size=n)
     points = []
     for i in pick:
         c, d = divmod(int(i), draws)
         values = {rv: np.asarray(post[rv].values[c, d]) for rv in forward}
-        points.append(_ravel(forward_point(forward, values), layout))
+        points.append(ravel_point(to_unconstrained(forward, values), layout))
     d = len(lap.mode)
     cloud = lap.mode + CLOUD_SDS * lap.sd * rng.uniform(-1, 1, size=(n, d))
     counts = {"nan_logp": 0, "inf_logp": 0, "nan_grad": 0, "inf_grad": 0}
@@ -187,30 +193,6 @@ def _nonfinite(model, tree, lap, rng, n=200):
             counts["nan_grad"] += int(np.isnan(g).any())
             counts["inf_grad"] += int(np.isinf(g).any())
     return counts
-
-
-def _forward_transform(model):
-    """``{rv name: (value var name, compiled forward transform or None)}``."""
-    import pytensor
-    import pytensor.tensor as pt
-
-    out = {}
-    for rv in model.free_RVs:
-        value = model.rvs_to_values[rv]
-        transform = model.rvs_to_transforms.get(rv)
-        if transform is None:
-            out[rv.name] = (value.name, None)
-            continue
-        x = pt.tensor(dtype="float64", shape=rv.type.shape)
-        y = transform.forward(x, *rv.owner.inputs)
-        out[rv.name] = (value.name, pytensor.function([x], y, on_unused_input="ignore"))
-    return out
-
-
-def forward_point(forward, values):
-    """Constrained ``{rv: value}`` → unconstrained ``{value var: value}``."""
-    return {vname: (values[rv] if fn is None else fn(values[rv]))
-            for rv, (vname, fn) in forward.items()}
 
 
 def naive_ridge_model(frame):

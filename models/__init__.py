@@ -34,6 +34,12 @@ def __getattr__(name):
         from . import stick_ops
 
         return getattr(stick_ops, name)
+    # __version__: the installed distribution's (janssen is a namespace package, so each
+    # subpackage carries it); importlib.metadata costs ~0.2 s of import, paid on access.
+    if name == "__version__":
+        from importlib.metadata import version
+
+        return version("janssen")
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [

@@ -116,9 +116,9 @@ def test_laplace_mode_is_a_stationary_point_with_a_positive_definite_covariance(
     assert lap.converged, "BFGS did not converge on a two-parameter posterior"
     assert np.all(np.linalg.eigvalsh(lap.cov) > 0)
     # the covariance is the inverse Hessian: compare with a finite-difference logp curvature
-    from janssen.inference.engines import _logp_dlogp
+    from janssen.inference.unconstrained import logp_dlogp
 
-    fn = _logp_dlogp(tripod.model)
+    fn = logp_dlogp(tripod.model)
     h = 1e-4 * lap.sd
     for i in range(len(lap.mode)):
         e = np.zeros_like(lap.mode)

@@ -1,0 +1,91 @@
+"""The unconstrained space of a PyMC model: one raveled vector, its log density and gradient.
+
+Engines (:mod:`.engines`), the stability report (:mod:`.stability`) and
+moment-matched LOO (:mod:`.gap.loo`) all work on the model's value variables
+(the free variables after their transforms: log for positive ones, logodds
+for bounded ones) raveled into one vector ``x`` in ``model.value_vars``
+order. This module is the one implementation of that layout, of the
+compiled ``x ↦ (logp, ∇logp)``, and of the constrained → unconstrained
+transforms of posterior draws.
+"""
+
+import weakref
+
+import numpy as np
+import pytensor
+import pytensor.tensor as pt
+from pymc.pytensorf import compile as pm_compile
+from pymc.pytensorf import join_nonshared_inputs
+
+__all__ = ["value_layout", "ravel_point", "unravel_point", "logp_dlogp", "raveled_function",
+           "forward_transforms", "to_unconstrained"]
+
+_LAYOUTS = weakref.WeakKeyDictionary()
+
+
+def value_layout(model):
+    """``[(name, shape, size)]`` of the value variables, in ``model.value_vars`` order."""
+    if model not in _LAYOUTS:  # each initial point costs a (small) compile: once per model
+        point = model.initial_point()
+        _LAYOUTS[model] = [(v.name, np.shape(point[v.name]), int(np.size(point[v.name])))
+                           for v in model.value_vars]
+    return _LAYOUTS[model]
+
+
+def ravel_point(point, layout):
+    """``{value var: array}`` → the raveled vector ``x`` of :func:`value_layout`."""
+    return np.concatenate([np.ravel(np.asarray(point[name], float)) for name, _, _ in layout])
+
+
+def unravel_point(x, layout):
+    """The raveled vector ``x`` → ``{value var: array}`` (inverse of :func:`ravel_point`)."""
+    out, i = {}, 0
+    for name, shape, size in layout:
+        out[name] = np.reshape(x[i:i + size], shape)
+        i += size
+    return out
+
+
+def logp_dlogp(model):
+    """Compiled ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector."""
+    fn = model.logp_dlogp_function(ravel_inputs=True)
+    fn.trust_input = True
+    fn.set_extra_values({})
+    return fn
+
+
+def raveled_function(model, outputs):
+    """Compile ``x ↦ outputs`` with ``x`` the raveled value variables."""
+    outs, x = join_nonshared_inputs(model.initial_point(), outputs, model.value_vars)
+    return pm_compile([x], outs, on_unused_input="ignore",
+                      mode=pytensor.compile.mode.get_default_mode())
+
+
+def forward_transforms(model, *, batch_ndim=0):
+    """``{rv name: (value var name, compiled forward transform or None)}``.
+
+    Parameters
+    ----------
+    model : pymc.Model
+    batch_ndim : int
+        Leading dimensions of the draws the transforms are applied to (2 for
+        ``(chain, draw)`` arrays, 0 for one point); the transforms are
+        elementwise in them.
+    """
+    out = {}
+    for rv in model.free_RVs:
+        value = model.rvs_to_values[rv]
+        transform = model.rvs_to_transforms.get(rv)
+        if transform is None:
+            out[rv.name] = (value.name, None)
+            continue
+        x = pt.tensor(dtype="float64", shape=(None,) * batch_ndim + rv.type.shape)
+        y = transform.forward(x, *rv.owner.inputs)
+        out[rv.name] = (value.name, pytensor.function([x], y, on_unused_input="ignore"))
+    return out
+
+
+def to_unconstrained(forward, values):
+    """Constrained ``{rv: value}`` → unconstrained ``{value var: value}`` by ``forward``."""
+    return {vname: (np.asarray(values[rv], float) if fn is None else fn(values[rv]))
+            for rv, (vname, fn) in forward.items()}
