@@ -3,10 +3,11 @@
 Hypothesis generates files a user might really produce by mistake, and
 worse: random bytes, random text, valid files with one bad cell, a row with
 a field too many or too few, and mutated headers (a duplicated, missing,
-unknown or empty column, another delimiter). The property is DESIGN.md §3's
-contract: :func:`janssen.inference.loading.load_dataset` either returns a
-dataset or raises :class:`~janssen.inference.errors.InputError` whose
-message is one line (never another exception), and every file built to
+near-miss or empty column, a bar delimiter); unknown columns are ignored.
+The property is DESIGN.md §3's contract:
+:func:`janssen.inference.loading.load_dataset` either returns a dataset or
+raises :class:`~janssen.inference.errors.InputError` whose message is one
+line (never another exception), and every file built to
 break a rule raises. A handful of such files go through ``janssen fit
 BAD.csv --out DIR`` in a subprocess: exit status 2, one line on stderr, no
 traceback, ``DIR`` not created. About 20 s in all.
@@ -120,7 +121,7 @@ def bad_row_file(draw):
 def bad_header_file(draw):
     """A valid file whose header breaks a rule."""
     kind, header, rows = draw(valid_grid())
-    how = draw(st.sampled_from(["duplicate", "drop", "unknown", "empty", "semicolons"]))
+    how = draw(st.sampled_from(["duplicate", "drop", "near miss", "empty", "bars"]))
     if how == "duplicate":
         name = draw(st.sampled_from(header))
         header, rows = header + [name.upper()], [r + [r[header.index(name)]] for r in rows]
@@ -128,14 +129,14 @@ def bad_header_file(draw):
         name = draw(st.sampled_from(DROPPABLE[kind]))
         j = header.index(name)
         header, rows = header[:j] + header[j + 1:], [r[:j] + r[j + 1:] for r in rows]
-    elif how == "unknown":
-        name = draw(st.sampled_from(["colour", "force", "height_m", "velocity", "x",
-                                     "a\x0bb", "force\u2029N"]))
+    elif how == "near miss":
+        name = draw(st.sampled_from(["force", "height_m", "velocity", "Force_N", "tilt_de",
+                                     "force\u2029N"]))
         header, rows = header + [name], [r + ["1"] for r in rows]
     elif how == "empty":
         header, rows = header + [""], [r + ["1"] for r in rows]
     else:
-        return to_csv(header, rows, sep=";")
+        return to_csv(header, rows, sep="|")
     return to_csv(header, rows)
 
 
@@ -147,6 +148,15 @@ def test_the_unbroken_files_load(grid):
     result = load_bytes(to_csv(header, rows))
     assert not isinstance(result, InputError), f"valid {kind} file rejected: {result}"
     assert result.kind == kind and result.n_rows == len(rows)
+
+
+@FAST
+@given(valid_grid(), st.sampled_from(["colour", "x", "slip_mm", "sample_id", "a\x0bb"]))
+def test_unknown_columns_are_ignored_and_listed(grid, name):
+    kind, header, rows = grid
+    result = load_bytes(to_csv(header + [name], [r + ["1"] for r in rows]))
+    assert not isinstance(result, InputError), f"{kind} file with {name!r} rejected: {result}"
+    assert result.kind == kind and result.ignored == (name,), result.ignored
 
 
 @FAST
