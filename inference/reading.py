@@ -32,9 +32,12 @@ What a file may look like:
   one (``force_n``, ``heigth_mm``, ``velocity_um_S``) is an error that says
   "did you mean". Names are case-sensitive, as units are (mN is not MN).
 
-Speed: a 10⁶-row trace reads in about 0.3 s (pandas' C parser; NumPy finds
-the first bad row; only a file that fails is read again cell by cell to say
-where). ``python -m janssen.inference.reading`` measures it.
+Speed: pandas' C parser reads the numbers from bytes, NumPy checks every
+line's field count from the separator positions, and only a file that fails
+is read again cell by cell to say where. A 10⁶-row, 4-column trace took
+0.65–0.82 s (best of 5) on the shared two-core machine at load 5–7, of which
+the pandas parse alone is 0.26–0.45 s; ``python -m janssen.inference.reading``
+measures it.
 """
 
 import csv
@@ -808,3 +811,26 @@ def _not_finite(body, dialect, j, i, required) -> str:
     if required:
         return f"{what} in a required column"
     return f"{what}; fill every row of an optional column or remove it"
+
+
+def _benchmark(n_rows=1_000_000, repeats=5):
+    """Time :func:`read_table` on a ``n_rows`` trace (4 columns), best of ``repeats``."""
+    import tempfile
+    import time
+
+    t = np.arange(n_rows) * 1e-3
+    columns = np.column_stack([t, 5.0 + 0.1 * np.sin(t), np.ones(n_rows), np.full(n_rows, 77.0)])
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "trace.csv"
+        np.savetxt(path, columns, delimiter=",", fmt="%.6f", comments="",
+                   header="time_s,force_N,velocity_um_s,height_mm")
+        best = math.inf
+        for _ in range(repeats):
+            start = time.perf_counter()
+            read_table(path)
+            best = min(best, time.perf_counter() - start)
+    print(f"read_table: {n_rows} rows x 4 columns in {best:.3f} s (best of {repeats})")
+
+
+if __name__ == "__main__":
+    _benchmark()
