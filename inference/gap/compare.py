@@ -1,0 +1,95 @@
+"""The decision rule: elpd differences, when two models are told apart, the findings.
+
+Two models are told apart when their elpd differs by more than
+:data:`SEPARATION_SE` standard errors *of the difference* (pointwise, as
+:func:`arviz.compare` computes ``dse``) and by at least
+:data:`SEPARATION_MIN_ELPD` (below which arviz itself flags the difference as
+unreliable). Stacking weights come from :func:`arviz.compare` (Yao et al.
+2018).
+"""
+
+import math
+
+import arviz as az
+import numpy as np
+
+__all__ = ["SEPARATION_SE", "SEPARATION_MIN_ELPD", "elpd_difference", "distinct",
+           "compare_models", "decide", "short_verdict"]
+
+
+#: Two elpds differ when |Δelpd| exceeds this many standard errors of Δ ...
+SEPARATION_SE = 2.0
+
+
+#: ... and is at least this large (arviz flags |Δelpd| < 4 as "similar predictions").
+SEPARATION_MIN_ELPD = 4.0
+
+
+def elpd_difference(a, b) -> dict:
+    """``elpd(a) − elpd(b)`` and its standard error ``sqrt(n · var(Δ_i))``.
+
+    The pointwise form of :func:`arviz.compare`'s ``dse``: the models share
+    their observations, so the error of the difference is much smaller than
+    either model's own se.
+    """
+    d = np.asarray(a.elpd_i).ravel() - np.asarray(b.elpd_i).ravel()
+    return {"elpd_diff": float(d.sum()), "se": float(math.sqrt(d.size * d.var()))}
+
+
+def distinct(diff: dict) -> bool:
+    """Whether an elpd difference tells two models apart (module docstring rule)."""
+    return (abs(diff["elpd_diff"]) > SEPARATION_SE * diff["se"]
+            and abs(diff["elpd_diff"]) >= SEPARATION_MIN_ELPD)
+
+
+def compare_models(elpds, infos):
+    """Stacking weights and differences against the best model, into ``infos``."""
+    table = az.compare(elpds, method="stacking", round_to="none")
+    for law in elpds:
+        infos[law].update(weight=float(table.loc[law, "weight"]),
+                          elpd_diff=float(table.loc[law, "elpd_diff"]),
+                          dse=float(table.loc[law, "dse"]))
+    best = max(("K_moves", "mu_differs"), key=lambda law: infos[law]["elpd_loo"])
+    return {"shared_vs_best": {**elpd_difference(elpds["shared"], elpds[best]),
+                               "best": best},
+            "K_moves_vs_mu_differs": elpd_difference(elpds["K_moves"], elpds["mu_differs"])}
+
+
+def decide(delta_b: dict, differences: dict) -> dict:
+    """The decisions behind the verdict.
+
+    Parameters
+    ----------
+    delta_b : dict
+        Summary of b_slider − b_col (``ci_low``, ``ci_high``).
+    differences : dict
+        As :attr:`GapResult.differences`.
+
+    Returns
+    -------
+    dict
+        ``delta_b_excludes_0``; ``shared_loses`` (the shared model's elpd is
+        distinctly below the better of the other two); ``status``: ``gap``
+        (both), ``no gap`` (neither) or ``inconclusive``; ``separable``
+        (K_moves and mu_differs distinct); ``favoured``: the better of the
+        two when separable, else None.
+    """
+    excludes = delta_b["ci_low"] > 0 or delta_b["ci_high"] < 0
+    s = differences["shared_vs_best"]
+    loses = s["elpd_diff"] < 0 and distinct(s)
+    status = "gap" if excludes and loses else "no gap" if not (excludes or loses) \
+        else "inconclusive"
+    km = differences["K_moves_vs_mu_differs"]
+    separable = distinct(km)
+    favoured = ("K_moves" if km["elpd_diff"] > 0 else "mu_differs") if separable else None
+    return {"delta_b_excludes_0": bool(excludes), "shared_loses": bool(loses),
+            "status": status, "separable": bool(separable), "favoured": favoured}
+
+
+def short_verdict(findings) -> str:
+    """A short form of the verdict, for the sensitivity table."""
+    if findings["status"] != "gap":
+        return findings["status"]
+    if findings["favoured"]:
+        return f"gap; favours {findings['favoured']}"
+    return "gap; cannot separate K and µ"

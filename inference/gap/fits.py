@@ -1,0 +1,93 @@
+"""The three fits of the gap, and what is computed from a set of them.
+
+:func:`fit_laws` fits each law to the same data (each model gets the priors
+and fixed values of the parameters it holds); :func:`evaluate_laws` gives
+their LOO, comparison, the gap quantities (delta_b, b_slider, b_col, κ) and
+the findings of :func:`.compare.decide`.
+"""
+
+import xarray as xr
+from janssen.models.scenes import PRODUCTS, held_parameters
+
+from ..errors import UsageError
+from ..fitting import fit
+from ..summary import summarize
+from .column import parameter_draws
+from .compare import compare_models, decide
+from .data import GAP_LAWS
+from .loo import joint_loo
+
+__all__ = ["check_names", "fit_laws", "evaluate_laws", "gap_quantities"]
+
+
+def _for_law(values, held, products=()):
+    return {k: v for k, v in values.items() if k in held or k in products}
+
+
+def check_names(datasets, priors, fixed):
+    held = {law: held_parameters(datasets, column_law=law) for law in GAP_LAWS}
+    every = set().union(*held.values())
+    for name in priors:
+        if name not in every:
+            raise UsageError(f"--prior {name}: not a parameter of the gap models (they hold "
+                             f"{', '.join(sorted(every))})")
+    for name in fixed:
+        if name not in every and name not in PRODUCTS.values():
+            raise UsageError(f"--set {name}: not a parameter of the gap models (they hold "
+                             f"{', '.join(sorted(every))})")
+    return held
+
+
+def _summary_of(draws, name, ci_prob):
+    tree = xr.DataTree.from_dict({"posterior": xr.Dataset({name: draws})})
+    return summarize(tree, [name], ci_prob=ci_prob)[name]
+
+
+def _quantity(fit, name, ci_prob):
+    """Posterior summary of ``name``, or a point summary if it was fixed."""
+    if name in fit.summary:
+        return fit.summary[name]
+    value = float(fit.spec.fixed.get(name, 0.0))
+    return {"mean": value, "sd": 0.0, "ci_low": value, "ci_high": value, "ess_bulk": None,
+            "r_hat": None, "fixed": True}
+
+
+def gap_quantities(fits, ci_prob):
+    f = fits["mu_differs"]
+    post, fixed = f.tree["posterior"], f.spec.fixed
+    if "b_col" in post or "b_slider" in post:
+        delta_b = _summary_of(parameter_draws(post, fixed, "b_slider")
+                              - parameter_draws(post, fixed, "b_col"), "delta_b", ci_prob)
+    else:
+        value = float(fixed.get("b_slider", 0.0)) - float(fixed.get("b_col", 0.0))
+        delta_b = {"mean": value, "sd": 0.0, "ci_low": value, "ci_high": value,
+                   "ess_bulk": None, "r_hat": None, "fixed": True}
+    return (delta_b, _quantity(f, "b_slider", ci_prob), _quantity(f, "b_col", ci_prob),
+            _quantity(fits["K_moves"], "kappa", ci_prob))
+
+
+def fit_laws(datasets, laws, held, kw, priors, fixed):
+    return {law: fit(datasets, column_law=law, priors=_for_law(priors, held[law]),
+                     fixed=_for_law(fixed, held[law], _product_names()), **kw)
+            for law in laws}
+
+
+def _product_names():
+    return tuple(PRODUCTS.values())
+
+
+def evaluate_laws(fits, loo_cache, ci_prob, moment_match):
+    """LOO, comparison, gap quantities and findings of a set of fits."""
+    elpds, infos = {}, {}
+    for law in GAP_LAWS:
+        # Reuse the LOO of a fit already evaluated (the base fits, in the sensitivity
+        # runs); the cache holds the fit itself, so its id cannot be reused meanwhile.
+        cached = loo_cache.get(law)
+        if cached is None or cached[0] is not fits[law]:
+            cached = (fits[law], *joint_loo(fits[law], moment_match=moment_match))
+            loo_cache.setdefault(law, cached)
+        _, elpds[law], info = cached
+        infos[law] = dict(info)
+    differences = compare_models(elpds, infos)
+    delta_b, b_slider, b_col, kappa = gap_quantities(fits, ci_prob)
+    return infos, differences, (delta_b, b_slider, b_col, kappa), decide(delta_b, differences)

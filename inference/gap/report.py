@@ -1,0 +1,133 @@
+"""Outputs of ``janssen gap``: the JSON object, the terminal report, the CSV tables."""
+
+import json
+import math
+import textwrap
+from pathlib import Path
+
+import pandas as pd
+
+from ..output import atomic_directory
+from .compare import SEPARATION_MIN_ELPD, SEPARATION_SE
+from .data import GAP_LAWS, GapResult
+from .figures import gap_figures
+from .verdict import mean_sd_text
+
+__all__ = ["MODEL_KEYS", "gap_json", "format_report", "write_gap_outputs"]
+
+
+MODEL_KEYS = ("elpd_loo", "se", "weight", "p_loo", "elpd_diff", "dse", "max_pareto_k",
+               "max_pareto_k_psis", "n_high_k", "good_k", "moment_matched", "n_observations")
+
+
+def gap_json(result: GapResult) -> dict:
+    """The JSON object of DESIGN.md §6 for ``janssen gap`` (plus context keys)."""
+    any_fit = result.fits["mu_differs"]
+    return {
+        "delta_b": result.delta_b,
+        "kappa": result.kappa,
+        "models": {law: {**{k: result.loo[law][k] for k in MODEL_KEYS if k in result.loo[law]},
+                         "diagnostics": result.fits[law].diagnostics,
+                         "parameters": result.fits[law].summary}
+                   for law in GAP_LAWS},
+        "sensitivity": result.sensitivity,
+        "verdict": result.verdict,
+        "findings": result.findings,
+        "differences": result.differences,
+        "b_slider": result.b_slider,
+        "b_col": result.b_col,
+        "notes": result.notes,
+        "loo": {"method": "PSIS-LOO on the joint pointwise log-likelihood (all observed "
+                          "variables concatenated), moment matching for high Pareto k; "
+                          "stacking weights",
+                "separation_rule": f"|Δelpd| > {SEPARATION_SE:g}·se(Δ) and |Δelpd| ≥ "
+                                   f"{SEPARATION_MIN_ELPD:g}"},
+        "engine": any_fit.engine,
+        "ci_prob": result.ci_prob,
+        "priors": {law: {k: str(v) for k, v in f.spec.priors.items()}
+                   for law, f in result.fits.items()},
+        "fixed": any_fit.spec.fixed,
+        "constants": any_fit.spec.constants.as_dict(),
+        "inputs": result.inputs,
+        "timing": {k: round(v, 3) for k, v in result.timing.items()},
+    }
+
+
+def _fmt(x, spec=".1f"):
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) \
+        else format(x, spec)
+
+
+def format_report(result: GapResult) -> str:
+    """The terminal report: model table, delta_b, κ, sensitivity, verdict, notes."""
+    pct = f"{100 * result.ci_prob:g}%"
+    lines = [f"janssen gap: {' + '.join(Path(p).name for p in result.inputs)}, engine "
+             f"{result.fits['shared'].engine}, {result.timing['wall_s']:.0f} s", ""]
+    head = (f"{'model':<12}{'elpd_loo':>10}{'se':>7}{'p_loo':>7}{'Δelpd':>8}{'dse':>6}"
+            f"{'weight':>8}{'max k':>7}  diagnostics")
+    lines += [head, "-" * len(head)]
+    for law in sorted(GAP_LAWS, key=lambda m: -result.loo[m]["elpd_loo"]):
+        i, d = result.loo[law], result.fits[law].diagnostics
+        diag = "ok" if d["ok"] else (f"FAILED ({d['divergences']} div, R-hat "
+                                      f"{_fmt(d['max_r_hat'], '.3f')}, ESS "
+                                      f"{_fmt(d['min_ess_bulk'], '.0f')})")
+        lines.append(f"{law:<12}{i['elpd_loo']:>10.1f}{i['se']:>7.1f}{i['p_loo']:>7.1f}"
+                     f"{i['elpd_diff']:>8.1f}{i['dse']:>6.1f}{i['weight']:>8.2f}"
+                     f"{i['max_pareto_k']:>7.2f}  {diag}")
+    s = result
+    lines += ["", f"{'':<28}{'mean':>9}{'sd':>9}{pct + ' low':>10}{pct + ' high':>10}"]
+    for label, q in (("delta_b = b_slider − b_col", s.delta_b),
+                     ("b_slider (mu_differs)", s.b_slider), ("b_col (mu_differs)", s.b_col),
+                     ("kappa (K_moves)", s.kappa)):
+        lines.append(f"{label:<28}{q['mean']:>9.4f}{q['sd']:>9.4f}{q['ci_low']:>10.4f}"
+                     f"{q['ci_high']:>10.4f}")
+    sens = s.sensitivity
+    if sens["settings"]:
+        lines += ["", "prior sensitivity (refits):",
+                  f"  {'setting':<14}{'prior':<52}{'delta_b':>17}{'kappa':>17}  verdict",
+                  f"  {'base':<14}{'':<52}{mean_sd_text(s.delta_b):>17}"
+                  f"{mean_sd_text(s.kappa):>17}  {sens['base_verdict']}"]
+        for key, v in sens["settings"].items():
+            lines.append(f"  {key:<14}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
+                         f"{mean_sd_text(v['kappa']):>17}  {v['verdict']}")
+    lines += ["", "verdict:"] + textwrap.wrap(s.verdict, 92, initial_indent="  ",
+                                              subsequent_indent="  ")
+    if s.notes:
+        lines.append("notes:")
+        for note in s.notes:
+            lines += textwrap.wrap(note, 92, initial_indent="  - ", subsequent_indent="    ")
+    return "\n".join(lines)
+
+
+def _comparison_frame(result):
+    rows = {law: {k: result.loo[law].get(k) for k in MODEL_KEYS} for law in GAP_LAWS}
+    return pd.DataFrame(rows).T.rename_axis("model")
+
+
+def _sensitivity_frame(result):
+    rows = {"base": {"prior": "", "delta_b_mean": result.delta_b["mean"],
+                     "delta_b_sd": result.delta_b["sd"], "kappa_mean": result.kappa["mean"],
+                     "kappa_sd": result.kappa["sd"],
+                     "verdict": result.sensitivity["base_verdict"]}}
+    for key, v in result.sensitivity["settings"].items():
+        rows[key] = {"prior": v["prior"], "delta_b_mean": v["delta_b"]["mean"],
+                     "delta_b_sd": v["delta_b"]["sd"], "kappa_mean": v["kappa"]["mean"],
+                     "kappa_sd": v["kappa"]["sd"], "verdict": v["verdict"]}
+    return pd.DataFrame(rows).T.rename_axis("setting")
+
+
+def write_gap_outputs(result: GapResult, out_dir) -> list:
+    """Posteriors (netCDF, one per model), tables, JSON and figures, all or nothing.
+
+    Returns the names of the files written.
+    """
+    with atomic_directory(out_dir) as tmp:
+        for law, f in result.fits.items():
+            f.tree.to_netcdf(tmp / f"posterior_{law}.nc")
+            pd.DataFrame(f.summary).T.rename_axis("parameter").to_csv(tmp / f"summary_{law}.csv")
+        _comparison_frame(result).to_csv(tmp / "comparison.csv")
+        _sensitivity_frame(result).to_csv(tmp / "sensitivity.csv")
+        (tmp / "gap.json").write_text(json.dumps(gap_json(result), indent=2) + "\n")
+        gap_figures(result, tmp)
+        names = sorted(p.name for p in tmp.iterdir())
+    return names
