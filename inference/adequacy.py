@@ -54,13 +54,14 @@ far as the nulls hold.
 Measured false-alarm rate (``python -m janssen.inference.adequacy``,
 :func:`simulation_study`: data simulated with ``janssen simulate`` from the
 bundled designs at the paper's values and the bundled noise, fitted with NUTS,
-2 chains × 300 draws, 300 tune): see the README's "Does the model fit?"
-section; RATES_MEASURED below records the run. On data from another model
+2 chains × 300 draws, 300 tune, 30 datasets a scene, seed 0): flagged in
+column 2/30, stickslip 1/30, slider 1/30, tripod 0/30, static Janssen 0/30;
+4/150 = 2.7 % overall (:data:`RATES_MEASURED`). On data from another model
 the flag fires: the paper-slider record fitted as a column (residuals ~40×
 the event-to-event scatter), a column with a constant force offset.
 
-Cost: well under 0.1 s for the bundled files (stick-slip: one vectorised
-NumPy stick-time solve over draws × rows).
+Cost (mean of the study, a loaded two-core machine): 15–50 ms a fit, 100 ms
+for stick-slip (one vectorised stick-time solve over draws × rows).
 """
 
 import math
@@ -88,7 +89,8 @@ WEIGHT_CAP = 1.0
 TINY_SCALE = 1e-12
 
 #: False-alarm rates measured by :func:`simulation_study` (scene: (flagged, sims)).
-RATES_MEASURED: dict = {}
+RATES_MEASURED = {"column": (2, 30), "stickslip": (1, 30), "slider": (1, 30),
+                  "tripod": (0, 30), "static_janssen": (0, 30)}
 
 # Block name -> (x column, x label, group columns, replicate columns, what may not apply).
 _LAYOUT = {
@@ -100,11 +102,16 @@ _LAYOUT = {
     "obs_stickslip": ("velocity_um_s", "velocity V [µm/s]", ("height_m", "rh_pct"),
                       ("velocity_um_s", "height_m", "rh_pct"),
                       "the column model (Janssen strength with aging)"),
+    "obs_slider_stickslip": ("velocity_um_s", "velocity V [µm/s]",
+                             ("stiffness_N_m", "normal_load_N", "rh_pct"),
+                             ("velocity_um_s", "stiffness_N_m", "normal_load_N", "rh_pct"),
+                             "the slider stick-slip model (F_N µs(t), log-time aging)"),
     "obs_tripod": (None, "trial (row order)", (), (), "a single µs"),
     "obs_static_janssen": ("height_mm", "height H [mm]", ("direction",),
                            ("height_mm", "direction"), "the static Janssen model"),
 }
 _SCALE_UNIT = {"obs_column": "log F", "obs_slider": "µ", "obs_stickslip": "log F_max",
+               "obs_slider_stickslip": "log F_max",
                "obs_tripod": "deg", "obs_static_janssen": "log F"}
 
 
@@ -198,6 +205,29 @@ def _stickslip_block(f, value, constants):
     return y, loc, value("sigma_stickslip")[:, None], True
 
 
+def _slider_stickslip_block(f, value):
+    from janssen.models.scenes import slider_loading_start
+    from janssen.models.stick import solve_slider_stick_time
+
+    mu0 = value("mu_s0_slider")[:, None]
+    beta = np.maximum(value("beta_s_slider", 0.0)[:, None], 0.0)
+    shape = (mu0.shape[0], len(f))
+    row = {c: np.broadcast_to(f[c].to_numpy(), shape)
+           for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N")}
+    sol = solve_slider_stick_time(velocity_um_s=row["velocity_um_s"],
+                                  force_min_N=np.broadcast_to(slider_loading_start(f), shape),
+                                  stiffness_N_m=row["stiffness_N_m"],
+                                  normal_load_N=row["normal_load_N"],
+                                  mu_s0=np.broadcast_to(mu0, shape),
+                                  beta_s=np.broadcast_to(beta, shape))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        loc = np.log(sol.force_max_N)  # NaN where this draw puts the row in no slip
+    y = np.log(f["force_max_N"].to_numpy())
+    if "force_max_sd_N" in f:
+        return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
+    return y, loc, value("sigma_slider_stickslip")[:, None], True
+
+
 def _tripod_block(f, value):
     mu = value("mu_s_static")
     loc = np.degrees(np.arctan(mu))[:, None] * np.ones(len(f))
@@ -245,6 +275,8 @@ def block_predictions(spec, posterior, *, max_draws=MAX_DRAWS) -> dict:
                 y, loc, scale, free = _slider_block(f, value, c)
             elif name == "obs_stickslip":
                 y, loc, scale, free = _stickslip_block(f, value, c)
+            elif name == "obs_slider_stickslip":
+                y, loc, scale, free = _slider_stickslip_block(f, value)
             else:
                 y, loc, scale, free = _tripod_block(f, value)
         except KeyError as err:
@@ -565,8 +597,9 @@ def assess(spec, posterior, *, alpha=ALPHA, max_draws=MAX_DRAWS):
 
 
 def _scatter_name(block):
-    return ("the event-to-event scatter" if block == "obs_stickslip" else
-            "the scatter between replicate rows")
+    events = ("obs_stickslip", "obs_slider_stickslip")
+    return "the event-to-event scatter" if block in events else \
+        "the scatter between replicate rows"
 
 
 def _failed_note(check):

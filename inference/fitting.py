@@ -17,7 +17,8 @@ from .errors import DiagnosticsFailed, InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
-           "fit_options", "load_inputs", "ignored_columns", "assumed_columns", "input_note"]
+           "fit_options", "load_inputs", "ignored_columns", "assumed_columns", "input_note",
+           "declared_setup", "slider_dataset", "SLIDER_SETUP"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
 DEFAULT_DATASETS = ("column_height_16um.csv",)
@@ -274,18 +275,111 @@ def check_budget(args):
         raise UsageError("--ci-prob must be between 0 and 1")
 
 
-def load_inputs(files) -> list:
+#: Columns that make a record a slider on a spring (a record with a normal load and
+#: no height is a slider, DESIGN.md §3); ``--set NAME=VALUE`` may give them.
+SLIDER_SETUP = ("stiffness_N_m", "normal_load_N")
+
+
+def declared_setup(settings) -> dict:
+    """``{stiffness_N_m, normal_load_N}`` given by ``--set`` (the slider's set-up).
+
+    These are also constants (the column's probe stiffness, the bead slider's
+    load); given explicitly they declare a trace or event file without a height
+    to be a slider on a spring (:func:`load_inputs`).
+    """
+    from janssen.models.priors import DEFAULT_PRIORS
+    from janssen.models.scenes import PRODUCTS
+
+    from .settings import split_settings
+
+    _, changes = split_settings(settings or [], [*DEFAULT_PRIORS, *PRODUCTS.values()])
+    return {k: float(v) for k, v in changes.items() if k in SLIDER_SETUP}
+
+
+def _slider_setup(path, frame, setup):
+    """The spring's k and the normal load of a slider file: its columns, else ``--set``."""
+    values = {}
+    for name in SLIDER_SETUP:
+        if name in frame:
+            values[name] = float(frame[name].iloc[0])
+        elif name in setup:
+            values[name] = setup[name]
+        else:
+            raise InputError(f"a slider record (normal_load_N, no height_mm) needs {name}: "
+                             f"give the column or --set {name}=VALUE", file=path, column=name)
+    return values
+
+
+def _is_slider(path, frame, setup) -> bool:
+    """A record with a normal load (column or ``--set``) and no height is a slider."""
+    load = "normal_load_N" in frame or "normal_load_N" in setup
+    if load and "height_mm" in frame:
+        raise InputError("the record has both height_mm (a column) and a normal load (a "
+                         "slider); drop one", file=path,
+                         column="normal_load_N" if "normal_load_N" in frame else "height_mm")
+    return load
+
+
+def slider_dataset(path, table, setup):
+    """A trace, or a stick-slip event file, of a slider on a spring as a
+    ``slider_stickslip`` dataset (one row per complete cycle, as for a column:
+    :func:`.events.trace_dataset`). A record that is not clean stick-slip at
+    ``kV`` (the near-inertial regime: the force rises slower than ``kV`` and the
+    drops are rounded) is refused: the quasi-static model does not describe it."""
+    from janssen.models.constants import PAPER
+
+    from .events import reduce_trace, trace_dataset
+    from .loading import Dataset, dataset_from_table
+
+    values = _slider_setup(path, table.frame, setup)
+    declared = [n for n in SLIDER_SETUP if n not in table.frame]
+    if table.spec.kind == "trace":
+        constants = PAPER.with_values(stiffness_N_m=values["stiffness_N_m"])
+        result, _, _ = reduce_trace(path, constants=constants, table=table)
+        if result.summary.get("clean_stick_slip") is False:
+            raise InputError(f"{result.summary['verdict']}; the slider stick-slip model "
+                             "(the spring loads at kV until F_N µs(t)) does not describe "
+                             "this record (near the inertial regime?): not fitted", file=path)
+        ds = trace_dataset(path, table=table, constants=constants)
+        frame = ds.frame.drop(columns=["height_mm"], errors="ignore")
+        base = ds
+    else:
+        base = dataset_from_table(table)
+        frame = base.frame
+    frame = frame.assign(**values)
+    note = (f"slider on a spring ({', '.join(f'{n}={values[n]:g}' for n in declared)} "
+            "from --set)") if declared else "slider on a spring"
+    return Dataset(path=Path(path), scene="slider_stickslip", kind="slider_stickslip",
+                   frame=frame.reset_index(drop=True), rows=base.rows,
+                   ignored=base.ignored, notes=(*base.notes, note),
+                   given=(*base.given, *SLIDER_SETUP))
+
+
+def load_inputs(files, *, setup=None) -> list:
     """Datasets from CSV files; raw force records (traces) are reduced to their
-    slip events or steady mean first (:func:`.events.trace_dataset`)."""
+    slip events or steady mean first (:func:`.events.trace_dataset`).
+
+    ``setup``: the slider set-up given by ``--set`` (:func:`declared_setup`). A
+    trace or stick-slip file with a normal load (its own column or ``--set
+    normal_load_N``) and no height is a slider on a spring (:func:`slider_dataset`);
+    one with neither is a granular column (at the assumed height, stated in the
+    report).
+    """
     from .events import trace_dataset
     from .loading import dataset_from_table
     from .reading import read_table
 
+    setup = dict(setup or {})
     datasets = []
     for f in files or default_paths():
         table = read_table(f)  # each file is read once
-        datasets.append(trace_dataset(f, table=table) if table.spec.kind == "trace"
-                        else dataset_from_table(table))
+        kind = table.spec.kind
+        if kind in ("trace", "stickslip") and _is_slider(f, table.frame, setup):
+            datasets.append(slider_dataset(f, table, setup))
+        elif kind == "trace":
+            datasets.append(trace_dataset(f, table=table))
+        else:
+            datasets.append(dataset_from_table(table))
     return datasets
 
 
@@ -309,7 +403,7 @@ def command_fit(args) -> int:
     from .summary import format_footer, format_table
 
     fixed, constants, priors = fit_options(args)
-    datasets = load_inputs(args.files)
+    datasets = load_inputs(args.files, setup=declared_setup(args.set))
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                  constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out))
@@ -346,7 +440,7 @@ def command_check(args) -> int:
     from janssen.models.priors import RATIONALE, prior_for
     from janssen.models.scenes import PRODUCTS, fixable_products, held_parameters
 
-    datasets = load_inputs(args.files)
+    datasets = load_inputs(args.files, setup=declared_setup(args.set))
     fixed, constants = parse_settings(args.set, PAPER)
     priors = parse_priors(args.prior)
     held = held_parameters(datasets)

@@ -41,6 +41,7 @@ ASSUMED = {
     ("slider", "rh_pct"): "one humidity (no c_rh_slider)",
     ("stickslip", "height_mm"): "height 77 mm (the paper's 380 g column)",
     ("stickslip", "rh_pct"): "one humidity (no c_rh_s)",
+    ("slider_stickslip", "rh_pct"): "one humidity",
     ("static_janssen", "direction"): "direction -1 (friction mobilised upwards) on every row",
 }
 

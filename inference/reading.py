@@ -57,7 +57,7 @@ __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLU
            "TEXT_COLUMNS", "KNOWN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES", "Table",
            "read_table", "check_cells", "parse_numbers"]
 
-SCENE_NAMES = ("column", "slider", "stickslip", "static", "trace")
+SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
 # ``janssen simulate`` copies a design's columns into its output); kept as text.
 LABEL_COLUMNS = ("trial",)
@@ -145,10 +145,20 @@ KINDS = {
         detect="friction"),
     "trace": SceneSpec(
         kind="trace", scene="trace", required=(("time_s", "force_N"),),
-        optional=("velocity_um_s", "rh_pct", "height_mm", "displacement_um"),
+        optional=("velocity_um_s", "rh_pct", "height_mm", "displacement_um", "stiffness_N_m",
+                  "normal_load_N"),
         missing_ok=("time_s", "force_N", "velocity_um_s", "rh_pct", "height_mm",
                     "displacement_um"),
         signed=("force_N", "displacement_um"), detect="time_s"),
+    # A single slider on a spring (not a column): its strength is F_N µs(t); the
+    # spring's k and the normal load are the file's own (real records come from
+    # different springs). After "trace": a record with normal_load_N stays a trace.
+    "slider_stickslip": SceneSpec(
+        kind="slider_stickslip", scene="slider_stickslip",
+        required=(("velocity_um_s", "force_max_N", "force_min_N", "stiffness_N_m",
+                   "normal_load_N"),),
+        optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N"),
+        defaults=(("regime", "stick-slip"),), detect="normal_load_N"),
 }
 """File kinds by name; :attr:`SceneSpec.scene` maps each kind to its scene."""
 
@@ -226,7 +236,14 @@ CELL_RULES = {
     "tilt_deg": [(lambda v: (v <= 0) | (v >= 90), "tilt {v:g}° is outside (0, 90) degrees")],
     "mu": [(lambda v: (v <= 0) | (v >= 2), "friction coefficient {v:g} is outside (0, 2)")],
     "t_stick_s": [(lambda v: v <= 0, "stick time {v:g} s is not positive")],
+    "stiffness_N_m": [
+        (lambda v: v <= 0, "spring stiffness {v:g} N/m is not positive"),
+        (lambda v: v > 1e9, "spring stiffness {v:g} N/m is implausibly large (over 1 GN/m)")],
+    "normal_load_N": _force_rules("normal load"),
 }
+
+#: Columns that describe the set-up of a whole file: one value per file.
+PER_FILE_COLUMNS = ("stiffness_N_m", "normal_load_N")
 
 
 def check_cells(path, name, values, rows, *, signed=False):
@@ -789,6 +806,14 @@ def _check_columns(frame, steady, fail, percent):
         if back.size:
             i, before = given[back[0] + 1], given[back[0]]
             fail(i, "time_s", f"time_s not increasing: {t[i]:g} s after {t[before]:g} s")
+    for name in PER_FILE_COLUMNS:
+        if name in frame:
+            values = frame[name].to_numpy()
+            differs = np.flatnonzero(values != values[0])
+            if differs.size:
+                i = differs[0]
+                fail(i, name, f"{name} {values[i]:g} differs from the first row's "
+                              f"{values[0]:g}: one spring and one load per file (split it)")
     if "friction_force_N" in frame and "normal_force_N" in frame:
         mu = frame["friction_force_N"].to_numpy() / frame["normal_force_N"].to_numpy()
         bad = np.flatnonzero((mu <= 0) | (mu >= 2))

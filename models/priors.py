@@ -30,7 +30,8 @@ _DISTRIBUTIONS = {
 
 #: Parameters that must stay positive: their prior needs positive support.
 POSITIVE = frozenset({
-    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static",
+    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "mu_s0_slider",
+    "beta_s_slider",
 })
 
 
@@ -117,6 +118,9 @@ DEFAULT_PRIORS = {
     "b_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
     "c_rh_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
     "mu_s_static": _tn(0.17, 0.1),
+    "mu_s0_slider": _tn(0.45, 0.2),
+    "beta_s_slider": Prior("HalfNormal", {"sigma": 0.05}),
+    "sigma_slider_stickslip": Prior("HalfNormal", {"sigma": 0.1}),
     "sigma_column": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_slider": Prior("HalfNormal", {"sigma": 0.02}),
     "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
@@ -139,6 +143,12 @@ RATIONALE = {
     "b_slider": "slider velocity strengthening (paper: 0.027)",
     "c_rh_slider": "slider humidity slope per % RH",
     "mu_s_static": "positive; tripod µs = 0.170 ± 0.005",
+    "mu_s0_slider": "slider on a spring, µs at 1 s; positive, weakly informative around "
+                    "paper-on-paper µs ≈ 0.3–0.6 (a rough range, Heslot et al. 1994)",
+    "beta_s_slider": "slider aging per decade, positive; paper-on-paper ≈ 0.01–0.05 "
+                     "(a rough range, Heslot et al. 1994)",
+    "sigma_slider_stickslip": "relative scatter of a slider's F_max (on log F_max); real "
+                              "records scatter ~10 % from cycle to cycle",
     "sigma_column": "relative force noise (on log F)",
     "sigma_slider": "absolute noise of µ",
     "sigma_stickslip": "relative noise of F_max (on log F_max)",

@@ -12,6 +12,9 @@ slider            ``mu_ref_slider``; ``b_slider`` / ``c_rh_slider`` likewise;
                   ``sigma_slider``
 stickslip         ``K·µs0`` and ``K·βs`` (``βs`` needs two velocities or more);
                   ``c_rh_s`` (on µs0) if the humidity varies; ``sigma_stickslip``
+slider_stickslip  a slider on a spring (strength ``F_N µs(t)``, per-file ``k`` and
+                  ``F_N``): ``mu_s0_slider``, ``beta_s_slider`` (when the stick
+                  times vary), ``sigma_slider_stickslip``; no ``K``
 static            tripod: ``mu_s_static``, ``sigma_tilt``; static Janssen:
                   ``K·µs_static``, ``sigma_static``
 ================  ==========================================================
@@ -37,11 +40,15 @@ Likelihoods:
 - stick-slip rows: ``log F_max ~ Normal(log(F_min + kV t_stick(θ)), σ)``
   with ``t_stick`` from the implicit solve of :mod:`.stick`; rows recorded
   as steady add ``log Φ(−max_t g / (σ F_min))``, the probability that the
-  strength never catches the load (smooth through the transition).
+  strength never catches the load (smooth through the transition);
+- slider stick-slip rows: the same, with ``t_stick`` the root of ``F_N µs(t) −
+  F_min − kVt`` (:func:`.stick.solve_slider_stick_time`) and each file's ``k``
+  and ``F_N``; the steady rows' ``max g`` is in closed form.
 """
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -59,6 +66,8 @@ __all__ = [
     "build_model",
     "default_prior_table",
     "column_product",
+    "slider_loading_start",
+    "record_names",
 ]
 
 #: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
@@ -215,6 +224,15 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
         names += ["beta_s"] if _stick_rows(f)["velocity_um_s"].nunique() > 1 else []
         names += ["c_rh_s"] if _varies(f, "rh_pct") else []
         names += [] if "force_max_sd_N" in f else ["sigma_stickslip"]
+    if "slider_stickslip" in frames:
+        f = _stick_rows(frames["slider_stickslip"])
+        names.append("mu_s0_slider")
+        # βs is seen through the spread of the stick times: different V·k, or different
+        # F_min (a record's cycles start from different forces).
+        names += ["beta_s_slider"] if len(f) > 1 and (
+            (f["velocity_um_s"] * f["stiffness_N_m"]).nunique() > 1
+            or f["force_min_N"].nunique() > 1) else []
+        names += [] if "force_max_sd_N" in f else ["sigma_slider_stickslip"]
     if {"tripod", "static_janssen"} & frames.keys():
         names.append("mu_s_static")
     if "tripod" in frames:
@@ -340,6 +358,16 @@ def _initial_values(frames, constants):
         coef = _least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
         if coef is not None:
             init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
+    if "slider_stickslip" in frames:
+        f = _stick_rows(frames["slider_stickslip"])
+        # The paper's inversion for a slider: µs(t) = F_max / F_N at t = ΔF / (kV).
+        mu = (f["force_max_N"] / f["normal_load_N"]).to_numpy()
+        t = ((f["force_max_N"] - f["force_min_N"])
+             / (f["stiffness_N_m"] * f["velocity_um_s"] * 1e-6)).to_numpy()
+        coef = _least_squares(mu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
+        if coef is not None:
+            init["mu_s0_slider"] = float(coef[0])
+            init["beta_s_slider"] = float(max(coef[1], 1e-3))
     if "static_janssen" in frames:
         f = frames["static_janssen"]
         p = invert_janssen(f["force_N"], f["height_mm"] * 1e-3, direction=f["direction"],
@@ -402,6 +430,84 @@ def _janssen_forces(b, name, f, *, p, sigma_name, constants):
     sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
         else b.plain(sigma_name)
     pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
+
+
+def slider_loading_start(f):
+    """``F_min`` of each slider row: the force its loading started from [N].
+
+    Today each row's observed ``force_min_N`` (as the column stick-slip scene
+    does); the one place to change when ``F_min`` becomes a fitted level.
+    """
+    return f["force_min_N"].to_numpy()
+
+
+def record_names(datasets, kind) -> list:
+    """One variable-safe name per file of ``kind`` (its stem), in order, made unique."""
+    import re
+
+    names = []
+    for ds in datasets:
+        if ds.kind == kind:
+            stem = re.sub(r"\W", "_", Path(str(ds.path)).stem)
+            names.append(stem if stem not in names else f"{stem}_{len(names)}")
+    return names
+
+
+def _slider_stickslip(b, datasets, held, observed):
+    """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
+
+    ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
+    steady rows' ``log Φ(−max g / (σ F_min))``, and for each file the model's
+    ``F_max`` at its median ``F_min`` (``force_max_N_pred_<file>``, noise-free).
+    """
+    import pandas as pd
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    from .stick import slider_peak_gap
+    from .stick_ops import slider_stick_time_tensor
+
+    files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
+    f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
+                  ignore_index=True)
+    mu0 = b.plain("mu_s0_slider")
+    beta = b.plain("beta_s_slider") if "beta_s_slider" in held else 0.0
+    sigma = b.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
+    stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy()
+    v, k, fn = (f[c].to_numpy() for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N"))
+    fmin = slider_loading_start(f)
+
+    def force_max(rows, start):
+        ones = pt.ones(int(rows.sum()))
+        t, _ = slider_stick_time_tensor(velocity_um_s=v[rows], force_min_N=start,
+                                        stiffness_N_m=k[rows], normal_load_N=fn[rows],
+                                        mu_s0=mu0 * ones, beta_s=beta * ones)
+        return start + k[rows] * v[rows] * 1e-6 * t
+
+    if stick.any():
+        obs = f["force_max_N"].to_numpy()[stick]
+        s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
+        pm.Normal("obs_slider_stickslip", mu=pt.log(force_max(stick, fmin[stick])), sigma=s,
+                  observed=np.log(obs))
+        observed["obs_slider_stickslip"] = f[stick]
+        first = f[stick].groupby("record").head(1).index.to_numpy()
+        medians = f[stick].groupby("record")["force_min_N"].median().to_numpy()
+        rows = np.zeros(len(f), bool)
+        rows[first] = True
+        predicted = force_max(rows, medians)  # rows and medians both in record order
+        names = record_names(datasets, "slider_stickslip")
+        for j, record in enumerate(f["record"].to_numpy()[first]):
+            name = f"force_max_N_pred_{names[record]}"
+            pm.Deterministic(name, predicted[j])
+            b.reported.append(name)
+    if (~stick).any():
+        _, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
+                                 stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
+                                 mu_s0=mu0, beta_s=beta)
+        scale = (sigma if sigma is not None else 0.05) * fmin[~stick]
+        pm.Potential("steady_rows_slider", pm.logcdf(pm.Normal.dist(0.0, 1.0),
+                                                     -gap / scale).sum())
+        observed["steady_rows_slider"] = f[~stick]
 
 
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
@@ -498,6 +604,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                                                       -gap / scale).sum())
             if (~stick).any():
                 observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
+        if "slider_stickslip" in frames:
+            _slider_stickslip(b, datasets, held, observed)
         if {"tripod", "static_janssen"} & frames.keys():
             # K·µs only where static Janssen data involve K; a tripod alone sees µs.
             if "static_janssen" in frames:

@@ -26,6 +26,18 @@ outcomes are typed (:class:`Regime`), never a NaN in a likelihood:
 - ``NEVER_SLIPS``: ``α ≥ 1`` (the strength can outgrow the load, outside the
   concave regime this solver is valid in) or the root lies beyond the horizon.
 
+The same equations hold for a single slider on a spring (a paper-on-paper
+slider, Heslot et al. 1994) with the Janssen strength replaced by
+``S(t) = F_N µs(t)``: :func:`slider_strength`, :func:`slider_stick_gap`,
+:func:`solve_slider_stick_time`. Its ``g`` is concave for every ``βs ≥ 0``
+(``S`` grows as ``log t``), the spring stiffness ``k`` and the normal load
+``F_N`` are per row (real records come from different springs), and the
+same Newton loop solves it (:mod:`.stick_loops` ``newton_of``). Its root
+also has a closed form, ``t = −(c/kV) W₋₁(−(kV/c) e^{−A/c})`` with ``c =
+F_N βs / ln 10`` and ``A = F_N µs0 − F_min`` (Lambert W, lower branch), which
+the tests use as an independent reference; the maximum of ``g`` is at
+``t = c/(kV)`` (:func:`slider_peak_gap`, closed form, no Op needed).
+
 Layers, one module each:
 
 - here: the physics (:func:`strength`, :func:`stick_gap`, on NumPy and
@@ -49,6 +61,7 @@ import numpy as np
 
 from .backend import namespace
 from .constants import PAPER, Constants
+from .friction import mu_static_aged
 from .janssen import log_janssen_force
 from .stick_loops import loops
 
@@ -68,6 +81,11 @@ __all__ = [
     "PEAK_UTOL",
     "PEAK_FLOOR_S",
     "FAST_SOLVERS",
+    "slider_strength",
+    "slider_stick_gap",
+    "slider_rows",
+    "solve_slider_stick_time",
+    "slider_peak_gap",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -249,4 +267,115 @@ def solve_peak_gap(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     with np.errstate(over="ignore"):
         gap = stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h,
                         p_s0=p0, q_s=q, constants=constants)
+    return t_peak, gap
+
+
+# ---------------------------------------------------------------------------
+# a slider on a spring: strength F_N µs(t)
+# ---------------------------------------------------------------------------
+
+
+def slider_strength(t_s, *, normal_load_N, mu_s0, beta_s):
+    """Strength of a slider after sticking ``t`` seconds, ``F_N (µs0 + βs log10 t)`` [N].
+
+    Parameters
+    ----------
+    t_s : array_like or TensorVariable
+        Time at rest [s], positive.
+    normal_load_N : array_like or TensorVariable
+        Normal load ``F_N`` [N].
+    mu_s0, beta_s : array_like or TensorVariable
+        ``µs`` at 1 s and the aging rate per decade [-].
+    """
+    return normal_load_N * mu_static_aged(t_s, mu_s0=mu_s0, beta_s=beta_s)
+
+
+def slider_stick_gap(t_s, *, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,
+                     mu_s0, beta_s):
+    """``g(t) = F_N µs(t) − F_min − k V t`` [N] of a slider; the slip is its larger root.
+
+    Same equations as :func:`stick_gap` (eqs. 2–3) with the slider's strength;
+    ``stiffness_N_m`` is the spring's ``k`` [N/m], per row.
+    """
+    load_rate = stiffness_N_m * velocity_um_s * 1e-6
+    return slider_strength(t_s, normal_load_N=normal_load_N, mu_s0=mu_s0, beta_s=beta_s) - (
+        force_min_N + load_rate * t_s)
+
+
+def slider_rows(v, fmin, normal_load, mu0, beta, stiffness, *, compiled=None):
+    """Stick time and regime of each slider row by the loop of :mod:`.stick_loops`.
+
+    Unchecked inputs (``βs ≥ 0``, finite; :func:`solve_slider_stick_time`
+    checks). Returns ``(t, regime)`` of the broadcast shape, ``t = 0`` where
+    there is no slip.
+    """
+    shape, flat = _rows(v, fmin, normal_load, mu0, beta, stiffness)
+    slider = loops(compiled=FAST_SOLVERS if compiled is None else compiled).slider
+    t, regime = slider(*flat, HORIZON_S, MAX_ITER, RTOL)
+    return t.reshape(shape), regime.reshape(shape)
+
+
+def solve_slider_stick_time(*, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,
+                            mu_s0, beta_s) -> StickSolution:
+    """Stick time and ``F_max`` of a slider's stick-slip cycle, vectorised over rows.
+
+    Parameters
+    ----------
+    velocity_um_s : array_like
+        Driving velocity ``V`` [µm/s], positive.
+    force_min_N : array_like
+        Spring force after the slip ``F_min`` [N].
+    stiffness_N_m : array_like
+        Spring stiffness ``k`` [N/m], positive.
+    normal_load_N : array_like
+        Normal load ``F_N`` [N], positive.
+    mu_s0 : array_like
+        Static friction coefficient at ``t = 1 s`` [-].
+    beta_s : array_like
+        Aging rate per decade of ``t`` [-], non-negative.
+
+    Returns
+    -------
+    StickSolution
+        As :func:`solve_stick_time`: ``STEADY`` where ``F_N µs(t)`` never
+        catches ``F_min + kVt``, ``NEVER_SLIPS`` where the root lies beyond
+        :data:`HORIZON_S`.
+
+    Raises
+    ------
+    ValueError
+        If ``beta_s < 0``, an input is not finite, or ``k`` or ``F_N`` is not positive.
+    """
+    arrays = [np.asarray(a, dtype=float) for a in np.broadcast_arrays(
+        velocity_um_s, force_min_N, normal_load_N, mu_s0, beta_s, stiffness_N_m)]
+    v, fmin, fn, mu0, beta, k = arrays
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise ValueError("solve_slider_stick_time: inputs must be finite")
+    if np.any(beta < 0):
+        raise ValueError("solve_slider_stick_time: beta_s must be non-negative")
+    if np.any(k <= 0) or np.any(fn <= 0) or np.any(v <= 0):
+        raise ValueError("solve_slider_stick_time: stiffness, normal load and velocity "
+                         "must be positive")
+    t, regime = slider_rows(v, fmin, fn, mu0, beta, k)
+    t_stick = np.where(regime == Regime.STICK_SLIP, t, np.nan)
+    return StickSolution(t_stick, fmin + k * v * 1e-6 * t_stick, regime)
+
+
+def slider_peak_gap(*, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N, mu_s0,
+                    beta_s):
+    """Time and value of the maximum of a slider's ``g(t)`` [s], [N], in closed form.
+
+    ``g′(t) = F_N βs / (t ln 10) − kV`` vanishes at ``t_peak = F_N βs / (kV ln 10)``;
+    ``max g < 0`` is steady sliding. ``t_peak`` is held at least
+    :data:`PEAK_FLOOR_S` (``βs = 0`` puts the maximum at ``t → 0``, where ``g → F_N
+    µs0 − F_min`` up to the floor's ``log10``). NumPy or PyTensor, broadcasting; the
+    gradient of ``g(t_peak)`` is the envelope theorem's with ``t_peak`` differentiated
+    too, which is exact since ``g′(t_peak) = 0``.
+    """
+    xp = namespace(velocity_um_s, force_min_N, stiffness_N_m, normal_load_N, mu_s0, beta_s)
+    rate = stiffness_N_m * velocity_um_s * 1e-6
+    t_peak = xp.maximum(normal_load_N * beta_s / (rate * math.log(10.0)), PEAK_FLOOR_S)
+    gap = slider_stick_gap(t_peak, velocity_um_s=velocity_um_s, force_min_N=force_min_N,
+                           stiffness_N_m=stiffness_N_m, normal_load_N=normal_load_N,
+                           mu_s0=mu_s0, beta_s=beta_s)
     return t_peak, gap

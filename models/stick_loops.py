@@ -3,9 +3,11 @@
 Two scalar iterations over the rows of a stick-slip problem (DESIGN.md §2,
 eqs. 2–3; the physics and the regimes are described in :mod:`.stick`):
 
-- :func:`build_loops` ``.stick``: Newton's method on ``g(t) = S(t) − F_min −
-  kVt`` started right of the larger root, with the typed outcomes of
-  :class:`.stick.Regime`;
+- :func:`build_loops` ``.stick`` and ``.slider``: Newton's method on ``g(t) =
+  S(t) − F_min − kVt`` started right of the larger root, with the typed
+  outcomes of :class:`.stick.Regime`. The iteration is written once
+  (``newton_of``) for a strength law ``S(t), dS/dt``: the Janssen column's
+  ``F₊₁(H; K µs(t))`` or the slider's ``F_N µs(t)``;
 - :func:`build_loops` ``.peak``: the Illinois variant of regula falsi for the
   maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971)).
 
@@ -41,10 +43,11 @@ EPS = float(np.finfo(float).eps)
 
 
 class Loops(NamedTuple):
-    """The two row loops (see :func:`build_loops` for their arguments)."""
+    """The row loops (see :func:`build_loops` for their arguments)."""
 
     stick: object
     peak: object
+    slider: object
 
 
 def _where(condition, a, b):
@@ -94,9 +97,13 @@ def build_loops(jit) -> Loops:
         max_iter, rtol) -> (t, regime)`` over 1-d float arrays (``V`` [µm/s],
         ``F_min`` [N], ``H`` [m], ``p_s0``, ``q_s`` ≥ 0, the column radius
         [m], its weight per height [N/m], the probe stiffness [N/m], the
-        horizon [s]), with ``t = 0`` where the regime is not stick-slip; and
+        horizon [s]), with ``t = 0`` where the regime is not stick-slip;
         ``peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon,
-        max_iter, utol) -> t_peak`` [s].
+        max_iter, utol) -> t_peak`` [s]; and ``slider(v, fmin, normal_load, mu0,
+        beta, stiffness, horizon, max_iter, rtol) -> (t, regime)`` for a slider
+        on a spring (``F_N`` [N], ``µs0``, ``βs`` ≥ 0 and the spring's ``k``
+        [N/m] per row). ``stick`` and ``slider`` run the same Newton iteration
+        (``newton_of``), each with its strength law.
     """
     where, absolute = jit(_where), jit(_absolute)
     maximum, minimum, log, exp, expm1 = (jit(f) for f in (_maximum, _minimum, _log, _exp,
@@ -112,6 +119,48 @@ def build_loops(jit) -> Loops:
     @jit
     def dlog_exprel(z):
         return dlog_exprel_of(z, where, absolute, minimum, expm1)
+
+    @jit
+    def column_strength(t, h, p0, q, radius, log_weight, alpha):
+        # S(t) = F₊₁(H; p0 + q log10 t) and dS/dt = S·D(x)·α/t (DESIGN.md §2).
+        x = 2.0 * (p0 + q * log(t) / LN10) * h / radius
+        s = exp(log_weight + log_exprel(x))
+        return s, s * dlog_exprel(x) * alpha / t
+
+    @jit
+    def slider_strength(t, normal_load, mu0, beta, unused_a, unused_b, unused_c):
+        # S(t) = F_N (µs0 + βs log10 t) and dS/dt = F_N βs / (t ln 10).
+        return normal_load * (mu0 + beta * log(t) / LN10), normal_load * beta / (t * LN10)
+
+    def newton_of(strength_of):
+        """The Newton iteration from the right on g(t) = S(t) − F_min − rate·t, for one
+        strength law ``strength_of(t, a, b, c, d, e, f) -> (S, dS/dt)``: written once."""
+
+        @jit
+        def newton(t, fmin, rate, a, b, c, d, e, f, max_iter, rtol):
+            polish = False
+            for _ in range(max_iter):
+                s, ds = strength_of(t, a, b, c, d, e, f)
+                slope = ds - rate
+                g = s - fmin - rate * t
+                if g < 0 and slope >= 0:  # walked left past the maximum of g: no root
+                    return t, False
+                dd = slope if slope < 0 else -1.0
+                step = g / dd
+                t_next = t - step
+                if t_next <= 0:
+                    return t, False
+                t = t_next
+                if polish:
+                    break
+                if abs(step) <= rtol * t + 8 * EPS * (s + fmin) / abs(dd):
+                    polish = True
+            return t, True
+
+        return newton
+
+    column_newton = newton_of(column_strength)
+    slider_newton = newton_of(slider_strength)
 
     @jit
     def stick(v, fmin, h, p0, q, radius, weight, stiffness, horizon, max_iter, rtol):
@@ -131,27 +180,33 @@ def build_loops(jit) -> Loops:
             if alpha >= 1 or t > horizon:
                 regime[i] = 2  # NEVER_SLIPS
                 continue
-            ok = True
-            polish = False
-            for _ in range(max_iter):
-                x = 2.0 * (p0[i] + q[i] * log(t) / LN10) * h[i] / radius
-                s = exp(log_weight + log_exprel(x))
-                slope = s * dlog_exprel(x) * alpha / t - rate
-                g = s - fmin[i] - rate * t
-                if g < 0 and slope >= 0:  # walked left past the maximum of g: no root
-                    ok = False
-                    break
-                d = slope if slope < 0 else -1.0
-                step = g / d
-                t_next = t - step
-                if t_next <= 0:
-                    ok = False
-                    break
-                t = t_next
-                if polish:
-                    break
-                if abs(step) <= rtol * t + 8 * EPS * (s + fmin[i]) / abs(d):
-                    polish = True
+            t, ok = column_newton(t, fmin[i], rate, h[i], p0[i], q[i], radius, log_weight,
+                                  alpha, max_iter, rtol)
+            if ok:
+                t_out[i] = t
+            else:
+                regime[i] = 1
+        return t_out, regime
+
+    @jit
+    def slider(v, fmin, normal_load, mu0, beta, stiffness, horizon, max_iter, rtol):
+        # The slider's strength F_N(µs0 + βs log10 t) grows slower than any power of t,
+        # so g is concave for every βs ≥ 0: no α ≥ 1 case; the spring k is per row.
+        n = v.size
+        t_out = np.zeros(n)
+        regime = np.zeros(n, dtype=np.int8)
+        log_horizon = log(horizon) / LN10
+        for i in range(n):
+            rate = stiffness[i] * v[i] * 1e-6
+            t = (normal_load[i] * (mu0[i] + beta[i] * log_horizon) - fmin[i]) / rate
+            if t <= 0:
+                regime[i] = 1  # STEADY
+                continue
+            if t > horizon:
+                regime[i] = 2  # NEVER_SLIPS: the root lies beyond the horizon
+                continue
+            t, ok = slider_newton(t, fmin[i], rate, normal_load[i], mu0[i], beta[i], 0.0, 0.0,
+                                  0.0, max_iter, rtol)
             if ok:
                 t_out[i] = t
             else:
@@ -197,7 +252,7 @@ def build_loops(jit) -> Loops:
             t_out[i] = math.exp(u)
         return t_out
 
-    return Loops(stick, peak)
+    return Loops(stick, peak, slider)
 
 
 _LOOPS: list = []
@@ -226,6 +281,7 @@ def loops(*, compiled=True) -> Loops:
             one = np.ones(1)
             built.stick(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13)  # compile now,
             built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)  # not mid-fit
+            built.slider(one, one, one, one, one, one, 1.0, 1, 1e-13)
         except Exception:  # no working Numba: the same loops, interpreted
             built = interpreted_loops()
         _LOOPS.append(built)

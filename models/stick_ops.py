@@ -25,26 +25,63 @@ from pytensor.graph.op import Op
 
 from . import stick
 from .constants import PAPER, Constants
-from .stick import HORIZON_S, Regime, peak_rows, stick_gap, stick_rows
+from .stick import (
+    HORIZON_S,
+    Regime,
+    peak_rows,
+    slider_rows,
+    slider_stick_gap,
+    stick_gap,
+    stick_rows,
+)
 from .stick_loops import loops
 
 __all__ = ["StickTimeOp", "PeakTimeOp", "stick_time_tensor", "peak_gap_tensor",
-           "register_numba"]
+           "slider_stick_time_tensor", "LAWS", "register_numba"]
 
 
-def _outside_model(v, fmin, h, p0, q):
-    """Rows of a sampler proposal outside the model: ``q_s < 0`` or a non-finite value."""
-    finite = np.logical_and.reduce([np.isfinite(a) for a in (v, fmin, h, p0, q)])
-    return (q < 0) | ~finite
+def _column_rows(inputs, constants):
+    return stick_rows(*inputs, constants)
+
+
+def _column_gap(t, inputs, constants):
+    v, fmin, h, p0, q = inputs
+    return stick_gap(t, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
+                     constants=constants)
+
+
+def _slider_rows(inputs, constants):
+    return slider_rows(*inputs)
+
+
+def _slider_gap(t, inputs, constants):
+    v, fmin, fn, mu0, beta, k = inputs
+    return slider_stick_gap(t, velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k,
+                            normal_load_N=fn, mu_s0=mu0, beta_s=beta)
+
+
+#: Strength laws of the stick-time Op: law -> (row solver, symbolic g(t)). Inputs are
+#: ``(V, F_min, H, K·µs0, K·βs)`` for the Janssen column and ``(V, F_min, F_N, µs0, βs,
+#: k)`` for a slider on a spring; the aging rate (index 4) must be ≥ 0 in both.
+LAWS = {"column": (_column_rows, _column_gap), "slider": (_slider_rows, _slider_gap)}
+
+
+def _outside_model(*inputs):
+    """Rows of a sampler proposal outside the model: an aging rate (``q_s`` or ``βs``,
+    the fifth input) below 0 or a non-finite value."""
+    finite = np.logical_and.reduce([np.isfinite(a) for a in inputs])
+    return (inputs[4] < 0) | ~finite
 
 
 class StickTimeOp(Op):
-    """Larger root of ``g(t)`` per row, and the regime (:class:`.stick.Regime`)."""
+    """Larger root of ``g(t)`` per row, and the regime (:class:`.stick.Regime`), for a
+    strength law of :data:`LAWS` (``law``: ``"column"`` or ``"slider"``)."""
 
-    __props__ = ("constants",)
+    __props__ = ("constants", "law")
 
-    def __init__(self, constants):
+    def __init__(self, constants, law="column"):
         self.constants = constants
+        self.law = law
 
     def make_node(self, *inputs):
         inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
@@ -54,14 +91,14 @@ class StickTimeOp(Op):
         return Apply(self, inputs, [t_type(), r_type()])
 
     def perform(self, node, inputs, outputs):
-        v, fmin, h, p0, q = np.broadcast_arrays(*inputs)
+        inputs = np.broadcast_arrays(*inputs)
         # A sampler proposal outside the model is a row with no slip, not an error, and
         # must leave the other rows alone: such rows are solved with harmless
-        # placeholders (α ≫ 1) and marked NEVER_SLIPS.
-        outside = _outside_model(v, fmin, h, p0, q)
+        # placeholders (all ones) and marked NEVER_SLIPS.
+        outside = _outside_model(*inputs)
         if np.any(outside):
-            v, fmin, h, p0, q = (np.where(outside, 1.0, a) for a in (v, fmin, h, p0, q))
-        t, regime = stick_rows(v, fmin, h, p0, q, self.constants)
+            inputs = [np.where(outside, 1.0, a) for a in inputs]
+        t, regime = LAWS[self.law][0](inputs, self.constants)
         regime = np.where(outside, Regime.NEVER_SLIPS, regime).astype(np.int8)
         outputs[0][0] = np.where(regime == Regime.STICK_SLIP, t, 0.0)
         outputs[1][0] = regime
@@ -78,9 +115,7 @@ class StickTimeOp(Op):
         ok = pt.eq(regime, Regime.STICK_SLIP)
         # Hold t fixed (no recursion into this Op) and keep log10(t) finite.
         t_fixed = pt.switch(ok, disconnected_grad(t), 1.0)
-        v, fmin, h, p0, q = inputs
-        g = stick_gap(t_fixed, velocity_um_s=v, force_min_N=fmin, height_m=h,
-                      p_s0=p0, q_s=q, constants=self.constants)
+        g = LAWS[self.law][1](t_fixed, inputs, self.constants)
         dg_dt = pt.grad(g.sum(), t_fixed)
         weight = pt.switch(ok, -g_out / pt.switch(ok, dg_dt, -1.0), 0.0)
         return pt.grad((disconnected_grad(weight) * g).sum(), list(inputs),
@@ -117,10 +152,10 @@ class PeakTimeOp(Op):
 _OP_CACHE: dict = {}
 
 
-def _op(op_class, constants):
-    key = (op_class, constants)
+def _op(op_class, constants, *law):
+    key = (op_class, constants, *law)
     if key not in _OP_CACHE:
-        _OP_CACHE[key] = op_class(constants)
+        _OP_CACHE[key] = op_class(constants, *law)
     return _OP_CACHE[key]
 
 
@@ -140,6 +175,19 @@ def stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     """
     inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
     t, regime = _op(StickTimeOp, constants)(*inputs)
+    return t, regime
+
+
+def slider_stick_time_tensor(*, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,
+                             mu_s0, beta_s):
+    """Stick time of a slider on a spring as a differentiable PyTensor expression.
+
+    Same arguments as :func:`.stick.solve_slider_stick_time`; same outputs and
+    gradient as :func:`stick_time_tensor` (the same Op, with the slider's law).
+    """
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, normal_load_N, mu_s0, beta_s,
+                            stiffness_N_m)
+    t, regime = _op(StickTimeOp, PAPER, "slider")(*inputs)
     return t, regime
 
 
@@ -193,11 +241,38 @@ def register_numba() -> bool:
     compiled = loops()
     if not hasattr(compiled.stick, "py_func"):  # Numba failed: the loops are interpreted
         return False
-    stick_loop, peak_loop = compiled
+    stick_loop, peak_loop, slider_loop = compiled
     never = np.int8(Regime.NEVER_SLIPS)
+
+    def _funcify_slider():
+        max_iter, rtol = stick.MAX_ITER, stick.RTOL
+
+        @numba_njit
+        def slider_time(v, fmin, fn, mu0, beta, k):
+            shape = v.shape
+            vf, ff, nf = v.ravel().copy(), fmin.ravel().copy(), fn.ravel().copy()
+            mf, bf, kf = mu0.ravel().copy(), beta.ravel().copy(), k.ravel().copy()
+            outside = np.zeros(vf.size, dtype=np.bool_)
+            for i in range(vf.size):
+                bad = not (np.isfinite(vf[i]) and np.isfinite(ff[i]) and np.isfinite(nf[i])
+                           and np.isfinite(mf[i]) and np.isfinite(bf[i])
+                           and np.isfinite(kf[i])) or bf[i] < 0
+                if bad:  # a proposal outside the model: no slip, harmless placeholders
+                    outside[i] = True
+                    vf[i], ff[i], nf[i], mf[i], bf[i], kf[i] = 1.0, 1.0, 1.0, 1.0, 1.0, 1.0
+            t, regime = slider_loop(vf, ff, nf, mf, bf, kf, HORIZON_S, max_iter, rtol)
+            for i in range(vf.size):
+                if outside[i]:
+                    regime[i] = never
+                    t[i] = 0.0
+            return t.reshape(shape), regime.reshape(shape)
+
+        return slider_time, source_version()
 
     @register_funcify_default_op_cache_key(StickTimeOp)
     def _funcify_stick(op, node=None, **kwargs):
+        if op.law == "slider":
+            return _funcify_slider()
         c = op.constants
         radius, weight, stiffness = c.radius_m, c.weight_per_height_N_m, c.stiffness_N_m
         max_iter, rtol = stick.MAX_ITER, stick.RTOL
