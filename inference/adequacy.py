@@ -55,8 +55,9 @@ Measured false-alarm rate (``python -m janssen.inference.adequacy``,
 :func:`simulation_study`: data simulated with ``janssen simulate`` from the
 bundled designs at the paper's values and the bundled noise, fitted with NUTS,
 2 chains × 300 draws, 300 tune, 30 datasets a scene, seed 0): flagged in
-column 2/30, stickslip 1/30, slider 1/30, tripod 0/30, static Janssen 0/30;
-4/150 = 2.7 % overall (:data:`RATES_MEASURED`). On data from another model
+column 2/30, stickslip 1/30, slider 1/30, tripod 0/30, static Janssen 0/30,
+column against velocity and RH 0/30; 4/180 = 2.2 % overall
+(:data:`RATES_MEASURED`). On data from another model
 the flag fires: the paper-slider record fitted as a column (residuals ~40×
 the event-to-event scatter), a column with a constant force offset.
 
@@ -90,7 +91,7 @@ TINY_SCALE = 1e-12
 
 #: False-alarm rates measured by :func:`simulation_study` (scene: (flagged, sims)).
 RATES_MEASURED = {"column": (2, 30), "stickslip": (1, 30), "slider": (1, 30),
-                  "tripod": (0, 30), "static_janssen": (0, 30)}
+                  "tripod": (0, 30), "static_janssen": (0, 30), "column_velocity": (0, 30)}
 
 # Block name -> (x column, x label, group columns, replicate columns, what may not apply).
 _LAYOUT = {
@@ -206,7 +207,7 @@ def _stickslip_block(f, value, constants):
 
 
 def _slider_stickslip_block(f, value):
-    from janssen.models.scenes import slider_loading_start
+    from janssen.models.scenes import previous_cycle, slider_loading_start
     from janssen.models.stick import solve_slider_stick_time
 
     mu0 = value("mu_s0_slider")[:, None]
@@ -225,7 +226,15 @@ def _slider_stickslip_block(f, value):
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
-    return y, loc, value("sigma_slider_stickslip")[:, None], True
+    sigma = value("sigma_slider_stickslip")[:, None] * np.ones(len(f))
+    rho = value("rho_slider_stickslip", 0.0)[:, None]
+    # AR(1) scatter (models.scenes._slider_stickslip): the one-step-ahead conditional.
+    prev = previous_cycle(f.reset_index(drop=True))
+    has = prev >= 0
+    j = np.maximum(prev, 0)
+    loc = loc + np.where(has, rho * (y[j] - loc[:, j]), 0.0)
+    sigma = sigma * np.where(has, np.sqrt(1.0 - rho**2), 1.0)
+    return y, loc, sigma, True
 
 
 def _tripod_block(f, value):
