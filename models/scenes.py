@@ -66,9 +66,15 @@ __all__ = [
     "build_model",
     "default_prior_table",
     "column_product",
+    "k_anchor_velocity",
     "slider_loading_start",
     "record_names",
+    "previous_cycle",
+    "MIN_AR_CYCLES",
 ]
+
+#: Fewest cycles of one record in time order for the slider's AR(1) scatter.
+MIN_AR_CYCLES = 10
 
 #: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
 DEFAULT_HEIGHT_M = 0.077
@@ -76,7 +82,9 @@ DEFAULT_HEIGHT_M = 0.077
 #: How the column's wall friction relates to the slider's (DESIGN.md §4):
 #: ``own``: its own law µd_ref + b·log10(V/V_ref) (no slider needed);
 #: ``shared``: K constant, the slider's b (and humidity slope), own level;
-#: ``K_moves``: the slider's b, K(V) = K + κ·log10(V/V_ref);
+#: ``K_moves``: the slider's b, K(V) = K_dyn + κ·log10(V/V_anchor), K_dyn the
+#: flowing column's K at a velocity of the data (:func:`k_anchor_velocity`), a
+#: parameter of its own: the static K (tripod, static Janssen) is not tied to it;
 #: ``mu_differs``: K constant, the column's own b_col.
 COLUMN_LAWS = ("own", "shared", "K_moves", "mu_differs")
 
@@ -119,6 +127,9 @@ class ModelSpec:
     init_scales : dict
         Typical scale of each free variable (from its prior), for jittering
         the chains' starting points by a fraction of it.
+    shared : dict
+        PyTensor shared variables of the graph that may be changed without
+        rebuilding it: ``k_anchor_decades`` = log10(V_anchor/V_ref) of K_moves.
     """
 
     model: object
@@ -130,6 +141,7 @@ class ModelSpec:
     constants: Constants = PAPER
     initvals: dict = field(default_factory=dict)
     init_scales: dict = field(default_factory=dict)
+    shared: dict = field(default_factory=dict)
 
     def chain_initvals(self, chains: int, seed: int, *, spread: float = 0.1) -> list:
         """One starting point per chain: the data-driven one, jittered by
@@ -191,7 +203,10 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
     """
     frames = _frames_by_kind(datasets)
     names = []
-    if {"column", "stickslip", "static_janssen"} & frames.keys():
+    # Under K_moves the column has its own K(V) (K_dyn, kappa); K is then the static one.
+    k_scenes = {"stickslip", "static_janssen"} | (set() if column_law == "K_moves"
+                                                 else {"column"})
+    if k_scenes & frames.keys():
         names.append("K")
     slider_names = []
     if "slider" in frames:
@@ -210,7 +225,7 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
         f = frames["column"]
         names.append("mu_d_ref")
         if _varies(f, "velocity_um_s"):
-            names += {"own": ["b"], "shared": [], "K_moves": ["kappa"],
+            names += {"own": ["b"], "shared": [], "K_moves": ["K_dyn", "kappa"],
                       "mu_differs": ["b_col"]}[column_law]
         # The column's humidity slope is the slider's when that is measured.
         if _varies(f, "rh_pct") and not (column_law != "own"
@@ -233,6 +248,12 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
             (f["velocity_um_s"] * f["stiffness_N_m"]).nunique() > 1
             or f["force_min_N"].nunique() > 1) else []
         names += [] if "force_max_sd_N" in f else ["sigma_slider_stickslip"]
+        # A record's cycles in time order (reduced from a trace): F_max wanders from
+        # cycle to cycle (the track's strength varies along it), an AR(1) scatter.
+        cycles = [len(ds.frame) for ds in datasets
+                  if ds.kind == "slider_stickslip" and "cycle" in ds.frame]
+        if "sigma_slider_stickslip" in names and max(cycles, default=0) >= MIN_AR_CYCLES:
+            names.append("rho_slider_stickslip")
     if {"tripod", "static_janssen"} & frames.keys():
         names.append("mu_s_static")
     if "tripod" in frames:
@@ -252,6 +273,7 @@ class _Builder:
         self.initvals: dict[str, float] = {}
         self.init_scales: dict[str, float] = {}
         self.reported: list[str] = []
+        self.shared: dict = {}
         self.K = None
 
     def plain(self, name):
@@ -362,12 +384,11 @@ def _initial_values(frames, constants):
         f = _stick_rows(frames["slider_stickslip"])
         # The paper's inversion for a slider: µs(t) = F_max / F_N at t = ΔF / (kV).
         mu = (f["force_max_N"] / f["normal_load_N"]).to_numpy()
-        t = ((f["force_max_N"] - f["force_min_N"])
-             / (f["stiffness_N_m"] * f["velocity_um_s"] * 1e-6)).to_numpy()
-        coef = _least_squares(mu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
-        if coef is not None:
-            init["mu_s0_slider"] = float(coef[0])
-            init["beta_s_slider"] = float(max(coef[1], 1e-3))
+        # Not a regression of µ on log10 t: t = ΔF/(kV) holds F_max itself, so that slope
+        # is biased upwards (0.06 per decade on the k = 168 record, where the posterior
+        # is near 0.002), and a chain started there sat where every row has no root.
+        init["mu_s0_slider"] = float(np.median(mu))
+        init["beta_s_slider"] = 0.01
     if "static_janssen" in frames:
         f = frames["static_janssen"]
         p = invert_janssen(f["force_N"], f["height_mm"] * 1e-3, direction=f["direction"],
@@ -379,16 +400,31 @@ def _initial_values(frames, constants):
     return init
 
 
-def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0):
+def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0,
+                   k_decades=None):
     """The product ``K(V)·µ(V, RH)`` that the column's Janssen force sees.
 
-    ``(K + κ·d)·(µ_ref + b·d + c_rh·ΔRH)`` with ``d = log10(V/V_ref)`` and
-    ``ΔRH = RH − RH_ref``: the friction law of DESIGN.md §2 times a stress
+    ``(K + κ·d_K)·(µ_ref + b·d + c_rh·ΔRH)`` with ``d = log10(V/V_ref)``,
+    ``ΔRH = RH − RH_ref`` and ``d_K = log10(V/V_anchor)`` (``k_decades``, by
+    default ``d``): the friction law of DESIGN.md §2 times a stress
     redirection coefficient that moves with velocity in the ``K_moves`` law
-    (κ = 0 otherwise). Which ``b`` and ``c_rh`` are used is the law's choice
-    (:data:`COLUMN_LAWS`). NumPy or PyTensor, broadcasting.
+    (κ = 0 otherwise), K being K(V_anchor). Which ``b`` and ``c_rh`` are used
+    is the law's choice (:data:`COLUMN_LAWS`). NumPy or PyTensor, broadcasting.
     """
-    return (K + kappa * decades) * (mu_ref + b * decades + c_rh * d_rh)
+    k_decades = decades if k_decades is None else k_decades
+    return (K + kappa * k_decades) * (mu_ref + b * decades + c_rh * d_rh)
+
+
+def k_anchor_velocity(frame) -> float:
+    """V_anchor [µm/s] of K_moves: the geometric mean of the column's velocities.
+
+    K_dyn = K(V_anchor) carries the prior of K(V), so the prior sits where the
+    column is measured and a change of V_ref (a reporting convention of the
+    friction laws) does not move it: the family (K_dyn + κ·d_K)(µ_ref + b·d)
+    is the same for any V_ref, and so is its prior on K(V).
+    """
+    v = frame["velocity_um_s"].dropna().to_numpy(float)
+    return float(10 ** np.mean(np.log10(v))) if v.size else 1.0
 
 
 def _column_product(b, f, held, slider, column_law, c):
@@ -399,6 +435,18 @@ def _column_product(b, f, held, slider, column_law, c):
         if "velocity_um_s" in f else 0.0
     d_rh = (f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() - c.rh_ref_pct) if "rh_pct" in f \
         else 0.0
+    k_static, k_decades = b.K, None
+    if "K_dyn" in held:
+        # K_moves: the column's products are with its own K(V_anchor); the static K
+        # (if any data hold it) is declared apart and restored below.
+        import pytensor
+
+        b.K = b.plain("K_dyn")
+        v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
+        anchor = pytensor.shared(float(np.log10(v_anchor / c.v_ref_um_s)),
+                                 name="k_anchor_decades")
+        b.shared["k_anchor_decades"] = anchor
+        k_decades = decades - anchor
     K = b.K
     mu_ref = b.times_k("mu_d_ref") / K
     slope, kappa, c_rh = 0.0, 0.0, 0.0
@@ -414,8 +462,9 @@ def _column_product(b, f, held, slider, column_law, c):
         c_rh = b.times_k("c_rh") / K
     elif column_law != "own" and "c_rh_slider" in held:
         c_rh = slider["c_rh"]
+    b.K = k_static
     return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
-                          c_rh=c_rh, kappa=kappa)
+                          c_rh=c_rh, kappa=kappa, k_decades=k_decades)
 
 
 def _janssen_forces(b, name, f, *, p, sigma_name, constants):
@@ -441,6 +490,22 @@ def slider_loading_start(f):
     return f["force_min_N"].to_numpy()
 
 
+def previous_cycle(f):
+    """Index of each row's previous cycle in the same record (−1 for none).
+
+    Rows of a record reduced from a trace carry ``cycle`` (their order in time,
+    consecutive); other rows have no previous cycle.
+    """
+    prev = np.full(len(f), -1)
+    if "cycle" not in f:
+        return prev
+    record = f["record"].to_numpy() if "record" in f else np.zeros(len(f))
+    cycle = f["cycle"].to_numpy()
+    same = (record[1:] == record[:-1]) & (cycle[1:] == cycle[:-1] + 1)
+    prev[1:][same] = np.flatnonzero(same)
+    return prev
+
+
 def record_names(datasets, kind) -> list:
     """One variable-safe name per file of ``kind`` (its stem), in order, made unique."""
     import re
@@ -459,6 +524,12 @@ def _slider_stickslip(b, datasets, held, observed):
     ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
     steady rows' ``log Φ(−max g / (σ F_min))``, and for each file the model's
     ``F_max`` at its median ``F_min`` (``force_max_N_pred_<file>``, noise-free).
+    With ``rho_slider_stickslip`` (a record's cycles in time order) the scatter
+    is AR(1) from cycle to cycle: a row with a previous cycle ``j`` has the
+    conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``m`` the model's ``log
+    F_max``, ``y`` the observed; ``σ`` is then the innovation scale, and a
+    record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
+    uncertainty of ``µs0`` counts the cycles' correlation.
     """
     import pandas as pd
     import pymc as pm
@@ -487,8 +558,18 @@ def _slider_stickslip(b, datasets, held, observed):
     if stick.any():
         obs = f["force_max_N"].to_numpy()[stick]
         s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
-        pm.Normal("obs_slider_stickslip", mu=pt.log(force_max(stick, fmin[stick])), sigma=s,
-                  observed=np.log(obs))
+        m, y = pt.log(force_max(stick, fmin[stick])), np.log(obs)
+        if "rho_slider_stickslip" in held:
+            rho = b.plain("rho_slider_stickslip")
+            prev = previous_cycle(f[stick].reset_index(drop=True))
+            has = prev >= 0
+            m = m + pt.switch(has, rho * (y[np.maximum(prev, 0)] - m[np.maximum(prev, 0)]), 0.0)
+            # σ is sampled as the innovation scale (its prior on it): the stationary
+            # scale σ/√(1 − ρ²) of a record's first cycle then follows ρ. Sampling the
+            # stationary scale instead put NUTS in a funnel as ρ → 1 (19 divergences,
+            # ESS 40 on the k = 168 record).
+            s = s * pt.switch(has, 1.0, 1.0 / pt.sqrt(1.0 - rho**2))
+        pm.Normal("obs_slider_stickslip", mu=m, sigma=s, observed=y)
         observed["obs_slider_stickslip"] = f[stick]
         first = f[stick].groupby("record").head(1).index.to_numpy()
         medians = f[stick].groupby("record")["force_min_N"].median().to_numpy()
@@ -536,9 +617,12 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     import pytensor.tensor as pt
 
     from .friction import aging_exponent_of_product, mu_dynamic
+    from .priors import k_prior_defaults
     from .stick_ops import peak_gap_tensor, stick_time_tensor
 
-    priors, fixed = dict(priors or {}), dict(fixed or {})
+    # The K-prior rule (K counted once), then the user's priors over it.
+    priors = {**k_prior_defaults(ds.kind for ds in datasets), **dict(priors or {})}
+    fixed = dict(fixed or {})
     frames = _frames_by_kind(datasets)
     held = held_parameters(datasets, column_law=column_law)
     unknown = set(fixed) - set(held) - set(fixable_products(datasets, held))
@@ -628,12 +712,13 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     return ModelSpec(model=model, parameters=b.reported, fixed=fixed, priors=b.used_priors,
                      scenes=sorted({ds.scene for ds in datasets}), observed=observed,
                      constants=constants, initvals=b.initvals,
-                     init_scales=b.init_scales)
+                     init_scales=b.init_scales, shared=b.shared)
 
 
-def default_prior_table(names):
-    """``[(name, prior, rationale)]`` for ``janssen check``."""
-    from .priors import RATIONALE
+def default_prior_table(names, kinds=()):
+    """``[(name, prior, rationale)]`` for ``janssen check`` (the K-prior rule applied)."""
+    from .priors import RATIONALE, k_prior_defaults
 
-    return [(n, DEFAULT_PRIORS.get(n), RATIONALE.get(n, "")) for n in names]
+    defaults = {**DEFAULT_PRIORS, **k_prior_defaults(kinds)}
+    return [(n, defaults.get(n), RATIONALE.get(n, "")) for n in names]
 

@@ -45,6 +45,12 @@ def _base(kind) -> pd.DataFrame:
     if kind == "static_janssen":
         f = pd.read_csv(DATA / "static_janssen.csv")
         return f.assign(force_sd_N=0.01 * f["force_N"])
+    if kind == "slider_stickslip":  # a slider on a spring (F_N µs(t) strength)
+        return pd.DataFrame({"velocity_um_s": [100.0, 100.0, 300.0, 300.0],
+                             "force_min_N": [0.08, 0.082, 0.08, 0.079],
+                             "force_max_N": [0.121, 0.123, 0.117, 0.116],
+                             "stiffness_N_m": 168.0, "normal_load_N": 0.3, "rh_pct": 40.0,
+                             "t_stick_s": [24.0, 24.0, 7.0, 7.0]})
     if kind == "trace":
         f = pd.read_csv(DATA / "traces" / "trace_1um_s.csv")
         return f.assign(rh_pct=42.0)
@@ -61,12 +67,15 @@ OPTIONAL = {
     "tripod": ["trial"],
     "static_janssen": ["direction", "force_sd_N"],
     "trace": ["rh_pct", "height_mm"],
+    "slider_stickslip": ["rh_pct", "t_stick_s"],
 }
 REQUIRED = {"column": ["height_mm", "force_N"], "slider": ["velocity_um_s", "mu"],
             "slider_forces": ["velocity_um_s", "friction_force_N", "normal_force_N"],
             "stickslip": ["velocity_um_s", "force_max_N", "force_min_N"],
             "tripod": ["tilt_deg"], "static_janssen": ["height_mm", "force_N", "friction"],
-            "trace": ["time_s", "force_N", "velocity_um_s"]}
+            "trace": ["time_s", "force_N", "velocity_um_s"],
+            "slider_stickslip": ["velocity_um_s", "force_max_N", "force_min_N", "stiffness_N_m",
+                                 "normal_load_N"]}
 COMBINATIONS = [(kind, combo) for kind in OPTIONAL
                 for n in range(len(OPTIONAL[kind]) + 1)
                 for combo in itertools.combinations(OPTIONAL[kind], n)]

@@ -1,0 +1,232 @@
+"""Slider stick-slip: a single slider on a spring, strength F_N µs(t) (issue 17).
+
+What these tests prove:
+
+- the generalised stick-time loop solves the slider's g(t) = F_N(µs0 + βs log10 t)
+  − F_min − kVt to the Lambert-W closed form (scipy, branch −1) and to mpmath, with the
+  same regimes; its compiled and interpreted runs agree; the Op's gradient is the
+  implicit-function one (finite differences);
+- µs0 and βs are recovered from simulated slider traces at two stiffnesses, reduced by
+  the event detector and fitted jointly (~60 s: two traces, NUTS 2 × 400 draws);
+- the real k = 168 N/m record (data/real/) is fitted end to end from its CSV through the
+  command line, the scene is named by ``janssen check``, and the adequacy check passes
+  for the slider scene; the near-inertial k = 1002 N/m record is refused with a reason.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import mpmath
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.special
+from conftest import check_grad
+from janssen.inference import cli
+from janssen.models.constants import PAPER
+from janssen.models.stick import (
+    Regime,
+    slider_peak_gap,
+    slider_rows,
+    solve_slider_stick_time,
+)
+from janssen.models.trace import simulate_trace
+
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+K168 = REAL / "spring_slider_k168_v1100.csv"
+K1002 = REAL / "spring_slider_k1002_v1100.csv"
+#: The real slider's normal load m g (30.7 g, data/real/README.md) [N].
+REAL_LOAD_N = 0.30117
+TINY = ["--draws", "300", "--tune", "300", "--chains", "2", "--seed", "1"]
+
+
+def _random_rows(n=5000, seed=4):
+    rng = np.random.default_rng(seed)
+    fn = rng.uniform(0.1, 3.0, n)
+    mu0 = rng.uniform(0.2, 0.6, n)
+    return dict(velocity_um_s=10 ** rng.uniform(0, 4, n), stiffness_N_m=10 ** rng.uniform(1, 4, n),
+                normal_load_N=fn, mu_s0=mu0, beta_s=10 ** rng.uniform(-4, -1, n),
+                force_min_N=fn * mu0 * rng.uniform(0.3, 1.05, n))
+
+
+def _lambert_reference(r):
+    """t = −(c/kV) W₋₁(−(kV/c) e^{−A/c}), c = F_N βs/ln 10, A = F_N µs0 − F_min: NaN where
+    the argument is below −1/e (no root) or underflows (left to mpmath)."""
+    c = r["normal_load_N"] * r["beta_s"] / math.log(10)
+    rate = r["stiffness_N_m"] * r["velocity_um_s"] * 1e-6
+    z = -(rate / c) * np.exp(-(r["normal_load_N"] * r["mu_s0"] - r["force_min_N"]) / c)
+    usable = (z >= -1 / math.e) & (z < -1e-290)
+    with np.errstate(invalid="ignore"):
+        t = -(c / rate) * scipy.special.lambertw(np.where(usable, z, -0.1), -1).real
+    return np.where(usable, t, np.nan), z
+
+
+def test_slider_stick_time_is_the_lambert_w_root():
+    r = _random_rows()
+    sol = solve_slider_stick_time(**r)
+    t_ref, z = _lambert_reference(r)
+    have = np.isfinite(t_ref)
+    assert have.sum() > 2000, f"only {have.sum()} rows with a usable Lambert-W reference"
+    assert np.all(sol.regime[have] == Regime.STICK_SLIP), "a root the solver missed"
+    miss = np.max(np.abs(sol.t_stick_s[have] / t_ref[have] - 1))
+    assert miss < 1e-11, f"stick time off the Lambert-W root by {miss:.1e} relative"
+    no_root = z < -1 / math.e
+    assert np.all(sol.regime[no_root] == Regime.STEADY), \
+        f"{np.sum(sol.regime[no_root] != Regime.STEADY)} rows without a root not steady"
+    _, gap = slider_peak_gap(**r)
+    assert np.array_equal(gap < 0, sol.regime == Regime.STEADY), \
+        "steady rows are not those whose max g is negative"
+
+
+def test_slider_stick_time_matches_mpmath_where_lambert_w_underflows():
+    """Rows whose W argument underflows in float64 (A/c ≫ 1): mpmath at 40 digits."""
+    r = _random_rows(seed=5)
+    sol = solve_slider_stick_time(**r)
+    _, z = _lambert_reference(r)
+    rows = np.flatnonzero((sol.regime == Regime.STICK_SLIP) & (z >= -1e-290))[:25]
+    assert rows.size >= 10, "the sample should hold rows where float64 W underflows"
+    mpmath.mp.dps = 40
+    worst = 0.0
+    for i in rows:
+        fn, mu0, beta, fmin = (mpmath.mpf(float(r[k][i])) for k in
+                               ("normal_load_N", "mu_s0", "beta_s", "force_min_N"))
+        rate = mpmath.mpf(float(r["stiffness_N_m"][i])) * mpmath.mpf(float(r["velocity_um_s"][i])) \
+            / 10**6
+        c = fn * beta / mpmath.log(10)
+        w = mpmath.lambertw(-mpmath.exp(mpmath.log(rate / c) - (fn * mu0 - fmin) / c), -1)
+        worst = max(worst, abs(float(-(c / rate) * w.real) / sol.t_stick_s[i] - 1))
+    assert worst < 1e-13, f"stick time off mpmath by {worst:.1e} relative"
+
+
+def test_slider_loop_compiled_equals_interpreted():
+    r = _random_rows(seed=6)
+    args = [r[k] for k in ("velocity_um_s", "force_min_N", "normal_load_N", "mu_s0", "beta_s",
+                           "stiffness_N_m")]
+    t_py, reg_py = slider_rows(*args, compiled=False)
+    t, reg = slider_rows(*args, compiled=True)
+    assert np.array_equal(reg, reg_py), f"{np.sum(reg != reg_py)} regimes differ"
+    ok = reg == Regime.STICK_SLIP
+    miss = np.max(np.abs(t[ok] / t_py[ok] - 1))
+    assert miss < 1e-12, f"compiled stick time off the interpreted one by {miss:.1e}"
+
+
+def test_slider_op_gradient_matches_finite_differences():
+    from janssen.models.stick_ops import slider_stick_time_tensor
+
+    point = dict(velocity_um_s=np.array([1100.0, 300.0]), force_min_N=np.array([0.09, 0.08]),
+                 stiffness_N_m=np.array([168.0, 1002.0]), normal_load_N=np.array([0.3, 0.3]),
+                 mu_s0=np.array([0.4, 0.4]), beta_s=np.array([0.03, 0.02]))
+    check_grad(lambda **kw: slider_stick_time_tensor(**kw), point,
+               wrt=["force_min_N", "mu_s0", "beta_s", "stiffness_N_m"], rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- recovery
+
+TRUTH = {"mu_s0_slider": 0.40, "beta_s_slider": 0.03}
+
+
+def _slider_trace(tmp_path, stiffness, seed):
+    constants = PAPER.with_values(stiffness_N_m=stiffness, normal_load_N=0.3)
+    sim = simulate_trace(velocity_um_s=100.0, duration_s=60.0, sample_rate_hz=200.0,
+                         mu_s0=TRUTH["mu_s0_slider"], beta_s=TRUTH["beta_s_slider"],
+                         force_min_N=0.08, force_min_sd_N=0.005, noise_sd_N=5e-4, seed=seed,
+                         constants=constants)
+    path = tmp_path / f"slider_k{stiffness:g}.csv"
+    sim.trace.assign(velocity_um_s=100.0, stiffness_N_m=stiffness,
+                     normal_load_N=0.3).to_csv(path, index=False)
+    return path, sim
+
+
+@pytest.mark.slow
+def test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses(tmp_path):
+    from janssen.inference.fitting import fit, load_inputs
+
+    paths = [_slider_trace(tmp_path, k, seed)[0] for k, seed in ((168.0, 1), (1000.0, 2))]
+    datasets = load_inputs(paths)
+    assert [d.kind for d in datasets] == ["slider_stickslip"] * 2
+    result = fit(datasets, draws=400, tune=400, chains=2, seed=3)
+    for name, truth in TRUTH.items():
+        s = result.summary[name]
+        assert s["ci_low"] <= truth <= s["ci_high"], \
+            f"{name}={truth} not in 94% CI [{s['ci_low']:.4f}, {s['ci_high']:.4f}]"
+    assert result.summary["beta_s_slider"]["sd"] < 0.01, \
+        f"beta_s sd {result.summary['beta_s_slider']['sd']:.3g}: not informed by two springs"
+    assert result.adequacy["ok"], result.adequacy["verdict"]
+
+
+def test_simulated_slider_trace_events_follow_the_slider_law(tmp_path):
+    """The simulator's true cycles satisfy F_max = F_N µs(t_stick) (the slider law)."""
+    _, sim = _slider_trace(tmp_path, 168.0, 1)
+    ev = sim.events
+    mu = TRUTH["mu_s0_slider"] + TRUTH["beta_s_slider"] * np.log10(ev["t_stick_s"])
+    miss = np.max(np.abs(ev["force_max_N"] / (0.3 * mu) - 1))
+    assert len(ev) > 10 and miss < 1e-10, f"F_max off F_N µs(t) by {miss:.1e} relative"
+
+
+# --------------------------------------------------------------------------- real record
+
+def _real(path):
+    if not path.exists():
+        pytest.skip(f"{path} not shipped")
+    return path
+
+
+def test_check_names_the_slider_scene(capsys):
+    path = _real(K168)
+    status = cli.main(["check", str(path), "--set", f"normal_load_N={REAL_LOAD_N}",
+                       "--set", "stiffness_N_m=168", "--json"])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    report = json.loads(out.out)
+    assert report["files"][0]["scene"] == "slider_stickslip", report["files"]
+    names = [p["name"] for p in report["parameters"]]
+    assert {"mu_s0_slider", "beta_s_slider"} <= set(names) and "K" not in names, names
+
+
+def test_trace_without_height_or_load_says_it_assumed_a_column(capsys):
+    status = cli.main(["check", str(_real(K168)), "--json"])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    report = json.loads(out.out)
+    assumed = " ".join(report["assumed"][str(K168)])
+    assert "height 77 mm" in assumed and "normal_load_N" in assumed, assumed
+
+
+def test_real_record_fitted_end_to_end_as_a_slider(capsys, tmp_path):
+    path = _real(K168)
+    status = cli.main(["fit", str(path), "--set", f"normal_load_N={REAL_LOAD_N}",
+                       "--set", "stiffness_N_m=168", *TINY, "--json"])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    result = json.loads(out.out)
+    assert result["scene"] == ["slider_stickslip"], result["scene"]
+    mu0 = result["parameters"]["mu_s0_slider"]
+    assert 0.25 < mu0["mean"] < 0.5, f"µs0 {mu0['mean']:.3f}: outside paper-on-paper values"
+    assert "force_max_N_pred_spring_slider_k168_v1100" in result["parameters"]
+    assert result["adequacy"]["ok"], result["adequacy"]["verdict"]
+
+
+def test_near_inertial_record_is_refused_with_a_reason(capsys):
+    path = _real(K1002)
+    status = cli.main(["fit", str(path), "--set", f"normal_load_N={REAL_LOAD_N}",
+                       "--set", "stiffness_N_m=1002", *TINY])
+    err = capsys.readouterr().err
+    assert status == 2, f"exit {status}, stderr {err!r}"
+    assert "not clean stick-slip at kV" in err and "not fitted" in err, err
+    assert err.count("\n") == 1, f"not one line: {err!r}"
+
+
+def test_slider_event_file_reads_per_file_stiffness(tmp_path):
+    from janssen.inference.fitting import load_inputs
+
+    frame = pd.DataFrame({"velocity_um_s": [100.0, 100.0], "force_max_N": [0.12, 0.121],
+                          "force_min_N": [0.08, 0.081], "stiffness_N_m": [168.0, 500.0],
+                          "normal_load_N": [0.3, 0.3]})
+    path = tmp_path / "events.csv"
+    frame.to_csv(path, index=False)
+    status = cli.main(["check", str(path)])
+    assert status == 2, "two springs in one file should be refused"
+    frame.assign(stiffness_N_m=168.0).to_csv(path, index=False)
+    (ds,) = load_inputs([path])
+    assert ds.kind == "slider_stickslip"
