@@ -233,7 +233,7 @@ def _slider_stickslip_block(f, value):
     has = prev >= 0
     j = np.maximum(prev, 0)
     loc = loc + np.where(has, rho * (y[j] - loc[:, j]), 0.0)
-    sigma = sigma * np.where(has, np.sqrt(1.0 - rho**2), 1.0)
+    sigma = sigma * np.where(has, 1.0, 1.0 / np.sqrt(1.0 - rho**2))
     return y, loc, sigma, True
 
 

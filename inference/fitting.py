@@ -326,6 +326,7 @@ def slider_dataset(path, table, setup):
     :func:`.events.trace_dataset`). A record that is not clean stick-slip at
     ``kV`` (the near-inertial regime: the force rises slower than ``kV`` and the
     drops are rounded) is refused: the quasi-static model does not describe it."""
+    import numpy as np
     from janssen.models.constants import PAPER
 
     from .events import reduce_trace, trace_dataset
@@ -342,6 +343,7 @@ def slider_dataset(path, table, setup):
                              "this record (near the inertial regime?): not fitted", file=path)
         ds = trace_dataset(path, table=table, constants=constants)
         frame = ds.frame.drop(columns=["height_mm"], errors="ignore")
+        frame = frame.assign(cycle=np.arange(len(frame)))  # time order (AR(1) scatter)
         base = ds
     else:
         base = dataset_from_table(table)

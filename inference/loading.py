@@ -39,7 +39,9 @@ ASSUMED = {
     ("column", "rh_pct"): "one humidity (no c_rh)",
     ("column", "direction"): "direction +1 (piston pushed up) on every row",
     ("slider", "rh_pct"): "one humidity (no c_rh_slider)",
-    ("stickslip", "height_mm"): "height 77 mm (the paper's 380 g column)",
+    ("stickslip", "height_mm"): "height 77 mm (the paper's 380 g column); a slider on a "
+                                "spring instead: give normal_load_N and stiffness_N_m "
+                                "(columns or --set)",
     ("stickslip", "rh_pct"): "one humidity (no c_rh_s)",
     ("slider_stickslip", "rh_pct"): "one humidity",
     ("static_janssen", "direction"): "direction -1 (friction mobilised upwards) on every row",

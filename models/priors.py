@@ -124,6 +124,7 @@ DEFAULT_PRIORS = {
     "sigma_column": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_slider": Prior("HalfNormal", {"sigma": 0.02}),
     "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
+    "rho_slider_stickslip": Prior("Uniform", {"lower": -0.99, "upper": 0.99}),
     "sigma_static": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_tilt": Prior("HalfNormal", {"sigma": 1.0}),
 }
@@ -147,8 +148,11 @@ RATIONALE = {
                     "paper-on-paper µs ≈ 0.3–0.6 (a rough range, Heslot et al. 1994)",
     "beta_s_slider": "slider aging per decade, positive; paper-on-paper ≈ 0.01–0.05 "
                      "(a rough range, Heslot et al. 1994)",
-    "sigma_slider_stickslip": "relative scatter of a slider's F_max (on log F_max); real "
-                              "records scatter ~10 % from cycle to cycle",
+    "sigma_slider_stickslip": "relative scatter of a slider's F_max (on log F_max; with "
+                              "rho_slider_stickslip the cycle-to-cycle innovation); real "
+                              "records scatter ~10 %",
+    "rho_slider_stickslip": "cycle-to-cycle correlation of a record's F_max scatter (a "
+                            "track whose strength varies along it); flat on (-0.99, 0.99)",
     "sigma_column": "relative force noise (on log F)",
     "sigma_slider": "absolute noise of µ",
     "sigma_stickslip": "relative noise of F_max (on log F_max)",

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from .constants import PAPER, Constants
-from .stick import Regime, solve_stick_time
+from .stick import Regime, solve_slider_stick_time, solve_stick_time
 
 __all__ = ["SimulatedTrace", "simulate_trace", "EVENT_COLUMNS"]
 
@@ -65,8 +65,9 @@ class SimulatedTrace(NamedTuple):
     regime: str
 
 
-def simulate_trace(*, velocity_um_s, duration_s, sample_rate_hz, height_m, p_s0, q_s,
-                   force_min_N, force_min_sd_N=0.0, noise_sd_N=0.003, drift_N_per_s=0.0,
+def simulate_trace(*, velocity_um_s, duration_s, sample_rate_hz, force_min_N, height_m=None,
+                   p_s0=None, q_s=None, mu_s0=None, beta_s=None, force_min_sd_N=0.0,
+                   noise_sd_N=0.003, drift_N_per_s=0.0,
                    startup_s=0.0, startup_peak_N=None, steady_force_N=None, jitter=0.0,
                    slip_duration_s=0.005, seed, constants: Constants = PAPER) -> SimulatedTrace:
     """Simulate a force-probe record at one driving velocity.
@@ -83,6 +84,11 @@ def simulate_trace(*, velocity_um_s, duration_s, sample_rate_hz, height_m, p_s0,
         Column height ``H`` [m].
     p_s0, q_s : float
         ``K µs0`` and ``K βs`` of the strength ``S(t)`` (DESIGN.md §2).
+    mu_s0, beta_s : float
+        Instead of ``height_m``, ``p_s0`` and ``q_s``: a single slider on a spring,
+        of strength ``F_N (µs0 + βs log10 t)`` with ``F_N = constants.normal_load_N``
+        and the spring ``k = constants.stiffness_N_m``
+        (:func:`~janssen.models.stick.solve_slider_stick_time`).
     force_min_N : float
         Mean force after a slip [N].
     force_min_sd_N : float
@@ -131,10 +137,23 @@ def simulate_trace(*, velocity_um_s, duration_s, sample_rate_hz, height_m, p_s0,
         raise ValueError("simulate_trace: standard deviations and durations must be >= 0")
     rng = np.random.default_rng(seed)
     load_rate = constants.stiffness_N_m * velocity_um_s * 1e-6
-    physics = dict(velocity_um_s=velocity_um_s, height_m=height_m, p_s0=p_s0, q_s=q_s,
-                   constants=constants)
+    if mu_s0 is not None:
+        if beta_s is None or any(a is not None for a in (height_m, p_s0, q_s)):
+            raise ValueError("simulate_trace: give mu_s0 and beta_s (a slider) or height_m, "
+                             "p_s0 and q_s (a column), not both")
 
-    mean_cycle = solve_stick_time(force_min_N=force_min_N, **physics)
+        def physics(force_min):
+            return solve_slider_stick_time(
+                velocity_um_s=velocity_um_s, force_min_N=force_min,
+                stiffness_N_m=constants.stiffness_N_m,
+                normal_load_N=constants.normal_load_N, mu_s0=mu_s0, beta_s=beta_s)
+    else:
+        def physics(force_min):
+            return solve_stick_time(velocity_um_s=velocity_um_s, force_min_N=force_min,
+                                    height_m=height_m, p_s0=p_s0, q_s=q_s,
+                                    constants=constants)
+
+    mean_cycle = physics(force_min_N)
     regime = Regime(int(mean_cycle.regime))
     if regime == Regime.NEVER_SLIPS:
         raise ValueError("simulate_trace: the column never slips (alpha >= 1 or t_stick > horizon)")
@@ -187,7 +206,7 @@ def _stick_slip_knots(rng, duration_s, startup_s, peak0, load_rate, slip_s,
         batch = 16 if mean_period is None else int(duration_s / mean_period) + 2
         fmin = rng.normal(force_min_N, force_min_sd_N, batch) if force_min_sd_N > 0 else \
             np.full(batch, float(force_min_N))
-        sol = solve_stick_time(force_min_N=fmin, **physics)
+        sol = physics(fmin)
         if np.any(sol.regime != Regime.STICK_SLIP):
             bad = fmin[sol.regime != Regime.STICK_SLIP][0]
             raise ValueError(f"simulate_trace: a cycle drawn with F_min = {bad:.4g} N does not "
