@@ -3,6 +3,9 @@
 The physics functions run on NumPy arrays and PyTensor tensors alike.
 """
 
+# determinism: imported for its effect, PyTensor without fastmath (bit-identical results
+# in every process, cold or warm compile cache); before any graph is compiled.
+from . import determinism  # noqa: F401
 from .constants import PAPER, Constants
 from .friction import aging_exponent, mu_dynamic, mu_from_tilt, mu_static_aged
 from .janssen import (

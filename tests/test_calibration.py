@@ -20,6 +20,7 @@ for SCENE in tripod, column, slider, static_janssen, static, stickslip:
 import json
 import math
 import multiprocessing
+import os
 import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -121,6 +122,45 @@ def test_a_fit_is_reproducible_here_and_in_another_process():
         there = list(pool.map(_fit_summary, engines))
     for engine, a, b in zip(engines, here, there, strict=True):
         assert a == b, f"{engine}: a fit in a spawned process differs from the same fit here"
+
+
+_COLD_WARM_FIT = """
+import json
+from janssen.data import path
+from janssen.inference.fitting import fit, load_inputs
+result = fit(load_inputs([path("tripod.csv")]), engine="nuts", draws=100, tune=100, chains=1,
+             seed=19, predictive=False)
+print(json.dumps(result.summary))
+"""
+
+
+def test_a_cold_and_a_warm_compile_cache_give_the_same_bits(tmp_path):
+    """Issue 15: compiled afresh and loaded from PyTensor's cache, one fit, the same floats.
+
+    The first process compiles into an empty cache; the second loads every kernel
+    from it. With Numba's fastmath on these differed by up to 1 ulp in logp and
+    2e-8 relative in the summary; a warm cache on the test machine hid it.
+    """
+    env = {**os.environ, "PYTENSOR_FLAGS": f"base_compiledir={tmp_path / 'cache'}"}
+    runs = [subprocess.run([sys.executable, "-c", _COLD_WARM_FIT], env=env, capture_output=True,
+                           text=True, timeout=600) for _ in ("cold", "warm")]
+    for run in runs:
+        assert run.returncode == 0, run.stderr[-2000:]
+    cold, warm = (json.loads(run.stdout.strip().splitlines()[-1]) for run in runs)
+    assert cold == warm, f"cold-cache fit {cold} != warm-cache fit {warm}"
+
+
+def test_importing_the_models_turns_off_numba_fastmath():
+    """The flag behind issue 15 (see janssen.models.determinism), unless the user set it."""
+    code = "import janssen.models, pytensor; print(pytensor.config.numba__fastmath)"
+    env = {k: v for k, v in os.environ.items() if k != "PYTENSOR_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False"], out
+    env["PYTENSOR_FLAGS"] = "numba__fastmath=True"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["True"], f"an explicit PYTENSOR_FLAGS choice was overridden: {out}"
 
 
 def test_noise_is_the_models_own():
