@@ -334,12 +334,13 @@ def _choose_cores(cost_s, steps, chains):
     return workers if parallel < serial else 1
 
 
-def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_accept=0.8):
+def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_accept=0.8,
+          fn=None):
     import pymc as pm
     from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
 
     t0 = time.perf_counter()
-    fn = logp_dlogp(model)
+    fn = logp_dlogp(model) if fn is None else fn  # a refit of a compiled model reuses it
     layout = value_layout(model)
     first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
     compile_s = time.perf_counter() - t0
@@ -592,7 +593,8 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``cores`` and ``target_accept`` (nuts).
+        ``cores``, ``target_accept`` and ``fn`` (nuts: a compiled
+        :func:`.unconstrained.logp_dlogp` of ``model`` to reuse).
 
     Returns
     -------

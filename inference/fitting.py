@@ -445,6 +445,11 @@ def command_check(args) -> int:
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     fixed, constants = parse_settings(args.set, PAPER)
     priors = parse_priors(args.prior)
+    # The K-prior rule (models.priors.k_prior_defaults): say which default applied.
+    from janssen.models.priors import k_prior_defaults, k_prior_rule
+
+    kinds = [ds.kind for ds in datasets]
+    priors = {**k_prior_defaults(kinds), **priors}
     held = held_parameters(datasets)
     products = fixable_products(datasets, held)
     unknown = set(fixed) - set(held) - set(products)
@@ -475,6 +480,7 @@ def command_check(args) -> int:
                          "rows": len(ds.frame)} for ds in datasets],
               "scene": sorted({ds.scene for ds in datasets}), "parameters": rows,
               "constants": constants.as_dict(),
+              **({"k_prior": k_prior_rule(kinds)} if "K" in held else {}),
               **({"assumed": assumed_columns(datasets)} if assumed_columns(datasets) else {}),
               **({"ignored_columns": ignored_columns(datasets)}
                  if ignored_columns(datasets) else {})}
@@ -485,6 +491,8 @@ def command_check(args) -> int:
         print(f"{f['path']}: scene {f['scene']} ({f['kind']}), {f['rows']} rows")
     for path, what in report.get("assumed", {}).items():
         print(f"assumed for {path}: {'; '.join(what)}")
+    if "k_prior" in report:
+        print(report["k_prior"])
     print("parameters the model holds:")
     for r in rows:
         if "fixed_product" in r:

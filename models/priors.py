@@ -13,7 +13,9 @@ import math
 import re
 from dataclasses import dataclass, field
 
-__all__ = ["Prior", "DEFAULT_PRIORS", "POSITIVE", "parse_prior", "prior_for", "RATIONALE"]
+__all__ = ["Prior", "DEFAULT_PRIORS", "POSITIVE", "parse_prior", "prior_for", "RATIONALE",
+           "K_WEAK_PRIOR", "K_PRIOR_NAMES", "k_prior_defaults",
+           "k_prior_rule"]
 
 # Distribution name -> (positional argument names, whether support is positive).
 _DISTRIBUTIONS = {
@@ -30,7 +32,7 @@ _DISTRIBUTIONS = {
 
 #: Parameters that must stay positive: their prior needs positive support.
 POSITIVE = frozenset({
-    "K", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "mu_s0_slider",
+    "K", "K_dyn", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "mu_s0_slider",
     "beta_s_slider",
 })
 
@@ -106,6 +108,7 @@ def _tn(mu, sigma, lower=0.0):
 #: Default priors. Forces' noise is relative (on log F), friction noise absolute.
 DEFAULT_PRIORS = {
     "K": _tn(1.08, 0.05),
+    "K_dyn": _tn(1.0, 0.5),
     "kappa": Prior("Normal", {"mu": 0.0, "sigma": 0.2}),
     "mu_d_ref": _tn(0.15, 0.1),
     "b": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
@@ -121,17 +124,21 @@ DEFAULT_PRIORS = {
     "mu_s0_slider": _tn(0.45, 0.2),
     "beta_s_slider": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_slider_stickslip": Prior("HalfNormal", {"sigma": 0.1}),
+    "rho_slider_stickslip": Prior("Uniform", {"lower": -0.99, "upper": 0.99}),
     "sigma_column": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_slider": Prior("HalfNormal", {"sigma": 0.02}),
     "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
-    "rho_slider_stickslip": Prior("Uniform", {"lower": -0.99, "upper": 0.99}),
     "sigma_static": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_tilt": Prior("HalfNormal", {"sigma": 1.0}),
 }
 
 #: Why each default is what it is (printed by ``janssen check``).
 RATIONALE = {
-    "K": "static Janssen + tripod: K = 1.08 ± 0.05 (paper); K at V_ref when K moves",
+    "K": "no static Janssen file: the paper's static Janssen + tripod K = 1.08 ± 0.05 "
+         "stands in for them; with one: weak TruncatedNormal(1, 0.5) (K counted once)",
+    "K_dyn": "K of the flowing column at the anchor velocity (K_moves; the geometric mean "
+             "of the column's velocities): always the weak TruncatedNormal(1, 0.5), since "
+             "no experiment at rest measures it; K_dyn = static K is a check, not a prior",
     "kappa": "K(V) slope per decade; ±0.2 covers the paper's gap (≈ −0.13)",
     "mu_d_ref": "positive, weakly informative (paper: 0.13 at 16 µm/s)",
     "b": "velocity strengthening per decade, either sign (paper: 0.01–0.03)",
@@ -159,6 +166,49 @@ RATIONALE = {
     "sigma_static": "relative noise of static Janssen forces",
     "sigma_tilt": "tripod angle noise [deg]",
 }
+
+#: The weak K prior used when a static Janssen file is fitted: the data then carry
+#: the static K, and the paper's 1.08 ± 0.05 (itself static Janssen + tripod) would
+#: count it twice. Janssen's K lies between Rankine's active and passive
+#: coefficients, (1 − sin φ)/(1 + sin φ) ≈ 0.3 and its inverse ≈ 3 for a bead
+#: friction angle φ ≈ 30°, and measured values fall between ~0.5 and ~2: a
+#: truncated normal about 1 with sd 0.5 spans that and is flat at the data's scale.
+K_WEAK_PRIOR = _tn(1.0, 0.5)
+
+#: Parameters that are a stress redirection coefficient (the K-prior rule applies).
+K_PRIOR_NAMES = ("K", "K_dyn")
+
+
+def k_prior_defaults(kinds) -> dict:
+    """Default priors of ``K`` and ``K_dyn`` for data of the given file ``kinds``.
+
+    ``K_dyn`` (the flowing column's K in ``K_moves``) is always weak: nothing
+    at rest measures it, and whether it meets the static K is tested
+    (:mod:`janssen.inference.gap.wall`), not assumed. For ``K``: with a
+    static Janssen file (the data whose likelihood holds K, with the tripod's
+    µs), K is counted once: the weak :data:`K_WEAK_PRIOR`. Without
+    one, the paper's static Janssen + tripod result ``TruncatedNormal(1.08,
+    0.05)`` stands in for those data. A tripod alone carries no K (it sees µs
+    only), so it does not change the rule.
+
+    Returns
+    -------
+    dict
+        ``{name: Prior}`` for :data:`K_PRIOR_NAMES`, to be overridden by the
+        user's ``--prior``.
+    """
+    weak = "static_janssen" in set(kinds)
+    return {"K": K_WEAK_PRIOR if weak else DEFAULT_PRIORS["K"], "K_dyn": K_WEAK_PRIOR}
+
+
+def k_prior_rule(kinds) -> str:
+    """Which K prior applied, in words (for ``janssen check`` and the gap report)."""
+    if "static_janssen" in set(kinds):
+        return (f"K prior: weak {K_WEAK_PRIOR} because a static Janssen file is fitted "
+                "(the static K comes from the data, counted once)")
+    return (f"K prior: the paper's {DEFAULT_PRIORS['K']} (static Janssen + tripod) because "
+            "no static Janssen file is fitted")
+
 
 _PRIOR_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([A-Za-z]+)\s*\((.*)\)\s*$")
 

@@ -109,6 +109,8 @@ SCENARIOS = {
                SLIDER["b_slider"] - effective_b_col(COLUMN_V, k_of_v_product(COLUMN_V)),
                KAPPA_TRUE),
     "b_col": (lambda f, s: _column_own_law(f, b=0.012, mu_d_ref=0.11023, seed=s), 0.015, None),
+    # The column's own law, its level 0.03 (≈ 25 %) above the slider's at 10 µm/s.
+    "level": (lambda f, s: _column_own_law(f, b=0.012, mu_d_ref=0.14, seed=s), 0.015, None),
 }
 
 
@@ -168,8 +170,6 @@ def test_a_paper_sized_gap_is_found_but_K_and_mu_are_not_told_apart(results, nam
     _, db_true, kappa_true = SCENARIOS[name]
     _recovered(r.delta_b, db_true, f"delta_b ({name})")
     assert r.delta_b["ci_low"] > 0, f"{name}: delta_b interval reaches 0: {r.delta_b}"
-    if kappa_true is not None:
-        _recovered(r.kappa, kappa_true, f"kappa ({name})")
     assert r.findings["status"] == "gap", (r.findings, r.differences)
     assert r.loo["shared"]["weight"] < 0.05, r.loo
     assert not r.findings["separable"], (
@@ -178,17 +178,126 @@ def test_a_paper_sized_gap_is_found_but_K_and_mu_are_not_told_apart(results, nam
     assert r.verdict.startswith("There is a gap"), r.verdict
 
 
+def test_one_wall_law_recovers_K_of_V_with_its_band(results):
+    """Data made by K(V) = 1.08 + κ·log10 V under one wall law: K(V) = p/µ_slider holds
+    the truth at every column velocity inside its band, moves by κ per decade, and its
+    difference from the static K at the slowest velocity (10 µm/s) is the truth's κ·1."""
+    w = results("K_of_V").one_wall_law
+    for k in w["K"]:
+        truth = K_TRUE + KAPPA_TRUE * math.log10(k["velocity_um_s"])
+        assert k["ci_low"] <= truth <= k["ci_high"], (
+            f"K({k['velocity_um_s']:g}) truth {truth:.4f} not in [{k['ci_low']:.4f}, "
+            f"{k['ci_high']:.4f}]")
+    _recovered(w["K_moves_by"], KAPPA_TRUE, "K_moves_by (one wall law)")
+    assert w["moves"], w["K_moves_by"]
+    d = w["difference"]
+    _recovered(d, KAPPA_TRUE * 1.0, "K(10 µm/s) − K_static")
+
+
+def test_static_K_check_fails_when_the_column_level_differs(results):
+    """K constant, column friction level 25 % above the slider's: p/µ_slider at 10 µm/s is
+    ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails, the verdict
+    says µ differs."""
+    r = results("level")
+    w = r.findings["one_wall_law"]
+    assert not w["static_K_consistent"], w
+    assert w["z"] > 5, f"z = {w['z']:.1f}, expected a far miss"
+    assert r.findings["overall"] == "mu_differs", r.findings
+    assert "The static-K check fails" in r.verdict, r.verdict
+
+
+def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
+    """K(V) meets the static K at the slowest column velocity (the study's K_moves case):
+    the check passes and the honest verdict is 'cannot separate'."""
+    from janssen.inference.gap.study import simulate_case
+
+    r = gap.run_gap(load_datasets(simulate_case("K_moves", tmp_path, seed=3)), seed=5,
+                    sensitivity=(), anchors=(), **BUDGET)
+    w = r.findings["one_wall_law"]
+    assert w["static_K_consistent"], w
+    assert w["K_moves_by"]["ci_high"] < 0, w
+    assert r.findings["overall"] == "cannot separate", r.findings
+    assert "Force data cannot split those" in r.verdict, r.verdict
+
+
+def test_verdict_does_not_depend_on_v_ref(files):
+    """V_ref over five decades (1e-3 … 1e2 µm/s): the same verdict, and
+    elpd(K_moves) − elpd(mu_differs) moves by less than a quarter of its se."""
+    base = None
+    for v_ref in (1.0, 1e-3, 1e2):
+        r = gap.run_gap(load_datasets(files["K_of_V"]), seed=7, sensitivity=(), anchors=(),
+                        constants=PAPER.with_values(v_ref_um_s=v_ref), **BUDGET)
+        km = r.differences["K_moves_vs_mu_differs"]
+        if base is None:
+            base = (r.findings["overall"], km)
+            continue
+        assert r.findings["overall"] == base[0], (v_ref, r.findings, base)
+        shift = (km["elpd_diff"] - base[1]["elpd_diff"]) / base[1]["se"]
+        assert abs(shift) < 0.25, (f"V_ref = {v_ref:g}: Δelpd {km['elpd_diff']:+.2f} against "
+                                   f"{base[1]['elpd_diff']:+.2f} ± {base[1]['se']:.2f}, "
+                                   f"moved by {shift:+.2f} se")
+
+
+def test_k_prior_rule_counts_the_static_K_once(files):
+    """With a static Janssen file the default K prior is the weak one; without, the paper's."""
+    from janssen.models.priors import DEFAULT_PRIORS, K_WEAK_PRIOR
+    from janssen.models.scenes import build_model
+
+    column, slider, tripod, static = files["b_col"]
+    with_static = build_model(load_datasets([column, slider, tripod, static]),
+                              column_law="K_moves")
+    assert with_static.priors["K"] == K_WEAK_PRIOR == with_static.priors["K_dyn"]
+    assert K_WEAK_PRIOR.args["sigma"] >= 0.5
+    without = build_model(load_datasets([column, slider, tripod]), column_law="mu_differs")
+    assert without.priors["K"] == DEFAULT_PRIORS["K"], without.priors["K"]
+    assert DEFAULT_PRIORS["K"].args == {"mu": 1.08, "sigma": 0.05, "lower": 0.0}
+
+
+def test_check_says_which_K_prior_applied(files, capsys):
+    column, _, tripod, static = map(str, files["b_col"])
+    assert main(["check", column, static, tripod]) == 0
+    assert "K prior: weak TruncatedNormal(mu=1, sigma=0.5" in capsys.readouterr().out
+    assert main(["check", column, tripod]) == 0
+    assert "K prior: the paper's TruncatedNormal(mu=1.08, sigma=0.05" in capsys.readouterr().out
+
+
+def test_small_confusion_matrix():
+    """One dataset per case, a small budget: the cases the static-K check can tell apart
+    come out right; K_moves (which a slope-only µ difference mimics) is not called
+    mu_differs. The full study is the slow test below and the README's table."""
+    from janssen.inference.gap.study import confusion_matrix
+
+    counts, runs = confusion_matrix(1, cases=("no_gap", "K_moves", "mu_differs"), seed=1,
+                                    draws=300, tune=300, chains=2)
+    assert counts.loc["no_gap", "no gap"] == 1, runs
+    assert counts.loc["mu_differs", "mu_differs"] == 1, runs
+    assert counts.loc["K_moves", "mu_differs"] == 0, runs
+    assert counts.to_numpy().sum() == 3
+
+
+@pytest.mark.slow
+def test_confusion_matrix_full():
+    """Ten datasets per case (about 10 minutes): the error rates of the README."""
+    from janssen.inference.gap.study import confusion_matrix
+
+    counts, runs = confusion_matrix(10, seed=100, draws=500, tune=300, chains=2)
+    print(counts.to_string())
+    assert counts.loc["no_gap", "no gap"] >= 8, counts
+    assert counts.loc["mu_differs", "mu_differs"] >= 9, counts
+    assert counts.loc["K_moves", "mu_differs"] <= 2, counts
+
+
 def test_sensitivity_refits_report_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
     (key,) = sens["settings"]
     s = sens["settings"][key]
-    assert key == "K_sd_x3" and s["refit"] == list(gap.GAP_LAWS), sens
-    assert "sigma=0.15" in s["prior"], s["prior"]
+    assert key == "K_sd_x3" and set(s["refit"]) == set(gap.GAP_LAWS), sens
+    assert "sigma=1.5" in s["prior"], s["prior"]
     # Tripod + static Janssen pin K far tighter than its prior: a wider prior moves nothing.
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
-    assert "Prior sensitivity: the verdict is the same" in r.verdict, r.verdict
+    assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
 
 
 def test_loo_is_on_the_joint_pointwise_log_likelihood(results, files):
@@ -214,7 +323,8 @@ def test_column_friction_reproduces_the_models_likelihood(results, law):
     fit = results("K_of_V").fits[law]
     post, frame = fit.tree["posterior"], fit.spec.observed["obs_column"]
     _, p = gap.column_friction(post, law, velocity_um_s=frame["velocity_um_s"],
-                               rh_pct=frame["rh_pct"], constants=PAPER)
+                               rh_pct=frame["rh_pct"], constants=PAPER,
+                               anchor_decades=fit.timing["settings"]["k_anchor_decades"])
     mean = log_janssen_force(frame["height_mm"].to_numpy() * 1e-3, p=p,
                              direction=frame["direction"].to_numpy())
     sigma = np.asarray(post["sigma_column"]).reshape(-1, 1)
@@ -291,13 +401,17 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
     assert isinstance(report["verdict"], str) and "gap" in report["verdict"]
     assert report["fixed"] == {"K": 1.08}
     sens = report["sensitivity"]
-    assert set(sens["settings"]) == {"kappa_sd_x3", "kappa_sd_x1/3"}, sens
+    assert set(sens["settings"]) == {"kappa_sd_x3", "kappa_sd_x1/3", "anchor_slowest",
+                                     "anchor_fastest"}, sens
     assert all(v["refit"] == ["K_moves"] for v in sens["settings"].values()), sens
     assert len(sens["skipped"]) == 2 and all("K_sd" in s for s in sens["skipped"]), sens
     written = {p.name for p in out.iterdir()}
     assert written >= {"posterior_shared.nc", "posterior_K_moves.nc", "posterior_mu_differs.nc",
                        "comparison.csv", "sensitivity.csv", "gap.json", "mu_velocity.png",
-                       "delta_b.png"}, written
+                       "delta_b.png", "k_velocity.png"}, written
+    wall = report["findings"]["one_wall_law"]
+    assert {"K_moves_by", "static_K_consistent"} <= set(wall), wall
+    assert set(report["findings"]) >= {"status", "separable", "favoured", "one_wall_law"}
     assert json.loads((out / "gap.json").read_text()) == report
     table = pd.read_csv(out / "comparison.csv", index_col="model")
     assert set(table.index) == set(gap.GAP_LAWS) and "elpd_loo" in table

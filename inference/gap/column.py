@@ -8,7 +8,7 @@ __all__ = ["column_friction", "parameter_draws"]
 
 
 def column_friction(posterior, law, *, velocity_um_s, rh_pct=None, fixed=None,
-                    constants=None):
+                    constants=None, anchor_decades=0.0):
     """``K(V)·µ(V, RH) / K`` of the column under ``law``, per posterior draw.
 
     Evaluates :func:`janssen.models.scenes.column_product`, the same function
@@ -16,7 +16,8 @@ def column_friction(posterior, law, *, velocity_um_s, rh_pct=None, fixed=None,
     it against the model's log-likelihood):
 
     - ``shared``: ``µ = µd_ref + b_slider·d + c·ΔRH``;
-    - ``K_moves``: ``(1 + κ d / K)·(µd_ref + b_slider·d + c·ΔRH)``;
+    - ``K_moves``: ``(1 + κ d_K / K_dyn)·(µd_ref + b_slider·d + c·ΔRH)``,
+      ``d_K = d − anchor_decades`` (K_dyn = K(V_anchor));
     - ``mu_differs``: ``µd_ref + b_col·d + c·ΔRH``;
 
     with ``d = log10(V/V_ref)``, ``ΔRH = RH − RH_ref`` and ``c`` the column's
@@ -35,6 +36,9 @@ def column_friction(posterior, law, *, velocity_um_s, rh_pct=None, fixed=None,
     fixed : dict, optional
         Values of parameters fixed in the fit (absent from the posterior).
     constants : Constants, optional
+    anchor_decades : float
+        log10(V_anchor/V_ref) of K_moves (the fit's
+        ``timing["settings"]["k_anchor_decades"]``).
 
     Returns
     -------
@@ -51,10 +55,12 @@ def column_friction(posterior, law, *, velocity_um_s, rh_pct=None, fixed=None,
     rh = None if rh_pct is None else np.atleast_1d(np.asarray(rh_pct, float))[None, :]
     c_rh = draws("c_rh") if _holds(posterior, fixed, "c_rh") else draws("c_rh_slider")
     b = draws("b_col") if law == "mu_differs" else draws("b_slider")
-    K = draws("K")
-    p = column_product(K=K, mu_ref=draws("mu_d_ref"), decades=np.log10(v / c.v_ref_um_s),
+    K = draws("K_dyn") if law == "K_moves" else draws("K")
+    decades = np.log10(v / c.v_ref_um_s)
+    p = column_product(K=K, mu_ref=draws("mu_d_ref"), decades=decades,
                        d_rh=0.0 if rh is None else rh - c.rh_ref_pct, b=b, c_rh=c_rh,
-                       kappa=draws("kappa") if law == "K_moves" else 0.0)
+                       kappa=draws("kappa") if law == "K_moves" else 0.0,
+                       k_decades=decades - (anchor_decades or 0.0))
     p = np.broadcast_to(p, np.broadcast_shapes(np.shape(p), np.shape(K), v.shape))
     return p / K, p
 

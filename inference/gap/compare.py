@@ -13,8 +13,8 @@ import math
 import arviz as az
 import numpy as np
 
-__all__ = ["SEPARATION_SE", "SEPARATION_MIN_ELPD", "elpd_difference", "distinct",
-           "compare_models", "decide", "short_verdict"]
+__all__ = ["SEPARATION_SE", "SEPARATION_MIN_ELPD", "VERDICT_LABELS", "elpd_difference",
+           "distinct", "compare_models", "decide", "overall_label", "short_verdict"]
 
 
 #: Two elpds differ when |Δelpd| exceeds this many standard errors of Δ ...
@@ -23,6 +23,10 @@ SEPARATION_SE = 2.0
 
 #: ... and is at least this large (arviz flags |Δelpd| < 4 as "similar predictions").
 SEPARATION_MIN_ELPD = 4.0
+
+
+#: The one-line answers the verdict can give (the confusion matrix's columns).
+VERDICT_LABELS = ("no gap", "inconclusive", "cannot separate", "K_moves", "mu_differs")
 
 
 def elpd_difference(a, b) -> dict:
@@ -55,7 +59,7 @@ def compare_models(elpds, infos):
             "K_moves_vs_mu_differs": elpd_difference(elpds["K_moves"], elpds["mu_differs"])}
 
 
-def decide(delta_b: dict, differences: dict) -> dict:
+def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -> dict:
     """The decisions behind the verdict.
 
     Parameters
@@ -64,6 +68,8 @@ def decide(delta_b: dict, differences: dict) -> dict:
         Summary of b_slider − b_col (``ci_low``, ``ci_high``).
     differences : dict
         As :attr:`GapResult.differences`.
+    one_wall_law : dict, optional
+        The summary of :func:`.wall.one_wall_law`.
 
     Returns
     -------
@@ -71,8 +77,11 @@ def decide(delta_b: dict, differences: dict) -> dict:
         ``delta_b_excludes_0``; ``shared_loses`` (the shared model's elpd is
         distinctly below the better of the other two); ``status``: ``gap``
         (both), ``no gap`` (neither) or ``inconclusive``; ``separable``
-        (K_moves and mu_differs distinct); ``favoured``: the better of the
-        two when separable, else None.
+        (K_moves and mu_differs distinct by LOO, free column level);
+        ``favoured``: the better of the two when separable, else None;
+        ``one_wall_law``: ``{"K_moves_by", "moves", "static_K_consistent",
+        "z", "K_slowest", "K_static"}``; ``overall``: one of
+        :data:`VERDICT_LABELS` (:func:`overall_label`).
     """
     excludes = delta_b["ci_low"] > 0 or delta_b["ci_high"] < 0
     s = differences["shared_vs_best"]
@@ -82,14 +91,42 @@ def decide(delta_b: dict, differences: dict) -> dict:
     km = differences["K_moves_vs_mu_differs"]
     separable = distinct(km)
     favoured = ("K_moves" if km["elpd_diff"] > 0 else "mu_differs") if separable else None
-    return {"delta_b_excludes_0": bool(excludes), "shared_loses": bool(loses),
-            "status": status, "separable": bool(separable), "favoured": favoured}
+    out = {"delta_b_excludes_0": bool(excludes), "shared_loses": bool(loses),
+           "status": status, "separable": bool(separable), "favoured": favoured}
+    if one_wall_law is not None:
+        out["one_wall_law"] = {k: one_wall_law[k] for k in
+                               ("K_moves_by", "moves", "static_K_consistent", "z",
+                                "K_slowest", "K_static")}
+    out["overall"] = overall_label(out)
+    return out
+
+
+def overall_label(findings) -> str:
+    """The verdict in one label of :data:`VERDICT_LABELS`.
+
+    - ``no gap`` / ``inconclusive``: the status when there is no clear gap;
+    - ``mu_differs``: a gap, and the one-wall-law reading fails its test
+      (K(V_slowest) = p/µ_slider does not meet the static K): the column's
+      wall friction is not the slider's (taking K continuous from rest to
+      the slowest flow);
+    - with the test passed: the LOO comparison's favourite when it separates
+      the two (free column level), else ``cannot separate``: a K that moves
+      and meets the static K, and a column friction that differs from the
+      slider's in slope only, give the same forces.
+    """
+    if findings["status"] != "gap":
+        return findings["status"]
+    wall = findings.get("one_wall_law")
+    if wall is not None and not wall["static_K_consistent"]:
+        return "mu_differs"
+    return findings["favoured"] or "cannot separate"
 
 
 def short_verdict(findings) -> str:
     """A short form of the verdict, for the sensitivity table."""
+    label = findings.get("overall") or overall_label(findings)
     if findings["status"] != "gap":
         return findings["status"]
-    if findings["favoured"]:
-        return f"gap; favours {findings['favoured']}"
-    return "gap; cannot separate K and µ"
+    if label == "cannot separate":
+        return "gap; cannot separate K and µ"
+    return f"gap; favours {label}"

@@ -50,6 +50,10 @@ class GapResult:
     ci_prob : float
     inputs : list of str
     timing : dict
+    one_wall_law : dict
+        K(V) = p(V)/µ_slider(V) and the static-K check (:func:`.wall.one_wall_law`).
+    wall_draws : dict
+        Its draws, for the figure.
     """
 
     fits: dict
@@ -66,6 +70,8 @@ class GapResult:
     ci_prob: float = 0.94
     inputs: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    one_wall_law: dict = field(default_factory=dict)
+    wall_draws: dict = field(default_factory=dict, repr=False)
 
 
 def classify(datasets) -> dict:

@@ -5,6 +5,8 @@
   µ = p(V)/K per posterior draw (:func:`.column.column_friction`), with the
   column data inverted by the Janssen law (eq. 1) into p and divided by the
   model's posterior mean K. Bands are the ``ci_prob`` equal-tailed intervals.
+- ``k_velocity.png``: K(V) = p(V)/µ_slider(V) under one wall law, its band
+  at the column's velocities, and the static K (mean and band) marked.
 - ``delta_b.png``: posterior of delta_b = b_slider − b_col (mu_differs) and
   of κ (K_moves), with 0 marked and the interval shaded.
 """
@@ -17,7 +19,7 @@ from ..plotting import group_labels, pyplot
 from .column import column_friction, parameter_draws
 from .data import GAP_LAWS
 
-__all__ = ["gap_figures", "mu_velocity_figure", "delta_b_figure"]
+__all__ = ["gap_figures", "mu_velocity_figure", "delta_b_figure", "k_velocity_figure"]
 
 _TITLES = {
     "shared": "shared: column µ = slider law",
@@ -65,18 +67,20 @@ def _slider_panel(ax, post, fixed, frame, ci_prob, constants):
                 mfc="none", label=f"{tag}: data")
 
 
-def _column_panel(ax, post, fixed, law, frame, ci_prob, constants, colors):
+def _column_panel(ax, post, fixed, law, frame, ci_prob, constants, colors, fit_settings=None):
     v = frame["velocity_um_s"].to_numpy(float)
     grid = _grid(v, pad=0.05)
     p_data = invert_janssen(frame["force_N"].to_numpy(float),
                             frame["height_mm"].to_numpy(float) * 1e-3,
                             direction=frame["direction"].to_numpy(float), constants=constants)
-    k_mean = float(np.mean(parameter_draws(post, fixed, "K", column=True)))
+    k_name = "K_dyn" if law == "K_moves" else "K"
+    k_mean = float(np.mean(parameter_draws(post, fixed, k_name, column=True)))
+    anchor = (fit_settings or {}).get("k_anchor_decades") or 0.0
     for i, (mask, label) in enumerate(group_labels(frame, ("rh_pct", "height_mm"))):
         rh = frame["rh_pct"].to_numpy(float)[mask][0] if "rh_pct" in frame else None
         mu, _ = column_friction(post, law, velocity_um_s=grid,
                                 rh_pct=None if rh is None else np.full(grid.size, rh),
-                                fixed=fixed, constants=constants)
+                                fixed=fixed, constants=constants, anchor_decades=anchor)
         color = colors[i % len(colors)]
         tag = f"column{_pretty(label)}"
         _band(ax, grid, mu, ci_prob, color, f"{tag}: p(V)/K")
@@ -96,10 +100,10 @@ def mu_velocity_figure(result):
         _slider_panel(ax, post, spec.fixed, spec.observed["obs_slider"], result.ci_prob,
                       spec.constants)
         _column_panel(ax, post, spec.fixed, law, spec.observed["obs_column"], result.ci_prob,
-                      spec.constants, colors)
+                      spec.constants, colors, fit.timing.get("settings"))
         info = result.loo[law]
-        ax.set_title(f"{_TITLES[law]}\nelpd_loo {info['elpd_loo']:.1f} ± {info['se']:.1f}, "
-                     f"weight {info['weight']:.2f}", fontsize=9)
+        ax.set_title(f"{_TITLES[law]}\nelpd_loo {info['elpd_loo']:.1f} ± {info['se']:.1f}",
+                     fontsize=9)
         ax.set_xscale("log")
         ax.set_xlabel("velocity V [µm/s]")
         ax.grid(alpha=0.3, which="both", lw=0.4)
@@ -141,7 +145,34 @@ def delta_b_figure(result):
     kappa = parameter_draws(k.tree["posterior"], k.spec.fixed, "kappa")
     _posterior_panel(b, np.atleast_1d(kappa), result.kappa,
                      result.ci_prob, "κ = dK / dlog10 V [per decade of V]",
-                     "K(V) = K + κ·log10(V/V_ref) (K_moves)", "0 (K constant)")
+                     "K(V) = K_dyn + κ·log10(V/V_anchor) (K_moves)", "0 (K constant)")
+    fig.tight_layout()
+    return fig
+
+
+def k_velocity_figure(result):
+    """K(V) = p(V)/µ_slider(V) under one wall law, with the static K marked."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    d, w = result.wall_draws, result.one_wall_law
+    v, k = d["velocity_um_s"], d["K"]
+    lo, med, hi = np.quantile(k, [(1 - result.ci_prob) / 2, 0.5, (1 + result.ci_prob) / 2],
+                              axis=0)
+    ax.fill_between(v, lo, hi, color="C0", alpha=0.25, lw=0,
+                    label=f"K(V) = p/µ_slider, {100 * result.ci_prob:g}% band")
+    ax.plot(v, med, "o-", color="C0", ms=3, lw=1.2, label="K(V), posterior median")
+    ks = w["K_static"]
+    ax.axhspan(ks["ci_low"], ks["ci_high"], color="C3", alpha=0.15, lw=0)
+    ax.axhline(ks["mean"], color="C3", ls="--", lw=1.2,
+               label=f"static K = {ks['mean']:.3f} ({ks['source']})")
+    ax.set_xscale("log")
+    ax.set_xlabel("velocity V [µm/s]")
+    ax.set_ylabel("stress redirection coefficient K [-]")
+    verdict = "consistent" if w["static_K_consistent"] else "inconsistent"
+    ax.set_title(f"one wall law: K moves by {w['K_moves_by']['mean']:+.3f}/decade; "
+                 f"K(slowest) vs static K: z = {w['z']:+.1f} ({verdict})", fontsize=9)
+    ax.grid(alpha=0.3, which="both", lw=0.4)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
 
@@ -150,7 +181,10 @@ def gap_figures(result, out_dir) -> list:
     """Write the gap figures into ``out_dir``; returns their paths."""
     plt = pyplot()
     written = []
-    for stem, make in (("mu_velocity", mu_velocity_figure), ("delta_b", delta_b_figure)):
+    makers = [("mu_velocity", mu_velocity_figure), ("delta_b", delta_b_figure)]
+    if result.wall_draws:
+        makers.append(("k_velocity", k_velocity_figure))
+    for stem, make in makers:
         fig = make(result)
         path = out_dir / f"{stem}.png"
         fig.savefig(path, dpi=120)

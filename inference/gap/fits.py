@@ -1,23 +1,26 @@
 """The three fits of the gap, and what is computed from a set of them.
 
-:func:`fit_laws` fits each law to the same data (each model gets the priors
-and fixed values of the parameters it holds); :func:`evaluate_laws` gives
-their LOO, comparison, the gap quantities (delta_b, b_slider, b_col, κ) and
-the findings of :func:`.compare.decide`.
+:func:`compile_laws` builds and compiles each law once (each model gets the
+priors and fixed values of the parameters it holds); :func:`fit_laws`
+samples them (a sensitivity refit samples the same compiled models under
+other prior widths or anchors, :mod:`.compiled`); :func:`evaluate_laws`
+gives their LOO, comparison, the gap quantities (delta_b, b_slider, b_col,
+κ) and the findings of :func:`.compare.decide`.
 """
 
 import xarray as xr
 from janssen.models.scenes import PRODUCTS, held_parameters
 
 from ..errors import UsageError
-from ..fitting import fit
 from ..summary import summarize
 from .column import parameter_draws
 from .compare import compare_models, decide
+from .compiled import compile_law, sample_law
 from .data import GAP_LAWS
 from .loo import joint_loo
+from .wall import one_wall_law
 
-__all__ = ["check_names", "fit_laws", "evaluate_laws", "gap_quantities"]
+__all__ = ["check_names", "compile_laws", "fit_laws", "evaluate_laws", "gap_quantities"]
 
 
 def _for_law(values, held, products=()):
@@ -66,9 +69,18 @@ def gap_quantities(fits, ci_prob):
             _quantity(fits["K_moves"], "kappa", ci_prob))
 
 
-def fit_laws(datasets, laws, held, kw, priors, fixed):
-    return {law: fit(datasets, column_law=law, priors=_for_law(priors, held[law]),
-                     fixed=_for_law(fixed, held[law], _product_names()), **kw)
+def compile_laws(datasets, laws, held, priors, fixed, constants):
+    """``{law: CompiledLaw}``: each law's model built and compiled once."""
+    return {law: compile_law(datasets, law, priors=_for_law(priors, held[law]),
+                             fixed=_for_law(fixed, held[law], _product_names()),
+                             constants=constants)
+            for law in laws}
+
+
+def fit_laws(compiled, laws, kw, *, prior_scales=None, anchor_decades=None):
+    """Sample the compiled ``laws`` (``kw``: engine, draws, tune, chains, seed, ci_prob)."""
+    return {law: sample_law(compiled[law], **kw, prior_scales=prior_scales,
+                            anchor_decades=anchor_decades if law == "K_moves" else None)
             for law in laws}
 
 
@@ -76,8 +88,9 @@ def _product_names():
     return tuple(PRODUCTS.values())
 
 
-def evaluate_laws(fits, loo_cache, ci_prob, moment_match):
-    """LOO, comparison, gap quantities and findings of a set of fits."""
+def evaluate_laws(fits, loo_cache, ci_prob, moment_match, *, static_from_data=True):
+    """LOO, comparison, gap quantities and findings of a set of fits (with the
+    one-wall-law reading of :func:`.wall.one_wall_law` in ``findings``)."""
     elpds, infos = {}, {}
     for law in GAP_LAWS:
         # Reuse the LOO of a fit already evaluated (the base fits, in the sensitivity
@@ -90,4 +103,7 @@ def evaluate_laws(fits, loo_cache, ci_prob, moment_match):
         infos[law] = dict(info)
     differences = compare_models(elpds, infos)
     delta_b, b_slider, b_col, kappa = gap_quantities(fits, ci_prob)
-    return infos, differences, (delta_b, b_slider, b_col, kappa), decide(delta_b, differences)
+    wall, _ = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
+                           static_from_data=static_from_data)
+    return (infos, differences, (delta_b, b_slider, b_col, kappa),
+            decide(delta_b, differences, wall))

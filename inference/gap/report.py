@@ -13,7 +13,14 @@ from .data import GAP_LAWS, GapResult
 from .figures import gap_figures
 from .verdict import mean_sd_text
 
-__all__ = ["MODEL_KEYS", "gap_json", "format_report", "write_gap_outputs"]
+__all__ = ["MODEL_KEYS", "WEIGHTS_NOTE", "gap_json", "format_report", "write_gap_outputs"]
+
+
+#: What stacking weights are, printed with them (and in the JSON).
+WEIGHTS_NOTE = ("stacking weights (Yao et al. 2018) are the mixture of the models' "
+                "predictive distributions that predicts left-out rows best; they are not "
+                "probabilities that a model is true, and between models that predict alike "
+                "they swing to one side on small elpd differences")
 
 
 MODEL_KEYS = ("elpd_loo", "se", "weight", "p_loo", "elpd_diff", "dse", "max_pareto_k",
@@ -37,6 +44,8 @@ def gap_json(result: GapResult) -> dict:
         "b_slider": result.b_slider,
         "b_col": result.b_col,
         "notes": result.notes,
+        "one_wall_law": result.one_wall_law,
+        "weights_note": WEIGHTS_NOTE,
         "loo": {"method": "PSIS-LOO on the joint pointwise log-likelihood (all observed "
                           "variables concatenated), moment matching for high Pareto k; "
                           "stacking weights",
@@ -63,8 +72,10 @@ def format_report(result: GapResult) -> str:
     pct = f"{100 * result.ci_prob:g}%"
     lines = [f"janssen gap: {' + '.join(Path(p).name for p in result.inputs)}, engine "
              f"{result.fits['shared'].engine}, {result.timing['wall_s']:.0f} s", ""]
+    # Weights beside "cannot separate" invite over-reading: shown only when LOO separates.
+    show_w = result.findings["separable"]
     head = (f"{'model':<12}{'elpd_loo':>10}{'se':>7}{'p_loo':>7}{'Δelpd':>8}{'dse':>6}"
-            f"{'weight':>8}{'max k':>7}  diagnostics")
+            + (f"{'weight':>8}" if show_w else "") + f"{'max k':>7}  diagnostics")
     lines += [head, "-" * len(head)]
     for law in sorted(GAP_LAWS, key=lambda m: -result.loo[m]["elpd_loo"]):
         i, d = result.loo[law], result.fits[law].diagnostics
@@ -72,8 +83,14 @@ def format_report(result: GapResult) -> str:
                                       f"{_fmt(d['max_r_hat'], '.3f')}, ESS "
                                       f"{_fmt(d['min_ess_bulk'], '.0f')})")
         lines.append(f"{law:<12}{i['elpd_loo']:>10.1f}{i['se']:>7.1f}{i['p_loo']:>7.1f}"
-                     f"{i['elpd_diff']:>8.1f}{i['dse']:>6.1f}{i['weight']:>8.2f}"
-                     f"{i['max_pareto_k']:>7.2f}  {diag}")
+                     f"{i['elpd_diff']:>8.1f}{i['dse']:>6.1f}"
+                     + (f"{i['weight']:>8.2f}" if show_w else "")
+                     + f"{i['max_pareto_k']:>7.2f}  {diag}")
+    lines += textwrap.wrap(("weight: " + WEIGHTS_NOTE + ".") if show_w else
+                           "Stacking weights are not shown: LOO does not separate K_moves "
+                           "from mu_differs, and weights between models that predict alike "
+                           "swing on small elpd differences (they are in --json, with "
+                           "weights_note).", 92)
     s = result
     lines += ["", f"{'':<28}{'mean':>9}{'sd':>9}{pct + ' low':>10}{pct + ' high':>10}"]
     for label, q in (("delta_b = b_slider − b_col", s.delta_b),
@@ -81,9 +98,23 @@ def format_report(result: GapResult) -> str:
                      ("kappa (K_moves)", s.kappa)):
         lines.append(f"{label:<28}{q['mean']:>9.4f}{q['sd']:>9.4f}{q['ci_low']:>10.4f}"
                      f"{q['ci_high']:>10.4f}")
+    w = s.one_wall_law
+    if w:
+        lines += ["", f"one wall law: K(V) = p(V)/µ_slider(V) at RH "
+                      f"{'—' if w['rh_pct'] is None else format(w['rh_pct'], 'g')} %"]
+        lines.append(f"  {'V [µm/s]':>10}{'K mean':>9}{'sd':>8}{pct + ' low':>10}"
+                     f"{pct + ' high':>10}")
+        for k in w["K"]:
+            lines.append(f"  {k['velocity_um_s']:>10g}{k['mean']:>9.3f}{k['sd']:>8.3f}"
+                         f"{k['ci_low']:>10.3f}{k['ci_high']:>10.3f}")
+        m, d = w["K_moves_by"], w["difference"]
+        lines.append(f"  K moves by {m['mean']:+.3f} ± {m['sd']:.3f} per decade; static K "
+                     f"{mean_sd_text(w['K_static'])} ({w['K_static']['source']}); "
+                     f"K(slowest) − static K = {mean_sd_text(d)} (z {w['z']:+.1f}): "
+                     + ("consistent" if w["static_K_consistent"] else "INCONSISTENT"))
     sens = s.sensitivity
     if sens["settings"]:
-        lines += ["", "prior sensitivity (refits):",
+        lines += ["", "sensitivity (refits of the compiled models):",
                   f"  {'setting':<14}{'prior':<52}{'delta_b':>17}{'kappa':>17}  verdict",
                   f"  {'base':<14}{'':<52}{mean_sd_text(s.delta_b):>17}"
                   f"{mean_sd_text(s.kappa):>17}  {sens['base_verdict']}"]

@@ -6,16 +6,25 @@ from janssen.models.constants import PAPER
 
 from .compare import short_verdict
 from .data import GAP_LAWS, GapResult, classify, rh_values
-from .fits import check_names, evaluate_laws, fit_laws
-from .sensitivity import DEFAULT_SENSITIVITY, run_sensitivity
-from .verdict import humidity_note, k_note, loo_note, sensitivity_sentence, verdict_text
+from .fits import check_names, compile_laws, evaluate_laws, fit_laws
+from .sensitivity import DEFAULT_ANCHORS, DEFAULT_SENSITIVITY, run_sensitivity
+from .verdict import (
+    humidity_note,
+    k_note,
+    loo_note,
+    sensitivity_sentence,
+    verdict_text,
+    wall_sentence,
+)
+from .wall import one_wall_law
 
 __all__ = ["run_gap"]
 
 
 def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             priors=None, fixed=None, constants=None, ci_prob=0.94,
-            sensitivity=DEFAULT_SENSITIVITY, moment_match=True) -> GapResult:
+            sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS,
+            moment_match=True) -> GapResult:
     """Fit shared, K_moves and mu_differs to the same data and compare them.
 
     Parameters
@@ -32,6 +41,9 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     sensitivity : sequence of (str, float)
         (parameter, factor on its prior sd) settings; each refits the models
         holding the parameter. ``()`` skips the sensitivity analysis.
+    anchors : sequence of str
+        ``"slowest"`` / ``"fastest"``: K_moves refitted with its prior on
+        K(V) at that column velocity. ``()`` skips them.
     moment_match : bool
         Correct high-Pareto-k rows of LOO by moment matching.
 
@@ -43,26 +55,41 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     groups = classify(datasets)
     priors, fixed = dict(priors or {}), dict(fixed or {})
     held = check_names(datasets, priors, fixed)
-    kw = dict(engine=engine, draws=draws, tune=tune, chains=chains, seed=seed,
-              constants=constants or PAPER, ci_prob=ci_prob)
-    fits = fit_laws(datasets, GAP_LAWS, held, kw, priors, fixed)
+    constants = constants or PAPER
+    kw = dict(engine=engine, draws=draws, tune=tune, chains=chains, seed=seed, ci_prob=ci_prob)
+    compiled = compile_laws(datasets, GAP_LAWS, held, priors, fixed, constants)
+    compile_s = time.perf_counter() - start
+    fits = fit_laws(compiled, GAP_LAWS, kw)
     loo_cache = {}
-    infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(fits, loo_cache, ci_prob,
-                                                                  moment_match)
-    sens = run_sensitivity(datasets, sensitivity, fits, held, kw, priors, fixed, loo_cache,
-                        ci_prob, moment_match, (db, kappa, short_verdict(findings)))
+    static_from_data = any(ds.kind == "static_janssen" for ds in groups["static"])
+    infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(
+        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data)
+    base_s = time.perf_counter() - start
+    wall, wall_draws = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
+                                    static_from_data=static_from_data)
+    sens = run_sensitivity(compiled, sensitivity, anchors, fits, held, kw, priors, fixed,
+                           loo_cache, ci_prob, moment_match,
+                           (db, kappa, short_verdict(findings),
+                            differences["K_moves_vs_mu_differs"]),
+                           static_from_data=static_from_data)
     notes = [humidity_note(groups), k_note(groups, fits)]
     notes += [n for n in [loo_note(infos)] if n]
     notes += [f"Sensitivity skipped: {s}." for s in sens["skipped"]]
+    if not wall["slider_covers"]:
+        notes.append("One wall law: the slider was not measured over the whole column range; "
+                     "µ_slider is extrapolated by its log law there.")
     bad = [law for law, f in fits.items() if not f.diagnostics["ok"]]
     if bad:
         notes.append(f"Sampling diagnostics failed for {', '.join(bad)}; rerun with more "
                      "--draws/--tune before trusting those numbers.")
     rh_signal = len(rh_values(groups["column"])) > 1
     verdict = verdict_text((db, bs, bc, kappa, differences, ci_prob), findings,
-                       sensitivity_sentence(sens), rh_signal=rh_signal)
+                           sensitivity_sentence(sens), rh_signal=rh_signal,
+                           wall=wall_sentence(wall, findings, ci_prob))
     return GapResult(fits=fits, loo=infos, differences=differences, delta_b=db, b_slider=bs,
                      b_col=bc, kappa=kappa, findings=findings, sensitivity=sens,
                      verdict=verdict, notes=notes, ci_prob=ci_prob,
                      inputs=[str(ds.path) for ds in datasets],
-                     timing={"wall_s": time.perf_counter() - start})
+                     timing={"wall_s": time.perf_counter() - start, "compile_s": compile_s,
+                             "base_s": base_s},
+                     one_wall_law=wall, wall_draws=wall_draws)

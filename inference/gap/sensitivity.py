@@ -1,11 +1,23 @@
-"""Prior sensitivity by refitting: the prior sd of K and of κ scaled by 3 and by 1/3.
+"""Sensitivity by refitting the compiled models: prior widths, the K(V) anchor, the level.
 
-The models holding the parameter are refitted and delta_b, κ, the
-comparison and the verdict recomputed (:data:`DEFAULT_SENSITIVITY`).
-arviz's power-scaling ``psense`` is not used: half of these models' prior is
-a ``pm.Potential`` on the products K·µ, which ``pm.compute_log_prior`` does
+- prior widths: the prior sd of K (with K_dyn) and of κ multiplied by 3 and
+  by 1/3 (:data:`DEFAULT_SENSITIVITY`); the models holding the parameter
+  are refitted;
+- anchors: K_moves refitted with the prior of K(V) placed at the column's
+  slowest and at its fastest velocity instead of their geometric mean
+  (:data:`DEFAULT_ANCHORS`): the verdict must not move with it;
+- the level assumption is reported beside them: the LOO comparison gives the
+  column a friction level of its own, the one-wall-law reading
+  (:mod:`.wall`) ties it to the slider's; both are in the findings.
+
+Each refit samples a model compiled once (:mod:`.compiled`): the prior
+widths and the anchor are shared variables of its graph. arviz's
+power-scaling ``psense`` is not used: half of these models' prior is a
+``pm.Potential`` on the products K·µ, which ``pm.compute_log_prior`` does
 not see.
 """
+
+import math
 
 from janssen.models.priors import Prior, prior_for
 
@@ -13,11 +25,19 @@ from .compare import short_verdict
 from .data import GAP_LAWS
 from .fits import evaluate_laws, fit_laws
 
-__all__ = ["DEFAULT_SENSITIVITY", "scaled_prior", "factor_text", "run_sensitivity"]
+__all__ = ["DEFAULT_SENSITIVITY", "DEFAULT_ANCHORS", "scaled_prior", "factor_text",
+           "run_sensitivity"]
 
 
 #: Prior sensitivity: (parameter, factor on its prior sd), each a set of refits.
 DEFAULT_SENSITIVITY = (("K", 3.0), ("K", 1 / 3), ("kappa", 3.0), ("kappa", 1 / 3))
+
+#: Where K_moves's prior on K(V) may sit instead of the geometric mean of the
+#: column's velocities (each a K_moves refit).
+DEFAULT_ANCHORS = ("slowest", "fastest")
+
+#: The prior-width names a setting scales: K's setting scales K_dyn's too.
+_SCALED_WITH = {"K": ("K", "K_dyn"), "kappa": ("kappa",)}
 
 
 def scaled_prior(prior, factor):
@@ -52,37 +72,75 @@ def factor_text(factor) -> str:
     return f"{factor:g}"
 
 
-def run_sensitivity(datasets, settings, base, held, kw, priors, fixed, loo_cache, ci_prob,
-                 moment_match, reference):
+def _used_prior(compiled, name, priors):
+    """The prior a compiled model used for ``name`` (the K-prior rule applied)."""
+    for cl in compiled.values():
+        if name in cl.spec.priors:
+            return cl.spec.priors[name]
+    return prior_for(name, priors)
+
+
+def _entry(fits, refits, loo_cache, ci_prob, moment_match, reference, static_from_data):
+    ref_db, ref_kappa, _, ref_km = reference
+    infos, differences, (db, _, _, kappa), findings = evaluate_laws(
+        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data)
+    km = differences["K_moves_vs_mu_differs"]
+    return {
+        "refit": sorted(refits), "delta_b": db, "kappa": kappa,
+        "shift_sd": {"delta_b": _shift(db, ref_db), "kappa": _shift(kappa, ref_kappa),
+                     "K_moves_vs_mu_differs_se": ((km["elpd_diff"] - ref_km["elpd_diff"])
+                                                  / ref_km["se"] if ref_km["se"] else 0.0)},
+        "models": {law: {k: infos[law][k] for k in ("elpd_loo", "se", "weight")}
+                   for law in GAP_LAWS},
+        "differences": differences, "findings": findings, "verdict": short_verdict(findings),
+        "diagnostics_ok": all(f.diagnostics["ok"] for f in refits.values()),
+        "max_pareto_k": max(infos[law]["max_pareto_k"] for law in GAP_LAWS),
+        "loo_reliable": not any(infos[law]["n_high_k"] for law in GAP_LAWS),
+    }
+
+
+def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, loo_cache,
+                    ci_prob, moment_match, reference, *, static_from_data=True):
+    """Refits under scaled prior widths and moved anchors; what changed.
+
+    ``reference`` is ``(delta_b, kappa, verdict label, K_moves − mu_differs
+    difference)`` of the base fits.
+    """
     out, skipped = {}, []
-    ref_db, ref_kappa, ref_label = reference
     for name, factor in settings:
         key = f"{name}_sd_x{factor_text(factor)}"
-        laws = [law for law in GAP_LAWS if name in held[law]]
+        names = [n for n in _SCALED_WITH.get(name, (name,))
+                 if any(n in compiled[law].scales for law in GAP_LAWS)]
+        laws = [law for law in GAP_LAWS if any(n in compiled[law].scales for n in names)]
         if name in fixed or not laws:
-            skipped.append(f"{key} (the models do not sample {name})")
+            skipped.append(f"{key} (the models do not sample {name} with a prior width "
+                           "to scale)")
             continue
-        prior = scaled_prior(prior_for(name, priors), factor)
-        if prior is None:
-            skipped.append(f"{key} (prior {prior_for(name, priors)} has no spread to scale)")
+        refits = fit_laws(compiled, laws, kw, prior_scales={n: factor for n in names})
+        prior = "; ".join(f"{n}: {scaled_prior(_used_prior(compiled, n, priors), factor)}"
+                          for n in names)
+        out[key] = {"kind": "prior width", "parameter": name, "factor": factor,
+                    "prior": prior,
+                    **_entry({**base, **refits}, refits, loo_cache, ci_prob, moment_match,
+                             reference, static_from_data)}
+    km = compiled.get("K_moves")
+    for where in anchors:
+        if km is None or km.anchor is None:
+            skipped.append(f"anchor_{where} (K_moves holds no K(V) anchor)")
             continue
-        refits = fit_laws(datasets, laws, held, kw, {**priors, name: prior}, fixed)
-        fits = {**base, **refits}
-        infos, differences, (db, _, _, kappa), findings = evaluate_laws(fits, loo_cache, ci_prob,
-                                                                    moment_match)
-        out[key] = {
-            "parameter": name, "factor": factor, "prior": str(prior), "refit": laws,
-            "delta_b": db, "kappa": kappa,
-            "shift_sd": {"delta_b": _shift(db, ref_db), "kappa": _shift(kappa, ref_kappa)},
-            "models": {law: {k: infos[law][k] for k in ("elpd_loo", "se", "weight")}
-                       for law in GAP_LAWS},
-            "differences": differences, "findings": findings, "verdict": short_verdict(findings),
-            "diagnostics_ok": all(f.diagnostics["ok"] for f in refits.values()),
-            "max_pareto_k": max(infos[law]["max_pareto_k"] for law in GAP_LAWS),
-            "loo_reliable": not any(infos[law]["n_high_k"] for law in GAP_LAWS),
-        }
+        frame = km.spec.observed["obs_column"]["velocity_um_s"]
+        v = float(frame.min() if where == "slowest" else frame.max())
+        a = math.log10(v / km.spec.constants.v_ref_um_s)
+        refits = fit_laws(compiled, ["K_moves"], kw, anchor_decades=a)
+        out[f"anchor_{where}"] = {"kind": "anchor", "parameter": "K_dyn",
+                                  "prior": f"K_dyn = K({v:g} µm/s), the {where} velocity",
+                                  "anchor_velocity_um_s": v,
+                                  **_entry({**base, **refits}, refits, loo_cache, ci_prob,
+                                           moment_match, reference, static_from_data)}
+    ref_label = reference[2]
     changed = [k for k, v in out.items() if v["verdict"] != ref_label]
-    return {"method": "refit with the prior sd scaled (models holding the parameter refitted)",
+    return {"method": "refits of the compiled models: prior widths scaled (models holding "
+                      "the parameter), K_moves's K(V) anchor moved",
             "base_verdict": ref_label, "settings": out, "changed": changed,
             "stable": not changed, "skipped": skipped}
 

@@ -1,0 +1,139 @@
+"""The verdict's error rates: a confusion matrix over simulated truths (DESIGN.md §4).
+
+Each case simulates the bundled designs (``data/designs/``: column at
+H = 77 mm over 10–100 µm/s and RH 42–72 %, slider over 0.1–100 µm/s at RH 40 %,
+tripod, static Janssen) with the bundled noise levels (column and static
+Janssen 0.5 % on F, slider 3 % on µ, tripod 3 %), K_static = 1.08 and
+µs = 0.17, and runs :func:`.run.run_gap` (no sensitivity refits):
+
+==============  =============================================================
+``no_gap``      K = 1.08, the column's wall friction is the slider's law
+                (0.09216 + 0.027·log10 V)
+``K_moves``     one wall law, and K(V) = 1.08 − 0.13·log10(V / 10 µm/s): the
+                dynamic K meets the static K at the slowest column velocity
+``mu_differs``  K = 1.08 constant, the column's own law whose level is 15 %
+                above the slider's at 10 µm/s and whose b_col = 0.012
+``paper_like``  the bundled truth (data/make_data.sh): K = 1.08, column
+                0.11023 + 0.012·log10 V + 0.002663·(RH − 40), slider as above
+==============  =============================================================
+
+The honest answers: ``no gap``; ``cannot separate`` for ``K_moves`` (a
+column friction differing from the slider's in slope only, meeting it at
+10 µm/s, gives the same forces); ``mu_differs`` for ``mu_differs`` (the
+static-K check sees the level); ``paper_like`` lies between (the bundled
+levels cross near 16 µm/s, K(10 µm/s) = p/µ_slider ≈ 1.11 against 1.08).
+"""
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..loading import load_datasets
+from ..simulation import simulate
+from .compare import VERDICT_LABELS
+from .run import run_gap
+
+__all__ = ["CASES", "STATIC_K", "design_folder", "simulate_case", "confusion_matrix"]
+
+
+#: The static K and µs of every case.
+STATIC_K, MU_S_STATIC = 1.08, 0.17
+_SLIDER = {"mu_ref_slider": 0.09216, "b_slider": 0.027, "c_rh_slider": 0.0}
+#: K(V) slope of the K_moves case, per decade, and where K(V) meets the static K [µm/s].
+KAPPA_CASE, V_MEET = -0.13, 10.0
+
+#: The simulated truths of the study (module docstring).
+CASES = ("no_gap", "K_moves", "mu_differs", "paper_like")
+
+
+def design_folder() -> Path:
+    """The bundled designs (``data/designs`` of the repository)."""
+    import janssen.data
+
+    return Path(janssen.data.__file__).resolve().parent / "designs"
+
+
+def _slider_mu(v):
+    return _SLIDER["mu_ref_slider"] + _SLIDER["b_slider"] * np.log10(v)
+
+
+def _column_product(case, v, rh):
+    d = np.log10(v)
+    if case == "no_gap":
+        return STATIC_K * _slider_mu(v)
+    if case == "K_moves":
+        return (STATIC_K + KAPPA_CASE * np.log10(v / V_MEET)) * _slider_mu(v)
+    if case == "mu_differs":
+        return STATIC_K * (1.15 * _slider_mu(V_MEET) + 0.012 * np.log10(v / V_MEET))
+    if case == "paper_like":
+        return STATIC_K * (0.11023 + 0.012 * d + 0.002663 * (rh - 40.0))
+    raise ValueError(f"unknown case {case!r}; use one of {', '.join(CASES)}")
+
+
+def simulate_case(case, folder, *, seed) -> list:
+    """Write the four files of one simulated dataset of ``case``; return their paths."""
+    from janssen.models import janssen_force
+
+    designs, folder = design_folder(), Path(folder)
+    column = pd.read_csv(designs / "column_velocity_rh.csv")
+    p = _column_product(case, column["velocity_um_s"].to_numpy(float),
+                        column["rh_pct"].to_numpy(float))
+    rng = np.random.default_rng([seed, 0xC0])
+    force = janssen_force(column["height_mm"].to_numpy(float) * 1e-3, p=p)
+    column = column.assign(force_N=force * np.exp(0.005 * rng.standard_normal(len(column))))
+    slider = simulate("slider", pd.read_csv(designs / "slider_rh40.csv"), params=_SLIDER,
+                      noise_rel=0.03, seed=seed + 1)
+    tripod = simulate("static", pd.read_csv(designs / "tripod.csv"),
+                      params={"mu_s_static": MU_S_STATIC}, noise_rel=0.03, seed=seed + 2)
+    static = simulate("static", pd.read_csv(designs / "static_janssen.csv"),
+                      params={"K": STATIC_K, "mu_s_static": MU_S_STATIC}, noise_rel=0.005,
+                      seed=seed + 3)
+    paths = []
+    for name, frame in (("column", column), ("slider", slider), ("tripod", tripod),
+                        ("static_janssen", static)):
+        path = folder / f"{name}.csv"
+        frame.to_csv(path, index=False)
+        paths.append(path)
+    return paths
+
+
+def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
+    """How often each verdict comes out for each simulated truth.
+
+    Parameters
+    ----------
+    n_per_case : int
+        Simulated datasets per case.
+    cases : sequence of str
+    seed : int
+        Dataset ``i`` of case ``j`` uses seed ``seed + 1000·j + 10·i``.
+    **fit_kw
+        Passed to :func:`run_gap` (engine, draws, tune, chains).
+
+    Returns
+    -------
+    counts : DataFrame
+        Rows: cases; columns: :data:`.compare.VERDICT_LABELS`.
+    runs : list of dict
+        case, seed, label, z of the static-K check, Δelpd (K_moves − mu_differs).
+    """
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for j, case in enumerate(cases):
+            for i in range(n_per_case):
+                s = seed + 1000 * j + 10 * i
+                folder = Path(tmp) / f"{case}_{i}"
+                folder.mkdir()
+                result = run_gap(load_datasets(simulate_case(case, folder, seed=s)),
+                                 sensitivity=(), anchors=(), seed=s, **fit_kw)
+                f = result.findings
+                runs.append({"case": case, "seed": s, "label": f["overall"],
+                             "z": f["one_wall_law"]["z"],
+                             "delta_elpd": result.differences["K_moves_vs_mu_differs"]
+                             ["elpd_diff"]})
+    frame = pd.DataFrame(runs)
+    counts = (pd.crosstab(frame["case"], frame["label"])
+              .reindex(index=list(cases), columns=list(VERDICT_LABELS), fill_value=0))
+    return counts, runs
