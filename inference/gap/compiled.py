@@ -143,6 +143,18 @@ def _log_likelihood_group(cl, tree):
     return xr.Dataset(out)
 
 
+#: NUTS target acceptance of K_moves: with a free column level its K_dyn is known only
+#: through the weak prior and κ/K_dyn, a curved ridge on which 0.8 left divergences.
+K_MOVES_TARGET_ACCEPT = 0.95
+
+
+def _nuts_options(cl):
+    options = {"fn": cl.fn}
+    if cl.law == "K_moves":
+        options["target_accept"] = K_MOVES_TARGET_ACCEPT
+    return options
+
+
 def sample_law(cl: CompiledLaw, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                ci_prob=0.94, prior_scales=None, anchor_decades=None) -> FitResult:
     """Fit the compiled model under the given prior-width factors and K(V) anchor.
@@ -177,7 +189,7 @@ def sample_law(cl: CompiledLaw, *, engine="nuts", draws=1000, tune=None, chains=
             tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
                                       chains=chains, seed=seed,
                                       initvals=spec.chain_initvals(chains, seed),
-                                      **({"fn": cl.fn} if engine == "nuts" else {}))
+                                      **(_nuts_options(cl) if engine == "nuts" else {}))
         except EngineUnavailable as err:
             raise UsageError(str(err)) from None
         tree["log_likelihood"] = xr.DataTree(_log_likelihood_group(cl, tree))
