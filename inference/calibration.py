@@ -396,22 +396,92 @@ def simulate_once(task: Task) -> dict:
 
 # --------------------------------------------------------------------------- running
 
-def _map_local(tasks, workers, progress):
+#: Times a simulation is run again, alone, after a worker process died while it ran
+#: (killed by the OOM killer or a signal, a crash in compiled code); a simulation
+#: whose worker dies that many times more is recorded as failed.
+POOL_RESTARTS = 2
+
+
+def _worker_died(task, deaths):
+    return {"index": task.index, "rejected": {"prior": {}, "data": {}},
+            "error": f"its worker process died {deaths} times"}
+
+
+def _stop_pool(pool):
+    """Cancel what has not started and end the workers now (Ctrl-C, SIGTERM)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        if proc.is_alive():  # a simulation runs for seconds to minutes: do not wait
+            proc.terminate()
+
+
+def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POOL_RESTARTS):
+    """Yield one record per task, serially or on a process pool of ``workers``.
+
+    A worker that dies breaks the whole pool and every simulation running in
+    it. The pool is restarted; the simulations that were running are run again
+    one at a time (the seeds make each the same simulation), so the one that
+    kills its worker is found and, after ``restarts`` more deaths, recorded as
+    failed; the others go on in parallel and the run completes. Each death is
+    reported on stderr.
+    """
     if workers == 1:
         for task in tasks:
-            yield simulate_once(task)
+            yield simulate(task)
             progress()
         return
+    import collections
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
-    # spawn: a fresh interpreter per worker, no forked PyTensor/BLAS state
-    with ProcessPoolExecutor(max_workers=workers,
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(simulate_once, t) for t in tasks]
-        for fut in as_completed(futures):
-            yield fut.result()
-            progress()
+    fresh, suspects = collections.deque(tasks), collections.deque()
+    deaths = collections.Counter()
+    while fresh or suspects:
+        # spawn: a fresh interpreter per worker, no forked PyTensor/BLAS state
+        pool = ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("spawn"))
+        running, lost = {}, []
+        try:
+            while (fresh or suspects or running) and not lost:
+                if suspects:  # alone, so that a death names its simulation
+                    if not running:
+                        task = suspects.popleft()
+                        running[pool.submit(simulate, task)] = task
+                else:  # at most one per worker in flight: a death loses only those
+                    while fresh and len(running) < workers:
+                        task = fresh.popleft()
+                        running[pool.submit(simulate, task)] = task
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                    wait(running)  # every future of a broken pool fails at once
+                    done = list(running)
+                for fut in done:
+                    task = running.pop(fut)
+                    if isinstance(fut.exception(), BrokenProcessPool):
+                        lost.append(task)
+                        continue
+                    yield fut.result()
+                    progress()
+        except BaseException:
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
+        if not lost:
+            continue
+        names = ", ".join(str(t.index) for t in lost)
+        print(f"janssen sbc: a worker process died running simulation(s) {names}",
+              file=sys.stderr, flush=True)
+        for task in lost:
+            deaths[task.index] += 1
+            if deaths[task.index] > restarts:
+                print(f"janssen sbc: simulation {task.index} killed its worker "
+                      f"{deaths[task.index]} times: recorded as failed",
+                      file=sys.stderr, flush=True)
+                yield _worker_died(task, deaths[task.index])
+                progress()
+            else:
+                suspects.append(task)
 
 
 def _map_dask(tasks, scheduler, progress):
@@ -705,6 +775,9 @@ def command_sbc(args) -> int:
     """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
+    from .output import check_output_location
+
+    check_output_location(args.out)  # before minutes of simulations, not after
     step = max(1, args.sims // 10)
     t0 = time.perf_counter()
 

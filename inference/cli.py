@@ -11,6 +11,7 @@ import argparse
 import gc
 import importlib
 import os
+import signal
 import sys
 
 from .errors import EXIT_BAD_INPUT, EXIT_DIAGNOSTICS, EXIT_FAILURE, DiagnosticsFailed, InputError
@@ -118,6 +119,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
     module_name, function_name = HANDLERS[args.command]
+    from .output import Interrupted, install_signal_handlers, interrupted_message
+
+    # SIGINT and SIGTERM unwind (outputs are then committed whole or not at all).
+    install_signal_handlers()
     try:
         module = importlib.import_module(f"{__package__}.{module_name}")
         status = getattr(module, function_name)(args) or 0
@@ -131,9 +136,10 @@ def main(argv=None) -> int:
     except DiagnosticsFailed as err:
         print(f"janssen: diagnostics failed: {err}", file=sys.stderr)
         return EXIT_DIAGNOSTICS
-    except KeyboardInterrupt:
-        print("janssen: interrupted", file=sys.stderr)
-        return EXIT_FAILURE
+    except (KeyboardInterrupt, Interrupted) as err:
+        signum = getattr(err, "signum", signal.SIGINT)
+        print(interrupted_message(signum), file=sys.stderr)
+        return 128 + signum  # the shell's convention: 130 for Ctrl-C, 143 for SIGTERM
     except Exception as err:  # a bug, not the user's mistake: say so, keep it short
         if os.environ.get("JANSSEN_DEBUG"):
             raise

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import DiagnosticsFailed, InputError, UsageError
+from .output import check_output_location
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
@@ -396,6 +397,7 @@ def fit_options(args):
     check_budget(args)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
+    check_output_location(args.out)  # unwritable or full: exit 2 before sampling
     fixed, constants = parse_settings(args.set, PAPER)
     return fixed, constants, parse_priors(args.prior)
 

@@ -1,18 +1,214 @@
-"""Write outputs completely or not at all.
+"""Write outputs completely or not at all, also when interrupted or racing.
 
 Every file or directory the toolkit writes is first built in a temporary
-sibling and renamed into place only when complete, so an error (or Ctrl-C)
-half-way leaves nothing behind, and an existing output is replaced only by a
-finished one.
+sibling (``.NAME.PID.XXXX.part``) and renamed into place only when complete, so
+an error, Ctrl-C or SIGTERM half-way leaves the previous output or none, never
+a partial one:
+
+* :func:`install_signal_handlers` (called by the CLI) turns SIGINT and SIGTERM
+  into :class:`Interrupted`, which unwinds through the ``finally`` that
+  removes the temporary sibling; and an output is never committed once a
+  signal has arrived, even if some library swallowed the exception (PyMC stops
+  sampling early on ``KeyboardInterrupt`` and returns the draws so far). If
+  the run has not ended :data:`GRACE_S` after the signal, a watchdog removes
+  the temporary siblings, ends the pool's workers and exits.
+* The swap of a finished directory for the previous one runs with SIGINT and
+  SIGTERM blocked and under an exclusive lock on ``.NAME.lock``, so two runs
+  on one ``--out`` commit one after the other: the last to finish wins, whole.
+* A process killed outright (SIGKILL) cannot clean up; its ``.part`` siblings
+  are removed by the next run on the same output, once that process is gone.
+* :func:`check_output_location` says before any sampling whether the output
+  can be written at all (folder missing, not a folder, read-only, full), and an
+  ``OSError`` while writing (disk full) is one line, not a traceback.
 """
 
 import contextlib
+import errno
+import fcntl
 import os
 import shutil
+import signal
+import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
-__all__ = ["atomic_file", "atomic_directory"]
+from .errors import InputError
+
+__all__ = ["atomic_file", "atomic_directory", "check_output_location", "Interrupted",
+           "install_signal_handlers", "interrupted_message", "OutputError", "MIN_FREE_BYTES",
+           "GRACE_S"]
+
+#: Free space an output location needs before a run starts [bytes]. A fit's
+#: folder (posterior NetCDF, summary, figures) is a few MB; with less than this
+#: the run would sample for minutes and then fail to write.
+MIN_FREE_BYTES = 50 * 2**20
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_received: list[int] = []  # signals received since install_signal_handlers
+
+
+class OutputError(InputError):
+    """The output location cannot be written (exit status 2, one line)."""
+
+
+class Interrupted(BaseException):  # noqa: N818 - it is what happened, not an error
+    """SIGINT or SIGTERM arrived. A BaseException, not a KeyboardInterrupt,
+    so that no library's ``except KeyboardInterrupt`` (PyMC's sampler) swallows it."""
+
+    def __init__(self, signum):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+#: Seconds a signalled run has to unwind before it is ended outright [s]. The
+#: exception may be swallowed: raised inside a ctypes callback (Numba compiling)
+#: it is only printed, and the run would go on for minutes.
+GRACE_S = 10.0
+
+_live_parts: set = set()  # temporary siblings being written, removed if the grace runs out
+_swap_lock = threading.Lock()  # the watchdog never ends the process mid-swap
+
+
+def interrupted_message(signum) -> str:
+    """The one line printed when a run is interrupted."""
+    return (f"janssen: interrupted by {signal.Signals(signum).name}; no output written "
+            "(a previous one is unchanged)")
+
+
+def _watchdog(signum):
+    time.sleep(GRACE_S)
+    with _swap_lock:
+        import multiprocessing
+
+        for child in multiprocessing.active_children():  # sbc --workers: the pool
+            child.terminate()
+        for part in list(_live_parts):
+            shutil.rmtree(part, ignore_errors=True) if part.is_dir() else part.unlink(
+                missing_ok=True)
+        print(interrupted_message(signum), file=sys.stderr, flush=True)
+        os._exit(128 + signum)
+
+
+def _in_ctypes_callback(frame):
+    """True inside llvmlite's object-cache callbacks, where a raised exception is only
+    printed ("Exception ignored on calling ctypes callback function") and lost."""
+    while frame is not None:
+        if frame.f_code.co_name.startswith("_raw_object_cache"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_signal(signum, frame):
+    _received.append(signum)
+    if len(_received) == 1:
+        threading.Thread(target=_watchdog, args=(signum,), daemon=True).start()
+    if _in_ctypes_callback(frame):
+        # deliver it again once the callback has returned (a few ms: it copies bytes)
+        threading.Timer(0.05, os.kill, (os.getpid(), signum)).start()
+        return
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    """Raise :class:`Interrupted` on SIGINT and SIGTERM (main thread only)."""
+    _received.clear()
+    if threading.current_thread() is threading.main_thread():
+        for s in _SIGNALS:
+            signal.signal(s, _on_signal)
+
+
+def _commit_allowed():
+    if _received:
+        raise Interrupted(_received[0])
+
+
+@contextlib.contextmanager
+def _swap_guard(parent, name):
+    """Block SIGINT/SIGTERM and hold ``parent/.name.lock`` while outputs are swapped."""
+    main = threading.current_thread() is threading.main_thread()
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS) if main else None
+    try:
+        fd = os.open(parent / f".{name}.lock", os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            with _swap_lock:
+                _commit_allowed()
+                yield
+        finally:
+            os.close(fd)  # releases the lock; the lock file stays (removing it races)
+    finally:
+        if main:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale(parent, name):
+    """Remove ``.name.PID.*.part`` / ``.old`` siblings left by processes that were killed."""
+    for p in parent.glob(f".{glob_escape(name)}.*.*"):
+        parts = p.name[len(name) + 2:].split(".")
+        if p.suffix not in (".part", ".old") or not parts[0].isdigit():
+            continue
+        if int(parts[0]) != os.getpid() and not _pid_alive(int(parts[0])):
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+
+
+def glob_escape(text):
+    """``text`` with the glob metacharacters ``*?[`` taken literally."""
+    return "".join(f"[{c}]" if c in "*?[" else c for c in text)
+
+
+def _parent(path):
+    return path.parent if str(path.parent) else Path(".")
+
+
+def _output_error(path, err):
+    reason = err.strerror or type(err).__name__
+    return OutputError(f"cannot write {path}: {reason}")
+
+
+def check_output_location(path, *, min_free_bytes=MIN_FREE_BYTES) -> None:
+    """Raise :class:`OutputError` unless ``path`` can be written (before a run starts).
+
+    ``path`` is the file or folder to create or replace. Its parent must be an
+    existing folder in which this process can create an entry (tried, not
+    guessed from permission bits, which root ignores), with at least
+    ``min_free_bytes`` free; ``path`` itself, if it exists, must not be a file
+    where a folder is wanted (the commands check that themselves).
+    """
+    if path is None:
+        return
+    path = Path(path)
+    parent = _parent(path)
+    if not parent.exists():
+        raise OutputError(f"cannot write {path}: folder {parent} does not exist")
+    if not parent.is_dir():
+        raise OutputError(f"cannot write {path}: {parent} is not a folder")
+    try:
+        probe = tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".part",
+                                 dir=parent)
+        os.rmdir(probe)
+    except OSError as err:
+        raise _output_error(path, err) from None
+    free = shutil.disk_usage(parent).free
+    if free < min_free_bytes:
+        raise OutputError(f"cannot write {path}: only {free / 2**20:.1f} MB free on its "
+                          f"disk (a run needs {min_free_bytes / 2**20:.0f} MB)")
 
 
 @contextlib.contextmanager
@@ -25,16 +221,29 @@ def atomic_file(path):
     ...     frame.to_csv(tmp, index=False)
     """
     path = Path(path)
-    if not path.parent.exists():
-        from .errors import InputError
-
-        raise InputError(f"output folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
+    parent = _parent(path)
+    if not parent.exists():
+        raise OutputError(f"output folder {parent} does not exist")
+    _remove_stale(parent, path.name)
     try:
-        yield Path(tmp)
-        os.replace(tmp, path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".part",
+                                   dir=parent)
+    except OSError as err:
+        raise _output_error(path, err) from None
+    os.close(fd)
+    _live_parts.add(Path(tmp))
+    try:
+        try:
+            yield Path(tmp)
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS):
+                raise _output_error(path, err) from None
+            raise
+        _commit_allowed()
+        with _swap_guard(parent, path.name):
+            os.replace(tmp, path)
     finally:
+        _live_parts.discard(Path(tmp))
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
 
@@ -43,23 +252,36 @@ def atomic_file(path):
 def atomic_directory(path):
     """Yield a temporary directory beside ``path``; move it to ``path`` on success.
 
-    An existing ``path`` is replaced only once the new one is complete.
+    An existing ``path`` is replaced only once the new one is complete, with
+    signals blocked and under the output's lock (see the module docstring).
     """
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
+    parent = _parent(path)
     if not parent.exists():
-        from .errors import InputError
-
-        raise InputError(f"output folder {parent} does not exist")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=parent))
+        raise OutputError(f"output folder {parent} does not exist")
+    _remove_stale(parent, path.name)
+    prefix = f".{path.name}.{os.getpid()}."
     try:
-        yield tmp
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=parent))
-            os.replace(path, old / "previous")
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
+        tmp = Path(tempfile.mkdtemp(prefix=prefix, suffix=".part", dir=parent))
+    except OSError as err:
+        raise _output_error(path, err) from None
+    _live_parts.add(tmp)
+    try:
+        try:
+            yield tmp
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS):
+                raise _output_error(path, err) from None
+            raise
+        _commit_allowed()
+        with _swap_guard(parent, path.name):
+            if path.exists():
+                old = Path(tempfile.mkdtemp(prefix=prefix, suffix=".old", dir=parent))
+                os.replace(path, old / "previous")
+                os.replace(tmp, path)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, path)
     finally:
+        _live_parts.discard(tmp)
         shutil.rmtree(tmp, ignore_errors=True)
