@@ -298,14 +298,30 @@ def test_confusion_matrix_full():
 def test_sensitivity_refits_report_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
-    (key,) = sens["settings"]
-    s = sens["settings"][key]
-    assert key == "K_sd_x3" and set(s["refit"]) == set(gap.GAP_LAWS), sens
+    assert set(sens["settings"]) == {"K_sd_x3", "anchor_slowest", "anchor_fastest"}, sens
+    s = sens["settings"]["K_sd_x3"]
+    assert set(s["refit"]) == set(gap.GAP_LAWS), sens
     assert "sigma=1.5" in s["prior"], s["prior"]
     # Tripod + static Janssen pin K far tighter than its prior: a wider prior moves nothing.
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
     assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
+    # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone refitted,
+    # the verdict kept.
+    for key in ("anchor_slowest", "anchor_fastest"):
+        a = sens["settings"][key]
+        assert a["refit"] == ["K_moves"] and a["verdict"] == sens["base_verdict"], a
+
+
+@pytest.mark.xfail(reason="measured: K(V)'s weak prior at the fastest column velocity moves "
+                          "Δelpd(K_moves − mu_differs) by −0.64 se on the b_col data (K_dyn "
+                          "is prior-dominated with a free level); the verdict is unchanged",
+                   strict=False)
+def test_anchor_moves_delta_elpd_by_less_than_a_quarter_se(results):
+    sens = results("b_col").sensitivity
+    for key in ("anchor_slowest", "anchor_fastest"):
+        shift = sens["settings"][key]["shift_sd"]["K_moves_vs_mu_differs_se"]
+        assert abs(shift) < 0.25, f"{key}: Δelpd moved by {shift:+.2f} se"
 
 
 def test_loo_is_on_the_joint_pointwise_log_likelihood(results, files):
