@@ -115,11 +115,11 @@ def format_report(result: GapResult) -> str:
     sens = s.sensitivity
     if sens["settings"]:
         lines += ["", "sensitivity (refits of the compiled models):",
-                  f"  {'setting':<14}{'prior':<52}{'delta_b':>17}{'kappa':>17}  verdict",
-                  f"  {'base':<14}{'':<52}{mean_sd_text(s.delta_b):>17}"
+                  f"  {'setting':<16}{'prior':<52}{'delta_b':>17}{'kappa':>17}  verdict",
+                  f"  {'base':<16}{'':<52}{mean_sd_text(s.delta_b):>17}"
                   f"{mean_sd_text(s.kappa):>17}  {sens['base_verdict']}"]
         for key, v in sens["settings"].items():
-            lines.append(f"  {key:<14}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
+            lines.append(f"  {key:<16}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
                          f"{mean_sd_text(v['kappa']):>17}  {v['verdict']}")
     lines += ["", "verdict:"] + textwrap.wrap(s.verdict, 92, initial_indent="  ",
                                               subsequent_indent="  ")
