@@ -21,13 +21,20 @@ from .stick import (
                       HORIZON_S,
                       Regime,
                       StickSolution,
+                      continued_stick_time,
+                      slider_peak_gap,
+                      slider_stick_gap,
+                      slider_strength,
                       solve_peak_gap,
+                      solve_slider_stick_time,
                       solve_stick_time,
                       stick_gap,
                       strength,
 )
 
-_TENSOR_FUNCTIONS = ("stick_time_tensor", "peak_gap_tensor")
+_TENSOR_FUNCTIONS = ("stick_time_tensor", "peak_gap_tensor", "slider_stick_time_tensor",
+                     "continued_stick_time_tensor", "slider_continued_stick_time_tensor",
+                     "peak_tensor")
 
 
 def __getattr__(name):
@@ -54,4 +61,7 @@ __all__ = [
     "HORIZON_S", "Regime", "StickSolution", "solve_stick_time", "solve_peak_gap",
     "peak_gap_tensor", "stick_gap",
     "stick_time_tensor", "strength",
+    "slider_strength", "slider_stick_gap", "solve_slider_stick_time", "slider_peak_gap",
+    "continued_stick_time", "slider_stick_time_tensor", "continued_stick_time_tensor",
+    "slider_continued_stick_time_tensor", "peak_tensor",
 ]

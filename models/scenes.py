@@ -38,7 +38,9 @@ Likelihoods:
   (multiplicative noise), or the per-point ``force_sd_N / force_N``;
 - slider and tripod: absolute noise on ``µ`` and on the angle [deg];
 - stick-slip rows: ``log F_max ~ Normal(log(F_min + kV t_stick(θ)), σ)``
-  with ``t_stick`` from the implicit solve of :mod:`.stick`; rows recorded
+  with ``t_stick`` from the implicit solve of :mod:`.stick`, continued smoothly
+  past the tangency where a proposal leaves a row without a root
+  (:func:`.stick.continued_stick_time`: continuous, bounded slope); rows recorded
   as steady add ``log Φ(−max_t g / (σ F_min))``, the probability that the
   strength never catches the load (smooth through the transition);
 - slider stick-slip rows: the same, with ``t_stick`` the root of ``F_N µs(t) −
@@ -82,9 +84,10 @@ DEFAULT_HEIGHT_M = 0.077
 #: How the column's wall friction relates to the slider's (DESIGN.md §4):
 #: ``own``: its own law µd_ref + b·log10(V/V_ref) (no slider needed);
 #: ``shared``: K constant, the slider's b (and humidity slope), own level;
-#: ``K_moves``: the slider's b, K(V) = K_dyn + κ·log10(V/V_anchor), K_dyn the
-#: flowing column's K at a velocity of the data (:func:`k_anchor_velocity`), a
-#: parameter of its own: the static K (tripod, static Janssen) is not tied to it;
+#: ``K_moves``: the slider's b, K(V) = K_dyn·(V/V_anchor)^κ, a power law (κ =
+#: d log10 K / d log10 V), K_dyn the flowing column's K at a velocity of the data
+#: (:func:`k_anchor_velocity`), a parameter of its own: the static K (tripod, static
+#: Janssen) is not tied to it (:func:`_k_moves_product`);
 #: ``mu_differs``: K constant, the column's own b_col.
 COLUMN_LAWS = ("own", "shared", "K_moves", "mu_differs")
 
@@ -404,15 +407,21 @@ def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0,
                    k_decades=None):
     """The product ``K(V)·µ(V, RH)`` that the column's Janssen force sees.
 
-    ``(K + κ·d_K)·(µ_ref + b·d + c_rh·ΔRH)`` with ``d = log10(V/V_ref)``,
+    ``K·10^(κ·d_K)·(µ_ref + b·d + c_rh·ΔRH)`` with ``d = log10(V/V_ref)``,
     ``ΔRH = RH − RH_ref`` and ``d_K = log10(V/V_anchor)`` (``k_decades``, by
     default ``d``): the friction law of DESIGN.md §2 times a stress
-    redirection coefficient that moves with velocity in the ``K_moves`` law
-    (κ = 0 otherwise), K being K(V_anchor). Which ``b`` and ``c_rh`` are used
-    is the law's choice (:data:`COLUMN_LAWS`). NumPy or PyTensor, broadcasting.
+    redirection coefficient that moves with velocity as a power law,
+    K(V) = K·(V/V_anchor)^κ, in the ``K_moves`` law (κ = 0 otherwise), K
+    being K(V_anchor). Which ``b`` and ``c_rh`` are used is the law's choice
+    (:data:`COLUMN_LAWS`). NumPy or PyTensor, broadcasting.
     """
     k_decades = decades if k_decades is None else k_decades
-    return (K + kappa * k_decades) * (mu_ref + b * decades + c_rh * d_rh)
+    k_of_v = K * 10.0 ** (kappa * k_decades) if not _is_zero(kappa) else K
+    return k_of_v * (mu_ref + b * decades + c_rh * d_rh)
+
+
+def _is_zero(x) -> bool:
+    return isinstance(x, (int, float)) and x == 0
 
 
 def k_anchor_velocity(frame) -> float:
@@ -420,11 +429,89 @@ def k_anchor_velocity(frame) -> float:
 
     K_dyn = K(V_anchor) carries the prior of K(V), so the prior sits where the
     column is measured and a change of V_ref (a reporting convention of the
-    friction laws) does not move it: the family (K_dyn + κ·d_K)(µ_ref + b·d)
-    is the same for any V_ref, and so is its prior on K(V).
+    friction laws) does not move it. With the power law K(V) = K_dyn·(V/V_a)^κ
+    moving the anchor by Δ decades only rescales K_dyn by 10^(κΔ)
+    (:func:`_k_moves_product`).
     """
     v = frame["velocity_um_s"].dropna().to_numpy(float)
     return float(10 ** np.mean(np.log10(v))) if v.size else 1.0
+
+
+#: Names that, fixed by ``--set``, send K_moves to its direct parameterisation.
+_K_MOVES_DIRECT = ("K_dyn", "kappa", "mu_d_ref", "p")
+
+
+def _k_moves_product(b, f, held, slider, decades, d_rh, c):
+    """``K(V)·µ(V, RH)`` of the column under K_moves, sampled in what the data identify.
+
+    The law: K(V) = K_dyn·(V/V_a)^κ times the slider's friction law with the
+    column's own level, µ(V) = µ_a + b_slider·log10(V/V_a) + c·ΔRH (µ_a the
+    column's friction at V_a, RH_ref). The Janssen force sees only
+    p(V) = K(V)·µ(V), so with a free level the data fix (i) the product
+    P_a = K_dyn·µ_a at the anchor and (ii) its log-slope there,
+    s = d log10 p / d log10 V = κ + b_slider/(µ_a ln 10); K_dyn is left to
+    the weak curvature of log p and to the priors. Sampling (K_dyn, µ_a, κ)
+    put NUTS on the curved ridge ``κ = s − b·K_dyn/(P_a ln 10)`` (37
+    divergences on the bundled files); here ``p_anchor`` = P_a and
+    ``slope_anchor`` = s are sampled with K_dyn, and the same joint prior
+    π(K_dyn)·π_µ(µ_a)·π_κ(κ) is written in those variables: the map
+    (K_dyn, P_a, s) → (K_dyn, µ_a, κ) is triangular with Jacobian 1/K_dyn.
+
+    Why a power law: the anchor V_a is a convention (the geometric mean of
+    the column's velocities, :func:`k_anchor_velocity`). Re-anchoring by Δ
+    decades maps K_dyn → K_dyn·10^(κΔ), µ_a → µ_a + b·Δ and leaves κ as it is:
+    the family of p(V) is the same, its κ prior (on a relative slope) is the
+    same, and only the wide K_dyn and µ priors are read at slightly moved
+    points. A linear K(V) = K_dyn + κ·log10(V/V_a) with a prior on an
+    absolute κ makes the relative slope κ/K_dyn depend on where K_dyn sits.
+    The column level's prior (``mu_d_ref``'s) is on µ_a, at the anchor, so
+    V_ref does not enter K_moves at all; ``mu_d_ref`` (at V_ref) is reported.
+    """
+    import pymc as pm
+    import pytensor
+    import pytensor.tensor as pt
+
+    v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
+    anchor = pytensor.shared(float(np.log10(v_anchor / c.v_ref_um_s)), name="k_anchor_decades")
+    b.shared["k_anchor_decades"] = anchor
+    d_a = decades - anchor
+    slope = slider["b"] if "b_slider" in held else 0.0
+    k_static = b.K
+    b.K = K = b.plain("K_dyn")
+    c_rh = 0.0
+    if "c_rh" in held:
+        c_rh = b.times_k("c_rh") / K
+    elif "c_rh_slider" in held:
+        c_rh = slider["c_rh"]
+    if any(n in b.fixed for n in _K_MOVES_DIRECT):
+        # A fixed level, product, K_dyn or κ: the plain parameterisation (no ridge left
+        # to straighten once one of them is pinned).
+        mu_ref = b.times_k("mu_d_ref") / K
+        kappa = b.plain("kappa")
+        b.K = k_static
+        return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
+                              c_rh=c_rh, kappa=kappa, k_decades=d_a)
+    prior_mu, prior_kappa = prior_for("mu_d_ref", b.priors), prior_for("kappa", b.priors)
+    b.used_priors.update(mu_d_ref=prior_mu, kappa=prior_kappa)
+    p0, q0 = b.initial.get("p", 0.1), b.initial.get("q_b", 0.0)
+    a0 = float(anchor.get_value())
+    start_p = max(p0 + q0 * a0, 1e-6)
+    b.initvals.update(p_anchor=start_p,
+                      slope_anchor=q0 / (start_p * math.log(10.0)))
+    b.init_scales.update(p_anchor=prior_mu.scale(), slope_anchor=0.05)
+    p_a = pm.HalfFlat("p_anchor")
+    s = pm.Flat("slope_anchor")
+    mu_a = p_a / K
+    kappa = s - slope / (mu_a * math.log(10.0))
+    # Joint prior of (K_dyn, µ_a, κ) in (K_dyn, P_a, s): π_µ(P_a/K_dyn)·π_κ(κ)/K_dyn.
+    pm.Potential("prior_mu_d_ref", pm.logp(prior_mu.pymc_dist(), mu_a) - pt.log(K))
+    pm.Potential("prior_kappa", pm.logp(prior_kappa.pymc_dist(), kappa))
+    mu_ref = pm.Deterministic("mu_d_ref", mu_a - slope * anchor)
+    pm.Deterministic("kappa", kappa)
+    b.reported += ["mu_d_ref", "kappa", "p_anchor", "slope_anchor"]
+    b.K = k_static
+    return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
+                          c_rh=c_rh, kappa=kappa, k_decades=d_a)
 
 
 def _column_product(b, f, held, slider, column_law, c):
@@ -435,36 +522,24 @@ def _column_product(b, f, held, slider, column_law, c):
         if "velocity_um_s" in f else 0.0
     d_rh = (f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() - c.rh_ref_pct) if "rh_pct" in f \
         else 0.0
-    k_static, k_decades = b.K, None
     if "K_dyn" in held:
-        # K_moves: the column's products are with its own K(V_anchor); the static K
-        # (if any data hold it) is declared apart and restored below.
-        import pytensor
-
-        b.K = b.plain("K_dyn")
-        v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
-        anchor = pytensor.shared(float(np.log10(v_anchor / c.v_ref_um_s)),
-                                 name="k_anchor_decades")
-        b.shared["k_anchor_decades"] = anchor
-        k_decades = decades - anchor
+        # K_moves: the column's own K(V); the static K (if any data hold it) apart.
+        return _k_moves_product(b, f, held, slider, decades, d_rh, c)
     K = b.K
     mu_ref = b.times_k("mu_d_ref") / K
-    slope, kappa, c_rh = 0.0, 0.0, 0.0
+    slope, c_rh = 0.0, 0.0
     if "b" in held:
         slope = b.times_k("b") / K
     elif "b_col" in held:
         slope = b.times_k("b_col") / K
     elif column_law in ("shared", "K_moves") and "b_slider" in held:
         slope = slider["b"]
-    if "kappa" in held:
-        kappa = b.plain("kappa")
     if "c_rh" in held:
         c_rh = b.times_k("c_rh") / K
     elif column_law != "own" and "c_rh_slider" in held:
         c_rh = slider["c_rh"]
-    b.K = k_static
     return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
-                          c_rh=c_rh, kappa=kappa, k_decades=k_decades)
+                          c_rh=c_rh)
 
 
 def _janssen_forces(b, name, f, *, p, sigma_name, constants):
@@ -518,6 +593,36 @@ def record_names(datasets, kind) -> list:
     return names
 
 
+def _mirrored(b, name):
+    """A non-negative parameter sampled as ``|s|``, ``s`` free on the real line.
+
+    Its prior ``π`` on ``[0, ∞)`` becomes ``π(|s|)/2`` on ``s`` (the same prior on
+    ``|s|``; a half-normal is the normal's fold). Why not PyMC's log transform: the
+    slider's ``βs`` on the real record is ``0.002 ± 0.002``, so ``log βs`` has a long
+    prior-dominated tail towards 0 and, a few units up, a likelihood wall (``βs``
+    of order 1 makes every stick time absurd); the step size adapted to the tail
+    took trajectories into the wall: 28–61 divergences in 2 × 1000 draws, each with
+    ``log βs`` jumping from −3 to +2 in one leapfrog step (diagnosed from PyMC's
+    divergence points). On ``s`` the likelihood is near Gaussian and the fold at 0
+    is a kink of bounded slope.
+    """
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    if name in b.fixed:
+        return float(b.fixed[name])
+    prior = prior_for(name, b.priors)
+    b.used_priors[name] = prior
+    signed = f"{name}_signed"
+    s = pm.Flat(signed)
+    value = pt.abs(s)
+    pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) - math.log(2.0))
+    b.initvals[signed] = max(b.initial.get(name, prior.center()), 1e-3 * prior.scale())
+    b.init_scales[signed] = prior.scale()
+    b.reported.append(name)
+    return pm.Deterministic(name, value)
+
+
 def _slider_stickslip(b, datasets, held, observed):
     """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
 
@@ -536,13 +641,14 @@ def _slider_stickslip(b, datasets, held, observed):
     import pytensor.tensor as pt
 
     from .stick import slider_peak_gap
-    from .stick_ops import slider_stick_time_tensor
+    from .stick_ops import slider_continued_stick_time_tensor
 
     files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
     f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
                   ignore_index=True)
+    rho = b.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
     mu0 = b.plain("mu_s0_slider")
-    beta = b.plain("beta_s_slider") if "beta_s_slider" in held else 0.0
+    beta = _mirrored(b, "beta_s_slider") if "beta_s_slider" in held else 0.0
     sigma = b.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
     stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy()
     v, k, fn = (f[c].to_numpy() for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N"))
@@ -550,7 +656,7 @@ def _slider_stickslip(b, datasets, held, observed):
 
     def force_max(rows, start):
         ones = pt.ones(int(rows.sum()))
-        t, _ = slider_stick_time_tensor(velocity_um_s=v[rows], force_min_N=start,
+        t, _ = slider_continued_stick_time_tensor(velocity_um_s=v[rows], force_min_N=start,
                                         stiffness_N_m=k[rows], normal_load_N=fn[rows],
                                         mu_s0=mu0 * ones, beta_s=beta * ones)
         return start + k[rows] * v[rows] * 1e-6 * t
@@ -559,8 +665,7 @@ def _slider_stickslip(b, datasets, held, observed):
         obs = f["force_max_N"].to_numpy()[stick]
         s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
         m, y = pt.log(force_max(stick, fmin[stick])), np.log(obs)
-        if "rho_slider_stickslip" in held:
-            rho = b.plain("rho_slider_stickslip")
+        if rho is not None:
             prev = previous_cycle(f[stick].reset_index(drop=True))
             has = prev >= 0
             m = m + pt.switch(has, rho * (y[np.maximum(prev, 0)] - m[np.maximum(prev, 0)]), 0.0)
@@ -618,7 +723,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
 
     from .friction import aging_exponent_of_product, mu_dynamic
     from .priors import k_prior_defaults
-    from .stick_ops import peak_gap_tensor, stick_time_tensor
+    from .stick_ops import continued_stick_time_tensor, peak_gap_tensor
 
     # The K-prior rule (K counted once), then the user's priors over it.
     priors = {**k_prior_defaults(ds.kind for ds in datasets), **dict(priors or {})}
@@ -669,9 +774,9 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                 if "regime" in f else f["force_max_N"].notna().to_numpy()
             v, fmin = f["velocity_um_s"].to_numpy(), f["force_min_N"].to_numpy()
             if stick.any():
-                t, _ = stick_time_tensor(velocity_um_s=v[stick], force_min_N=fmin[stick],
-                                         height_m=h[stick], p_s0=p_s0[stick], q_s=q_s,
-                                         constants=c)
+                t, _ = continued_stick_time_tensor(
+                    velocity_um_s=v[stick], force_min_N=fmin[stick], height_m=h[stick],
+                    p_s0=p_s0[stick], q_s=q_s, constants=c)
                 fmax = fmin[stick] + c.stiffness_N_m * v[stick] * 1e-6 * t
                 obs = f["force_max_N"].to_numpy()[stick]
                 s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma

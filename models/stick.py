@@ -86,6 +86,10 @@ __all__ = [
     "slider_rows",
     "solve_slider_stick_time",
     "slider_peak_gap",
+    "SMOOTH_REL",
+    "SATURATE_AT",
+    "continued_stick_time",
+    "slider_peak_curvature",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -100,6 +104,13 @@ PEAK_MAX_ITER = 100
 PEAK_UTOL = 1e-12
 #: Shortest time searched for the maximum of g [s].
 PEAK_FLOOR_S = 1e-12
+#: Width of the smooth continuation through the transition, as a fraction of ``t_peak``
+#: (:func:`continued_stick_time`): it bounds ``|dt/dθ|`` at the tangency to about
+#: ``1/SMOOTH_REL`` times its value far from it and moves ``t`` there by at most
+#: ``0.3 SMOOTH_REL t_peak``.
+SMOOTH_REL = 0.1
+#: ``tanh`` of the continuation's argument below ``−SATURATE_AT`` is taken as ``−1``.
+SATURATE_AT = 40.0
 #: Use the compiled loops (:mod:`.stick_loops`); False runs the same loops interpreted.
 FAST_SOLVERS = True
 
@@ -379,3 +390,63 @@ def slider_peak_gap(*, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,
                            stiffness_N_m=stiffness_N_m, normal_load_N=normal_load_N,
                            mu_s0=mu_s0, beta_s=beta_s)
     return t_peak, gap
+
+
+# ---------------------------------------------------------------------------
+# a likelihood continuous through the transition (both strength laws)
+# ---------------------------------------------------------------------------
+
+
+def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
+                         smooth_rel=SMOOTH_REL):
+    """Stick time continued smoothly through the stick-slip/steady transition [s].
+
+    The exact stick time is ``t = t_peak + D`` with ``D ≥ 0`` the distance of the
+    larger root from the maximum of ``g``. Near the tangency ``D ≈ √(2G/c)``
+    (``G = max g``, ``c = −g″(t_peak)``): ``F_max(θ)`` has an infinite slope where
+    the two roots merge, and past it (``G < 0``) there is no root at all. A sampler
+    that steps onto a row at its tangency gets an unbounded gradient (the
+    divergences of the slider fit), and one that steps past it a jump (``F_max``
+    from ``F_c`` to ``F_min``). This function is a smooth continuation of the model
+    through that point, not physics: with ``u = D²`` on rows with a root and ``u =
+    2G/c`` (the same to first order, and negative past the tangency) on rows
+    without one, and ``δ = smooth_rel · t_peak``,
+
+        t = t_peak + u/√(u + δ²)          (u ≥ 0)
+        t = t_peak + δ tanh(u/δ²)         (u < 0)
+
+    which is C¹ in ``θ`` through the transition, has ``|dt/du| ≤ 1/δ``, differs from
+    the exact root by at most ``0.3 δ`` (and by ``δ²/2D`` once ``D ≫ δ``), and past
+    the tangency stays between ``t_peak (1 − smooth_rel)`` and ``t_peak``: the row
+    predicts the force at which the strength came closest to the load.
+
+    Parameters
+    ----------
+    t_root_s : array_like or TensorVariable
+        Larger root of ``g`` [s] where ``stick`` (any finite value elsewhere).
+    stick : array_like of bool or TensorVariable
+        Rows where the root exists.
+    t_peak_s, gap_N, curvature_N_s2 : array_like or TensorVariable
+        ``t_peak`` [s], ``G = g(t_peak)`` [N] and ``c = −g″(t_peak)`` [N/s²].
+    smooth_rel : float
+        ``δ / t_peak`` (:data:`SMOOTH_REL`).
+    """
+    xp = namespace(t_root_s, t_peak_s, gap_N, curvature_N_s2)
+    delta = smooth_rel * t_peak_s
+    excess = xp.maximum(xp.where(stick, t_root_s - t_peak_s, 0.0), 0.0)
+    # u/δ² on each side, computed apart so that neither branch sees the other's
+    # argument (no NaN through a switch into a gradient); the curvature is guarded
+    # where it vanishes (βs = 0 puts t_peak at the floor with g″ = 0).
+    c_delta2 = xp.maximum(curvature_N_s2 * delta * delta, 1e-300)
+    x_no_root = xp.maximum(xp.minimum(2.0 * gap_N / c_delta2, 0.0), -SATURATE_AT)
+    x_no_root = xp.where(stick, 0.0, x_no_root)
+    above = excess * excess / xp.sqrt(excess * excess + delta * delta)
+    e2x = xp.exp(2.0 * x_no_root)
+    below = delta * xp.expm1(2.0 * x_no_root) / (e2x + 1.0)  # δ tanh(x), x ≤ 0
+    return t_peak_s + xp.where(stick, above, below)
+
+
+def slider_peak_curvature(*, t_peak_s, normal_load_N, beta_s):
+    """``c = −g″(t_peak) = F_N βs / (t_peak² ln 10)`` of a slider [N/s²] (``= kV/t_peak``
+    where ``t_peak`` is not held at the floor)."""
+    return normal_load_N * beta_s / (t_peak_s * t_peak_s * math.log(10.0))

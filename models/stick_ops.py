@@ -27,8 +27,11 @@ from . import stick
 from .constants import PAPER, Constants
 from .stick import (
     HORIZON_S,
+    PEAK_FLOOR_S,
     Regime,
+    continued_stick_time,
     peak_rows,
+    slider_peak_curvature,
     slider_rows,
     slider_stick_gap,
     stick_gap,
@@ -37,7 +40,8 @@ from .stick import (
 from .stick_loops import loops
 
 __all__ = ["StickTimeOp", "PeakTimeOp", "stick_time_tensor", "peak_gap_tensor",
-           "slider_stick_time_tensor", "LAWS", "register_numba"]
+           "slider_stick_time_tensor", "peak_tensor", "continued_stick_time_tensor",
+           "slider_continued_stick_time_tensor", "LAWS", "register_numba"]
 
 
 def _column_rows(inputs, constants):
@@ -205,6 +209,80 @@ def peak_gap_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     v, fmin, h, p0, q = inputs
     return stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0,
                      q_s=q, constants=constants)
+
+
+#: ``t_peak`` within this factor of the search interval's ends is taken as held there
+#: (``g′ ≠ 0``): no Newton correction, no gradient.
+_PEAK_END_FACTOR = 10.0
+
+
+def peak_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                constants: Constants = PAPER):
+    """``t_peak``, ``G = g(t_peak)`` and ``c = −g″(t_peak)`` of the column law, differentiable.
+
+    ``t_peak`` is the Op's root of ``g′(t) = 0`` held fixed, then corrected by one
+    symbolic Newton step ``t₁ = t₀ − g′(t₀)/g″(t₀)``: the value is unchanged (``g′(t₀)
+    ≈ 0``) and its gradient is the implicit-function one, ``dt_peak/dθ = −(∂g′/∂θ)/g″``.
+    Where the maximum is held at an end of the search interval there is no correction.
+    Returns tensors ``(t_peak_s, gap_N, curvature_N_s2)``.
+    """
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
+    v, fmin, h, p0, q = inputs
+    t0 = disconnected_grad(_op(PeakTimeOp, constants)(*inputs))
+
+    def gap(t):
+        return stick_gap(t, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
+                         constants=constants)
+
+    d1 = pt.grad(gap(t0).sum(), t0)
+    d2 = pt.grad(d1.sum(), t0)
+    interior = ((t0 > _PEAK_END_FACTOR * PEAK_FLOOR_S) & (t0 < HORIZON_S / _PEAK_END_FACTOR)
+                & (d2 < 0))
+    t_peak = t0 - pt.switch(interior, d1 / pt.switch(interior, d2, -1.0), 0.0)
+    return t_peak, gap(t_peak), pt.maximum(-d2, 0.0)
+
+
+def continued_stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                                constants: Constants = PAPER):
+    """Stick time of the column law continued through the transition (differentiable).
+
+    :func:`.stick.continued_stick_time` of the Op's root (:func:`stick_time_tensor`)
+    and :func:`peak_tensor`: continuous and C¹ in the parameters where a row's root
+    appears or vanishes. Rows that never slip (``α ≥ 1``, beyond the horizon) keep
+    ``t = 0``. Returns ``(t_s, regime)``.
+    """
+    kw = dict(velocity_um_s=velocity_um_s, force_min_N=force_min_N, height_m=height_m,
+              p_s0=p_s0, q_s=q_s, constants=constants)
+    t_root, regime = stick_time_tensor(**kw)
+    t_peak, gap, curvature = peak_tensor(**kw)
+    return _continued(t_root, regime, t_peak, gap, curvature), regime
+
+
+def slider_continued_stick_time_tensor(*, velocity_um_s, force_min_N, stiffness_N_m,
+                                       normal_load_N, mu_s0, beta_s):
+    """Stick time of a slider continued through the transition (differentiable).
+
+    As :func:`continued_stick_time_tensor`, with the slider's closed-form ``t_peak``
+    and ``g″(t_peak)`` (:func:`.stick.slider_peak_gap`). Returns ``(t_s, regime)``.
+    """
+    from .stick import slider_peak_gap
+
+    kw = dict(velocity_um_s=velocity_um_s, force_min_N=force_min_N,
+              stiffness_N_m=stiffness_N_m, normal_load_N=normal_load_N, mu_s0=mu_s0,
+              beta_s=beta_s)
+    t_root, regime = slider_stick_time_tensor(**kw)
+    v, fmin, k, fn, mu0, beta = _tensor_inputs(*kw.values())
+    t_peak, gap = slider_peak_gap(velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k,
+                                  normal_load_N=fn, mu_s0=mu0, beta_s=beta)
+    curvature = slider_peak_curvature(t_peak_s=t_peak, normal_load_N=fn, beta_s=beta)
+    return _continued(t_root, regime, t_peak, gap, curvature), regime
+
+
+def _continued(t_root, regime, t_peak, gap, curvature):
+    stick_rows_ = pt.eq(regime, Regime.STICK_SLIP)
+    t = continued_stick_time(t_root_s=t_root, stick=stick_rows_, t_peak_s=t_peak, gap_N=gap,
+                             curvature_N_s2=curvature)
+    return pt.switch(pt.eq(regime, Regime.NEVER_SLIPS), 0.0, t)
 
 
 # ---------------------------------------------------------------------------

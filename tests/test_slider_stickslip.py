@@ -230,3 +230,61 @@ def test_slider_event_file_reads_per_file_stiffness(tmp_path):
     frame.assign(stiffness_N_m=168.0).to_csv(path, index=False)
     (ds,) = load_inputs([path])
     assert ds.kind == "slider_stickslip"
+
+
+# --------------------------------------------------------------------------- transition
+
+def _continued_along_mu0(law, mu0):
+    """F_max of the continued stick time along a line of µs0 (or K·µs0) crossing the
+    tangency, and its derivative, for one row of each strength law."""
+    import pytensor
+    import pytensor.tensor as pt
+    from janssen.models.stick_ops import (
+        continued_stick_time_tensor,
+        slider_continued_stick_time_tensor,
+    )
+
+    x = pt.dvector("x")
+    if law == "slider":
+        v, fmin, k = 1100.0, 0.105, 168.0
+        t, regime = slider_continued_stick_time_tensor(
+            velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k, normal_load_N=0.3, mu_s0=x,
+            beta_s=0.003)
+    else:
+        v, fmin, k = 12.6, 6.6, PAPER.stiffness_N_m
+        t, regime = continued_stick_time_tensor(velocity_um_s=v, force_min_N=fmin,
+                                                height_m=0.077, p_s0=x, q_s=0.0194)
+    fmax = fmin + k * v * 1e-6 * t
+    f = pytensor.function([x], [fmax, pt.grad(fmax.sum(), x), regime])
+    return f(mu0)
+
+
+@pytest.mark.parametrize("law, lo, hi", [("slider", 0.345, 0.36), ("column", 0.125, 0.145)])
+def test_continued_stick_time_is_continuous_with_a_bounded_slope_at_the_tangency(law, lo, hi):
+    """Where a row's root vanishes the continued F_max neither jumps nor gets an
+    unbounded slope (the raw root's F_max drops to F_min there, with a slope that
+    diverges as 1/√G), and away from the tangency it is the root's F_max."""
+    mu0 = np.linspace(lo, hi, 20001)
+    fmax, slope, regime = _continued_along_mu0(law, mu0)
+    flips = np.flatnonzero(np.diff(regime))
+    assert flips.size == 1, f"{flips.size} regime changes on the line (want one tangency)"
+    # No jump: every step of F_max is what its slope at the step's ends explains (the
+    # raw root's drop F_c − F_min at the tangency is hundreds of such steps).
+    explained = 1.5 * np.maximum(np.abs(slope[1:]), np.abs(slope[:-1])) * np.diff(mu0) + 1e-15
+    worst = np.max(np.abs(np.diff(fmax)) / explained)
+    assert worst < 1, f"F_max jumps by {worst:.1f}× what its slope explains"
+    far = np.median(np.abs(slope[regime == 0][-100:]))
+    assert np.max(np.abs(slope)) < 15 * far, \
+        f"slope {np.max(np.abs(slope)):.3g} at the tangency, {far:.3g} far from it"
+    # Against the exact root's F_max at the far end of the stick side.
+    if law == "slider":
+        exact = solve_slider_stick_time(velocity_um_s=1100.0, force_min_N=0.105,
+                                        stiffness_N_m=168.0, normal_load_N=0.3, mu_s0=mu0[-1],
+                                        beta_s=0.003).force_max_N
+    else:
+        from janssen.models.stick import solve_stick_time
+
+        exact = solve_stick_time(velocity_um_s=12.6, force_min_N=6.6, height_m=0.077,
+                                 p_s0=mu0[-1], q_s=0.0194).force_max_N
+    miss = abs(fmax[-1] / exact - 1)
+    assert miss < 1e-3, f"continued F_max off the root's by {miss:.1e} relative far from tangency"

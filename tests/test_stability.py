@@ -42,11 +42,12 @@ def test_stick_times_from_a_tenth_of_a_second_to_1e5_s():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="stick rows within ~1 % of V_c: where a proposal moves V_c below "
-                          "a row's velocity its root vanishes and the predicted F_max drops "
-                          "from F_c to F_min (t_stick = 0), a discontinuous likelihood: "
-                          "divergences, R-hat ≈ 1.04, ESS ≈ 35. Fix in scenes.py: continue "
-                          "t_stick past the tangency by t_peak, continuous at the transition",
+@pytest.mark.xfail(reason="stick rows within ~1 % of V_c. The likelihood is now continuous "
+                          "and C¹ through the tangency (stick.continued_stick_time): 0 "
+                          "divergences and the truth recovered (max 0.6 sd), but p_s0, q_s "
+                          "and σ mix slowly (R-hat 1.22, bulk ESS 7 at 2 × 500 draws, "
+                          "measured): not yet understood (σ → small with rows at the "
+                          "tangency?), so kept failing",
                    strict=False)
 def test_transition_where_the_roots_merge():
     _assert_ok(run_case("transition", draws=DRAWS, seed=1))
