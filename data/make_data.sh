@@ -54,3 +54,9 @@ D=data/designs
 "$JANSSEN" simulate static --design $D/static_janssen.csv \
     --set K=1.08 --set mu_s_static=0.17 \
     --noise 0.005 --seed 8 -o "$OUT/static_janssen.csv"
+
+# (g) A paper-on-paper slider on a spring (k = 168 N/m, F_N = 0.3 N; Heslot et al. 1994's
+#     kind of set-up, the real record's spring): F_max against velocity, 1 µm/s to 3 mm/s.
+"$JANSSEN" simulate slider_stickslip --design $D/slider_stickslip.csv \
+    --set mu_s0_slider=0.40 --set beta_s_slider=0.03 \
+    --noise 0.01 --seed 9 -o "$OUT/slider_stickslip.csv"

@@ -13,6 +13,9 @@ column     height_mm [direction velocity_um_s        force_N = F_ε(H; K·µd(V,
 slider     velocity_um_s [rh_pct]                    mu = µ_slider(V, RH)
 stickslip  velocity_um_s force_min_N [height_mm      force_max_N, t_stick_s, regime,
            rh_pct]                                   eqs. (2)–(3)
+slider_    velocity_um_s force_min_N stiffness_N_m   force_max_N, t_stick_s, regime
+stickslip  normal_load_N                             of a slider on a spring,
+                                                     S(t) = F_N µs(t)
 static     tripod: any columns (e.g. ``trial``),     tilt_deg = atan(µs)
            no height_mm
 static     static Janssen: height_mm [direction      force_N = F_ε(H; K·µs),
@@ -56,7 +59,15 @@ import sys
 import numpy as np
 import pandas as pd
 
-from ..models import PAPER, Constants, Regime, janssen_force, mu_dynamic, solve_stick_time
+from ..models import (
+    PAPER,
+    Constants,
+    Regime,
+    janssen_force,
+    mu_dynamic,
+    solve_slider_stick_time,
+    solve_stick_time,
+)
 from .errors import InputError, UsageError
 from .output import atomic_file
 from .reading import check_cells, parse_numbers, read_table
@@ -74,11 +85,12 @@ __all__ = [
     "command_simulate",
 ]
 
-SCENES = ("column", "slider", "stickslip", "static")
+SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
 
 #: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
 PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
-              "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static")
+              "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static", "mu_s0_slider",
+              "beta_s_slider")
 
 #: Products ``K × parameter`` that ``--set`` accepts instead of the parameter
 #: (the names of ``janssen fit``): ``--set K=1.08 --set p=0.14`` is
@@ -94,6 +106,7 @@ OUTPUT_COLUMNS = {
     "column": ("force_N",),
     "slider": ("mu",),
     "stickslip": ("force_max_N", "t_stick_s", "regime"),
+    "slider_stickslip": ("force_max_N", "t_stick_s", "regime"),
     "static": ("tilt_deg", "force_N"),
 }
 
@@ -247,6 +260,27 @@ def _stickslip(design, params, constants):
     return {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
 
 
+def _slider_stickslip(design, params, constants):
+    """A slider on a spring: ``t_stick`` the root of ``F_N µs(t) − F_min − kVt`` (eqs. 2–3
+    with the slider's strength), ``k`` and ``F_N`` from the design."""
+    _require(params, ["mu_s0_slider", "beta_s_slider"], "slider_stickslip")
+    if params["beta_s_slider"] < 0:
+        raise UsageError("beta_s_slider must be non-negative (aging strengthens), got "
+                         f"{params['beta_s_slider']}")
+    if not params["mu_s0_slider"] > 0:
+        raise UsageError(f"mu_s0_slider must be positive, got {params['mu_s0_slider']}")
+    velocity = _numbers(design, "velocity_um_s", rule="positive")
+    force_min = _numbers(design, "force_min_N", rule="positive")
+    stiffness = _numbers(design, "stiffness_N_m", rule="positive")
+    normal_load = _numbers(design, "normal_load_N", rule="positive")
+    sol = solve_slider_stick_time(velocity_um_s=velocity, force_min_N=force_min,
+                                  stiffness_N_m=stiffness, normal_load_N=normal_load,
+                                  mu_s0=params["mu_s0_slider"],
+                                  beta_s=params["beta_s_slider"])
+    regime = np.array([REGIME_NAMES[Regime(r)] for r in sol.regime], dtype=object)
+    return {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
+
+
 def _static(design, params, constants):
     _require(params, ["mu_s_static"], "static")
     mu_s = params["mu_s_static"]
@@ -262,7 +296,8 @@ def _static(design, params, constants):
     return {"force_N": force}
 
 
-_FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip, "static": _static}
+_FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,
+            "slider_stickslip": _slider_stickslip, "static": _static}
 
 # How each observed column is noised: "log" multiplicative log-normal, "abs"
 # additive normal with sd REL·value; absent: written noise-free.
@@ -289,7 +324,7 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 
     Parameters
     ----------
-    scene : {"column", "slider", "stickslip", "static"}
+    scene : {"column", "slider", "stickslip", "slider_stickslip", "static"}
         Kind of experiment (see the module docstring for the columns).
     design : DataFrame
         Controlled variables, one row per measurement; numbers or numeric
@@ -298,7 +333,8 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
     params : dict
         Parameter name → value (DESIGN.md §6 names: ``K``, ``mu_d_ref``,
         ``b``, ``c_rh``, ``mu_s0``, ``beta_s``, ``mu_ref_slider``,
-        ``b_slider``, ``c_rh_slider``, ``mu_s_static``). Parameters the scene
+        ``b_slider``, ``c_rh_slider``, ``mu_s_static``, ``mu_s0_slider``,
+        ``beta_s_slider``). Parameters the scene
         does not use are ignored.
     noise_rel : float
         Relative noise level REL ≥ 0; 0 gives the exact forward values.
@@ -339,8 +375,10 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
     observed = _FORWARD[scene](design, params, constants)
     if noise_rel > 0:
         _add_noise(observed, float(noise_rel), int(seed))
-        if scene == "stickslip":  # the stick time of the observed F_max
-            load_rate = constants.stiffness_N_m * _numbers(design, "velocity_um_s") * 1e-6
+        if scene in ("stickslip", "slider_stickslip"):  # the stick time of the observed F_max
+            stiffness = (_numbers(design, "stiffness_N_m") if scene == "slider_stickslip"
+                         else constants.stiffness_N_m)
+            load_rate = stiffness * _numbers(design, "velocity_um_s") * 1e-6
             observed["t_stick_s"] = (observed["force_max_N"]
                                      - _numbers(design, "force_min_N")) / load_rate
     result = design.reset_index(drop=True)
@@ -396,7 +434,7 @@ def command_simulate(args) -> int:
 
     unused = sorted(set(params) - _used_parameters(args.scene, design, params))
     note = f"; unused parameters: {', '.join(unused)}" if unused else ""
-    if args.scene == "stickslip":
+    if args.scene in ("stickslip", "slider_stickslip"):
         inverted = int(np.sum(result["force_max_N"].to_numpy()
                               <= _numbers(design, "force_min_N")))
         if inverted:
@@ -414,6 +452,8 @@ def _used_parameters(scene, design, params) -> set:
             {"c_rh"} if "rh_pct" in cols else set())
     if scene == "slider":
         return {"mu_ref_slider", "b_slider"} | ({"c_rh_slider"} if "rh_pct" in cols else set())
+    if scene == "slider_stickslip":
+        return {"mu_s0_slider", "beta_s_slider"}
     if scene == "stickslip":
         return {"K", "mu_s0", "beta_s"} | ({"c_rh"} if "rh_pct" in cols else set())
     return {"mu_s_static"} | ({"K"} if "height_mm" in cols else set())

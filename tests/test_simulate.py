@@ -197,6 +197,36 @@ def test_stickslip_humidity_acts_on_mu_s0_when_c_rh_given(tmp_path):
         assert abs(g) < 1e-8 * float(row["force_max_N"]), (mu_s0, g)
 
 
+def test_slider_stickslip_is_the_lambert_w_root_and_fits_as_a_slider(tmp_path):
+    """A slider on a spring: t_stick = −(c/kV) W₋₁(−(kV/c) e^{−A/c}) (c = F_N βs/ln 10,
+    A = F_N µs0 − F_min; mpmath, independent of the Newton loop), a steady row above
+    the transition, and the file is read back as the slider_stickslip scene."""
+    rows = [(100, 0.08, 168, 0.3), (1000, 0.085, 500, 0.3), (100, 0.119, 168, 0.3)]
+    design = write_csv(tmp_path / "d.csv",
+                       ["velocity_um_s", "force_min_N", "stiffness_N_m", "normal_load_N"], rows)
+    out = simulate_cli("slider_stickslip", design, tmp_path / "o.csv", "mu_s0_slider=0.4",
+                       "beta_s_slider=0.03")
+    assert [r["regime"] for r in out] == ["stick-slip", "stick-slip", "steady"], out
+    assert out[2]["force_max_N"] == "" and out[2]["t_stick_s"] == "", out[2]
+    with mpmath.workdps(30):
+        for (v, fmin, k, fn), row in zip(rows[:2], out, strict=False):
+            c = mpmath.mpf(fn) * mpmath.mpf("0.03") / mpmath.log(10)
+            rate = mpmath.mpf(k) * mpmath.mpf(v) / 10**6
+            a = mpmath.mpf(fn) * mpmath.mpf("0.4") - mpmath.mpf(fmin)
+            t = float(-(c / rate) * mpmath.lambertw(-(rate / c) * mpmath.exp(-a / c), -1).real)
+            assert float(row["t_stick_s"]) == pytest.approx(t, rel=1e-9), (v, row, t)
+            assert float(row["force_max_N"]) == pytest.approx(fmin + k * v * 1e-6 * t, rel=1e-9)
+    one_spring = write_csv(tmp_path / "one.csv", ["velocity_um_s", "force_min_N",
+                                                  "stiffness_N_m", "normal_load_N"],
+                           [(100, 0.08, 168, 0.3), (300, 0.08, 168, 0.3)])
+    simulate_cli("slider_stickslip", one_spring, tmp_path / "s.csv", "mu_s0_slider=0.4",
+                 "beta_s_slider=0.03")
+    from janssen.inference.fitting import load_inputs
+
+    (ds,) = load_inputs([tmp_path / "s.csv"])
+    assert ds.kind == "slider_stickslip", ds.kind
+
+
 def test_static_tripod_and_static_janssen(tmp_path):
     tripod = write_csv(tmp_path / "t.csv", ["trial"], [[1], [2]])
     out = simulate_cli("static", tripod, tmp_path / "to.csv", "mu_s_static=0.17")
@@ -357,7 +387,8 @@ def test_python_api_errors_are_input_errors():
     with pytest.raises(InputError, match="unknown parameter"):
         simulate("static", design, params={"mu_s": 0.17})
     assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
-                               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static"}
+                               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static",
+                               "mu_s0_slider", "beta_s_slider"}
 
 
 # ---------------------------------------------------------------------------
