@@ -13,7 +13,7 @@ a partial one:
   the run has not ended :data:`GRACE_S` after the signal, a watchdog removes
   the temporary siblings, ends the pool's workers and exits.
 * The swap of a finished directory for the previous one runs with SIGINT and
-  SIGTERM blocked and under an exclusive lock on ``.NAME.lock``, so two runs
+  SIGTERM blocked and under an exclusive ``flock`` of the parent folder, so two runs
   on one ``--out`` commit one after the other: the last to finish wins, whole.
 * A process killed outright (SIGKILL) cannot clean up; its ``.part`` siblings
   are removed by the next run on the same output, once that process is gone.
@@ -127,18 +127,20 @@ def _commit_allowed():
 
 @contextlib.contextmanager
 def _swap_guard(parent, name):
-    """Block SIGINT/SIGTERM and hold ``parent/.name.lock`` while outputs are swapped."""
+    """Block SIGINT/SIGTERM and hold a lock on ``parent`` while ``name`` is swapped."""
     main = threading.current_thread() is threading.main_thread()
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS) if main else None
     try:
-        fd = os.open(parent / f".{name}.lock", os.O_CREAT | os.O_RDWR, 0o644)
+        # The lock is on the parent folder itself: no lock file to leave behind, and
+        # swaps in one folder take milliseconds, so serialising all of them costs nothing.
+        fd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
             with _swap_lock:
                 _commit_allowed()
                 yield
         finally:
-            os.close(fd)  # releases the lock; the lock file stays (removing it races)
+            os.close(fd)  # releases the lock
     finally:
         if main:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)

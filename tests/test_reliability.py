@@ -57,9 +57,8 @@ def assert_previous_intact(folder: Path):
 
 
 def leftovers(parent: Path, name: str) -> list:
-    """Temporary siblings of ``name`` (the lock file is meant to stay)."""
-    return sorted(p.name for p in parent.iterdir()
-                  if p.name.startswith(f".{name}.") and not p.name.endswith(".lock"))
+    """Temporary siblings of ``name``."""
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith(f".{name}."))
 
 
 # --------------------------------------------------------------------------- atomic outputs
