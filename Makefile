@@ -13,7 +13,7 @@ BOOTSTRAP_PYTHON ?= $(shell for p in python3.12 python3.13 \
 	  command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null \
 	  && { command -v $$p; break; }; done)
 
-.PHONY: demo test test-slow notebooks benchmark sbc clean
+.PHONY: demo test test-slow test-ci-slow notebooks benchmark sbc clean
 
 $(VENV)/.stamp-base: pyproject.toml
 	@test -n "$(BOOTSTRAP_PYTHON)" || { echo "error: need Python >= 3.12 (pyenv install 3.12)"; exit 2; }
@@ -34,6 +34,24 @@ test: $(VENV)/.stamp-dev
 
 test-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow
+
+# The slow tests CI runs (.ci/run): one of each kind, so that the whole CI stays
+# under 45 min on two cores. Left to `make test-slow`: the full SBC of slider,
+# static_janssen, static and stickslip (~16 min; tripod and column stand for
+# them), the full gap confusion matrix (~10 min), the misfit-rate study of
+# every scene, nutpie (an optional extra) and the two xfail stability cases.
+# pytest exits 4 if a name below no longer matches a test (5 if none runs): CI fails.
+CI_SLOW := \
+	"tests/test_calibration.py::test_full_sbc[tripod]" \
+	"tests/test_calibration.py::test_full_sbc[column]" \
+	tests/test_fit_recovery.py::test_joint_fit_full_budget \
+	tests/test_gap.py::test_five_decades_at_low_noise_separate_K_from_mu \
+	tests/test_slider_stickslip.py::test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses \
+	tests/test_stability.py::test_stick_times_from_a_tenth_of_a_second_to_1e5_s \
+	"tests/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]"
+
+test-ci-slow: $(VENV)/.stamp-dev
+	$(PY) -m pytest -m slow $(CI_SLOW)
 
 # Error against run time of every engine on every scene (about 8 min).
 benchmark: $(VENV)/.stamp-base
