@@ -109,7 +109,8 @@ PEAK_FLOOR_S = 1e-12
 #: ``1/SMOOTH_REL`` times its value far from it and moves ``t`` there by at most
 #: ``0.3 SMOOTH_REL t_peak``.
 SMOOTH_REL = 0.1
-#: ``tanh`` of the continuation's argument below ``−SATURATE_AT`` is taken as ``−1``.
+#: The continuation past the tangency, ``t_peak exp(x)``, is held at ``x = −SATURATE_AT``
+#: below it (``t ≈ 4·10⁻¹⁸ t_peak``: ``F_max = F_min`` to rounding).
 SATURATE_AT = 40.0
 #: Use the compiled loops (:mod:`.stick_loops`); False runs the same loops interpreted.
 FAST_SOLVERS = True
@@ -413,12 +414,16 @@ def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
     without one, and ``δ = smooth_rel · t_peak``,
 
         t = t_peak + u/√(u + δ²)          (u ≥ 0)
-        t = t_peak + δ tanh(u/δ²)         (u < 0)
+        t = t_peak exp(u/(δ t_peak))      (u < 0)
 
-    which is C¹ in ``θ`` through the transition, has ``|dt/du| ≤ 1/δ``, differs from
-    the exact root by at most ``0.3 δ`` (and by ``δ²/2D`` once ``D ≫ δ``), and past
-    the tangency stays between ``t_peak (1 − smooth_rel)`` and ``t_peak``: the row
-    predicts the force at which the strength came closest to the load.
+    which is C¹ in ``θ`` through the transition, has ``|dt/du| ≤ 1/δ``, and differs
+    from the exact root by at most ``0.3 δ`` (by ``δ²/2D`` once ``D ≫ δ``). Past the
+    tangency ``t`` falls from ``t_peak`` to 0 (``F_max → F_min``, the old no-slip
+    value) within ``|G| ~ smooth_rel · c t_peak²``: a stick-slip row the parameters
+    put past the transition is penalised, as it must be. A continuation that stays
+    near ``t_peak`` instead (``t_peak + δ tanh``, tried first) let the k = 168
+    record fit with every row past its tangency (``βs ≈ 0.16``, ``F_max ≈ F_min +
+    F_N βs/ln 10``): a spurious mode of the continuation, not of the physics.
 
     Parameters
     ----------
@@ -437,12 +442,11 @@ def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
     # u/δ² on each side, computed apart so that neither branch sees the other's
     # argument (no NaN through a switch into a gradient); the curvature is guarded
     # where it vanishes (βs = 0 puts t_peak at the floor with g″ = 0).
-    c_delta2 = xp.maximum(curvature_N_s2 * delta * delta, 1e-300)
-    x_no_root = xp.maximum(xp.minimum(2.0 * gap_N / c_delta2, 0.0), -SATURATE_AT)
+    c_scale = xp.maximum(curvature_N_s2 * delta * t_peak_s, 1e-300)
+    x_no_root = xp.maximum(xp.minimum(2.0 * gap_N / c_scale, 0.0), -SATURATE_AT)
     x_no_root = xp.where(stick, 0.0, x_no_root)
     above = excess * excess / xp.sqrt(excess * excess + delta * delta)
-    e2x = xp.exp(2.0 * x_no_root)
-    below = delta * xp.expm1(2.0 * x_no_root) / (e2x + 1.0)  # δ tanh(x), x ≤ 0
+    below = t_peak_s * xp.expm1(x_no_root)  # t = t_peak exp(u/(δ t_peak)) − t_peak
     return t_peak_s + xp.where(stick, above, below)
 
 
