@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from janssen.inference import adequacy as ad
+from janssen.inference.validation import adequacy_study as study
 from scipy.stats import binom, norm
 
 REPO = Path(__file__).resolve().parents[1]
@@ -128,7 +129,7 @@ def test_replicate_noise_null_rate_and_power():
 
 def test_misfit_is_rare_on_data_simulated_from_the_column_model():
     """20 column datasets (bundled design, paper values, bundled noise), 200 draws each."""
-    res = ad.simulation_study("column", sims=20, draws=200, tune=200)
+    res = study.simulation_study("column", sims=20, draws=200, tune=200)
     bound = _max_alarms(20)
     print(f"\ncolumn: misfit flagged in {res['flagged']}/20 simulated datasets "
           f"(by check {res['by_check']}); assess {1e3 * res['adequacy_s']:.0f} ms a fit")
@@ -137,10 +138,10 @@ def test_misfit_is_rare_on_data_simulated_from_the_column_model():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", sorted(ad.STUDY_SCENES))
+@pytest.mark.parametrize("scene", sorted(study.STUDY_SCENES))
 def test_misfit_is_rare_on_data_simulated_from_each_scene(scene):
     sims = 60
-    res = ad.simulation_study(scene, sims=sims, seed=1)
+    res = study.simulation_study(scene, sims=sims, seed=1)
     bound = _max_alarms(sims)
     print(f"\n{scene}: flagged {res['flagged']}/{sims} ({res['by_check']})")
     assert res["flagged"] <= bound, (f"{scene}: misfit flagged in {res['flagged']}/{sims} "
@@ -156,7 +157,7 @@ def _fit(datasets):
 def test_a_column_with_a_force_offset_is_a_misfit(tmp_path):
     """F + 0.05 N (≈10 % at H = 10 mm, 0.4 % at 150 mm): log F bends away from
     eq. (1), which no K·µ can absorb; the residuals trend with height."""
-    ds = ad.simulated_dataset("column", 7, tmp_path, offset_N=0.05)
+    ds = study.simulated_dataset("column", 7, tmp_path, offset_N=0.05)
     result = _fit([ds])
     adeq = result.adequacy
     print(f"\noffset column: {adeq['verdict']}  ({1e3 * result.timing['adequacy_s']:.0f} ms)")
@@ -165,7 +166,7 @@ def test_a_column_with_a_force_offset_is_a_misfit(tmp_path):
     assert adeq["verdict"].startswith("model misfit:")
     # The same noise without the offset shows no trend (the overall flag's false-alarm
     # rate is the simulation study's business, not one dataset's).
-    clean = _fit([ad.simulated_dataset("column", 7, tmp_path)])
+    clean = _fit([study.simulated_dataset("column", 7, tmp_path)])
     structure = clean.adequacy["checks"]["residual_structure"]
     assert structure["ok"] is True, structure
 
@@ -192,7 +193,7 @@ def test_cli_footer_json_and_strict_on_a_misfit(tmp_path):
     from janssen.inference.simulation import read_design, simulate
 
     design = read_design(data_path("designs/column_height_16um.csv"))
-    _, truth, noise = ad.STUDY_SCENES["column"]
+    _, truth, noise = study.STUDY_SCENES["column"]
     table = simulate("column", design, params=truth, noise_rel=noise, seed=3)
     table["force_N"] = table["force_N"].astype(float) + 0.05
     csv = tmp_path / "offset.csv"

@@ -13,18 +13,13 @@ modules, on
 - a package folder that ``pyproject.toml`` does not list (a non-editable
   install would silently leave it out).
 
-Violations that remain in files other helpers are editing right now are
-listed in :data:`PENDING` and reported by a strict ``xfail`` test: a new
-violation fails at once, and when the pending ones are fixed the ``xfail``
-turns into a failure until :data:`PENDING` is emptied. Cost: well under a
-second.
+The checker itself is tested on small made-up packages, so a test that
+passes here could have failed. Cost: well under a second.
 """
 
 import ast
 import tomllib
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Top-level folders and the package each one is installed as.
@@ -176,14 +171,6 @@ def violations(root: Path = ROOT) -> dict:
     return found
 
 
-#: Violations left in files other helpers own during issue 14 (fitting, loading, events,
-#: calibration, output, cli, figures, summary, simulation, settings), as
-#: (importing module or "cycle", what); emptied as they are fixed.
-PENDING = {
-    ("cycle", "janssen.inference.adequacy ↔ janssen.inference.fitting"),
-}
-
-
 # ---------------------------------------------------------------------------
 # the tests
 # ---------------------------------------------------------------------------
@@ -191,23 +178,8 @@ PENDING = {
 
 def test_no_import_cycle_and_no_private_name_across_modules():
     found = violations()
-    new = sorted(set(found) - PENDING)
-    assert not new, ("structure violations (fix them; do not add them to PENDING):\n  "
-                     + "\n  ".join(found[key] for key in new))
-
-
-@pytest.mark.xfail(strict=True, reason="violations left in files other helpers own "
-                                       "(issue 14); see PENDING")
-def test_no_pending_violations_remain():
-    found = violations()
-    remaining = sorted(set(found) & PENDING)
-    assert not remaining, ("remaining violations in files owned elsewhere:\n  "
-                           + "\n  ".join(found[key] for key in remaining))
-
-
-def test_pending_lists_only_violations_that_still_exist():
-    stale = sorted(PENDING - set(violations()))
-    assert not stale, f"fixed, remove from PENDING: {stale}"
+    assert not found, ("structure violations (fix them):\n  "
+                       + "\n  ".join(found[key] for key in sorted(found)))
 
 
 def test_every_package_folder_is_listed_in_pyproject():
