@@ -27,7 +27,7 @@ HANDLERS = {
     "gap": ("gap", "command_gap"),
     "simulate": ("simulation", "command_simulate"),
     "events": ("events", "command_events"),
-    "sbc": ("calibration", "command_sbc"),
+    "sbc": ("validation.calibration", "command_sbc"),
     "benchmark": ("benchmark", "command_benchmark"),
 }
 

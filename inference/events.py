@@ -80,7 +80,7 @@ corner of a noise-free record the Hampel filter may lower ``F_max`` by up to
 Every step is vectorised over samples except the hysteresis pass, a loop
 over the turning points of ``g`` (far fewer than the samples); 10⁶ samples
 take 0.2 s on a quiet core and 0.5 s on a loaded one, simulated or real
-(``python -m janssen.inference.bench_events``).
+(``python -m janssen.inference.validation.bench_events``).
 """
 
 import json

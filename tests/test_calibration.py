@@ -28,8 +28,8 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 from janssen.data import path as data_path
-from janssen.inference import calibration as cal
 from janssen.inference.errors import UsageError
+from janssen.inference.validation import calibration as cal
 from janssen.models.constants import PAPER
 
 SMALL = dict(engine="nuts", rank_draws=39, thin=5, tune=150, seed=7)

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import pytest
 from janssen.data import path as data_path
-from janssen.inference import calibration as cal
 from janssen.inference import output
 from janssen.inference.cli import main
 from janssen.inference.output import (
@@ -38,6 +37,7 @@ from janssen.inference.output import (
     atomic_file,
     check_output_location,
 )
+from janssen.inference.validation import calibration as cal
 
 JANSSEN = [sys.executable, "-m", "janssen.inference.cli"]
 

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .unconstrained import (
+from ..unconstrained import (
     forward_transforms,
     logp_dlogp,
     ravel_point,
@@ -161,7 +161,7 @@ def _datasets(frame):
     """The case's frame as a Dataset, bypassing the loader's plausibility rules
     (a 50 R column pushed up carries 10⁶ N: absurd in the lab, a fair test of
     the numerics)."""
-    from .loading import Dataset
+    from ..loading import Dataset
 
     kind = "stickslip" if "force_max_N" in frame else "column"
     return [Dataset(path=Path(f"<stability:{kind}>"), scene=kind, kind=kind, frame=frame,
@@ -221,8 +221,8 @@ def run_case(name, *, draws=500, chains=2, seed=0, naive=False) -> dict:
     """Fit one case with NUTS and report its diagnostics (one row of the report)."""
     from janssen.models.scenes import build_model
 
-    from .engines import laplace_approximation, run_engine
-    from .summary import summarize
+    from ..engines import laplace_approximation, run_engine
+    from ..summary import summarize
 
     frame, truth, what = make_case(name, seed)
     start = time.perf_counter()

@@ -91,7 +91,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, UsageError
+from ..errors import InputError, UsageError
 
 __all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "MAX_ATTEMPTS", "Task", "scene_designs",
            "simulate_once", "run_sbc", "rank_tests", "sbc_json", "sbc_figure",
@@ -180,8 +180,8 @@ def _bundled(names: tuple):
     """Designs and the datasets of the bundled files (for the held parameters)."""
     from janssen.data import DATA_DIR
 
-    from .loading import load_dataset
-    from .simulation import read_design
+    from ..loading import load_dataset
+    from ..simulation import read_design
 
     datasets = [load_dataset(DATA_DIR / f"{n}.csv") for n in names]
     designs = [_Design(n, ds.kind, read_design(DATA_DIR / "designs" / f"{n}.csv"))
@@ -247,7 +247,7 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
     """The file an experiment of ``design`` would give at ``truth``, with the model's noise."""
     import pandas as pd
 
-    from .simulation import PARAMETERS, simulate
+    from ..simulation import PARAMETERS, simulate
 
     params = {n: truth.get(n, 0.0) for n in PARAMETERS}
     if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
@@ -268,7 +268,7 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
 
 def _load_tables(tables, folder):
     """Write the tables as CSV files and read them back as a user's files would be."""
-    from .loading import load_dataset
+    from ..loading import load_dataset
 
     datasets = []
     for name, table in tables:
@@ -326,7 +326,7 @@ def _fit_draws(datasets, task, fit_seed):
     from janssen.models.constants import PAPER
     from janssen.models.scenes import build_model
 
-    from .engines import run_engine
+    from ..engines import run_engine
 
     spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
     tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * task.thin,
@@ -352,7 +352,7 @@ def simulate_once(task: Task) -> dict:
         ``divergences`` (NUTS); on failure ``error``. ``timing`` holds the
         wall times (the only entries that differ between identical runs).
     """
-    from .engines import quiet_pymc
+    from ..engines import quiet_pymc
 
     quiet_pymc()
     start = time.perf_counter()
@@ -559,7 +559,7 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     from janssen.models.constants import PAPER
     from janssen.models.scenes import build_model
 
-    from .engines import ENGINES
+    from ..engines import ENGINES
 
     if sims < 1:
         raise UsageError("--sims must be at least 1")
@@ -719,7 +719,7 @@ def _records_table(result):
 
 def write_sbc_outputs(result: dict, out_dir) -> list:
     """``sbc.json``, ``simulations.csv`` (one row per simulation) and ``sbc_ecdf.png``."""
-    from .output import atomic_directory
+    from ..output import atomic_directory
 
     with atomic_directory(out_dir) as tmp:
         (tmp / "sbc.json").write_text(json.dumps(sbc_json(result), indent=2) + "\n")
@@ -775,7 +775,7 @@ def command_sbc(args) -> int:
     """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out {args.out}: exists and is not a directory")
-    from .output import check_output_location
+    from ..output import check_output_location
 
     check_output_location(args.out)  # before minutes of simulations, not after
     step = max(1, args.sims // 10)

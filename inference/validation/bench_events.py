@@ -1,6 +1,6 @@
 """Run time of slip detection against record length.
 
-    python -m janssen.inference.bench_events [--out DIR] [--repeats N]
+    python -m janssen.inference.validation.bench_events [--out DIR] [--repeats N]
 
 Times :func:`janssen.inference.events.find_events` on simulated stick-slip
 records at 1 µm/s sampled at 100 Hz (noise 3 mN, jitter, a slip every ~54 s)
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..models import janssen_force
-from ..models.trace import simulate_trace
-from .events import find_events
-from .output import atomic_file
+from ...models import janssen_force
+from ...models.trace import simulate_trace
+from ..events import find_events
+from ..output import atomic_file
 
 __all__ = ["run_benchmark", "main"]
 
@@ -97,7 +97,7 @@ def _plot(table, path):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m janssen.inference.bench_events",
+    parser = argparse.ArgumentParser(prog="python -m janssen.inference.validation.bench_events",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench-events-output", metavar="DIR")
     parser.add_argument("--repeats", type=int, default=5)
