@@ -623,6 +623,42 @@ def _mirrored(b, name):
     return pm.Deterministic(name, value)
 
 
+def _ar1_level(b, name, rho):
+    """A positive level of an AR(1) record, sampled non-centred in ``ρ``.
+
+    ``log level = c + w / (1 − ρ)`` with ``w`` free and ``c`` the data-driven
+    start (:func:`initial_values`: the median ``F_max / F_N``). Why: with AR(1)
+    innovations ``e_i = d_i − ρ d_{i−1}`` (``d`` the residual on ``log F_max``,
+    which ``log µs0`` shifts nearly uniformly: βs is small) the level enters the
+    likelihood through ``(1 − ρ)·log µs0``, so the posterior sd of ``log µs0``
+    grows like ``1/(1 − ρ)``: a curved ``(µs0, ρ)`` posterior, min bulk ESS 119
+    and R-hat 1.017 on the k = 168 record (seed 0, 2 × 1000 draws; 368–638 and
+    ≤ 1.005 on seeds 0–2 with this). ``w = (1 − ρ)(log µs0 − c)`` is what the
+    innovations measure (its posterior correlation with ρ −0.2). The prior stays
+    the one of ``name``: ``π(µ) · |∂µ/∂w| = π(µ) · µ / (1 − ρ)``. Tried and worse
+    (seed 2): scaling by the exact GLS precision ``√(n (1 − ρ)² + (1 − ρ²))``
+    with the GLS mean as centre (ESS 225, one chain adapted a 20× smaller step).
+    """
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    if name in b.fixed:
+        return float(b.fixed[name])
+    prior = prior_for(name, b.priors)
+    b.used_priors[name] = prior
+    centre = math.log(max(b.initial.get(name, prior.center()), 1e-3 * prior.scale()))
+    free = f"{name}_ar1_level"
+    w = pm.Flat(free)
+    value = pt.exp(centre + w / (1.0 - rho))
+    pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) + pt.log(value)
+                 - pt.log(1.0 - rho))
+    b.initvals[free] = 0.0
+    # (1 − ρ) times the relative spread of µs0: about a per cent.
+    b.init_scales[free] = 0.01
+    b.reported.append(name)
+    return pm.Deterministic(name, value)
+
+
 def _slider_stickslip(b, datasets, held, observed):
     """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
 
@@ -647,7 +683,7 @@ def _slider_stickslip(b, datasets, held, observed):
     f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
                   ignore_index=True)
     rho = b.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
-    mu0 = b.plain("mu_s0_slider")
+    mu0 = _ar1_level(b, "mu_s0_slider", rho) if rho is not None else b.plain("mu_s0_slider")
     beta = _mirrored(b, "beta_s_slider") if "beta_s_slider" in held else 0.0
     sigma = b.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
     stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy()
