@@ -206,6 +206,41 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                          assumed=assumed_columns(datasets))
 
 
+#: Decades of stick times below which βs (aging per decade of log t) is reported as
+#: weakly identified: the aging is then a slope fitted over a short lever arm.
+BETA_S_MIN_DECADES = 1.5
+
+
+def beta_s_notes(result) -> list:
+    """One note per aging rate fitted from stick times spanning under
+    :data:`BETA_S_MIN_DECADES` decades (column ``beta_s``, slider ``beta_s_slider``).
+
+    Stick times are the rows' ``t_stick_s`` where given, else ``(F_max − F_min)/(kV)``.
+    """
+    import numpy as np
+
+    spec, notes = result.spec, []
+    for block, name in (("obs_stickslip", "beta_s"), ("obs_slider_stickslip", "beta_s_slider")):
+        f = spec.observed.get(block)
+        if f is None or name not in spec.parameters:
+            continue
+        if "t_stick_s" in f:
+            t = f["t_stick_s"].to_numpy(float)
+        else:
+            k = (f["stiffness_N_m"].to_numpy(float) if "stiffness_N_m" in f
+                 else spec.constants.stiffness_N_m)
+            t = ((f["force_max_N"] - f["force_min_N"]).to_numpy(float)
+                 / (k * f["velocity_um_s"].to_numpy(float) * 1e-6))
+        t = t[np.isfinite(t) & (t > 0)]
+        if t.size < 2:
+            continue
+        decades = float(np.log10(t.max() / t.min()))
+        if decades < BETA_S_MIN_DECADES:
+            notes.append(f"{name} is weakly identified: the stick times span {decades:.1f} "
+                         f"decades (under {BETA_S_MIN_DECADES:g})")
+    return notes
+
+
 def result_json(result: FitResult) -> dict:
     """The JSON object of DESIGN.md §6 for a fit."""
     return {
@@ -223,6 +258,7 @@ def result_json(result: FitResult) -> dict:
         "inputs": result.inputs,
         **({"assumed": result.assumed} if result.assumed else {}),
         **({"ignored_columns": result.ignored} if result.ignored else {}),
+        **({"notes": notes} if (notes := beta_s_notes(result)) else {}),
     }
 
 
@@ -427,6 +463,8 @@ def command_fit(args) -> int:
         for path, what in result.assumed.items():
             print(f"assumed for {path}: {'; '.join(what)}")
         print(format_footer(d, result.adequacy))
+        for line in beta_s_notes(result):
+            print(f"note: {line}")
         if args.out:
             print(f"outputs written to {args.out}")
     if args.strict and not d["ok"]:

@@ -288,3 +288,26 @@ def test_continued_stick_time_is_continuous_with_a_bounded_slope_at_the_tangency
                                  p_s0=mu0[-1], q_s=0.0194).force_max_N
     miss = abs(fmax[-1] / exact - 1)
     assert miss < 1e-3, f"continued F_max off the root's by {miss:.1e} relative far from tangency"
+
+
+def test_beta_s_note_names_the_decades_the_stick_times_span():
+    """βs (aging per decade) is flagged weak when the stick times ``(F_max − F_min)/(kV)``
+    span under 1.5 decades: built here at t = 1 s and 10 s (1 decade: a note) and at
+    1 s and 100 s (2 decades: none)."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+    from janssen.inference.fitting import beta_s_notes
+
+    def result(times_s):
+        k, v = 168.0, 100.0  # N/m, µm/s: kV = 1.68e-2 N/s
+        f = pd.DataFrame({"force_min_N": 0.05, "velocity_um_s": v, "stiffness_N_m": k,
+                          "force_max_N": [0.05 + k * v * 1e-6 * t for t in times_s]})
+        spec = SimpleNamespace(observed={"obs_slider_stickslip": f},
+                               parameters=["mu_s0_slider", "beta_s_slider"], constants=None)
+        return SimpleNamespace(spec=spec)
+
+    notes = beta_s_notes(result([1.0, 10.0]))
+    assert notes == ["beta_s_slider is weakly identified: the stick times span 1.0 decades "
+                     "(under 1.5)"], f"one decade of stick times gave {notes}"
+    assert beta_s_notes(result([1.0, 100.0])) == [], "two decades should not be flagged"
