@@ -385,6 +385,33 @@ def time_commands(*, repeats=3, stickslip=True) -> dict:
                 d = json.loads(proc.stdout)
                 out["fit_stickslip_min_ess_bulk"] = d["diagnostics"]["min_ess_bulk"]
                 out["fit_stickslip_timing"] = d["timing"]
+        if stickslip:
+            out.update(time_gap())
+    return out
+
+
+#: The bundled files of ``janssen gap`` (README: the gap timing, target 20 s).
+GAP_FILES = ("column_velocity_rh.csv", "slider_rh40.csv", "tripod.csv", "static_janssen.csv")
+
+
+def time_gap() -> dict:
+    """Wall and CPU time of the whole ``janssen gap`` of the four bundled files.
+
+    One subprocess, sensitivity included (3 fits + the default refits), CPU
+    time from ``RUSAGE_CHILDREN`` (user + system of the process and its
+    threads). Measured, never asserted: the figure depends on the machine's load.
+    """
+    import resource
+
+    from janssen.data import path
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t, proc = _timed(_janssen_cmd() + ["gap", *map(str, map(path, GAP_FILES)), "--json"])
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    out = {"gap_s": t if proc.returncode == 0 else float("nan"), "gap_cpu_s": cpu}
+    if proc.returncode == 0:
+        out["gap_timing"] = json.loads(proc.stdout).get("timing")
     return out
 
 
@@ -488,5 +515,8 @@ def command_benchmark(args) -> int:
         print(f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s"
               + (f", fit stickslip {speed['fit_stickslip_s']:.1f} s"
                  if "fit_stickslip_s" in speed else ""))
+        if "gap_s" in speed:
+            print(f"janssen gap (4 bundled files, sensitivity included): {speed['gap_s']:.1f} s "
+                  f"wall, {speed['gap_cpu_s']:.1f} s CPU (target 20 s)")
     print(f"outputs written to {args.out}")
     return 0

@@ -109,7 +109,7 @@ def _tn(mu, sigma, lower=0.0):
 DEFAULT_PRIORS = {
     "K": _tn(1.08, 0.05),
     "K_dyn": _tn(1.0, 0.5),
-    "kappa": Prior("Normal", {"mu": 0.0, "sigma": 0.2}),
+    "kappa": Prior("Normal", {"mu": 0.0, "sigma": 0.1}),
     "mu_d_ref": _tn(0.15, 0.1),
     "b": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
     "b_col": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
@@ -139,7 +139,8 @@ RATIONALE = {
     "K_dyn": "K of the flowing column at the anchor velocity (K_moves; the geometric mean "
              "of the column's velocities): always the weak TruncatedNormal(1, 0.5), since "
              "no experiment at rest measures it; K_dyn = static K is a check, not a prior",
-    "kappa": "K(V) slope per decade; ±0.2 covers the paper's gap (≈ −0.13)",
+    "kappa": "K(V) ∝ V^κ (K_moves): d log10 K / d log10 V, either sign; ±0.1 covers the "
+             "paper's gap (K falling ≈ 12 % over the column's decade, κ ≈ −0.055)",
     "mu_d_ref": "positive, weakly informative (paper: 0.13 at 16 µm/s)",
     "b": "velocity strengthening per decade, either sign (paper: 0.01–0.03)",
     "b_col": "column's own velocity strengthening (paper: 0.012)",

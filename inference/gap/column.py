@@ -16,8 +16,8 @@ def column_friction(posterior, law, *, velocity_um_s, rh_pct=None, fixed=None,
     it against the model's log-likelihood):
 
     - ``shared``: ``µ = µd_ref + b_slider·d + c·ΔRH``;
-    - ``K_moves``: ``(1 + κ d_K / K_dyn)·(µd_ref + b_slider·d + c·ΔRH)``,
-      ``d_K = d − anchor_decades`` (K_dyn = K(V_anchor));
+    - ``K_moves``: ``10^(κ d_K)·(µd_ref + b_slider·d + c·ΔRH)``,
+      ``d_K = d − anchor_decades`` (K(V) = K_dyn·(V/V_anchor)^κ);
     - ``mu_differs``: ``µd_ref + b_col·d + c·ΔRH``;
 
     with ``d = log10(V/V_ref)``, ``ΔRH = RH − RH_ref`` and ``c`` the column's

@@ -144,8 +144,8 @@ def delta_b_figure(result):
                      "the gap (mu_differs: K constant)", "0 (no gap)")
     kappa = parameter_draws(k.tree["posterior"], k.spec.fixed, "kappa")
     _posterior_panel(b, np.atleast_1d(kappa), result.kappa,
-                     result.ci_prob, "κ = dK / dlog10 V [per decade of V]",
-                     "K(V) = K_dyn + κ·log10(V/V_anchor) (K_moves)", "0 (K constant)")
+                     result.ci_prob, "κ = dlog10 K / dlog10 V [K(V) ∝ V^κ]",
+                     "K(V) = K_dyn·(V/V_anchor)^κ (K_moves)", "0 (K constant)")
     fig.tight_layout()
     return fig
 

@@ -35,7 +35,8 @@ from ..simulation import simulate
 from .compare import VERDICT_LABELS
 from .run import run_gap
 
-__all__ = ["CASES", "STATIC_K", "design_folder", "simulate_case", "confusion_matrix"]
+__all__ = ["CASES", "STATIC_K", "design_folder", "simulate_case", "confusion_matrix",
+           "table", "main"]
 
 
 #: The static K and µs of every case.
@@ -117,7 +118,8 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
     counts : DataFrame
         Rows: cases; columns: :data:`.compare.VERDICT_LABELS`.
     runs : list of dict
-        case, seed, label, z of the static-K check, Δelpd (K_moves − mu_differs).
+        case, seed, label, status, the static-K check (consistent, z), Δelpd
+        (K_moves − mu_differs) and its se, K_moves's divergences, wall time.
     """
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -126,14 +128,70 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
                 s = seed + 1000 * j + 10 * i
                 folder = Path(tmp) / f"{case}_{i}"
                 folder.mkdir()
-                result = run_gap(load_datasets(simulate_case(case, folder, seed=s)),
-                                 sensitivity=(), anchors=(), seed=s, **fit_kw)
+                try:
+                    result = run_gap(load_datasets(simulate_case(case, folder, seed=s)),
+                                     sensitivity=(), anchors=(), seed=s, **fit_kw)
+                except ValueError as err:
+                    # e.g. arviz's PSIS on a stuck chain ("All tail values are the same"):
+                    # recorded as a failed run, not the end of the study.
+                    runs.append({"case": case, "seed": s, "label": "failed", "error": str(err)})
+                    continue
                 f = result.findings
+                km = result.differences["K_moves_vs_mu_differs"]
                 runs.append({"case": case, "seed": s, "label": f["overall"],
+                             "status": f["status"],
+                             "static_K_consistent": f["one_wall_law"]["static_K_consistent"],
                              "z": f["one_wall_law"]["z"],
-                             "delta_elpd": result.differences["K_moves_vs_mu_differs"]
-                             ["elpd_diff"]})
+                             "delta_elpd": km["elpd_diff"], "delta_elpd_se": km["se"],
+                             "divergences_K_moves":
+                                 result.fits["K_moves"].diagnostics["divergences"],
+                             "wall_s": result.timing["wall_s"]})
     frame = pd.DataFrame(runs)
     counts = (pd.crosstab(frame["case"], frame["label"])
-              .reindex(index=list(cases), columns=list(VERDICT_LABELS), fill_value=0))
+              .reindex(index=list(cases), columns=[*VERDICT_LABELS, "failed"], fill_value=0))
     return counts, runs
+
+
+def table(runs) -> "pd.DataFrame":
+    """Counts per truth × verdict, with the static-K check's pass count (README, notebook 04)."""
+    frame = pd.DataFrame(runs)
+    cases = list(dict.fromkeys(frame["case"]))
+    counts = (pd.crosstab(frame["case"], frame["label"])
+              .reindex(index=cases, columns=[*VERDICT_LABELS, "failed"], fill_value=0))
+    counts["static K passes"] = frame.groupby("case")["static_K_consistent"] \
+        .apply(lambda x: int(x.fillna(False).astype(bool).sum())).reindex(cases)
+    counts["n"] = frame.groupby("case").size().reindex(cases)
+    return counts
+
+
+def main(argv=None) -> int:
+    """``python -m janssen.inference.gap.study N [--draws D --tune T --seed S --out RUNS.csv]``.
+
+    Runs :func:`confusion_matrix` with ``N`` datasets per case and prints the
+    table; ``--out`` writes one row per simulated dataset (the notebook's and
+    the README's table are made from it with :func:`table`).
+    """
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(prog="python -m janssen.inference.gap.study")
+    parser.add_argument("n_per_case", type=int)
+    parser.add_argument("--draws", type=int, default=500)
+    parser.add_argument("--tune", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=100)
+    parser.add_argument("--cases", default=",".join(CASES))
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    _, runs = confusion_matrix(args.n_per_case, cases=tuple(args.cases.split(",")),
+                               seed=args.seed, draws=args.draws, tune=args.tune, chains=2)
+    if args.out:
+        pd.DataFrame(runs).to_csv(args.out, index=False)
+    print(table(runs).to_string())
+    print(f"{len(runs)} datasets in {time.perf_counter() - start:.0f} s "
+          f"({args.draws} draws, {args.tune} tune, 2 chains)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

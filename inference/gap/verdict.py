@@ -74,7 +74,7 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
         first = f"Inconclusive about the gap: {which} ({gap_numbers}; {shared_words})."
     km_words = (f"elpd(K_moves) − elpd(mu_differs) = {km['elpd_diff']:+.1f} ± "
                 f"{km['se']:.1f}")
-    kappa_words = f"κ = {mean_sd_text(kap)} per decade in K_moves (free column level)"
+    kappa_words = (f"κ = {mean_sd_text(kap)} in K_moves, K(V) ∝ V^κ (free column level)")
     structure = ("the curvature of K(V)·µ(V) over the velocities measured"
                  + (" and the change of the column's velocity slope with RH" if rh_signal
                     else ""))
@@ -135,7 +135,7 @@ def k_note(groups, fits) -> str:
     kinds = sorted({ds.kind for ds in groups["static"]})
     rule = k_prior_rule(kinds) + "."
     kd = fits["K_moves"].spec.priors.get("K_dyn")
-    dyn = (f" In K_moves the flowing column's K(V) = K_dyn + κ·log10(V/V_anchor) is a "
+    dyn = (f" In K_moves the flowing column's K(V) = K_dyn·(V/V_anchor)^κ is a "
            f"quantity of its own (K_dyn {kd}, at the geometric mean of the column's "
            "velocities), not tied to the static K: whether they meet at slow flow is the "
            "one-wall-law check." if kd is not None else "")
