@@ -521,7 +521,8 @@ def _check_trace(table, velocity_option):
                                  f"velocity_um_s {column_v:g}", file=path, column="velocity_um_s")
             velocity = column_v
     if velocity is None:
-        raise InputError("no velocity: add a velocity_um_s column or pass --velocity-um-s",
+        raise InputError("no velocity: add the drive velocity as a velocity_um_s column "
+                         "(janssen events also takes --velocity-um-s)",
                          file=path)
     if not (math.isfinite(velocity) and velocity > 0):
         raise InputError(f"velocity must be positive (got {velocity:g} um/s)", file=path,
