@@ -28,7 +28,7 @@ HANDLERS = {
     "simulate": ("simulation", "command_simulate"),
     "events": ("events", "command_events"),
     "sbc": ("validation.calibration", "command_sbc"),
-    "benchmark": ("benchmark", "command_benchmark"),
+    "benchmark": ("validation.benchmark", "command_benchmark"),
 }
 
 

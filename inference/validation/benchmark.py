@@ -79,7 +79,7 @@ def _build(files):
     from janssen.data import path
     from janssen.models.scenes import build_model
 
-    from .loading import load_datasets
+    from ..loading import load_datasets
 
     datasets = load_datasets([path(f) for f in files])
     return datasets, build_model(datasets)
@@ -96,7 +96,7 @@ def _moments(tree, names):
 
 def _run(files, engine, budget, seed):
     """One engine run on a fresh model: moments, wall time and diagnostics."""
-    from .engines import run_engine
+    from ..engines import run_engine
 
     _, spec = _build(files)
     kw = {"draws": 1000, "chains": CHAINS}
@@ -120,7 +120,7 @@ def _run(files, engine, budget, seed):
 
 def reference_posterior(files, *, quick=False, seed=1):
     """``({name: (mean, sd)}, label, seconds)`` of the reference posterior of a scene."""
-    from .engines import GRID_MAX_DIM, grid_quadrature, run_engine
+    from ..engines import GRID_MAX_DIM, grid_quadrature, run_engine
 
     _, spec = _build(files)
     d = sum(int(np.size(v)) for v in spec.model.initial_point().values())
@@ -430,7 +430,7 @@ def _engines_available():
 
 def run_benchmark(*, quick=False, scenes=None, seed=1, log=print) -> tuple[list, list]:
     """Every scene × engine × budget; returns (summary rows, parameter rows)."""
-    from .engines import GRID_MAX_DIM
+    from ..engines import GRID_MAX_DIM
 
     budgets = dict(QUICK_BUDGETS if quick else BUDGETS)
     if not _engines_available():
@@ -489,7 +489,7 @@ def command_benchmark(args) -> int:
     """``janssen benchmark [--out DIR] [--quick]``."""
     import pandas as pd
 
-    from .output import atomic_directory
+    from ..output import atomic_directory
     from .stability import format_stability, run_stability
 
     quick = bool(args.quick)
