@@ -92,6 +92,7 @@ import numpy as np
 import pandas as pd
 
 from ..models.constants import PAPER, Constants
+from ..models.trace import TRUE_EVENT_COLUMNS
 from .errors import InputError
 from .output import atomic_file
 from .reading import KINDS, read_table
@@ -100,8 +101,9 @@ __all__ = ["EventsResult", "find_events", "summary_table", "command_events", "EV
            "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
 
 #: Columns of :attr:`EventsResult.events`.
-EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
-                 "loading_slope_N_s", "amplitude_N", "force_start_fit_N", "force_max_fit_N"]
+#: The simulator's true-event columns (:data:`janssen.models.trace.TRUE_EVENT_COLUMNS`)
+#: and the ends of each cycle's fitted loading line.
+EVENT_COLUMNS = [*TRUE_EVENT_COLUMNS, "force_start_fit_N", "force_max_fit_N"]
 #: Fewest usable samples for a record to be analysed.
 MIN_SAMPLES = 10
 #: MAD → standard deviation for Gaussian data.

@@ -24,12 +24,10 @@ from .reading import (
     read_table,
 )
 
-__all__ = ["SceneSpec", "SCENES", "SCENE_NAMES", "LABEL_COLUMNS", "TEXT_COLUMNS", "Dataset",
+__all__ = ["SceneSpec", "KINDS", "SCENE_NAMES", "LABEL_COLUMNS", "TEXT_COLUMNS", "Dataset",
            "load_dataset", "load_datasets", "dataset_from_table", "sniff_kind",
            "assumptions", "ASSUMED"]
 
-#: File kinds by name (:data:`.reading.KINDS`).
-SCENES = KINDS
 
 #: What the fit assumes when a kind's optional column is absent (DESIGN.md §3:
 #: "the report says what was assumed"). Only columns the kind's model reads.
@@ -59,7 +57,7 @@ class Dataset:
     scene : str
         One of :data:`SCENE_NAMES`.
     kind : str
-        A key of :data:`SCENES` (``tripod`` or ``static_janssen`` for the
+        A key of :data:`KINDS` (``tripod`` or ``static_janssen`` for the
         static scene, else the scene's name).
     frame : pandas.DataFrame
         The data under canonical column names: numbers as float64, ``regime``

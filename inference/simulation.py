@@ -74,18 +74,18 @@ from .reading import check_cells, parse_numbers, read_table
 from .settings import CONSTANTS, resolve_products, split_settings
 
 __all__ = [
-    "SCENES",
+    "SIMULATED_SCENES",
     "PARAMETERS",
     "CONSTANTS",
     "OUTPUT_COLUMNS",
     "STICK_HEIGHT_MM",
     "simulate",
     "read_design",
-    "parse_settings",
+    "parse_simulation_settings",
     "command_simulate",
 ]
 
-SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
+SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
 
 #: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
 PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
@@ -356,8 +356,8 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
         missing or holding a bad value (file, row and column named), a
         design that already holds an output column.
     """
-    if scene not in SCENES:
-        raise UsageError(f"unknown scene {scene!r}; valid scenes: {', '.join(SCENES)}")
+    if scene not in SIMULATED_SCENES:
+        raise UsageError(f"unknown scene {scene!r}; valid scenes: {', '.join(SIMULATED_SCENES)}")
     unknown = sorted(set(params) - set(PARAMETERS))
     if unknown:
         raise UsageError(f"unknown parameter {', '.join(unknown)}; valid: {', '.join(PARAMETERS)}")
@@ -393,7 +393,7 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 # ---------------------------------------------------------------------------
 
 
-def parse_settings(settings) -> tuple[dict, dict]:
+def parse_simulation_settings(settings) -> tuple[dict, dict]:
     """Split ``--set`` options into simulation parameters and constants
     (:func:`.settings.split_settings` with :data:`PARAMETERS`)."""
     params, constant_values = split_settings(settings, (*PARAMETERS, *PRODUCTS))
@@ -414,9 +414,10 @@ def command_simulate(args) -> int:
     output appears only when complete (nothing is written on an error). A
     one-line summary goes to stderr; nothing to stdout.
     """
-    if args.scene not in SCENES:
-        raise UsageError(f"unknown scene {args.scene!r}; valid scenes: {', '.join(SCENES)}")
-    params, constant_values = parse_settings(args.set)
+    if args.scene not in SIMULATED_SCENES:
+        raise UsageError(f"unknown scene {args.scene!r}; "
+                         f"valid scenes: {', '.join(SIMULATED_SCENES)}")
+    params, constant_values = parse_simulation_settings(args.set)
     try:
         constants = PAPER.with_values(**constant_values)
     except ValueError as err:

@@ -32,11 +32,11 @@ import pandas as pd
 from .constants import PAPER, Constants
 from .stick import Regime, solve_slider_stick_time, solve_stick_time
 
-__all__ = ["SimulatedTrace", "simulate_trace", "EVENT_COLUMNS"]
+__all__ = ["SimulatedTrace", "simulate_trace", "TRUE_EVENT_COLUMNS"]
 
 #: Columns of the true event table: the first seven of the detector's
 #: (:func:`janssen.inference.events.find_events` adds its loading-line ends).
-EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
+TRUE_EVENT_COLUMNS = ["t_slip_s", "force_max_N", "force_min_N", "force_start_N", "t_stick_s",
                  "loading_slope_N_s", "amplitude_N"]
 
 
@@ -49,7 +49,7 @@ class SimulatedTrace(NamedTuple):
         The record, columns ``time_s`` and ``force_N``.
     events : DataFrame
         The true slips completed within the record, one row each, columns
-        :data:`EVENT_COLUMNS`: slip onset time, the force just before
+        :data:`TRUE_EVENT_COLUMNS`: slip onset time, the force just before
         (``F_max``) and after (``F_min``) the slip, the force the loading
         started from (``force_start_N``, the previous ``F_min``), the stick
         time, the loading slope ``kV`` and the amplitude ``F_max − F_min``.
@@ -164,7 +164,7 @@ def simulate_trace(*, velocity_um_s, duration_s, sample_rate_hz, force_min_N, he
                              "transition; pass steady_force_N")
         knots_t, knots_f = ([0.0, startup_s], [0.0, steady_force_N]) if startup_s > 0 else \
             ([0.0], [steady_force_N])
-        true = pd.DataFrame({c: np.empty(0) for c in EVENT_COLUMNS})
+        true = pd.DataFrame({c: np.empty(0) for c in TRUE_EVENT_COLUMNS})
         name = "steady"
     else:
         peak0 = float(mean_cycle.force_max_N) if startup_peak_N is None else startup_peak_N

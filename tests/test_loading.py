@@ -8,7 +8,7 @@ scene load with their defaults filled. The 10⁶-row trace takes about 2 s.
 import numpy as np
 import pytest
 from janssen.inference.errors import InputError
-from janssen.inference.loading import SCENES, Dataset, load_dataset, load_datasets
+from janssen.inference.loading import KINDS, Dataset, load_dataset, load_datasets
 
 
 def write(tmp_path, text, name="data.csv"):
@@ -87,7 +87,7 @@ def test_column_names_are_case_sensitive_with_a_suggestion(tmp_path):
 def test_each_scene_is_detected(tmp_path, text, scene, kind):
     data = load_dataset(write(tmp_path, text))
     assert (data.scene, data.kind) == (scene, kind)
-    assert SCENES[kind].scene == scene
+    assert KINDS[kind].scene == scene
     numeric = [c for c in data.columns if c not in ("regime", "friction")]
     assert all(data.frame[c].dtype == np.float64 for c in numeric)
 
@@ -105,7 +105,8 @@ def test_bundled_datasets_load():
     paths = sorted(folder.glob("*.csv"))
     if not paths:
         pytest.skip("no bundled datasets")
-    assert {d.scene for d in load_datasets(paths)} <= {"column", "slider", "stickslip", "static"}
+    scenes = {d.scene for d in load_datasets(paths)}
+    assert scenes <= {"column", "slider", "stickslip", "slider_stickslip", "static"}, scenes
 
 
 def test_defaults_are_filled(tmp_path):

@@ -31,7 +31,12 @@ import numpy as np
 import pytest
 from janssen.inference import cli
 from janssen.inference.errors import InputError
-from janssen.inference.simulation import PARAMETERS, parse_settings, read_design, simulate
+from janssen.inference.simulation import (
+    PARAMETERS,
+    parse_simulation_settings,
+    read_design,
+    simulate,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"
@@ -478,9 +483,9 @@ def test_set_product_in_simulate(tmp_path):
     p=0.14 gives the forces of mu_d_ref = 0.14/1.08; p with mu_d_ref is refused."""
     from janssen.inference.errors import UsageError
 
-    params, _ = parse_settings(["K=1.08", "p=0.14"])
+    params, _ = parse_simulation_settings(["K=1.08", "p=0.14"])
     assert params == {"K": 1.08, "mu_d_ref": pytest.approx(0.14 / 1.08, rel=1e-15)}
     with pytest.raises(UsageError, match="give one"):
-        parse_settings(["K=1.08", "p=0.14", "mu_d_ref=0.13"])
+        parse_simulation_settings(["K=1.08", "p=0.14", "mu_d_ref=0.13"])
     with pytest.raises(UsageError, match="needs --set K"):
-        parse_settings(["p=0.14"])
+        parse_simulation_settings(["p=0.14"])

@@ -10,7 +10,7 @@ the docstring says; a seed reproduces a record. Runs in about a second.
 import numpy as np
 import pytest
 from janssen.models import PAPER, janssen_force, strength
-from janssen.models.trace import EVENT_COLUMNS, simulate_trace
+from janssen.models.trace import TRUE_EVENT_COLUMNS, simulate_trace
 
 K = 1.08
 PHYSICS = dict(height_m=0.077, p_s0=K * 0.135, q_s=K * 0.018)
@@ -57,7 +57,7 @@ def test_slips_where_load_meets_strength():
     before = np.searchsorted(t, ev["t_slip_s"].to_numpy(), side="right") - 1
     gap = ev["force_max_N"].to_numpy() - f[before]
     assert np.all((gap >= -1e-12) & (gap <= _load_rate(1.0) / 20 + 1e-12)), gap
-    assert list(ev.columns) == EVENT_COLUMNS
+    assert list(ev.columns) == TRUE_EVENT_COLUMNS
 
 
 def test_force_min_draws_are_the_stated_gaussian():

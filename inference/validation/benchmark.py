@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SCENES", "BUDGETS", "QUICK_BUDGETS", "run_benchmark", "plain_pymc_script",
+__all__ = ["BENCHMARK_SCENES", "BUDGETS", "QUICK_BUDGETS", "run_benchmark", "plain_pymc_script",
            "time_commands", "curve_fit_baseline", "command_benchmark"]
 
 #: Scene name -> bundled files fitted together.
-SCENES = {
+BENCHMARK_SCENES = {
     "column": ("column_height_16um.csv",),
     "slider": ("slider_rh40.csv",),
     "stickslip": ("stickslip.csv",),
@@ -436,8 +436,8 @@ def run_benchmark(*, quick=False, scenes=None, seed=1, log=print) -> tuple[list,
     if not _engines_available():
         budgets.pop("nutpie", None)
     rows, prows = [], []
-    for scene in scenes or SCENES:
-        files = SCENES[scene]
+    for scene in scenes or BENCHMARK_SCENES:
+        files = BENCHMARK_SCENES[scene]
         reference, label, ref_s = reference_posterior(files, quick=quick, seed=seed)
         log(f"[{scene}] reference {label} in {ref_s:.1f} s")
         _, spec = _build(files)
