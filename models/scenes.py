@@ -441,7 +441,7 @@ def k_anchor_velocity(frame) -> float:
 _K_MOVES_DIRECT = ("K_dyn", "kappa", "mu_d_ref", "p")
 
 
-def _k_moves_product(b, f, held, slider, decades, d_rh, c):
+def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
     """``K(V)·µ(V, RH)`` of the column under K_moves, sampled in what the data identify.
 
     The law: K(V) = K_dyn·(V/V_a)^κ times the slider's friction law with the
@@ -473,32 +473,33 @@ def _k_moves_product(b, f, held, slider, decades, d_rh, c):
 
     v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
     anchor = pytensor.shared(float(np.log10(v_anchor / c.v_ref_um_s)), name="k_anchor_decades")
-    b.shared["k_anchor_decades"] = anchor
+    builder.shared["k_anchor_decades"] = anchor
     d_a = decades - anchor
     slope = slider["b"] if "b_slider" in held else 0.0
-    k_static = b.K
-    b.K = K = b.plain("K_dyn")
+    k_static = builder.K
+    builder.K = K = builder.plain("K_dyn")
     c_rh = 0.0
     if "c_rh" in held:
-        c_rh = b.times_k("c_rh") / K
+        c_rh = builder.times_k("c_rh") / K
     elif "c_rh_slider" in held:
         c_rh = slider["c_rh"]
-    if any(n in b.fixed for n in _K_MOVES_DIRECT):
+    if any(n in builder.fixed for n in _K_MOVES_DIRECT):
         # A fixed level, product, K_dyn or κ: the plain parameterisation (no ridge left
         # to straighten once one of them is pinned).
-        mu_ref = b.times_k("mu_d_ref") / K
-        kappa = b.plain("kappa")
-        b.K = k_static
+        mu_ref = builder.times_k("mu_d_ref") / K
+        kappa = builder.plain("kappa")
+        builder.K = k_static
         return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
                               c_rh=c_rh, kappa=kappa, k_decades=d_a)
-    prior_mu, prior_kappa = prior_for("mu_d_ref", b.priors), prior_for("kappa", b.priors)
-    b.used_priors.update(mu_d_ref=prior_mu, kappa=prior_kappa)
-    p0, q0 = b.initial.get("p", 0.1), b.initial.get("q_b", 0.0)
+    prior_mu = prior_for("mu_d_ref", builder.priors)
+    prior_kappa = prior_for("kappa", builder.priors)
+    builder.used_priors.update(mu_d_ref=prior_mu, kappa=prior_kappa)
+    p0, q0 = builder.initial.get("p", 0.1), builder.initial.get("q_b", 0.0)
     a0 = float(anchor.get_value())
     start_p = max(p0 + q0 * a0, 1e-6)
-    b.initvals.update(p_anchor=start_p,
+    builder.initvals.update(p_anchor=start_p,
                       slope_anchor=q0 / (start_p * math.log(10.0)))
-    b.init_scales.update(p_anchor=prior_mu.scale(), slope_anchor=0.05)
+    builder.init_scales.update(p_anchor=prior_mu.scale(), slope_anchor=0.05)
     p_a = pm.HalfFlat("p_anchor")
     s = pm.Flat("slope_anchor")
     mu_a = p_a / K
@@ -508,13 +509,13 @@ def _k_moves_product(b, f, held, slider, decades, d_rh, c):
     pm.Potential("prior_kappa", pm.logp(prior_kappa.pymc_dist(), kappa))
     mu_ref = pm.Deterministic("mu_d_ref", mu_a - slope * anchor)
     pm.Deterministic("kappa", kappa)
-    b.reported += ["mu_d_ref", "kappa", "p_anchor", "slope_anchor"]
-    b.K = k_static
+    builder.reported += ["mu_d_ref", "kappa", "p_anchor", "slope_anchor"]
+    builder.K = k_static
     return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
                           c_rh=c_rh, kappa=kappa, k_decades=d_a)
 
 
-def _column_product(b, f, held, slider, column_law, c):
+def _column_product(builder, f, held, slider, column_law, c):
     """``K(V)·µ(V, RH)`` of the column rows under ``column_law`` (declares the variables)."""
     # A file without velocity (or RH) is at one velocity: the law's terms in it
     # vanish and mu_d_ref is the friction at that velocity (DESIGN.md §3).
@@ -524,25 +525,25 @@ def _column_product(b, f, held, slider, column_law, c):
         else 0.0
     if "K_dyn" in held:
         # K_moves: the column's own K(V); the static K (if any data hold it) apart.
-        return _k_moves_product(b, f, held, slider, decades, d_rh, c)
-    K = b.K
-    mu_ref = b.times_k("mu_d_ref") / K
+        return _k_moves_product(builder, f, held, slider, decades, d_rh, c)
+    K = builder.K
+    mu_ref = builder.times_k("mu_d_ref") / K
     slope, c_rh = 0.0, 0.0
     if "b" in held:
-        slope = b.times_k("b") / K
+        slope = builder.times_k("b") / K
     elif "b_col" in held:
-        slope = b.times_k("b_col") / K
+        slope = builder.times_k("b_col") / K
     elif column_law in ("shared", "K_moves") and "b_slider" in held:
         slope = slider["b"]
     if "c_rh" in held:
-        c_rh = b.times_k("c_rh") / K
+        c_rh = builder.times_k("c_rh") / K
     elif column_law != "own" and "c_rh_slider" in held:
         c_rh = slider["c_rh"]
     return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
                           c_rh=c_rh)
 
 
-def _janssen_forces(b, name, f, *, p, sigma_name, constants):
+def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
     """Likelihood of measured Janssen forces: ``log F ~ Normal(log F_ε(H; p), σ)``,
     with σ the per-point ``force_sd_N / force_N`` when given, else ``sigma_name``."""
     import pymc as pm
@@ -552,7 +553,7 @@ def _janssen_forces(b, name, f, *, p, sigma_name, constants):
     log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
                               direction=f["direction"].to_numpy(), constants=constants)
     sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
-        else b.plain(sigma_name)
+        else builder.plain(sigma_name)
     pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
 
 
@@ -593,7 +594,7 @@ def record_names(datasets, kind) -> list:
     return names
 
 
-def _mirrored(b, name):
+def _mirrored(builder, name):
     """A non-negative parameter sampled as ``|s|``, ``s`` free on the real line.
 
     Its prior ``π`` on ``[0, ∞)`` becomes ``π(|s|)/2`` on ``s`` (the same prior on
@@ -609,21 +610,21 @@ def _mirrored(b, name):
     import pymc as pm
     import pytensor.tensor as pt
 
-    if name in b.fixed:
-        return float(b.fixed[name])
-    prior = prior_for(name, b.priors)
-    b.used_priors[name] = prior
+    if name in builder.fixed:
+        return float(builder.fixed[name])
+    prior = prior_for(name, builder.priors)
+    builder.used_priors[name] = prior
     signed = f"{name}_signed"
     s = pm.Flat(signed)
     value = pt.abs(s)
     pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) - math.log(2.0))
-    b.initvals[signed] = max(b.initial.get(name, prior.center()), 1e-3 * prior.scale())
-    b.init_scales[signed] = prior.scale()
-    b.reported.append(name)
+    builder.initvals[signed] = max(builder.initial.get(name, prior.center()), 1e-3 * prior.scale())
+    builder.init_scales[signed] = prior.scale()
+    builder.reported.append(name)
     return pm.Deterministic(name, value)
 
 
-def _ar1_level(b, name, rho):
+def _ar1_level(builder, name, rho):
     """A positive level of an AR(1) record, sampled non-centred in ``ρ``.
 
     ``log level = c + w / (1 − ρ)`` with ``w`` free and ``c`` the data-driven
@@ -642,24 +643,24 @@ def _ar1_level(b, name, rho):
     import pymc as pm
     import pytensor.tensor as pt
 
-    if name in b.fixed:
-        return float(b.fixed[name])
-    prior = prior_for(name, b.priors)
-    b.used_priors[name] = prior
-    centre = math.log(max(b.initial.get(name, prior.center()), 1e-3 * prior.scale()))
+    if name in builder.fixed:
+        return float(builder.fixed[name])
+    prior = prior_for(name, builder.priors)
+    builder.used_priors[name] = prior
+    centre = math.log(max(builder.initial.get(name, prior.center()), 1e-3 * prior.scale()))
     free = f"{name}_ar1_level"
     w = pm.Flat(free)
     value = pt.exp(centre + w / (1.0 - rho))
     pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) + pt.log(value)
                  - pt.log(1.0 - rho))
-    b.initvals[free] = 0.0
+    builder.initvals[free] = 0.0
     # (1 − ρ) times the relative spread of µs0: about a per cent.
-    b.init_scales[free] = 0.01
-    b.reported.append(name)
+    builder.init_scales[free] = 0.01
+    builder.reported.append(name)
     return pm.Deterministic(name, value)
 
 
-def _slider_stickslip(b, datasets, held, observed):
+def _slider_stickslip(builder, datasets, held, observed):
     """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
 
     ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
@@ -682,10 +683,11 @@ def _slider_stickslip(b, datasets, held, observed):
     files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
     f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
                   ignore_index=True)
-    rho = b.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
-    mu0 = _ar1_level(b, "mu_s0_slider", rho) if rho is not None else b.plain("mu_s0_slider")
-    beta = _mirrored(b, "beta_s_slider") if "beta_s_slider" in held else 0.0
-    sigma = b.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
+    rho = builder.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
+    mu0 = (_ar1_level(builder, "mu_s0_slider", rho) if rho is not None
+           else builder.plain("mu_s0_slider"))
+    beta = _mirrored(builder, "beta_s_slider") if "beta_s_slider" in held else 0.0
+    sigma = builder.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
     stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy()
     v, k, fn = (f[c].to_numpy() for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N"))
     fmin = slider_loading_start(f)
@@ -721,7 +723,7 @@ def _slider_stickslip(b, datasets, held, observed):
         for j, record in enumerate(f["record"].to_numpy()[first]):
             name = f"force_max_N_pred_{names[record]}"
             pm.Deterministic(name, predicted[j])
-            b.reported.append(name)
+            builder.reported.append(name)
     if (~stick).any():
         _, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
                                  stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
@@ -771,41 +773,41 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
     init = _initial_values(frames, constants)
-    b = _Builder(priors=priors, fixed=fixed, initial=init, constants=constants)
+    builder = _Builder(priors=priors, fixed=fixed, initial=init, constants=constants)
     observed = {}
     c = constants
     with pm.Model() as model:
         if "K" in held:
-            b.K = b.plain("K")
+            builder.K = builder.plain("K")
         slider = {}
         if "slider" in frames:
             f = frames["slider"]
-            slider["mu_ref"] = b.plain("mu_ref_slider")
-            slider["b"] = b.plain("b_slider") if "b_slider" in held else 0.0
-            slider["c_rh"] = b.plain("c_rh_slider") if "c_rh_slider" in held else 0.0
+            slider["mu_ref"] = builder.plain("mu_ref_slider")
+            slider["b"] = builder.plain("b_slider") if "b_slider" in held else 0.0
+            slider["c_rh"] = builder.plain("c_rh_slider") if "c_rh_slider" in held else 0.0
             rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
             mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=slider["mu_ref"],
                             b=slider["b"], c_rh=slider["c_rh"], constants=c)
-            pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=b.plain("sigma_slider"),
+            pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=builder.plain("sigma_slider"),
                       observed=f["mu"].to_numpy())
             observed["obs_slider"] = f
         if "column" in frames:
             f = frames["column"]
-            p = _column_product(b, f, held, slider, column_law, c)
-            _janssen_forces(b, "obs_column", f, p=p, sigma_name="sigma_column", constants=c)
+            p = _column_product(builder, f, held, slider, column_law, c)
+            _janssen_forces(builder, "obs_column", f, p=p, sigma_name="sigma_column", constants=c)
             observed["obs_column"] = f
         if "stickslip" in frames:
             f = frames["stickslip"]
             h = f["height_mm"].to_numpy() * 1e-3 if "height_mm" in f else \
                 np.full(len(f), DEFAULT_HEIGHT_M)
-            p_s0 = b.times_k("mu_s0")
+            p_s0 = builder.times_k("mu_s0")
             if "c_rh_s" in held:
-                p_s0 = p_s0 + b.times_k("c_rh_s") * (f["rh_pct"].to_numpy() - c.rh_ref_pct)
-            q_s = b.times_k("beta_s") if "beta_s" in held else 0.0
+                p_s0 = p_s0 + builder.times_k("c_rh_s") * (f["rh_pct"].to_numpy() - c.rh_ref_pct)
+            q_s = builder.times_k("beta_s") if "beta_s" in held else 0.0
             if "beta_s" in held:
                 pm.Deterministic("alpha", aging_exponent_of_product(h.mean(), q_s, c.radius_m))
             p_s0 = p_s0 * pt.ones(len(f))
-            sigma = b.plain("sigma_stickslip") if "sigma_stickslip" in held else None
+            sigma = builder.plain("sigma_stickslip") if "sigma_stickslip" in held else None
             stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy() \
                 if "regime" in f else f["force_max_N"].notna().to_numpy()
             v, fmin = f["velocity_um_s"].to_numpy(), f["force_min_N"].to_numpy()
@@ -818,7 +820,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                 s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
                 pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, observed=np.log(obs))
                 kmu_inverted = invert_janssen(obs, h[stick], constants=c)
-                pm.Deterministic("mu_s_inverted", kmu_inverted / b.K)
+                pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
                 observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
             if (~stick).any():
                 gap = peak_gap_tensor(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
@@ -830,30 +832,31 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
             if (~stick).any():
                 observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
         if "slider_stickslip" in frames:
-            _slider_stickslip(b, datasets, held, observed)
+            _slider_stickslip(builder, datasets, held, observed)
         if {"tripod", "static_janssen"} & frames.keys():
             # K·µs only where static Janssen data involve K; a tripod alone sees µs.
             if "static_janssen" in frames:
-                p_static = b.times_k("mu_s_static")
-                mu_static = p_static / b.K
+                p_static = builder.times_k("mu_s_static")
+                mu_static = p_static / builder.K
             else:
-                mu_static = b.plain("mu_s_static")
+                mu_static = builder.plain("mu_s_static")
         if "tripod" in frames:
             f = frames["tripod"]
             angle = pt.arctan(mu_static) * (180.0 / math.pi)
-            pm.Normal("obs_tripod", mu=angle * pt.ones(len(f)), sigma=b.plain("sigma_tilt"),
+            pm.Normal("obs_tripod", mu=angle * pt.ones(len(f)), sigma=builder.plain("sigma_tilt"),
                       observed=f["tilt_deg"].to_numpy())
             observed["obs_tripod"] = f
         if "static_janssen" in frames:
             f = frames["static_janssen"]
-            _janssen_forces(b, "obs_static_janssen", f, p=p_static, sigma_name="sigma_static",
+            _janssen_forces(builder, "obs_static_janssen", f, p=p_static, sigma_name="sigma_static",
                             constants=c)
             observed["obs_static_janssen"] = f
 
-    return ModelSpec(model=model, parameters=b.reported, fixed=fixed, priors=b.used_priors,
+    return ModelSpec(model=model, parameters=builder.reported, fixed=fixed,
+                     priors=builder.used_priors,
                      scenes=sorted({ds.scene for ds in datasets}), observed=observed,
-                     constants=constants, initvals=b.initvals,
-                     init_scales=b.init_scales, shared=b.shared)
+                     constants=constants, initvals=builder.initvals,
+                     init_scales=builder.init_scales, shared=builder.shared)
 
 
 def default_prior_table(names, kinds=()):
