@@ -23,6 +23,8 @@ predictive at each observed point, joined along the x axis.
 import numpy as np
 from janssen.models.friction import mu_static_aged
 
+from .plotting import group_labels, pyplot
+
 __all__ = ["fit_figures", "trace_figure", "PPC_GROUP"]
 
 PPC_GROUP = "posterior_predictive"
@@ -38,14 +40,6 @@ _AXES = {
     "obs_static_janssen": ("height_mm", "height H [mm]", False, np.exp, "force F [N]",
                            ("direction",)),
 }
-
-
-def _plt():
-    # No matplotlib.use() here: the command line sets MPLBACKEND=Agg, and a
-    # notebook keeps its inline backend.
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _draws(tree, name):
@@ -64,18 +58,6 @@ def _band_plot(ax, x, y_obs, draws, *, ci_prob, logx, label, color):
         ax.set_xscale("log")
 
 
-def _group_labels(frame, columns):
-    present = [c for c in columns if c in frame and frame[c].nunique() > 1]
-    if not present:
-        return [(np.ones(len(frame), bool), None)]
-    keys = frame[present].drop_duplicates().to_dict("records")
-    groups = []
-    for key in keys:
-        mask = np.logical_and.reduce([frame[c].to_numpy() == v for c, v in key.items()])
-        groups.append((mask, ", ".join(f"{c}={v:g}" for c, v in key.items())))
-    return groups
-
-
 def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, steady=None):
     x_default, xlabel, logx, transform, ylabel, groupers = _AXES[name]
     x_col = x_col or x_default
@@ -90,7 +72,7 @@ def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, ste
     fig, ax = plt.subplots(figsize=(5.5, 4))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     x = frame[x_col].to_numpy(dtype=float)
-    for i, (mask, label) in enumerate(_group_labels(frame, groupers)):
+    for i, (mask, label) in enumerate(group_labels(frame, groupers)):
         _band_plot(ax, x[mask], y_obs[mask], draws[:, mask], ci_prob=ci_prob, logx=logx,
                    label=label or "data", color=colors[i % len(colors)])
     if name == "obs_stickslip":
@@ -232,7 +214,7 @@ def trace_figure(path, *, constants=None, plt=None):
 
     from .events import reduce_trace
 
-    plt = plt or _plt()
+    plt = plt or pyplot()
     result, usable, velocity = reduce_trace(path, constants=constants or PAPER)
     t = usable["time_s"].to_numpy()
     f = usable["force_N"].to_numpy()
@@ -270,7 +252,7 @@ def trace_figure(path, *, constants=None, plt=None):
 
 def fit_figures(result, out_dir) -> list:
     """Write the figures of ``result`` into ``out_dir``; returns their paths."""
-    plt = _plt()
+    plt = pyplot()
     spec, tree = result.spec, result.tree
     written = []
 
