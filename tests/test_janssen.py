@@ -159,12 +159,15 @@ def test_simple_forward_function_gradients_match_finite_differences():
 def test_log_force_gradient_matches_finite_differences(direction):
     """∂ log F/∂H and ∂ log F/∂p match central differences (1e-6), from p = 0 exactly
     (where ∂ log F/∂p = εH/R) to x = 10⁴. A saturated column (ε = −1, large x) has
-    ∂ log F/∂H ≈ 0 by cancellation, where FD is noise: absolute 1e-8 there."""
+    ∂ log F/∂H ≈ 0 by cancellation, where FD is rounding noise of order
+    ε_mach·|log F|/h: with h = 10⁻⁵ H that is ~10⁻⁹, under the absolute 1e-8 (at
+    h = 10⁻⁶ H it was ~1.3e-8, and the last bit of log F decided the test)."""
     h = np.array([0.005, 0.077, 0.077, 0.3, 0.077, 1.0])
     p = np.array([0.0, 1e-9, 0.1836, 0.5, 1e4 * R / (2 * 0.077), 1e4 * R / 2])
     report = check_grad(lambda height_m, p: log_janssen_force(height_m, p=p,
                                                               direction=direction),
-                        {"height_m": h, "p": p}, rtol=1e-6, atol=1e-8, h_rel=1e-6,
+                        {"height_m": h, "p": p}, rtol=1e-6, atol=1e-8,
+                        h_rel={"height_m": 1e-5, "p": 1e-6},
                         h_floor={"height_m": 0.0, "p": 1e-3})
     slope_at_zero = np.diag(report["p"][0])[0]
     assert_rel(slope_at_zero, direction * h[0] / R, 1e-12, "∂ log F/∂p at p = 0")
