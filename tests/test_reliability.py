@@ -204,7 +204,7 @@ def test_a_read_only_output_location_is_refused():
 
 
 @pytest.mark.parametrize("argv", [["fit", "--draws", "50", "--tune", "50"],
-                                  ["gap", str(data_path("column_height_16um.csv")),
+                                  ["gap", str(data_path("column_velocity_rh.csv")),
                                    str(data_path("slider_rh40.csv"))],
                                   ["sbc", "tripod", "--sims", "2"]],
                          ids=["fit", "gap", "sbc"])
@@ -252,7 +252,7 @@ def _interrupt(argv, out, signum, *, after_s, cwd):
 
 @pytest.mark.parametrize("command,signum", [
     (["fit", "--draws", "200000", "--tune", "200"], signal.SIGTERM),
-    (["gap", str(data_path("column_height_16um.csv")), str(data_path("slider_rh40.csv")),
+    (["gap", str(data_path("column_velocity_rh.csv")), str(data_path("slider_rh40.csv")),
       "--draws", "200000"], signal.SIGINT),
     (["sbc", "tripod", "--sims", "40", "--workers", "2"], signal.SIGTERM),
 ], ids=["fit-SIGTERM", "gap-SIGINT", "sbc-workers-SIGTERM"])
