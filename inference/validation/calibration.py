@@ -410,9 +410,12 @@ def _worker_died(task, deaths):
 def _stop_pool(pool):
     """Cancel what has not started and end the workers now (Ctrl-C, SIGTERM)."""
     pool.shutdown(wait=False, cancel_futures=True)
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
         if proc.is_alive():  # a simulation runs for seconds to minutes: do not wait
             proc.terminate()
+    for proc in procs:  # reap them (a fraction of a second), so that nothing a dying
+        proc.join(timeout=2.0)  # worker prints lands after the interrupted line
 
 
 def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POOL_RESTARTS):
