@@ -107,7 +107,8 @@ PEAK_FLOOR_S = 1e-12
 #: Width of the smooth continuation through the transition, as a fraction of ``t_peak``
 #: (:func:`continued_stick_time`): it bounds ``|dt/dθ|`` at the tangency to about
 #: ``1/SMOOTH_REL`` times its value far from it and moves ``t`` there by at most
-#: ``0.3 SMOOTH_REL t_peak``.
+#: ``0.27 SMOOTH_REL t_peak``, and not at all (to rounding) where the root lies more
+#: than ``6 SMOOTH_REL t_peak`` beyond the peak.
 SMOOTH_REL = 0.1
 #: The continuation past the tangency, ``t_peak exp(x)``, is held at ``x = −SATURATE_AT``
 #: below it (``t ≈ 4·10⁻¹⁸ t_peak``: ``F_max = F_min`` to rounding).
@@ -413,11 +414,13 @@ def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
     2G/c`` (the same to first order, and negative past the tangency) on rows
     without one, and ``δ = smooth_rel · t_peak``,
 
-        t = t_peak + u/√(u + δ²)          (u ≥ 0)
-        t = t_peak exp(u/(δ t_peak))      (u < 0)
+        t = t_peak + √(u (1 − exp(−u/δ²)))     (u ≥ 0)
+        t = t_peak exp(u/(δ t_peak))           (u < 0)
 
-    which is C¹ in ``θ`` through the transition, has ``|dt/du| ≤ 1/δ``, and differs
-    from the exact root by at most ``0.3 δ`` (by ``δ²/2D`` once ``D ≫ δ``). Past the
+    which is C¹ in ``θ`` through the transition (slope ``1/δ`` in ``u`` on both
+    sides of ``u = 0``), has ``|dt/du| ≤ 1/δ``, and differs from the exact root by
+    at most ``0.27 δ``, by ``D exp(−D²/δ²)/2`` away from the tangency (exact to
+    rounding once ``D > 6δ``). Past the
     tangency ``t`` falls from ``t_peak`` to 0 (``F_max → F_min``, the old no-slip
     value) within ``|G| ~ smooth_rel · c t_peak²``: a stick-slip row the parameters
     put past the transition is penalised, as it must be. A continuation that stays
@@ -445,7 +448,15 @@ def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
     c_scale = xp.maximum(curvature_N_s2 * delta * t_peak_s, 1e-300)
     x_no_root = xp.maximum(xp.minimum(2.0 * gap_N / c_scale, 0.0), -SATURATE_AT)
     x_no_root = xp.where(stick, 0.0, x_no_root)
-    above = excess * excess / xp.sqrt(excess * excess + delta * delta)
+    # D·√(1 − exp(−D²/δ²)): slope 1/δ in u = D² at the tangency, and the exact root
+    # to within D·exp(−D²/δ²)/2 away from it (a rational form u/√(u + δ²) was off
+    # by δ²/2D, 0.25 % of t at D = t_peak: a bias of 3.6 sd in K·µs0 from a
+    # precise record). The square root is evaluated at a safe argument where
+    # D = 0, so that no 0·∞ reaches a gradient.
+    has_excess = excess > 0.0
+    safe = xp.where(has_excess, excess, delta)
+    above = xp.where(has_excess,
+                     safe * xp.sqrt(-xp.expm1(-(safe / delta) * (safe / delta))), 0.0)
     below = t_peak_s * xp.expm1(x_no_root)  # t = t_peak exp(u/(δ t_peak)) − t_peak
     return t_peak_s + xp.where(stick, above, below)
 
