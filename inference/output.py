@@ -213,6 +213,22 @@ def check_output_location(path, *, min_free_bytes=MIN_FREE_BYTES) -> None:
                           f"disk (a run needs {min_free_bytes / 2**20:.0f} MB)")
 
 
+#: errno values of a write that failed for want of room or permission: the user's to fix.
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS)
+
+
+@contextlib.contextmanager
+def _write_errors_named(path):
+    """Turn a full disk or a lost permission while writing ``path`` into one
+    :class:`OutputError` line (any other OSError is a bug and passes through)."""
+    try:
+        yield
+    except OSError as err:
+        if err.errno in _WRITE_ERRNOS:
+            raise _output_error(path, err) from None
+        raise
+
+
 @contextlib.contextmanager
 def atomic_file(path):
     """Yield a temporary path beside ``path``; rename it to ``path`` on success.
@@ -235,12 +251,8 @@ def atomic_file(path):
     os.close(fd)
     _live_parts.add(Path(tmp))
     try:
-        try:
+        with _write_errors_named(path):
             yield Path(tmp)
-        except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS):
-                raise _output_error(path, err) from None
-            raise
         _commit_allowed()
         with _swap_guard(parent, path.name):
             os.replace(tmp, path)
@@ -269,12 +281,8 @@ def atomic_directory(path):
         raise _output_error(path, err) from None
     _live_parts.add(tmp)
     try:
-        try:
+        with _write_errors_named(path):
             yield tmp
-        except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EROFS):
-                raise _output_error(path, err) from None
-            raise
         _commit_allowed()
         with _swap_guard(parent, path.name):
             if path.exists():
