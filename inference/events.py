@@ -93,6 +93,7 @@ import pandas as pd
 
 from ..models.constants import PAPER, Constants
 from ..models.trace import TRUE_EVENT_COLUMNS
+from .despike import hampel
 from .errors import InputError
 from .output import atomic_file
 from .reading import KINDS, read_table
@@ -227,7 +228,7 @@ def find_events(time_s, force_N, *, velocity_um_s=None, constants: Constants = P
     resolution = float(np.min(deviation[deviation > 0], initial=np.inf))
     tiny = 64 * np.finfo(float).eps * float(np.max(np.abs(f)))
     scale = max(sigma_d, resolution if math.isfinite(resolution) else 0.0, tiny)
-    despiked, clean = _despike(f, despike_samples,
+    despiked, clean = hampel(f, despike_samples,
                                spike_sigma * scale + despike_samples * abs(median_step))
     drop = max(n_sigma * scale, min_drop_N)
     slips = _find_slips(despiked, drop, ring_fraction, 2.0 * scale, level_samples)
@@ -265,16 +266,6 @@ def _usable(time_s, force_N):
 def _windows(index, lo, hi, n):
     """Index windows ``index + lo .. index + hi`` (inclusive) clipped to ``[0, n)``."""
     return np.clip(index[:, None] + np.arange(lo, hi + 1)[None, :], 0, n - 1)
-
-
-def _despike(f, half_width, threshold):
-    """``(g, clean)``: the running median of ``f`` over ``2 · half_width + 1``
-    samples, and ``f`` with the samples further than ``threshold`` from it
-    replaced by it (Hampel filter)."""
-    from scipy.ndimage import median_filter
-
-    g = median_filter(f, size=2 * half_width + 1, mode="nearest")
-    return g, np.where(np.abs(f - g) > threshold, g, f)
 
 
 def _turning_points(g):
