@@ -60,6 +60,10 @@ class FitResult:
         File → columns it holds that the model does not use (not read).
     assumed : dict
         File → what its absent optional columns made the fit assume.
+    conditions : dict
+        What :func:`.conditions.report` adds: the conditions each level refers
+        to (``parameter_conditions``), the quantities at ``--at`` (``at``), α with
+        its local exponent and V_c (``derived``), and ``notes`` for stderr.
     """
 
     spec: object
@@ -74,6 +78,7 @@ class FitResult:
     residuals: dict = field(default_factory=dict, repr=False)
     ignored: dict = field(default_factory=dict)
     assumed: dict = field(default_factory=dict)
+    conditions: dict = field(default_factory=dict)
 
 
 def parse_settings(texts, constants):
@@ -139,7 +144,7 @@ def _build(datasets, priors, fixed, constants, column_law="own"):
 
 def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         priors=None, fixed=None, constants=None, ci_prob=0.94,
-        column_law="own", predictive=True) -> FitResult:
+        column_law="own", predictive=True, at=None) -> FitResult:
     """Fit the union model of ``datasets`` and summarise it.
 
     Parameters
@@ -163,6 +168,9 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         Add the ``log_likelihood`` and ``posterior_predictive`` groups (for
         ``--out``, figures and LOO). Each compiles a function of its own, so
         a summary-only fit (``janssen fit --json`` without ``--out``) skips them.
+    at : list of dict, optional
+        Condition sets (:func:`.conditions.parse_at`) at which to report µd, p and
+        µs(t); none: the data's median conditions.
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
     from .engines import paused_gc
@@ -193,17 +201,59 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                 pm.sample_posterior_predictive(tree, model=spec.model,
                                                extend_inferencedata=True,
                                                random_seed=seed, progressbar=False)
-        summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
+        summary = summarize(tree, reported_names(spec, tree), ci_prob=ci_prob)
         diag = diagnostics(tree, summary)
+        conditions_start = time.perf_counter()
+        reporting = report_conditions(spec, tree, datasets, at, ci_prob)
         adequacy_start = time.perf_counter()
         adequacy, residuals = assess(spec, tree["posterior"])
         timing = {"wall_s": time.perf_counter() - start, **timing,
+                  "conditions_s": adequacy_start - conditions_start,
                   "adequacy_s": time.perf_counter() - adequacy_start}
         return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
                          ci_prob=ci_prob, timing=timing,
                          inputs=[str(ds.path) for ds in datasets], adequacy=adequacy,
                          residuals=residuals, ignored=ignored_columns(datasets),
-                         assumed=assumed_columns(datasets))
+                         assumed=assumed_columns(datasets), conditions=reporting)
+
+
+def reported_names(spec, tree) -> list:
+    """The table's parameters: the model's, each followed by the product K·parameter
+    that the model samples for it (``q_b`` = K·b, ``q_s`` = K·βs...) when that is not
+    reported already: the data identify the product, K·b and K·βs included."""
+    from janssen.models.scenes import PRODUCTS
+
+    names = []
+    for name in spec.parameters:
+        names.append(name)
+        product = PRODUCTS.get(name)
+        if product and product in tree["posterior"] and product not in spec.parameters:
+            names.append(product)
+    return names
+
+
+def posterior_values(spec, tree) -> dict:
+    """``{name: draws}`` of every scalar posterior variable (chains concatenated),
+    with the fixed parameters as floats."""
+    import numpy as np
+
+    post = tree["posterior"]
+    values = {name: np.asarray(post[name]).reshape(-1) for name in post.data_vars
+              if post[name].ndim == 2}
+    return {**values, **{k: float(v) for k, v in spec.fixed.items()}}
+
+
+def report_conditions(spec, tree, datasets, at, ci_prob) -> dict:
+    """The conditions of each level, the quantities at ``at``, α and V_c
+    (:func:`.conditions.report`) for a fitted model."""
+    from .conditions import frames_by_kind, report, row_values
+
+    frames = frames_by_kind(datasets)
+    return report(values=posterior_values(spec, tree), names=spec.parameters,
+                  held={*spec.parameters, *spec.fixed},
+                  rows=row_values(frames, stiffness_N_m=spec.constants.stiffness_N_m),
+                  stickslip_frame=frames.get("stickslip"), requested=list(at or []),
+                  constants=spec.constants, ci_prob=ci_prob)
 
 
 #: Decades of stick times below which βs (aging per decade of log t) is reported as
@@ -241,13 +291,30 @@ def beta_s_notes(result) -> list:
     return notes
 
 
+def json_parameters(result: FitResult) -> dict:
+    """The summary under the model's names and, for a level whose name claims a
+    reference its data never saw, also under the plain name it is reported as
+    (``mu_d`` beside ``mu_d_ref`` for a column at one velocity; the old key is kept
+    for one version, see README "What `janssen fit` reports")."""
+    out = dict(result.summary)
+    for name, what in result.conditions.get("parameter_conditions", {}).items():
+        if what["reads_as"] != name and name in out:
+            out[what["reads_as"]] = out[name]
+    return out
+
+
 def result_json(result: FitResult) -> dict:
     """The JSON object of DESIGN.md §6 for a fit."""
+    reporting = result.conditions
     return {
         "scene": result.spec.scenes,
         "engine": result.engine,
         "ci_prob": result.ci_prob,
-        "parameters": result.summary,
+        "parameters": json_parameters(result),
+        **({"parameter_conditions": reporting["parameter_conditions"]}
+           if reporting.get("parameter_conditions") else {}),
+        **({"at": reporting["at"]} if reporting.get("at") else {}),
+        **({"derived": reporting["derived"]} if reporting.get("derived") else {}),
         "diagnostics": result.diagnostics,
         "adequacy": {k: result.adequacy[k] for k in ("ok", "checks", "verdict")
                      if k in result.adequacy},
@@ -438,20 +505,43 @@ def fit_options(args):
     return fixed, constants, parse_priors(args.prior)
 
 
+def check_conditions(datasets, requested, fixed, constants) -> None:
+    """Refuse ``--at`` conditions at which this model reports nothing (exit 2,
+    before sampling; :func:`.conditions.check_at`)."""
+    from janssen.models.scenes import held_parameters
+
+    from .conditions import check_at, frames_by_kind, row_values
+
+    if not requested:
+        return
+    try:
+        held = {*held_parameters(datasets), *fixed}
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    rows = row_values(frames_by_kind(datasets), stiffness_N_m=constants.stiffness_N_m)
+    check_at(requested, held, rows, constants)
+
+
 def command_fit(args) -> int:
     """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
+    from .conditions import format_report, parse_at, table_notes
     from .summary import format_footer, format_table
 
     fixed, constants, priors = fit_options(args)
+    requested = parse_at(getattr(args, "at", None))
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
+    check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
     result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                  chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
-                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out))
+                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out),
+                 at=requested)
     if args.out:
         write_outputs(result, args.out)
     note = input_note(datasets)  # after the fit: a failed run prints its error line only
     if note:
         print(note, file=sys.stderr)
+    for line in result.conditions.get("notes", []):
+        print(f"janssen: note: {line}", file=sys.stderr)
     d = result.diagnostics
     if args.json:
         print(json.dumps(result_json(result)))
@@ -459,7 +549,12 @@ def command_fit(args) -> int:
         print(f"janssen fit: {', '.join(result.spec.scenes)} scene(s) from "
               f"{len(result.inputs)} file(s), engine {result.engine}, "
               f"{result.timing['wall_s']:.1f} s")
-        print(format_table(result.summary, result.ci_prob))
+        labels, notes = table_notes(result.conditions.get("parameter_conditions", {}),
+                                    result.summary)
+        print(format_table(result.summary, result.ci_prob, labels=labels, notes=notes))
+        extra = format_report(result.conditions, result.ci_prob)
+        if extra:
+            print(extra)
         for path, what in result.assumed.items():
             print(f"assumed for {path}: {'; '.join(what)}")
         print(format_footer(d, result.adequacy))

@@ -88,17 +88,25 @@ def _fmt(x, width=11):
     return f"{x:>{width}.4g}"
 
 
-def format_table(summary: dict, ci_prob: float) -> str:
-    """The summary as an aligned text table (mean, sd, interval, ESS, R-hat)."""
+def format_table(summary: dict, ci_prob: float, *, labels=None, notes=None) -> str:
+    """The summary as an aligned text table (mean, sd, interval, ESS, R-hat).
+
+    ``labels`` maps a name to the one shown (a level reported under its plain
+    name, :func:`.conditions.table_notes`); ``notes`` adds a last column saying
+    what a row refers to (its velocity and RH, the factors of a product).
+    """
+    labels, notes = labels or {}, notes or {}
     pct = f"{100 * ci_prob:g}%"
     head = (f"{'parameter':<16}{'mean':>11}{'sd':>11}{pct + ' low':>11}{pct + ' high':>11}"
             f"{'ess_bulk':>10}{'r_hat':>7}")
+    head += "  refers to" if notes else ""
     lines = [head, "-" * len(head)]
     for name, s in summary.items():
-        ess = f"{s['ess_bulk']:>10.0f}" if s["ess_bulk"] is not None else f"{'—':>10}"
-        rhat = f"{s['r_hat']:>7.3f}" if s["r_hat"] is not None else f"{'—':>7}"
-        lines.append(f"{name:<16}{_fmt(s['mean'])}{_fmt(s['sd'])}{_fmt(s['ci_low'])}"
-                     f"{_fmt(s['ci_high'])}{ess}{rhat}")
+        ess = f"{s['ess_bulk']:>10.0f}" if s.get("ess_bulk") is not None else f"{'—':>10}"
+        rhat = f"{s['r_hat']:>7.3f}" if s.get("r_hat") is not None else f"{'—':>7}"
+        note = f"  {notes[name]}" if name in notes else ""
+        lines.append(f"{labels.get(name, name):<16}{_fmt(s['mean'])}{_fmt(s['sd'])}"
+                     f"{_fmt(s['ci_low'])}{_fmt(s['ci_high'])}{ess}{rhat}{note}")
     return "\n".join(lines)
 
 
