@@ -2,7 +2,8 @@
 
 The summary of each scalar parameter is the dict of DESIGN.md §6: mean, sd,
 equal-tailed credible interval (``ci_low``, ``ci_high``) at ``ci_prob``,
-bulk ESS and rank-normalised split R-hat (ArviZ 1).
+bulk ESS and rank-normalised split R-hat (ArviZ 1's estimators, computed by
+:mod:`.convergence` without importing ``arviz_stats``).
 """
 
 import math
@@ -43,24 +44,25 @@ def summarize(tree, names, *, ci_prob=0.94, mcmc=True) -> dict:
     dict
         ``{name: {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}}``.
     """
-    # arviz_stats holds the same summary as arviz without importing the plotting
-    # stack (~0.4 s of start-up).
-    import arviz_stats
+    # ESS and R-hat from .convergence, not arviz_stats.summary: importing arviz_stats
+    # pulls in its LOO machinery (~1 s), and these are the same estimators.
+    from .convergence import ess_bulk, r_hat
 
-    table = arviz_stats.summary(tree, var_names=list(names), ci_prob=ci_prob, ci_kind="eti",
-                       kind="all", round_to="none")
-    low, high = [c for c in table.columns if c.endswith("_lb")], \
-        [c for c in table.columns if c.endswith("_ub")]
+    posterior = tree["posterior"]
+    tail = (1.0 - ci_prob) / 2.0
     out = {}
     for name in names:
-        row = table.loc[name]
+        draws = np.asarray(posterior[name], float)
+        draws = draws.reshape(draws.shape[0], -1)  # (chain, draw) of a scalar
+        with np.errstate(invalid="ignore"):
+            low, high = np.quantile(draws, [tail, 1.0 - tail])  # equal-tailed (ArviZ "eti")
         out[name] = {
-            "mean": _finite(row["mean"]),
-            "sd": _finite(row["sd"]),
-            "ci_low": _finite(row[low[0]]),
-            "ci_high": _finite(row[high[0]]),
-            "ess_bulk": _finite(row["ess_bulk"]),
-            "r_hat": _finite(row["r_hat"]),
+            "mean": _finite(np.mean(draws)),
+            "sd": _finite(np.std(draws, ddof=1)),
+            "ci_low": _finite(low),
+            "ci_high": _finite(high),
+            "ess_bulk": _finite(ess_bulk(draws)),
+            "r_hat": _finite(r_hat(draws)),
         }
     return out
 

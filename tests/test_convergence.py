@@ -1,0 +1,102 @@
+"""Bulk ESS, R-hat and the posterior summary against ArviZ on the same draws.
+
+:mod:`janssen.inference.convergence` re-implements ArviZ 1's estimators so that
+a fit need not import ``arviz_stats`` (and its LOO machinery); these tests hold
+it to ``arviz_stats`` (the independent reference) to 1e-10, on chains with
+known autocorrelation, ties, one chain, odd lengths and the smallest sizes.
+"""
+
+import numpy as np
+import pytest
+from arviz_base import from_dict
+from janssen.inference.convergence import MIN_DRAWS, ess_bulk, r_hat, split_chains
+from janssen.inference.summary import summarize
+
+arviz_stats = pytest.importorskip("arviz_stats")
+
+
+def _ar1(rng, chains, draws, rho, offsets=None):
+    """AR(1) chains ``x_t = ρ x_{t−1} + √(1−ρ²) e_t`` (stationary, unit variance)."""
+    x = np.empty((chains, draws))
+    x[:, 0] = rng.standard_normal(chains)
+    for t in range(1, draws):
+        x[:, t] = rho * x[:, t - 1] + np.sqrt(1 - rho**2) * rng.standard_normal(chains)
+    return x + (0.0 if offsets is None else np.asarray(offsets)[:, None])
+
+
+def _arviz(draws):
+    table = arviz_stats.summary(from_dict({"posterior": {"a": draws}}), kind="all",
+                                ci_prob=0.94, ci_kind="eti", round_to="none")
+    return table.loc["a"]
+
+
+CASES = {
+    "iid, 2 chains": lambda rng: rng.standard_normal((2, 1000)),
+    "AR(1) 0.9, 4 chains": lambda rng: _ar1(rng, 4, 500, 0.9),
+    "chains apart": lambda rng: _ar1(rng, 2, 400, 0.5, offsets=[0.0, 1.5]),
+    "odd length, 3 chains": lambda rng: _ar1(rng, 3, 1001, 0.3),
+    "one chain": lambda rng: _ar1(rng, 1, 300, 0.6),
+    "ties (rounded draws)": lambda rng: np.round(rng.standard_normal((2, 500)), 1),
+    "smallest: 2 x 4 draws": lambda rng: rng.standard_normal((2, MIN_DRAWS)),
+    "anticorrelated": lambda rng: _ar1(rng, 2, 600, -0.6),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_ess_bulk_and_r_hat_equal_arviz_stats(case):
+    draws = CASES[case](np.random.default_rng(len(case)))
+    ref = _arviz(draws)
+    assert ess_bulk(draws) == pytest.approx(ref["ess_bulk"], rel=1e-10, nan_ok=True), case
+    assert r_hat(draws) == pytest.approx(ref["r_hat"], rel=1e-10, nan_ok=True), case
+
+
+def test_ess_of_an_ar1_chain_is_near_its_known_value():
+    # Truth: ESS = S (1 − ρ)/(1 + ρ) for AR(1); at ρ = 0.8, S = 4·5000: 2222.
+    rng = np.random.default_rng(7)
+    draws = _ar1(rng, 4, 5000, 0.8)
+    truth = draws.size * 0.2 / 1.8
+    assert abs(ess_bulk(draws) / truth - 1) < 0.1, f"ESS {ess_bulk(draws):.0f}, truth {truth:.0f}"
+
+
+def test_r_hat_flags_chains_at_different_levels():
+    rng = np.random.default_rng(3)
+    mixed = _ar1(rng, 2, 1000, 0.2)
+    apart = _ar1(rng, 2, 1000, 0.2, offsets=[0.0, 1.0])
+    assert r_hat(mixed) < 1.01 < 1.1 < r_hat(apart), (r_hat(mixed), r_hat(apart))
+
+
+def test_too_few_draws_or_chains_give_nan_not_a_number():
+    rng = np.random.default_rng(0)
+    assert np.isnan(r_hat(rng.standard_normal((1, 100))))  # one chain: no R-hat
+    assert np.isnan(r_hat(rng.standard_normal((2, MIN_DRAWS - 1))))
+    assert np.isnan(ess_bulk(rng.standard_normal((2, MIN_DRAWS - 1))))
+    with_nan = rng.standard_normal((2, 100))
+    with_nan[0, 5] = np.nan
+    assert np.isnan(ess_bulk(with_nan)) and np.isnan(r_hat(with_nan))
+
+
+def test_constant_draws_count_every_draw_and_have_no_r_hat():
+    draws = np.full((2, 100), 0.3)
+    assert ess_bulk(draws) == 200 == _arviz(draws)["ess_bulk"]
+    assert np.isnan(r_hat(draws))
+
+
+def test_split_chains_keeps_the_first_and_last_halves():
+    a = np.arange(14.0).reshape(2, 7)
+    assert np.array_equal(split_chains(a), [[0, 1, 2], [7, 8, 9], [4, 5, 6], [11, 12, 13]])
+
+
+def test_summary_equals_arviz_stats_summary():
+    rng = np.random.default_rng(11)
+    posterior = {"K": 1.08 + 0.05 * _ar1(rng, 2, 800, 0.7),
+                 "sigma": np.exp(-3 + 0.2 * _ar1(rng, 2, 800, 0.2))}
+    tree = from_dict({"posterior": posterior})
+    ours = summarize(tree, ["K", "sigma"], ci_prob=0.9)
+    ref = arviz_stats.summary(tree, ci_prob=0.9, ci_kind="eti", kind="all", round_to="none")
+    for name in ("K", "sigma"):
+        row = ref.loc[name]
+        expected = {"mean": row["mean"], "sd": row["sd"], "ci_low": row["eti90_lb"],
+                    "ci_high": row["eti90_ub"], "ess_bulk": row["ess_bulk"],
+                    "r_hat": row["r_hat"]}
+        for key, value in expected.items():
+            assert ours[name][key] == pytest.approx(value, rel=1e-10), (name, key)
