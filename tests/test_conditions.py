@@ -1,0 +1,252 @@
+"""Friction values at stated conditions (inference/conditions.py, issue 13).
+
+What is proved here, without sampling (a few seconds; the mpmath references
+and the first call of the compiled peak-gap loop cost most of it):
+
+- ``--at`` grammar: one condition set per ``--at``, bad names and values refused;
+- each level names the conditions it refers to, and a level whose slope the
+  model does not hold is not called ``_ref`` of a reference it never saw;
+- µd, p = K·µd and µs(t) at stated conditions equal the paper's numbers for
+  the bundled truth (data/README.md), and a condition out of a level's reach
+  (no slope to carry it there) is refused, not extrapolated with a zero slope;
+- the local aging exponent ``d ln S / d ln t`` against an mpmath ``t S′/S``,
+  with its tall-column (→ α) and short-column (→ α/2) edges;
+- ``V_c`` against the mpmath tangency (``S − tS′ = F_min``, ``kV_c = S′``), and
+  the regimes of the forward solver on either side of it.
+"""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import StickProblem
+from janssen.inference.conditions import (
+    check_at,
+    describe,
+    draw_summary,
+    local_aging_exponent,
+    parameter_conditions,
+    parse_at,
+    quantities_at,
+    resolve_conditions,
+    row_values,
+    transition_velocity,
+)
+from janssen.inference.errors import UsageError
+from janssen.models import PAPER
+from janssen.models.friction import aging_exponent_of_product
+from janssen.models.stick import Regime, solve_peak_gap, solve_stick_time
+
+#: The bundled truth (data/README.md): µd(16 µm/s, 42 %) = 0.130005, p = K·µd = 0.14041.
+TRUTH = {"K": 1.08, "mu_d_ref": 0.11023, "b": 0.012, "c_rh": 0.002663}
+MU_D_16_42 = 0.130005
+#: The paper's column (DESIGN.md §1): H = 4.3 R, K µs0 = 1.08 × 0.125, K βs = 1.08 × 0.018.
+HEIGHT_M, P_S0, Q_S = 0.077, 1.08 * 0.125, 1.08 * 0.018
+
+
+def column_rows(velocities, rh):
+    frame = pd.DataFrame({"velocity_um_s": velocities, "rh_pct": rh, "height_mm": 77.0,
+                          "force_N": 7.0})
+    return row_values({"column": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+
+
+# --- the --at grammar -------------------------------------------------------
+
+
+def test_each_at_is_one_condition_set():
+    assert parse_at(["velocity_um_s=16,rh_pct=42", "velocity_um_s=100"]) == [
+        {"velocity_um_s": 16.0, "rh_pct": 42.0}, {"velocity_um_s": 100.0}]
+    assert parse_at([" rh_pct = 0 "]) == [{"rh_pct": 0.0}]  # dry is a condition too
+    assert parse_at([]) == []
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("velocity=16", "unknown condition 'velocity'"),
+    ("velocity_um_s=16,velocity_um_s=100", "given twice"),
+    ("velocity_um_s=fast", "not a number"),
+    ("velocity_um_s=0", "must be a positive number"),
+    ("stick_time_s=-1", "must be a positive number"),
+    ("velocity_um_s=nan", "must be a positive number"),
+    ("rh_pct=101", "rh_pct must be in [0, 100]"),
+    ("velocity_um_s", "expected NAME=VALUE"),
+    ("velocity_um_s=16,", "expected NAME=VALUE"),
+])
+def test_bad_conditions_are_refused_with_one_line(text, needle):
+    with pytest.raises(UsageError) as err:
+        parse_at([text])
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+# --- what each level refers to --------------------------------------------
+
+
+def test_a_column_at_one_velocity_reports_mu_d_at_the_datas_conditions():
+    rows = column_rows([16.0] * 4, [42.0] * 4)
+    got = parameter_conditions(["K", "mu_d_ref", "p", "sigma_column"], {"K", "mu_d_ref"},
+                               rows, PAPER)
+    assert set(got) == {"mu_d_ref", "p"}  # K and the noise have no conditions
+    assert got["mu_d_ref"]["reads_as"] == "mu_d"  # not "_ref" of a V_ref it never saw
+    assert got["mu_d_ref"]["conditions"] == {"velocity_um_s": 16.0, "rh_pct": 42.0}
+    assert got["mu_d_ref"]["source"] == {"velocity_um_s": "data", "rh_pct": "data"}
+    assert got["p"]["reads_as"] == "p"
+    assert describe(got["mu_d_ref"]["conditions"], got["mu_d_ref"]["source"]) == \
+        "V = 16 µm/s, RH = 42 % (the data's)"
+
+
+def test_held_slopes_put_a_level_at_the_references():
+    rows = column_rows([10.0, 100.0], [42.0, 72.0])
+    got = parameter_conditions(["mu_d_ref"], {"K", "mu_d_ref", "b", "c_rh"}, rows, PAPER)
+    assert got["mu_d_ref"] == {"reads_as": "mu_d_ref",
+                               "conditions": {"velocity_um_s": 1.0, "rh_pct": 40.0},
+                               "source": {"velocity_um_s": "reference", "rh_pct": "reference"}}
+    # Velocity slope held, RH not: µd at V_ref and the data's RH (the name may say _ref).
+    rows = column_rows([10.0, 100.0], [42.0, 42.0])
+    got = parameter_conditions(["mu_d_ref"], {"mu_d_ref", "b"}, rows, PAPER)["mu_d_ref"]
+    assert got["reads_as"] == "mu_d_ref"
+    assert got["conditions"] == {"velocity_um_s": 1.0, "rh_pct": 42.0}
+
+
+def test_mu_s0_without_aging_is_mu_s_at_the_datas_stick_time():
+    frame = pd.DataFrame({"velocity_um_s": [1.0, 1.0], "force_min_N": [6.0, 6.0],
+                          "force_max_N": [7.0, 7.0], "t_stick_s": [30.0, 30.0],
+                          "rh_pct": [45.0, 45.0]})
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    got = parameter_conditions(["mu_s0", "p_s0"], {"K", "mu_s0"}, rows, PAPER)
+    assert got["mu_s0"]["reads_as"] == "mu_s" and got["p_s0"]["reads_as"] == "p_s"
+    assert got["mu_s0"]["conditions"] == {"stick_time_s": 30.0, "rh_pct": 45.0}
+
+
+def test_stick_times_are_computed_from_the_forces_where_not_given():
+    frame = pd.DataFrame({"velocity_um_s": [1.0, 2.0, 3.0], "force_min_N": [6.0, 6.0, 6.0],
+                          "force_max_N": [6.4, 6.4, np.nan],
+                          "regime": ["stick-slip", "stick-slip", "steady"]})
+    t = row_values({"stickslip": frame}, stiffness_N_m=40000.0)["stickslip"]["stick_time_s"]
+    # (F_max − F_min)/(kV): 0.4 N / (0.04 N/s) and / (0.08 N/s); the steady row has none.
+    np.testing.assert_allclose(t, [10.0, 5.0], rtol=1e-12)
+
+
+# --- quantities at conditions ------------------------------------------------
+
+
+def test_mu_d_and_p_at_stated_conditions_are_the_papers_numbers():
+    rows = column_rows(np.repeat([10.0, 100.0], 2), [42.0, 72.0] * 2)
+    values = {k: np.full(3, v) for k, v in TRUTH.items()}
+    got, missing = quantities_at({"velocity_um_s": 16.0, "rh_pct": 42.0}, values, rows, PAPER)
+    assert not missing
+    assert abs(got["mu_d"][0] - MU_D_16_42) < 1e-6, f"µd(16, 42) = {got['mu_d'][0]}"
+    assert abs(got["p"][0] - 1.08 * MU_D_16_42) < 1e-6, f"p(16, 42) = {got['p'][0]}"
+    # V_ref and RH_ref give the level itself: the edge where every term of the law is 0.
+    got, _ = quantities_at({"velocity_um_s": 1.0, "rh_pct": 40.0}, values, rows, PAPER)
+    assert got["mu_d"][0] == TRUTH["mu_d_ref"]
+
+
+def test_per_draw_quantities_keep_the_product_correlation():
+    """p = K·µd per draw: E[K·µd] is not E[K]·E[µd] when K and µd are correlated."""
+    rng = np.random.default_rng(0)
+    k = rng.normal(1.08, 0.05, 4000)
+    values = {"K": k, "mu_d_ref": 0.14 / k}  # the product is sharp, each factor is not
+    rows = column_rows([16.0] * 3, [42.0] * 3)
+    got, _ = quantities_at({"velocity_um_s": 16.0, "rh_pct": 42.0}, values, rows, PAPER)
+    summary = draw_summary(got["p"], 0.94)
+    assert summary["sd"] < 1e-12 and abs(summary["mean"] - 0.14) < 1e-12, summary
+
+
+def test_a_velocity_without_b_is_out_of_reach_not_extrapolated_flat():
+    rows = column_rows([16.0] * 3, [42.0] * 3)
+    values = {"K": np.ones(2), "mu_d_ref": np.full(2, 0.13)}
+    got, missing = quantities_at({"velocity_um_s": 1.0, "rh_pct": 42.0}, values, rows, PAPER)
+    assert got == {}
+    assert "holds no b" in missing["mu_d"] and "16" in missing["mu_d"], missing
+    with pytest.raises(UsageError, match="nothing to report there"):
+        check_at([{"velocity_um_s": 1.0}], {"K", "mu_d_ref"}, rows, PAPER)
+    check_at([{"velocity_um_s": 16.0}], {"K", "mu_d_ref"}, rows, PAPER)  # the data's: fine
+
+
+def test_missing_conditions_take_the_datas_median_and_extrapolation_is_noted():
+    rows = column_rows([10.0, 20.0, 30.0, 100.0], [42.0, 42.0, 53.0, 72.0])
+    conditions, notes = resolve_conditions({"velocity_um_s": 1000.0}, rows)
+    assert conditions == {"velocity_um_s": 1000.0, "rh_pct": 47.5}
+    assert len(notes) == 1 and "outside the data's 10–100 µm/s" in notes[0], notes
+    conditions, notes = resolve_conditions({}, rows)
+    assert conditions == {"velocity_um_s": 25.0, "rh_pct": 47.5} and not notes
+
+
+def test_mu_s_at_a_stick_time():
+    frame = pd.DataFrame({"velocity_um_s": [0.1, 1.0], "force_min_N": 6.0,
+                          "force_max_N": 7.0, "t_stick_s": [300.0, 30.0], "rh_pct": 45.0})
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    values = {"K": np.full(2, 1.08), "mu_s0": np.full(2, 0.125), "beta_s": np.full(2, 0.018)}
+    got, missing = quantities_at({"stick_time_s": 1000.0, "rh_pct": 45.0}, values, rows, PAPER)
+    assert not missing
+    assert abs(got["mu_s"][0] - (0.125 + 3 * 0.018)) < 1e-15  # three decades of aging
+    assert abs(got["p_s"][0] - 1.08 * 0.179) < 1e-15
+
+
+# --- the local aging exponent --------------------------------------------------
+
+
+@pytest.mark.parametrize("t_s", [1.0, 300.0, 3e4])
+def test_local_exponent_is_t_dS_dt_over_S(t_s):
+    problem = StickProblem(velocity_um_s=1.0, force_min_N=6.0, height_m=HEIGHT_M,
+                           p_s0=P_S0, q_s=Q_S)
+    s, ds_dt = problem.strength(problem.height * 0 + t_s)
+    expected = float(t_s * ds_dt / s)
+    p_s = P_S0 + Q_S * math.log10(t_s)
+    got = float(local_aging_exponent(height_m=HEIGHT_M, p_s=p_s, q_s=Q_S, constants=PAPER))
+    assert abs(got / expected - 1) < 1e-12, f"{got} against mpmath {expected}"
+
+
+def test_local_exponent_at_the_papers_height_is_about_0_6_alpha():
+    """DESIGN.md §1: at H = 4.3 R the local slope is about 1.6× smaller than α."""
+    alpha = aging_exponent_of_product(HEIGHT_M, Q_S, PAPER.radius_m)
+    local = local_aging_exponent(height_m=HEIGHT_M, p_s=P_S0 + Q_S * math.log10(300.0),
+                                 q_s=Q_S, constants=PAPER)
+    assert 1.5 < alpha / local < 1.7, f"α/local = {alpha / local:.3f}"
+
+
+def test_local_exponent_tends_to_alpha_tall_and_to_half_alpha_short():
+    # D(x) = 1 − 1/x + … for a tall column (x = 1500), ½ + x/12 + … for a short one.
+    for height, limit, tol in ((100.0, 1.0, 1e-3), (1e-9, 0.5, 1e-8)):
+        alpha = aging_exponent_of_product(height, Q_S, PAPER.radius_m)
+        local = local_aging_exponent(height_m=height, p_s=P_S0, q_s=Q_S, constants=PAPER)
+        assert abs(local / alpha - limit) < tol, f"H = {height} m: local/α = {local / alpha}"
+
+
+# --- V_c ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("force_min_N", [6.0, 6.6])
+def test_transition_velocity_is_the_tangency(force_min_N):
+    _, v_ref = StickProblem(velocity_um_s=1.0, force_min_N=force_min_N, height_m=HEIGHT_M,
+                            p_s0=P_S0, q_s=Q_S).tangency()
+    v_c = transition_velocity(p_s0=np.array([P_S0]), q_s=np.array([Q_S]), height_m=HEIGHT_M,
+                              force_min_N=force_min_N, lo_um_s=1e-4, hi_um_s=1e4,
+                              constants=PAPER)[0]
+    assert abs(v_c / float(v_ref) - 1) < 1e-8, f"V_c = {v_c} against mpmath {v_ref}"
+    for factor, regime in ((0.99, Regime.STICK_SLIP), (1.01, Regime.STEADY)):
+        s = solve_stick_time(velocity_um_s=factor * v_c, force_min_N=force_min_N,
+                             height_m=HEIGHT_M, p_s0=P_S0, q_s=Q_S)
+        assert Regime(int(s.regime)) == regime, (factor, s)
+
+
+def test_transition_velocity_with_a_law_of_f_min_and_unbracketed_draws():
+    def f_min(v):  # a level rising 0.1 N per decade (the fitted F_min(V) of the model)
+        return 6.5 + 0.1 * np.log10(v)
+
+    p_s0 = np.array([P_S0, P_S0, 0.5])  # the last draw sticks at every velocity searched
+    v_c = transition_velocity(p_s0=p_s0, q_s=np.full(3, Q_S), height_m=HEIGHT_M,
+                              force_min_N=f_min, lo_um_s=1e-3, hi_um_s=1e3, constants=PAPER)
+    assert v_c[0] == v_c[1] and np.isnan(v_c[2]), v_c
+    _, gap = solve_peak_gap(velocity_um_s=v_c[0], force_min_N=f_min(v_c[0]),
+                            height_m=HEIGHT_M, p_s0=P_S0, q_s=Q_S)
+    assert abs(gap) < 1e-9, f"max g at V_c = {gap} N"
+
+
+def test_draw_summary_is_the_tables_interval():
+    x = np.arange(1.0, 10002.0)
+    s = draw_summary(x, 0.94)
+    # 3 % and 97 % of 10001 equally spaced draws (linear interpolation, as NumPy's default).
+    assert s["mean"] == 5001.0, s
+    assert s["ci_low"] == pytest.approx(301.0, rel=1e-12), s
+    assert s["ci_high"] == pytest.approx(9701.0, rel=1e-12), s
