@@ -40,7 +40,17 @@ def test_json_is_the_only_stdout_and_has_the_contract(json_fit):
     result = json.loads(json_fit.stdout)  # the whole stdout is one JSON object
     assert result["scene"] == ["column"] and result["engine"] == "nuts"
     assert result["ci_prob"] == 0.94
-    assert set(result["parameters"]) == {"K", "mu_d_ref", "p", "sigma_column"}
+    # mu_d: the column is at one velocity, so its level is µd there, not at V_ref;
+    # mu_d_ref (the model's name) is kept for one version (README).
+    assert set(result["parameters"]) == {"K", "mu_d_ref", "mu_d", "p", "sigma_column"}
+    assert result["parameters"]["mu_d"] == result["parameters"]["mu_d_ref"]
+    assert result["parameter_conditions"]["mu_d_ref"] == {
+        "reads_as": "mu_d", "conditions": {"velocity_um_s": 16.0, "rh_pct": 42.0},
+        "source": {"velocity_um_s": "data", "rh_pct": "data"}}
+    # No --at: one set at the data's median conditions (here its only ones).
+    [at] = result["at"]
+    assert at["conditions"] == {"velocity_um_s": 16.0, "rh_pct": 42.0} and at["requested"] == {}
+    assert at["mu_d"]["mean"] == pytest.approx(result["parameters"]["mu_d"]["mean"], rel=1e-12)
     for name, s in result["parameters"].items():
         assert set(s) == {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}, name
         assert s["ci_low"] < s["mean"] < s["ci_high"], (name, s)
@@ -59,7 +69,9 @@ def test_table_and_outputs(tmp_path):
     proc = janssen("fit", data_path("column_height_16um.csv"), *TINY, "--out", out)
     assert proc.returncode == 0, proc.stderr
     assert "parameter" in proc.stdout and "diagnostics" in proc.stdout
-    assert "mu_d_ref" in proc.stdout
+    # The level is shown as µd at the data's conditions, with the model's name beside it.
+    assert "mu_d " in proc.stdout and "V = 16 µm/s, RH = 42 % (the data's)" in proc.stdout
+    assert "(named mu_d_ref in --set, --prior)" in proc.stdout
     names = {p.name for p in out.iterdir()}
     assert {"posterior.nc", "summary.csv", "fit.json", "column.png", "pairs.png"} <= names
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "temp left over"
@@ -129,3 +141,81 @@ def test_check_lists_scenes_parameters_and_priors(tmp_path):
     proc = janssen("check", sd.column_velocity(tmp_path), "--json")
     names = [r["name"] for r in json.loads(proc.stdout)["parameters"]]
     assert names == ["K", "mu_d_ref", "b", "c_rh", "sigma_column"]
+
+
+AT = ["--at", "velocity_um_s=16,rh_pct=42", "--at", "velocity_um_s=100,rh_pct=42",
+      "--at", "velocity_um_s=1000"]
+
+
+@pytest.fixture(scope="module")
+def at_fit(tmp_path_factory):
+    out = tmp_path_factory.mktemp("at") / "fit"
+    proc = janssen("fit", data_path("column_velocity_rh.csv"), *TINY, "--json", "--out", out,
+                   *AT)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout), out, proc.stderr
+
+
+def test_at_values_are_the_forward_model_over_the_posterior_draws(at_fit):
+    """p and µd at each --at set against K·µd(V, RH) of models.friction, evaluated here on
+    the draws of posterior.nc; the product terms are linear, so their posterior mean is
+    also the forward model at the posterior mean of (p, q_b, q_rh)."""
+    import numpy as np
+    import xarray as xr
+    from janssen.models import PAPER, mu_dynamic
+
+    result, out, _ = at_fit
+    post = xr.open_datatree(out / "posterior.nc")["posterior"]
+    draws = {n: np.asarray(post[n]).ravel() for n in ("K", "mu_d_ref", "b", "c_rh", "p",
+                                                      "q_b", "q_rh")}
+    assert [e["requested"] for e in result["at"]] == [
+        {"velocity_um_s": 16.0, "rh_pct": 42.0}, {"velocity_um_s": 100.0, "rh_pct": 42.0},
+        {"velocity_um_s": 1000.0}]
+    for entry in result["at"]:
+        v, rh = entry["conditions"]["velocity_um_s"], entry["conditions"]["rh_pct"]
+        mu = mu_dynamic(v, rh, mu_ref=draws["mu_d_ref"], b=draws["b"], c_rh=draws["c_rh"],
+                        constants=PAPER)
+        assert entry["mu_d"]["mean"] == pytest.approx(mu.mean(), rel=1e-12), entry
+        assert entry["p"]["mean"] == pytest.approx((draws["K"] * mu).mean(), rel=1e-12)
+        assert entry["p"]["sd"] == pytest.approx((draws["K"] * mu).std(ddof=1), rel=1e-9)
+        d, d_rh = np.log10(v / PAPER.v_ref_um_s), rh - PAPER.rh_ref_pct
+        at_mean = draws["p"].mean() + draws["q_b"].mean() * d + draws["q_rh"].mean() * d_rh
+        assert entry["p"]["mean"] == pytest.approx(at_mean, rel=1e-9), entry
+
+
+def test_at_recovers_the_simulated_p_at_16_and_100_um_s(at_fit):
+    """The file was simulated at K = 1.08, µd = 0.11023 + 0.012 log10 V + 0.002663 (RH − 40):
+    p(16 µm/s, 42 %) = 0.14041 (the paper's 0.140) and p(100 µm/s, 42 %) = 0.15071 (the
+    paper's 0.146 is inconsistent with b = 0.012, data/README.md)."""
+    result, _, _ = at_fit
+    for entry, truth in zip(result["at"][:2], (1.08 * 0.130005, 1.08 * 0.139545), strict=True):
+        p = entry["p"]
+        assert p["ci_low"] <= truth <= p["ci_high"], (
+            f"p at {entry['conditions']} = {p['mean']:.5f} ± {p['sd']:.5f}: the truth "
+            f"{truth:.5f} is {(truth - p['mean']) / p['sd']:+.1f} sd away, outside "
+            f"[{p['ci_low']:.5f}, {p['ci_high']:.5f}]")
+
+
+def test_at_outside_the_data_is_noted_as_an_extrapolation(at_fit):
+    result, _, stderr = at_fit
+    assert result["at"][2]["conditions"] == {"velocity_um_s": 1000.0, "rh_pct": 57.5}
+    assert "extrapolation" in result["at"][2]["notes"][0]
+    assert "janssen: note: --at V = 1000 µm/s: velocity_um_s=1000 lies outside the data's " \
+           "10–100 µm/s: an extrapolation" in stderr, stderr
+    assert "notes" not in result["at"][0]
+    # b and c_rh are held: the level is at the references and keeps its name.
+    assert result["parameter_conditions"]["mu_d_ref"]["reads_as"] == "mu_d_ref"
+    assert {"q_b", "q_rh"} <= set(result["parameters"])  # K·b and K·c_rh as rows
+
+
+@pytest.mark.parametrize("at, needle", [
+    ("speed=16", "unknown condition 'speed'"),
+    ("velocity_um_s=16,velocity_um_s=20", "given twice"),
+    ("rh_pct=wet", "not a number"),
+    ("velocity_um_s=100", "holds no b (its data are at one velocity_um_s, 16)"),
+])
+def test_bad_at_is_one_line_exit_2_and_nothing_written(tmp_path, at, needle):
+    out = tmp_path / "never"
+    proc = janssen("fit", data_path("column_height_16um.csv"), "--at", at, "--out", out)
+    assert needle in one_line_error(proc)
+    assert not out.exists()
