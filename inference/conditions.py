@@ -6,27 +6,26 @@ friction) a stick time. ``mu_d_ref`` is µd at ``V_ref`` and ``RH_ref`` only
 where the model holds the slopes ``b`` and ``c_rh`` that carry it there; a
 column at one velocity and one RH holds neither, and its ``mu_d_ref`` is µd
 at the data's conditions. This module says, for each reported level, which
-conditions it refers to (:func:`parameter_conditions`), evaluates µd, p =
-K·µd and µs(t) per posterior draw at the user's conditions (``janssen fit
---at``, :func:`quantities_at`), the local aging exponent of the strength at the
-data's height (:func:`local_aging_exponent`) and the transition velocity of the
-quasi-static stick-slip model (:func:`transition_velocity`). Every quantity is
-computed with the forward functions of :mod:`janssen.models`; the functions
-here take plain arrays and frames, and :mod:`.fitting` wires them in.
+conditions it refers to and the name that does not claim more
+(:func:`parameter_conditions`), and evaluates µd, p = K·µd and µs(t) per
+posterior draw at the user's conditions (``janssen fit --at``,
+:func:`quantities_at`) with the forward functions of :mod:`janssen.models`.
+α, its local exponent and V_c come from :mod:`.aging`. The functions take
+plain arrays and frames; :mod:`.fitting` wires them in (:func:`report`).
 """
 
 import math
 
 import numpy as np
 
+from .aging import derived_quantities
 from .errors import UsageError
+from .summary import draw_summary
 
-__all__ = ["VARIABLES", "LEVELS", "RENAMED_AT_DATA", "VC_LABEL", "parse_at", "check_at",
+__all__ = ["VARIABLES", "LEVELS", "RENAMED_AT_DATA", "parse_at", "check_at",
            "frames_by_kind", "row_values", "reference_values", "parameter_conditions",
-           "resolve_conditions", "quantities_at", "derived_quantities", "report", "describe",
-           "table_notes", "format_report",
-           "local_aging_exponent", "transition_velocity", "draw_summary",
-           "SAME_VALUE_RTOL", "VC_SEARCH_DECADES", "VC_ITERATIONS"]
+           "resolve_conditions", "quantities_at", "report", "describe", "table_notes",
+           "format_report", "SAME_VALUE_RTOL"]
 
 #: Condition variables of ``--at`` and their units.
 VARIABLES = {"velocity_um_s": "µm/s", "rh_pct": "%", "stick_time_s": "s"}
@@ -59,15 +58,6 @@ RENAMED_AT_DATA = {
 #: Two condition values closer than this (relative) are the same (a CSV's
 #: ``16`` and ``--at velocity_um_s=16.0``).
 SAME_VALUE_RTOL = 1e-9
-#: V_c is searched over the data's velocities widened by this many decades each side.
-VC_SEARCH_DECADES = 2.0
-#: Bisection steps in log10 V for V_c (2^-60 of the search interval: below rounding).
-VC_ITERATIONS = 60
-#: How V_c is labelled wherever it is reported (DESIGN.md §1: the paper attributes the
-#: transition to an inertial mechanism, not to the quasi-static tangency).
-VC_LABEL = "quasi-static extrapolation"
-
-
 def parse_at(texts) -> list:
     """``--at NAME=VALUE[,NAME=VALUE...]`` texts into condition sets.
 
@@ -350,95 +340,6 @@ def quantities_at(conditions, values, rows, constants) -> tuple:
     return out, missing
 
 
-def local_aging_exponent(*, height_m, p_s, q_s, constants):
-    """Local exponent of the strength, ``d ln S / d ln t = α·D(x)`` [-].
-
-    ``S(t) = F₊₁(H; K µs(t))`` (eq. 1 with ``K µs(t) = p_s + q_s log10(t/t_at)``)
-    grows as ``t^α`` with ``α = 2 log10(e) H K βs / R`` only for a tall column,
-    where ``exprel(x) ≈ eˣ/x``; at ``x = 2 K µs H / R`` of order 1 (H = 4.3 R) the
-    local slope is ``α·D(x)``, ``D = d ln exprel/dx`` (:func:`~janssen.models.dlog_exprel`).
-
-    Parameters
-    ----------
-    height_m : float
-        Column height ``H`` [m].
-    p_s : array_like
-        ``K·µs`` at the stick time where the slope is taken [-].
-    q_s : array_like
-        ``K·βs`` [-].
-    constants : Constants
-        Supplies ``R``.
-    """
-    from janssen.models.friction import aging_exponent_of_product
-    from janssen.models.janssen import janssen_argument
-    from janssen.models.special import dlog_exprel
-
-    x = janssen_argument(height_m, p=p_s, constants=constants)
-    return aging_exponent_of_product(height_m, q_s, constants.radius_m) * dlog_exprel(x)
-
-
-def transition_velocity(*, p_s0, q_s, height_m, force_min_N, lo_um_s, hi_um_s, constants,
-                        iterations=VC_ITERATIONS):
-    """Transition velocity ``V_c`` [µm/s] of the quasi-static stick-slip model, per draw.
-
-    ``V_c`` is where the peak gap ``max_t g(t; V)`` (``g = S(t) − F_min − kVt``,
-    eqs. 2–3, :func:`~janssen.models.solve_peak_gap`) crosses 0: the column sticks
-    and slips below it and slides steadily above it. ``max g`` falls with ``V``
-    (the load ``kVt`` grows with ``V`` at every ``t``) as long as ``F_min`` does not
-    fall with ``V``, so the root is unique and is found by bisection in ``log10 V``.
-    An extrapolation of the model: the paper attributes the transition to an
-    inertial mechanism (:data:`VC_LABEL`).
-
-    Parameters
-    ----------
-    p_s0, q_s : array_like
-        ``K·µs0`` (at the RH of interest) and ``K·βs`` per draw [-].
-    height_m : float
-        Column height [m].
-    force_min_N : float, array_like or callable
-        ``F_min`` [N]; a callable of the velocity [µm/s] for a fitted law ``F_min(V)``.
-    lo_um_s, hi_um_s : float
-        Search interval [µm/s].
-    constants : Constants
-    iterations : int
-        Bisection steps.
-
-    Returns
-    -------
-    ndarray
-        ``V_c`` per draw; NaN where the interval does not bracket the transition
-        (the model sticks at both ends, or slides at both).
-    """
-    from janssen.models.stick import solve_peak_gap
-
-    p_s0, q_s = np.broadcast_arrays(np.asarray(p_s0, float), np.asarray(q_s, float))
-    f_min = force_min_N if callable(force_min_N) else (lambda v: force_min_N)
-
-    def sticks(log10_v):
-        v = 10.0**log10_v
-        with np.errstate(over="ignore", invalid="ignore"):
-            gap = solve_peak_gap(velocity_um_s=v, force_min_N=f_min(v), height_m=height_m,
-                                 p_s0=p_s0, q_s=q_s, constants=constants)[1]
-        return gap > 0
-
-    lo = np.full(p_s0.shape, math.log10(lo_um_s))
-    hi = np.full(p_s0.shape, math.log10(hi_um_s))
-    bracketed = sticks(lo) & ~sticks(hi)
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        below = sticks(mid)
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return np.where(bracketed, 10.0 ** (0.5 * (lo + hi)), np.nan)
-
-
-def draw_summary(draws, ci_prob) -> dict:
-    """``{mean, sd, ci_low, ci_high}`` of draws (equal-tailed interval, as the table)."""
-    x = np.asarray(draws, float).ravel()
-    low, high = np.quantile(x, [(1 - ci_prob) / 2, (1 + ci_prob) / 2])
-    return {"mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0,
-            "ci_low": float(low), "ci_high": float(high)}
-
-
 def describe(conditions, source=None) -> str:
     """``V = 16 µm/s, RH = 42 %`` for a condition set.
 
@@ -463,91 +364,6 @@ def describe(conditions, source=None) -> str:
     if len(kinds) == 1 and (kind := kinds.pop()) in words:
         text += f" ({words[kind]})"
     return text
-
-
-def _stickslip_setting(frame, values, constants):
-    """Height [m], the F_min law (a callable of V [µm/s]) and its description."""
-    from janssen.models.scenes import DEFAULT_HEIGHT_M
-
-    height = float(frame["height_mm"].mean() * 1e-3) if "height_mm" in frame \
-        else DEFAULT_HEIGHT_M
-    if "f_min" in values:
-        # The fitted F_min level [N] and its slope [N per decade of V/V_ref].
-        level, slope = values["f_min"], values.get("f_min_slope", 0.0)
-
-        def force_min(v):
-            return level + slope * np.log10(v / constants.v_ref_um_s)
-
-        return height, force_min, "F_min: the fitted level f_min"
-    median = float(frame["force_min_N"].median())
-    return height, (lambda v: median), f"F_min: the rows' median, {median:.4g} N"
-
-
-def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
-    """α (tall-column limit) with the local exponent beside it, and ``V_c``.
-
-    Parameters
-    ----------
-    values : dict
-        ``{name: draws or fixed value}`` (:func:`quantities_at`).
-    rows : dict
-        :func:`row_values`.
-    frame : DataFrame or None
-        The stick-slip rows (stick and steady) of the fit.
-    constants : Constants
-    ci_prob : float
-
-    Returns
-    -------
-    dict
-        ``alpha`` and ``alpha_local`` where the model holds βs; ``v_c_um_s`` where
-        the rows hold both stick-slip and steady rows. Each a :func:`draw_summary`
-        with ``conditions`` and a ``note``.
-    """
-    from janssen.models.friction import aging_exponent_of_product, mu_static_aged
-
-    out = {}
-    if frame is None or "q_s" not in values or "p_s0" not in values:
-        return out
-    height, force_min, f_min_text = _stickslip_setting(frame, values, constants)
-    data = rows.get("stickslip", {})
-    rh = float(np.median(data["rh_pct"])) if data.get("rh_pct", np.empty(0)).size else None
-    d_rh = 0.0 if rh is None else rh - constants.rh_ref_pct
-    # K·µs0 and K·βs at the rows' RH (the scene's humidity terms, models/scene_stickslip.py).
-    p_s0 = values["p_s0"] + values.get("q_rh_s", 0.0) * d_rh
-    q_s = values["q_s"] + values.get("q_rh_beta_s", 0.0) * d_rh
-    alpha = aging_exponent_of_product(height, q_s, constants.radius_m)
-    out["alpha"] = {**draw_summary(alpha, ci_prob),
-                    "conditions": {"height_m": height},
-                    "note": f"2 log10(e) H K βs / R, the tall-column limit at H = "
-                            f"{1e3 * height:.4g} mm"}
-    times = data.get("stick_time_s", np.empty(0))
-    if times.size:
-        t = float(np.median(times))
-        local = local_aging_exponent(height_m=height,
-                                     p_s=mu_static_aged(t, mu_s0=p_s0, beta_s=q_s),
-                                     q_s=q_s, constants=constants)
-        where = {"height_m": height, "stick_time_s": t, **({"rh_pct": rh} if rh else {})}
-        out["alpha_local"] = {**draw_summary(local, ci_prob), "conditions": where,
-                              "note": f"d ln S / d ln t at H = {1e3 * height:.4g} mm, "
-                                      f"t = {t:.3g} s (the rows' median stick time)"}
-    steady = frame["regime"].eq("steady") if "regime" in frame else frame["force_max_N"].isna()
-    if steady.any() and (~steady).any():
-        v = frame["velocity_um_s"].to_numpy(float)
-        widen = 10.0**VC_SEARCH_DECADES
-        v_c = transition_velocity(p_s0=p_s0, q_s=q_s, height_m=height, force_min_N=force_min,
-                                  lo_um_s=v.min() / widen, hi_um_s=v.max() * widen,
-                                  constants=constants)
-        found = np.isfinite(v_c)
-        summary = draw_summary(v_c[found], ci_prob) if found.sum() > 1 else {
-            k: None for k in ("mean", "sd", "ci_low", "ci_high")}
-        out["v_c_um_s"] = {**summary, "label": VC_LABEL,
-                           "bracketed": float(found.mean()),
-                           "conditions": {"height_m": height, **({"rh_pct": rh} if rh else {})},
-                           "note": f"{VC_LABEL} of the model's tangency (max g = 0); "
-                                   f"{f_min_text}; bracketed in {found.mean():.0%} of "
-                                   "the draws"}
-    return out
 
 
 def report(*, values, names, held, rows, stickslip_frame, requested, constants,

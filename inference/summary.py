@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 __all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table",
-           "format_footer"]
+           "format_footer", "draw_summary"]
 
 #: Diagnostics thresholds (Vehtari et al. 2021: R-hat < 1.01, ESS > 100 per chain).
 R_HAT_MAX = 1.01
@@ -128,3 +128,11 @@ def format_footer(diagnostics: dict, adequacy: dict | None = None) -> str:
     if adequacy and "verdict" in adequacy:
         lines.append(adequacy["verdict"])
     return "\n".join(lines)
+
+
+def draw_summary(draws, ci_prob) -> dict:
+    """``{mean, sd, ci_low, ci_high}`` of draws (equal-tailed interval, as the table)."""
+    x = np.asarray(draws, float).ravel()
+    low, high = np.quantile(x, [(1 - ci_prob) / 2, (1 + ci_prob) / 2])
+    return {"mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0,
+            "ci_low": float(low), "ci_high": float(high)}

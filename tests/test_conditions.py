@@ -1,4 +1,5 @@
-"""Friction values at stated conditions (inference/conditions.py, issue 13).
+"""Friction values at stated conditions (inference/conditions.py, inference/aging.py,
+issue 13).
 
 What is proved here, without sampling (a few seconds; the mpmath references
 and the first call of the compiled peak-gap loop cost most of it):
@@ -21,19 +22,18 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import StickProblem
+from janssen.inference.aging import local_aging_exponent, transition_velocity
 from janssen.inference.conditions import (
     check_at,
     describe,
-    draw_summary,
-    local_aging_exponent,
     parameter_conditions,
     parse_at,
     quantities_at,
     resolve_conditions,
     row_values,
-    transition_velocity,
 )
 from janssen.inference.errors import UsageError
+from janssen.inference.summary import draw_summary
 from janssen.models import PAPER
 from janssen.models.friction import aging_exponent_of_product
 from janssen.models.stick import Regime, solve_peak_gap, solve_stick_time
