@@ -141,11 +141,12 @@ class EventsResult(NamedTuple):
         a sampling gap), mean and sd of ``force_max_N``, ``force_min_N``,
         ``amplitude_N`` and ``t_stick_s`` (keys ``force_max_mean_N``,
         ``force_max_sd_N``, ...), ``loading_slope_median_N_s``,
-        ``stiffness_eff_N_m`` (median loading slope / V) and
+        ``load_rate_N_s`` (``kV``), ``stiffness_eff_N_m`` (median loading slope / V) and
         ``stiffness_probe_N_m`` (the k used), ``noise_sd_N``, ``n_spikes``
         (raw samples replaced by the Hampel filter), ``slip_duration_median_s``
         (onset to end), ``clean_stick_slip`` (True, False, or None when no
-        velocity was given) with a one-line ``verdict``, and for a
+        velocity was given: then ``load_rate_N_s`` and ``stiffness_eff_N_m``
+        are NaN) with a one-line ``verdict``, and for a
         steady record ``steady_force_N``, ``steady_force_sd_N`` (the sd of the
         samples, not of the mean) and ``steady_start_s`` (end of the excluded
         start-up).
@@ -451,13 +452,15 @@ def _summarise(events, base, constants):
     v = base["velocity_um_s"]
     slope = float(np.nanmedian(events["loading_slope_N_s"])) if len(events) else math.nan
     stiffness = slope / (v * 1e-6) if v else math.nan
+    load_rate = constants.stiffness_N_m * v * 1e-6 if v else math.nan
     summary = {"velocity_um_s": v, "regime": "stick-slip", **base,
                "n_events": len(events), "n_dropped": max(base["n_slips"] - 1 - len(events), 0)}
     for column in ("force_max_N", "force_min_N", "amplitude_N", "t_stick_s"):
         name, unit = column.rsplit("_", 1)
         summary[f"{name}_mean_{unit}"] = stat(column, "mean")
         summary[f"{name}_sd_{unit}"] = stat(column, "sd")
-    summary.update(loading_slope_median_N_s=slope, stiffness_eff_N_m=stiffness,
+    summary.update(loading_slope_median_N_s=slope, load_rate_N_s=load_rate,
+                   stiffness_eff_N_m=stiffness,
                    stiffness_probe_N_m=constants.stiffness_N_m,
                    steady_force_N=math.nan, steady_force_sd_N=math.nan, steady_start_s=math.nan)
     return summary
@@ -477,6 +480,13 @@ def summary_table(results) -> pd.DataFrame:
 # ---------------------------------------------------------------- command line
 
 REQUIRED = KINDS["trace"].required[0]
+#: Why a fit refuses a record without a velocity, and what to do.
+NO_VELOCITY_FIT = ("fitting a record needs its drive velocity: add a velocity_um_s column "
+                   "(janssen events finds the slips without it, and takes --velocity-um-s)")
+#: What a record without a velocity lacks in ``janssen events``, and what gives it.
+NO_VELOCITY_NOTE = ("no drive velocity: the loading rate kV, the effective stiffness and the "
+                    "verdict against kV are not available; give --velocity-um-s V (or a "
+                    "velocity_um_s column)")
 OPTIONAL = KINDS["trace"].optional  # displacement_um is read and not used
 
 
@@ -491,8 +501,13 @@ def _read_trace(path):
     return read_table(path, kind="trace")
 
 
-def _check_trace(table, velocity_option):
-    """Rules of a record beyond its cells; returns the usable rows and V [µm/s]."""
+def _check_trace(table, velocity_option, *, need_velocity=True):
+    """Rules of a record beyond its cells; returns the usable rows and V [µm/s].
+
+    V is the file's ``velocity_um_s`` or ``velocity_option``; without either it is
+    None when ``need_velocity`` is false (``janssen events`` finds the slips
+    without it), else an error.
+    """
     frame, path, rows = table.frame, table.path, table.rows
     usable = np.isfinite(frame["time_s"].to_numpy()) & np.isfinite(frame["force_N"].to_numpy())
     if usable.sum() < MIN_SAMPLES:
@@ -514,9 +529,9 @@ def _check_trace(table, velocity_option):
                                  f"velocity_um_s {column_v:g}", file=path, column="velocity_um_s")
             velocity = column_v
     if velocity is None:
-        raise InputError("no velocity: add the drive velocity as a velocity_um_s column "
-                         "(janssen events also takes --velocity-um-s)",
-                         file=path)
+        if not need_velocity:
+            return frame[usable].reset_index(drop=True), None
+        raise InputError(f"no velocity: {NO_VELOCITY_FIT}", file=path, column="velocity_um_s")
     if not (math.isfinite(velocity) and velocity > 0):
         raise InputError(f"velocity must be positive (got {velocity:g} um/s)", file=path,
                          column="velocity_um_s")
@@ -525,16 +540,20 @@ def _check_trace(table, velocity_option):
 
 def _output_table(result, usable, velocity):
     """EVENTS.csv: the events with their velocity (and height, RH at the slip);
-    for a steady record one row of the column scene (force_N, force_sd_N)."""
+    for a steady record one row of the column scene (force_N, force_sd_N).
+    Without a velocity (``velocity`` None) there is no velocity_um_s column."""
     if result.regime == "steady":
         s = result.summary
         table = pd.DataFrame({"velocity_um_s": [velocity], "force_N": [s["steady_force_N"]],
                               "force_sd_N": [s["steady_force_sd_N"]]})
+        if velocity is None:
+            table = table.drop(columns="velocity_um_s")
         extra = {name: [float(usable[name].median())] for name in ("height_mm", "rh_pct")
                  if name in usable and usable[name].notna().any()}
         return table.assign(**extra)
     table = result.events.copy()
-    table.insert(0, "velocity_um_s", velocity)
+    if velocity is not None:
+        table.insert(0, "velocity_um_s", velocity)
     time = usable["time_s"].to_numpy()
     at = np.clip(np.searchsorted(time, table["t_slip_s"].to_numpy()), 0, len(time) - 1)
     for name in ("height_mm", "rh_pct"):
@@ -547,30 +566,41 @@ def _human(result, path, output, n_rows):
     """A few lines a person reads first."""
     s = result.summary
     v = s["velocity_um_s"]
+    at_v = f"at V = {v:g} um/s" if v is not None else "(no velocity given)"
+    note = [f"  note             {NO_VELOCITY_NOTE}"] if v is None else []
     if result.regime == "steady":
         return "\n".join([
-            f"{path}: steady sliding at V = {v:g} um/s (no slip in {s['n_samples']} samples)",
+            f"{path}: steady sliding {at_v} (no slip in {s['n_samples']} samples)",
             f"  mean force       {s['steady_force_N']:.4f} ± {s['steady_force_sd_N']:.4f} N (sd)",
             f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
+            *note,
             f"wrote {output} (1 row: force_N, force_sd_N for the column scene)"])
-    lines = [f"{path}: stick-slip at V = {v:g} um/s, {s['n_slips']} slips, "
+    lines = [f"{path}: stick-slip {at_v}, {s['n_slips']} slips, "
              f"{s['n_events']} complete cycles ({s['n_dropped']} dropped at sampling gaps)",
              f"  verdict          {s['verdict']}"]
     if s["n_events"]:
-        k_rel = 100 * (s["stiffness_eff_N_m"] / s["stiffness_probe_N_m"] - 1)
         lines += [
             f"  slip amplitude   {s['amplitude_mean_N']:.4f} ± {_sd(s['amplitude_sd_N'])} N",
             f"  F_max / F_min    {s['force_max_mean_N']:.4f} ± {_sd(s['force_max_sd_N'])} N / "
             f"{s['force_min_mean_N']:.4f} ± {_sd(s['force_min_sd_N'])} N",
             f"  stick time       {s['t_stick_mean_s']:.4g} ± {_sd(s['t_stick_sd_s'], '.3g')} s",
-            f"  loading slope    {s['loading_slope_median_N_s']:.4e} N/s (median) -> effective "
-            f"stiffness {s['stiffness_eff_N_m']:.5g} N/m (probe k = "
-            f"{s['stiffness_probe_N_m']:g} N/m, {k_rel:+.2f} %)",
+            _slope_line(s),
             f"  slip duration    {1e3 * s['slip_duration_median_s']:.3g} ms (median); "
             f"{s['n_spikes']} spike samples replaced"]
     lines += [f"  noise            {1e3 * s['noise_sd_N']:.2f} mN (robust, from first differences)",
-              f"wrote {output} ({n_rows} rows)"]
+              *note, f"wrote {output} ({n_rows} rows)"]
     return "\n".join(lines)
+
+
+def _slope_line(s):
+    """The loading slope against kV, or n/a for what needs the velocity."""
+    slope = f"  loading slope    {s['loading_slope_median_N_s']:.4e} N/s (median)"
+    if not math.isfinite(s["stiffness_eff_N_m"]):
+        return f"{slope}; kV and the effective stiffness: n/a (no velocity)"
+    k_rel = 100 * (s["stiffness_eff_N_m"] / s["stiffness_probe_N_m"] - 1)
+    return (f"{slope}, kV = {s['load_rate_N_s']:.4e} N/s -> effective stiffness "
+            f"{s['stiffness_eff_N_m']:.5g} N/m (probe k = {s['stiffness_probe_N_m']:g} N/m, "
+            f"{k_rel:+.2f} %)")
 
 
 def _sd(value, fmt=".4f"):
@@ -585,12 +615,17 @@ def _jsonable(value):
     return value
 
 
-def reduce_trace(path, *, velocity_um_s=None, constants: Constants = PAPER, table=None):
+def reduce_trace(path, *, velocity_um_s=None, constants: Constants = PAPER, table=None,
+                 need_velocity=True):
     """Read a force record and reduce it: ``(EventsResult, usable samples, V)``.
 
     ``table``: the record already read by :func:`_read_trace` (not read again).
+    ``need_velocity``: a record without a velocity (no ``velocity_um_s`` column,
+    no ``velocity_um_s`` argument) is an error (a fit needs V); if false, its
+    slips are found and V is None (what needs V is NaN in the summary).
     """
-    usable, velocity = _check_trace(table or _read_trace(path), velocity_um_s)
+    usable, velocity = _check_trace(table or _read_trace(path), velocity_um_s,
+                                    need_velocity=need_velocity)
     result = find_events(usable["time_s"], usable["force_N"], velocity_um_s=velocity,
                          constants=constants)
     return result, usable, velocity
@@ -653,14 +688,15 @@ def command_events(args) -> int:
             raise InputError(f"--stiffness-N-m must be positive (got {stiffness:g})")
         constants = PAPER.with_values(stiffness_N_m=stiffness)
     result, usable, velocity = reduce_trace(args.trace, velocity_um_s=args.velocity_um_s,
-                                            constants=constants)
+                                            constants=constants, need_velocity=False)
     table = _output_table(result, usable, velocity)
     with atomic_file(args.output) as tmp:
         table.to_csv(tmp, index=False, float_format="%.10g")
     if args.json:
         payload = {"file": str(args.trace), "output": str(args.output),
                    **{k: _jsonable(v) for k, v in result.summary.items()},
-                   "constants": constants.as_dict()}
+                   "constants": constants.as_dict(),
+                   "notes": [NO_VELOCITY_NOTE] if velocity is None else []}
         print(json.dumps(payload))
     else:
         print(_human(result, args.trace, args.output, len(table)))

@@ -257,8 +257,8 @@ BAD_INPUTS = {
     "non-numeric": ("time_s,force_N\n" + GOOD_ROWS + "2.0,abc\n", "row 22, column 'force_N'"),
     "time not increasing": ("time_s,force_N\n" + GOOD_ROWS + "1.0,1.5\n",
                             "row 22, column 'time_s': time_s not increasing"),
-    "no velocity": ("time_s,force_N\n" + GOOD_ROWS, "no velocity"),
     "too few samples": ("time_s,force_N,velocity_um_s\n0,1,1\n0.1,1,1\n", "no usable data"),
+    "velocity not positive": ("time_s,force_N\n" + GOOD_ROWS, "velocity must be positive"),
     "near-miss column": ("time_s,force_n\n0,1\n", "column 'force_n': unknown column; did you "
                          "mean 'force_N'"),
     "wrong delimiter": ("time_s|force_N\n0|1\n", "wrong delimiter"),
@@ -272,7 +272,8 @@ def test_cli_bad_input(case, tmp_path):
     if text is not None:
         _write(path, text)
     out = tmp_path / "EVENTS.csv"
-    proc = _run(path, "-o", out)
+    options = ["--velocity-um-s", "-1"] if case == "velocity not positive" else []
+    proc = _run(path, "-o", out, *options)
     assert proc.returncode == 2, f"{case}: exit {proc.returncode}, stderr {proc.stderr!r}"
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0], f"{case}: stderr {proc.stderr!r}"
@@ -482,3 +483,63 @@ def test_cli_real_record_with_stiffness(tmp_path):
                 "--stiffness-N-m", -1)
     assert proc.returncode == 2 and "--stiffness-N-m" in proc.stderr, proc.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+# ------------------------------------------------------- a record without a velocity
+
+def _without_velocity(tmp_path, source):
+    """``source`` (a record with a velocity_um_s column) written without it."""
+    record = pd.read_csv(source)
+    path = tmp_path / f"{source.stem}_no_velocity.csv"
+    record.drop(columns="velocity_um_s").to_csv(path, index=False)
+    return path
+
+
+def test_events_found_without_a_velocity_and_what_needs_it_not_available(tmp_path):
+    """The slips, stick times, F_max, F_min and drops of a record do not depend on V:
+    without it they are those of the run with V; kV, the effective stiffness and the
+    verdict are n/a, with one note line naming --velocity-um-s."""
+    source = REAL / "spring_slider_k168_v1100.csv"
+    bare = _without_velocity(tmp_path, source)
+    with_v, without_v = tmp_path / "with.csv", tmp_path / "without.csv"
+    proc = _run(source, "-o", with_v, "--stiffness-N-m", K168)
+    assert proc.returncode == 0, proc.stderr
+    proc = _run(bare, "-o", without_v, "--stiffness-N-m", K168)
+    assert proc.returncode == 0, proc.stderr
+    events, reference = pd.read_csv(without_v), pd.read_csv(with_v)
+    assert "velocity_um_s" not in events, list(events.columns)
+    pd.testing.assert_frame_equal(events, reference.drop(columns="velocity_um_s"))
+    notes = [line for line in proc.stdout.splitlines() if "note" in line]
+    assert len(notes) == 1 and "--velocity-um-s" in notes[0], proc.stdout
+    assert "effective stiffness: n/a" in proc.stdout and "clean stick-slip" not in proc.stdout
+    proc = _run(bare, "-o", without_v, "--json")
+    assert proc.returncode == 0, proc.stderr
+    payload = json.loads(proc.stdout)
+    assert payload["n_events"] == len(reference)
+    for key in ("velocity_um_s", "load_rate_N_s", "stiffness_eff_N_m", "clean_stick_slip"):
+        assert payload[key] is None, f"{key} = {payload[key]} without a velocity"
+    assert len(payload["notes"]) == 1 and "--velocity-um-s" in payload["notes"][0]
+    # --velocity-um-s gives back what the column gave
+    proc = _run(bare, "-o", without_v, "--stiffness-N-m", K168, "--velocity-um-s", V_REAL)
+    assert proc.returncode == 0 and "clean stick-slip" in proc.stdout, proc.stdout
+    pd.testing.assert_frame_equal(pd.read_csv(without_v), reference)
+
+
+def test_steady_record_without_a_velocity(tmp_path):
+    source = REAL.parent / "traces" / "trace_50um_s.csv"
+    out = tmp_path / "steady.csv"
+    proc = _run(_without_velocity(tmp_path, source), "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "steady sliding (no velocity given)" in proc.stdout, proc.stdout
+    assert list(pd.read_csv(out).columns) == ["force_N", "force_sd_N", "height_mm"]
+
+
+def test_fit_of_a_record_without_a_velocity_is_one_line_naming_the_column(tmp_path, capsys):
+    from janssen.inference.cli import main
+
+    bare = _without_velocity(tmp_path, REAL / "spring_slider_k168_v1100.csv")
+    for extra in ([], ["--set", "normal_load_N=0.30117", "--set", "stiffness_N_m=168"]):
+        status = main(["fit", str(bare), *extra])
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert status == 2 and len(lines) == 1, (status, lines)
+        assert "velocity_um_s" in lines[0] and "--velocity-um-s" in lines[0], lines[0]
