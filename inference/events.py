@@ -303,7 +303,7 @@ def _find_slips(g, drop, ring_fraction, near, level):
         else:
             if x < best:
                 best, at = x, j
-            elif x - best > max(drop, ring_fraction * (top - best)):
+            elif x - best > drop and x - best > ring_fraction * (top - best):
                 troughs.append(at)
                 rising, best, at = True, x, j
     # A final fall is a slip only if the level after it was seen for a while.
@@ -330,13 +330,7 @@ def _slip_edges(t, g, clean, gap, slips, edge, level):
     """
     peak, trough, near = slips["peak"], slips["trough"], slips["near"]
     n = clean.size
-    onset = np.empty_like(peak)
-    end = np.empty_like(peak)
-    for i, (p, q) in enumerate(zip(peak.tolist(), trough.tolist(), strict=True)):
-        segment = g[p:q + 1]
-        onset[i] = p + np.flatnonzero(segment >= segment[0] - near)[-1]
-        tail = g[onset[i]:q + 1]
-        end[i] = onset[i] + np.flatnonzero(tail <= g[q] + near)[0]
+    onset, end = _onsets_and_ends(g, peak, trough, near)
     before = np.median(g[_windows(onset, -(level - 1), 0, n)], axis=1)
     after = np.median(g[_windows(end, 0, level - 1, n)], axis=1)
     persists = before - after > slips["drop"]
@@ -349,6 +343,28 @@ def _slip_edges(t, g, clean, gap, slips, edge, level):
     gaps = np.concatenate([[0], np.cumsum(gap)])   # gaps among the first i steps
     observed = gaps[end] - gaps[onset] == 0
     return {"onset": onset, "end": end, "peak": high, "low": low, "observed": observed}
+
+
+def _onsets_and_ends(g, peak, trough, near):
+    """Onset and end of each fall ``peak[i] .. trough[i]`` of ``g`` (:func:`_slip_edges`).
+
+    All falls at once (a real record of 10⁶ samples has thousands): the samples
+    of the falls, which are disjoint and ordered, are one index array, and the
+    last (first) qualifying sample of each fall is a
+    :func:`numpy.maximum.reduceat` (``minimum``) over it. The peak always
+    qualifies as an onset and the trough as an end.
+    """
+    if peak.size == 0:
+        return peak.copy(), peak.copy()
+    length = trough - peak + 1
+    first = np.concatenate([[0], np.cumsum(length)[:-1]])     # each fall's offset in index
+    owner = np.repeat(np.arange(peak.size), length)
+    index = np.arange(int(length.sum())) - first[owner] + peak[owner]
+    value = g[index]
+    onset = np.maximum.reduceat(np.where(value >= g[peak][owner] - near, index, -1), first)
+    ended = (index >= onset[owner]) & (value <= g[trough][owner] + near)
+    end = np.minimum.reduceat(np.where(ended, index, g.size), first)
+    return onset, end
 
 
 def _cycles(t, f, *, onset, end, peak, low, observed):
