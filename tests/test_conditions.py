@@ -22,7 +22,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import StickProblem
-from janssen.inference.aging import local_aging_exponent, transition_velocity
+from janssen.inference.aging import (
+    VC_LABEL,
+    derived_quantities,
+    local_aging_exponent,
+    transition_velocity,
+)
 from janssen.inference.conditions import (
     check_at,
     describe,
@@ -241,6 +246,48 @@ def test_transition_velocity_with_a_law_of_f_min_and_unbracketed_draws():
     _, gap = solve_peak_gap(velocity_um_s=v_c[0], force_min_N=f_min(v_c[0]),
                             height_m=HEIGHT_M, p_s0=P_S0, q_s=Q_S)
     assert abs(gap) < 1e-9, f"max g at V_c = {gap} N"
+
+
+def stickslip_frame():
+    """Stick-slip rows below the transition and steady rows above it (H = 77 mm)."""
+    v = np.array([0.1, 0.1, 1.0, 1.0, 10.0, 20.0])
+    steady = v > 5
+    return pd.DataFrame({"velocity_um_s": v, "force_min_N": [6.0, 6.2, 6.4, 6.6, 6.8, 7.0],
+                         "force_max_N": np.where(steady, np.nan, 8.0), "height_mm": 77.0,
+                         "regime": np.where(steady, "steady", "stick-slip"),
+                         "t_stick_s": np.where(steady, np.nan, [50.0, 50, 5, 5, 0, 0])})
+
+
+@pytest.mark.parametrize("fitted", [False, True])
+def test_v_c_uses_the_fitted_f_min_level_where_the_model_has_one(fitted):
+    frame = stickslip_frame()
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    values = {"p_s0": np.full(4, P_S0), "q_s": np.full(4, Q_S)}
+    if fitted:
+        values.update(f_min=np.full(4, 6.5), f_min_slope=np.full(4, 0.1))
+    got = derived_quantities(values, rows, frame, PAPER, 0.94)
+    law = (lambda v: 6.5 + 0.1 * np.log10(v)) if fitted else 6.5  # 6.5 N: the rows' median
+    expected = transition_velocity(p_s0=P_S0, q_s=Q_S, height_m=HEIGHT_M, force_min_N=law,
+                                   lo_um_s=1e-3, hi_um_s=2e3, constants=PAPER)
+    v_c = got["v_c_um_s"]
+    assert v_c["mean"] == pytest.approx(float(expected), rel=1e-12), (v_c, expected)
+    assert v_c["label"] == VC_LABEL and v_c["bracketed"] == 1.0
+    assert ("fitted level" if fitted else "rows' median, 6.5 N") in v_c["note"], v_c["note"]
+    # α and its local exponent at the rows' median stick time (27.5 s), H = 77 mm.
+    local = local_aging_exponent(height_m=HEIGHT_M, p_s=P_S0 + Q_S * math.log10(27.5),
+                                 q_s=Q_S, constants=PAPER)
+    assert got["alpha_local"]["mean"] == pytest.approx(local, rel=1e-12)
+    assert got["alpha"]["mean"] == pytest.approx(
+        aging_exponent_of_product(HEIGHT_M, Q_S, PAPER.radius_m), rel=1e-12)
+
+
+def test_no_v_c_without_steady_rows_and_nothing_without_aging():
+    frame = stickslip_frame().query("regime == 'stick-slip'")
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    got = derived_quantities({"p_s0": np.full(2, P_S0), "q_s": np.full(2, Q_S)}, rows, frame,
+                             PAPER, 0.94)
+    assert set(got) == {"alpha", "alpha_local"}
+    assert derived_quantities({"p_s0": np.full(2, P_S0)}, rows, frame, PAPER, 0.94) == {}
 
 
 def test_draw_summary_is_the_tables_interval():
