@@ -408,9 +408,9 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals):
     return tree, {}
 
 
-def _laplace(model, *, draws, chains, seed, initvals):
+def _laplace(model, *, draws, chains, seed, initvals, fn=None):
     t0 = time.perf_counter()
-    fn = logp_dlogp(model)
+    fn = logp_dlogp(model) if fn is None else fn
     compile_s = time.perf_counter() - t0
     lap = laplace_approximation(model, initvals=(initvals or [{}])[0], fn=fn)
     rng = np.random.default_rng([seed, 0x1A9])
@@ -571,6 +571,10 @@ def _grid(model, *, draws, chains, seed, initvals, points_per_dim=None):
     return tree, {"grid_points": len(grid.weights), "edge_mass": grid.edge_mass}
 
 
+def _without(options, *names):
+    return {k: v for k, v in options.items() if k not in names}
+
+
 def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                initvals=None, **options):
     """Sample (or approximate) the posterior of ``model`` with ``engine``.
@@ -593,8 +597,9 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``cores``, ``target_accept`` and ``fn`` (nuts: a compiled
-        :func:`.unconstrained.logp_dlogp` of ``model`` to reuse).
+        ``cores`` and ``target_accept`` (nuts), ``fn`` (nuts and laplace: a
+        compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
+        :func:`.reuse.compiled_spec` gives; other engines ignore it).
 
     Returns
     -------
@@ -624,13 +629,13 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                  initvals=initvals)
         elif engine == "laplace":
             tree, info = _laplace(model, draws=draws, chains=chains, seed=seed,
-                                  initvals=initvals)
+                                  initvals=initvals, fn=options.get("fn"))
         elif engine == "advi":
             tree, info = _advi(model, draws=draws, chains=chains, seed=seed,
-                               initvals=initvals, **options)
+                               initvals=initvals, **_without(options, "fn"))
         elif engine == "grid":
             tree, info = _grid(model, draws=draws, chains=chains, seed=seed,
-                               initvals=initvals, **options)
+                               initvals=initvals, **_without(options, "fn"))
         else:
             raise EngineUnavailable(f"unknown engine {engine!r}; use one of "
                                     f"{', '.join(ENGINES)}")

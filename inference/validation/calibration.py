@@ -327,11 +327,15 @@ def _fit_draws(datasets, task, fit_seed):
     from janssen.models.scenes import build_model
 
     from ..engines import run_engine
+    from ..reuse import compiled_spec
 
     spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
+    # Every simulation of a scene has the bundled design: one compiled model per process,
+    # the simulated observations swapped in (the same posterior as a fresh build).
+    spec, fn = compiled_spec(spec)
     tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * task.thin,
                               tune=task.tune, chains=1, seed=fit_seed,
-                              initvals=spec.chain_initvals(1, fit_seed))
+                              initvals=spec.chain_initvals(1, fit_seed), fn=fn)
     post = tree["posterior"]
     draws = {n: np.asarray(post[n]).ravel() for n in spec.parameters}
     stats = {"sample_s": timing.get("sample_s")}

@@ -1,0 +1,198 @@
+"""Compile once, fit many: one compiled model per model structure, the observations swapped in.
+
+Simulation-based calibration, the benchmark and the tests fit many datasets
+that share one design: the same rows, covariates and priors, other observed
+values. :func:`janssen.models.scenes.build_model` builds a fresh PyMC model
+for each, and compiling its ``logp, ∇logp`` costs far more than sampling it
+(measured on a loaded two-core machine, column scene: ~0.7 s of graph
+rewriting and ~1.7 s of Numba compilation a fit, against ~0.5 s of
+sampling; the Numba cache cannot help, because the observed values are
+constants of the graph and so enter its key).
+
+:func:`compiled_spec` keeps, per thread, a few *compiled models*. The first
+model of a structure becomes the template: each observed variable's data (a
+constant of its graph) is replaced by a PyTensor shared variable of the same
+type in ``model.rvs_to_values``, and ``logp, ∇logp`` is compiled once. A
+later model of the same structure is not compiled: the template's shared
+variables take its observed values, and the spec returned is the new one
+(its data, start values and reports) with the template's model.
+
+"Same structure" is checked, never assumed: the new model's log density
+and its reported outputs (free variables and deterministics, in terms of
+the value variables) must be the same computation as the template's
+(:func:`pytensor.graph.basic.equal_computations`) once each model's observed
+constants are identified with the other's. So any difference in a covariate,
+a prior hyperparameter, a fixed value or the set of rows that stick compiles
+a model of its own; only the observed values may differ. Models holding
+shared settings of their own (``spec.shared``: the gap's K(V) anchor) are
+never reused here (:mod:`.gap.compiled` handles those).
+
+A reused compiled model gives exactly the fresh build's result for the same
+data and seed (``tests/test_reuse.py``): the same graph, the same values.
+"""
+
+import dataclasses
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
+           "clear"]
+
+#: Compiled models kept per thread (least recently used dropped first).
+MAX_MODELS = 8
+
+_LOCAL = threading.local()
+
+
+@dataclass
+class CompiledModel:
+    """A template model with shared observations and its compiled ``logp, ∇logp``.
+
+    Attributes
+    ----------
+    spec : ModelSpec
+        The spec the template was built from (its ``model`` holds the shared
+        observations).
+    fn : ValueGradFunction
+        Compiled ``x ↦ (logp, ∇logp)`` (:func:`.unconstrained.logp_dlogp`).
+    observed : dict
+        Observed variable name → its shared variable.
+    signature : tuple
+        ``(outputs, observed constants, inputs)`` of the template as built
+        (before the swap), for :func:`same_structure`.
+    fits : int
+        Specs served (the first included).
+    """
+
+    spec: object
+    fn: object
+    observed: dict
+    signature: tuple
+    fits: int = 0
+    names: tuple = field(default_factory=tuple)
+
+
+def _signature(model):
+    """The graphs that must agree for two models to share a compiled function.
+
+    The model as built (its random variables, potentials and deterministics)
+    and the constrained values in terms of the value variables (which carry
+    the transforms) determine the log density up to the observed values.
+    Its random generators are identified in graph order. ``model.logp()``
+    itself would do too, but costs ~0.4 s to build (PyMC's logp rewrites).
+    """
+    from pytensor.graph.traversal import graph_inputs
+    from pytensor.tensor.random.type import RandomType
+
+    outputs = [*model.free_RVs, *model.observed_RVs, *model.potentials,
+               *model.deterministics, *model.unobserved_value_vars]
+    rngs = [v for v in graph_inputs(outputs) if isinstance(v.type, RandomType)]
+    observed = [model.rvs_to_values[rv] for rv in model.observed_RVs]
+    return outputs, observed, [*model.value_vars, *rngs]
+
+
+def _names(spec):
+    model = spec.model
+    transforms = tuple(type(model.rvs_to_transforms.get(rv)).__name__ for rv in model.free_RVs)
+    return (tuple(v.name for v in model.value_vars),
+            tuple(rv.name for rv in model.observed_RVs), transforms,
+            tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters))
+
+
+def same_structure(cm: CompiledModel, spec) -> bool:
+    """Whether ``spec``'s model is ``cm``'s template up to the observed values."""
+    from pytensor.graph.basic import equal_computations
+
+    if spec.shared or _names(spec) != cm.names:
+        return False
+    outputs, observed, inputs = _signature(spec.model)
+    ref_outputs, ref_observed, ref_inputs = cm.signature
+    if len(inputs) != len(ref_inputs) or any(
+            a.type != b.type for a, b in zip(observed, ref_observed, strict=True)):
+        return False
+    return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
+
+
+def compile_model(spec) -> CompiledModel:
+    """Make ``spec``'s model a template: shared observations, ``logp, ∇logp`` compiled.
+
+    The spec's model is changed in place (its observed data become shared
+    variables holding the same values), so it fits exactly as before.
+    """
+    import pytensor
+
+    from .unconstrained import logp_dlogp
+
+    model = spec.model
+    signature = _signature(model)
+    observed = {}
+    for rv, constant in zip(model.observed_RVs, signature[1], strict=True):
+        shared = pytensor.shared(np.array(constant.data), name=f"{rv.name}_observed",
+                                 shape=constant.type.shape)
+        model.rvs_to_values[rv] = shared
+        observed[rv.name] = shared
+    return CompiledModel(spec=spec, fn=logp_dlogp(model), observed=observed,
+                         signature=signature, names=_names(spec))
+
+
+def _use(cm: CompiledModel, spec):
+    """``spec`` fitted through ``cm``: its observations in the template's shared variables."""
+    model, template = spec.model, cm.spec.model
+    for rv in model.observed_RVs:
+        cm.observed[rv.name].set_value(np.array(model.rvs_to_values[rv].data))
+    # Start values not given by the spec's initvals come from the model's own (data-driven).
+    for rv in model.free_RVs:
+        template.rvs_to_initial_values[template[rv.name]] = model.rvs_to_initial_values.get(rv)
+    cm.fits += 1
+    return dataclasses.replace(spec, model=cm.spec.model)
+
+
+def _cache() -> list:
+    if not hasattr(_LOCAL, "models"):
+        _LOCAL.models = []
+    return _LOCAL.models
+
+
+def compiled_spec(spec):
+    """``(spec, fn)`` to fit: a compiled template reused where the structure allows.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+        A freshly built spec (:func:`janssen.models.scenes.build_model`).
+
+    Returns
+    -------
+    spec : ModelSpec
+        ``spec`` itself (now a template) or ``spec`` with the model of a
+        template of the same structure, holding ``spec``'s observations.
+    fn : ValueGradFunction
+        The compiled ``logp, ∇logp`` of that model (``fn=`` of the NUTS and
+        Laplace engines).
+
+    Notes
+    -----
+    The template's shared observations hold the last spec served: fit one
+    spec before asking for the next (within a thread).
+    """
+    models = _cache()
+    for i, cm in enumerate(models):
+        if same_structure(cm, spec):
+            models.append(models.pop(i))  # most recently used last
+            return _use(cm, spec), cm.fn
+    if spec.shared:  # settings of its own: compiled for this spec, not kept
+        from .unconstrained import logp_dlogp
+
+        return spec, logp_dlogp(spec.model)
+    cm = compile_model(spec)
+    cm.fits = 1
+    models.append(cm)
+    del models[:-MAX_MODELS]
+    return spec, cm.fn
+
+
+def clear():
+    """Forget this thread's compiled models."""
+    _cache().clear()

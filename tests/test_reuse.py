@@ -1,0 +1,101 @@
+"""Compile once, fit many (inference/reuse.py): a reused compiled model is the fresh build.
+
+Two datasets of one design differ only in their observed values; a model
+compiled for the first and given the second's observations must sample
+exactly what a fresh build of the second samples (same seed: the same
+draws, bit for bit), and a model differing in anything else (a covariate, a
+prior, a fixed value) must not be reused. A few seconds: NUTS at 200 draws.
+"""
+
+import numpy as np
+import pandas as pd
+import pytest
+import scene_data
+from janssen.inference import reuse
+from janssen.inference.engines import run_engine
+from janssen.inference.loading import load_dataset
+from janssen.models.priors import parse_prior
+from janssen.models.scenes import build_model
+
+
+@pytest.fixture(autouse=True)
+def _fresh_cache():
+    reuse.clear()
+    yield
+    reuse.clear()
+
+
+def _scaled(path, tmp_path, column, factor, name):
+    frame = pd.read_csv(path)
+    frame[column] = frame[column] * factor
+    out = tmp_path / name
+    frame.to_csv(out, index=False)
+    return load_dataset(out)
+
+
+def _draws(spec, fn=None, *, engine="nuts", seed=5):
+    tree, _ = run_engine(spec.model, engine=engine, draws=200, tune=150, chains=1, seed=seed,
+                         initvals=spec.chain_initvals(1, seed), fn=fn)
+    post = tree["posterior"]
+    return {n: np.asarray(post[n]).ravel() for n in spec.parameters}, tree
+
+
+@pytest.mark.parametrize("engine", ["nuts", "laplace"])
+def test_reused_model_gives_the_fresh_builds_draws(tmp_path, engine):
+    path = scene_data.column_heights(tmp_path)
+    first = load_dataset(path)
+    second = _scaled(path, tmp_path, "force_N", 1.04, "second.csv")
+    template, fn = reuse.compiled_spec(build_model([first]))
+    _draws(template, fn, engine=engine)  # the template fits its own data first
+    reused, reused_fn = reuse.compiled_spec(build_model([second]))
+    assert reused.model is template.model and reused_fn is fn, "not reused"
+    got, tree = _draws(reused, reused_fn, engine=engine)
+    want, fresh_tree = _draws(build_model([second]), engine=engine)
+    for name in want:
+        assert np.array_equal(got[name], want[name]), (
+            f"{name}: reused differs from fresh by up to "
+            f"{np.max(np.abs(got[name] - want[name])):.3g}")
+    # The observed data of the result are the second file's, not the template's.
+    assert np.array_equal(np.asarray(tree["observed_data"]["obs_column"]),
+                          np.asarray(fresh_tree["observed_data"]["obs_column"]))
+
+
+def test_reuse_serves_the_new_datas_start_and_frames(tmp_path):
+    path = scene_data.tripod(tmp_path)
+    template, _ = reuse.compiled_spec(build_model([load_dataset(path)]))
+    second = build_model([_scaled(path, tmp_path, "tilt_deg", 1.1, "t2.csv")])
+    reused, _ = reuse.compiled_spec(second)
+    assert reused.model is template.model
+    assert reused.initvals == second.initvals and reused.observed is second.observed
+
+
+def test_only_the_observed_values_may_differ(tmp_path):
+    path = scene_data.column_heights(tmp_path)
+    ds = load_dataset(path)
+    cm = reuse.compile_model(build_model([ds]))
+    assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "force_N", 1.1,
+                                                         "f.csv")]))
+    others = {
+        "a covariate (heights)": build_model([_scaled(path, tmp_path, "height_mm", 1.01,
+                                                      "h.csv")]),
+        "a prior": build_model([ds], priors=dict([parse_prior(
+            "K=TruncatedNormal(mu=1.0, sigma=0.05, lower=0)")])),
+        "a fixed value": build_model([ds], fixed={"K": 1.0}),
+        "another scene": build_model([load_dataset(scene_data.tripod(tmp_path))]),
+    }
+    for what, spec in others.items():
+        assert not reuse.same_structure(cm, spec), f"reused across {what}"
+
+
+def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
+    monkeypatch.setattr(reuse, "MAX_MODELS", 1)  # each compile costs seconds: keep it short
+    ds = load_dataset(scene_data.tripod(tmp_path))  # the smallest model
+
+    def spec(centre):  # another prior centre: a model of its own
+        return build_model([ds], priors=dict([parse_prior(
+            f"mu_s_static=TruncatedNormal(mu={centre}, sigma=0.05, lower=0)")]))
+
+    old, recent = reuse.compiled_spec(spec(0.15))[0], reuse.compiled_spec(spec(0.16))[0]
+    assert reuse.compiled_spec(spec(0.16))[0].model is recent.model, "recent model not reused"
+    assert reuse.compiled_spec(spec(0.15))[0].model is not old.model, (
+        "the oldest model was kept past MAX_MODELS")
