@@ -1,9 +1,10 @@
 """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv ...]``: the command-line entry."""
 
 import json
+import sys
 
 from ..errors import DiagnosticsFailed
-from ..fitting import fit_options
+from ..fitting import fit_options, input_note
 from .data import load_in_order
 from .report import format_report, gap_json, write_gap_outputs
 from .run import run_gap
@@ -18,6 +19,9 @@ def command_gap(args) -> int:
     result = run_gap(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                      chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
                      constants=constants, ci_prob=args.ci_prob)
+    note = input_note(datasets)  # after the fits, as in janssen fit: a failed run prints its error
+    if note:
+        print(note, file=sys.stderr)
     if args.out:
         write_gap_outputs(result, args.out)
     if args.json:

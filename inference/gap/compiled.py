@@ -11,7 +11,18 @@ PyTensor shared variables of that one graph:
   ``log π(θ; sd·s) − log π(θ; sd)`` (a ``pm.Potential``), exactly 0 at
   ``s = 1``, so that its log density is that of the prior scaled by ``s``;
 - the anchor of K(V) in ``K_moves``: ``k_anchor_decades`` =
-  log10(V_anchor/V_ref) (:func:`janssen.models.scenes.k_anchor_velocity`).
+  log10(V_anchor/V_ref) (:func:`janssen.models.scenes.k_anchor_velocity`);
+- the observed values: each observed variable's data, a constant of the
+  graph :func:`janssen.models.scenes.build_model` makes, is replaced by a
+  shared variable ``<obs name>_observed`` before anything is compiled
+  (:func:`observations_as_shared`; the graph-level form of ``pm.Data``, so
+  that ``models/scenes.py`` stays as it is). :func:`use_datasets` puts
+  another dataset of the same design (the simulation study's) into them: a
+  new dataset costs sampling only, and the Numba kernels, whose cache key
+  held the observed constants, are the same for every dataset.
+
+Compiled only when needed: moment matching's batched ``logp`` (a LOO with a
+Pareto k above ``good_k``) on first use, then kept (:func:`batched_logp`).
 
 :func:`sample_law` sets those values, samples with the compiled function and
 adds the ``log_likelihood`` group; it returns a
@@ -20,6 +31,7 @@ predictive and adequacy groups that ``janssen fit`` adds (the gap reads
 neither).
 """
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -35,7 +47,8 @@ from ..fitting import FitResult
 from ..summary import diagnostics, summarize
 from ..unconstrained import forward_transforms, logp_dlogp, to_unconstrained
 
-__all__ = ["SCALABLE", "CompiledLaw", "compile_law", "sample_law", "unconstrained_draws"]
+__all__ = ["SCALABLE", "CompiledLaw", "compile_law", "observations_as_shared", "use_datasets",
+           "batched_logp", "sample_law", "unconstrained_draws"]
 
 
 #: Parameters whose prior width the sensitivity analysis scales (shared factors).
@@ -58,11 +71,34 @@ class CompiledLaw:
     inputs: list = field(default_factory=list)
     compile_s: float = 0.0
     anchor_built: float | None = None
+    observed: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    logp_batched: object = None
+    datasets_used: int = 1
 
     @property
     def anchor(self):
         """The shared ``k_anchor_decades`` (K_moves), or None."""
         return self.spec.shared.get("k_anchor_decades")
+
+
+def observations_as_shared(model) -> dict:
+    """Replace each observed variable's data by a shared variable; ``{obs name: shared}``.
+
+    ``model.rvs_to_values`` maps an observed variable to its data, a
+    ``TensorConstant`` of the graph; a shared variable of the same type and
+    value in its place gives the same log density (the same values enter the
+    same operations) and lets :func:`use_datasets` change the data without a
+    new graph.
+    """
+    observed = {}
+    for rv in model.observed_RVs:
+        constant = model.rvs_to_values[rv]
+        shared = pytensor.shared(np.array(constant.data), name=f"{rv.name}_observed",
+                                 shape=constant.type.shape)
+        model.rvs_to_values[rv] = shared
+        observed[rv.name] = shared
+    return observed
 
 
 def _prior_scale_terms(spec):
@@ -110,6 +146,7 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
                                constants=constants, column_law=law)
         except ValueError as err:
             raise UsageError(str(err)) from None
+        observed = observations_as_shared(spec.model)
         scales = _prior_scale_terms(spec)
         fn = logp_dlogp(spec.model)
         loglik = _loglik_function(spec.model)
@@ -119,7 +156,71 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
                        value_names=[v.name for v in spec.model.value_vars], scales=scales,
                        inputs=[str(ds.path) for ds in datasets],
                        compile_s=time.perf_counter() - start,
-                       anchor_built=None if anchor is None else float(anchor.get_value()))
+                       anchor_built=None if anchor is None else float(anchor.get_value()),
+                       observed=observed,
+                       settings={"priors": dict(priors), "fixed": dict(fixed),
+                                 "constants": constants})
+
+
+def _design(spec) -> dict:
+    """What must not change for a compiled law to take other data: the variables,
+    the priors, the fixed values and every column of the observed rows but the
+    observation itself."""
+    model = spec.model
+    rows = {name: frame.drop(columns=[c for c in _OBSERVED_COLUMNS if c in frame])
+            for name, frame in spec.observed.items() if hasattr(frame, "drop")}
+    return {"values": [v.name for v in model.value_vars],
+            "observed": {rv.name: tuple(model.rvs_to_values[rv].type.shape)
+                         for rv in model.observed_RVs},
+            "priors": {k: str(v) for k, v in spec.priors.items()},
+            "fixed": dict(spec.fixed), "parameters": list(spec.parameters),
+            "rows": {k: (list(f.columns), f.to_numpy().tolist()) for k, f in rows.items()}}
+
+
+#: The measured columns of the gap's files (the rest of a row is its design).
+_OBSERVED_COLUMNS = ("force_N", "mu", "friction_force_N", "tilt_deg")
+
+
+def use_datasets(cl: CompiledLaw, datasets) -> CompiledLaw:
+    """``cl`` fitted to ``datasets``, another dataset of the same design: no compile.
+
+    The datasets' model is built (cheap: no compilation) for its spec (data
+    frames, data-driven start values); if its design (:func:`_design`)
+    differs from ``cl``'s, a :class:`ValueError` says so. Its observed values
+    go into ``cl``'s shared variables, its start values into ``cl``'s model.
+    ``cl`` itself is updated and returned (its earlier data are gone).
+    """
+    from janssen.models.scenes import build_model
+
+    s = cl.settings
+    spec = build_model(datasets, priors=dict(s["priors"]), fixed=dict(s["fixed"]),
+                       constants=s["constants"], column_law=cl.law)
+    if _design(spec) != _design(cl.spec):
+        raise ValueError(f"{cl.law}: these files are not of the design the model was "
+                         "compiled for (other rows, variables or priors)")
+    template = cl.spec.model
+    for rv in spec.model.observed_RVs:
+        cl.observed[rv.name].set_value(np.array(spec.model.rvs_to_values[rv].data))
+    for rv in spec.model.free_RVs:
+        template.rvs_to_initial_values[template[rv.name]] = \
+            spec.model.rvs_to_initial_values.get(rv)
+    cl.spec = dataclasses.replace(spec, model=template, shared=cl.spec.shared)
+    cl.inputs = [str(ds.path) for ds in datasets]
+    cl.datasets_used += 1
+    return cl
+
+
+def batched_logp(cl: CompiledLaw):
+    """Compiled ``(n, d) unconstrained draws ↦ (n,)`` log density (with Jacobian),
+    built on first use and kept: moment matching (:mod:`.loo`) needs it only for a
+    LOO with high Pareto k, then for every such LOO of the law."""
+    if cl.logp_batched is None:
+        model = cl.spec.model
+        q = pt.dmatrix("q")
+        replace = {v: q[:, i] for i, v in enumerate(model.value_vars)}
+        cl.logp_batched = pytensor.function(
+            [q], vectorize_graph(model.logp(jacobian=True, sum=True), replace))
+    return cl.logp_batched
 
 
 def unconstrained_draws(cl: CompiledLaw, posterior) -> np.ndarray:

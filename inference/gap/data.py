@@ -54,6 +54,11 @@ class GapResult:
         K(V) = p(V)/µ_slider(V) and the static-K check (:func:`.wall.one_wall_law`).
     wall_draws : dict
         Its draws, for the figure.
+    compiled : dict
+        ``{law: CompiledLaw}`` the fits were sampled with; another dataset of
+        the same design is fitted through them (``run_gap(..., compiled=)``).
+    ignored_columns : dict
+        ``{FILE: [column, ...]}`` of the input columns the models do not use.
     """
 
     fits: dict
@@ -72,6 +77,8 @@ class GapResult:
     timing: dict = field(default_factory=dict)
     one_wall_law: dict = field(default_factory=dict)
     wall_draws: dict = field(default_factory=dict, repr=False)
+    compiled: dict = field(default_factory=dict, repr=False)
+    ignored_columns: dict = field(default_factory=dict)
 
 
 def classify(datasets) -> dict:

@@ -15,7 +15,7 @@ from ..errors import UsageError
 from ..summary import summarize
 from .column import parameter_draws
 from .compare import compare_models, decide
-from .compiled import compile_law, sample_law
+from .compiled import compile_law, sample_law, use_datasets
 from .data import GAP_LAWS
 from .loo import joint_loo
 from .wall import one_wall_law
@@ -69,12 +69,23 @@ def gap_quantities(fits, ci_prob):
             _quantity(fits["K_moves"], "kappa", ci_prob))
 
 
-def compile_laws(datasets, laws, held, priors, fixed, constants):
-    """``{law: CompiledLaw}``: each law's model built and compiled once."""
-    return {law: compile_law(datasets, law, priors=_for_law(priors, held[law]),
-                             fixed=_for_law(fixed, held[law], _product_names()),
-                             constants=constants)
-            for law in laws}
+def compile_laws(datasets, laws, held, priors, fixed, constants, *, compiled=None):
+    """``{law: CompiledLaw}``: each law's model built and compiled once.
+
+    ``compiled``, laws compiled for another dataset of the same design (the
+    simulation study's), takes these datasets' observations instead
+    (:func:`.compiled.use_datasets`: no compilation); their priors, fixed
+    values and constants must be these."""
+    kw = {law: {"priors": _for_law(priors, held[law]),
+                "fixed": _for_law(fixed, held[law], _product_names()), "constants": constants}
+          for law in laws}
+    if compiled is not None:
+        for law in laws:
+            if compiled[law].settings != kw[law]:
+                raise ValueError(f"{law}: compiled with other priors, fixed values or "
+                                 "constants")
+        return {law: use_datasets(compiled[law], datasets) for law in laws}
+    return {law: compile_law(datasets, law, **kw[law]) for law in laws}
 
 
 def fit_laws(compiled, laws, kw, *, prior_scales=None, anchor_decades=None):
@@ -88,16 +99,21 @@ def _product_names():
     return tuple(PRODUCTS.values())
 
 
-def evaluate_laws(fits, loo_cache, ci_prob, moment_match, *, static_from_data=True):
+def evaluate_laws(fits, loo_cache, ci_prob, moment_match, *, static_from_data=True,
+                  compiled=None):
     """LOO, comparison, gap quantities and findings of a set of fits (with the
-    one-wall-law reading of :func:`.wall.one_wall_law` in ``findings``)."""
+    one-wall-law reading of :func:`.wall.one_wall_law` in ``findings``).
+
+    ``compiled`` (``{law: CompiledLaw}``, the laws the fits were sampled
+    with) lends LOO's moment matching its compiled functions."""
     elpds, infos = {}, {}
     for law in GAP_LAWS:
         # Reuse the LOO of a fit already evaluated (the base fits, in the sensitivity
         # runs); the cache holds the fit itself, so its id cannot be reused meanwhile.
         cached = loo_cache.get(law)
         if cached is None or cached[0] is not fits[law]:
-            cached = (fits[law], *joint_loo(fits[law], moment_match=moment_match))
+            cached = (fits[law], *joint_loo(fits[law], moment_match=moment_match,
+                                            compiled=(compiled or {}).get(law)))
             loo_cache.setdefault(law, cached)
         _, elpds[law], info = cached
         infos[law] = dict(info)

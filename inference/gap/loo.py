@@ -18,6 +18,7 @@ import xarray as xr
 from pytensor.graph.replace import vectorize_graph
 
 from ..unconstrained import forward_transforms, to_unconstrained
+from .compiled import batched_logp, unconstrained_draws
 
 __all__ = ["joint_log_likelihood", "joint_loo"]
 
@@ -44,8 +45,9 @@ def joint_log_likelihood(tree):
                                   "log_likelihood": xr.Dataset({"joint": joint})})
 
 
-def _moment_match_functions(spec, tree, names):
-    """Unconstrained draws and the two batched functions moment matching needs.
+def _built_functions(spec, tree, names):
+    """Unconstrained draws, batched log density and concatenated log-likelihood of a
+    fit without a compiled law (compiled here, for this one LOO).
 
     Built by hand rather than by ``arviz``'s PyMC helper, which refuses
     models with a ``pm.Potential``: here the Potentials are prior terms (the
@@ -57,15 +59,29 @@ def _moment_match_functions(spec, tree, names):
     post = tree["posterior"].to_dataset().transpose(*_SAMPLE_DIMS, ...)
     forward = forward_transforms(model, batch_ndim=len(_SAMPLE_DIMS))
     draws = to_unconstrained(forward, {rv: post[rv].values for rv in forward})
-    columns = [np.asarray(draws[v.name], dtype=float) for v in value_vars]
-    upars = xr.DataArray(np.stack(columns, axis=-1), dims=(*_SAMPLE_DIMS, "upar"),
-                         coords={"upar": [v.name for v in value_vars]})
+    u = np.stack([np.asarray(draws[v.name], dtype=float) for v in value_vars], axis=-1)
     q = pt.dmatrix("q")
     replace = {v: q[:, i] for i, v in enumerate(value_vars)}
     logp = vectorize_graph(model.logp(jacobian=True, sum=True), replace)
     terms = vectorize_graph(model.logp(vars=[model[n] for n in names], sum=False), replace)
     loglik = pt.concatenate([t.reshape((q.shape[0], -1)) for t in terms], axis=1)
-    f_logp, f_loglik = pytensor.function([q], logp), pytensor.function([q], loglik)
+    return u, pytensor.function([q], logp), pytensor.function([q], loglik)
+
+
+def _compiled_functions(cl, tree):
+    """The same three from a compiled law: nothing compiled but, once per law, the
+    batched log density (:func:`.compiled.batched_logp`)."""
+    _, f = cl.loglik  # sorted observed names, the order of joint_log_likelihood
+
+    def loglik(x):
+        return np.concatenate(f(x), axis=1)
+
+    return unconstrained_draws(cl, tree["posterior"]), batched_logp(cl), loglik
+
+
+def _moment_match_functions(u, f_logp, f_loglik, value_names):
+    """``upars`` and the two callables :func:`arviz.loo_moment_match` takes."""
+    upars = xr.DataArray(u, dims=(*_SAMPLE_DIMS, "upar"), coords={"upar": list(value_names)})
 
     def flat(u):
         u = u.transpose(*_SAMPLE_DIMS, ...)
@@ -82,7 +98,7 @@ def _moment_match_functions(spec, tree, names):
     return upars, log_prob, log_lik_i
 
 
-def joint_loo(result, *, moment_match=True):
+def joint_loo(result, *, moment_match=True, compiled=None):
     """PSIS-LOO of a fit on its joint pointwise log-likelihood.
 
     Parameters
@@ -90,6 +106,10 @@ def joint_loo(result, *, moment_match=True):
     result : FitResult
     moment_match : bool
         Correct rows whose Pareto k exceeds ``good_k`` by moment matching.
+    compiled : CompiledLaw, optional
+        The law ``result`` was sampled with (:func:`.compiled.sample_law`):
+        moment matching then uses its compiled functions instead of
+        compiling its own.
 
     Returns
     -------
@@ -112,8 +132,10 @@ def joint_loo(result, *, moment_match=True):
         if moment_match and high:
             names = sorted(result.tree["log_likelihood"].data_vars)
             try:
-                upars, log_prob, log_lik_i = _moment_match_functions(result.spec,
-                                                                     result.tree, names)
+                functions = (_built_functions(result.spec, result.tree, names)
+                             if compiled is None else _compiled_functions(compiled, result.tree))
+                upars, log_prob, log_lik_i = _moment_match_functions(
+                    *functions, [v.name for v in result.spec.model.value_vars])
                 elpd = az.loo_moment_match(tree, elpd, log_prob_upars_fn=log_prob,
                                            log_lik_i_upars_fn=log_lik_i, upars=upars,
                                            var_name="joint", pointwise=True)

@@ -59,6 +59,7 @@ def gap_json(result: GapResult) -> dict:
         "constants": any_fit.spec.constants.as_dict(),
         "inputs": result.inputs,
         "timing": {k: round(v, 3) for k, v in result.timing.items()},
+        **({"ignored_columns": result.ignored_columns} if result.ignored_columns else {}),
     }
 
 

@@ -4,6 +4,7 @@ import time
 
 from janssen.models.constants import PAPER
 
+from ..fitting import ignored_columns
 from .compare import short_verdict
 from .data import GAP_LAWS, GapResult, classify, rh_values
 from .fits import check_names, compile_laws, evaluate_laws, fit_laws
@@ -24,7 +25,7 @@ __all__ = ["run_gap"]
 def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             priors=None, fixed=None, constants=None, ci_prob=0.94,
             sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS,
-            moment_match=True) -> GapResult:
+            moment_match=True, compiled=None) -> GapResult:
     """Fit shared, K_moves and mu_differs to the same data and compare them.
 
     Parameters
@@ -46,6 +47,11 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         K(V) at that column velocity. ``()`` skips them.
     moment_match : bool
         Correct high-Pareto-k rows of LOO by moment matching.
+    compiled : dict, optional
+        ``{law: CompiledLaw}`` of an earlier run on a dataset of the same
+        design (``result.compiled``): its compiled models take these data,
+        so the run costs sampling only (the simulation study,
+        :mod:`.study`).
 
     Returns
     -------
@@ -57,13 +63,15 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     held = check_names(datasets, priors, fixed)
     constants = constants or PAPER
     kw = dict(engine=engine, draws=draws, tune=tune, chains=chains, seed=seed, ci_prob=ci_prob)
-    compiled = compile_laws(datasets, GAP_LAWS, held, priors, fixed, constants)
+    compiled = compile_laws(datasets, GAP_LAWS, held, priors, fixed, constants,
+                            compiled=compiled)
     compile_s = time.perf_counter() - start
     fits = fit_laws(compiled, GAP_LAWS, kw)
     loo_cache = {}
     static_from_data = any(ds.kind == "static_janssen" for ds in groups["static"])
     infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(
-        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data)
+        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
+        compiled=compiled)
     base_s = time.perf_counter() - start
     wall, wall_draws = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
                                     static_from_data=static_from_data)
@@ -92,4 +100,5 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                      inputs=[str(ds.path) for ds in datasets],
                      timing={"wall_s": time.perf_counter() - start, "compile_s": compile_s,
                              "base_s": base_s},
-                     one_wall_law=wall, wall_draws=wall_draws)
+                     one_wall_law=wall, wall_draws=wall_draws, compiled=compiled,
+                     ignored_columns=ignored_columns(datasets))

@@ -80,10 +80,12 @@ def _used_prior(compiled, name, priors):
     return prior_for(name, priors)
 
 
-def _entry(fits, refits, loo_cache, ci_prob, moment_match, reference, static_from_data):
+def _entry(fits, refits, loo_cache, ci_prob, moment_match, reference, static_from_data,
+           compiled):
     ref_db, ref_kappa, _, ref_km = reference
     infos, differences, (db, _, _, kappa), findings = evaluate_laws(
-        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data)
+        fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
+        compiled=compiled)
     km = differences["K_moves_vs_mu_differs"]
     return {
         "refit": sorted(refits), "delta_b": db, "kappa": kappa,
@@ -122,7 +124,7 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
         out[key] = {"kind": "prior width", "parameter": name, "factor": factor,
                     "prior": prior,
                     **_entry({**base, **refits}, refits, loo_cache, ci_prob, moment_match,
-                             reference, static_from_data)}
+                             reference, static_from_data, compiled)}
     km = compiled.get("K_moves")
     for where in anchors:
         if km is None or km.anchor is None:
@@ -136,7 +138,8 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
                                   "prior": f"K_dyn = K({v:g} µm/s), the {where} velocity",
                                   "anchor_velocity_um_s": v,
                                   **_entry({**base, **refits}, refits, loo_cache, ci_prob,
-                                           moment_match, reference, static_from_data)}
+                                           moment_match, reference, static_from_data,
+                                           compiled)}
     ref_label = reference[2]
     changed = [k for k, v in out.items() if v["verdict"] != ref_label]
     return {"method": "refits of the compiled models: prior widths scaled (models holding "

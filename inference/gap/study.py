@@ -121,7 +121,7 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
         case, seed, label, status, the static-K check (consistent, z), Δelpd
         (K_moves − mu_differs) and its se, K_moves's divergences, wall time.
     """
-    runs = []
+    runs, compiled = [], None
     with tempfile.TemporaryDirectory() as tmp:
         for j, case in enumerate(cases):
             for i in range(n_per_case):
@@ -129,8 +129,12 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
                 folder = Path(tmp) / f"{case}_{i}"
                 folder.mkdir()
                 try:
+                    # Every dataset has the bundled design: the laws compiled for the
+                    # first take the others' observations (a dataset costs sampling only).
                     result = run_gap(load_datasets(simulate_case(case, folder, seed=s)),
-                                     sensitivity=(), anchors=(), seed=s, **fit_kw)
+                                     sensitivity=(), anchors=(), seed=s, compiled=compiled,
+                                     **fit_kw)
+                    compiled = result.compiled
                 except ValueError as err:
                     # e.g. arviz's PSIS on a stuck chain ("All tail values are the same"):
                     # recorded as a failed run, not the end of the study.
