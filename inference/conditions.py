@@ -25,7 +25,7 @@ from .summary import draw_summary
 __all__ = ["VARIABLES", "LEVELS", "RENAMED_AT_DATA", "parse_at", "check_at",
            "frames_by_kind", "row_values", "reference_values", "parameter_conditions",
            "resolve_conditions", "quantities_at", "report", "describe", "table_notes",
-           "format_report", "SAME_VALUE_RTOL"]
+           "format_report", "SAME_VALUE_RTOL", "DEPENDS_ON"]
 
 #: Condition variables of ``--at`` and their units.
 VARIABLES = {"velocity_um_s": "µm/s", "rh_pct": "%", "stick_time_s": "s"}
@@ -54,6 +54,11 @@ RENAMED_AT_DATA = {
     "p_s0": ("stick_time_s", "p_s"),
     "mu_s0_slider": ("stick_time_s", "mu_s_slider"),
 }
+
+#: The condition variables each quantity of :func:`quantities_at` depends on.
+DEPENDS_ON = {"mu_d": ("velocity_um_s", "rh_pct"), "p": ("velocity_um_s", "rh_pct"),
+              "mu_slider": ("velocity_um_s", "rh_pct"), "mu_s": ("stick_time_s", "rh_pct"),
+              "p_s": ("stick_time_s", "rh_pct"), "mu_s_slider": ("stick_time_s",)}
 
 #: Two condition values closer than this (relative) are the same (a CSV's
 #: ``16`` and ``--at velocity_um_s=16.0``).
@@ -400,6 +405,9 @@ def report(*, values, names, held, rows, stickslip_frame, requested, constants,
     for wanted in requested or [{}]:
         conditions, notes = resolve_conditions(wanted, rows)
         quantities, missing = quantities_at(conditions, values, rows, constants)
+        used = {v for q in quantities for v in DEPENDS_ON[q]}
+        notes += [f"{v}={wanted[v]:g}: no quantity of this model depends on it"
+                  for v in wanted if v not in used]
         entry = {"conditions": conditions, "requested": dict(wanted),
                  **{k: draw_summary(v, ci_prob) for k, v in quantities.items()}}
         if missing:

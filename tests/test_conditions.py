@@ -34,6 +34,7 @@ from janssen.inference.conditions import (
     parameter_conditions,
     parse_at,
     quantities_at,
+    report,
     resolve_conditions,
     row_values,
 )
@@ -175,6 +176,17 @@ def test_missing_conditions_take_the_datas_median_and_extrapolation_is_noted():
     assert len(notes) == 1 and "outside the data's 10–100 µm/s" in notes[0], notes
     conditions, notes = resolve_conditions({}, rows)
     assert conditions == {"velocity_um_s": 25.0, "rh_pct": 47.5} and not notes
+
+
+def test_a_condition_no_quantity_depends_on_is_noted():
+    rows = column_rows([16.0] * 3, [42.0] * 3)
+    values = {"K": np.ones(2), "mu_d_ref": np.full(2, 0.13)}
+    out = report(values=values, names=["K", "mu_d_ref", "p"], held={"K", "mu_d_ref"},
+                 rows=rows, stickslip_frame=None, requested=[{"stick_time_s": 10.0}],
+                 constants=PAPER, ci_prob=0.94)
+    assert out["at"][0]["mu_d"]["mean"] == pytest.approx(0.13)
+    assert out["notes"] == ["--at t = 10 s: stick_time_s=10: no quantity of this model "
+                            "depends on it"], out["notes"]
 
 
 def test_mu_s_at_a_stick_time():
