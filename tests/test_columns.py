@@ -146,7 +146,8 @@ def test_issue_11_column_file_with_height_direction_force_only(tmp_path, capsys)
                   bom_crlf=True)
     status, out = _fit(capsys, path)
     assert status == 0, out.err
-    assert set(json.loads(out.out)["parameters"]) == {"K", "mu_d_ref", "p", "sigma_column"}
+    assert set(json.loads(out.out)["parameters"]) == {"K", "mu_d_ref", "mu_d", "p",
+                                                         "sigma_column"}
 
 
 # ------------------------------------------------------------- unknown columns
