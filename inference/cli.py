@@ -67,11 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="*", metavar="FILE")
     _add_fit_options(p)
     p.add_argument("--at", action="append", default=[], metavar="NAME=VALUE[,NAME=VALUE]",
-                   help="report p, mu_d (and mu_s(t)) at these conditions; one set per "
-                        "--at, repeatable, e.g. --at velocity_um_s=16,rh_pct=42 --at "
-                        "velocity_um_s=100,rh_pct=42; names: velocity_um_s, rh_pct, "
-                        "stick_time_s; a name not given takes the data's median "
-                        "(default: one set at the data's median conditions)")
+                   help="report p, mu_d (and mu_s(t)) at these conditions; repeatable: "
+                        "single NAME=VALUE options combine (--at velocity_um_s=16 --at "
+                        "rh_pct=42 is one set; two velocities and one RH are two sets), "
+                        "NAME=VALUE,NAME=VALUE is one set as written; names: "
+                        "velocity_um_s, rh_pct, stick_time_s; a name not given takes the "
+                        "data's median (default: one set at the data's median conditions)")
 
     p = sub.add_parser("check", help="validate files, name their scenes, list parameters")
     p.add_argument("files", nargs="+", metavar="FILE")

@@ -64,11 +64,20 @@ DEPENDS_ON = {"mu_d": ("velocity_um_s", "rh_pct"), "p": ("velocity_um_s", "rh_pc
 #: ``16`` and ``--at velocity_um_s=16.0``).
 SAME_VALUE_RTOL = 1e-9
 def parse_at(texts) -> list:
-    """``--at NAME=VALUE[,NAME=VALUE...]`` texts into condition sets.
+    """``--at`` texts into condition sets.
 
-    Each ``--at`` is one set of conditions; a variable it does not name takes
-    the data's median (:func:`resolve_conditions`). ``--at velocity_um_s=16,rh_pct=42
-    --at velocity_um_s=100,rh_pct=42`` asks for two sets.
+    Two forms, which may be mixed:
+
+    - ``--at NAME=VALUE`` options, one pair each, combine: every name's values
+      (in the order given) form a list and the sets are their product, so
+      ``--at velocity_um_s=16 --at rh_pct=42`` is the one set (16 µm/s, 42 %)
+      of DESIGN.md §6, and ``--at velocity_um_s=16 --at velocity_um_s=100
+      --at rh_pct=42`` the two sets (16, 42) and (100, 42);
+    - ``--at NAME=VALUE,NAME=VALUE...`` (several pairs in one option) is one
+      set as written.
+
+    A variable a set does not name takes the data's median
+    (:func:`resolve_conditions`).
 
     Raises
     ------
@@ -76,31 +85,49 @@ def parse_at(texts) -> list:
         On an unknown name, a repeated name within one set, a value that is not a
         number, a velocity or stick time that is not positive, an RH outside [0, 100].
     """
-    sets = []
+    explicit, singles = [], {}
     for text in texts or ():
-        conditions = {}
-        for item in text.split(","):
-            name, sep, value = item.partition("=")
-            name, value = name.strip(), value.strip()
-            if not sep or not name or not value:
-                raise UsageError(f"--at {text!r}: expected NAME=VALUE[,NAME=VALUE...]")
-            if name not in VARIABLES:
-                raise UsageError(f"--at {text!r}: unknown condition {name!r}; known: "
-                                 f"{', '.join(VARIABLES)}")
-            if name in conditions:
-                raise UsageError(f"--at {text!r}: {name} given twice (one set per --at; "
-                                 "repeat --at for another set)")
-            try:
-                number = float(value)
-            except ValueError:
-                raise UsageError(f"--at {text!r}: {name}={value!r} is not a number") from None
-            if not math.isfinite(number) or (name != "rh_pct" and number <= 0):
-                raise UsageError(f"--at {text!r}: {name} must be a positive number")
-            if name == "rh_pct" and not 0 <= number <= 100:
-                raise UsageError(f"--at {text!r}: rh_pct must be in [0, 100]")
-            conditions[name] = number
-        sets.append(conditions)
+        conditions = _condition_set(text)
+        if len(conditions) > 1:
+            explicit.append(conditions)
+        else:
+            (name, number), = conditions.items()
+            values = singles.setdefault(name, [])
+            if number not in values:
+                values.append(number)
+    sets = list(explicit)
+    if singles:
+        grid = [{}]
+        for name, values in singles.items():
+            grid = [{**g, name: v} for g in grid for v in values]
+        sets += grid
     return sets
+
+
+def _condition_set(text) -> dict:
+    """``{name: value}`` of one ``--at NAME=VALUE[,NAME=VALUE...]`` text."""
+    conditions = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise UsageError(f"--at {text!r}: expected NAME=VALUE[,NAME=VALUE...]")
+        if name not in VARIABLES:
+            raise UsageError(f"--at {text!r}: unknown condition {name!r}; known: "
+                             f"{', '.join(VARIABLES)}")
+        if name in conditions:
+            raise UsageError(f"--at {text!r}: {name} given twice in one set (repeat --at "
+                             "for another value)")
+        try:
+            number = float(value)
+        except ValueError:
+            raise UsageError(f"--at {text!r}: {name}={value!r} is not a number") from None
+        if not math.isfinite(number) or (name != "rh_pct" and number <= 0):
+            raise UsageError(f"--at {text!r}: {name} must be a positive number")
+        if name == "rh_pct" and not 0 <= number <= 100:
+            raise UsageError(f"--at {text!r}: rh_pct must be in [0, 100]")
+        conditions[name] = number
+    return conditions
 
 
 def frames_by_kind(datasets) -> dict:

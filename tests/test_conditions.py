@@ -4,7 +4,8 @@ issue 13).
 What is proved here, without sampling (a few seconds; the mpmath references
 and the first call of the compiled peak-gap loop cost most of it):
 
-- ``--at`` grammar: one condition set per ``--at``, bad names and values refused;
+- ``--at`` grammar: single pairs combine (their product), a comma list is one set;
+  bad names and values refused;
 - each level names the conditions it refers to, and a level whose slope the
   model does not hold is not called ``_ref`` of a reference it never saw;
 - µd, p = K·µd and µs(t) at stated conditions equal the paper's numbers for
@@ -63,6 +64,15 @@ def column_rows(velocities, rh):
 def test_each_at_is_one_condition_set():
     assert parse_at(["velocity_um_s=16,rh_pct=42", "velocity_um_s=100"]) == [
         {"velocity_um_s": 16.0, "rh_pct": 42.0}, {"velocity_um_s": 100.0}]
+
+
+def test_single_pair_ats_combine_into_the_product_of_their_values():
+    # DESIGN.md §6's form: one set (16 µm/s, 42 %)
+    assert parse_at(["velocity_um_s=16", "rh_pct=42"]) == [
+        {"velocity_um_s": 16.0, "rh_pct": 42.0}]
+    assert parse_at(["velocity_um_s=16", "velocity_um_s=100", "rh_pct=42"]) == [
+        {"velocity_um_s": 16.0, "rh_pct": 42.0}, {"velocity_um_s": 100.0, "rh_pct": 42.0}]
+    assert parse_at(["velocity_um_s=16", "velocity_um_s=16.0"]) == [{"velocity_um_s": 16.0}]
     assert parse_at([" rh_pct = 0 "]) == [{"rh_pct": 0.0}]  # dry is a condition too
     assert parse_at([]) == []
 
