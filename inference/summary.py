@@ -99,7 +99,10 @@ def format_table(summary: dict, ci_prob: float, *, labels=None, notes=None) -> s
     """
     labels, notes = labels or {}, notes or {}
     pct = f"{100 * ci_prob:g}%"
-    head = (f"{'parameter':<16}{'mean':>11}{'sd':>11}{pct + ' low':>11}{pct + ' high':>11}"
+    # the name column as wide as the longest name (a record's predicted F_max is
+    # named after its file), so the numbers stay in columns
+    width = max([16, *(len(labels.get(n, n)) + 1 for n in summary)])
+    head = (f"{'parameter':<{width}}{'mean':>11}{'sd':>11}{pct + ' low':>11}{pct + ' high':>11}"
             f"{'ess_bulk':>10}{'r_hat':>7}")
     head += "  refers to" if notes else ""
     lines = [head, "-" * len(head)]
@@ -107,7 +110,7 @@ def format_table(summary: dict, ci_prob: float, *, labels=None, notes=None) -> s
         ess = f"{s['ess_bulk']:>10.0f}" if s.get("ess_bulk") is not None else f"{'—':>10}"
         rhat = f"{s['r_hat']:>7.3f}" if s.get("r_hat") is not None else f"{'—':>7}"
         note = f"  {notes[name]}" if name in notes else ""
-        lines.append(f"{labels.get(name, name):<16}{_fmt(s['mean'])}{_fmt(s['sd'])}"
+        lines.append(f"{labels.get(name, name):<{width}}{_fmt(s['mean'])}{_fmt(s['sd'])}"
                      f"{_fmt(s['ci_low'])}{_fmt(s['ci_high'])}{ess}{rhat}{note}")
     return "\n".join(lines)
 
