@@ -100,7 +100,7 @@ def simulate_case(case, folder, *, seed) -> list:
     return paths
 
 
-def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
+def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw):
     """How often each verdict comes out for each simulated truth.
 
     Parameters
@@ -110,6 +110,10 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
     cases : sequence of str
     seed : int
         Dataset ``i`` of case ``j`` uses seed ``seed + 1000·j + 10·i``.
+    progress : callable, optional
+        Called with the list of runs so far after each dataset (the command
+        line writes them out as it goes, so that a long study interrupted
+        keeps what it did).
     **fit_kw
         Passed to :func:`run_gap` (engine, draws, tune, chains).
 
@@ -139,6 +143,8 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
                     # e.g. arviz's PSIS on a stuck chain ("All tail values are the same"):
                     # recorded as a failed run, not the end of the study.
                     runs.append({"case": case, "seed": s, "label": "failed", "error": str(err)})
+                    if progress is not None:
+                        progress(runs)
                     continue
                 f = result.findings
                 km = result.differences["K_moves_vs_mu_differs"]
@@ -150,6 +156,8 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, **fit_kw):
                              "divergences_K_moves":
                                  result.fits["K_moves"].diagnostics["divergences"],
                              "wall_s": result.timing["wall_s"]})
+                if progress is not None:
+                    progress(runs)
     frame = pd.DataFrame(runs)
     counts = (pd.crosstab(frame["case"], frame["label"])
               .reindex(index=list(cases), columns=[*VERDICT_LABELS, "failed"], fill_value=0))
@@ -187,10 +195,17 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
     start = time.perf_counter()
+
+    def progress(runs):
+        last = runs[-1]
+        print(f"{len(runs)}: {last['case']} seed {last['seed']}: {last['label']} "
+              f"({time.perf_counter() - start:.0f} s)", flush=True)
+        if args.out:
+            pd.DataFrame(runs).to_csv(args.out, index=False)
+
     _, runs = confusion_matrix(args.n_per_case, cases=tuple(args.cases.split(",")),
-                               seed=args.seed, draws=args.draws, tune=args.tune, chains=2)
-    if args.out:
-        pd.DataFrame(runs).to_csv(args.out, index=False)
+                               seed=args.seed, draws=args.draws, tune=args.tune, chains=2,
+                               progress=progress)
     print(table(runs).to_string())
     print(f"{len(runs)} datasets in {time.perf_counter() - start:.0f} s "
           f"({args.draws} draws, {args.tune} tune, 2 chains)")
