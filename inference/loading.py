@@ -40,7 +40,9 @@ ASSUMED = {
     ("stickslip", "height_mm"): "height 77 mm (the paper's 380 g column); a slider on a "
                                 "spring instead: give normal_load_N and stiffness_N_m "
                                 "(columns or --set)",
-    ("stickslip", "rh_pct"): "one humidity (no c_rh_s)",
+    ("stickslip", "rh_pct"): "one humidity (no c_rh_s, no c_rh_beta_s)",
+    ("stickslip", "force_min_N"): "no F_min observed (every row steady): the F_min level "
+                                  "rests on the steady rows and its prior",
     ("slider_stickslip", "rh_pct"): "one humidity",
     ("static_janssen", "direction"): "direction -1 (friction mobilised upwards) on every row",
 }
@@ -162,5 +164,14 @@ def load_datasets(paths: Iterable, *, expect=None) -> list:
 
 def assumptions(dataset) -> list:
     """What the fit of ``dataset`` assumes for its absent optional columns, in words."""
-    return [f"no {column}: {text}" for (kind, column), text in ASSUMED.items()
-            if kind == dataset.kind and column not in dataset.given]
+    notes = [f"no {column}: {text}" for (kind, column), text in ASSUMED.items()
+             if kind == dataset.kind and column not in dataset.given]
+    if dataset.kind == "stickslip":
+        from janssen.models.scene_stickslip import known_force_min
+
+        known = known_force_min(dataset.frame)
+        if known is not None:
+            notes.append(f"one force_min_N ({known:g} N) on every stick-slip row: no scatter "
+                         "to fit a noise from, so F_min is taken as known (no f_min, "
+                         "f_min_slope or sigma_f_min)")
+    return notes

@@ -135,7 +135,11 @@ KINDS = {
         optional=("rh_pct",)),
     "stickslip": SceneSpec(
         kind="stickslip", scene="stickslip",
-        required=(("velocity_um_s", "force_max_N", "force_min_N"),),
+        # force_min_N is needed on stick-slip rows only (_check_stick_rows_start): a
+        # steady row has no slip to start from, so a file of steady rows (which says
+        # so in its regime column) may have no force_min_N column.
+        required=(("velocity_um_s", "force_max_N", "force_min_N"),
+                  ("velocity_um_s", "force_max_N", "regime")),
         optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N"),
         defaults=(("regime", "stick-slip"),)),
     "tripod": SceneSpec(kind="tripod", scene="static", required=(("tilt_deg",),)),
@@ -174,8 +178,9 @@ KNOWN_COLUMNS = frozenset(c for spec in KINDS.values() for c in spec.columns)
 ALIASES = {"rh_pct_dry": ("rh_pct", "percent")}
 
 # Empty cells allowed on the steady rows of a stickslip file (simulate writes
-# these rows with an empty force_max_N, DESIGN.md §6).
-_EMPTY_WHEN_STEADY = frozenset({"force_max_N", "t_stick_s", "force_max_sd_N"})
+# these rows with an empty force_max_N and force_min_N, DESIGN.md §6: no slip, so
+# neither a force at the slip nor one after it).
+_EMPTY_WHEN_STEADY = frozenset({"force_max_N", "force_min_N", "t_stick_s", "force_max_sd_N"})
 
 _NAN_WORDS = ("nan", "NaN", "NAN")
 _SKIP_LINE = re.compile(r"^[^\S\n]*(?:#|$)", re.M)   # blank or comment line
@@ -375,6 +380,8 @@ def read_table(path, kind=None, *, expect=None) -> Table:
     ignored = tuple(f for f, n in zip(fields, names, strict=True) if n not in spec.columns)
     frame = _parse_body(path, names, body, rows, dialect, keep=used)
     frame = _check(path, spec, frame, rows, body, dialect, percent, names)
+    if spec.kind == "stickslip":
+        _check_stick_rows_start(path, frame, header_row)
     return Table(path=path, spec=spec, frame=frame, rows=rows, ignored=ignored,
                  notes=tuple(notes), percent=percent)
 
@@ -559,6 +566,9 @@ def _detect(path, names, row) -> SceneSpec:
     scored = sorted((-len(have - set(KINDS[k].columns)), len(have & set(a)),
                      -len(set(a) - have), k, a)
                     for k in candidates for a in KINDS[k].required if have & set(a))
+    # one entry per kind, its best alternative (two alternatives of one kind are no tie)
+    scored = [entry for i, entry in enumerate(scored)
+              if all(later[3] != entry[3] for later in scored[i + 1:])]
     if scored and (len(scored) < 2 or scored[-2][:3] < scored[-1][:3]):
         _check_required(path, KINDS[scored[-1][3]], names, row)
     raise InputError(f"cannot tell the scene from the columns "
@@ -820,6 +830,24 @@ def _check_columns(frame, steady, fail, percent):
         if bad.size:
             fail(bad[0], "friction_force_N", f"friction_force_N / normal_force_N = "
                                              f"{mu[bad[0]]:g} is outside (0, 2)")
+
+
+def _check_stick_rows_start(path, frame, header_row):
+    """A stickslip file without ``force_min_N`` must hold steady rows only.
+
+    A stick-slip row's loading starts from the force after the previous slip, an
+    observation of the fitted F_min level; a steady row has none (its empty cells
+    are allowed by ``_EMPTY_WHEN_STEADY``). So the column may be absent only when
+    every row is steady.
+    """
+    if "force_min_N" in frame:
+        return
+    steady = frame["regime"].eq("steady").to_numpy() if "regime" in frame else \
+        np.zeros(len(frame), dtype=bool)
+    if not steady.all():
+        raise InputError("missing column, required for a stickslip file's stick-slip rows "
+                         "(the force after the slip; only a file whose rows are all steady "
+                         "may leave it out)", file=path, row=header_row, column="force_min_N")
 
 
 def _not_finite(body, dialect, j, i, required) -> str:

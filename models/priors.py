@@ -33,7 +33,7 @@ _DISTRIBUTIONS = {
 #: Parameters that must stay positive: their prior needs positive support.
 POSITIVE = frozenset({
     "K", "K_dyn", "mu_d_ref", "mu_s0", "beta_s", "mu_ref_slider", "mu_s_static", "mu_s0_slider",
-    "beta_s_slider",
+    "beta_s_slider", "f_min",
 })
 
 
@@ -117,6 +117,10 @@ DEFAULT_PRIORS = {
     "mu_s0": _tn(0.17, 0.1),
     "beta_s": Prior("HalfNormal", {"sigma": 0.05}),
     "c_rh_s": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
+    "c_rh_beta_s": Prior("Normal", {"mu": 0.0, "sigma": 0.001}),
+    "f_min": _tn(7.0, 5.0),
+    "f_min_slope": Prior("Normal", {"mu": 0.0, "sigma": 1.0}),
+    "sigma_f_min": Prior("HalfNormal", {"sigma": 0.5}),
     "mu_ref_slider": _tn(0.15, 0.1),
     "b_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.03}),
     "c_rh_slider": Prior("Normal", {"mu": 0.0, "sigma": 0.01}),
@@ -148,6 +152,18 @@ RATIONALE = {
     "mu_s0": "positive; tripod short-time µs = 0.17",
     "beta_s": "aging rate per decade, positive (paper: 0.018)",
     "c_rh_s": "humidity slope of µs0 per % RH",
+    "c_rh_beta_s": "humidity slope of the aging rate βs per % RH, either sign: the paper "
+                   "finds aging strongly humidity-dependent (ΔF against RH at 50 nm/s) "
+                   "without a number; ±0.001 lets βs move by ±0.04, twice its RH 45 % "
+                   "value, over a 40 % RH span",
+    "f_min": "F_min level [N] at V_ref, the force after a slip; positive, weak: the "
+             "paper's 77 mm column slips down to ≈ 6–7 N, sd 5 N covers 0–17 N (set "
+             "another for another column height)",
+    "f_min_slope": "F_min per decade of velocity [N], either sign; the paper sees no "
+                   "noticeable variation, ±1 N covers a rise like the steady force's "
+                   "(≈ 0.4 N per decade at 77 mm)",
+    "sigma_f_min": "absolute noise of the observed F_min [N]; sd 0.5 N, a few per cent "
+                   "of the level",
     "mu_ref_slider": "positive, weakly informative",
     "b_slider": "slider velocity strengthening (paper: 0.027)",
     "c_rh_slider": "slider humidity slope per % RH",

@@ -11,7 +11,10 @@ column            ``p = K·µd_ref``; ``b`` if the velocity varies; ``c_rh`` if
 slider            ``mu_ref_slider``; ``b_slider`` / ``c_rh_slider`` likewise;
                   ``sigma_slider``
 stickslip         ``K·µs0`` and ``K·βs`` (``βs`` needs two velocities or more);
-                  ``c_rh_s`` (on µs0) if the humidity varies; ``sigma_stickslip``
+                  ``c_rh_s`` (on µs0) if the humidity varies, ``c_rh_beta_s`` (on
+                  βs) if the stick-slip rows span RH; the F_min level ``f_min``
+                  (``f_min_slope`` over two velocities or more) and its noise
+                  ``sigma_f_min``; ``sigma_stickslip`` (:mod:`.scene_stickslip`)
 slider_stickslip  a slider on a spring (strength ``F_N µs(t)``, per-file ``k`` and
                   ``F_N``): ``mu_s0_slider``, ``beta_s_slider`` (when the stick
                   times vary), ``sigma_slider_stickslip``; no ``K``
@@ -37,26 +40,45 @@ Likelihoods:
 - column and static Janssen forces: ``log F ~ Normal(log F_ε, σ)``
   (multiplicative noise), or the per-point ``force_sd_N / force_N``;
 - slider and tripod: absolute noise on ``µ`` and on the angle [deg];
-- stick-slip rows: ``log F_max ~ Normal(log(F_min + kV t_stick(θ)), σ)``
-  with ``t_stick`` from the implicit solve of :mod:`.stick`, continued smoothly
+- stick-slip rows: ``log F_max ~ Normal(log(F_min(V) + kV t_stick(θ)), σ)``
+  with ``F_min(V)`` the fitted level (observed with noise ``sigma_f_min``) and
+  ``t_stick`` from the implicit solve of :mod:`.stick`, continued smoothly
   past the tangency where a proposal leaves a row without a root
   (:func:`.stick.continued_stick_time`: continuous, bounded slope); rows recorded
-  as steady add ``log Φ(−max_t g / (σ F_min))``, the probability that the
-  strength never catches the load (smooth through the transition);
+  as steady add ``log Φ(−max_t g / s)``, the probability that the strength never
+  catches the load, with the scale ``s`` of :mod:`.scene_stickslip`;
 - slider stick-slip rows: the same, with ``t_stick`` the root of ``F_N µs(t) −
-  F_min − kVt`` (:func:`.stick.solve_slider_stick_time`) and each file's ``k``
-  and ``F_N``; the steady rows' ``max g`` is in closed form.
+  F_min − kVt`` (:func:`.stick.solve_slider_stick_time`), each row's own
+  ``F_min`` and each file's ``k`` and ``F_N``; the steady rows' ``max g`` is in
+  closed form.
+
+The stick-slip scenes live in :mod:`.scene_stickslip`, the variable declarations
+(products, mirrored and AR(1) parameters) in :mod:`.model_builder`; the names
+this module re-exports from them are those its callers have always imported here.
 """
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from .constants import PAPER, Constants
 from .janssen import invert_janssen
-from .priors import DEFAULT_PRIORS, Prior, prior_for
+from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
+from .priors import DEFAULT_PRIORS, prior_for
+from .scene_stickslip import (
+    DEFAULT_HEIGHT_M,
+    MIN_AR_CYCLES,
+    column_stickslip,
+    previous_cycle,
+    record_names,
+    slider_loading_start,
+    slider_stickslip,
+    slider_stickslip_held,
+    slider_stickslip_initial,
+    stickslip_held,
+    stickslip_initial,
+)
 
 __all__ = [
     "DEFAULT_HEIGHT_M",
@@ -75,12 +97,6 @@ __all__ = [
     "MIN_AR_CYCLES",
 ]
 
-#: Fewest cycles of one record in time order for the slider's AR(1) scatter.
-MIN_AR_CYCLES = 10
-
-#: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
-DEFAULT_HEIGHT_M = 0.077
-
 #: How the column's wall friction relates to the slider's (DESIGN.md §4):
 #: ``own``: its own law µd_ref + b·log10(V/V_ref) (no slider needed);
 #: ``shared``: K constant, the slider's b (and humidity slope), own level;
@@ -90,20 +106,6 @@ DEFAULT_HEIGHT_M = 0.077
 #: Janssen) is not tied to it (:func:`_k_moves_product`);
 #: ``mu_differs``: K constant, the column's own b_col.
 COLUMN_LAWS = ("own", "shared", "K_moves", "mu_differs")
-
-#: Friction parameters that enter a force only as ``K × parameter``, and the
-#: name of the sampled product.
-PRODUCTS = {
-    "mu_d_ref": "p",
-    "b": "q_b",
-    "c_rh": "q_rh",
-    "mu_s0": "p_s0",
-    "beta_s": "q_s",
-    "c_rh_s": "q_rh_s",
-    "b_col": "q_bcol",
-    "mu_s_static": "p_static",
-}
-
 
 @dataclass
 class ModelSpec:
@@ -161,24 +163,6 @@ class ModelSpec:
         return points
 
 
-def _frames_by_kind(datasets):
-    import pandas as pd
-
-    kinds = {}
-    for ds in datasets:
-        kinds.setdefault(ds.kind, []).append(ds.frame)
-    return {k: pd.concat(v, ignore_index=True) for k, v in kinds.items()}
-
-
-def _varies(frame, column) -> bool:
-    return column in frame and frame[column].nunique(dropna=True) > 1
-
-
-def _stick_rows(frame):
-    steady = frame["regime"].eq("steady") if "regime" in frame else False
-    return frame[~steady & frame["force_max_N"].notna()]
-
-
 def fixable_products(datasets, held) -> dict:
     """``{product: parameter}`` of the products ``K × parameter`` the model samples
     (and ``--set`` may fix): those of held parameters that enter a force with K.
@@ -204,7 +188,7 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
     list of str
         In the order K, friction parameters, noise terms.
     """
-    frames = _frames_by_kind(datasets)
+    frames = frames_by_kind(datasets)
     names = []
     # Under K_moves the column has its own K(V) (K_dyn, kappa); K is then the static one.
     k_scenes = {"stickslip", "static_janssen"} | (set() if column_law == "K_moves"
@@ -215,48 +199,31 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
     if "slider" in frames:
         f = frames["slider"]
         slider_names.append("mu_ref_slider")
-        slider_names += ["b_slider"] if _varies(f, "velocity_um_s") else []
-        slider_names += ["c_rh_slider"] if _varies(f, "rh_pct") else []
+        slider_names += ["b_slider"] if varies(f, "velocity_um_s") else []
+        slider_names += ["c_rh_slider"] if varies(f, "rh_pct") else []
         slider_names.append("sigma_slider")
     if column_law != "own":
         missing = [n for n in ("column", "slider") if n not in frames]
         if missing or "b_slider" not in slider_names \
-                or not _varies(frames["column"], "velocity_um_s"):
+                or not varies(frames["column"], "velocity_um_s"):
             raise ValueError(f"column law {column_law!r} needs column and slider data, "
                              "each over several velocities")
     if "column" in frames:
         f = frames["column"]
         names.append("mu_d_ref")
-        if _varies(f, "velocity_um_s"):
+        if varies(f, "velocity_um_s"):
             names += {"own": ["b"], "shared": [], "K_moves": ["K_dyn", "kappa"],
                       "mu_differs": ["b_col"]}[column_law]
         # The column's humidity slope is the slider's when that is measured.
-        if _varies(f, "rh_pct") and not (column_law != "own"
+        if varies(f, "rh_pct") and not (column_law != "own"
                                          and "c_rh_slider" in slider_names):
             names.append("c_rh")
         names += [] if "force_sd_N" in f else ["sigma_column"]
     names += slider_names
     if "stickslip" in frames:
-        f = frames["stickslip"]
-        names.append("mu_s0")
-        names += ["beta_s"] if _stick_rows(f)["velocity_um_s"].nunique() > 1 else []
-        names += ["c_rh_s"] if _varies(f, "rh_pct") else []
-        names += [] if "force_max_sd_N" in f else ["sigma_stickslip"]
+        names += stickslip_held(frames["stickslip"])
     if "slider_stickslip" in frames:
-        f = _stick_rows(frames["slider_stickslip"])
-        names.append("mu_s0_slider")
-        # βs is seen through the spread of the stick times: different V·k, or different
-        # F_min (a record's cycles start from different forces).
-        names += ["beta_s_slider"] if len(f) > 1 and (
-            (f["velocity_um_s"] * f["stiffness_N_m"]).nunique() > 1
-            or f["force_min_N"].nunique() > 1) else []
-        names += [] if "force_max_sd_N" in f else ["sigma_slider_stickslip"]
-        # A record's cycles in time order (reduced from a trace): F_max wanders from
-        # cycle to cycle (the track's strength varies along it), an AR(1) scatter.
-        cycles = [len(ds.frame) for ds in datasets
-                  if ds.kind == "slider_stickslip" and "cycle" in ds.frame]
-        if "sigma_slider_stickslip" in names and max(cycles, default=0) >= MIN_AR_CYCLES:
-            names.append("rho_slider_stickslip")
+        names += slider_stickslip_held(datasets, frames["slider_stickslip"])
     if {"tripod", "static_janssen"} & frames.keys():
         names.append("mu_s_static")
     if "tripod" in frames:
@@ -266,96 +233,16 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
     return names
 
 
-class _Builder:
-    """Declares the variables of one model (inside an active ``pm.Model``)."""
-
-    def __init__(self, *, priors, fixed, initial, constants):
-        self.priors, self.fixed, self.initial = priors, fixed, initial
-        self.constants = constants
-        self.used_priors: dict[str, Prior] = {}
-        self.initvals: dict[str, float] = {}
-        self.init_scales: dict[str, float] = {}
-        self.reported: list[str] = []
-        self.shared: dict = {}
-        self.K = None
-
-    def plain(self, name):
-        """A parameter sampled directly from its prior (or fixed)."""
-        import pymc as pm
-
-        if name in self.fixed:
-            return float(self.fixed[name])
-        prior = prior_for(name, self.priors)
-        self.used_priors[name] = prior
-        self.reported.append(name)
-        start = self.initial.get(name, prior.center())
-        if prior.positive:
-            start = max(start, 1e-3 * prior.scale())
-        self.initvals[name] = start
-        self.init_scales[name] = prior.scale()
-        return getattr(pm, prior.dist)(name, **prior.args)
-
-    def times_k(self, name):
-        """``K × parameter`` sampled as the product (see the module docstring)."""
-        import pymc as pm
-        import pytensor.tensor as pt
-
-        product = PRODUCTS[name]
-        K = self.K
-        if name in self.fixed and product in self.fixed:
-            raise ValueError(f"--set {name} and --set {product} (= K·{name}): give one")
-        if product in self.fixed:
-            # The product fixed: µ = z/K follows K, and the joint prior of (K, µ)
-            # at this z is the conditional prior of K given z.
-            z = float(self.fixed[product])
-            if not isinstance(K, float):
-                pm.Potential(f"prior_{name}", pm.logp(prior_for(name, self.priors).pymc_dist(),
-                                                      z / K) - pt.log(K))
-                pm.Deterministic(name, z / K)
-                self.reported.append(name)
-            return z
-        if name in self.fixed:
-            value = K * float(self.fixed[name])
-            if not isinstance(K, float):
-                self.reported.append(product)
-                return pm.Deterministic(product, value)
-            return value
-        prior = prior_for(name, self.priors)
-        self.used_priors[name] = prior
-        k_center = self.initial.get("K", prior_for("K", self.priors).center())
-        start = self.initial.get(product, k_center * prior.center())
-        # Flat priors need a starting point: the data-driven one, else the prior's centre.
-        self.initvals[product] = max(start, 1e-6) if prior.positive else start
-        self.init_scales[product] = k_center * prior.scale()
-        z = pm.HalfFlat(product) if prior.positive else pm.Flat(product)
-        mu = z / K
-        # Joint prior of (K, µ) written in (K, z): π_µ(z/K) · |∂µ/∂z| = π_µ(z/K) / K.
-        pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), mu) - pt.log(K))
-        pm.Deterministic(name, mu)
-        self.reported += [name, product] if product in ("p", "p_s0") else [name]
-        return z
-
-
-def _least_squares(y, columns):
-    """Coefficients of ``y ≈ Σ c_j · columns[j]`` (finite rows only)."""
-    X = np.column_stack([np.broadcast_to(np.asarray(col, float), np.shape(y))
-                         for col in columns])
-    ok = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
-    if ok.sum() < len(columns):
-        return None
-    return np.linalg.lstsq(X[ok], np.asarray(y)[ok], rcond=None)[0]
-
-
 def _law_start(frame, y, names, c):
     """Least-squares start of a linear friction law in log10 V and RH."""
     columns, keys = [np.ones(len(frame))], [names[0]]
-    if len(names) > 1 and names[1] and _varies(frame, "velocity_um_s"):
+    if len(names) > 1 and names[1] and varies(frame, "velocity_um_s"):
         columns.append(np.log10(frame["velocity_um_s"].to_numpy() / c.v_ref_um_s))
         keys.append(names[1])
-    if len(names) > 2 and names[2] and _varies(frame, "rh_pct"):
+    if len(names) > 2 and names[2] and varies(frame, "rh_pct"):
         columns.append(frame["rh_pct"].to_numpy() - c.rh_ref_pct)
         keys.append(names[2])
-    coef = _least_squares(y, columns)
+    coef = least_squares(y, columns)
     return {} if coef is None else dict(zip(keys, map(float, coef), strict=True))
 
 
@@ -375,23 +262,9 @@ def _initial_values(frames, constants):
         init.update(_law_start(f, f["mu"].to_numpy(),
                                ("mu_ref_slider", "b_slider", "c_rh_slider"), c))
     if "stickslip" in frames:
-        f = _stick_rows(frames["stickslip"])
-        h = f["height_mm"] * 1e-3 if "height_mm" in f else DEFAULT_HEIGHT_M
-        kmu = invert_janssen(f["force_max_N"], h, constants=c)
-        t = ((f["force_max_N"] - f["force_min_N"])
-             / (c.stiffness_N_m * f["velocity_um_s"] * 1e-6)).to_numpy()
-        coef = _least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
-        if coef is not None:
-            init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
+        init.update(stickslip_initial(frames["stickslip"], c))
     if "slider_stickslip" in frames:
-        f = _stick_rows(frames["slider_stickslip"])
-        # The paper's inversion for a slider: µs(t) = F_max / F_N at t = ΔF / (kV).
-        mu = (f["force_max_N"] / f["normal_load_N"]).to_numpy()
-        # Not a regression of µ on log10 t: t = ΔF/(kV) holds F_max itself, so that slope
-        # is biased upwards (0.06 per decade on the k = 168 record, where the posterior
-        # is near 0.002), and a chain started there sat where every row has no root.
-        init["mu_s0_slider"] = float(np.median(mu))
-        init["beta_s_slider"] = 0.01
+        init.update(slider_stickslip_initial(frames["slider_stickslip"]))
     if "static_janssen" in frames:
         f = frames["static_janssen"]
         p = invert_janssen(f["force_N"], f["height_mm"] * 1e-3, direction=f["direction"],
@@ -557,181 +430,49 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
     pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
 
 
-def slider_loading_start(f):
-    """``F_min`` of each slider row: the force its loading started from [N].
-
-    Today each row's observed ``force_min_N`` (as the column stick-slip scene
-    does); the one place to change when ``F_min`` becomes a fitted level.
-    """
-    return f["force_min_N"].to_numpy()
-
-
-def previous_cycle(f):
-    """Index of each row's previous cycle in the same record (−1 for none).
-
-    Rows of a record reduced from a trace carry ``cycle`` (their order in time,
-    consecutive); other rows have no previous cycle.
-    """
-    prev = np.full(len(f), -1)
-    if "cycle" not in f:
-        return prev
-    record = f["record"].to_numpy() if "record" in f else np.zeros(len(f))
-    cycle = f["cycle"].to_numpy()
-    same = (record[1:] == record[:-1]) & (cycle[1:] == cycle[:-1] + 1)
-    prev[1:][same] = np.flatnonzero(same)
-    return prev
-
-
-def record_names(datasets, kind) -> list:
-    """One variable-safe name per file of ``kind`` (its stem), in order, made unique."""
-    import re
-
-    names = []
-    for ds in datasets:
-        if ds.kind == kind:
-            stem = re.sub(r"\W", "_", Path(str(ds.path)).stem)
-            names.append(stem if stem not in names else f"{stem}_{len(names)}")
-    return names
-
-
-def _mirrored(builder, name):
-    """A non-negative parameter sampled as ``|s|``, ``s`` free on the real line.
-
-    Its prior ``π`` on ``[0, ∞)`` becomes ``π(|s|)/2`` on ``s`` (the same prior on
-    ``|s|``; a half-normal is the normal's fold). Why not PyMC's log transform: the
-    slider's ``βs`` on the real record is ``0.002 ± 0.002``, so ``log βs`` has a long
-    prior-dominated tail towards 0 and, a few units up, a likelihood wall (``βs``
-    of order 1 makes every stick time absurd); the step size adapted to the tail
-    took trajectories into the wall: 28–61 divergences in 2 × 1000 draws, each with
-    ``log βs`` jumping from −3 to +2 in one leapfrog step (diagnosed from PyMC's
-    divergence points). On ``s`` the likelihood is near Gaussian and the fold at 0
-    is a kink of bounded slope.
-    """
+def _slider_scene(builder, frames, held, observed, c) -> dict:
+    """Likelihood of the slider rows: ``µ ~ Normal(µ_slider(V, RH), σ)``; returns the
+    slider's law ``{mu_ref, b, c_rh}`` (the gap laws give it to the column)."""
     import pymc as pm
     import pytensor.tensor as pt
 
-    if name in builder.fixed:
-        return float(builder.fixed[name])
-    prior = prior_for(name, builder.priors)
-    builder.used_priors[name] = prior
-    signed = f"{name}_signed"
-    s = pm.Flat(signed)
-    value = pt.abs(s)
-    pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) - math.log(2.0))
-    builder.initvals[signed] = max(builder.initial.get(name, prior.center()), 1e-3 * prior.scale())
-    builder.init_scales[signed] = prior.scale()
-    builder.reported.append(name)
-    return pm.Deterministic(name, value)
+    from .friction import mu_dynamic
+
+    f = frames["slider"]
+    slider = {"mu_ref": builder.plain("mu_ref_slider"),
+              "b": builder.plain("b_slider") if "b_slider" in held else 0.0,
+              "c_rh": builder.plain("c_rh_slider") if "c_rh_slider" in held else 0.0}
+    rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
+    mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=slider["mu_ref"],
+                    b=slider["b"], c_rh=slider["c_rh"], constants=c)
+    pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=builder.plain("sigma_slider"),
+              observed=f["mu"].to_numpy())
+    observed["obs_slider"] = f
+    return slider
 
 
-def _ar1_level(builder, name, rho):
-    """A positive level of an AR(1) record, sampled non-centred in ``ρ``.
-
-    ``log level = c + w / (1 − ρ)`` with ``w`` free and ``c`` the data-driven
-    start (:func:`initial_values`: the median ``F_max / F_N``). Why: with AR(1)
-    innovations ``e_i = d_i − ρ d_{i−1}`` (``d`` the residual on ``log F_max``,
-    which ``log µs0`` shifts nearly uniformly: βs is small) the level enters the
-    likelihood through ``(1 − ρ)·log µs0``, so the posterior sd of ``log µs0``
-    grows like ``1/(1 − ρ)``: a curved ``(µs0, ρ)`` posterior, min bulk ESS 119
-    and R-hat 1.017 on the k = 168 record (seed 0, 2 × 1000 draws; 368–638 and
-    ≤ 1.005 on seeds 0–2 with this). ``w = (1 − ρ)(log µs0 − c)`` is what the
-    innovations measure (its posterior correlation with ρ −0.2). The prior stays
-    the one of ``name``: ``π(µ) · |∂µ/∂w| = π(µ) · µ / (1 − ρ)``. Tried and worse
-    (seed 2): scaling by the exact GLS precision ``√(n (1 − ρ)² + (1 − ρ²))``
-    with the GLS mean as centre (ESS 225, one chain adapted a 20× smaller step).
-    """
+def _static_scene(builder, frames, observed, c):
+    """Likelihood of the tripod angles and of the static Janssen forces (µs, K·µs)."""
     import pymc as pm
     import pytensor.tensor as pt
 
-    if name in builder.fixed:
-        return float(builder.fixed[name])
-    prior = prior_for(name, builder.priors)
-    builder.used_priors[name] = prior
-    centre = math.log(max(builder.initial.get(name, prior.center()), 1e-3 * prior.scale()))
-    free = f"{name}_ar1_level"
-    w = pm.Flat(free)
-    value = pt.exp(centre + w / (1.0 - rho))
-    pm.Potential(f"prior_{name}", pm.logp(prior.pymc_dist(), value) + pt.log(value)
-                 - pt.log(1.0 - rho))
-    builder.initvals[free] = 0.0
-    # (1 − ρ) times the relative spread of µs0: about a per cent.
-    builder.init_scales[free] = 0.01
-    builder.reported.append(name)
-    return pm.Deterministic(name, value)
-
-
-def _slider_stickslip(builder, datasets, held, observed):
-    """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
-
-    ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
-    steady rows' ``log Φ(−max g / (σ F_min))``, and for each file the model's
-    ``F_max`` at its median ``F_min`` (``force_max_N_pred_<file>``, noise-free).
-    With ``rho_slider_stickslip`` (a record's cycles in time order) the scatter
-    is AR(1) from cycle to cycle: a row with a previous cycle ``j`` has the
-    conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``m`` the model's ``log
-    F_max``, ``y`` the observed; ``σ`` is then the innovation scale, and a
-    record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
-    uncertainty of ``µs0`` counts the cycles' correlation.
-    """
-    import pandas as pd
-    import pymc as pm
-    import pytensor.tensor as pt
-
-    from .stick import slider_peak_gap
-    from .stick_ops import slider_continued_stick_time_tensor
-
-    files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
-    f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
-                  ignore_index=True)
-    rho = builder.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
-    mu0 = (_ar1_level(builder, "mu_s0_slider", rho) if rho is not None
-           else builder.plain("mu_s0_slider"))
-    beta = _mirrored(builder, "beta_s_slider") if "beta_s_slider" in held else 0.0
-    sigma = builder.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
-    stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy()
-    v, k, fn = (f[c].to_numpy() for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N"))
-    fmin = slider_loading_start(f)
-
-    def force_max(rows, start):
-        ones = pt.ones(int(rows.sum()))
-        t, _ = slider_continued_stick_time_tensor(velocity_um_s=v[rows], force_min_N=start,
-                                        stiffness_N_m=k[rows], normal_load_N=fn[rows],
-                                        mu_s0=mu0 * ones, beta_s=beta * ones)
-        return start + k[rows] * v[rows] * 1e-6 * t
-
-    if stick.any():
-        obs = f["force_max_N"].to_numpy()[stick]
-        s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
-        m, y = pt.log(force_max(stick, fmin[stick])), np.log(obs)
-        if rho is not None:
-            prev = previous_cycle(f[stick].reset_index(drop=True))
-            has = prev >= 0
-            m = m + pt.switch(has, rho * (y[np.maximum(prev, 0)] - m[np.maximum(prev, 0)]), 0.0)
-            # σ is sampled as the innovation scale (its prior on it): the stationary
-            # scale σ/√(1 − ρ²) of a record's first cycle then follows ρ. Sampling the
-            # stationary scale instead put NUTS in a funnel as ρ → 1 (19 divergences,
-            # ESS 40 on the k = 168 record).
-            s = s * pt.switch(has, 1.0, 1.0 / pt.sqrt(1.0 - rho**2))
-        pm.Normal("obs_slider_stickslip", mu=m, sigma=s, observed=y)
-        observed["obs_slider_stickslip"] = f[stick]
-        first = f[stick].groupby("record").head(1).index.to_numpy()
-        medians = f[stick].groupby("record")["force_min_N"].median().to_numpy()
-        rows = np.zeros(len(f), bool)
-        rows[first] = True
-        predicted = force_max(rows, medians)  # rows and medians both in record order
-        names = record_names(datasets, "slider_stickslip")
-        for j, record in enumerate(f["record"].to_numpy()[first]):
-            name = f"force_max_N_pred_{names[record]}"
-            pm.Deterministic(name, predicted[j])
-            builder.reported.append(name)
-    if (~stick).any():
-        _, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
-                                 stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
-                                 mu_s0=mu0, beta_s=beta)
-        scale = (sigma if sigma is not None else 0.05) * fmin[~stick]
-        pm.Potential("steady_rows_slider", pm.logcdf(pm.Normal.dist(0.0, 1.0),
-                                                     -gap / scale).sum())
-        observed["steady_rows_slider"] = f[~stick]
+    # K·µs only where static Janssen data involve K; a tripod alone sees µs.
+    if "static_janssen" in frames:
+        p_static = builder.times_k("mu_s_static")
+        mu_static = p_static / builder.K
+    else:
+        mu_static = builder.plain("mu_s_static")
+    if "tripod" in frames:
+        f = frames["tripod"]
+        angle = pt.arctan(mu_static) * (180.0 / math.pi)
+        pm.Normal("obs_tripod", mu=angle * pt.ones(len(f)), sigma=builder.plain("sigma_tilt"),
+                  observed=f["tilt_deg"].to_numpy())
+        observed["obs_tripod"] = f
+    if "static_janssen" in frames:
+        f = frames["static_janssen"]
+        _janssen_forces(builder, "obs_static_janssen", f, p=p_static, sigma_name="sigma_static",
+                        constants=c)
+        observed["obs_static_janssen"] = f
 
 
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
@@ -757,100 +498,38 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     ModelSpec
     """
     import pymc as pm
-    import pytensor.tensor as pt
 
-    from .friction import aging_exponent_of_product, mu_dynamic
     from .priors import k_prior_defaults
-    from .stick_ops import continued_stick_time_tensor, peak_gap_tensor
 
     # The K-prior rule (K counted once), then the user's priors over it.
     priors = {**k_prior_defaults(ds.kind for ds in datasets), **dict(priors or {})}
     fixed = dict(fixed or {})
-    frames = _frames_by_kind(datasets)
+    frames = frames_by_kind(datasets)
     held = held_parameters(datasets, column_law=column_law)
     unknown = set(fixed) - set(held) - set(fixable_products(datasets, held))
     if unknown:
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
     init = _initial_values(frames, constants)
-    builder = _Builder(priors=priors, fixed=fixed, initial=init, constants=constants)
+    builder = Builder(priors=priors, fixed=fixed, initial=init, constants=constants)
     observed = {}
     c = constants
     with pm.Model() as model:
         if "K" in held:
             builder.K = builder.plain("K")
-        slider = {}
-        if "slider" in frames:
-            f = frames["slider"]
-            slider["mu_ref"] = builder.plain("mu_ref_slider")
-            slider["b"] = builder.plain("b_slider") if "b_slider" in held else 0.0
-            slider["c_rh"] = builder.plain("c_rh_slider") if "c_rh_slider" in held else 0.0
-            rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
-            mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=slider["mu_ref"],
-                            b=slider["b"], c_rh=slider["c_rh"], constants=c)
-            pm.Normal("obs_slider", mu=mu * pt.ones(len(f)), sigma=builder.plain("sigma_slider"),
-                      observed=f["mu"].to_numpy())
-            observed["obs_slider"] = f
+        slider = _slider_scene(builder, frames, held, observed, c) if "slider" in frames \
+            else {}
         if "column" in frames:
             f = frames["column"]
             p = _column_product(builder, f, held, slider, column_law, c)
             _janssen_forces(builder, "obs_column", f, p=p, sigma_name="sigma_column", constants=c)
             observed["obs_column"] = f
         if "stickslip" in frames:
-            f = frames["stickslip"]
-            h = f["height_mm"].to_numpy() * 1e-3 if "height_mm" in f else \
-                np.full(len(f), DEFAULT_HEIGHT_M)
-            p_s0 = builder.times_k("mu_s0")
-            if "c_rh_s" in held:
-                p_s0 = p_s0 + builder.times_k("c_rh_s") * (f["rh_pct"].to_numpy() - c.rh_ref_pct)
-            q_s = builder.times_k("beta_s") if "beta_s" in held else 0.0
-            if "beta_s" in held:
-                pm.Deterministic("alpha", aging_exponent_of_product(h.mean(), q_s, c.radius_m))
-            p_s0 = p_s0 * pt.ones(len(f))
-            sigma = builder.plain("sigma_stickslip") if "sigma_stickslip" in held else None
-            stick = (~f["regime"].eq("steady") & f["force_max_N"].notna()).to_numpy() \
-                if "regime" in f else f["force_max_N"].notna().to_numpy()
-            v, fmin = f["velocity_um_s"].to_numpy(), f["force_min_N"].to_numpy()
-            if stick.any():
-                t, _ = continued_stick_time_tensor(
-                    velocity_um_s=v[stick], force_min_N=fmin[stick], height_m=h[stick],
-                    p_s0=p_s0[stick], q_s=q_s, constants=c)
-                fmax = fmin[stick] + c.stiffness_N_m * v[stick] * 1e-6 * t
-                obs = f["force_max_N"].to_numpy()[stick]
-                s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
-                pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, observed=np.log(obs))
-                kmu_inverted = invert_janssen(obs, h[stick], constants=c)
-                pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
-                observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
-            if (~stick).any():
-                gap = peak_gap_tensor(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
-                                      height_m=h[~stick], p_s0=p_s0[~stick], q_s=q_s,
-                                      constants=c)
-                scale = (sigma if sigma is not None else 0.05) * fmin[~stick]
-                pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0),
-                                                      -gap / scale).sum())
-            if (~stick).any():
-                observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
+            column_stickslip(builder, frames["stickslip"], held, c, observed)
         if "slider_stickslip" in frames:
-            _slider_stickslip(builder, datasets, held, observed)
+            slider_stickslip(builder, datasets, held, observed)
         if {"tripod", "static_janssen"} & frames.keys():
-            # K·µs only where static Janssen data involve K; a tripod alone sees µs.
-            if "static_janssen" in frames:
-                p_static = builder.times_k("mu_s_static")
-                mu_static = p_static / builder.K
-            else:
-                mu_static = builder.plain("mu_s_static")
-        if "tripod" in frames:
-            f = frames["tripod"]
-            angle = pt.arctan(mu_static) * (180.0 / math.pi)
-            pm.Normal("obs_tripod", mu=angle * pt.ones(len(f)), sigma=builder.plain("sigma_tilt"),
-                      observed=f["tilt_deg"].to_numpy())
-            observed["obs_tripod"] = f
-        if "static_janssen" in frames:
-            f = frames["static_janssen"]
-            _janssen_forces(builder, "obs_static_janssen", f, p=p_static, sigma_name="sigma_static",
-                            constants=c)
-            observed["obs_static_janssen"] = f
+            _static_scene(builder, frames, observed, c)
 
     return ModelSpec(model=model, parameters=builder.reported, fixed=fixed,
                      priors=builder.used_priors,

@@ -1,0 +1,412 @@
+"""The stick-slip scenes: a column that sticks and slips, and a slider on a spring.
+
+Column stick-slip (DESIGN.md §2, the paper's eqs. 2–3). After a slip the force
+on the piston is ``F_min``; it rises as ``F_min + kVt`` until it meets the
+strength ``S(t) = F₊₁(H; K µs(t))``, ``µs(t) = µs0 + βs·log10(t / 1 s)``. The
+paper measures ``F_min`` and finds it constant ("no noticeable variation with
+velocity"), so ``F_min`` is a *fitted level*, not a covariate::
+
+    F_min(V) = f_min + f_min_slope · log10(V / V_ref)          [N]
+
+with ``f_min`` the level at ``V_ref`` (1 µm/s by default, the friction laws'
+reference) and ``f_min_slope`` [N per decade] held only when the stick-slip rows
+span two velocities or more, so that the data can test it against zero. The
+``F_min`` a file gives on its stick-slip rows are observations of that level,
+``force_min_N ~ Normal(F_min(V), sigma_f_min)`` (absolute noise [N]), and each
+row's stick time is solved from the modelled level. Rows recorded as steady need
+no ``F_min`` (there is no slip to start from); one they carry is ignored. When
+every stick-slip row gives the same ``F_min`` (a design value copied through, a
+single row) the data hold no scatter to estimate a noise from and a free noise
+scale would have an improper posterior (``σ^-(n-1)`` at ``σ → 0``): the level is
+then taken as known, that value (``f_min`` in the model's ``fixed``), and no
+``f_min_slope`` or ``sigma_f_min`` is held.
+
+Humidity. ``µs0`` and ``βs`` both move with RH (the paper: aging strongly
+humidity-dependent, ΔF against RH at 50 nm/s)::
+
+    µs0(RH) = µs0 + c_rh_s · (RH − RH_ref)
+    βs(RH)  = βs  + c_rh_beta_s · (RH − RH_ref)
+
+``c_rh_s`` is held when the rows span RH, ``c_rh_beta_s`` when the stick-slip
+rows do and ``βs`` is held (two velocities: at one velocity a change of βs with
+RH cannot be told from one of µs0). Both enter as products with K (``q_rh_s``,
+``q_rh_beta_s``), as ``µs0`` and ``βs`` do.
+
+Likelihood of the column rows:
+
+- stick-slip rows: ``log F_max ~ Normal(log(F_min(V) + kV t_stick), σ)`` with
+  ``t_stick`` from :func:`.stick_ops.continued_stick_time_tensor` at the level;
+- their ``F_min``: ``Normal(F_min(V), sigma_f_min)``;
+- steady rows: ``log Φ(−max_t g / s)``, the probability that the strength never
+  catches the load, with the documented scale ``s = √(sigma_f_min² + (σ F_min(V))²)``:
+  ``max g = S* − F_min − kV t_peak`` moves with the cycle's actual start (sd
+  ``sigma_f_min``) and with the strength's relative scatter ``σ`` (the one the
+  ``F_max`` rows carry) on ``S* = S(t_peak)``, taken as ``F_min(V)``: ``S*``
+  exceeds it by ``kV t_peak + max g``, a few per cent where the term matters (near
+  the transition, ``max g ≈ 0``), and the level's graph is far cheaper to
+  differentiate than ``t_peak``'s; ``σ`` is ``sigma_stickslip`` or, with
+  ``force_max_sd_N``, the median relative sd of the stick-slip rows.
+
+Slider on a spring (strength ``F_N µs(t)``, each file's ``k`` and ``F_N``). Here
+each row keeps its own ``F_min`` as the start of its loading
+(:func:`slider_loading_start`): a record reduced to cycles
+(:mod:`janssen.inference.events`) reads each cycle's start off the trace, with a
+sensor noise far below the cycle-to-cycle scatter of ``F_max``, and the starts
+really differ from cycle to cycle (the slip's overshoot sets them). A loading that
+starts higher reaches the strength sooner, so the spread of the starts is
+information on βs that a common level would throw away; the paper's "F_min
+constant" is a statement about the column.
+"""
+
+import math
+
+import numpy as np
+
+from .janssen import invert_janssen
+from .model_builder import ar1_level, least_squares, mirrored, varies
+
+__all__ = ["MIN_AR_CYCLES", "DEFAULT_HEIGHT_M", "stick_slip_mask", "known_force_min",
+           "force_min_anchor_velocity", "stickslip_held", "slider_stickslip_held",
+           "stickslip_initial", "slider_stickslip_initial", "column_stickslip",
+           "slider_stickslip", "slider_loading_start", "previous_cycle", "record_names"]
+
+#: Fewest cycles of one record in time order for the slider's AR(1) scatter.
+MIN_AR_CYCLES = 10
+
+#: Column height when a stick-slip file gives none: 380 g of beads, H = 4.3 R.
+DEFAULT_HEIGHT_M = 0.077
+
+
+def stick_slip_mask(frame) -> np.ndarray:
+    """Rows that stick and slip: not recorded as steady, with a ``force_max_N``."""
+    steady = frame["regime"].eq("steady").to_numpy() if "regime" in frame else False
+    return ~steady & frame["force_max_N"].notna().to_numpy()
+
+
+def known_force_min(frame):
+    """The one ``F_min`` of every stick-slip row when they all give the same value, else
+    None (then ``F_min`` is a fitted level; see the module docstring)."""
+    if "force_min_N" not in frame:
+        return None
+    values = frame.loc[stick_slip_mask(frame), "force_min_N"].dropna()
+    return float(values.iloc[0]) if len(values) and values.nunique() == 1 else None
+
+
+def force_min_anchor_velocity(frame) -> float:
+    """Where the ``F_min`` level is sampled [µm/s]: the geometric mean of the stick-slip
+    rows' velocities, where level and slope are nearly uncorrelated (the reported
+    ``f_min`` is the level at ``V_ref``; the prior is on it)."""
+    v = frame.loc[stick_slip_mask(frame), "velocity_um_s"].to_numpy(float)
+    return float(10 ** np.mean(np.log10(v))) if v.size else 1.0
+
+
+def stickslip_held(frame) -> list:
+    """Parameters of the column stick-slip rows of ``frame`` (friction, level, noise)."""
+    stick = frame[stick_slip_mask(frame)]
+    names = ["mu_s0"]
+    names += ["beta_s"] if stick["velocity_um_s"].nunique() > 1 else []
+    names += ["c_rh_s"] if varies(frame, "rh_pct") else []
+    names += ["c_rh_beta_s"] if "beta_s" in names and varies(stick, "rh_pct") else []
+    if known_force_min(frame) is None:
+        names.append("f_min")
+        names += ["f_min_slope"] if stick["velocity_um_s"].nunique() > 1 else []
+    names += [] if "force_max_sd_N" in stick and len(stick) else ["sigma_stickslip"]
+    if known_force_min(frame) is None and len(stick):
+        names.append("sigma_f_min")
+    return names
+
+
+def slider_stickslip_held(datasets, frame, min_cycles=MIN_AR_CYCLES) -> list:
+    """Parameters of the slider-on-a-spring rows (``frame``: every such file's rows)."""
+    f = frame[stick_slip_mask(frame)]
+    names = ["mu_s0_slider"]
+    # βs is seen through the spread of the stick times: different V·k, or different
+    # F_min (a record's cycles start from different forces).
+    names += ["beta_s_slider"] if len(f) > 1 and (
+        (f["velocity_um_s"] * f["stiffness_N_m"]).nunique() > 1
+        or f["force_min_N"].nunique() > 1) else []
+    names += [] if "force_max_sd_N" in f else ["sigma_slider_stickslip"]
+    # A record's cycles in time order (reduced from a trace): F_max wanders from
+    # cycle to cycle (the track's strength varies along it), an AR(1) scatter.
+    cycles = [len(ds.frame) for ds in datasets
+              if ds.kind == "slider_stickslip" and "cycle" in ds.frame]
+    if "sigma_slider_stickslip" in names and max(cycles, default=0) >= min_cycles:
+        names.append("rho_slider_stickslip")
+    return names
+
+
+def _decades(frame, constants):
+    return np.log10(frame["velocity_um_s"].to_numpy(float) / constants.v_ref_um_s)
+
+
+def stickslip_initial(frame, constants) -> dict:
+    """Data-driven starts: the paper's inversion ``K·µs(t_stick)`` regressed on log10 t,
+    and least squares of the observed ``F_min`` on log10 V."""
+    c, init = constants, {}
+    f = frame[stick_slip_mask(frame)]
+    h = f["height_mm"] * 1e-3 if "height_mm" in f else DEFAULT_HEIGHT_M
+    kmu = invert_janssen(f["force_max_N"], h, constants=c)
+    fmin = f["force_min_N"].to_numpy(float)
+    t = (f["force_max_N"].to_numpy(float) - fmin) / (c.stiffness_N_m * f["velocity_um_s"]
+                                                     .to_numpy(float) * 1e-6)
+    coef = least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
+    if coef is not None:
+        init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
+    if len(f):
+        d = _decades(f, c)
+        line = least_squares(fmin, [np.ones(len(d)), d]) if np.ptp(d) > 0 else None
+        level, slope = (float(line[0]), float(line[1])) if line is not None else \
+            (float(np.mean(fmin)), 0.0)
+        residual = fmin - level - slope * d
+        init.update(f_min=level, f_min_slope=slope,
+                    sigma_f_min=max(float(np.std(residual)), 1e-3 * abs(level)))
+    return init
+
+
+def slider_stickslip_initial(frame) -> dict:
+    """Start of the slider's µs0 (the median ``F_max / F_N``) and βs."""
+    f = frame[stick_slip_mask(frame)]
+    # The paper's inversion for a slider: µs(t) = F_max / F_N at t = ΔF / (kV).
+    mu = (f["force_max_N"] / f["normal_load_N"]).to_numpy()
+    # Not a regression of µ on log10 t: t = ΔF/(kV) holds F_max itself, so that slope
+    # is biased upwards (0.06 per decade on the k = 168 record, where the posterior
+    # is near 0.002), and a chain started there sat where every row has no root.
+    return {"mu_s0_slider": float(np.median(mu)), "beta_s_slider": 0.01}
+
+
+# --------------------------------------------------------------------------- column
+
+
+def _force_min_level(builder, frame, held, stick, constants):
+    """``F_min(V)`` of every row [N] (declares ``f_min``, ``f_min_slope``).
+
+    With both free, the sampled variables are the level at the anchor
+    (:func:`force_min_anchor_velocity`) and the slope: ``f_min = f_min_anchor −
+    f_min_slope · log10(V_anchor / V_ref)`` is a shift of unit Jacobian, the prior
+    stays the one of ``f_min`` (at V_ref), and the two sampled variables are nearly
+    uncorrelated. Why the prior at V_ref and not at the anchor: ``f_min`` is the
+    reported, user-facing number (``--prior f_min=...``). Moving V_ref by Δ decades
+    moves the prior's argument by ``f_min_slope · Δ``, ~0.1 N for a slope the data
+    allow, against a prior sd of 5 N: the fit does not feel it.
+    """
+    import pymc as pm
+
+    known = known_force_min(frame)
+    d = _decades(frame, constants)
+    if known is not None:
+        builder.fixed["f_min"] = known
+        return known * np.ones(len(frame))
+    if "f_min_slope" not in held:
+        return builder.plain("f_min") * np.ones(len(frame))
+    if "f_min" in builder.fixed or "f_min_slope" in builder.fixed:
+        return builder.plain("f_min") + builder.plain("f_min_slope") * d
+    from .priors import prior_for
+
+    first = len(builder.reported)
+    slope = builder.plain("f_min_slope")
+    d_anchor = math.log10(force_min_anchor_velocity(frame) / constants.v_ref_um_s)
+    prior = prior_for("f_min", builder.priors)
+    builder.used_priors["f_min"] = prior
+    start = builder.initial.get("f_min", prior.center())
+    builder.initvals["f_min_anchor"] = start + builder.initial.get("f_min_slope", 0.0) * d_anchor
+    builder.init_scales["f_min_anchor"] = max(builder.initial.get("sigma_f_min", 0.0),
+                                              1e-3 * abs(start))
+    anchor = pm.Flat("f_min_anchor")
+    level = pm.Deterministic("f_min", anchor - slope * d_anchor)
+    pm.Potential("prior_f_min", pm.logp(prior.pymc_dist(), level))
+    builder.reported.insert(first, "f_min")
+    return level + slope * d
+
+
+def _aging_products(builder, frame, held, constants):
+    """``K·µs0(RH)`` and ``K·βs(RH)`` of every row (declares them and their RH slopes)."""
+    import pytensor.tensor as pt
+
+    n = len(frame)
+    d_rh = (frame["rh_pct"].to_numpy(float) - constants.rh_ref_pct) if "rh_pct" in frame \
+        else np.zeros(n)
+    p_s0 = builder.times_k("mu_s0")
+    if "c_rh_s" in held:
+        p_s0 = p_s0 + builder.times_k("c_rh_s") * d_rh
+    q_s = builder.times_k("beta_s") if "beta_s" in held else 0.0
+    if "c_rh_beta_s" in held:
+        # βs(RH) ≥ 0: a row the slope would give negative aging has none (the data keep
+        # every row's βs positive; the clip only guards the solver during warm-up).
+        q_s = pt.maximum(q_s + builder.times_k("c_rh_beta_s") * d_rh, 0.0)
+    return p_s0 * pt.ones(n), q_s * pt.ones(n), q_s
+
+
+def column_stickslip(builder, frame, held, constants, observed):
+    """Likelihood of the column stick-slip rows of ``frame`` (see the module docstring)."""
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    from .friction import aging_exponent_of_product
+    from .stick_ops import continued_stick_time_tensor, peak_gap_tensor
+
+    c, f = constants, frame
+    h = f["height_mm"].to_numpy() * 1e-3 if "height_mm" in f else np.full(len(f),
+                                                                          DEFAULT_HEIGHT_M)
+    p_s0, q_s, q_ref = _aging_products(builder, f, held, c)
+    if "beta_s" in held:
+        pm.Deterministic("alpha", aging_exponent_of_product(h.mean(), q_ref, c.radius_m))
+    stick = stick_slip_mask(f)
+    level = _force_min_level(builder, f, held, stick, c)
+    sigma = builder.plain("sigma_stickslip") if "sigma_stickslip" in held else None
+    sigma_f = builder.plain("sigma_f_min") if "sigma_f_min" in held else 0.0
+    v = f["velocity_um_s"].to_numpy()
+    load_rate = c.stiffness_N_m * v * 1e-6
+    if stick.any():
+        t, _ = continued_stick_time_tensor(
+            velocity_um_s=v[stick], force_min_N=level[stick], height_m=h[stick],
+            p_s0=p_s0[stick], q_s=q_s[stick], constants=c)
+        fmax = level[stick] + load_rate[stick] * t
+        obs = f["force_max_N"].to_numpy()[stick]
+        s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
+        pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, observed=np.log(obs))
+        kmu_inverted = invert_janssen(obs, h[stick], constants=c)
+        pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
+        observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
+        if "sigma_f_min" in held:
+            pm.Normal("obs_force_min", mu=level[stick], sigma=sigma_f,
+                      observed=f["force_min_N"].to_numpy(float)[stick])
+            observed["obs_force_min"] = f[stick]
+    if (~stick).any():
+        gap = peak_gap_tensor(velocity_um_s=v[~stick], force_min_N=level[~stick],
+                              height_m=h[~stick], p_s0=p_s0[~stick], q_s=q_s[~stick],
+                              constants=c)
+        # The strength's relative scatter: σ, or the stick-slip rows' stated one.
+        rel = sigma if sigma is not None else float(np.median(
+            f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick]))
+        scale = pt.sqrt(sigma_f**2 + (rel * level[~stick]) ** 2)
+        pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), -gap / scale).sum())
+        observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
+
+
+# --------------------------------------------------------------------------- slider
+
+
+def slider_stickslip(builder, datasets, held, observed):
+    """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
+
+    ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
+    steady rows' ``log Φ(−max g / (σ S*))`` (``S*`` the peak strength; a steady row
+    without ``F_min`` starts from the median ``F_min`` of the stick-slip rows), and
+    for each file the model's ``F_max`` at its median ``F_min``
+    (``force_max_N_pred_<file>``, noise-free).
+    With ``rho_slider_stickslip`` (a record's cycles in time order) the scatter
+    is AR(1) from cycle to cycle: a row with a previous cycle ``j`` has the
+    conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``m`` the model's ``log
+    F_max``, ``y`` the observed; ``σ`` is then the innovation scale, and a
+    record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
+    uncertainty of ``µs0`` counts the cycles' correlation.
+    """
+    import pandas as pd
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    from .stick import slider_peak_gap
+    from .stick_ops import slider_continued_stick_time_tensor
+
+    files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
+    f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
+                  ignore_index=True)
+    rho = builder.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
+    mu0 = (ar1_level(builder, "mu_s0_slider", rho) if rho is not None
+           else builder.plain("mu_s0_slider"))
+    beta = mirrored(builder, "beta_s_slider") if "beta_s_slider" in held else 0.0
+    sigma = builder.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
+    stick = stick_slip_mask(f)
+    v, k, fn = (f[c].to_numpy() for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N"))
+    fmin = slider_loading_start(f)
+    if stick.any():
+        fmin = np.where(np.isnan(fmin), np.median(fmin[stick]), fmin)
+    elif np.isnan(fmin).any():
+        raise ValueError("slider stick-slip rows: every row is steady and one has no "
+                         "force_min_N to start its loading from")
+
+    def force_max(rows, start):
+        ones = pt.ones(int(rows.sum()))
+        t, _ = slider_continued_stick_time_tensor(
+            velocity_um_s=v[rows], force_min_N=start, stiffness_N_m=k[rows],
+            normal_load_N=fn[rows], mu_s0=mu0 * ones, beta_s=beta * ones)
+        return start + k[rows] * v[rows] * 1e-6 * t
+
+    if stick.any():
+        obs = f["force_max_N"].to_numpy()[stick]
+        s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
+        m, y = pt.log(force_max(stick, fmin[stick])), np.log(obs)
+        if rho is not None:
+            prev = previous_cycle(f[stick].reset_index(drop=True))
+            has = prev >= 0
+            m = m + pt.switch(has, rho * (y[np.maximum(prev, 0)] - m[np.maximum(prev, 0)]), 0.0)
+            # σ is sampled as the innovation scale (its prior on it): the stationary
+            # scale σ/√(1 − ρ²) of a record's first cycle then follows ρ. Sampling the
+            # stationary scale instead put NUTS in a funnel as ρ → 1 (19 divergences,
+            # ESS 40 on the k = 168 record).
+            s = s * pt.switch(has, 1.0, 1.0 / pt.sqrt(1.0 - rho**2))
+        pm.Normal("obs_slider_stickslip", mu=m, sigma=s, observed=y)
+        observed["obs_slider_stickslip"] = f[stick]
+        first = f[stick].groupby("record").head(1).index.to_numpy()
+        medians = f[stick].groupby("record")["force_min_N"].median().to_numpy()
+        rows = np.zeros(len(f), bool)
+        rows[first] = True
+        predicted = force_max(rows, medians)  # rows and medians both in record order
+        names = record_names(datasets, "slider_stickslip")
+        for j, record in enumerate(f["record"].to_numpy()[first]):
+            name = f"force_max_N_pred_{names[record]}"
+            pm.Deterministic(name, predicted[j])
+            builder.reported.append(name)
+    if (~stick).any():
+        # The strength's relative scatter (σ, or the stick-slip rows' stated one) on the
+        # peak strength S* = F_min + kV t_peak + max g: the column's scale without the
+        # F_min term (here F_min is each row's start, not a fitted level).
+        rel = sigma if sigma is not None else float(np.median(
+            f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick]))
+        t_peak, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
+                                      stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
+                                      mu_s0=mu0, beta_s=beta)
+        scale = rel * (fmin[~stick] + k[~stick] * v[~stick] * 1e-6 * t_peak + gap)
+        pm.Potential("steady_rows_slider", pm.logcdf(pm.Normal.dist(0.0, 1.0),
+                                                     -gap / scale).sum())
+        observed["steady_rows_slider"] = f[~stick]
+
+
+def slider_loading_start(f):
+    """``F_min`` of each slider row: the force its loading started from [N].
+
+    Each row's observed ``force_min_N``: a record's cycles start from different
+    forces, read off the trace far more precisely than ``F_max`` scatters, and that
+    spread informs βs (the module docstring says why the slider keeps it while the
+    column fits a level).
+    """
+    return f["force_min_N"].to_numpy()
+
+
+def previous_cycle(f):
+    """Index of each row's previous cycle in the same record (−1 for none).
+
+    Rows of a record reduced from a trace carry ``cycle`` (their order in time,
+    consecutive); other rows have no previous cycle.
+    """
+    prev = np.full(len(f), -1)
+    if "cycle" not in f:
+        return prev
+    record = f["record"].to_numpy() if "record" in f else np.zeros(len(f))
+    cycle = f["cycle"].to_numpy()
+    same = (record[1:] == record[:-1]) & (cycle[1:] == cycle[:-1] + 1)
+    prev[1:][same] = np.flatnonzero(same)
+    return prev
+
+
+def record_names(datasets, kind) -> list:
+    """One variable-safe name per file of ``kind`` (its stem), in order, made unique."""
+    import re
+    from pathlib import Path
+
+    names = []
+    for ds in datasets:
+        if ds.kind == kind:
+            stem = re.sub(r"\W", "_", Path(str(ds.path)).stem)
+            names.append(stem if stem not in names else f"{stem}_{len(names)}")
+    return names
