@@ -184,6 +184,7 @@ _EMPTY_WHEN_STEADY = frozenset({"force_max_N", "force_min_N", "t_stick_s", "forc
 
 _NAN_WORDS = ("nan", "NaN", "NAN")
 _SKIP_LINE = re.compile(r"^[^\S\n]*(?:#|$)", re.M)   # blank or comment line
+_SKIP_LINE_BYTES = re.compile(_SKIP_LINE.pattern.encode(), re.M)   # the same, in ASCII bytes
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)",
                      re.IGNORECASE)
 # First bytes of a line that may be blank or a comment.
@@ -389,7 +390,13 @@ def read_table(path, kind=None, *, expect=None) -> Table:
 # --------------------------------------------------------------------- reading
 
 def _read_text(path: Path):
-    """The file's text with LF line ends, and notes on how it was decoded."""
+    """The file's text with LF line ends, and notes on how it was decoded.
+
+    The text is a str, or for a file of ASCII bytes with LF line ends (every
+    file of numbers, a force record of 10⁶ rows among them) the bytes
+    themselves: they are UTF-8 already, and decoding 40 MB only to encode it
+    again for the parser cost ~0.15 s; :func:`_split` takes both.
+    """
     if not path.exists():
         raise InputError("file not found", file=path)
     if path.is_dir():
@@ -405,6 +412,9 @@ def _read_text(path: Path):
         raise InputError("holds NUL bytes: not a CSV text file (a spreadsheet or "
                          "UTF-16 file? export it as CSV UTF-8)", file=path, row=row)
     notes = []
+    ascii_data = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+    if ascii_data.isascii() and b"\r" not in ascii_data:
+        return ascii_data, notes
     try:
         # (the utf-8-sig codec is several times slower than utf-8 on a large file)
         text = data[3:].decode("utf-8") if data.startswith(b"\xef\xbb\xbf") \
@@ -428,14 +438,24 @@ def _read_text(path: Path):
 
 class _Body:
     """The data lines: text, UTF-8 bytes (ending in a newline) and the byte
-    position of each line end, computed once for every check that needs them."""
+    position of each line end, computed once for every check that needs them.
 
-    def __init__(self, text: str):
-        self.text = text
-        self.raw = text.encode("utf-8")
+    Made from the text, or from the UTF-8 bytes (``raw``), whose text is then
+    decoded only if a check asks for it (a plain comma-separated file's never is).
+    """
+
+    def __init__(self, text: str | None = None, *, raw: bytes | None = None):
+        self._text = text
+        self.raw = text.encode("utf-8") if raw is None else raw
         self.bytes = np.frombuffer(self.raw, dtype=np.uint8)
         # the last line ends at the end of the data (no newline is stored)
         self.ends = np.append(np.flatnonzero(self.bytes == ord("\n")), self.bytes.size)
+
+    @property
+    def text(self) -> str:
+        if self._text is None:
+            self._text = self.raw.decode("utf-8")
+        return self._text
 
     def line(self, i) -> str:
         start = 0 if i == 0 else int(self.ends[i - 1]) + 1
@@ -450,25 +470,36 @@ class _Body:
 
 def _split(path, text):
     """Header line number and text; the data lines (comments dropped) and their
-    line numbers in the file."""
+    line numbers in the file. ``text``: a str, or ASCII bytes (:func:`_read_text`)."""
+    is_bytes = isinstance(text, bytes)
+    newline, skip = (b"\n", _SKIP_LINE_BYTES) if is_bytes else ("\n", _SKIP_LINE)
     start, row = 0, 1
     while True:
-        end = text.find("\n", start)
+        end = text.find(newline, start)
         line = text[start:] if end < 0 else text[start:end]
-        if not _SKIP_LINE.match(line):
+        if not skip.match(line):
             break
         if end < 0:
             raise InputError("the file is empty (no header, only comments or blank lines)",
                              file=path)
         start, row = end + 1, row + 1
-    body = _Body("" if end < 0 else text[end + 1:].rstrip())
-    if not body.text:
+    if is_bytes:
+        line = line.decode("ascii")
+    # The data lines without the trailing white space (what str.rstrip strips),
+    # sliced once: a 10⁶-row body is 40 MB, and each copy of it costs.
+    stop = len(text)
+    while end >= 0 and stop > end + 1 and chr(text[stop - 1] if is_bytes
+                                                else ord(text[stop - 1])).isspace():
+        stop -= 1
+    data = text[end + 1:stop] if end >= 0 else text[:0]
+    body = _Body(raw=data) if is_bytes else _Body(data)
+    if not body.raw:
         raise InputError("has a header but no data rows", file=path, row=row)
     if body.may_skip() and _SKIP_LINE.search(body.text):
         kept = [(i, s) for i, s in enumerate(body.text.split("\n")) if not _SKIP_LINE.match(s)]
         rows = row + 1 + np.array([i for i, _ in kept], dtype=np.int64)
         body = _Body("\n".join(s for _, s in kept))
-        if not body.text:
+        if not body.raw:
             raise InputError("has a header but no data rows", file=path, row=row)
     else:
         rows = np.arange(row + 1, row + 1 + body.ends.size, dtype=np.int64)
@@ -594,7 +625,7 @@ def _parse_body(path, names, body, rows, dialect, *, keep=None, text_only=False)
     """The data as a frame: ``keep`` columns as float64 (text columns as str),
     or every column as text (``text_only``); every row's field count checked."""
     ncol, sep = len(names), dialect.sep
-    if '"' in body.text:
+    if b'"' in body.raw:
         cells = _tokenize(path, body.text, rows, sep)
         counts = np.fromiter(map(len, cells), dtype=np.int64, count=len(cells))
     else:
