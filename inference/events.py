@@ -24,7 +24,9 @@ ringing after a slip, slips of very unequal size, gaps in the time stamps):
 3. Spikes: a running median over ``2·despike_samples + 1`` samples (7) is
    blind to any excursion of at most ``despike_samples`` (3) samples, up or
    down, yet keeps a step edge where it is (a median filter preserves
-   monotone edges). Slips are found on this spike-free force ``g``. For the
+   monotone edges; :mod:`.despike` computes it in NumPy, exactly as
+   ``scipy.ndimage.median_filter`` does, without that module's ~1 s import).
+   Slips are found on this spike-free force ``g``. For the
    forces and loading lines, a raw sample is replaced by ``g`` only where it
    departs from ``g`` by more than ``spike_sigma · scale`` (5) plus the
    lag of the median on a ramp (``despike_samples`` median steps), a Hampel
@@ -70,6 +72,8 @@ ringing after a slip, slips of very unequal size, gaps in the time stamps):
    slope far from it means the slider moves between slips (an oscillation
    near the inertial regime) or ``k`` is wrong. The summary says so
    (``clean_stick_slip``, ``verdict``) instead of reporting clean cycles.
+   Without a velocity nothing of this step can be said (``clean_stick_slip``
+   None); steps 1–6 do not use V, so the events are those found with it.
 
 Biases to know: the local extremes of noisy samples put ``F_max`` about one
 noise sd high and ``F_min`` about one low (``edge_samples = 3``); on a sharp
@@ -79,8 +83,9 @@ corner of a noise-free record the Hampel filter may lower ``F_max`` by up to
 
 Every step is vectorised over samples except the hysteresis pass, a loop
 over the turning points of ``g`` (far fewer than the samples); 10⁶ samples
-take 0.2 s on a quiet core and 0.5 s on a loaded one, simulated or real
-(``python -m janssen.inference.validation.bench_events``).
+take 0.12–0.16 s of CPU on the shared two-core machine at load 6, simulated
+or real (``python -m janssen.inference.validation.bench_events``, which also
+times the whole ``janssen events`` command).
 """
 
 import json
