@@ -17,12 +17,21 @@ Guards (each named, each tested at the edge it protects):
 ``EXPM1_CAP``
     ``1/expm1(z)`` is evaluated at ``min(z, 700)``: the value is already
     ≈ 1e-304 there, and the cap keeps ``expm1`` from overflowing.
+``CURVATURE_SERIES_BELOW``
+    The second and third derivatives (:func:`d2log_exprel`, :func:`d3log_exprel`,
+    which the stick-slip solver's gradients need) cancel far worse near 0 (``2/z³``
+    against ``2/z³ − z/120``), so their Bernoulli series is used up to ``|z| = 1``,
+    where the closed forms lose at most 2.5 digits.
 """
+
+from fractions import Fraction
+from math import factorial
 
 from .backend import namespace
 
 __all__ = ["log_exprel", "exprel", "dlog_exprel", "log_exprel_prime", "log_exprel_formula",
-           "dlog_exprel_formula", "SERIES_BELOW", "EXPM1_CAP"]
+           "dlog_exprel_formula", "d2log_exprel", "d3log_exprel", "d2log_exprel_formula",
+           "d3log_exprel_formula", "SERIES_BELOW", "EXPM1_CAP", "CURVATURE_SERIES_BELOW"]
 
 #: |z| below which Taylor series are used (truncation error < 1e-15 there).
 SERIES_BELOW = 0.05
@@ -100,3 +109,71 @@ def log_exprel_prime(z):
     """Natural log of ``exprel'(z) = (eᶻ(z − 1) + 1)/z²`` (always positive)."""
     xp = namespace(z)
     return log_exprel(z) + xp.log(dlog_exprel(z))
+
+
+#: |z| below which the Bernoulli series gives ``d²`` and ``d³ log exprel`` (see the
+#: module docstring); its terms fall by ``z²/4π²`` ≤ 1/39 each.
+CURVATURE_SERIES_BELOW = 1.0
+
+#: Bernoulli numbers B₂ … B₂₄ (exact): ``log exprel(z) = z/2 + Σₙ B₂ₙ z²ⁿ/(2n (2n)!)``
+#: (Abramowitz & Stegun 23.1.1 with ``log((eᶻ − 1)/z)``), convergent for ``|z| < 2π``.
+_BERNOULLI_EVEN = (Fraction(1, 6), Fraction(-1, 30), Fraction(1, 42), Fraction(-1, 30),
+                   Fraction(5, 66), Fraction(-691, 2730), Fraction(7, 6),
+                   Fraction(-3617, 510), Fraction(43867, 798), Fraction(-174611, 330),
+                   Fraction(854513, 138), Fraction(-236364091, 2730))
+_C = [b / factorial(2 * n) for n, b in enumerate(_BERNOULLI_EVEN, start=1)]
+#: Horner coefficients in ``z²``, highest power first: ``d² log exprel = Σₘ (2m + 1)
+#: c₍ₘ₊₁₎ z²ᵐ`` and ``d³ log exprel = z Σₘ (2m + 3)(2m + 2) c₍ₘ₊₂₎ z²ᵐ``, ``cₙ = B₂ₙ/(2n)!``;
+#: 12 and 11 terms leave a truncation below 1e-17 relative at ``|z| = 1``.
+D2_SERIES = tuple(float((2 * m + 1) * _C[m]) for m in range(len(_C)))[::-1]
+D3_SERIES = tuple(float((2 * m + 3) * (2 * m + 2) * _C[m + 1]) for m in range(len(_C) - 1))[::-1]
+
+
+def d2log_exprel_formula(z, where, absolute, exp, expm1):
+    """The one formula of ``d² log exprel/dz² = 1/z² − e^{−|z|}/(1 − e^{−|z|})²``
+    (see :func:`log_exprel_formula` for the argument convention)."""
+    small = absolute(z) < CURVATURE_SERIES_BELOW
+    z2 = z * z
+    series = 0.0 * z
+    for c in D2_SERIES:
+        series = series * z2 + c
+    zc = where(small, 1.0, z)  # guard: the closed form only away from 0
+    a = absolute(zc)
+    one_minus_w = -expm1(-a)
+    closed = 1.0 / (zc * zc) - exp(-a) / (one_minus_w * one_minus_w)
+    return where(small, series, closed)
+
+
+def d3log_exprel_formula(z, where, absolute, exp, expm1):
+    """The one formula of ``d³ log exprel/dz³ = sign(z) w(1 + w)/(1 − w)³ − 2/z³``,
+    ``w = e^{−|z|}`` (see :func:`log_exprel_formula`)."""
+    small = absolute(z) < CURVATURE_SERIES_BELOW
+    z2 = z * z
+    series = 0.0 * z
+    for c in D3_SERIES:
+        series = series * z2 + c
+    zc = where(small, 1.0, z)
+    a = absolute(zc)
+    w = exp(-a)
+    one_minus_w = -expm1(-a)
+    closed = (zc / a) * w * (1.0 + w) / (one_minus_w * one_minus_w * one_minus_w) - 2.0 / (
+        zc * zc * zc)
+    return where(small, series * z, closed)
+
+
+def d2log_exprel(z):
+    """``d² log exprel(z)/dz²`` (= ``d dlog_exprel/dz``), stable for all real ``z``.
+
+    ``1/12`` at 0, even in ``z``, falls as ``1/z²`` for large ``|z|``. Used by the
+    stick-slip solver for the curvature of ``g`` at its maximum and its gradient
+    (:mod:`.stick_loops`).
+    """
+    xp = namespace(z)
+    return d2log_exprel_formula(xp.asarray(z), xp.where, xp.abs, xp.exp, xp.expm1)
+
+
+def d3log_exprel(z):
+    """``d³ log exprel(z)/dz³``, stable for all real ``z``; odd, ``≈ −z/120`` near 0,
+    ``≈ −2/z³`` for large ``|z|``."""
+    xp = namespace(z)
+    return d3log_exprel_formula(xp.asarray(z), xp.where, xp.abs, xp.exp, xp.expm1)

@@ -75,6 +75,7 @@ __all__ = [
     "solve_peak_gap",
     "stick_rows",
     "peak_rows",
+    "peak_slope_rows",
     "MAX_ITER",
     "RTOL",
     "PEAK_MAX_ITER",
@@ -201,12 +202,29 @@ def stick_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None
 
 def peak_rows(v, h, p0, q, constants: Constants = PAPER, *, compiled=None):
     """Time of the maximum of ``g`` [s] for each row (``q ≥ 0``), see :func:`stick_rows`."""
+    return peak_slope_rows(v, h, p0, q, constants, compiled=compiled)[0]
+
+
+def peak_slope_rows(v, h, p0, q, constants: Constants = PAPER, *, compiled=None):
+    """``t_peak`` of each row and the slopes ``g′``, ``g″``, ``g‴`` of the column law there.
+
+    ``t_peak`` [s] is searched with ``max(q, 0)``; ``g′(t_peak)`` [N/s],
+    ``g″(t_peak)`` [N/s²] and ``g‴(t_peak)`` [N/s³] are evaluated with ``q`` as
+    given. Returns ``(t_peak, d1, d2, d3, jac)``: ``jac[0, i]`` and ``jac[1, i]``
+    (shape ``(2, 5) + shape``) are
+    the partial derivatives of ``g′`` and ``g″`` at the fixed ``t_peak`` with
+    respect to input ``i`` of ``(V, F_min, H, p_s0, q_s)`` (what :mod:`.stick_ops`
+    needs for the implicit-function gradient of ``t_peak``; no symbolic
+    second and third derivatives in the graph).
+    """
     shape, flat = _rows(v, h, p0, q)
     c = constants
     peak = loops(compiled=FAST_SOLVERS if compiled is None else compiled).peak
-    t = peak(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
-             math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
-    return t.reshape(shape)
+    t, d1, d2, d3, jac = peak(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
+                              math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER,
+                              PEAK_UTOL)
+    return (t.reshape(shape), d1.reshape(shape), d2.reshape(shape), d3.reshape(shape),
+            jac.reshape((2, 5) + shape))
 
 
 def solve_stick_time(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,

@@ -30,7 +30,12 @@ from typing import NamedTuple
 import numpy as np
 
 from .friction import aging_exponent_of_product
-from .special import dlog_exprel_formula, log_exprel_formula
+from .special import (
+    d2log_exprel_formula,
+    d3log_exprel_formula,
+    dlog_exprel_formula,
+    log_exprel_formula,
+)
 
 __all__ = ["Loops", "build_loops", "loops", "interpreted_loops", "EXP_OVERFLOW_AT"]
 
@@ -119,6 +124,17 @@ def build_loops(jit) -> Loops:
     @jit
     def dlog_exprel(z):
         return dlog_exprel_of(z, where, absolute, minimum, expm1)
+
+    d2log_exprel_of = jit(d2log_exprel_formula)
+    d3log_exprel_of = jit(d3log_exprel_formula)
+
+    @jit
+    def d2log_exprel(z):
+        return d2log_exprel_of(z, where, absolute, exp, expm1)
+
+    @jit
+    def d3log_exprel(z):
+        return d3log_exprel_of(z, where, absolute, exp, expm1)
 
     @jit
     def column_strength(t, h, p0, q, radius, log_weight, alpha):
@@ -221,21 +237,66 @@ def build_loops(jit) -> Loops:
                 - log_rate - u)
 
     @jit
+    def slopes(t, v, h, p0, q, radius, weight, stiffness, jac, i):
+        # g′(t), g″(t), g‴(t) of the column law, and the partial derivatives of g′ and
+        # g″ in (V, F_min, H, p_s0, q_s) at fixed t, into jac[0, :, i] and jac[1, :, i].
+        # In u = ln t, with ψ = dg/du = αSD − kVt, ψ_u = α²S(D² + D′) − kVt and ψ_uu =
+        # α³S(D(D² + D′) + 2DD′ + D″) − kVt (D, D′, D″ the first three derivatives of
+        # log exprel at x): g′ = ψ/t, g″ = (ψ_u − ψ)/t², g‴ = (ψ_uu − 3ψ_u + 2ψ)/t³.
+        a = 2.0 * h / radius
+        lt = log(t) / LN10
+        x = a * (p0 + q * lt)
+        alpha = a * q / LN10
+        s = exp(log(weight * h) + log_exprel(x))
+        d, d1, d2 = dlog_exprel(x), d2log_exprel(x), d3log_exprel(x)
+        e, ex = d * d + d1, 2.0 * d * d1 + d2
+        rt = stiffness * v * 1e-6 * t
+        psi = alpha * s * d - rt
+        psi_u = alpha * alpha * s * e - rt
+        psi_uu = alpha * alpha * alpha * s * (d * e + ex) - rt
+        # ∂ψ/∂θ and ∂ψ_u/∂θ for θ = V, F_min, H, p_s0, q_s (∂x/∂H = x/H, ∂α/∂H = α/H,
+        # ∂x/∂q_s = a log10 t, ∂α/∂q_s = a/ln 10; F_min enters neither).
+        dpsi_v = -stiffness * 1e-6 * t
+        dpsi_h = alpha * s / h * (2.0 * d + x * e)
+        dpsi_p = alpha * s * a * e
+        dpsi_q = a / LN10 * s * d + alpha * s * a * lt * e
+        dpsiu_h = alpha * alpha * s / h * (3.0 * e + x * (d * e + ex))
+        dpsiu_p = alpha * alpha * s * a * (d * e + ex)
+        dpsiu_q = 2.0 * alpha * a / LN10 * s * e + alpha * alpha * s * a * lt * (d * e + ex)
+        jac[0, 0, i] = dpsi_v / t
+        jac[0, 1, i] = 0.0
+        jac[0, 2, i] = dpsi_h / t
+        jac[0, 3, i] = dpsi_p / t
+        jac[0, 4, i] = dpsi_q / t
+        t2 = t * t
+        jac[1, 0, i] = 0.0  # −kVt is linear in t: g″ does not see V
+        jac[1, 1, i] = 0.0
+        jac[1, 2, i] = (dpsiu_h - dpsi_h) / t2
+        jac[1, 3, i] = (dpsiu_p - dpsi_p) / t2
+        jac[1, 4, i] = (dpsiu_q - dpsi_q) / t2
+        return psi / t, (psi_u - psi) / t2, (psi_uu - 3.0 * psi_u + 2.0 * psi) / (t2 * t)
+
+    @jit
     def peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol):
         n = v.size
         t_out = np.empty(n)
+        d1_out = np.empty(n)
+        d2_out = np.empty(n)
+        d3_out = np.empty(n)
+        jac = np.empty((2, 5, n))
         for i in range(n):
-            log_alpha = log(maximum(alpha_of(h[i], q[i], radius), 1e-300))
+            q_search = maximum(q[i], 0.0)  # the search needs α ≥ 0; the slopes take q as is
+            log_alpha = log(maximum(alpha_of(h[i], q_search, radius), 1e-300))
             log_rate = log(stiffness * v[i] * 1e-6)
             lo, hi = u_floor, u_horizon
-            f_lo = phi(lo, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
-            f_hi = phi(hi, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
+            f_lo = phi(lo, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
+            f_hi = phi(hi, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
             u = lo if f_lo <= 0 else hi  # φ of one sign throughout: the maximum is at an end
             if f_lo > 0 and f_hi < 0:
                 kept = 0  # +1: hi moved last, −1: lo moved last
                 for _ in range(max_iter):
                     trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
-                    f = phi(trial, log_alpha, log_rate, h[i], p0[i], q[i], radius, weight)
+                    f = phi(trial, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
                     # Illinois: an end kept twice in a row has its φ halved, which
                     # restores superlinear convergence where plain regula falsi stalls.
                     if f < 0:
@@ -250,7 +311,9 @@ def build_loops(jit) -> Loops:
                     if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
                         break
             t_out[i] = math.exp(u)
-        return t_out
+            d1_out[i], d2_out[i], d3_out[i] = slopes(t_out[i], v[i], h[i], p0[i], q[i], radius,
+                                                     weight, stiffness, jac, i)
+        return t_out, d1_out, d2_out, d3_out, jac
 
     return Loops(stick, peak, slider)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytensor.tensor as pt
-from pytensor.gradient import disconnected_grad
+from pytensor.gradient import DisconnectedType, disconnected_grad
 from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
 
@@ -30,7 +30,7 @@ from .stick import (
     PEAK_FLOOR_S,
     Regime,
     continued_stick_time,
-    peak_rows,
+    peak_slope_rows,
     slider_peak_curvature,
     slider_rows,
     slider_stick_gap,
@@ -127,7 +127,15 @@ class StickTimeOp(Op):
 
 
 class PeakTimeOp(Op):
-    """Time of the maximum of ``g``; used only under ``disconnected_grad``."""
+    """Time ``t₀`` of the maximum of the column law's ``g``, and ``g′(t₀)``, ``g″(t₀)``.
+
+    Outputs ``(t₀, g′, g″, g‴, jac)``. ``t₀`` is used only under ``disconnected_grad``
+    (its gradient is zero here: nutpie's rewrites strip ``disconnected_grad``), and
+    so is ``g‴``; ``g′`` and ``g″`` carry the partial derivatives at the fixed ``t₀``
+    that the loop computes in closed form (``jac``, :func:`.stick.peak_slope_rows`), so the
+    graph holds no symbolic second or third derivative of the Janssen strength
+    (those took ~8 s of PyTensor rewriting per compiled model, measured).
+    """
 
     __props__ = ("constants",)
 
@@ -136,21 +144,31 @@ class PeakTimeOp(Op):
 
     def make_node(self, *inputs):
         inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
-        out = pt.TensorType("float64", shape=(None,) * inputs[0].ndim)
-        return Apply(self, inputs, [out()])
+        ndim = inputs[0].ndim
+        out = pt.TensorType("float64", shape=(None,) * ndim)
+        jac = pt.TensorType("float64", shape=(2, 5) + (None,) * ndim)
+        return Apply(self, inputs, [out(), out(), out(), out(), jac()])
 
     def perform(self, node, inputs, outputs):
-        v, _, h, p0, q = inputs
-        outputs[0][0] = peak_rows(v, h, p0, np.maximum(q, 0.0), self.constants)
+        v, _, h, p0, q = np.broadcast_arrays(*inputs)
+        for storage, value in zip(outputs, peak_slope_rows(v, h, p0, q, self.constants),
+                                  strict=True):
+            storage[0] = value
 
     def infer_shape(self, node, shapes):
-        return [shapes[0]]
+        return [shapes[0]] * 4 + [(2, 5, *shapes[0])]
 
     def pullback(self, inputs, outputs, cotangents):
-        # t_peak enters the likelihood only through g(t_peak), whose slope in t is
-        # zero there (envelope theorem), so a zero cotangent is exact. Graph rewrites
-        # that strip disconnected_grad (nutpie's) would otherwise find no gradient.
-        return [pt.zeros_like(x) for x in inputs]
+        # ∂g′/∂θ and ∂g″/∂θ at the fixed t₀ (jac); t₀ itself contributes nothing
+        # (envelope theorem, see peak_gap_tensor); jac is not differentiable.
+        jac = outputs[4]
+        if not isinstance(cotangents[4].type, DisconnectedType):
+            raise NotImplementedError("PeakTimeOp: the slopes' Jacobian has no gradient")
+        grads = [pt.zeros_like(x) for x in inputs]
+        for k in (1, 2):
+            if not isinstance(cotangents[k].type, DisconnectedType):
+                grads = [g + cotangents[k] * jac[k - 1, i] for i, g in enumerate(grads)]
+        return grads
 
 
 _OP_CACHE: dict = {}
@@ -205,7 +223,7 @@ def peak_gap_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     :func:`.stick.stick_gap` with ``t_peak`` held constant.
     """
     inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
-    t_peak = disconnected_grad(_op(PeakTimeOp, constants)(*inputs))
+    t_peak = disconnected_grad(_op(PeakTimeOp, constants)(*inputs)[0])
     v, fmin, h, p0, q = inputs
     return stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0,
                      q_s=q, constants=constants)
@@ -228,18 +246,16 @@ def peak_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     """
     inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
     v, fmin, h, p0, q = inputs
-    t0 = disconnected_grad(_op(PeakTimeOp, constants)(*inputs))
-
-    def gap(t):
-        return stick_gap(t, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
-                         constants=constants)
-
-    d1 = pt.grad(gap(t0).sum(), t0)
-    d2 = pt.grad(d1.sum(), t0)
+    t0, d1, d2, d3, _ = _op(PeakTimeOp, constants)(*inputs)
+    t0, d3 = disconnected_grad(t0), disconnected_grad(d3)
     interior = ((t0 > _PEAK_END_FACTOR * PEAK_FLOOR_S) & (t0 < HORIZON_S / _PEAK_END_FACTOR)
                 & (d2 < 0))
     t_peak = t0 - pt.switch(interior, d1 / pt.switch(interior, d2, -1.0), 0.0)
-    return t_peak, gap(t_peak), pt.maximum(-d2, 0.0)
+    gap = stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
+                    constants=constants)
+    # g″ at t_peak to first order, g″(t₀) + g‴(t₀)(t_peak − t₀): its gradient is the
+    # total derivative ∂g″/∂θ + g‴ dt_peak/dθ, the peak moving with θ.
+    return t_peak, gap, pt.maximum(-(d2 + d3 * (t_peak - t0)), 0.0)
 
 
 def continued_stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
@@ -387,10 +403,12 @@ def register_numba() -> bool:
         @numba_njit
         def peak_time(v, fmin, h, p0, q):
             shape = v.shape
-            qf = np.maximum(q.ravel(), 0.0)
-            t = peak_loop(v.ravel().copy(), h.ravel().copy(), p0.ravel().copy(), qf, radius,
-                          stiffness, weight, u_floor, u_horizon, max_iter, utol)
-            return t.reshape(shape)
+            t, d1, d2, d3, jac = peak_loop(v.ravel().copy(), h.ravel().copy(),
+                                           p0.ravel().copy(), q.ravel().copy(), radius,
+                                           stiffness, weight, u_floor, u_horizon, max_iter,
+                                           utol)
+            return (t.reshape(shape), d1.reshape(shape), d2.reshape(shape), d3.reshape(shape),
+                    jac.reshape((2, 5) + shape))
 
         return peak_time, source_version()
 

@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 import pytest
 from conftest import (
+    DPS,
     assert_rel,
     check_grad,
     mp,
@@ -21,8 +22,11 @@ from conftest import (
     run,
 )
 from janssen.models.special import (
+    CURVATURE_SERIES_BELOW,
     EXPM1_CAP,
     SERIES_BELOW,
+    d2log_exprel,
+    d3log_exprel,
     dlog_exprel,
     exprel,
     log_exprel,
@@ -190,3 +194,67 @@ def test_broadcast_batch_equals_loop(input_kind):
     looped = np.vectorize(lambda v: float(log_exprel(v)))(z)
     assert batched.shape == z.shape, f"shape {batched.shape} != {z.shape}"
     assert_rel(batched, looped, 1e-13, f"batched vs looped log_exprel ({input_kind})")
+
+
+# ---------------------------------------------------------------------------
+# second and third derivatives (the stick-slip solver's curvature and its gradient)
+# ---------------------------------------------------------------------------
+
+_S = CURVATURE_SERIES_BELOW
+#: The edges of the curvature functions: 0, the series switch at |z| = 1 from both
+#: sides, the range of the Janssen argument, and far beyond ``exp``'s underflow.
+CURVATURE_EDGES = np.array(sorted({0.0, *(s * z for s in (1.0, -1.0) for z in (
+    1e-300, 1e-12, 1e-3, 0.3, np.nextafter(_S, 0.0), _S, np.nextafter(_S, 2.0),
+    _S * (1 + 1e-9), 2.0, 6.0, 30.0, 700.0, 746.0, 1e4))}))
+
+
+def mp_dlog_exprel_closed(z, order):
+    """``dᵏ log exprel/dzᵏ`` (k = 2, 3) in mpmath from the closed forms in ``sinh``,
+    ``1/z² − 1/(4 sinh²(z/2))`` and ``cosh(z/2)/(4 sinh³(z/2)) − 2/z³``, evaluated at
+    enough digits that their cancellation near 0 costs nothing (0 and ``1/12`` at
+    ``z = 0``)."""
+    z = mpf(z)
+    if z == 0:
+        return mp.mpf(1) / 12 if order == 2 else mp.mpf(0)
+    with mp.workdps(DPS + 700):  # the 2/z³ terms cancel to z/120: 3·300 digits at 1e-300
+        half = z / 2
+        if order == 2:
+            return 1 / z**2 - 1 / (4 * mp.sinh(half) ** 2)
+        return mp.cosh(half) / (4 * mp.sinh(half) ** 3) - 2 / z**3
+
+
+@pytest.mark.parametrize("order, fn", [(2, d2log_exprel), (3, d3log_exprel)],
+                         ids=["d2", "d3"])
+@pytest.mark.parametrize("points", [CURVATURE_EDGES, GRID], ids=["edges", "log-grid"])
+def test_higher_derivatives_match_mpmath(order, fn, points):
+    """d² and d³ log exprel agree with mpmath to 1e-12 relative on both sides of the
+    series switch and from 1e-300 to 1e4, both signs (the closed form of d³ loses 2.5
+    digits at |z| = 1: 7e-14 measured)."""
+    ref = np.array([float(mp_dlog_exprel_closed(z, order)) for z in points])
+    assert_rel(fn(points), ref, 1e-12, f"d{order}log_exprel", where=points)
+
+
+def test_higher_derivatives_are_the_slopes_of_the_lower_ones():
+    """d2log_exprel is the derivative of dlog_exprel, d3log_exprel that of d2log_exprel
+    (central differences, Richardson, at 1e-6 relative), across the switch at |z| = 1."""
+    z = CURVATURE_EDGES[(np.abs(CURVATURE_EDGES) > 1e-3) & (np.abs(CURVATURE_EDGES) < 700)]
+    h = 1e-4 * np.maximum(np.abs(z), 1.0)
+    for low, high, name in ((dlog_exprel, d2log_exprel, "d2"), (d2log_exprel, d3log_exprel,
+                                                                 "d3")):
+        fd = (8 * (low(z + h) - low(z - h)) - (low(z + 2 * h) - low(z - 2 * h))) / (12 * h)
+        miss = np.abs(high(z) - fd) / np.maximum(np.abs(fd), 1e-6)
+        assert np.all(miss < 1e-6), (
+            f"{name}log_exprel is not the slope of the lower derivative: off by "
+            f"{miss.max():.1e} at z = {z[miss.argmax()]}")
+
+
+def test_higher_derivatives_at_zero_and_far_out():
+    """Exact at 0 (1/12 and 0), and the asymptotes 1/z², −2/z³ far out with no NaN or
+    overflow where e^{−|z|} underflows."""
+    assert d2log_exprel(0.0) == 1 / 12, d2log_exprel(0.0)
+    assert d3log_exprel(0.0) == 0.0, d3log_exprel(0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        far = np.array([-1e6, -800.0, 800.0, 1e6])
+        assert_rel(d2log_exprel(far), 1 / far**2, 1e-14, "d2 far out", where=far)
+        assert_rel(d3log_exprel(far), -2 / far**3, 1e-14, "d3 far out", where=far)

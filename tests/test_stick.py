@@ -21,6 +21,7 @@ from janssen.models.stick import (
     HORIZON_S,
     Regime,
     peak_rows,
+    peak_slope_rows,
     solve_stick_time,
     stick_gap,
     stick_rows,
@@ -28,7 +29,7 @@ from janssen.models.stick import (
 )
 from janssen.models.stick import RTOL as SOLVER_RTOL
 from janssen.models.stick_loops import loops
-from janssen.models.stick_ops import stick_time_tensor
+from janssen.models.stick_ops import peak_tensor, stick_time_tensor
 
 # The Op's perform is Python (the NumPy solver); under the Numba backend PyTensor says so.
 pytestmark = pytest.mark.filterwarnings("ignore:Numba will use object mode:UserWarning")
@@ -479,6 +480,44 @@ def test_op_gradient_near_tangency_matches_finite_differences():
     check_grad(stick_op, batch_of(rows), rtol=1e-6, h_rel=1e-7, h_floor=0.0)
 
 
+#: Rows for the peak of g: the gradient rows (interior maxima), a short column whose
+#: Janssen argument x < 1 (the series branch of d² and d³ log exprel), and a row
+#: above the transition (no root: the maximum of g is negative).
+PEAK_ROWS = GRAD_ROWS + [
+    {"velocity_um_s": 0.01, "force_min_N": 0.05, "height_m": 0.004, "p_s0": 0.18,
+     "q_s": 0.02},
+    {"velocity_um_s": 10.0, "force_min_N": 1.05 * S_1S, **COLUMN},
+]
+
+
+@pytest.mark.parametrize("output, name", [(0, "t_peak"), (1, "gap"), (2, "curvature")])
+def test_peak_tensor_gradient_matches_finite_differences(output, name):
+    """t_peak (implicit function of g′ = 0), G = g(t_peak) and c = −g″(t_peak) have the
+    gradients of their values: central differences (step 1e-4 relative: G is a
+    difference of forces ~1000× larger than its slope in q_s at the short column)
+    agree to 1e-6 relative in every input, on both sides of the Janssen argument's
+    series switch and past the transition (the loop's closed-form ∂g′/∂θ, ∂g″/∂θ
+    replace symbolic derivatives). c's gradient is the total one, with the peak moving
+    (before, ∂c/∂θ at the fixed t_peak: 0.0201 against the true −0.0202 in q_s)."""
+    check_grad(lambda **kw: peak_tensor(**kw), batch_of(PEAK_ROWS), rtol=1e-6, h_rel=1e-4,
+               h_floor=0.0, output=output)
+
+
+def test_peak_slopes_are_the_mpmath_derivatives_of_g():
+    """At t_peak the loop's g′ vanishes (to 1e-10 of kV) and its g″ and g‴ are mpmath's
+    derivatives of g(t) to 1e-9 relative."""
+    rows = batch_of(PEAK_ROWS)
+    t, d1, d2, d3, _ = peak_slope_rows(rows["velocity_um_s"], rows["height_m"],
+                                       rows["p_s0"], rows["q_s"])
+    for i, row in enumerate(PEAK_ROWS):
+        problem = StickProblem(**row)
+        want2, want3 = (float(mp.diff(problem.gap, mpf(t[i]), k)) for k in (2, 3))
+        assert abs(d1[i]) <= 1e-10 * load_rate(row["velocity_um_s"]), (
+            f"row {i}: g′(t_peak) = {d1[i]!r}, not 0")
+        assert abs(d2[i] / want2 - 1) < 1e-9, f"row {i}: g″ = {d2[i]!r}, mpmath {want2!r}"
+        assert abs(d3[i] / want3 - 1) < 1e-9, f"row {i}: g‴ = {d3[i]!r}, mpmath {want3!r}"
+
+
 def test_op_gradient_equals_the_mpmath_implicit_derivative():
     """The Op's ∂t/∂θ equals −(∂g/∂θ)/(∂g/∂t) evaluated in mpmath at the mpmath root
     (independent of FD step choices), to 1e-8 relative."""
@@ -584,6 +623,19 @@ def test_compiled_peak_time_equals_the_interpreted_loop():
     t = peak_rows(*args, compiled=True)
     miss = np.max(np.abs(np.log(t / t_py)))
     assert miss < 1e-10, f"t_peak off by {miss:.1e} in ln t"
+
+
+def test_compiled_peak_slopes_equal_the_interpreted_loop():
+    """g′, g″ at t_peak and their partial derivatives: Numba's loop is Python's to
+    1e-12 of each row's scale (the rows of the t_peak check; 2 000 of them)."""
+    r = {k: a[:2000] for k, a in _rows(seed=3).items()}
+    args = (r["v"], r["h"], r["p0"], r["q"])
+    slow = peak_slope_rows(*args, compiled=False)
+    fast = peak_slope_rows(*args, compiled=True)
+    for name, a, b in zip(("g′", "g″", "g‴", "jacobian"), slow[1:], fast[1:], strict=True):
+        scale = np.maximum(np.abs(a), np.abs(a).max(axis=tuple(range(a.ndim - 1))) * 1e-3)
+        miss = np.max(np.abs(a - b) / np.where(scale > 0, scale, 1.0))
+        assert miss < 1e-12, f"{name} of the compiled loop off by {miss:.1e}"
 
 
 @pytest.mark.parametrize("runner", ["compiled", "interpreted"])
