@@ -30,7 +30,14 @@ What a file may look like:
 - columns the toolkit does not know (sample ids, slip, time stamps, notes)
   are ignored and listed in :attr:`Table.ignored`; a name close to a known
   one (``force_n``, ``heigth_mm``, ``velocity_um_S``) is an error that says
-  "did you mean". Names are case-sensitive, as units are (mN is not MN).
+  "did you mean". Names are case-sensitive, as units are (mN is not MN),
+  except those without a unit (``Direction``, ``MU``);
+- a unit other than the column's own, converted (:data:`UNIT_FACTORS`:
+  ``force_mN``, ``height_cm``, ``velocity_nm_s``, ``time_ms``), and the unit in
+  brackets as a spreadsheet header often has it (``Height (mm)``,
+  ``Force [mN]``, ``Velocity (µm/s)``, ``RH (%)``), each conversion a note;
+- empty unnamed trailing columns and lines of separators only (a
+  spreadsheet's formatted but empty cells): dropped, with a note.
 
 Speed: pandas' C parser reads the numbers from bytes, NumPy checks every
 line's field count from the separator positions, and only a file that fails
@@ -171,6 +178,25 @@ MEASUREMENT_KINDS = tuple(KINDS)
 
 #: Every column name any kind knows, and the design-only ones (``janssen simulate``).
 KNOWN_COLUMNS = frozenset(c for spec in KINDS.values() for c in spec.columns)
+
+#: Units a header may give instead of a column's own, by the column's unit:
+#: ``{own unit: {other unit: factor to the own unit}}``. ``force_mN`` is read
+#: as ``force_N`` × 1e-3, ``height_cm`` as ``height_mm`` × 10. Unit symbols are
+#: case-sensitive (mN is not MN); ``u`` stands for µ.
+UNIT_FACTORS = {
+    "mm": {"nm": 1e-6, "um": 1e-3, "cm": 10.0, "m": 1e3},
+    "um": {"nm": 1e-3, "mm": 1e3, "m": 1e6},
+    "N": {"uN": 1e-6, "mN": 1e-3, "kN": 1e3},
+    "um_s": {"nm_s": 1e-3, "mm_s": 1e3, "m_s": 1e6},
+    "s": {"ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
+    "N_m": {"N_mm": 1e3, "mN_mm": 1.0, "kN_m": 1e3},
+}
+# A header that writes its unit in brackets: "Height (mm)", "force [mN]", "RH (%)".
+_BRACKETED = re.compile(r"^\s*([^\(\[]*?)\s*[\(\[]\s*([^\)\]]+?)\s*[\)\]]\s*$")
+_UNIT_WORDS = {"%": "pct", "°": "deg", "/": "_", " ": "", "·": "", ".": ""}
+
+# Known columns without a unit in their name.
+_UNITLESS = frozenset(c for c in KNOWN_COLUMNS if "_" not in c)
 
 #: Other header spellings → (canonical name, what the spelling asserts).
 #: ``rh_pct_dry``: the values are percent even if all are ≤ 1 % (a dry run),
@@ -363,8 +389,11 @@ def read_table(path, kind=None, *, expect=None) -> Table:
     dialect = _sniff(path, header_line, body, header_row)
     if dialect != _Dialect():
         notes.append(f"read as {dialect.describe()}")
-    fields = _parse_header(path, header_line, header_row, dialect)
-    names, percent = _canonical_names(path, fields, header_row, keep_unknown=kind == "design")
+    fields, body, rows = _drop_empty_trailing_columns(
+        path, _parse_header(path, header_line, header_row, dialect), body, rows, dialect,
+        header_row, notes)
+    names, percent, factors = _canonical_names(path, fields, header_row,
+                                               keep_unknown=kind == "design")
     if kind == "design":
         frame = _parse_body(path, names, body, rows, dialect, text_only=True)
         return Table(path=path, spec=None, frame=frame, rows=rows, notes=tuple(notes),
@@ -380,6 +409,10 @@ def read_table(path, kind=None, *, expect=None) -> Table:
     used = [n for n in names if n in spec.columns]
     ignored = tuple(f for f, n in zip(fields, names, strict=True) if n not in spec.columns)
     frame = _parse_body(path, names, body, rows, dialect, keep=used)
+    for name, (field, factor) in factors.items():
+        if name in frame:
+            frame[name] = frame[name] * factor
+            notes.append(f"{field} read as {name} (x {factor:g})")
     frame = _check(path, spec, frame, rows, body, dialect, percent, names)
     if spec.kind == "stickslip":
         _check_stick_rows_start(path, frame, header_row)
@@ -537,11 +570,68 @@ def _parse_header(path, line, row, dialect) -> list:
     except csv.Error as err:
         raise InputError(f"the header is not valid CSV ({err})", file=path, row=row) from None
     fields = [f.strip().lstrip("\ufeff").strip() for f in fields]
-    for i, f in enumerate(fields):
+    for i, f in enumerate(fields[: _named_fields(fields)]):
         if not f:
             raise InputError(f"header field {i + 1} is empty (a stray separator?)", file=path,
                              row=row)
     return fields
+
+
+def _named_fields(fields) -> int:
+    """How many fields precede the header's trailing empty ones."""
+    n = len(fields)
+    while n and not fields[n - 1]:
+        n -= 1
+    return n
+
+
+def _drop_empty_trailing_columns(path, fields, body, rows, dialect, row, notes):
+    """A spreadsheet export's empty trailing columns and separator-only lines, dropped.
+
+    A spreadsheet writes ``a,b,,`` on every line when cells beyond the data
+    were ever formatted, and lines of separators alone below the data. Both
+    carry nothing: unnamed trailing columns whose every cell is empty are
+    dropped, and so are lines that hold only separators (each with a note).
+    An unnamed column that holds a value stays an error.
+
+    Returns
+    -------
+    fields : list of str
+        The header without its empty trailing fields.
+    body : _Body
+        The data lines without those fields and lines.
+    rows : numpy.ndarray
+        The file's line number of each kept line.
+    """
+    sep = dialect.sep
+    extra = len(fields) - _named_fields(fields)
+    if not extra and f"{sep}\n" not in body.text and not body.text.endswith(sep):
+        return fields, body, rows
+    lines = body.text.split("\n")
+    only_separators = re.compile(rf"^[{re.escape(sep)}\s]*$")
+    keep = [i for i, line in enumerate(lines) if not only_separators.match(line)]
+    if not extra and len(keep) == len(lines):
+        return fields, body, rows
+    tail = re.compile(rf"(?:\s*{re.escape(sep)}\s*){{{extra}}}$") if extra else None
+    kept_lines = []
+    for i in keep:
+        line = lines[i]
+        if tail is not None:
+            cut = tail.search(line)
+            if cut is None or line.count(sep) != len(fields) - 1:
+                raise InputError(f"header field {_named_fields(fields) + 1} is empty but "
+                                 "this row has a value under it: name the column",
+                                 file=path, row=int(rows[i]))
+            line = line[: cut.start()]
+        kept_lines.append(line)
+    if not kept_lines:
+        raise InputError("has a header but no data rows", file=path, row=row)
+    if extra:
+        notes.append(f"{extra} empty unnamed column{'s' * (extra > 1)} dropped")
+    if len(keep) < len(lines):
+        dropped = len(lines) - len(keep)
+        notes.append(f"{dropped} line{'s' * (dropped > 1)} of separators only skipped")
+    return fields[: _named_fields(fields)], _Body("\n".join(kept_lines)), rows[keep]
 
 
 def _normal(name: str) -> str:
@@ -550,17 +640,58 @@ def _normal(name: str) -> str:
     return name.replace("\u00b5", "u").replace("\u03bc", "u")
 
 
+def _unbracketed(name: str) -> str:
+    """``name_unit`` of a header that writes its unit in brackets.
+
+    ``"Height (mm)"`` → ``height_mm``, ``"Velocity [µm/s]"`` → ``velocity_um_s``,
+    ``"RH (%)"`` → ``rh_pct``: the quantity in lower case with ``_`` for spaces,
+    the unit as written (its case is its meaning) with ``/`` → ``_`` and
+    ``%`` → ``pct``. Any other name is returned unchanged.
+    """
+    match = _BRACKETED.match(name)
+    if not match or not match.group(1):
+        return name
+    quantity = re.sub(r"[\s\-]+", "_", match.group(1).strip().lower())
+    unit = match.group(2)
+    for symbol, word in _UNIT_WORDS.items():
+        unit = unit.replace(symbol, word)
+    return f"{quantity}_{unit}"
+
+
+def _unit_factor(name: str):
+    """``(canonical name, factor)`` of a known column written in another unit, else None.
+
+    ``force_max_mN`` → ``("force_max_N", 1e-3)`` (:data:`UNIT_FACTORS`).
+    """
+    for own, others in UNIT_FACTORS.items():
+        for unit, factor in others.items():
+            if name.endswith("_" + unit):
+                canonical = f"{name[: -len(unit)]}{own}"
+                if canonical in KNOWN_COLUMNS:
+                    return canonical, factor
+    return None
+
+
 def _canonical_names(path, fields, row, *, keep_unknown):
-    """Canonical name of each header field (unknown ones as spelt), percent columns.
+    """Canonical name of each header field (unknown ones as spelt), percent
+    columns, and the factor of each column given in another unit.
 
     A near miss of a known name is an error; a duplicated column too.
     """
     known_lower = {}
     for c in (*KNOWN_COLUMNS, *ALIASES):
         known_lower.setdefault(c.lower(), c)
-    names, percent = [], set()
+    names, percent, factors = [], set(), {}
     for i, field in enumerate(fields):
         name = _normal(field)
+        if name not in KNOWN_COLUMNS and name not in ALIASES:
+            name = _unbracketed(name)
+        if name.lower() in _UNITLESS:
+            # no unit in the name, so its case means nothing ("Direction", "MU")
+            name = name.lower()
+        converted = None if keep_unknown or name in KNOWN_COLUMNS else _unit_factor(name)
+        if converted is not None:
+            name, factors[name] = converted[0], (field, converted[1])
         if name in ALIASES:
             name, what = ALIASES[name]
             if what == "percent":
@@ -577,7 +708,7 @@ def _canonical_names(path, fields, row, *, keep_unknown):
             raise InputError(f"duplicated column (fields {names.index(name) + 1} and {i + 1})",
                              file=path, row=row, column=name)
         names.append(name)
-    return names, frozenset(percent)
+    return names, frozenset(percent), factors
 
 
 def _detect(path, names, row) -> SceneSpec:
