@@ -605,7 +605,9 @@ def _drop_empty_trailing_columns(path, fields, body, rows, dialect, row, notes):
     """
     sep = dialect.sep
     extra = len(fields) - _named_fields(fields)
-    if not extra and f"{sep}\n" not in body.text and not body.text.endswith(sep):
+    # (on the bytes: a plain file's text is never decoded, see _Body)
+    if not extra and f"{sep}\n".encode() not in body.raw and \
+            not body.raw.endswith(sep.encode()):
         return fields, body, rows
     lines = body.text.split("\n")
     only_separators = re.compile(rf"^[{re.escape(sep)}\s]*$")
