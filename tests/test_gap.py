@@ -429,13 +429,20 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
     """``janssen gap --json --out`` in a subprocess. ``--set K=1.08`` keeps it cheap: the
     K-prior sensitivity is then skipped (and says so), the κ settings refit K_moves only."""
     out = tmp_path / "gap-out"
-    column, slider, tripod, _ = map(str, files["b_col"])
+    _, slider, tripod, _ = map(str, files["b_col"])
+    # A column the toolkit does not know: ignored, said on stderr, listed in gap.json.
+    column = tmp_path / "column_with_ids.csv"
+    pd.read_csv(files["b_col"][0]).assign(sample_id=7).to_csv(column, index=False)
+    column = str(column)
     proc = subprocess.run([*JANSSEN, "gap", column, slider, tripod, "--json", "--set", "K=1.08",
                            "--draws", "150", "--tune", "150", "--seed", "3", "--out", str(out)],
                           capture_output=True, text=True, timeout=600,
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads(proc.stdout)
+    notes = [line for line in proc.stderr.splitlines() if line.startswith("janssen: note:")]
+    assert notes == [f"janssen: note: {column}: ignored columns sample_id"], proc.stderr
+    assert report["ignored_columns"] == {column: ["sample_id"]}, report.get("ignored_columns")
     assert {"delta_b", "kappa", "models", "sensitivity", "verdict"} <= set(report)
     for name in ("delta_b", "kappa"):
         assert set(report[name]) >= {"mean", "sd", "ci_low", "ci_high"}, report[name]
@@ -459,6 +466,71 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
     assert json.loads((out / "gap.json").read_text()) == report
     table = pd.read_csv(out / "comparison.csv", index_col="model")
     assert set(table.index) == set(gap.GAP_LAWS) and "elpd_loo" in table
+
+
+@pytest.fixture(scope="module")
+def shared_law(files):
+    """The ``shared`` law compiled for the ``no_gap`` files (its observations shared)."""
+    from janssen.inference.gap.compiled import compile_law
+
+    return compile_law(load_datasets(files["no_gap"]), "shared", priors={}, fixed={},
+                       constants=PAPER)
+
+
+def _sample(cl, seed=4):
+    from janssen.inference.gap.compiled import sample_law
+
+    return sample_law(cl, draws=60, tune=60, chains=1, seed=seed)
+
+
+def test_other_data_of_the_same_design_fit_as_a_fresh_compile(shared_law, files):
+    """``use_datasets`` puts the b_col files (same design, other observations) into the
+    no_gap law's shared variables: the fit is bit for bit the fit of a model compiled
+    for the b_col files, and nothing is compiled for it."""
+    from janssen.inference.gap.compiled import compile_law, use_datasets
+
+    datasets = load_datasets(files["b_col"])
+    fresh = _sample(compile_law(datasets, "shared", priors={}, fixed={}, constants=PAPER))
+    fn = shared_law.fn
+    reused = _sample(use_datasets(shared_law, datasets))
+    assert shared_law.fn is fn and shared_law.datasets_used == 2
+    for name in fresh.tree["posterior"].data_vars:
+        a, b = fresh.tree["posterior"][name].values, reused.tree["posterior"][name].values
+        assert np.array_equal(a, b), (name, np.max(np.abs(a - b)))
+    for name in fresh.tree["log_likelihood"].data_vars:
+        assert np.array_equal(fresh.tree["log_likelihood"][name].values,
+                              reused.tree["log_likelihood"][name].values), name
+    # The shared variable holds the b_col forces, not the no_gap ones it was built with.
+    held = shared_law.observed["obs_column"].get_value()
+    for name, same in (("b_col", True), ("no_gap", False)):
+        log_f = np.log(pd.read_csv(files[name][0])["force_N"].to_numpy())
+        assert np.array_equal(held, log_f) is same, name
+
+
+def test_other_design_is_refused(shared_law, files, tmp_path):
+    """A column at other velocities is another graph: ``use_datasets`` says so."""
+    from janssen.inference.gap.compiled import use_datasets
+
+    column = _column_own_law(tmp_path, b=0.027, mu_d_ref=0.09216, seed=1,
+                             velocities=np.repeat(np.logspace(0.5, 2, 6), 2))
+    with pytest.raises(ValueError, match="not of the design"):
+        use_datasets(shared_law, load_datasets([column, *files["no_gap"][1:]]))
+
+
+def test_k_moves_contains_mu_differs_exactly():
+    """Why the five-decade b_col case cannot separate: with a free column level, K_moves's
+    K_dyn·(V/V_a)^κ·(µ_a + b_slider·d) at κ = 0, K_dyn = K·b_col/b_slider and
+    µ_ref = µ_ref,col·b_slider/b_col *is* mu_differs' K·(µ_ref,col + b_col·d) at every
+    velocity, so the column forces (and LOO) cannot tell them apart; only the priors and
+    the one-wall-law check (the level tie) can."""
+    from janssen.models.scenes import column_product
+
+    d = np.linspace(-2.0, 2.0, 41)  # 10 nm/s … 100 µm/s at V_ref = 1 µm/s
+    K, mu, b_col, b_slider = 1.08, 0.11023, 0.012, 0.027
+    mu_differs = column_product(K=K, mu_ref=mu, decades=d, b=b_col)
+    k_moves = column_product(K=K * b_col / b_slider, mu_ref=mu * b_slider / b_col, decades=d,
+                             b=b_slider, kappa=0.0)
+    np.testing.assert_allclose(k_moves, mu_differs, rtol=1e-14, atol=0)
 
 
 def test_command_line_wrong_order_is_one_line_and_exit_2(files):
@@ -516,11 +588,12 @@ def test_wrong_inputs_exit_2_with_one_line(files, tmp_path, capsys, case, messag
 @pytest.mark.parametrize("truth, favoured", [
     ("K_of_V", "K_moves"),
     pytest.param("b_col", "mu_differs", marks=pytest.mark.xfail(reason=(
-        "with K_moves' power law K_dyn·(V/V_a)^κ and a free column level, K_moves "
-        "reproduces K·(µ + b_col·d) over four decades within 0.1 % force noise: "
-        "Δelpd(K_moves − mu_differs) = −0.03 ± 1.4 (seed 11), so the honest verdict "
-        "is 'cannot separate'; the curvature that told them apart under the linear "
-        "K + κ·d is not there for a power law"), strict=False)),
+        "not a defect: with a free column level K_moves contains mu_differs exactly "
+        "(κ = 0, K_dyn = K·b_col/b_slider, µ_ref = µ_ref,col·b_slider/b_col give "
+        "K·(µ_ref,col + b_col·d) at every velocity; test_k_moves_contains_mu_differs_exactly), "
+        "so no column data over any range of V separate them: Δelpd(K_moves − mu_differs) "
+        "= −0.03 ± 1.4 (seed 11), the honest verdict is 'cannot separate'; only the "
+        "one-wall-law check (the level tie) tells them apart"), strict=False)),
 ])
 def test_five_decades_at_low_noise_separate_K_from_mu(tmp_path, truth, favoured):
     """Over 10 nm/s … 100 µm/s the product (K + κd)(µ + b d) curves, K(µ + b_col d)

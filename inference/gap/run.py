@@ -67,6 +67,7 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                             compiled=compiled)
     compile_s = time.perf_counter() - start
     fits = fit_laws(compiled, GAP_LAWS, kw)
+    fits_s = time.perf_counter() - start - compile_s
     loo_cache = {}
     static_from_data = any(ds.kind == "static_janssen" for ds in groups["static"])
     infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(
@@ -80,6 +81,7 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                            (db, kappa, short_verdict(findings),
                             differences["K_moves_vs_mu_differs"]),
                            static_from_data=static_from_data)
+    sensitivity_s = time.perf_counter() - start - base_s
     notes = [humidity_note(groups), k_note(groups, fits)]
     notes += [n for n in [loo_note(infos)] if n]
     notes += [f"Sensitivity skipped: {s}." for s in sens["skipped"]]
@@ -98,7 +100,10 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                      b_col=bc, kappa=kappa, findings=findings, sensitivity=sens,
                      verdict=verdict, notes=notes, ci_prob=ci_prob,
                      inputs=[str(ds.path) for ds in datasets],
+                     # base_s = compile_s + base_fits_s + LOO and findings of the base fits
                      timing={"wall_s": time.perf_counter() - start, "compile_s": compile_s,
-                             "base_s": base_s},
+                             "base_fits_s": fits_s, "base_s": base_s,
+                             "sensitivity_s": sensitivity_s,
+                             "refits": sum(len(v["refit"]) for v in sens["settings"].values())},
                      one_wall_law=wall, wall_draws=wall_draws, compiled=compiled,
                      ignored_columns=ignored_columns(datasets))
