@@ -243,6 +243,8 @@ def test_cli_json_and_velocity_option(trace_csv, tmp_path):
     payload = json.loads(proc.stdout)
     assert payload["regime"] == "stick-slip" and payload["n_events"] == len(sim.events) - 1
     assert abs(payload["stiffness_eff_N_m"] / 40000 - 1) < 0.01
+    assert payload["load_rate_N_s"] == pytest.approx(40000 * 1.0e-6, rel=1e-12)   # k V
+    assert payload["notes"] == [], payload["notes"]
 
 
 def _write(path, text):
