@@ -181,14 +181,18 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
 
         from .adequacy import assess
         from .engines import EngineUnavailable, run_engine
+        from .reuse import compiled_spec, in_fits
         from .summary import diagnostics, summarize
 
         constants = constants or PAPER
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
+        options = {}
+        if in_fits() and engine in ("nuts", "laplace"):  # the tests: one compile a design
+            spec, options["fn"] = compiled_spec(spec)
         try:
             tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
                                       chains=chains, seed=seed,
-                                      initvals=spec.chain_initvals(chains, seed))
+                                      initvals=spec.chain_initvals(chains, seed), **options)
         except EngineUnavailable as err:
             raise UsageError(str(err)) from None
         if predictive:

@@ -31,6 +31,7 @@ A reused compiled model gives exactly the fresh build's result for the same
 data and seed (``tests/test_reuse.py``): the same graph, the same values.
 """
 
+import contextlib
 import dataclasses
 import threading
 from dataclasses import dataclass, field
@@ -38,12 +39,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
-           "clear"]
+           "clear", "across_fits", "in_fits"]
 
 #: Compiled models kept per thread (least recently used dropped first).
 MAX_MODELS = 8
 
 _LOCAL = threading.local()
+#: Whether :func:`janssen.inference.fitting.fit` reuses compiled models (:func:`across_fits`).
+_IN_FITS = [False]
 
 
 @dataclass
@@ -109,7 +112,7 @@ def same_structure(cm: CompiledModel, spec) -> bool:
         return False
     outputs, observed, inputs = _signature(spec.model)
     ref_outputs, ref_observed, ref_inputs = cm.signature
-    if len(inputs) != len(ref_inputs) or any(
+    if len(outputs) != len(ref_outputs) or len(inputs) != len(ref_inputs) or any(
             a.type != b.type for a, b in zip(observed, ref_observed, strict=True)):
         return False
     return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
@@ -196,3 +199,26 @@ def compiled_spec(spec):
 def clear():
     """Forget this thread's compiled models."""
     _cache().clear()
+
+
+@contextlib.contextmanager
+def across_fits():
+    """Within the block, :func:`janssen.inference.fitting.fit` reuses compiled models.
+
+    Off by default: a reused model holds the observations of the *last* fit, so a
+    caller that keeps a :class:`~.fitting.FitResult` and evaluates its
+    ``spec.model`` after a later fit of the same structure would see the later
+    data. The tests (``tests/conftest.py``) turn it on: they read the trees
+    and summaries a fit returns, and fit the same designs many times.
+    """
+    before = _IN_FITS[0]
+    _IN_FITS[0] = True
+    try:
+        yield
+    finally:
+        _IN_FITS[0] = before
+
+
+def in_fits() -> bool:
+    """Whether :func:`across_fits` is active."""
+    return _IN_FITS[0]

@@ -8,12 +8,26 @@ in mpmath (``dps`` = :data:`DPS`), without importing any formula from
 ``check_grad`` is the one gradient test used on every op: it compares the
 Jacobian built from ``pytensor.grad`` with central finite differences
 (4-point, Richardson-extrapolated), element by element.
+
+Every in-process fit of the session reuses the compiled model of its design
+(:func:`_compile_once_per_design`).
 """
 
 import mpmath
 import numpy as np
 import pytest
+from janssen.inference import reuse
 from janssen.models import PAPER
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _compile_once_per_design():
+    """Fits of one design share a compiled model (:func:`janssen.inference.reuse.across_fits`):
+    the many in-process fits of the test suite (``test_columns`` alone fits 50 files of
+    20 model structures) compile each structure once; the draws are bit-identical to
+    fresh builds (``tests/test_reuse.py``)."""
+    with reuse.across_fits():
+        yield
 
 #: Decimal digits of the mpmath references (the issue asks for at least 40).
 DPS = 50

@@ -7,9 +7,12 @@ bundled data, and runs ``janssen fit`` on it in-process with a tiny budget
 BOM and CRLF line ends must load to the same numbers. Then the cases of the
 issue: unknown columns ignored and named (``ignored_columns``), near misses
 refused with "did you mean", European spreadsheet exports, a dry RH file,
-a trace starting with a comment, ``--set`` of a product. 106 tests, 7.4 min
-on two shared, loaded cores (``pytest tests/test_columns.py --durations=10``),
-most of it the ~60 model compilations.
+a trace starting with a comment, ``--set`` of a product. 114 tests, 5.3 min
+on two shared, loaded cores (load average ~6; ``pytest tests/test_columns.py
+--durations=30``), most of it compilation: the 50 combination files hold 20
+model structures (the 16 stick-slip files two), and the session's
+:func:`janssen.inference.reuse.across_fits` (``conftest.py``) compiles each
+once; the fits are the same bits as fresh builds (``test_reuse.py``).
 """
 
 import itertools
