@@ -534,6 +534,15 @@ def _check_trace(table, velocity_option, *, need_velocity=True):
     if usable.sum() < MIN_SAMPLES:
         raise InputError(f"no usable data ({int(usable.sum())} rows with a finite time_s and "
                          f"force_N, need at least {MIN_SAMPLES})", file=path)
+    force = frame["force_N"].to_numpy()[usable]
+    if np.quantile(force, 0.75) < 0:
+        # A probe that reads the push as negative: the detector looks for the
+        # spring force falling at a slip, which in this record is a rise. Refused
+        # rather than negated, so that the sign convention stays the user's call.
+        raise InputError(f"force_N is negative on three quarters of the samples (median "
+                         f"{np.median(force):.4g} N): the spring force must be positive, "
+                         "rising while stuck and falling at a slip; negate the column",
+                         file=path, column="force_N")
     velocity = velocity_option
     if "velocity_um_s" in frame:
         v = frame["velocity_um_s"].to_numpy()

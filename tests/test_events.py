@@ -264,6 +264,12 @@ BAD_INPUTS = {
     "near-miss column": ("time_s,force_n\n0,1\n", "column 'force_n': unknown column; did you "
                          "mean 'force_N'"),
     "wrong delimiter": ("time_s|force_N\n0|1\n", "wrong delimiter"),
+    # a probe that reads the push as negative: a slip is then a rise, which the
+    # detector would take for loading (found on the real record negated: 109
+    # "slips" and a verdict of 2.37 kV)
+    "negative force": ("time_s,force_N,velocity_um_s\n"
+                       + "".join(f"{i * 0.1:.1f},{-1 - 0.01 * i},1\n" for i in range(20)),
+                       "force_N is negative on three quarters of the samples"),
 }
 
 
