@@ -12,8 +12,9 @@ eqs. 2–3; the physics and the regimes are described in :mod:`.stick`):
   maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971)).
 
 Both are built by :func:`build_loops` from one source: with ``jit =
-numba.njit`` they are compiled (the fast path, ~1 s of compilation once per
-process, then ~1 µs per row), with the identity they run as plain Python on
+numba.njit`` they are compiled (the fast path, ~1 s of compilation, then ~1 µs
+per row; the machine code is kept on disk by :mod:`.kernel_cache`, keyed on the
+source of every module the loops run), with the identity they run as plain Python on
 the same floats (the reference, and the fallback where Numba does not work).
 The ``log exprel`` they evaluate is :func:`.special.log_exprel_formula`, the
 same function :func:`.special.log_exprel` runs on arrays and tensors, and α
@@ -30,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .friction import aging_exponent_of_product
+from .kernel_cache import enable_source_keyed_cache
 from .special import (
     d2log_exprel_formula,
     d3log_exprel_formula,
@@ -340,7 +342,10 @@ def loops(*, compiled=True) -> Loops:
             # `python -c "import numba"`) that `import janssen.models` need not pay.
             import numba
 
-            built = build_loops(numba.njit(cache=False))  # closures: compiled per process
+            built = build_loops(numba.njit(cache=False))
+            # Numba's cache=True cannot cache these closures; kernel_cache keys an
+            # on-disk cache on the source of every module they run instead.
+            enable_source_keyed_cache(built)
             one = np.ones(1)
             built.stick(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13)  # compile now,
             built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)  # not mid-fit

@@ -659,3 +659,60 @@ def test_loop_log_exprel_is_the_array_function_at_its_guards(runner):
     miss = np.abs(t0 / np.exp(log_expected) - 1) / np.maximum(1.0, np.abs(log_expected))
     assert np.all(miss < 8 * np.finfo(float).eps), \
         f"{runner} loop exprel off by {miss.max():.1e} (per unit of log) at z = {z[miss.argmax()]}"
+
+
+# ---------------------------------------------------------------------------
+# the loops' on-disk cache (models/kernel_cache.py)
+# ---------------------------------------------------------------------------
+
+
+def test_kernel_cache_key_changes_with_every_source_the_loops_run(tmp_path):
+    """One changed byte in stick_loops.py, special.py or friction.py gives another key
+    (so another cache directory: stale machine code is never loaded)."""
+    import shutil
+    from pathlib import Path
+
+    from janssen.models import kernel_cache
+
+    here = Path(kernel_cache.__file__).parent
+    for name in kernel_cache.SOURCES:
+        shutil.copy(here / name, tmp_path / name)
+    base = kernel_cache.source_key(tmp_path)
+    assert base == kernel_cache.source_key(), "the key of identical sources differs"
+    for name in kernel_cache.SOURCES:
+        original = (tmp_path / name).read_bytes()
+        (tmp_path / name).write_bytes(original + b"\n")
+        assert kernel_cache.source_key(tmp_path) != base, f"an edit of {name} kept the key"
+        (tmp_path / name).write_bytes(original)
+
+
+_CACHE_PROBE = """
+import numpy as np, sys
+from janssen.models.stick import peak_slope_rows, stick_rows
+rng = np.random.default_rng(4)
+v, fmin, h = 10 ** rng.uniform(-3, 1, 500), rng.uniform(2, 9, 500), rng.uniform(0.02, 0.3, 500)
+p0, q = rng.uniform(0.1, 0.2, 500), 10 ** rng.uniform(-4, -1.5, 500)
+t, regime = stick_rows(v, fmin, h, p0, q, compiled=True)
+slopes = peak_slope_rows(v, h, p0, q, compiled=True)
+np.save(sys.argv[1], np.concatenate([t, regime.astype(float)] + [np.ravel(a) for a in slopes]))
+"""
+
+
+def test_kernel_cache_cold_and_warm_give_the_same_bits(tmp_path):
+    """A process that compiles the loops and writes the cache, and one that loads them
+    from it (writing nothing new), give bit-identical stick times, regimes and peak
+    slopes on 500 rows."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "JANSSEN_CACHE_DIR": str(tmp_path / "cache")}
+    runs = []
+    for name in ("cold", "warm"):
+        out = tmp_path / f"{name}.npy"
+        subprocess.run([sys.executable, "-c", _CACHE_PROBE, str(out)], env=env, check=True)
+        runs.append((np.load(out), sorted(p.name for p in (tmp_path / "cache").rglob("*"))))
+    (cold, cold_files), (warm, warm_files) = runs
+    assert any(f.endswith(".nbc") for f in cold_files), f"nothing cached: {cold_files}"
+    assert warm_files == cold_files, f"the warm run wrote {set(warm_files) - set(cold_files)}"
+    assert np.array_equal(cold, warm), "cached loops differ from freshly compiled ones"
