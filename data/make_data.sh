@@ -40,10 +40,26 @@ D=data/designs
     --set mu_ref_slider=0.09578 --set b_slider=0.024 --set c_rh_slider=0 \
     --noise 0.03 --seed 5 -o "$OUT/slider_dry.csv"
 
-# (d) Fig. 3: stick-slip F_max (and F_min) against velocity, H = 77 mm, RH 45 %.
+# (d) Fig. 3: stick-slip F_max and F_min against velocity, H = 77 mm, RH 45 %; F_min a
+#     constant level (the paper's "no noticeable variation") observed with 0.03 N noise.
 "$JANSSEN" simulate stickslip --design $D/stickslip.csv \
     --set K=1.08 --set mu_s0=0.125 --set beta_s=0.018 \
+    --set f_min=6.92 --set f_min_slope=0 --set sigma_f_min=0.03 \
     --noise 0.01 --seed 6 -o "$OUT/stickslip.csv"
+
+# (d') Stick-slip at RH 30, 45 and 60 %: aging that grows with humidity,
+#      βs(RH) = 0.016 + 0.0004·(RH − 40) (0.012 to 0.024; an assumption, see data/README.md).
+"$JANSSEN" simulate stickslip --design $D/stickslip_humidity.csv \
+    --set K=1.08 --set mu_s0=0.125 --set beta_s=0.016 --set c_rh_beta_s=0.0004 \
+    --set c_rh=0 --set f_min=6.92 --set f_min_slope=0 --set sigma_f_min=0.03 \
+    --noise 0.01 --seed 10 -o "$OUT/stickslip_humidity.csv"
+
+# (d'') Stick-slip rows, rows within 1-3 % of the transition V_c = 4.39 µm/s on both
+#       sides and steady rows: the file that spans the transition.
+"$JANSSEN" simulate stickslip --design $D/stickslip_transition.csv \
+    --set K=1.08 --set mu_s0=0.125 --set beta_s=0.018 \
+    --set f_min=6.92 --set f_min_slope=0 --set sigma_f_min=0.03 \
+    --noise 0.01 --seed 11 -o "$OUT/stickslip_transition.csv"
 
 # (e) Tripod on a tilted duralumin plate: sliding angles, µs = 0.170.
 "$JANSSEN" simulate static --design $D/tripod.csv \

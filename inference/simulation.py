@@ -68,6 +68,7 @@ from ..models import (
     solve_slider_stick_time,
     solve_stick_time,
 )
+from ..models.friction import force_min_level, humidity_law
 from .errors import InputError, UsageError
 from .output import atomic_file
 from .reading import check_cells, parse_numbers, read_table
@@ -88,7 +89,8 @@ __all__ = [
 SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
 
 #: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
-PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
+PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
+              "f_min", "f_min_slope", "sigma_f_min",
               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static", "mu_s0_slider",
               "beta_s_slider")
 
@@ -96,7 +98,7 @@ PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
 #: (the names of ``janssen fit``): ``--set K=1.08 --set p=0.14`` is
 #: ``mu_d_ref = 0.14/1.08``.
 PRODUCTS = {"p": "mu_d_ref", "q_b": "b", "q_rh": "c_rh", "p_s0": "mu_s0", "q_s": "beta_s",
-            "p_static": "mu_s_static"}
+            "q_rh_beta_s": "c_rh_beta_s", "p_static": "mu_s_static"}
 
 #: Constants that ``--set`` accepts (fields of :class:`~janssen.models.Constants`).
 
@@ -239,25 +241,56 @@ def _slider(design, params, constants):
     return {"mu": mu}
 
 
+def _force_min_level(design, params, velocity, constants):
+    """The true ``F_min`` of each row [N], and whether it is the fitted model's level.
+
+    ``--set f_min`` (with ``f_min_slope``): the level ``f_min + f_min_slope·log10(V/V_ref)``
+    of :mod:`janssen.models.scene_stickslip`, whose observation ``force_min_N`` the
+    simulation writes on the rows that slip. A design column ``force_min_N``
+    instead: each row's exact F_min, copied verbatim (F_min as a controlled
+    variable, as before the fitted level).
+    """
+    if "force_min_N" in design.columns:
+        if "f_min" in params:
+            raise UsageError("the design gives force_min_N and --set f_min: give one (the "
+                             "level's observation is written as force_min_N)")
+        return _numbers(design, "force_min_N", rule="positive"), False
+    _require(params, ["f_min"], "stickslip", "the design has no force_min_N")
+    level = force_min_level(velocity, f_min=params["f_min"],
+                            f_min_slope=params.get("f_min_slope", 0.0), constants=constants)
+    _check_positive_mu(design, level, "the F_min level")
+    return level, True
+
+
 def _stickslip(design, params, constants):
     _require(params, ["K", "mu_s0", "beta_s"], "stickslip")
     if params["beta_s"] < 0:
         raise UsageError(f"beta_s must be non-negative (aging strengthens), got {params['beta_s']}")
     velocity = _numbers(design, "velocity_um_s", rule="positive")
-    force_min = _numbers(design, "force_min_N", rule="positive")
+    force_min, fitted_level = _force_min_level(design, params, velocity, constants)
     height_m = _numbers(design, "height_mm", default=STICK_HEIGHT_MM, rule="positive") * 1e-3
     mu_s0 = np.full(len(design), params["mu_s0"])
-    if "c_rh" in params and "rh_pct" in design.columns:
-        rh = _numbers(design, "rh_pct", rule="rh")
-        mu_s0 = mu_s0 + params["c_rh"] * (rh - constants.rh_ref_pct)
-    elif "rh_pct" in design.columns:
-        _numbers(design, "rh_pct", rule="rh")  # checked, copied, not used
+    beta_s = np.full(len(design), params["beta_s"])
+    if "rh_pct" in design.columns:
+        rh = _numbers(design, "rh_pct", rule="rh")  # checked and copied even if not used
+        mu_s0 = humidity_law(rh, value=mu_s0, c_rh=params.get("c_rh", 0.0), constants=constants)
+        beta_s = humidity_law(rh, value=beta_s, c_rh=params.get("c_rh_beta_s", 0.0),
+                              constants=constants)
     _check_positive_mu(design, mu_s0, "mu_s0")
+    bad = np.flatnonzero(beta_s < 0)
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        raise InputError(f"beta_s = {beta_s[bad[0]]:.4g} at this humidity is negative "
+                         "(aging strengthens) with these parameters", file=file, row=row)
     K = params["K"]
     sol = solve_stick_time(velocity_um_s=velocity, force_min_N=force_min, height_m=height_m,
-                           p_s0=K * mu_s0, q_s=K * params["beta_s"], constants=constants)
+                           p_s0=K * mu_s0, q_s=K * beta_s, constants=constants)
     regime = np.array([REGIME_NAMES[Regime(r)] for r in sol.regime], dtype=object)
-    return {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
+    observed = {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
+    if fitted_level:  # the level's observation, on the rows that slip (DESIGN.md §3)
+        observed = {"force_min_N": np.where(sol.regime == Regime.STICK_SLIP, force_min,
+                                            np.nan), **observed}
+    return observed
 
 
 def _slider_stickslip(design, params, constants):
@@ -301,18 +334,26 @@ _FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,
 
 # How each observed column is noised: "log" multiplicative log-normal, "abs"
 # additive normal with sd REL·value; absent: written noise-free.
-_NOISE = {"force_N": "log", "force_max_N": "log", "mu": "abs", "tilt_deg": "abs"}
+_NOISE = {"force_N": "log", "force_max_N": "log", "force_min_N": "abs", "mu": "abs",
+          "tilt_deg": "abs"}
 
 
-def _add_noise(observed, noise_rel, seed):
-    """Noise every noisy column of ``observed`` in place; columns draw in a fixed order."""
+def _add_noise(observed, noise_rel, seed, absolute_sd=None):
+    """Noise every noisy column of ``observed`` in place; columns draw in a fixed order.
+
+    ``absolute_sd``: ``{column: sd}`` of columns noised with that absolute sd
+    instead of ``REL·value`` (the F_min level's ``sigma_f_min`` [N]).
+    """
     rng = np.random.default_rng(seed)
+    absolute_sd = absolute_sd or {}
     for name, values in observed.items():
         kind = _NOISE.get(name)
         if kind is None:
             continue
         z = rng.standard_normal(len(values))
-        if kind == "log":
+        if name in absolute_sd:
+            observed[name] = values + absolute_sd[name] * z
+        elif kind == "log":
             observed[name] = values * np.exp(noise_rel * z)
         else:
             observed[name] = values + noise_rel * np.abs(values) * z
@@ -373,14 +414,19 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
                              file=design.attrs.get("file"), column=name)
 
     observed = _FORWARD[scene](design, params, constants)
-    if noise_rel > 0:
-        _add_noise(observed, float(noise_rel), int(seed))
-        if scene in ("stickslip", "slider_stickslip"):  # the stick time of the observed F_max
+    absolute = {"force_min_N": params["sigma_f_min"]} if (
+        "force_min_N" in observed and "sigma_f_min" in params) else {}
+    if absolute and not params["sigma_f_min"] >= 0:
+        raise UsageError(f"sigma_f_min must be >= 0, got {params['sigma_f_min']}")
+    if noise_rel > 0 or any(absolute.values()):
+        _add_noise(observed, float(noise_rel), int(seed), absolute)
+        if scene in ("stickslip", "slider_stickslip"):  # the stick times of the observed forces
             stiffness = (_numbers(design, "stiffness_N_m") if scene == "slider_stickslip"
                          else constants.stiffness_N_m)
             load_rate = stiffness * _numbers(design, "velocity_um_s") * 1e-6
-            observed["t_stick_s"] = (observed["force_max_N"]
-                                     - _numbers(design, "force_min_N")) / load_rate
+            start = observed["force_min_N"] if "force_min_N" in observed else \
+                _numbers(design, "force_min_N")
+            observed["t_stick_s"] = (observed["force_max_N"] - start) / load_rate
     result = design.reset_index(drop=True)
     for name, values in observed.items():
         result[name] = values
@@ -436,8 +482,9 @@ def command_simulate(args) -> int:
     unused = sorted(set(params) - _used_parameters(args.scene, design, params))
     note = f"; unused parameters: {', '.join(unused)}" if unused else ""
     if args.scene in ("stickslip", "slider_stickslip"):
-        inverted = int(np.sum(result["force_max_N"].to_numpy()
-                              <= _numbers(design, "force_min_N")))
+        start = result["force_min_N"].to_numpy(float) if "force_min_N" in result else \
+            _numbers(design, "force_min_N")
+        inverted = int(np.sum(result["force_max_N"].to_numpy() <= start))
         if inverted:
             note += f"; warning: {inverted} rows with force_max_N <= force_min_N (noise)"
     print(f"janssen simulate: {args.scene}, {len(table)} rows -> {args.output} "
@@ -456,5 +503,7 @@ def _used_parameters(scene, design, params) -> set:
     if scene == "slider_stickslip":
         return {"mu_s0_slider", "beta_s_slider"}
     if scene == "stickslip":
-        return {"K", "mu_s0", "beta_s"} | ({"c_rh"} if "rh_pct" in cols else set())
+        level = set() if "force_min_N" in cols else {"f_min", "f_min_slope", "sigma_f_min"}
+        return {"K", "mu_s0", "beta_s"} | level | (
+            {"c_rh", "c_rh_beta_s"} if "rh_pct" in cols else set())
     return {"mu_s_static"} | ({"K"} if "height_mm" in cols else set())

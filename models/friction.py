@@ -6,6 +6,8 @@ Logs are base 10: the paper's ``α = 2·log(e)·H·K·βs/R`` implies it::
     µs(t)     = µs0 + βs·log10(t / 1 s)          µs0 is µs at t = 1 s
     µs        = tan θ                             tripod on a tilted plate
     α         = 2·log10(e)·H·K·βs / R             effective power law S ∝ t^α
+    x(RH)     = x + c_rh·(RH − RH_ref)            humidity on µs0 and on βs
+    F_min(V)  = f_min + f_min_slope·log10(V/V_ref)  force after a slip [N]
 
 All functions run on NumPy and PyTensor inputs and broadcast.
 """
@@ -16,7 +18,7 @@ from .backend import namespace
 from .constants import PAPER, Constants
 
 __all__ = ["mu_dynamic", "mu_static_aged", "aging_exponent", "aging_exponent_of_product",
-           "mu_from_tilt"]
+           "mu_from_tilt", "humidity_law", "force_min_level"]
 
 LOG10_E = math.log10(math.e)
 
@@ -96,3 +98,45 @@ def mu_from_tilt(tilt_deg):
     """Static friction of a tripod from its sliding angle ``θ`` [deg]: ``µs = tan θ``."""
     xp = namespace(tilt_deg)
     return xp.tan(tilt_deg * (math.pi / 180.0))
+
+
+def humidity_law(rh_pct, *, value, c_rh, constants: Constants = PAPER):
+    """A friction parameter at humidity ``RH``: ``value + c_rh·(RH − RH_ref)``.
+
+    The linear humidity law of DESIGN.md §2, on ``µs0`` (slope ``c_rh_s``) and on
+    the aging rate ``βs`` (slope ``c_rh_beta_s``): the paper finds aging strongly
+    humidity-dependent (ΔF against RH at 50 nm/s).
+
+    Parameters
+    ----------
+    rh_pct : array_like or TensorVariable
+        Relative humidity [%].
+    value : float, array_like or TensorVariable
+        The parameter at ``RH_ref``.
+    c_rh : float or TensorVariable
+        Its slope [1/%].
+    constants : Constants
+        Supplies ``RH_ref`` [%].
+    """
+    return value + c_rh * (rh_pct - constants.rh_ref_pct)
+
+
+def force_min_level(velocity_um_s, *, f_min, f_min_slope=0.0, constants: Constants = PAPER):
+    """The force after a slip, ``F_min(V) = f_min + f_min_slope·log10(V/V_ref)`` [N].
+
+    The paper (Fig. 3) finds ``F_min`` constant in ``V`` ("no noticeable
+    variation"); the slope lets the data test that against zero.
+
+    Parameters
+    ----------
+    velocity_um_s : array_like or TensorVariable
+        Driving velocity ``V`` [µm/s], positive.
+    f_min : float or TensorVariable
+        The level at ``V_ref`` [N].
+    f_min_slope : float or TensorVariable
+        Change per decade of ``V`` [N].
+    constants : Constants
+        Supplies ``V_ref`` [µm/s].
+    """
+    xp = namespace(velocity_um_s, f_min, f_min_slope)
+    return f_min + f_min_slope * xp.log10(velocity_um_s / constants.v_ref_um_s)

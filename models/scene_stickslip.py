@@ -144,6 +144,8 @@ def stickslip_initial(frame, constants) -> dict:
     and least squares of the observed ``F_min`` on log10 V."""
     c, init = constants, {}
     f = frame[stick_slip_mask(frame)]
+    if not len(f):  # steady rows only: the priors' centres
+        return init
     h = f["height_mm"] * 1e-3 if "height_mm" in f else DEFAULT_HEIGHT_M
     kmu = invert_janssen(f["force_max_N"], h, constants=c)
     fmin = f["force_min_N"].to_numpy(float)
@@ -152,14 +154,13 @@ def stickslip_initial(frame, constants) -> dict:
     coef = least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
     if coef is not None:
         init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
-    if len(f):
-        d = _decades(f, c)
-        line = least_squares(fmin, [np.ones(len(d)), d]) if np.ptp(d) > 0 else None
-        level, slope = (float(line[0]), float(line[1])) if line is not None else \
-            (float(np.mean(fmin)), 0.0)
-        residual = fmin - level - slope * d
-        init.update(f_min=level, f_min_slope=slope,
-                    sigma_f_min=max(float(np.std(residual)), 1e-3 * abs(level)))
+    d = _decades(f, c)
+    line = least_squares(fmin, [np.ones(len(d)), d]) if np.ptp(d) > 0 else None
+    level, slope = (float(line[0]), float(line[1])) if line is not None else \
+        (float(np.mean(fmin)), 0.0)
+    residual = fmin - level - slope * d
+    init.update(f_min=level, f_min_slope=slope,
+                sigma_f_min=max(float(np.std(residual)), 1e-3 * abs(level)))
     return init
 
 
@@ -191,16 +192,19 @@ def _force_min_level(builder, frame, held, stick, constants):
     """
     import pymc as pm
 
+    from .friction import force_min_level
+    from .priors import prior_for
+
     known = known_force_min(frame)
-    d = _decades(frame, constants)
+    v = frame["velocity_um_s"].to_numpy(float)
     if known is not None:
         builder.fixed["f_min"] = known
         return known * np.ones(len(frame))
     if "f_min_slope" not in held:
         return builder.plain("f_min") * np.ones(len(frame))
     if "f_min" in builder.fixed or "f_min_slope" in builder.fixed:
-        return builder.plain("f_min") + builder.plain("f_min_slope") * d
-    from .priors import prior_for
+        return force_min_level(v, f_min=builder.plain("f_min"),
+                               f_min_slope=builder.plain("f_min_slope"), constants=constants)
 
     first = len(builder.reported)
     slope = builder.plain("f_min_slope")
@@ -215,25 +219,28 @@ def _force_min_level(builder, frame, held, stick, constants):
     level = pm.Deterministic("f_min", anchor - slope * d_anchor)
     pm.Potential("prior_f_min", pm.logp(prior.pymc_dist(), level))
     builder.reported.insert(first, "f_min")
-    return level + slope * d
+    return force_min_level(v, f_min=level, f_min_slope=slope, constants=constants)
 
 
 def _aging_products(builder, frame, held, constants):
     """``K·µs0(RH)`` and ``K·βs(RH)`` of every row (declares them and their RH slopes)."""
     import pytensor.tensor as pt
 
+    from .friction import humidity_law
+
     n = len(frame)
-    d_rh = (frame["rh_pct"].to_numpy(float) - constants.rh_ref_pct) if "rh_pct" in frame \
-        else np.zeros(n)
+    rh = frame["rh_pct"].to_numpy(float) if "rh_pct" in frame else None
     p_s0 = builder.times_k("mu_s0")
     if "c_rh_s" in held:
-        p_s0 = p_s0 + builder.times_k("c_rh_s") * d_rh
-    q_s = builder.times_k("beta_s") if "beta_s" in held else 0.0
+        p_s0 = humidity_law(rh, value=p_s0, c_rh=builder.times_k("c_rh_s"), constants=constants)
+    q_ref = builder.times_k("beta_s") if "beta_s" in held else 0.0
+    q_s = q_ref
     if "c_rh_beta_s" in held:
         # βs(RH) ≥ 0: a row the slope would give negative aging has none (the data keep
         # every row's βs positive; the clip only guards the solver during warm-up).
-        q_s = pt.maximum(q_s + builder.times_k("c_rh_beta_s") * d_rh, 0.0)
-    return p_s0 * pt.ones(n), q_s * pt.ones(n), q_s
+        q_s = pt.maximum(humidity_law(rh, value=q_ref, c_rh=builder.times_k("c_rh_beta_s"),
+                                      constants=constants), 0.0)
+    return p_s0 * pt.ones(n), q_s * pt.ones(n), q_ref
 
 
 def column_stickslip(builder, frame, held, constants, observed):

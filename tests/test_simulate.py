@@ -271,9 +271,13 @@ def test_noise_reproducible_and_of_the_documented_size():
     assert 0.027 < sd < 0.033, f"slider relative sd {sd:.4f}, expected 0.03 (absolute REL·mu)"
 
 
+#: The bundled stick-slip design's F_min level (data/make_data.sh).
+LEVEL = dict(f_min=6.92, f_min_slope=0.0, sigma_f_min=0.03)
+
+
 def test_cli_noise_same_seed_same_bytes(tmp_path):
     design = DATA / "designs" / "stickslip.csv"
-    sets = [f"{k}={v}" for k, v in STICK.items()]
+    sets = [f"{k}={v}" for k, v in {**STICK, **LEVEL}.items()]
     outs = {}
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
         simulate_cli("stickslip", design, tmp_path / f"{name}.csv", *sets, noise=0.01, seed=seed)
@@ -287,7 +291,50 @@ def test_cli_noise_same_seed_same_bytes(tmp_path):
             assert float(row["force_max_N"]) == pytest.approx(
                 float(row["force_min_N"]) + load, rel=1e-8)
         else:
-            assert row["force_max_N"] == row["t_stick_s"] == ""
+            assert row["force_max_N"] == row["t_stick_s"] == row["force_min_N"] == ""
+
+
+def test_stickslip_f_min_level_slope_and_humidity_on_beta_s(tmp_path):
+    """A design without force_min_N: the stick time is the root of g at the level
+    F_min(V) = f_min + f_min_slope·log10(V) with βs(RH) = βs + c_rh_beta_s·(RH − 40),
+    checked against the independent reference g; F_min is written on stick-slip rows
+    only (exact with --noise 0 and no sigma_f_min)."""
+    rows = [(0.01, 30), (0.1, 45), (1, 60), (100, 45)]
+    design = write_csv(tmp_path / "d.csv", ["velocity_um_s", "rh_pct"], rows)
+    level = dict(f_min=6.9, f_min_slope=0.2, c_rh_beta_s=0.0004)
+    out = simulate_cli("stickslip", design, tmp_path / "o.csv",
+                       *[f"{k}={v}" for k, v in {**STICK, **level}.items()])
+    assert [r["regime"] for r in out] == ["stick-slip"] * 3 + ["steady"], out
+    assert out[-1]["force_min_N"] == "", "a steady row carries no F_min"
+    for (v, rh), row in zip(rows[:3], out, strict=False):
+        fmin = 6.9 + 0.2 * math.log10(v)
+        beta = 0.018 + 0.0004 * (rh - 40)
+        assert float(row["force_min_N"]) == pytest.approx(fmin, rel=1e-9), row
+        t = float(row["t_stick_s"])
+        g = stick_gap_ref(t, v=v, fmin=fmin, h=0.077, K=1.08, mu_s0=0.125, beta_s=beta)
+        assert abs(g) < 1e-8 * float(row["force_max_N"]), f"V={v}, RH={rh}: g(t) = {g}"
+
+
+def test_stickslip_sigma_f_min_is_the_absolute_noise_of_f_min(tmp_path):
+    """--set sigma_f_min: the written F_min scatter about the level with that sd [N]
+    (a sample sd of 400 rows lies within ±10 % of it), F_max keeps the --noise REL."""
+    design = write_csv(tmp_path / "d.csv", ["velocity_um_s"], [[0.1]] * 400)
+    out = simulate_cli("stickslip", design, tmp_path / "o.csv",
+                       *[f"{k}={v}" for k, v in STICK.items()], "f_min=6.9",
+                       "sigma_f_min=0.05", noise=0.01, seed=2)
+    fmin = np.array([float(r["force_min_N"]) for r in out])
+    sd = fmin.std(ddof=1)
+    assert 0.045 < sd < 0.055, f"F_min sd {sd:.4f} N, expected 0.05"
+    assert abs(fmin.mean() - 6.9) < 4 * 0.05 / math.sqrt(400), fmin.mean()
+
+
+def test_stickslip_level_and_design_force_min_are_exclusive(tmp_path):
+    design = write_csv(tmp_path / "d.csv", ["velocity_um_s", "force_min_N"], [[0.1, 6.2]])
+    proc = janssen_cli("simulate", "stickslip", "--design", design, "--set", "K=1.08",
+                       "--set", "mu_s0=0.125", "--set", "beta_s=0.018", "--set", "f_min=6.9",
+                       "-o", tmp_path / "o.csv")
+    assert proc.returncode == 2 and "give one" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "o.csv").exists()
 
 
 # ---------------------------------------------------------------------------
@@ -391,7 +438,8 @@ def test_python_api_errors_are_input_errors():
         simulate("static", design, params={})
     with pytest.raises(InputError, match="unknown parameter"):
         simulate("static", design, params={"mu_s": 0.17})
-    assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s",
+    assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
+                               "f_min", "f_min_slope", "sigma_f_min",
                                "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static",
                                "mu_s0_slider", "beta_s_slider"}
 
