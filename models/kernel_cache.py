@@ -56,8 +56,10 @@ def cache_directory(key: str) -> Path:
     return base / f"numba-{key}"
 
 
-def _cache_classes(directory: Path, key: str):
-    """Numba cache classes that store in ``directory`` and key every entry on ``key``."""
+def _cache_class(directory: Path, key: str, name: str):
+    """A Numba cache class that stores in ``directory`` and keys every entry on ``key``
+    and ``name`` (closures built by one factory share a qualname, so the name keeps
+    them apart: the column's and the slider's row drivers have the same signature)."""
     from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
 
     class SourceKeyedLocator(_CacheLocator):
@@ -74,7 +76,7 @@ def _cache_classes(directory: Path, key: str):
             return key
 
         def get_disambiguator(self):
-            return key[:8]
+            return f"{name}-{key[:8]}"
 
         @classmethod
         def from_function(cls, py_func, py_file):
@@ -89,13 +91,14 @@ def _cache_classes(directory: Path, key: str):
         def _index_key(self, sig, codegen):
             # Not the closure's pickled cells (new random ids in every process): the
             # source key, which covers everything the closure's code can call.
-            return (sig, codegen.magic_tuple(), key)
+            return (sig, codegen.magic_tuple(), key, name)
 
     return SourceKeyedCache
 
 
-def enable_source_keyed_cache(dispatchers) -> Path | None:
-    """Give each Numba dispatcher the source-keyed on-disk cache.
+def enable_source_keyed_cache(dispatchers: dict) -> Path | None:
+    """Give each Numba dispatcher of ``{name: dispatcher}`` the source-keyed on-disk
+    cache (entries named ``name``).
 
     Returns the cache directory, or None (dispatchers left uncached) when the
     cache is turned off or its directory cannot be created or written.
@@ -110,7 +113,6 @@ def enable_source_keyed_cache(dispatchers) -> Path | None:
             return None
     except OSError:
         return None
-    cache_class = _cache_classes(directory, key)
-    for dispatcher in dispatchers:
-        dispatcher._cache = cache_class(dispatcher.py_func)
+    for name, dispatcher in dispatchers.items():
+        dispatcher._cache = _cache_class(directory, key, name)(dispatcher.py_func)
     return directory

@@ -182,12 +182,15 @@ def _rows(*arrays):
     return arrays[0].shape, [np.ascontiguousarray(a).reshape(-1) for a in arrays]
 
 
-def stick_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None):
+def stick_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None,
+               jacobian=False):
     """Stick time and regime of each row by the loop of :mod:`.stick_loops`.
 
-    For finite inputs with ``q ≥ 0`` (unchecked: :func:`solve_stick_time`
-    checks, the Op replaces rows outside the model). Returns ``(t, regime)``
-    of the broadcast shape, ``t = 0`` where there is no slip.
+    Unchecked inputs (:func:`solve_stick_time` checks): a row with a non-finite
+    input or ``q < 0`` is ``NEVER_SLIPS``. Returns ``(t, regime)`` of the
+    broadcast shape, ``t = 0`` where there is no slip, and with ``jacobian`` also
+    ``jac`` (shape ``(5,) + shape``): ``jac[j]`` is ``dt/d(input j)`` of ``(V,
+    F_min, H, p_s0, q_s)`` by the implicit-function theorem (0 without a slip).
 
     ``compiled`` selects the Numba-compiled loop (True), the interpreted one
     (False) or :data:`FAST_SOLVERS` (None); both run the same source.
@@ -195,9 +198,10 @@ def stick_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None
     shape, flat = _rows(v, fmin, h, p0, q)
     c = constants
     stick = loops(compiled=FAST_SOLVERS if compiled is None else compiled).stick
-    t, regime = stick(*flat, c.radius_m, c.weight_per_height_N_m, c.stiffness_N_m, HORIZON_S,
-                      MAX_ITER, RTOL)
-    return t.reshape(shape), regime.reshape(shape)
+    t, regime, jac = stick(*flat, np.full(flat[0].size, c.stiffness_N_m), c.radius_m,
+                           c.weight_per_height_N_m, HORIZON_S, MAX_ITER, RTOL)
+    out = t.reshape(shape), regime.reshape(shape)
+    return (*out, jac[:5].reshape((5,) + shape)) if jacobian else out
 
 
 def peak_rows(v, h, p0, q, constants: Constants = PAPER, *, compiled=None):
@@ -333,17 +337,20 @@ def slider_stick_gap(t_s, *, velocity_um_s, force_min_N, stiffness_N_m, normal_l
         force_min_N + load_rate * t_s)
 
 
-def slider_rows(v, fmin, normal_load, mu0, beta, stiffness, *, compiled=None):
+def slider_rows(v, fmin, normal_load, mu0, beta, stiffness, *, compiled=None,
+                jacobian=False):
     """Stick time and regime of each slider row by the loop of :mod:`.stick_loops`.
 
-    Unchecked inputs (``βs ≥ 0``, finite; :func:`solve_slider_stick_time`
-    checks). Returns ``(t, regime)`` of the broadcast shape, ``t = 0`` where
-    there is no slip.
+    Unchecked inputs (:func:`solve_slider_stick_time` checks; a non-finite row
+    or ``βs < 0`` is ``NEVER_SLIPS``). Returns ``(t, regime)`` of the broadcast
+    shape, ``t = 0`` where there is no slip, and with ``jacobian`` also ``jac``
+    (shape ``(6,) + shape``, ``dt/d`` each of ``(V, F_min, F_N, µs0, βs, k)``).
     """
     shape, flat = _rows(v, fmin, normal_load, mu0, beta, stiffness)
     slider = loops(compiled=FAST_SOLVERS if compiled is None else compiled).slider
-    t, regime = slider(*flat, HORIZON_S, MAX_ITER, RTOL)
-    return t.reshape(shape), regime.reshape(shape)
+    t, regime, jac = slider(*flat, 1.0, 1.0, HORIZON_S, MAX_ITER, RTOL)
+    out = t.reshape(shape), regime.reshape(shape)
+    return (*out, jac.reshape((6,) + shape)) if jacobian else out
 
 
 def solve_slider_stick_time(*, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,

@@ -100,17 +100,20 @@ def build_loops(jit) -> Loops:
     Returns
     -------
     Loops
-        ``stick(v, fmin, h, p0, q, radius, weight, stiffness, horizon,
-        max_iter, rtol) -> (t, regime)`` over 1-d float arrays (``V`` [µm/s],
-        ``F_min`` [N], ``H`` [m], ``p_s0``, ``q_s`` ≥ 0, the column radius
-        [m], its weight per height [N/m], the probe stiffness [N/m], the
-        horizon [s]), with ``t = 0`` where the regime is not stick-slip;
-        ``peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon,
-        max_iter, utol) -> t_peak`` [s]; and ``slider(v, fmin, normal_load, mu0,
-        beta, stiffness, horizon, max_iter, rtol) -> (t, regime)`` for a slider
-        on a spring (``F_N`` [N], ``µs0``, ``βs`` ≥ 0 and the spring's ``k``
-        [N/m] per row). ``stick`` and ``slider`` run the same Newton iteration
-        (``newton_of``), each with its strength law.
+        ``stick(v, fmin, h, p0, q, k, radius, weight, horizon, max_iter, rtol) ->
+        (t, regime, jac)`` over 1-d float arrays (``V`` [µm/s], ``F_min`` [N], ``H``
+        [m], ``p_s0``, ``q_s``, the probe stiffness ``k`` [N/m] per row; the column
+        radius [m], its weight per height [N/m], the horizon [s]), with ``t = 0``
+        where the regime is not stick-slip and ``jac[j]`` the implicit-function
+        derivative of ``t`` in input ``j`` of ``(V, F_min, H, p_s0, q_s, k)`` (0
+        without a slip); ``slider(v, fmin, normal_load, mu0, beta, k, radius,
+        weight, horizon, max_iter, rtol)``, the same for a slider on a spring
+        (``F_N`` [N], ``µs0``, ``βs``; radius and weight unused); and ``peak(v, h,
+        p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol) ->
+        (t_peak, g′, g″, g‴, jac)``. ``stick`` and ``slider`` are one row driver
+        (``rows_of``) and one Newton iteration (``newton_of``), each with its
+        strength law; a row with a non-finite input or an aging rate below 0 is
+        ``NEVER_SLIPS``.
     """
     where, absolute = jit(_where), jit(_absolute)
     maximum, minimum, log, exp, expm1 = (jit(f) for f in (_maximum, _minimum, _log, _exp,
@@ -146,9 +149,41 @@ def build_loops(jit) -> Loops:
         return s, s * dlog_exprel(x) * alpha / t
 
     @jit
+    def column_partials(t, h, p0, q, radius, log_weight, unused):
+        # ∂S/∂H, ∂S/∂p_s0, ∂S/∂q_s at fixed t: S = wH·exprel(x), x = 2(p0 + q log10 t)H/R.
+        lt = log(t) / LN10
+        x = 2.0 * (p0 + q * lt) * h / radius
+        s = exp(log_weight + log_exprel(x))
+        sd = s * dlog_exprel(x) * 2.0 * h / radius
+        return s * (1.0 + dlog_exprel(x) * x) / h, sd, sd * lt
+
+    @jit
+    def column_start(fmin, rate, h, p0, q, radius, weight, log_horizon):
+        # t₀ = (S(horizon) − F_min)/(kV), right of the roots; α ≥ 1 never slips.
+        alpha = alpha_of(h, q, radius)
+        log_weight = log(weight * h)
+        x_h = 2.0 * (p0 + q * log_horizon) * h / radius
+        t = (exp(log_weight + log_exprel(x_h)) - fmin) / rate
+        return t, alpha >= 1, radius, log_weight, alpha
+
+    @jit
     def slider_strength(t, normal_load, mu0, beta, unused_a, unused_b, unused_c):
         # S(t) = F_N (µs0 + βs log10 t) and dS/dt = F_N βs / (t ln 10).
         return normal_load * (mu0 + beta * log(t) / LN10), normal_load * beta / (t * LN10)
+
+    @jit
+    def slider_partials(t, normal_load, mu0, beta, unused_a, unused_b, unused_c):
+        # ∂S/∂F_N, ∂S/∂µs0, ∂S/∂βs at fixed t.
+        lt = log(t) / LN10
+        return mu0 + beta * lt, normal_load, normal_load * lt
+
+    @jit
+    def slider_start(fmin, rate, normal_load, mu0, beta, unused_radius, unused_weight,
+                     log_horizon):
+        # The slider's strength F_N(µs0 + βs log10 t) grows slower than any power of t,
+        # so g is concave for every βs ≥ 0: no α ≥ 1 case.
+        t = (normal_load * (mu0 + beta * log_horizon) - fmin) / rate
+        return t, False, 0.0, 0.0, 0.0
 
     def newton_of(strength_of):
         """The Newton iteration from the right on g(t) = S(t) − F_min − rate·t, for one
@@ -177,59 +212,54 @@ def build_loops(jit) -> Loops:
 
         return newton
 
-    column_newton = newton_of(column_strength)
-    slider_newton = newton_of(slider_strength)
+    def rows_of(start_of, strength_of, partials_of):
+        """The row driver of one strength law, written once: start, typed outcomes,
+        Newton, and the implicit-function gradient ``dt/dθ = −(∂g/∂θ)/(∂g/∂t)``."""
+        newton = newton_of(strength_of)
 
-    @jit
-    def stick(v, fmin, h, p0, q, radius, weight, stiffness, horizon, max_iter, rtol):
-        n = v.size
-        t_out = np.zeros(n)
-        regime = np.zeros(n, dtype=np.int8)
-        log_horizon = log(horizon) / LN10
-        for i in range(n):
-            rate = stiffness * v[i] * 1e-6
-            alpha = alpha_of(h[i], q[i], radius)
-            log_weight = log(weight * h[i])
-            x_h = 2.0 * (p0[i] + q[i] * log_horizon) * h[i] / radius
-            t = (exp(log_weight + log_exprel(x_h)) - fmin[i]) / rate  # g(t) ≤ 0: right of roots
-            if t <= 0:
-                regime[i] = 1  # STEADY: the strength never catches the load
-                continue
-            if alpha >= 1 or t > horizon:
-                regime[i] = 2  # NEVER_SLIPS
-                continue
-            t, ok = column_newton(t, fmin[i], rate, h[i], p0[i], q[i], radius, log_weight,
-                                  alpha, max_iter, rtol)
-            if ok:
+        @jit
+        def rows(v, fmin, a, b, c, k, radius, weight, horizon, max_iter, rtol):
+            n = v.size
+            t_out = np.zeros(n)
+            regime = np.zeros(n, dtype=np.int8)
+            jac = np.zeros((6, n))
+            log_horizon = log(horizon) / LN10
+            for i in range(n):
+                finite = (np.isfinite(v[i]) and np.isfinite(fmin[i]) and np.isfinite(a[i])
+                          and np.isfinite(b[i]) and np.isfinite(c[i]) and np.isfinite(k[i]))
+                if not finite or c[i] < 0:
+                    # a sampler's proposal outside the model (no aging rate below 0):
+                    # no slip, not an error, and the other rows are left alone
+                    regime[i] = 2  # NEVER_SLIPS
+                    continue
+                rate = k[i] * v[i] * 1e-6
+                t, never, d, e, f = start_of(fmin[i], rate, a[i], b[i], c[i], radius, weight,
+                                             log_horizon)
+                if t <= 0:
+                    regime[i] = 1  # STEADY: the strength never catches the load
+                    continue
+                if never or t > horizon:
+                    regime[i] = 2  # NEVER_SLIPS
+                    continue
+                t, ok = newton(t, fmin[i], rate, a[i], b[i], c[i], d, e, f, max_iter, rtol)
+                if not ok:
+                    regime[i] = 1
+                    continue
                 t_out[i] = t
-            else:
-                regime[i] = 1
-        return t_out, regime
+                slope = strength_of(t, a[i], b[i], c[i], d, e, f)[1] - rate  # ∂g/∂t < 0
+                ds_a, ds_b, ds_c = partials_of(t, a[i], b[i], c[i], d, e, f)
+                jac[0, i] = k[i] * 1e-6 * t / slope  # ∂g/∂V = −k t
+                jac[1, i] = 1.0 / slope  # ∂g/∂F_min = −1
+                jac[2, i] = -ds_a / slope
+                jac[3, i] = -ds_b / slope
+                jac[4, i] = -ds_c / slope
+                jac[5, i] = v[i] * 1e-6 * t / slope  # ∂g/∂k = −V t
+            return t_out, regime, jac
 
-    @jit
-    def slider(v, fmin, normal_load, mu0, beta, stiffness, horizon, max_iter, rtol):
-        # The slider's strength F_N(µs0 + βs log10 t) grows slower than any power of t,
-        # so g is concave for every βs ≥ 0: no α ≥ 1 case; the spring k is per row.
-        n = v.size
-        t_out = np.zeros(n)
-        regime = np.zeros(n, dtype=np.int8)
-        log_horizon = log(horizon) / LN10
-        for i in range(n):
-            rate = stiffness[i] * v[i] * 1e-6
-            t = (normal_load[i] * (mu0[i] + beta[i] * log_horizon) - fmin[i]) / rate
-            if t <= 0:
-                regime[i] = 1  # STEADY
-                continue
-            if t > horizon:
-                regime[i] = 2  # NEVER_SLIPS: the root lies beyond the horizon
-                continue
-            t, ok = slider_newton(t, fmin[i], rate, normal_load[i], mu0[i], beta[i], 0.0, 0.0,
-                                  0.0, max_iter, rtol)
-            if ok:
-                t_out[i] = t
-            else:
-                regime[i] = 1
-        return t_out, regime
+        return rows
+
+    stick = rows_of(column_start, column_strength, column_partials)
+    slider = rows_of(slider_start, slider_strength, slider_partials)
 
     @jit
     def phi(u, log_alpha, log_rate, h, p0, q, radius, weight):
@@ -345,11 +375,11 @@ def loops(*, compiled=True) -> Loops:
             built = build_loops(numba.njit(cache=False))
             # Numba's cache=True cannot cache these closures; kernel_cache keys an
             # on-disk cache on the source of every module they run instead.
-            enable_source_keyed_cache(built)
+            enable_source_keyed_cache(built._asdict())
             one = np.ones(1)
-            built.stick(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13)  # compile now,
-            built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)  # not mid-fit
-            built.slider(one, one, one, one, one, one, 1.0, 1, 1e-13)
+            for rows in (built.stick, built.slider):  # compile (or load) now, not mid-fit
+                rows(one, one, one, one, one, one, 1.0, 1.0, 1.0, 1, 1e-13)
+            built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
         except Exception:  # no working Numba: the same loops, interpreted
             built = interpreted_loops()
         _LOOPS.append(built)

@@ -32,54 +32,27 @@ from .stick import (
     continued_stick_time,
     peak_slope_rows,
     slider_peak_curvature,
-    slider_rows,
-    slider_stick_gap,
     stick_gap,
-    stick_rows,
 )
 from .stick_loops import loops
 
 __all__ = ["StickTimeOp", "PeakTimeOp", "stick_time_tensor", "peak_gap_tensor",
            "slider_stick_time_tensor", "peak_tensor", "continued_stick_time_tensor",
-           "slider_continued_stick_time_tensor", "LAWS", "register_numba"]
-
-
-def _column_rows(inputs, constants):
-    return stick_rows(*inputs, constants)
-
-
-def _column_gap(t, inputs, constants):
-    v, fmin, h, p0, q = inputs
-    return stick_gap(t, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
-                     constants=constants)
-
-
-def _slider_rows(inputs, constants):
-    return slider_rows(*inputs)
-
-
-def _slider_gap(t, inputs, constants):
-    v, fmin, fn, mu0, beta, k = inputs
-    return slider_stick_gap(t, velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k,
-                            normal_load_N=fn, mu_s0=mu0, beta_s=beta)
-
-
-#: Strength laws of the stick-time Op: law -> (row solver, symbolic g(t)). Inputs are
-#: ``(V, F_min, H, K·µs0, K·βs)`` for the Janssen column and ``(V, F_min, F_N, µs0, βs,
-#: k)`` for a slider on a spring; the aging rate (index 4) must be ≥ 0 in both.
-LAWS = {"column": (_column_rows, _column_gap), "slider": (_slider_rows, _slider_gap)}
-
-
-def _outside_model(*inputs):
-    """Rows of a sampler proposal outside the model: an aging rate (``q_s`` or ``βs``,
-    the fifth input) below 0 or a non-finite value."""
-    finite = np.logical_and.reduce([np.isfinite(a) for a in inputs])
-    return (inputs[4] < 0) | ~finite
+           "slider_continued_stick_time_tensor", "register_numba"]
 
 
 class StickTimeOp(Op):
-    """Larger root of ``g(t)`` per row, and the regime (:class:`.stick.Regime`), for a
-    strength law of :data:`LAWS` (``law``: ``"column"`` or ``"slider"``)."""
+    """Larger root of ``g(t)`` per row, the regime (:class:`.stick.Regime`) and
+    ``dt/dθ``, for the strength law ``law`` (``"column"`` or ``"slider"``).
+
+    Inputs ``(V, F_min, H, K·µs0, K·βs, k)`` for the Janssen column and ``(V,
+    F_min, F_N, µs0, βs, k)`` for a slider on a spring. Outputs ``(t, regime,
+    jac)``: ``jac[j] = dt/d(input j)``, the implicit-function theorem ``−(∂g/∂θ)/
+    (∂g/∂t)`` evaluated by the row loop in closed form (0 on rows without a slip),
+    which is the whole gradient: the graph holds no symbolic copy of ``g``. A
+    proposal outside the model (an aging rate below 0, a non-finite value) is a
+    row that never slips, not an error, and leaves the other rows alone.
+    """
 
     __props__ = ("constants", "law")
 
@@ -92,38 +65,35 @@ class StickTimeOp(Op):
         ndim = inputs[0].ndim
         t_type = pt.TensorType("float64", shape=(None,) * ndim)
         r_type = pt.TensorType("int8", shape=(None,) * ndim)
-        return Apply(self, inputs, [t_type(), r_type()])
+        jac_type = pt.TensorType("float64", shape=(6,) + (None,) * ndim)
+        return Apply(self, inputs, [t_type(), r_type(), jac_type()])
 
     def perform(self, node, inputs, outputs):
-        inputs = np.broadcast_arrays(*inputs)
-        # A sampler proposal outside the model is a row with no slip, not an error, and
-        # must leave the other rows alone: such rows are solved with harmless
-        # placeholders (all ones) and marked NEVER_SLIPS.
-        outside = _outside_model(*inputs)
-        if np.any(outside):
-            inputs = [np.where(outside, 1.0, a) for a in inputs]
-        t, regime = LAWS[self.law][0](inputs, self.constants)
-        regime = np.where(outside, Regime.NEVER_SLIPS, regime).astype(np.int8)
-        outputs[0][0] = np.where(regime == Regime.STICK_SLIP, t, 0.0)
-        outputs[1][0] = regime
+        c = self.constants
+        shape = np.broadcast_shapes(*(np.shape(a) for a in inputs))
+        flat = [np.ascontiguousarray(np.broadcast_to(a, shape), dtype=float).reshape(-1)
+                for a in inputs]
+        rows = loops(compiled=stick.FAST_SOLVERS).stick if self.law == "column" else \
+            loops(compiled=stick.FAST_SOLVERS).slider
+        t, regime, jac = rows(*flat, c.radius_m, c.weight_per_height_N_m, HORIZON_S,
+                              stick.MAX_ITER, stick.RTOL)
+        outputs[0][0] = t.reshape(shape)
+        outputs[1][0] = regime.reshape(shape)
+        outputs[2][0] = jac.reshape((6, *shape))
 
     def infer_shape(self, node, shapes):
-        return [shapes[0], shapes[0]]
+        return [shapes[0], shapes[0], (6, *shapes[0])]
 
     def connection_pattern(self, node):
-        return [[True, False] for _ in node.inputs]
+        return [[True, False, True] for _ in node.inputs]
 
     def pullback(self, inputs, outputs, cotangents):
-        t, regime = outputs
-        g_out = cotangents[0]
-        ok = pt.eq(regime, Regime.STICK_SLIP)
-        # Hold t fixed (no recursion into this Op) and keep log10(t) finite.
-        t_fixed = pt.switch(ok, disconnected_grad(t), 1.0)
-        g = LAWS[self.law][1](t_fixed, inputs, self.constants)
-        dg_dt = pt.grad(g.sum(), t_fixed)
-        weight = pt.switch(ok, -g_out / pt.switch(ok, dg_dt, -1.0), 0.0)
-        return pt.grad((disconnected_grad(weight) * g).sum(), list(inputs),
-                       disconnected_inputs="ignore", return_disconnected="zero")
+        if not isinstance(cotangents[2].type, DisconnectedType):
+            raise NotImplementedError("StickTimeOp: the Jacobian output has no gradient")
+        if isinstance(cotangents[0].type, DisconnectedType):
+            return [pt.zeros_like(x) for x in inputs]
+        jac = outputs[2]
+        return [cotangents[0] * jac[j] for j in range(len(inputs))]
 
 
 class PeakTimeOp(Op):
@@ -195,8 +165,9 @@ def stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     the regime output carries no gradient. The gradient of ``t_stick_s`` is
     the implicit-function-theorem one.
     """
-    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
-    t, regime = _op(StickTimeOp, constants)(*inputs)
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                            constants.stiffness_N_m)
+    t, regime, _ = _op(StickTimeOp, constants)(*inputs)
     return t, regime
 
 
@@ -209,7 +180,7 @@ def slider_stick_time_tensor(*, velocity_um_s, force_min_N, stiffness_N_m, norma
     """
     inputs = _tensor_inputs(velocity_um_s, force_min_N, normal_load_N, mu_s0, beta_s,
                             stiffness_N_m)
-    t, regime = _op(StickTimeOp, PAPER, "slider")(*inputs)
+    t, regime, _ = _op(StickTimeOp, PAPER, "slider")(*inputs)
     return t, regime
 
 
@@ -336,60 +307,20 @@ def register_numba() -> bool:
     if not hasattr(compiled.stick, "py_func"):  # Numba failed: the loops are interpreted
         return False
     stick_loop, peak_loop, slider_loop = compiled
-    never = np.int8(Regime.NEVER_SLIPS)
-
-    def _funcify_slider():
-        max_iter, rtol = stick.MAX_ITER, stick.RTOL
-
-        @numba_njit
-        def slider_time(v, fmin, fn, mu0, beta, k):
-            shape = v.shape
-            vf, ff, nf = v.ravel().copy(), fmin.ravel().copy(), fn.ravel().copy()
-            mf, bf, kf = mu0.ravel().copy(), beta.ravel().copy(), k.ravel().copy()
-            outside = np.zeros(vf.size, dtype=np.bool_)
-            for i in range(vf.size):
-                bad = not (np.isfinite(vf[i]) and np.isfinite(ff[i]) and np.isfinite(nf[i])
-                           and np.isfinite(mf[i]) and np.isfinite(bf[i])
-                           and np.isfinite(kf[i])) or bf[i] < 0
-                if bad:  # a proposal outside the model: no slip, harmless placeholders
-                    outside[i] = True
-                    vf[i], ff[i], nf[i], mf[i], bf[i], kf[i] = 1.0, 1.0, 1.0, 1.0, 1.0, 1.0
-            t, regime = slider_loop(vf, ff, nf, mf, bf, kf, HORIZON_S, max_iter, rtol)
-            for i in range(vf.size):
-                if outside[i]:
-                    regime[i] = never
-                    t[i] = 0.0
-            return t.reshape(shape), regime.reshape(shape)
-
-        return slider_time, source_version()
 
     @register_funcify_default_op_cache_key(StickTimeOp)
     def _funcify_stick(op, node=None, **kwargs):
-        if op.law == "slider":
-            return _funcify_slider()
-        c = op.constants
-        radius, weight, stiffness = c.radius_m, c.weight_per_height_N_m, c.stiffness_N_m
+        rows = stick_loop if op.law == "column" else slider_loop
+        radius, weight = op.constants.radius_m, op.constants.weight_per_height_N_m
         max_iter, rtol = stick.MAX_ITER, stick.RTOL
 
         @numba_njit
-        def stick_time(v, fmin, h, p0, q):
+        def stick_time(v, fmin, a, b, c, k):
             shape = v.shape
-            vf, ff, hf = v.ravel().copy(), fmin.ravel().copy(), h.ravel().copy()
-            pf, qf = p0.ravel().copy(), q.ravel().copy()
-            outside = np.zeros(vf.size, dtype=np.bool_)
-            for i in range(vf.size):
-                bad = not (np.isfinite(vf[i]) and np.isfinite(ff[i]) and np.isfinite(hf[i])
-                           and np.isfinite(pf[i]) and np.isfinite(qf[i])) or qf[i] < 0
-                if bad:  # a proposal outside the model: no slip, harmless placeholders
-                    outside[i] = True
-                    vf[i], ff[i], hf[i], pf[i], qf[i] = 1.0, 1.0, 1.0, 1.0, 1.0
-            t, regime = stick_loop(vf, ff, hf, pf, qf, radius, weight, stiffness, HORIZON_S,
-                                   max_iter, rtol)
-            for i in range(vf.size):
-                if outside[i]:
-                    regime[i] = never
-                    t[i] = 0.0
-            return t.reshape(shape), regime.reshape(shape)
+            t, regime, jac = rows(v.ravel().copy(), fmin.ravel().copy(), a.ravel().copy(),
+                                  b.ravel().copy(), c.ravel().copy(), k.ravel().copy(),
+                                  radius, weight, HORIZON_S, max_iter, rtol)
+            return t.reshape(shape), regime.reshape(shape), jac.reshape((6,) + shape)
 
         return stick_time, source_version()
 

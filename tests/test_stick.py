@@ -654,8 +654,8 @@ def test_loop_log_exprel_is_the_array_function_at_its_guards(runner):
     log_expected = np.log(weight * h) + special.log_exprel(z)
     built = loops(compiled=runner == "compiled")
     t0 = np.array([built.stick(np.array([v]), np.array([f_min]), np.array([h]),
-                               np.array([zi]), np.array([0.0]), R, weight, K_N_M, 1e300,
-                               0, 1e-13)[0][0] for zi in z])
+                               np.array([zi]), np.array([0.0]), np.array([K_N_M]), R, weight,
+                               1e300, 0, 1e-13)[0][0] for zi in z])
     miss = np.abs(t0 / np.exp(log_expected) - 1) / np.maximum(1.0, np.abs(log_expected))
     assert np.all(miss < 8 * np.finfo(float).eps), \
         f"{runner} loop exprel off by {miss.max():.1e} (per unit of log) at z = {z[miss.argmax()]}"
