@@ -18,10 +18,12 @@ its prior centre where only ``K·µ`` is identified) is the non-Bayesian
 baseline: its point estimate ± ``sqrt(diag(pcov))`` is scored like a
 posterior mean ± sd.
 
-It also times the default ``janssen fit --json`` against the plain PyMC
-script a user would write for the same model and data
-(:func:`plain_pymc_script`), both as subprocesses in one run, and writes the
-stability report (:mod:`.stability`).
+Its speed section (:func:`speed_table`, ``speed.json``, the README's
+"Speed") reproduces issue 16's table in one run: the default ``janssen fit
+--json`` against the plain PyMC script a user would write for the same
+model and data (:func:`plain_pymc_script`), pair by pair, then the
+stick-slip fit and the SBC runs, every one a subprocess timed in wall and
+CPU seconds. It also writes the stability report (:mod:`.stability`).
 
 Outputs in ``--out``: ``benchmark.csv`` (one row per scene, engine and
 budget), ``benchmark_parameters.csv`` (per parameter), ``error_vs_time.png``,
@@ -40,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["BENCHMARK_SCENES", "BUDGETS", "QUICK_BUDGETS", "run_benchmark", "plain_pymc_script",
-           "time_commands", "curve_fit_baseline", "command_benchmark"]
+           "time_commands", "speed_table", "format_speed", "SPEED_TARGETS", "curve_fit_baseline",
+           "command_benchmark"]
 
 #: Scene name -> bundled files fitted together.
 BENCHMARK_SCENES = {
@@ -333,60 +336,160 @@ def _janssen_cmd():
 
 
 def _timed(cmd, **kw):
+    """Wall time of ``cmd`` as a subprocess, and the process."""
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, **kw)
     return time.perf_counter() - start, proc
 
 
-def time_commands(*, repeats=3, stickslip=True) -> dict:
-    """Wall times of the commands a user runs, as subprocesses in this run.
+def _timed_cpu(cmd, **kw):
+    """``(wall s, CPU s, process)``: CPU is user + system of the child and its children,
+    the figure that a machine loaded by other jobs distorts least."""
+    import resource
 
-    ``janssen fit --json`` (default dataset) and the plain PyMC script are
-    run alternately ``repeats`` times, with seeds 1, 2, ... (the same for
-    both); the ratio of medians is reported with the fit's smallest bulk ESS.
-    Also ``janssen --help``, ``janssen check`` and (if ``stickslip``)
-    ``janssen fit data/stickslip.csv``.
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall, proc = _timed(cmd, **kw)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, proc
+
+
+def _plain_min_ess(stdout):
+    """Smallest ``ess_bulk`` of the ``az.summary`` table the plain script prints."""
+    lines = [line.split() for line in stdout.splitlines() if line.strip()]
+    # PyMC's progress bar comes first on stdout: the table starts at its header.
+    heads = [i for i, words in enumerate(lines) if "ess_bulk" in words]
+    if not heads:
+        return float("nan")
+    col = lines[heads[-1]].index("ess_bulk") + 1  # data rows start with the variable's name
+    values = []
+    for words in lines[heads[-1] + 1:]:
+        try:
+            values.append(float(words[col]))
+        except (IndexError, ValueError):
+            break
+    return min(values) if values else float("nan")
+
+
+#: The issue-16 table: work → target wall time [s] (a ratio for the plain-PyMC pair).
+SPEED_TARGETS = {"fit_default_vs_plain_pymc": 0.4, "fit_stickslip": 2.0,
+                 "sbc_column_60": 15.0, "sbc_stickslip_100_workers_2": 60.0}
+
+
+def _median(values):
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.median(finite)) if finite else float("nan")
+
+
+def _command_row(name, cmd, repeats, *, ess=None):
+    walls, cpus, esss = [], [], []
+    for _ in range(repeats):
+        wall, cpu, proc = _timed_cpu(cmd)
+        ok = proc.returncode == 0
+        walls.append(wall if ok else float("nan"))
+        cpus.append(cpu if ok else float("nan"))
+        if ok and ess is not None:
+            esss.append(ess(proc.stdout))
+    row = {"work": name, "command": " ".join(cmd[2:]), "wall_s": walls, "cpu_s": cpus,
+           "median_wall_s": _median(walls), "median_cpu_s": _median(cpus),
+           "target_s": SPEED_TARGETS.get(name)}
+    if ess is not None:
+        row["min_ess_bulk"] = esss
+    return row
+
+
+def speed_table(*, repeats=3, sbc=True, stickslip_sbc=True) -> list:
+    """The rows of issue 16's speed table, measured in this run.
+
+    Row 1 is ``janssen fit --json`` of the default dataset against the plain
+    PyMC script (:func:`plain_pymc_script`) on the same file, pair by pair:
+    each repeat runs the script, then our command, with the same seed;
+    ``ratio`` is the median of our wall times over the median of the
+    script's, ``ratio_cpu`` the same for CPU, and both report their smallest
+    bulk ESS. The other rows time ``janssen fit data/stickslip.csv``,
+    ``janssen sbc column --sims 60`` and (``stickslip_sbc``) ``janssen sbc
+    stickslip --sims 100 --workers 2``, ``repeats`` times each (SBC: once).
+    Nothing is asserted: the figures depend on the machine and its load.
     """
     from janssen.data import path
 
-    out = {}
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        fits, plains, frozen, ess = [], [], [], []
-        # The same fit with gc.freeze() before exit: what skipping the interpreter's
-        # final collections (~1 s after a PyMC run) would save in the CLI.
-        for seed in range(1, repeats + 1):  # both with the same seed, interleaved
+        pair = {"work": "fit_default_vs_plain_pymc", "pairs": [],
+                "target_ratio": SPEED_TARGETS["fit_default_vs_plain_pymc"]}
+        for seed in range(1, repeats + 1):
             script = Path(tmp) / f"plain_fit_{seed}.py"
             script.write_text(plain_pymc_script(path("column_height_16um.csv"), seed=seed))
-            freeze = [sys.executable, "-c", "import gc, sys; from janssen.inference.cli import "
-                      f"main; rc = main(['fit', '--json', '--seed', '{seed}']); gc.freeze(); "
-                      "sys.exit(rc)"]
-            t, proc = _timed([sys.executable, str(script)])
-            plains.append(t if proc.returncode == 0 else float("nan"))
-            t, proc = _timed(_janssen_cmd() + ["fit", "--json", "--seed", str(seed)])
-            fits.append(t if proc.returncode == 0 else float("nan"))
-            if proc.returncode == 0:
-                d = json.loads(proc.stdout)
-                ess.append(min(p["ess_bulk"] for p in d["parameters"].values()))
-            t, proc = _timed(freeze)
-            frozen.append(t if proc.returncode == 0 else float("nan"))
-        out["fit_default_s"] = fits
-        out["plain_pymc_s"] = plains
-        out["fit_default_gc_freeze_at_exit_s"] = frozen
-        out["speedup_median"] = float(np.median(plains) / np.median(fits))
-        out["speedup_median_gc_freeze_at_exit"] = float(np.median(plains) / np.median(frozen))
-        out["fit_min_ess_bulk"] = ess
-        out["help_s"] = min(_timed(_janssen_cmd() + ["--help"])[0] for _ in range(3))
-        out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(path("stickslip.csv"))])[0]
-                             for _ in range(3))
-        if stickslip:
-            t, proc = _timed(_janssen_cmd() + ["fit", str(path("stickslip.csv")), "--json"])
-            out["fit_stickslip_s"] = t
-            if proc.returncode == 0:
-                d = json.loads(proc.stdout)
-                out["fit_stickslip_min_ess_bulk"] = d["diagnostics"]["min_ess_bulk"]
-                out["fit_stickslip_timing"] = d["timing"]
-        if stickslip:
-            out.update(time_gap())
+            nan = float("nan")
+            p_wall, p_cpu, proc = _timed_cpu([sys.executable, str(script)])
+            if proc.returncode != 0:
+                p_wall = p_cpu = nan
+            plain_ess = _plain_min_ess(proc.stdout) if proc.returncode == 0 else nan
+            o_wall, o_cpu, proc = _timed_cpu(_janssen_cmd() + ["fit", "--json", "--seed",
+                                                                str(seed)])
+            if proc.returncode != 0:
+                o_wall = o_cpu = nan
+            ours_ess = (json.loads(proc.stdout)["diagnostics"]["min_ess_bulk"]
+                        if proc.returncode == 0 else nan)
+            pair["pairs"].append({"seed": seed, "ours_s": o_wall, "plain_s": p_wall,
+                                  "ours_cpu_s": o_cpu, "plain_cpu_s": p_cpu,
+                                  "ours_min_ess_bulk": ours_ess,
+                                  "plain_min_ess_bulk": plain_ess})
+        for key in ("ours_s", "plain_s", "ours_cpu_s", "plain_cpu_s"):
+            pair[f"median_{key}"] = _median([p[key] for p in pair["pairs"]])
+        pair["ratio"] = pair["median_ours_s"] / pair["median_plain_s"]
+        pair["ratio_cpu"] = pair["median_ours_cpu_s"] / pair["median_plain_cpu_s"]
+        rows.append(pair)
+    rows.append(_command_row("fit_stickslip", _janssen_cmd() + [
+        "fit", str(path("stickslip.csv")), "--json"], repeats,
+        ess=lambda out: json.loads(out)["diagnostics"]["min_ess_bulk"]))
+    if sbc:
+        rows.append(_command_row("sbc_column_60", _janssen_cmd() + [
+            "sbc", "column", "--sims", "60", "--json"], 1))
+    if sbc and stickslip_sbc:
+        rows.append(_command_row("sbc_stickslip_100_workers_2", _janssen_cmd() + [
+            "sbc", "stickslip", "--sims", "100", "--workers", "2", "--json"], 1))
+    return rows
+
+
+def format_speed(rows) -> str:
+    """The speed table as text: work, medians (wall, CPU), target."""
+    lines = [f"{'work':<30}{'median wall':>13}{'median CPU':>12}{'target':>10}  notes"]
+    for r in rows:
+        if "pairs" in r:
+            ess = [p["ours_min_ess_bulk"] for p in r["pairs"]]
+            plain_ess = [p["plain_min_ess_bulk"] for p in r["pairs"]]
+            lines.append(f"{'fit default / plain PyMC':<30}{r['ratio']:>12.2f}x"
+                         f"{r['ratio_cpu']:>11.2f}x{r['target_ratio']:>9.2f}x  "
+                         f"ours {r['median_ours_s']:.2f} s, plain {r['median_plain_s']:.2f} s; "
+                         f"min ESS ours {min(ess):.0f}, plain {min(plain_ess):.0f}")
+            continue
+        note = (f"min ESS {min(r['min_ess_bulk']):.0f}" if r.get("min_ess_bulk") else "")
+        lines.append(f"{r['work']:<30}{r['median_wall_s']:>12.1f}s{r['median_cpu_s']:>11.1f}s"
+                     f"{r['target_s']:>9.1f}s  {note}")
+    return "\n".join(lines)
+
+
+def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
+    """Wall times of the commands a user runs, as subprocesses in this run.
+
+    ``speed``: :func:`speed_table` (the issue-16 table; SBC rows if ``sbc``,
+    stick-slip rows if ``stickslip``). Also ``janssen --help``, ``janssen
+    check`` and (if ``stickslip``) the whole ``janssen gap`` (:func:`time_gap`).
+    """
+    from janssen.data import path
+
+    out = {"speed": speed_table(repeats=repeats, sbc=sbc, stickslip_sbc=stickslip)}
+    pair = out["speed"][0]
+    out["fit_default_s"] = [p["ours_s"] for p in pair["pairs"]]
+    out["plain_pymc_s"] = [p["plain_s"] for p in pair["pairs"]]
+    out["fit_min_ess_bulk"] = [p["ours_min_ess_bulk"] for p in pair["pairs"]]
+    out["speedup_median"] = 1.0 / pair["ratio"]
+    out["help_s"] = min(_timed(_janssen_cmd() + ["--help"])[0] for _ in range(3))
+    out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(path("stickslip.csv"))])[0]
+                         for _ in range(3))
+    if stickslip:
+        out.update(time_gap())
     return out
 
 
@@ -495,7 +598,7 @@ def command_benchmark(args) -> int:
     quick = bool(args.quick)
     rows, prows = run_benchmark(quick=quick, log=lambda s: print(s, file=sys.stderr))
     stability = run_stability(quick=quick)
-    speed = time_commands(repeats=1 if quick else 5, stickslip=not quick) \
+    speed = time_commands(repeats=1 if quick else 3, stickslip=not quick, sbc=not quick) \
         if not quick or os.environ.get("JANSSEN_BENCH_SPEED") else {}
     with atomic_directory(args.out) as tmp:
         pd.DataFrame(rows).to_csv(tmp / "benchmark.csv", index=False)
@@ -508,13 +611,8 @@ def command_benchmark(args) -> int:
     print(format_stability(stability))
     if speed:
         print()
-        print(f"janssen fit --json (default data): median {np.median(speed['fit_default_s']):.1f}"
-              f" s; plain PyMC script: median {np.median(speed['plain_pymc_s']):.1f} s; "
-              f"speed-up {speed['speedup_median']:.2f}x (min bulk ESS "
-              f"{min(speed['fit_min_ess_bulk'] or [float('nan')]):.0f})")
-        print(f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s"
-              + (f", fit stickslip {speed['fit_stickslip_s']:.1f} s"
-                 if "fit_stickslip_s" in speed else ""))
+        print(format_speed(speed["speed"]))
+        print(f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s")
         if "gap_s" in speed:
             print(f"janssen gap (4 bundled files, sensitivity included): {speed['gap_s']:.1f} s "
                   f"wall, {speed['gap_cpu_s']:.1f} s CPU (target 20 s)")
