@@ -11,8 +11,9 @@ scene      design columns (optional in brackets)     observed columns added
 column     height_mm [direction velocity_um_s        force_N = F_ε(H; K·µd(V, RH)),
            rh_pct]                                   eq. (1)
 slider     velocity_um_s [rh_pct]                    mu = µ_slider(V, RH)
-stickslip  velocity_um_s force_min_N [height_mm      force_max_N, t_stick_s, regime,
-           rh_pct]                                   eqs. (2)–(3)
+stickslip  velocity_um_s [height_mm rh_pct            force_min_N (the F_min level's
+           force_min_N]                              observation), force_max_N,
+                                                     t_stick_s, regime, eqs. (2)–(3)
 slider_    velocity_um_s force_min_N stiffness_N_m   force_max_N, t_stick_s, regime
 stickslip  normal_load_N                             of a slider on a spring,
                                                      S(t) = F_N µs(t)
@@ -32,14 +33,24 @@ A design column that makes a parameter matter requires that parameter:
 ``rh_pct`` needs ``c_rh`` (column) and ``c_rh_slider`` (slider). In the
 stick-slip scene a humidity slope is optional: when ``c_rh`` is given and the
 design has ``rh_pct``, it acts on ``µs0`` as ``µs0 + c_rh·(RH − RH_ref)``;
-otherwise ``mu_s0`` is µs(1 s) at the design's humidity.
+otherwise ``mu_s0`` is µs(1 s) at the design's humidity; ``c_rh_beta_s`` acts
+on βs the same way. F_min: ``--set f_min`` (and ``f_min_slope`` [N per decade],
+``sigma_f_min`` [N]) gives the level ``F_min(V) = f_min + f_min_slope·log10(V/V_ref)``
+of :mod:`janssen.models.scene_stickslip`, from which the stick time is solved and
+whose noisy observation is written as ``force_min_N`` on the rows that slip
+(empty on steady rows); a design that gives ``force_min_N`` instead fixes each
+row's F_min exactly and copies it.
 
 Noise (``noise_rel`` = REL, one standard normal draw ``z`` per row and
 observed column from ``numpy.random.default_rng(seed)``):
 
 - forces (``force_N``, ``force_max_N``): multiplicative log-normal,
   ``x·exp(REL·z)``;
-- ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x``;
+- ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x`` (relative on µ, as
+  the slider's likelihood is);
+- ``force_min_N`` of the F_min level: additive normal with sd ``sigma_f_min``
+  [N] when it is set (even with ``--noise 0``: it is the model's own noise
+  parameter), else ``REL·F_min``;
 - ``t_stick_s`` follows the noisy ``force_max_N`` through the loading law,
   ``t = (F_max − F_min)/(k V)``, as a stick time read off a force record
   would (with ``--noise 0`` it is the forward root of g). With a noise large

@@ -105,7 +105,8 @@ def _tn(mu, sigma, lower=0.0):
     return Prior("TruncatedNormal", {"mu": mu, "sigma": sigma, "lower": lower})
 
 
-#: Default priors. Forces' noise is relative (on log F), friction noise absolute.
+#: Default priors. Forces' noise is relative (on log F), the slider's µ noise relative
+#: (sd σ·µ), the tripod's angle noise absolute [deg].
 DEFAULT_PRIORS = {
     "K": _tn(1.08, 0.05),
     "K_dyn": _tn(1.0, 0.5),
@@ -130,7 +131,7 @@ DEFAULT_PRIORS = {
     "sigma_slider_stickslip": Prior("HalfNormal", {"sigma": 0.1}),
     "rho_slider_stickslip": Prior("Uniform", {"lower": -0.99, "upper": 0.99}),
     "sigma_column": Prior("HalfNormal", {"sigma": 0.05}),
-    "sigma_slider": Prior("HalfNormal", {"sigma": 0.02}),
+    "sigma_slider": Prior("HalfNormal", {"sigma": 0.1}),
     "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_static": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_tilt": Prior("HalfNormal", {"sigma": 1.0}),
@@ -178,7 +179,9 @@ RATIONALE = {
     "rho_slider_stickslip": "cycle-to-cycle correlation of a record's F_max scatter (a "
                             "track whose strength varies along it); flat on (-0.99, 0.99)",
     "sigma_column": "relative force noise (on log F)",
-    "sigma_slider": "absolute noise of µ",
+    "sigma_slider": "relative noise of µ (sd σ·µ, as simulate draws it; PSIS-LOO on the "
+                    "bundled slider files: relative over absolute by Δelpd 3.0 ± 1.0 and "
+                    "0.0 ± 1.0); sd 0.1, a 10 % scatter",
     "sigma_stickslip": "relative noise of F_max (on log F_max)",
     "sigma_static": "relative noise of static Janssen forces",
     "sigma_tilt": "tripod angle noise [deg]",
