@@ -244,13 +244,12 @@ def _log_likelihood_group(cl, tree):
     return xr.Dataset(out)
 
 
-#: NUTS target acceptance of K_moves. 0.95 was needed by the earlier (K_dyn, µ, κ)
-#: sampling, a curved ridge on which 0.8 left divergences; in the power-law variables
-#: (K_dyn, p_anchor, slope_anchor) PyMC's default 0.8 has no divergence (bundled files,
-#: seeds 0–2, base and ×3 prior widths of K and κ: 0 in 9 fits; 0.95: 0 in 9) and takes
-#: 6.8 leapfrog steps a draw against 10–12, with a larger bulk ESS (2000–2600 against
-#: 1400–1650 of 2000 draws).
-K_MOVES_TARGET_ACCEPT = 0.8
+#: NUTS target acceptance of K_moves: with a free column level its K_dyn is known only
+#: through the weak prior and κ/K_dyn, a curved ridge. Measured at 0.8 (PyMC's default):
+#: 0 divergences in 9 fits of the bundled files, 6.8 leapfrog steps a draw against 10–12
+#: at 0.95, but on the simulation study's data 1–5 divergences in 13 of 40 K_moves fits
+#: (cases K_moves and no_gap), 0 at 0.95; so 0.95 stays.
+K_MOVES_TARGET_ACCEPT = 0.95
 
 
 def _nuts_options(cl):
