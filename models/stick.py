@@ -46,11 +46,12 @@ Layers, one module each:
 - :mod:`.stick_loops`: the Newton and Illinois iterations, written once as
   scalar loops that run compiled by Numba or interpreted (one convergence
   rule);
-- :mod:`.stick_ops`: ``stick_time_tensor`` and ``peak_gap_tensor``, the
+- :mod:`.stick_ops`: ``stick_time_tensor``, ``peak_tensor`` and the rest, the
   PyTensor Ops whose gradients are the implicit-function theorem
-  ``dt/dθ = −(∂g/∂θ)/(∂g/∂t)`` and the envelope theorem, built from the same
-  symbolic :func:`stick_gap`, and their nopython implementation for
-  PyTensor's Numba backend (``janssen.models`` exports both tensor functions).
+  ``dt/dθ = −(∂g/∂θ)/(∂g/∂t)`` (in closed form from the loops) and the envelope
+  theorem (on the symbolic :func:`stick_gap`), and their nopython implementation
+  for PyTensor's Numba backend (``janssen.models`` exports the tensor functions);
+- :mod:`.kernel_cache`: the compiled loops kept on disk, keyed on their source.
 """
 
 import math

@@ -1,16 +1,26 @@
 """PyTensor Ops of the stick-slip solvers and their gradients (DESIGN.md §2, eqs. 2–3).
 
-- :func:`stick_time_tensor`: the larger root ``t`` of ``g(t) = S(t) − F_min −
-  kVt``; its gradient is the implicit-function theorem ``dt/dθ =
-  −(∂g/∂θ)/(∂g/∂t)``, built from the symbolic :func:`.stick.stick_gap` (one
-  implementation of the physics);
-- :func:`peak_gap_tensor`: ``max_t g(t)``; its gradient is the envelope
-  theorem, ``∂g/∂θ`` at the fixed ``t_peak``.
+- :func:`stick_time_tensor` (and :func:`slider_stick_time_tensor`): the larger
+  root ``t`` of ``g(t) = S(t) − F_min − kVt``, one Op (:class:`StickTimeOp`) for
+  both strength laws; its gradient is the implicit-function theorem ``dt/dθ =
+  −(∂g/∂θ)/(∂g/∂t)``, evaluated in closed form by the row loop that finds the
+  root (:mod:`.stick_loops`) and returned as a Jacobian output;
+- :func:`peak_tensor`: ``t_peak``, ``g(t_peak)`` and ``−g″(t_peak)``, from the
+  Op's ``t₀``, ``g′(t₀)``, ``g″(t₀)`` (closed-form partial derivatives from the
+  loop) and one symbolic Newton step; :func:`peak_gap_tensor`: ``max_t g(t)``,
+  whose gradient is the envelope theorem, ``∂g/∂θ`` at the fixed ``t_peak``;
+- :func:`continued_stick_time_tensor` and its slider twin: the stick time
+  continued through the transition (:func:`.stick.continued_stick_time`).
+
+No symbolic second or third derivative of the Janssen strength enters a
+graph: those made PyTensor's rewriting of a stick-slip model take 8–9 s of
+CPU per compile (measured on the bundled file; now under 1 s for the Ops).
 
 ``perform`` runs the row loops of :mod:`.stick_loops` (compiled by Numba
 unless :data:`.stick.FAST_SOLVERS` is False). For PyTensor's Numba backend
-(nutpie) the Ops get a nopython implementation that calls the same compiled
-loops, registered through PyTensor's dispatch (:func:`register_numba`).
+(nutpie, and PyMC's default linker) the Ops get a nopython implementation that
+calls the same compiled loops, registered through PyTensor's dispatch
+(:func:`register_numba`).
 """
 
 import hashlib
