@@ -38,14 +38,18 @@ Likelihood of the column rows:
   ``t_stick`` from :func:`.stick_ops.continued_stick_time_tensor` at the level;
 - their ``F_min``: ``Normal(F_min(V), sigma_f_min)``;
 - steady rows: ``log Φ(−max_t g / s)``, the probability that the strength never
-  catches the load, with the documented scale ``s = √(sigma_f_min² + (σ F_min(V))²)``:
-  ``max g = S* − F_min − kV t_peak`` moves with the cycle's actual start (sd
-  ``sigma_f_min``) and with the strength's relative scatter ``σ`` (the one the
-  ``F_max`` rows carry) on ``S* = S(t_peak)``, taken as ``F_min(V)``: ``S*``
-  exceeds it by ``kV t_peak + max g``, a few per cent where the term matters (near
-  the transition, ``max g ≈ 0``), and the level's graph is far cheaper to
-  differentiate than ``t_peak``'s; ``σ`` is ``sigma_stickslip`` or, with
-  ``force_max_sd_N``, the median relative sd of the stick-slip rows.
+  catches the load, with the documented scale ``s = σ · F_min(V)``: the strength's
+  relative scatter ``σ`` (the one the ``F_max`` rows carry: ``sigma_stickslip`` or,
+  with ``force_max_sd_N``, the median relative sd of the stick-slip rows) on the
+  peak strength ``S* = S(t_peak)``, taken as ``F_min(V)`` (``S*`` exceeds it by
+  ``kV t_peak + max g``, a few per cent where the term matters, near the
+  transition; and the level's graph is far cheaper to differentiate than
+  ``t_peak``'s). The F_min noise ``sigma_f_min`` is left out of ``s`` on purpose:
+  the term is a smooth classifier of the row at the *level* (the model, like
+  ``janssen simulate``, decides a row's regime there, and the F_max of a stick-slip
+  row too), so the F_min scatter does not make a row stick or slide, and a scale
+  that grew with it would let the steady rows inform ``sigma_f_min`` through a
+  mechanism the data were not made by.
 
 Slider on a spring (strength ``F_N µs(t)``, each file's ``k`` and ``F_N``). Here
 each row keeps its own ``F_min`` as the start of its loading
@@ -285,7 +289,7 @@ def column_stickslip(builder, frame, held, constants, observed):
         # The strength's relative scatter: σ, or the stick-slip rows' stated one.
         rel = sigma if sigma is not None else float(np.median(
             f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick]))
-        scale = pt.sqrt(sigma_f**2 + (rel * level[~stick]) ** 2)
+        scale = rel * level[~stick]
         pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), -gap / scale).sum())
         observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
 
