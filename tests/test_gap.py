@@ -296,7 +296,7 @@ def test_small_confusion_matrix():
 @pytest.mark.slow
 def test_confusion_matrix_full():
     """Ten datasets per case, the README's error rates (the laws compiled once, for the
-    first dataset: 40 datasets in 24–30 minutes on a two-core machine at load 6–9)."""
+    first dataset: 40 datasets in 20 minutes on a two-core machine at load 6–9)."""
     from janssen.inference.gap.study import confusion_matrix
 
     counts, runs = confusion_matrix(10, seed=100, draws=500, tune=300, chains=2)
