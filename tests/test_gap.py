@@ -508,6 +508,20 @@ def test_other_data_of_the_same_design_fit_as_a_fresh_compile(shared_law, files)
         assert np.array_equal(held, log_f) is same, name
 
 
+def test_batched_logp_is_the_samplers_log_density(shared_law):
+    """Moment matching's log density (compiled once per law, on first use) is the one NUTS
+    samples, at every draw."""
+    from janssen.inference.gap.compiled import batched_logp, unconstrained_draws
+
+    fit = _sample(shared_law)
+    u = unconstrained_draws(shared_law, fit.tree["posterior"])
+    u = np.ascontiguousarray(u.reshape(-1, u.shape[-1]))
+    batched = batched_logp(shared_law)(u)
+    direct = np.array([shared_law.fn(x)[0] for x in u])
+    np.testing.assert_allclose(batched, direct, rtol=1e-10, atol=0)
+    assert batched_logp(shared_law) is batched_logp(shared_law)
+
+
 def test_other_design_is_refused(shared_law, files, tmp_path):
     """A column at other velocities is another graph: ``use_datasets`` says so."""
     from janssen.inference.gap.compiled import use_datasets
