@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
     module_name, function_name = HANDLERS[args.command]
-    from .output import Interrupted, install_signal_handlers, interrupted_message
+    from .output import Interrupted, install_signal_handlers, report_interrupted
 
     # SIGINT and SIGTERM unwind (outputs are then committed whole or not at all).
     install_signal_handlers()
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
         return EXIT_DIAGNOSTICS
     except (KeyboardInterrupt, Interrupted) as err:
         signum = getattr(err, "signum", signal.SIGINT)
-        print(interrupted_message(signum), file=sys.stderr)
+        report_interrupted(signum)
         return 128 + signum  # the shell's convention: 130 for Ctrl-C, 143 for SIGTERM
     except Exception as err:  # a bug, not the user's mistake: say so, keep it short
         if os.environ.get("JANSSEN_DEBUG"):

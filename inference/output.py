@@ -37,8 +37,8 @@ from pathlib import Path
 from .errors import InputError
 
 __all__ = ["atomic_file", "atomic_directory", "check_output_location", "Interrupted",
-           "install_signal_handlers", "interrupted_message", "OutputError", "MIN_FREE_BYTES",
-           "GRACE_S"]
+           "install_signal_handlers", "interrupted_message", "report_interrupted",
+           "OutputError", "MIN_FREE_BYTES", "GRACE_S"]
 
 #: Free space an output location needs before a run starts [bytes]. A fit's
 #: folder (posterior NetCDF, summary, figures) is a few MB; with less than this
@@ -65,16 +65,33 @@ class Interrupted(BaseException):  # noqa: N818 - it is what happened, not an er
 #: Seconds a signalled run has to unwind before it is ended outright [s]. The
 #: exception may be swallowed: raised inside a ctypes callback (Numba compiling)
 #: it is only printed, and the run would go on for minutes.
-GRACE_S = 10.0
+GRACE_S = 20.0
 
 _live_parts: set = set()  # temporary siblings being written, removed if the grace runs out
 _swap_lock = threading.Lock()  # the watchdog never ends the process mid-swap
+_print_lock = threading.Lock()
 
 
 def interrupted_message(signum) -> str:
     """The one line printed when a run is interrupted."""
     return (f"janssen: interrupted by {signal.Signals(signum).name}; no output written "
             "(a previous one is unchanged)")
+
+
+_reported: list = []  # the interrupted line is printed once, by whichever path ends first
+
+
+def report_interrupted(signum) -> None:
+    """Print :func:`interrupted_message` on stderr, once per process.
+
+    The main thread prints it when the run has unwound; the watchdog when the
+    grace has run out. Under load both can happen (the unwound run still
+    joining its pool's threads at exit when the grace ends): one line, not two.
+    """
+    with _print_lock:
+        if not _reported:
+            _reported.append(signum)
+            print(interrupted_message(signum), file=sys.stderr, flush=True)
 
 
 def _watchdog(signum):
@@ -87,7 +104,17 @@ def _watchdog(signum):
         for part in list(_live_parts):
             shutil.rmtree(part, ignore_errors=True) if part.is_dir() else part.unlink(
                 missing_ok=True)
-        print(interrupted_message(signum), file=sys.stderr, flush=True)
+        report_interrupted(signum)
+        # os._exit skips atexit, where multiprocessing unlinks the pool's queue
+        # semaphores; left registered, its resource tracker would print a "leaked
+        # semaphore" warning after the interrupted line. Run those finalizers first.
+        try:
+            from multiprocessing import util
+
+            util._run_finalizers(0)
+        except Exception:  # the exit must happen whatever the finalizers do
+            pass
+        sys.stderr.flush()
         os._exit(128 + signum)
 
 
@@ -115,6 +142,7 @@ def _on_signal(signum, frame):
 def install_signal_handlers() -> None:
     """Raise :class:`Interrupted` on SIGINT and SIGTERM (main thread only)."""
     _received.clear()
+    _reported.clear()
     if threading.current_thread() is threading.main_thread():
         for s in _SIGNALS:
             signal.signal(s, _on_signal)
