@@ -178,7 +178,8 @@ def _slider_block(f, value, constants):
                      b=value("b_slider", 0.0)[:, None], c_rh=value("c_rh_slider", 0.0)[:, None],
                      constants=constants)
     loc = np.broadcast_to(loc, (len(value("mu_ref_slider")), len(f)))
-    return f["mu"].to_numpy(), loc, value("sigma_slider")[:, None], True
+    # relative noise (models.scenes._slider_scene): sd σ·µ
+    return f["mu"].to_numpy(), loc, value("sigma_slider")[:, None] * np.abs(loc), True
 
 
 def _stickslip_block(f, value, constants):
@@ -190,7 +191,13 @@ def _stickslip_block(f, value, constants):
         p_s0 = p_s0 + K * value("c_rh_s", 0.0)[:, None] * (f["rh_pct"].to_numpy()
                                                             - constants.rh_ref_pct)
     q_s = K * value("beta_s", 0.0)[:, None]
-    v, fmin = f["velocity_um_s"].to_numpy(), f["force_min_N"].to_numpy()
+    if "rh_pct" in f:
+        q_s = q_s + K * value("c_rh_beta_s", 0.0)[:, None] * (f["rh_pct"].to_numpy()
+                                                               - constants.rh_ref_pct)
+    v = f["velocity_um_s"].to_numpy()
+    # the fitted F_min level (models.scene_stickslip), not the rows' observed F_min
+    fmin = value("f_min")[:, None] + value("f_min_slope", 0.0)[:, None] * np.log10(
+        v / constants.v_ref_um_s)
     p_s0, q_s = np.broadcast_arrays(p_s0, q_s)
     shape = (p_s0.shape[0], len(f))
     sol = solve_stick_time(velocity_um_s=np.broadcast_to(v, shape),

@@ -164,23 +164,28 @@ def test_importing_the_models_turns_off_numba_fastmath():
 
 
 def test_noise_is_the_models_own():
-    """Forces: log-normal with sigma; slider µ: absolute sd sigma (not relative)."""
+    """Forces: log-normal with sigma; slider µ: relative sd sigma·µ (models.scenes'
+    slider likelihood, chosen by PSIS-LOO on the bundled slider files)."""
     designs, _ = cal._bundled(("column_height_16um", "slider_rh40"))
     column, slider = designs
     rng = np.random.default_rng(3)
     truth = {"K": 1.08, "mu_d_ref": 0.13, "sigma_column": 0.1, "mu_ref_slider": 0.1,
-             "b_slider": 0.02, "sigma_slider": 0.01}
+             "b_slider": 0.02, "sigma_slider": 0.1}
     exact = cal._simulate_table(column, {**truth, "sigma_column": 0.0}, rng, PAPER)
     noisy = cal._simulate_table(column, truth, rng, PAPER)
     log_res = np.log(noisy["force_N"] / exact["force_N"])
     assert 0.06 < np.std(log_res) < 0.14, np.std(log_res)
     exact = cal._simulate_table(slider, {**truth, "sigma_slider": 0.0}, rng, PAPER)
-    res = np.concatenate([cal._simulate_table(slider, truth, rng, PAPER)["mu"]
-                          - exact["mu"] for _ in range(20)])
-    assert abs(np.std(res) - 0.01) < 0.0015, np.std(res)
-    # absolute: the spread does not grow with µ (µ runs from 0.08 to 0.14 here)
-    big = np.abs(res.reshape(20, -1)).mean(axis=0)
-    assert np.corrcoef(exact["mu"], big)[0, 1] < 0.6
+    mu = exact["mu"].to_numpy()
+    res = np.stack([cal._simulate_table(slider, truth, rng, PAPER)["mu"].to_numpy() - mu
+                    for _ in range(40)])
+    rel = res / mu
+    assert abs(np.std(rel) - 0.1) < 0.015, np.std(rel)
+    # relative: the absolute spread grows with µ (0.08 to 0.14 here), in proportion
+    low, high = mu <= np.quantile(mu, 1 / 3), mu >= np.quantile(mu, 2 / 3)
+    ratio = res[:, high].std() / res[:, low].std()
+    expected = mu[high].mean() / mu[low].mean()
+    assert abs(ratio / expected - 1) < 0.25, (ratio, expected)
 
 
 def test_prior_draws_outside_the_physics_are_redrawn_and_counted():
@@ -209,13 +214,20 @@ def test_data_that_hold_other_parameters_are_redrawn_and_counted(monkeypatch):
     monkeypatch.setattr(cal, "MAX_ATTEMPTS", 6)
     designs, bundled = cal._bundled(("stickslip",))
     held = held_parameters(bundled)
+    # F_min near the bundled level: a low one (its wide default prior reaches 0) would
+    # let even µs0 = 0.03 stick
     priors = {"mu_s0": Prior("TruncatedNormal", {"mu": 0.03, "sigma": 0.005, "lower": 0.0}),
-              "beta_s": Prior("HalfNormal", {"sigma": 0.001})}
+              "beta_s": Prior("HalfNormal", {"sigma": 0.001}),
+              "f_min": Prior("TruncatedNormal", {"mu": 6.92, "sigma": 0.1, "lower": 0.0})}
     rejected = {"prior": {}, "data": {}}
     truth, _, attempts = cal._draw_data(designs, held, priors, PAPER,
                                         cal._seeds(5, 0, ("x",))[:2], rejected)
     assert truth is None and attempts == cal.MAX_ATTEMPTS
-    assert rejected["data"] == {"the model of the data holds no beta_s": cal.MAX_ATTEMPTS}
+    # no stick-slip row (no βs, F_min slope or F_min noise), or rows at one velocity only
+    assert sum(rejected["data"].values()) == cal.MAX_ATTEMPTS, rejected
+    # (a noisy F_max at or below F_min is the other reason a draw's data are refused)
+    assert any(key.startswith("the model of the data holds no beta_s")
+               for key in rejected["data"]), rejected
 
 
 def test_a_failed_simulation_is_recorded_not_raised(monkeypatch):
@@ -223,7 +235,8 @@ def test_a_failed_simulation_is_recorded_not_raised(monkeypatch):
 
     monkeypatch.setattr(cal, "MAX_ATTEMPTS", 3)
     priors = (("beta_s", Prior("HalfNormal", {"sigma": 0.001})),
-              ("mu_s0", Prior("TruncatedNormal", {"mu": 0.03, "sigma": 0.005, "lower": 0.0})))
+              ("mu_s0", Prior("TruncatedNormal", {"mu": 0.03, "sigma": 0.005, "lower": 0.0})),
+              ("f_min", Prior("TruncatedNormal", {"mu": 6.92, "sigma": 0.1, "lower": 0.0})))
     record = cal.simulate_once(cal.Task(designs=("stickslip",), index=0, seed=1,
                                         priors=priors))
     assert "no usable dataset" in record["error"] and "rank" not in record

@@ -122,7 +122,7 @@ CHI2_BINS = 10
 # kind of file → (scene of ``simulate``, observed column, noise kind, noise parameter)
 _KIND = {
     "column": ("column", "force_N", "log", "sigma_column"),
-    "slider": ("slider", "mu", "abs", "sigma_slider"),
+    "slider": ("slider", "mu", "rel", "sigma_slider"),
     "stickslip": ("stickslip", "force_max_N", "log", "sigma_stickslip"),
     "tripod": ("static", "tilt_deg", "abs", "sigma_tilt"),
     "static_janssen": ("static", "force_N", "log", "sigma_static"),
@@ -252,13 +252,16 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
     params = {n: truth.get(n, 0.0) for n in PARAMETERS}
     if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
         params["c_rh"] = truth.get("c_rh_s", 0.0)
+    # seed: the F_min level's noise (sigma_f_min, drawn inside simulate) must differ
+    # from one simulation to the next
     table = simulate(_KIND[design.kind][0], design.frame, params=params, noise_rel=0.0,
-                     constants=constants)
+                     seed=int(rng.integers(2**31)), constants=constants)
     _, column, kind, sigma_name = _KIND[design.kind]
     z = rng.standard_normal(len(table))
     sigma = truth[sigma_name]
     exact = table[column].to_numpy(dtype=float)
-    table[column] = exact * np.exp(sigma * z) if kind == "log" else exact + sigma * z
+    table[column] = (exact * np.exp(sigma * z) if kind == "log"
+                     else exact * (1.0 + sigma * z) if kind == "rel" else exact + sigma * z)
     if design.kind == "stickslip":  # the stick time of the noisy F_max (as simulate does)
         v = pd.to_numeric(table["velocity_um_s"]).to_numpy()
         fmin = pd.to_numeric(table["force_min_N"]).to_numpy()
