@@ -20,6 +20,7 @@ The signal tests start the real command line (8–20 s each: import, compile).
 
 import errno
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -319,7 +320,11 @@ def test_a_killed_worker_is_reported_and_its_simulation_redone(tmp_path, monkeyp
     assert sorted(r["index"] for r in records) == list(range(6)), records
     assert all(r["value"] == 100 + r["index"] for r in records), records
     assert len(ticks) == 6
-    assert "a worker process died running simulation(s) 1" in capsys.readouterr().err
+    # a broken pool loses every simulation running in it: 1, and 0 if its worker
+    # (slow to spawn under load) had not finished it yet
+    err = capsys.readouterr().err
+    lost = re.search(r"a worker process died running simulation\(s\) ([\d, ]+)", err)
+    assert lost and "1" in lost.group(1).replace(" ", "").split(","), err
 
 
 def test_a_simulation_that_keeps_killing_its_worker_is_recorded_as_failed(tmp_path, monkeypatch,
