@@ -1,15 +1,14 @@
 """The ``janssen`` command line (DESIGN.md §6): a thin layer over the library.
 
-Each subcommand parses its options here and calls one function of the module
-that does the work, imported only when that subcommand runs, so that
-``janssen --help`` and ``janssen check`` start quickly. User mistakes
+Each subcommand parses its options here and calls its body in
+:mod:`.commands`, which imports the library it needs only when it runs, so
+that ``janssen --help`` and ``janssen check`` start quickly. User mistakes
 (:class:`~.errors.InputError`) print one line and exit 2; failed diagnostics
 under ``--strict`` exit 3; anything else is a bug and exits 1.
 """
 
 import argparse
 import gc
-import importlib
 import os
 import signal
 import sys
@@ -20,16 +19,8 @@ __all__ = ["main", "build_parser"]
 
 from .engine_names import ENGINES  # the one definition; importing it costs nothing
 
-# subcommand -> (module in janssen.inference, function taking the parsed args)
-HANDLERS = {
-    "fit": ("fitting", "command_fit"),
-    "check": ("fitting", "command_check"),
-    "gap": ("gap", "command_gap"),
-    "simulate": ("simulation", "command_simulate"),
-    "events": ("events", "command_events"),
-    "sbc": ("validation.calibration", "command_sbc"),
-    "benchmark": ("validation.benchmark", "command_benchmark"),
-}
+# The subcommand bodies are in .commands, imported when a subcommand runs; each
+# imports the library it needs, so that --help and check stay light.
 
 
 class _Parser(argparse.ArgumentParser):
@@ -125,14 +116,14 @@ def main(argv=None) -> int:
     """Run ``janssen``; returns the exit status."""
     args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
-    module_name, function_name = HANDLERS[args.command]
     from .output import Interrupted, install_signal_handlers, report_interrupted
 
     # SIGINT and SIGTERM unwind (outputs are then committed whole or not at all).
     install_signal_handlers()
     try:
-        module = importlib.import_module(f"{__package__}.{module_name}")
-        status = getattr(module, function_name)(args) or 0
+        from .commands import COMMANDS
+
+        status = COMMANDS[args.command](args) or 0
         # The process ends next: freezing the heap skips a garbage collection of
         # PyMC's object graph at exit (0.7–1.4 s after a fit).
         gc.freeze()

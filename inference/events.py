@@ -4,7 +4,7 @@ A stick-slip record (Fig. 1a of Ovarlez, Kolb & Clément) is a sawtooth: the
 force rises at ``kV`` while the column sticks and drops abruptly at each slip
 from ``F_max`` to ``F_min``. :func:`find_events` reduces a record to one row
 per complete stick-slip cycle, or recognises steady sliding and reduces it to
-its mean force; ``janssen events`` (:func:`command_events`) runs it on a CSV.
+its mean force; ``janssen events`` (:func:`write_events`) runs it on a CSV.
 
 How a slip is found, and why it survives real records (impulsive spikes of
 either sign, quantised force, slips that take tens to hundreds of samples,
@@ -88,7 +88,6 @@ or real (``python -m janssen.inference.validation.bench_events``, which also
 times the whole ``janssen events`` command).
 """
 
-import json
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -103,7 +102,7 @@ from .errors import InputError
 from .output import atomic_file
 from .reading import KINDS, read_table
 
-__all__ = ["EventsResult", "find_events", "summary_table", "command_events", "EVENT_COLUMNS",
+__all__ = ["EventsResult", "find_events", "summary_table", "write_events", "EVENT_COLUMNS",
            "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
 
 #: Columns of :attr:`EventsResult.events`.
@@ -705,29 +704,39 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
                    rows=np.arange(2, len(frame) + 2), **read)
 
 
-def command_events(args) -> int:
-    """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--stiffness-N-m K]
-    [--json]``."""
-    if Path(args.output).is_dir():
+def write_events(trace, output, *, velocity_um_s=None, stiffness_N_m=None):
+    """Reduce a record and write EVENTS.csv whole (``janssen events``).
+
+    Parameters
+    ----------
+    trace, output : str or Path
+        The record (CSV) and the events file to write (atomically: the
+        previous file or none on an error).
+    velocity_um_s : float, optional
+        Drive velocity [µm/s] when the record has no ``velocity_um_s`` column.
+    stiffness_N_m : float, optional
+        Spring stiffness k [N/m] (default: the paper's probe).
+
+    Returns
+    -------
+    (EventsResult, dict, str)
+        The result, its JSON payload and the lines a person reads.
+    """
+    if Path(output).is_dir():
         raise InputError("output is a folder; give a file name such as EVENTS.csv",
-                         file=args.output)
+                         file=output)
     constants = PAPER
-    stiffness = getattr(args, "stiffness_N_m", None)
-    if stiffness is not None:
-        if not (math.isfinite(stiffness) and stiffness > 0):
-            raise InputError(f"--stiffness-N-m must be positive (got {stiffness:g})")
-        constants = PAPER.with_values(stiffness_N_m=stiffness)
-    result, usable, velocity = reduce_trace(args.trace, velocity_um_s=args.velocity_um_s,
+    if stiffness_N_m is not None:
+        if not (math.isfinite(stiffness_N_m) and stiffness_N_m > 0):
+            raise InputError(f"--stiffness-N-m must be positive (got {stiffness_N_m:g})")
+        constants = PAPER.with_values(stiffness_N_m=stiffness_N_m)
+    result, usable, velocity = reduce_trace(trace, velocity_um_s=velocity_um_s,
                                             constants=constants, need_velocity=False)
     table = _output_table(result, usable, velocity)
-    with atomic_file(args.output) as tmp:
+    with atomic_file(output) as tmp:
         table.to_csv(tmp, index=False, float_format="%.10g")
-    if args.json:
-        payload = {"file": str(args.trace), "output": str(args.output),
-                   **{k: _jsonable(v) for k, v in result.summary.items()},
-                   "constants": constants.as_dict(),
-                   "notes": [NO_VELOCITY_NOTE] if velocity is None else []}
-        print(json.dumps(payload))
-    else:
-        print(_human(result, args.trace, args.output, len(table)))
-    return 0
+    payload = {"file": str(trace), "output": str(output),
+               **{k: _jsonable(v) for k, v in result.summary.items()},
+               "constants": constants.as_dict(),
+               "notes": [NO_VELOCITY_NOTE] if velocity is None else []}
+    return result, payload, _human(result, trace, output, len(table))

@@ -1,25 +1,24 @@
-"""``janssen fit`` and ``janssen check``: from CSV files to a posterior.
+"""From CSV files to a posterior: what ``janssen fit`` and ``janssen check`` run.
 
 :func:`fit` is the library entry point (datasets in, :class:`FitResult`
-out); :func:`command_fit` and :func:`command_check` are the thin command-line
-wrappers. The default dataset (no file given) is listed in
-:data:`DEFAULT_DATASETS`.
+out); :func:`load_inputs` reads the files, :func:`write_outputs` writes a
+fit's folder. The command bodies are in :mod:`.commands`. The default
+dataset (no file given) is listed in :data:`DEFAULT_DATASETS`.
 """
 
 import json
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import DiagnosticsFailed, InputError, UsageError
-from .output import check_output_location
+from .errors import InputError, UsageError
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
-           "command_fit", "command_check", "DEFAULT_DATASETS", "default_paths", "check_budget",
-           "fit_options", "load_inputs", "ignored_columns", "assumed_columns", "input_note",
-           "declared_setup", "slider_dataset", "SLIDER_SETUP"]
+           "DEFAULT_DATASETS", "default_paths", "check_budget", "check_conditions",
+           "load_inputs", "ignored_columns", "assumed_columns", "input_note",
+           "declared_setup", "slider_dataset", "SLIDER_SETUP", "write_outputs",
+           "beta_s_notes", "check_report"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
 DEFAULT_DATASETS = ("column_height_16um.csv",)
@@ -372,14 +371,14 @@ def write_outputs(result: FitResult, out_dir) -> None:
         fit_figures(result, tmp)
 
 
-def check_budget(args):
+def check_budget(*, draws, tune, chains, ci_prob):
     """Refuse a sampling budget that cannot work (one line, exit 2)."""
-    for name in ("draws", "chains"):
-        if getattr(args, name) < 1:
+    for name, value in (("draws", draws), ("chains", chains)):
+        if value < 1:
             raise UsageError(f"--{name} must be at least 1")
-    if args.tune is not None and args.tune < 0:
+    if tune is not None and tune < 0:
         raise UsageError("--tune must be non-negative")
-    if not 0 < args.ci_prob < 1:
+    if not 0 < ci_prob < 1:
         raise UsageError("--ci-prob must be between 0 and 1")
 
 
@@ -493,22 +492,6 @@ def load_inputs(files, *, setup=None) -> list:
     return datasets
 
 
-def fit_options(args):
-    """The options ``fit`` and ``gap`` share, checked and parsed.
-
-    Checks the budget and that ``--out`` is not a file, then parses ``--set``
-    and ``--prior``. Returns ``(fixed, constants, priors)``.
-    """
-    from janssen.models.constants import PAPER
-
-    check_budget(args)
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f"--out {args.out}: exists and is not a directory")
-    check_output_location(args.out)  # unwritable or full: exit 2 before sampling
-    fixed, constants = parse_settings(args.set, PAPER)
-    return fixed, constants, parse_priors(args.prior)
-
-
 def check_conditions(datasets, requested, fixed, constants) -> None:
     """Refuse ``--at`` conditions at which this model reports nothing (exit 2,
     before sampling; :func:`.conditions.check_at`)."""
@@ -526,69 +509,36 @@ def check_conditions(datasets, requested, fixed, constants) -> None:
     check_at(requested, held, rows, constants)
 
 
-def command_fit(args) -> int:
-    """``janssen fit FILE...``: fit, print a table or JSON, optionally write outputs."""
-    from .conditions import format_report, parse_at, table_notes
-    from .summary import format_footer, format_table
+def check_report(datasets, *, settings=(), prior_texts=()) -> dict:
+    """What ``janssen check`` reports: files, scenes, the parameters and their priors.
 
-    fixed, constants, priors = fit_options(args)
-    requested = parse_at(getattr(args, "at", None))
-    datasets = load_inputs(args.files, setup=declared_setup(args.set))
-    check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
-    result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
-                 chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
-                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out),
-                 at=requested)
-    if args.out:
-        write_outputs(result, args.out)
-    note = input_note(datasets)  # after the fit: a failed run prints its error line only
-    if note:
-        print(note, file=sys.stderr)
-    for line in result.conditions.get("notes", []):
-        print(f"janssen: note: {line}", file=sys.stderr)
-    d = result.diagnostics
-    if args.json:
-        print(json.dumps(result_json(result)))
-    else:
-        print(f"janssen fit: {', '.join(result.spec.scenes)} scene(s) from "
-              f"{len(result.inputs)} file(s), engine {result.engine}, "
-              f"{result.timing['wall_s']:.1f} s")
-        labels, notes = table_notes(result.conditions.get("parameter_conditions", {}),
-                                    result.summary)
-        print(format_table(result.summary, result.ci_prob, labels=labels, notes=notes))
-        extra = format_report(result.conditions, result.ci_prob)
-        if extra:
-            print(extra)
-        for path, what in result.assumed.items():
-            print(f"assumed for {path}: {'; '.join(what)}")
-        print(format_footer(d, result.adequacy))
-        for line in beta_s_notes(result):
-            print(f"note: {line}")
-        if args.out:
-            print(f"outputs written to {args.out}")
-    if args.strict and not d["ok"]:
-        raise DiagnosticsFailed(f"divergences={d['divergences']}, max_r_hat="
-                                f"{d['max_r_hat']}, min_ess_bulk={d['min_ess_bulk']}")
-    if args.strict and not result.adequacy["ok"]:
-        # A model that does not describe the data is as unusable as a failed sampler.
-        raise DiagnosticsFailed(result.adequacy["verdict"])
-    return 0
+    Parameters
+    ----------
+    datasets : list of Dataset
+    settings, prior_texts : iterable of str
+        ``--set NAME=VALUE`` and ``--prior NAME=DIST`` texts.
 
+    Returns
+    -------
+    dict
+        ``files``, ``scene``, ``parameters`` (each with its prior and why, or the
+        value it is fixed at), ``constants``, and ``k_prior``, ``assumed``,
+        ``ignored_columns`` where they apply (the JSON of ``check --json``).
 
-def command_check(args) -> int:
-    """``janssen check FILE...``: validate, name the scenes, list parameters and priors."""
+    Raises
+    ------
+    UsageError
+        A ``--set`` of a name the model does not hold, or of a parameter and its
+        product together.
+    """
     from janssen.models.constants import PAPER
-    from janssen.models.priors import RATIONALE, prior_for
+    from janssen.models.priors import RATIONALE, k_prior_defaults, k_prior_rule, prior_for
     from janssen.models.scenes import PRODUCTS, fixable_products, held_parameters
 
-    datasets = load_inputs(args.files, setup=declared_setup(args.set))
-    fixed, constants = parse_settings(args.set, PAPER)
-    priors = parse_priors(args.prior)
+    fixed, constants = parse_settings(settings, PAPER)
     # The K-prior rule (models.priors.k_prior_defaults): say which default applied.
-    from janssen.models.priors import k_prior_defaults, k_prior_rule
-
     kinds = [ds.kind for ds in datasets]
-    priors = {**k_prior_defaults(kinds), **priors}
+    priors = {**k_prior_defaults(kinds), **parse_priors(prior_texts)}
     held = held_parameters(datasets)
     products = fixable_products(datasets, held)
     unknown = set(fixed) - set(held) - set(products)
@@ -598,9 +548,6 @@ def command_check(args) -> int:
     for product, name in products.items():
         if product in fixed and name in fixed:
             raise UsageError(f"--set {name} and --set {product} (= K·{name}): give one")
-    note = input_note(datasets)
-    if note:
-        print(note, file=sys.stderr)
     rows = []
     for name in held:
         if name in fixed:
@@ -615,32 +562,11 @@ def command_check(args) -> int:
         if name in PRODUCTS and "K" in held:
             entry["sampled_as"] = f"{PRODUCTS[name]} = K·{name}"
         rows.append(entry)
-    report = {"files": [{"path": str(ds.path), "scene": ds.scene, "kind": ds.kind,
-                         "rows": len(ds.frame)} for ds in datasets],
-              "scene": sorted({ds.scene for ds in datasets}), "parameters": rows,
-              "constants": constants.as_dict(),
-              **({"k_prior": k_prior_rule(kinds)} if "K" in held else {}),
-              **({"assumed": assumed_columns(datasets)} if assumed_columns(datasets) else {}),
-              **({"ignored_columns": ignored_columns(datasets)}
-                 if ignored_columns(datasets) else {})}
-    if args.json:
-        print(json.dumps(report))
-        return 0
-    for f in report["files"]:
-        print(f"{f['path']}: scene {f['scene']} ({f['kind']}), {f['rows']} rows")
-    for path, what in report.get("assumed", {}).items():
-        print(f"assumed for {path}: {'; '.join(what)}")
-    if "k_prior" in report:
-        print(report["k_prior"])
-    print("parameters the model holds:")
-    for r in rows:
-        if "fixed_product" in r:
-            print(f"  {r['name']:<15} {r['fixed_product']} = K·{r['name']} fixed at "
-                  f"{r['fixed']:g} ({r['name']} = {r['fixed_product']}/K follows K)")
-        elif "fixed" in r:
-            print(f"  {r['name']:<15} fixed at {r['fixed']:g}")
-        else:
-            extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""
-            print(f"  {r['name']:<15} {r['prior']:<45} {r['why']}{extra}")
-    sys.stdout.flush()
-    return 0
+    assumed, ignored = assumed_columns(datasets), ignored_columns(datasets)
+    return {"files": [{"path": str(ds.path), "scene": ds.scene, "kind": ds.kind,
+                       "rows": len(ds.frame)} for ds in datasets],
+            "scene": sorted({ds.scene for ds in datasets}), "parameters": rows,
+            "constants": constants.as_dict(),
+            **({"k_prior": k_prior_rule(kinds)} if "K" in held else {}),
+            **({"assumed": assumed} if assumed else {}),
+            **({"ignored_columns": ignored} if ignored else {})}

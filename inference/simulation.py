@@ -65,7 +65,6 @@ the solver's horizon) get ``regime = never-slips``; the others
 """
 
 import math
-import sys
 
 import numpy as np
 import pandas as pd
@@ -94,7 +93,7 @@ __all__ = [
     "simulate",
     "read_design",
     "parse_simulation_settings",
-    "command_simulate",
+    "write_simulation",
 ]
 
 SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
@@ -464,43 +463,60 @@ def _format(values) -> list:
     return ["" if not np.isfinite(v) else f"{v:.{DIGITS}g}" for v in values]
 
 
-def command_simulate(args) -> int:
-    """``janssen simulate SCENE --design DESIGN.csv --set NAME=VALUE... -o OUT.csv``.
+def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed=0) -> str:
+    """Simulate ``scene`` on a design and write OUT.csv (``janssen simulate``).
 
     Writes the design's cells verbatim followed by the observed columns; the
     output appears only when complete (nothing is written on an error). A
-    one-line summary goes to stderr; nothing to stdout.
+    one-line summary is returned (the command prints it to stderr).
+
+    Parameters
+    ----------
+    scene : str
+        One of :data:`SIMULATED_SCENES`.
+    design_path, output : str or Path
+        The design CSV and the file to write.
+    settings : iterable of str
+        ``NAME=VALUE`` texts: parameters and constants (``--set``).
+    noise : float
+        Relative noise level (``--noise``).
+    seed : int
+        Seed of the noise.
+
+    Returns
+    -------
+    str
+        The summary line.
     """
-    if args.scene not in SIMULATED_SCENES:
-        raise UsageError(f"unknown scene {args.scene!r}; "
+    if scene not in SIMULATED_SCENES:
+        raise UsageError(f"unknown scene {scene!r}; "
                          f"valid scenes: {', '.join(SIMULATED_SCENES)}")
-    params, constant_values = parse_simulation_settings(args.set)
+    params, constant_values = parse_simulation_settings(settings)
     try:
         constants = PAPER.with_values(**constant_values)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    design = read_design(args.design)
-    result = simulate(args.scene, design, params=params, noise_rel=args.noise, seed=args.seed,
+    design = read_design(design_path)
+    result = simulate(scene, design, params=params, noise_rel=noise, seed=seed,
                       constants=constants)
 
     table = design.reset_index(drop=True).copy()
     table.attrs = {}
     for name in result.columns[len(design.columns):]:
         table[name] = _format(result[name].to_numpy())
-    with atomic_file(args.output) as tmp:
+    with atomic_file(output) as tmp:
         table.to_csv(tmp, index=False, lineterminator="\n")
 
-    unused = sorted(set(params) - _used_parameters(args.scene, design, params))
+    unused = sorted(set(params) - _used_parameters(scene, design, params))
     note = f"; unused parameters: {', '.join(unused)}" if unused else ""
-    if args.scene in ("stickslip", "slider_stickslip"):
+    if scene in ("stickslip", "slider_stickslip"):
         start = result["force_min_N"].to_numpy(float) if "force_min_N" in result else \
             _numbers(design, "force_min_N")
         inverted = int(np.sum(result["force_max_N"].to_numpy() <= start))
         if inverted:
             note += f"; warning: {inverted} rows with force_max_N <= force_min_N (noise)"
-    print(f"janssen simulate: {args.scene}, {len(table)} rows -> {args.output} "
-          f"(noise {args.noise:g}, seed {args.seed}){note}", file=sys.stderr)
-    return 0
+    return (f"janssen simulate: {scene}, {len(table)} rows -> {output} "
+            f"(noise {noise:g}, seed {seed}){note}")
 
 
 def _used_parameters(scene, design, params) -> set:

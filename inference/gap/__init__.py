@@ -64,14 +64,12 @@ Modules, one concern each (imports run downwards, no cycle):
 ``run``           :func:`run_gap`
 ``figures``       ``mu_velocity.png``, ``delta_b.png``
 ``report``        JSON, terminal report, CSV tables, the output folder
-``command``       ``janssen gap`` (:func:`command_gap`)
 ================  ==========================================================
 """
 
 from .column import column_friction
-from .command import command_gap
 from .compare import SEPARATION_MIN_ELPD, SEPARATION_SE, decide, distinct, elpd_difference
-from .data import GAP_LAWS, STATIC_KINDS, GapResult, classify
+from .data import GAP_LAWS, STATIC_KINDS, GapResult, classify, load_in_order
 from .loo import joint_log_likelihood, joint_loo
 from .report import format_report, gap_json, write_gap_outputs
 from .run import run_gap
@@ -85,6 +83,7 @@ __all__ = [
     "SEPARATION_MIN_ELPD",
     "GapResult",
     "classify",
+    "load_in_order",
     "joint_log_likelihood",
     "joint_loo",
     "elpd_difference",
@@ -96,5 +95,4 @@ __all__ = [
     "gap_json",
     "format_report",
     "write_gap_outputs",
-    "command_gap",
 ]

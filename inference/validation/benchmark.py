@@ -43,7 +43,7 @@ import numpy as np
 
 __all__ = ["BENCHMARK_SCENES", "BUDGETS", "QUICK_BUDGETS", "run_benchmark", "plain_pymc_script",
            "time_commands", "speed_table", "format_speed", "SPEED_TARGETS", "curve_fit_baseline",
-           "command_benchmark"]
+           "write_benchmark"]
 
 #: Scene name -> bundled files fitted together.
 BENCHMARK_SCENES = {
@@ -489,33 +489,17 @@ def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
     out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(path("stickslip.csv"))])[0]
                          for _ in range(3))
     if stickslip:
-        out.update(time_gap())
+        out.update(time_gap(repeats=repeats))
     return out
 
 
-#: The bundled files of ``janssen gap`` (README: the gap timing, target 20 s).
-GAP_FILES = ("column_velocity_rh.csv", "slider_rh40.csv", "tripod.csv", "static_janssen.csv")
+def time_gap(repeats=3) -> dict:
+    """Wall and CPU time of the whole ``janssen gap`` of the four bundled files
+    (:func:`janssen.inference.gap.timing.time_gap`: fresh processes, medians,
+    run_gap's phases). Measured, never asserted: the figure depends on the load."""
+    from ..gap.timing import time_gap as time_gap_command
 
-
-def time_gap() -> dict:
-    """Wall and CPU time of the whole ``janssen gap`` of the four bundled files.
-
-    One subprocess, sensitivity included (3 fits + the default refits), CPU
-    time from ``RUSAGE_CHILDREN`` (user + system of the process and its
-    threads). Measured, never asserted: the figure depends on the machine's load.
-    """
-    import resource
-
-    from janssen.data import path
-
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t, proc = _timed(_janssen_cmd() + ["gap", *map(str, map(path, GAP_FILES)), "--json"])
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    out = {"gap_s": t if proc.returncode == 0 else float("nan"), "gap_cpu_s": cpu}
-    if proc.returncode == 0:
-        out["gap_timing"] = json.loads(proc.stdout).get("timing")
-    return out
+    return time_gap_command(repeats=repeats, echo=None)
 
 
 # ---------------------------------------------------------------------------
@@ -588,33 +572,46 @@ def _row(scene, engine, budget, wall, excl, div, scored, label):
             "max_sd_rel_err": s, "worst_sd": ws, "divergences": div, "reference": label}
 
 
-def command_benchmark(args) -> int:
-    """``janssen benchmark [--out DIR] [--quick]``."""
+def write_benchmark(out, *, quick=False, log=None) -> str:
+    """Run the benchmark and write its folder whole (``janssen benchmark``).
+
+    Parameters
+    ----------
+    out : str or Path
+        The output folder (benchmark.csv, benchmark_parameters.csv,
+        stability.csv, speed.json, error_vs_time.png), committed atomically.
+    quick : bool
+        Tiny budgets (for CI); the speed section only with ``JANSSEN_BENCH_SPEED``.
+    log : callable, optional
+        Receives progress lines.
+
+    Returns
+    -------
+    str
+        The tables a person reads.
+    """
     import pandas as pd
 
     from ..output import atomic_directory
     from .stability import format_stability, run_stability
 
-    quick = bool(args.quick)
-    rows, prows = run_benchmark(quick=quick, log=lambda s: print(s, file=sys.stderr))
+    quick = bool(quick)
+    rows, prows = run_benchmark(quick=quick, log=log or (lambda s: None))
     stability = run_stability(quick=quick)
     speed = time_commands(repeats=1 if quick else 3, stickslip=not quick, sbc=not quick) \
         if not quick or os.environ.get("JANSSEN_BENCH_SPEED") else {}
-    with atomic_directory(args.out) as tmp:
+    with atomic_directory(out) as tmp:
         pd.DataFrame(rows).to_csv(tmp / "benchmark.csv", index=False)
         pd.DataFrame(prows).to_csv(tmp / "benchmark_parameters.csv", index=False)
         pd.DataFrame(stability).to_csv(tmp / "stability.csv", index=False)
         (tmp / "speed.json").write_text(json.dumps(speed, indent=2) + "\n")
         plot_error_vs_time(rows, tmp / "error_vs_time.png")
-    print(format_table(rows))
-    print()
-    print(format_stability(stability))
+    lines = [format_table(rows), "", format_stability(stability)]
     if speed:
-        print()
-        print(format_speed(speed["speed"]))
-        print(f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s")
+        lines += ["", format_speed(speed["speed"]),
+                  f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s"]
         if "gap_s" in speed:
-            print(f"janssen gap (4 bundled files, sensitivity included): {speed['gap_s']:.1f} s "
-                  f"wall, {speed['gap_cpu_s']:.1f} s CPU (target 20 s)")
-    print(f"outputs written to {args.out}")
-    return 0
+            lines.append(f"janssen gap (4 bundled files, sensitivity included): "
+                         f"{speed['gap_s']:.1f} s wall, {speed['gap_cpu_s']:.1f} s CPU "
+                         "(target 20 s)")
+    return "\n".join(lines)

@@ -95,7 +95,7 @@ from ..errors import InputError, UsageError
 
 __all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "MAX_ATTEMPTS", "Task", "scene_designs",
            "simulate_once", "run_sbc", "rank_tests", "sbc_json", "sbc_figure",
-           "format_sbc_table", "command_sbc"]
+           "format_sbc_table"]
 
 #: Scene name → bundled designs (``data/designs/NAME.csv``) simulated together.
 #: Any single bundled design name (``column_velocity_rh``...) is accepted as well.
@@ -779,33 +779,3 @@ def _verdict(result) -> str:
     return (f"Ranks consistent with uniform for every parameter (smallest p = "
             f"{min(s['p_value'] for s in params.values()):.3g}); with {n} simulations a "
             f"calibrated 94 % interval covers {0.94 - half:.2f}–{min(0.94 + half, 1):.2f}.")
-
-
-def command_sbc(args) -> int:
-    """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f"--out {args.out}: exists and is not a directory")
-    from ..output import check_output_location
-
-    check_output_location(args.out)  # before minutes of simulations, not after
-    step = max(1, args.sims // 10)
-    t0 = time.perf_counter()
-
-    def progress(done, total):
-        if done % step == 0 or done == total:
-            print(f"janssen sbc: {done}/{total} simulations ({time.perf_counter() - t0:.0f} s)",
-                  file=sys.stderr, flush=True)
-
-    result = run_sbc(args.scene, sims=args.sims, engine=args.engine, seed=args.seed,
-                     workers=args.workers, scheduler=args.scheduler, progress=progress)
-    if args.out:
-        write_sbc_outputs(result, args.out)
-    if args.json:
-        print(json.dumps(sbc_json(result)))
-    else:
-        print(format_sbc_table(result))
-        if args.out:
-            print(f"outputs written to {args.out}")
-    if not result["completed"]:
-        raise RuntimeError(f"no simulation completed: {next(iter(result['failed'].values()))}")
-    return 0

@@ -1,0 +1,241 @@
+"""The bodies of the ``janssen`` subcommands: parsed options in, plain calls out.
+
+:mod:`.cli` parses the command line and calls one ``command_*`` here with the
+argparse Namespace; each turns the options into the plain arguments of the
+library (:mod:`.fitting`, :mod:`.gap`, :mod:`.events`, :mod:`.simulation`,
+:mod:`.validation`), prints, and returns the exit status. No library function
+takes a Namespace. The fitting commands (``fit``, ``gap``, ``sbc``) end alike
+(:func:`_finish`): the output folder written whole, then one JSON object or
+the text report, then, under ``--strict``, a failure that exits 3.
+
+Imports of the library are inside each command: ``janssen events`` and
+``janssen check`` must not pay for PyMC (``import pymc`` alone is ~0.8 s), and
+``janssen --help`` imports nothing of the pipeline.
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from .errors import DiagnosticsFailed, InputError
+
+__all__ = ["COMMANDS", "command_fit", "command_check", "command_gap", "command_simulate",
+           "command_events", "command_sbc", "command_benchmark"]
+
+
+def _out_folder(out) -> None:
+    """Refuse an ``--out`` that is a file or cannot be written, before any work (exit 2)."""
+    from .output import check_output_location
+
+    if out and Path(out).exists() and not Path(out).is_dir():
+        raise InputError(f"--out {out}: exists and is not a directory")
+    check_output_location(out)  # unwritable or full: exit 2 before sampling
+
+
+def _fit_options(args):
+    """The options ``fit`` and ``gap`` share, checked and parsed:
+    ``(fixed, constants, priors)``."""
+    from janssen.models.constants import PAPER
+
+    from .fitting import check_budget, parse_priors, parse_settings
+
+    check_budget(draws=args.draws, tune=args.tune, chains=args.chains, ci_prob=args.ci_prob)
+    _out_folder(args.out)
+    fixed, constants = parse_settings(args.set, PAPER)
+    return fixed, constants, parse_priors(args.prior)
+
+
+def _note(datasets) -> None:
+    """The ignored-columns / how-read note line on stderr (after the work: a run
+    that fails prints its error line only)."""
+    from .fitting import input_note
+
+    note = input_note(datasets)
+    if note:
+        print(note, file=sys.stderr)
+
+
+def _finish(args, *, write, payload, text) -> None:
+    """The end of a fitting command: ``--out`` written whole, then JSON or text."""
+    if args.out:
+        write(args.out)
+    if args.json:
+        print(json.dumps(payload()))
+        return
+    print(text())
+    if args.out:
+        print(f"outputs written to {args.out}")
+
+
+def _strict(args, failed: dict) -> None:
+    """Under ``--strict``, failed sampler diagnostics (``{what: diagnostics}``) exit 3."""
+    if args.strict and failed:
+        raise DiagnosticsFailed("; ".join(
+            f"{what + ': ' if what else ''}divergences={d['divergences']}, "
+            f"max_r_hat={d['max_r_hat']}, min_ess_bulk={d['min_ess_bulk']}"
+            for what, d in failed.items()))
+
+
+# ---------------------------------------------------------------------- fit, check
+
+def command_fit(args) -> int:
+    """``janssen fit FILE... [--at ...] [--out DIR] [--json] [--strict]``."""
+    from .conditions import format_report, parse_at, table_notes
+    from .fitting import (
+        beta_s_notes,
+        check_conditions,
+        declared_setup,
+        fit,
+        load_inputs,
+        result_json,
+        write_outputs,
+    )
+    from .summary import format_footer, format_table
+
+    fixed, constants, priors = _fit_options(args)
+    requested = parse_at(args.at)
+    datasets = load_inputs(args.files, setup=declared_setup(args.set))
+    check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
+    result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
+                 chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
+                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out),
+                 at=requested)
+    _note(datasets)
+    for line in result.conditions.get("notes", []):
+        print(f"janssen: note: {line}", file=sys.stderr)
+
+    def text():
+        labels, notes = table_notes(result.conditions.get("parameter_conditions", {}),
+                                    result.summary)
+        lines = [f"janssen fit: {', '.join(result.spec.scenes)} scene(s) from "
+                 f"{len(result.inputs)} file(s), engine {result.engine}, "
+                 f"{result.timing['wall_s']:.1f} s",
+                 format_table(result.summary, result.ci_prob, labels=labels, notes=notes)]
+        extra = format_report(result.conditions, result.ci_prob)
+        lines += [extra] if extra else []
+        lines += [f"assumed for {path}: {'; '.join(what)}"
+                  for path, what in result.assumed.items()]
+        lines.append(format_footer(result.diagnostics, result.adequacy))
+        lines += [f"note: {line}" for line in beta_s_notes(result)]
+        return "\n".join(lines)
+
+    _finish(args, write=lambda out: write_outputs(result, out),
+            payload=lambda: result_json(result), text=text)
+    _strict(args, {} if result.diagnostics["ok"] else {"": result.diagnostics})
+    if args.strict and not result.adequacy["ok"]:
+        # A model that does not describe the data is as unusable as a failed sampler.
+        raise DiagnosticsFailed(result.adequacy["verdict"])
+    return 0
+
+
+def command_check(args) -> int:
+    """``janssen check FILE... [--json]``: validate, name the scenes, list parameters."""
+    from .fitting import check_report, declared_setup, load_inputs
+
+    datasets = load_inputs(args.files, setup=declared_setup(args.set))
+    report = check_report(datasets, settings=args.set, prior_texts=args.prior)
+    _note(datasets)
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    for f in report["files"]:
+        print(f"{f['path']}: scene {f['scene']} ({f['kind']}), {f['rows']} rows")
+    for path, what in report.get("assumed", {}).items():
+        print(f"assumed for {path}: {'; '.join(what)}")
+    if "k_prior" in report:
+        print(report["k_prior"])
+    print("parameters the model holds:")
+    for r in report["parameters"]:
+        if "fixed_product" in r:
+            print(f"  {r['name']:<15} {r['fixed_product']} = K·{r['name']} fixed at "
+                  f"{r['fixed']:g} ({r['name']} = {r['fixed_product']}/K follows K)")
+        elif "fixed" in r:
+            print(f"  {r['name']:<15} fixed at {r['fixed']:g}")
+        else:
+            extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""
+            print(f"  {r['name']:<15} {r['prior']:<45} {r['why']}{extra}")
+    sys.stdout.flush()
+    return 0
+
+
+# ----------------------------------------------------------------------------- gap
+
+def command_gap(args) -> int:
+    """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv ...] [--out DIR] [--json]``."""
+    from .gap import format_report, gap_json, load_in_order, run_gap, write_gap_outputs
+
+    fixed, constants, priors = _fit_options(args)
+    datasets = load_in_order(args.files)
+    result = run_gap(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
+                     chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
+                     constants=constants, ci_prob=args.ci_prob)
+    _note(datasets)
+    _finish(args, write=lambda out: write_gap_outputs(result, out),
+            payload=lambda: gap_json(result), text=lambda: format_report(result))
+    _strict(args, {law: f.diagnostics for law, f in result.fits.items()
+                   if not f.diagnostics["ok"]})
+    return 0
+
+
+# ------------------------------------------------------------------ simulate, events
+
+def command_simulate(args) -> int:
+    """``janssen simulate SCENE --design DESIGN.csv --set NAME=VALUE... -o OUT.csv``:
+    one summary line on stderr, nothing on stdout."""
+    from .simulation import write_simulation
+
+    print(write_simulation(args.scene, args.design, args.output, settings=args.set,
+                           noise=args.noise, seed=args.seed), file=sys.stderr)
+    return 0
+
+
+def command_events(args) -> int:
+    """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--stiffness-N-m K]
+    [--json]``."""
+    from .events import write_events
+
+    _, payload, text = write_events(args.trace, args.output, velocity_um_s=args.velocity_um_s,
+                                    stiffness_N_m=args.stiffness_N_m)
+    print(json.dumps(payload) if args.json else text)
+    return 0
+
+
+# --------------------------------------------------------------- sbc, benchmark
+
+def command_sbc(args) -> int:
+    """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
+    from .validation.calibration import format_sbc_table, run_sbc, sbc_json, write_sbc_outputs
+
+    _out_folder(args.out)  # before minutes of simulations, not after
+    step = max(1, args.sims // 10)
+    t0 = time.perf_counter()
+
+    def progress(done, total):
+        if done % step == 0 or done == total:
+            print(f"janssen sbc: {done}/{total} simulations ({time.perf_counter() - t0:.0f} s)",
+                  file=sys.stderr, flush=True)
+
+    result = run_sbc(args.scene, sims=args.sims, engine=args.engine, seed=args.seed,
+                     workers=args.workers, scheduler=args.scheduler, progress=progress)
+    _finish(args, write=lambda out: write_sbc_outputs(result, out),
+            payload=lambda: sbc_json(result), text=lambda: format_sbc_table(result))
+    if not result["completed"]:
+        raise RuntimeError(f"no simulation completed: {next(iter(result['failed'].values()))}")
+    return 0
+
+
+def command_benchmark(args) -> int:
+    """``janssen benchmark [--out DIR] [--quick]``."""
+    from .validation.benchmark import write_benchmark
+
+    print(write_benchmark(args.out, quick=args.quick,
+                          log=lambda line: print(line, file=sys.stderr)))
+    print(f"outputs written to {args.out}")
+    return 0
+
+
+#: ``janssen SUBCOMMAND`` → its body (:mod:`.cli` dispatches on it).
+COMMANDS = {"fit": command_fit, "check": command_check, "gap": command_gap,
+            "simulate": command_simulate, "events": command_events, "sbc": command_sbc,
+            "benchmark": command_benchmark}
