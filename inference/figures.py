@@ -58,6 +58,39 @@ def _band_plot(ax, x, y_obs, draws, *, ci_prob, logx, label, color):
         ax.set_xscale("log")
 
 
+def _force_min_panel(ax, tree, frame, steady, constants):
+    """The observed F_min, the fitted level F_min(V) and the steady rows on it.
+
+    Steady rows carry no F_min (nothing slips); they are marked at the fitted
+    level, where the model puts the start of a loading that never ends.
+    """
+    from janssen.models.friction import force_min_level
+
+    ax.plot(frame["velocity_um_s"], frame["force_min_N"], "v", ms=3.5, color="0.4",
+            label="F_min (observed)")
+    post = tree["posterior"]
+    velocities = np.concatenate([frame["velocity_um_s"].to_numpy(float)] + (
+        [steady["velocity_um_s"].to_numpy(float)] if steady is not None else []))
+    level = None
+    if "f_min" in post:
+        def at(v):
+            slope = float(post["f_min_slope"].mean()) if "f_min_slope" in post else 0.0
+            return force_min_level(v, f_min=float(post["f_min"].mean()), f_min_slope=slope,
+                                   constants=constants)
+        grid = np.geomspace(velocities.min(), velocities.max(), 50)
+        ax.plot(grid, at(grid), "-", lw=0.8, color="0.4", label="F_min(V), fitted level")
+        level = at
+    elif frame["force_min_N"].notna().any():  # one F_min taken as known (or per row)
+        known = float(frame["force_min_N"].median())
+        level = lambda v: np.full(np.shape(v), known)  # noqa: E731
+    if steady is not None and len(steady):
+        v = steady["velocity_um_s"].to_numpy(float)
+        given = steady["force_min_N"].to_numpy(float) if "force_min_N" in steady \
+            else np.full(len(steady), np.nan)
+        y = np.where(np.isfinite(given), given, level(v) if level is not None else np.nan)
+        ax.plot(v, y, "x", color="C3", label="steady sliding (no slip)")
+
+
 def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, steady=None):
     x_default, xlabel, logx, transform, ylabel, groupers = _AXES[name]
     x_col = x_col or x_default
@@ -76,10 +109,7 @@ def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, ste
         _band_plot(ax, x[mask], y_obs[mask], draws[:, mask], ci_prob=ci_prob, logx=logx,
                    label=label or "data", color=colors[i % len(colors)])
     if name == "obs_stickslip":
-        ax.plot(x, frame["force_min_N"], "v", ms=3.5, color="0.4", label="F_min (input)")
-        if steady is not None:
-            ax.plot(steady["velocity_um_s"], steady["force_min_N"], "x", color="C3",
-                    label="steady sliding (no slip)")
+        _force_min_panel(ax, tree, frame, steady, constants)
     if x_col == "height_mm":
         # The hydrostatic weight W(H) = ρgπR²H separates ε = +1 from ε = −1.
         grid = np.linspace(0, x.max(), 50)
