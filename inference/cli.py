@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     """Run ``janssen``; returns the exit status."""
     args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
-    from .output import Interrupted, install_signal_handlers, report_interrupted
+    from .output import Interrupted, install_signal_handlers, received_signal, report_interrupted
 
     # SIGINT and SIGTERM unwind (outputs are then committed whole or not at all).
     install_signal_handlers()
@@ -139,6 +139,10 @@ def main(argv=None) -> int:
         report_interrupted(signum)
         return 128 + signum  # the shell's convention: 130 for Ctrl-C, 143 for SIGTERM
     except Exception as err:  # a bug, not the user's mistake: say so, keep it short
+        signum = received_signal()
+        if signum is not None:  # the signal's exception, surfacing through compiled code
+            report_interrupted(signum)
+            return 128 + signum
         if os.environ.get("JANSSEN_DEBUG"):
             raise
         print(f"janssen: internal error: {type(err).__name__}: {err} "

@@ -38,6 +38,7 @@ from .errors import InputError
 
 __all__ = ["atomic_file", "atomic_directory", "check_output_location", "Interrupted",
            "install_signal_handlers", "interrupted_message", "report_interrupted",
+           "received_signal",
            "OutputError", "MIN_FREE_BYTES", "GRACE_S"]
 
 #: Free space an output location needs before a run starts [bytes]. A fit's
@@ -79,6 +80,17 @@ def interrupted_message(signum) -> str:
 
 
 _reported: list = []  # the interrupted line is printed once, by whichever path ends first
+
+
+def received_signal() -> int | None:
+    """The first SIGINT/SIGTERM received since :func:`install_signal_handlers`, or None.
+
+    The handler raises :class:`Interrupted`, but where it fires inside compiled
+    code (a Numba dispatcher returning) the exception surfaces as another one
+    (``SystemError: ... returned a result with an exception set``); the caller
+    then asks this to know that the run was interrupted, not broken.
+    """
+    return _received[0] if _received else None
 
 
 def report_interrupted(signum) -> None:

@@ -270,6 +270,35 @@ def test_a_signal_during_a_run_leaves_the_previous_output(command, signum, tmp_p
     assert leftovers(tmp_path, "out") == []
 
 
+_SURFACES_AS_ANOTHER_ERROR = """
+import os, signal, sys, time
+from janssen.inference import cli, commands
+
+def broken(args):
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises Interrupted here
+    except BaseException:
+        pass  # as compiled code does: the exception is lost, another one surfaces
+    raise SystemError("CPUDispatcher(<function>) returned a result with an exception set")
+
+commands.COMMANDS["check"] = broken
+sys.exit(cli.main(["check", "any.csv"]))
+"""
+
+
+def test_a_signal_that_surfaces_as_another_exception_is_still_an_interruption():
+    """Seen in a fresh-clone run: SIGTERM during a fit's Numba call ended as 'internal
+    error: SystemError ... returned a result with an exception set', exit 1."""
+    proc = subprocess.run([sys.executable, "-c", _SURFACES_AS_ANOTHER_ERROR],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("janssen: interrupted by SIGTERM"), \
+        proc.stderr
+    assert "internal error" not in proc.stderr
+
+
 def test_a_signal_during_events_leaves_the_previous_file_or_the_new_one(tmp_path):
     """Events takes a few seconds: whatever moment the signal hits, the file is whole."""
     target = tmp_path / "events.csv"
