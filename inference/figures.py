@@ -71,23 +71,21 @@ def _force_min_panel(ax, tree, frame, steady, constants):
     post = tree["posterior"]
     velocities = np.concatenate([frame["velocity_um_s"].to_numpy(float)] + (
         [steady["velocity_um_s"].to_numpy(float)] if steady is not None else []))
-    level = None
     if "f_min" in post:
-        def at(v):
-            slope = float(post["f_min_slope"].mean()) if "f_min_slope" in post else 0.0
-            return force_min_level(v, f_min=float(post["f_min"].mean()), f_min_slope=slope,
-                                   constants=constants)
+        slope = float(post["f_min_slope"].mean()) if "f_min_slope" in post else 0.0
+        f_min = float(post["f_min"].mean())
         grid = np.geomspace(velocities.min(), velocities.max(), 50)
-        ax.plot(grid, at(grid), "-", lw=0.8, color="0.4", label="F_min(V), fitted level")
-        level = at
-    elif frame["force_min_N"].notna().any():  # one F_min taken as known (or per row)
-        known = float(frame["force_min_N"].median())
-        level = lambda v: np.full(np.shape(v), known)  # noqa: E731
+        ax.plot(grid, force_min_level(grid, f_min=f_min, f_min_slope=slope,
+                                      constants=constants),
+                "-", lw=0.8, color="0.4", label="F_min(V), fitted level")
+    else:  # one F_min taken as known (or per row): its median, flat in V
+        f_min, slope = float(frame["force_min_N"].median()), 0.0
     if steady is not None and len(steady):
         v = steady["velocity_um_s"].to_numpy(float)
         given = steady["force_min_N"].to_numpy(float) if "force_min_N" in steady \
             else np.full(len(steady), np.nan)
-        y = np.where(np.isfinite(given), given, level(v) if level is not None else np.nan)
+        y = np.where(np.isfinite(given), given,
+                     force_min_level(v, f_min=f_min, f_min_slope=slope, constants=constants))
         ax.plot(v, y, "x", color="C3", label="steady sliding (no slip)")
 
 

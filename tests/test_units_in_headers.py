@@ -20,10 +20,14 @@ def _write(tmp_path, text, name="data.csv"):
     return path
 
 
-def _same_values(data, plain):
+def _read_as_plain(tmp_path, text) -> str:
+    """Load ``text`` and the plain file; assert the same values; return the notes."""
+    plain = load_dataset(_write(tmp_path, PLAIN, "plain.csv"))
+    data = load_dataset(_write(tmp_path, text))
     for name in ("height_mm", "direction", "velocity_um_s", "rh_pct", "force_N"):
         np.testing.assert_allclose(data.values(name), plain.values(name), rtol=1e-12,
                                    err_msg=f"{name} differs from the plain file")
+    return " ".join(data.notes)
 
 
 @pytest.mark.parametrize("header", [
@@ -32,21 +36,15 @@ def _same_values(data, plain):
 ])
 def test_other_units_are_converted_to_the_same_numbers(tmp_path, header):
     # 10 mm = 1 cm; 16 µm/s = 16000 nm/s; 0.53 N = 530 mN
-    text = header + "\n1,1,16000,42,530\n2,-1,16000,42,1150\n"
-    plain = load_dataset(_write(tmp_path, PLAIN, "plain.csv"))
-    data = load_dataset(_write(tmp_path, text))
-    _same_values(data, plain)
-    notes = " ".join(data.notes)
+    notes = _read_as_plain(tmp_path, header + "\n1,1,16000,42,530\n2,-1,16000,42,1150\n")
     assert "read as height_mm (x 10)" in notes and "read as force_N (x 0.001)" in notes, notes
 
 
 def test_units_in_brackets_in_the_column_own_units(tmp_path):
     text = "Height (mm),Direction,Velocity (µm/s),RH (%),Force [N]\n10,1,16,42,0.53\n" \
            "20,-1,16,42,1.15\n"
-    plain = load_dataset(_write(tmp_path, PLAIN, "plain.csv"))
-    data = load_dataset(_write(tmp_path, text))
-    _same_values(data, plain)
-    assert data.notes == (), data.notes
+    notes = _read_as_plain(tmp_path, text)
+    assert notes == "", notes
 
 
 def test_a_trace_in_milliseconds_and_millinewtons(tmp_path):
@@ -74,11 +72,8 @@ def test_a_unit_in_the_wrong_case_is_still_a_near_miss(tmp_path, header, meant):
 
 def test_spreadsheet_trailing_empty_columns_and_separator_lines(tmp_path):
     lines = PLAIN.strip().split("\n")
-    text = "\n".join(line + ",," for line in lines) + "\n,,,,,,\n,,,,,,\n"
-    plain = load_dataset(_write(tmp_path, PLAIN, "plain.csv"))
-    data = load_dataset(_write(tmp_path, text))
-    _same_values(data, plain)
-    notes = " ".join(data.notes)
+    notes = _read_as_plain(tmp_path, "\n".join(line + ",," for line in lines)
+                           + "\n,,,,,,\n,,,,,,\n")
     assert "2 empty unnamed columns dropped" in notes and "2 lines of separators" in notes, notes
 
 
