@@ -42,13 +42,13 @@ test-slow: $(VENV)/.stamp-dev
 # every scene, nutpie (an optional extra) and the two xfail stability cases.
 # pytest exits 4 if a name below no longer matches a test (5 if none runs): CI fails.
 CI_SLOW := \
-	"tests/test_calibration.py::test_full_sbc[tripod]" \
-	"tests/test_calibration.py::test_full_sbc[column]" \
-	tests/test_fit_recovery.py::test_joint_fit_full_budget \
-	tests/test_gap.py::test_five_decades_at_low_noise_separate_K_from_mu \
-	tests/test_slider_stickslip.py::test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses \
-	tests/test_stability.py::test_stick_times_from_a_tenth_of_a_second_to_1e5_s \
-	"tests/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]"
+	"tests/inference/validation/test_calibration.py::test_full_sbc[tripod]" \
+	"tests/inference/validation/test_calibration.py::test_full_sbc[column]" \
+	tests/inference/test_fit_recovery.py::test_joint_fit_full_budget \
+	tests/inference/gap/test_gap.py::test_five_decades_at_low_noise_separate_K_from_mu \
+	tests/models/test_slider_stickslip.py::test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses \
+	tests/inference/validation/test_stability.py::test_stick_times_from_a_tenth_of_a_second_to_1e5_s \
+	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]"
 
 test-ci-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow $(CI_SLOW)

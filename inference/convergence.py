@@ -5,7 +5,7 @@ computes them in ``arviz_stats``, whose package import pulls in its LOO
 machinery (``arviz_stats.loo`` → ``xarray_einstats.stats``): measured with
 ``python -X importtime``, ~1.1 s of a loaded two-core machine's ~1.1 s for
 ``import arviz_stats``, more than the sampling of a default fit. This module
-is the same estimators on plain arrays, and ``tests/test_convergence.py``
+is the same estimators on plain arrays, and ``tests/inference/test_convergence.py``
 checks them against ``arviz_stats`` on the same draws (to 1e-10).
 
 Both follow Vehtari, Gelman, Simpson, Carpenter & Bürkner, "Rank-normalization,

@@ -15,7 +15,7 @@ PNG (``<notebook>-<cell>-<n>.png``) are written to ``--out``; the stored
 notebooks in ``notebooks/`` are not touched and stay without outputs. A cell
 error stops that notebook, is printed, and makes the exit status 1.
 
-``tests/test_notebooks.py`` uses :func:`execute_all` from here.
+``tests/notebooks/test_notebooks.py`` uses :func:`execute_all` from here.
 """
 
 import argparse

@@ -29,7 +29,7 @@ with the default engine and reports
 =====================  ==========================================================
 
 A case that fails is reparameterised in the model (the K·µ products, the
-log-space noise) or kept failing in ``tests/test_stability.py`` as
+log-space noise) or kept failing in ``tests/inference/validation/test_stability.py`` as
 ``xfail(reason=...)``.
 """
 

@@ -11,7 +11,7 @@ import subprocess
 import sys
 
 import pytest
-import scene_data as sd
+from helpers import datasets as sd
 from janssen.data import path as data_path
 
 TINY = ["--draws", "100", "--tune", "200", "--chains", "2", "--seed", "5"]

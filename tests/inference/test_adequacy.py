@@ -17,15 +17,14 @@ What these tests prove:
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from janssen.inference import adequacy as ad
 from janssen.inference.validation import adequacy_study as study
 from scipy.stats import binom, norm
 
-REPO = Path(__file__).resolve().parents[1]
 ALPHA = 0.05
 
 

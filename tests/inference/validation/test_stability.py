@@ -8,7 +8,7 @@ and the naive (K, µ) comparison are marked ``slow``. A case that still fails is
 kept as ``xfail`` with the reason.
 
 The compiled solver loops are checked against the same loops interpreted in
-``tests/test_stick.py``.
+``tests/models/test_stick.py``.
 """
 
 import numpy as np
@@ -89,7 +89,7 @@ def test_naive_ridge_under_plain_pymc():
 
 # ---------------------------------------------------------------------------
 # the peak solver against bisection and a scan (the compiled loop = interpreted
-# loop checks are in tests/test_stick.py, beside the solver's other tests)
+# loop checks are in tests/models/test_stick.py, beside the solver's other tests)
 # ---------------------------------------------------------------------------
 
 

@@ -4,7 +4,7 @@ differentiable at the start for every bundled dataset (no sampling here)."""
 import numpy as np
 import pandas as pd
 import pytest
-import scene_data as sd
+from helpers import datasets as sd
 from janssen.data import DATA_DIR
 from janssen.inference.loading import load_dataset, load_datasets
 from janssen.models.scenes import build_model, held_parameters

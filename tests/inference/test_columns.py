@@ -8,26 +8,26 @@ BOM and CRLF line ends must load to the same numbers. Then the cases of the
 issue: unknown columns ignored and named (``ignored_columns``), near misses
 refused with "did you mean", European spreadsheet exports, a dry RH file,
 a trace starting with a comment, ``--set`` of a product. 114 tests, 5.3 min
-on two shared, loaded cores (load average ~6; ``pytest tests/test_columns.py
+on two shared, loaded cores (load average ~6; ``pytest tests/inference/test_columns.py
 --durations=30``), most of it compilation: the 50 combination files hold 20
 model structures (the 16 stick-slip files two), and the session's
-:func:`janssen.inference.reuse.across_fits` (``conftest.py``) compiles each
+:func:`janssen.inference.reuse.across_fits` (``tests/conftest.py``) compiles each
 once; the fits are the same bits as fresh builds (``test_reuse.py``).
 """
 
 import itertools
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from helpers.paths import REPO
 from janssen.inference import cli
 from janssen.inference.errors import InputError
 from janssen.inference.loading import load_dataset
 from janssen.inference.reading import KINDS
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = REPO / "data"
 TINY = ["--draws", "10", "--tune", "10", "--chains", "1", "--seed", "1", "--json"]
 
 

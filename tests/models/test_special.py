@@ -4,23 +4,15 @@
 force (DESIGN.md §2), so it must be finite, accurate and have finite, correct
 gradients from ``z = 0`` exactly to ``|z| = 10⁴`` for both signs, across the
 series/closed-form switch (``SERIES_BELOW``) and the ``expm1`` cap
-(``EXPM1_CAP``). References are mpmath at ``conftest.DPS`` digits.
+(``EXPM1_CAP``). References are mpmath at ``helpers.references.DPS`` digits.
 """
 
 import warnings
 
 import numpy as np
 import pytest
-from conftest import (
-    DPS,
-    assert_rel,
-    check_grad,
-    mp,
-    mp_dlog_exprel,
-    mp_log_exprel,
-    mpf,
-    run,
-)
+from helpers.checks import assert_rel, check_grad, run
+from helpers.references import DPS, mp, mp_dlog_exprel, mp_log_exprel, mpf
 from janssen.models.special import (
     CURVATURE_SERIES_BELOW,
     EXPM1_CAP,

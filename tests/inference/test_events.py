@@ -14,11 +14,11 @@ the drop, good to ``4σ + kV·(edge_samples + 1)·dt``. The last tests run
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from helpers.paths import REPO
 from janssen.inference.events import EVENT_COLUMNS, find_events, summary_table
 from janssen.models import PAPER, janssen_force
 from janssen.models.trace import simulate_trace
@@ -435,7 +435,7 @@ def test_only_time_stamp_gaps_are_gaps():
 
 # ------------------------------------------------------------------ the real records
 
-REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+REAL = REPO / "data" / "real"
 K168, K1002, V_REAL = 168.0, 1002.0, 1100.0
 
 

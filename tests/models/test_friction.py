@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import assert_rel, check_grad, mp, mpf, run
+from helpers.checks import assert_rel, check_grad, run
+from helpers.references import mp, mpf
 from janssen.models import PAPER, Constants
 from janssen.models.friction import aging_exponent, mu_dynamic, mu_from_tilt, mu_static_aged
 from janssen.models.special import dlog_exprel

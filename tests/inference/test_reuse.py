@@ -10,7 +10,7 @@ prior, a fixed value) must not be reused. A few seconds: NUTS at 200 draws.
 import numpy as np
 import pandas as pd
 import pytest
-import scene_data
+from helpers import datasets
 from janssen.inference import reuse
 from janssen.inference.engines import run_engine
 from janssen.inference.loading import load_dataset
@@ -42,7 +42,7 @@ def _draws(spec, fn=None, *, engine="nuts", seed=5):
 
 @pytest.mark.parametrize("engine", ["nuts", "laplace"])
 def test_reused_model_gives_the_fresh_builds_draws(tmp_path, engine):
-    path = scene_data.column_heights(tmp_path)
+    path = datasets.column_heights(tmp_path)
     first = load_dataset(path)
     second = _scaled(path, tmp_path, "force_N", 1.04, "second.csv")
     template, fn = reuse.compiled_spec(build_model([first]))
@@ -61,7 +61,7 @@ def test_reused_model_gives_the_fresh_builds_draws(tmp_path, engine):
 
 
 def test_reuse_serves_the_new_datas_start_and_frames(tmp_path):
-    path = scene_data.tripod(tmp_path)
+    path = datasets.tripod(tmp_path)
     template, _ = reuse.compiled_spec(build_model([load_dataset(path)]))
     second = build_model([_scaled(path, tmp_path, "tilt_deg", 1.1, "t2.csv")])
     reused, _ = reuse.compiled_spec(second)
@@ -70,7 +70,7 @@ def test_reuse_serves_the_new_datas_start_and_frames(tmp_path):
 
 
 def test_only_the_observed_values_may_differ(tmp_path):
-    path = scene_data.column_heights(tmp_path)
+    path = datasets.column_heights(tmp_path)
     ds = load_dataset(path)
     cm = reuse.compile_model(build_model([ds]))
     assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "force_N", 1.1,
@@ -81,7 +81,7 @@ def test_only_the_observed_values_may_differ(tmp_path):
         "a prior": build_model([ds], priors=dict([parse_prior(
             "K=TruncatedNormal(mu=1.0, sigma=0.05, lower=0)")])),
         "a fixed value": build_model([ds], fixed={"K": 1.0}),
-        "another scene": build_model([load_dataset(scene_data.tripod(tmp_path))]),
+        "another scene": build_model([load_dataset(datasets.tripod(tmp_path))]),
     }
     for what, spec in others.items():
         assert not reuse.same_structure(cm, spec), f"reused across {what}"
@@ -89,7 +89,7 @@ def test_only_the_observed_values_may_differ(tmp_path):
 
 def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
     monkeypatch.setattr(reuse, "MAX_MODELS", 1)  # each compile costs seconds: keep it short
-    ds = load_dataset(scene_data.tripod(tmp_path))  # the smallest model
+    ds = load_dataset(datasets.tripod(tmp_path))  # the smallest model
 
     def spec(centre):  # another prior centre: a model of its own
         return build_model([ds], priors=dict([parse_prior(

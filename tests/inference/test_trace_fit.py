@@ -5,11 +5,10 @@ models/trace.py) are reduced to their slip events and fitted as the
 stick-slip scene; the aging rate must be recovered. About 20 s.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
+from helpers.paths import REPO
 from janssen.inference.fitting import fit, load_inputs
 from janssen.models.trace import simulate_trace
 
@@ -62,7 +61,7 @@ def test_steady_trace_becomes_one_column_row(tmp_path):
     assert d.frame["height_mm"].iloc[0] == 77.0
 
 
-REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+REAL = REPO / "data" / "real"
 
 
 def test_fit_of_a_real_record_runs_and_draws_the_record_with_its_events(tmp_path):

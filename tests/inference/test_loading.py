@@ -7,6 +7,7 @@ scene load with their defaults filled. The 10⁶-row trace takes about 2 s.
 
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from janssen.inference.errors import InputError
 from janssen.inference.loading import KINDS, Dataset, load_dataset, load_datasets
 
@@ -99,9 +100,7 @@ def test_trial_label_is_accepted_in_any_file(tmp_path):
 
 
 def test_bundled_datasets_load():
-    from pathlib import Path
-
-    folder = Path(__file__).resolve().parents[1] / "data"
+    folder = REPO / "data"
     paths = sorted(folder.glob("*.csv"))
     if not paths:
         pytest.skip("no bundled datasets")

@@ -11,7 +11,7 @@ as its value on sloped data, and the humidity slope of βs on the bundled RH fil
 import numpy as np
 import pandas as pd
 import pytest
-import scene_data as sd
+from helpers import datasets as sd
 from janssen.data import DATA_DIR
 from janssen.inference.fitting import fit
 from janssen.inference.loading import load_dataset, load_datasets

@@ -1,15 +1,16 @@
 """Janssen force, eq. (1): against mpmath, in its limits, broadcast, inverted.
 
 ``F_ε = W(H)·(e^{εx} − 1)/(εx)``, ``x = 2pH/R``, ``W = ρgπR²H`` (DESIGN.md
-§2). The mpmath reference (``conftest.mp_janssen``) is that formula at
-``conftest.DPS`` digits; only the constants are shared with the code.
+§2). The mpmath reference (``helpers.references.mp_janssen``) is that formula at
+``helpers.references.DPS`` digits; only the constants are shared with the code.
 """
 
 import warnings
 
 import numpy as np
 import pytest
-from conftest import assert_rel, check_grad, mp, mp_janssen, mp_weight, mpf, run
+from helpers.checks import assert_rel, check_grad, run
+from helpers.references import mp, mp_janssen, mp_weight, mpf
 from janssen.models import PAPER, Constants
 from janssen.models.janssen import (
     hydrostatic_weight,

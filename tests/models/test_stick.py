@@ -1,6 +1,6 @@
 """Stick-slip solver, eqs. (2)–(3): the larger root of g(t) = S(t) − F_min − kVt.
 
-The reference (``conftest.StickProblem``) writes ``g`` directly in mpmath and
+The reference (``helpers.references.StickProblem``) writes ``g`` directly in mpmath and
 finds its last + → − sign change on a log grid of ``t`` (1e-8 s … 1e13 s),
 refined by ``mpmath.findroot``; the transition (two roots merging) solves
 ``S − tS′ = F_min``, ``kV_c = S′(t_c)``. Every test below states what it
@@ -12,7 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import StickProblem, assert_rel, check_grad, mp, mp_janssen, mpf, run
+from helpers.checks import assert_rel, check_grad, run
+from helpers.references import StickProblem, mp, mp_janssen, mpf
 from janssen.models import PAPER, Constants
 from janssen.models.friction import aging_exponent
 from janssen.models.janssen import janssen_force
@@ -588,7 +589,7 @@ def test_op_inside_a_pymc_model_has_finite_logp_and_dlogp():
 # ---------------------------------------------------------------------------
 # one loop, two runners: compiled (Numba) = interpreted (Python)
 # ---------------------------------------------------------------------------
-# Moved from tests/test_stability.py, where the compiled kernels were a second copy
+# Moved from tests/test_stability.py (now tests/inference/validation/), where the compiled kernels were a second copy
 # checked against a vectorised NumPy solver; the loops of stick_loops are now the
 # only copy, so the check is that Numba runs them as Python does.
 

@@ -1,6 +1,6 @@
 """Recovery of known parameters from simulated data, for every scene and a joint fit.
 
-Each test simulates a dataset at the paper's values (``scene_data.TRUTH``)
+Each test simulates a dataset at the paper's values (``helpers.datasets.TRUTH``)
 with a fixed seed, fits it with NUTS (2 chains, 500 draws after 500 tuning
 steps: a few seconds each on two cores), and checks that the posterior mean
 lies within 3 posterior sds of the truth, with a message that gives the miss.
@@ -11,7 +11,7 @@ must keep its prior width.
 import math
 
 import pytest
-import scene_data as sd
+from helpers import datasets as sd
 from janssen.inference.fitting import fit
 from janssen.inference.loading import load_datasets
 from janssen.models.priors import DEFAULT_PRIORS

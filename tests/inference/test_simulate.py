@@ -24,11 +24,11 @@ import csv
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import mpmath
 import numpy as np
 import pytest
+from helpers.paths import REPO
 from janssen.inference import cli
 from janssen.inference.errors import InputError
 from janssen.inference.simulation import (
@@ -38,7 +38,6 @@ from janssen.inference.simulation import (
     simulate,
 )
 
-REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data"
 
 # The paper's set-up, written out here rather than taken from janssen.models.

@@ -15,14 +15,14 @@ What these tests prove:
 
 import json
 import math
-from pathlib import Path
 
 import mpmath
 import numpy as np
 import pandas as pd
 import pytest
 import scipy.special
-from conftest import check_grad
+from helpers.checks import check_grad
+from helpers.paths import REPO
 from janssen.inference import cli
 from janssen.models.constants import PAPER
 from janssen.models.stick import (
@@ -33,7 +33,7 @@ from janssen.models.stick import (
 )
 from janssen.models.trace import simulate_trace
 
-REAL = Path(__file__).resolve().parents[1] / "data" / "real"
+REAL = REPO / "data" / "real"
 K168 = REAL / "spring_slider_k168_v1100.csv"
 K1002 = REAL / "spring_slider_k1002_v1100.csv"
 #: The real slider's normal load m g (30.7 g, data/real/README.md) [N].

@@ -24,8 +24,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.paths import REPO
 
-NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+NOTEBOOK_DIR = REPO / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 #: Posterior draws per chain in the test runs (the notebooks default to 1000).
 TEST_DRAWS = 150

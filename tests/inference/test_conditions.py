@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import StickProblem
+from helpers.references import StickProblem
 from janssen.inference.aging import (
     VC_LABEL,
     derived_quantities,
