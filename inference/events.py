@@ -591,6 +591,20 @@ def _output_table(result, usable, velocity):
     return table
 
 
+def _csv_text(table) -> str:
+    """EVENTS.csv's text: what ``table.to_csv(index=False, float_format="%.10g")``
+    writes (NaN as an empty cell), formatted a row at a time, which is ~10×
+    faster than pandas' writer on a record's few thousand events (0.1 s of a
+    10⁶-sample ``janssen events``)."""
+    values = table.to_numpy(dtype=float)
+    row_format = ",".join(["%.10g"] * values.shape[1])
+    if np.isnan(values).any():
+        lines = (",".join("" if math.isnan(v) else "%.10g" % v for v in row) for row in values)
+    else:
+        lines = (row_format % tuple(row) for row in values.tolist())
+    return "\n".join([",".join(table.columns), *lines, ""])
+
+
 def _human(result, path, output, n_rows):
     """A few lines a person reads first."""
     s = result.summary
@@ -679,7 +693,8 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
     from .loading import Dataset
 
     table = table or _read_trace(path)
-    read = {"ignored": table.ignored, "notes": table.notes, "given": tuple(table.frame.columns)}
+    read = {"ignored": table.ignored, "notes": table.notes}
+    in_file = tuple(table.frame.columns)
     result, usable, velocity = reduce_trace(path, velocity_um_s=velocity_um_s,
                                             constants=constants, table=table)
     table = _output_table(result, usable, velocity)
@@ -700,8 +715,13 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
                               **({"rh_pct": table["rh_pct"]} if "rh_pct" in table else {})})
         kind = "stickslip"
     frame = frame.reset_index(drop=True)
+    # "given": the dataset's columns that the record supplies (the reduction
+    # makes force_min_N, force_max_N from the samples; the height is the
+    # default unless the record has one), so that the report's assumptions
+    # name only what was really assumed
+    given = tuple(c for c in frame.columns if c != "height_mm" or c in in_file)
     return Dataset(path=Path(path), scene=kind, kind=kind, frame=frame,
-                   rows=np.arange(2, len(frame) + 2), **read)
+                   rows=np.arange(2, len(frame) + 2), given=given, **read)
 
 
 def write_events(trace, output, *, velocity_um_s=None, stiffness_N_m=None):
@@ -734,7 +754,7 @@ def write_events(trace, output, *, velocity_um_s=None, stiffness_N_m=None):
                                             constants=constants, need_velocity=False)
     table = _output_table(result, usable, velocity)
     with atomic_file(output) as tmp:
-        table.to_csv(tmp, index=False, float_format="%.10g")
+        Path(tmp).write_text(_csv_text(table), encoding="utf-8")
     payload = {"file": str(trace), "output": str(output),
                **{k: _jsonable(v) for k, v in result.summary.items()},
                "constants": constants.as_dict(),

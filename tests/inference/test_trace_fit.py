@@ -61,6 +61,25 @@ def test_steady_trace_becomes_one_column_row(tmp_path):
     assert d.frame["height_mm"].iloc[0] == 77.0
 
 
+def test_a_record_reports_only_the_columns_it_lacks(traces, tmp_path):
+    """A record's slip events supply F_min and F_max: its fit assumes the height
+    (none in the file) and one humidity, never "no F_min observed"; a record
+    with a height column assumes no height."""
+    from janssen.inference.loading import assumptions
+
+    (real,) = load_inputs([REAL / "spring_slider_k168_v1100.csv"])
+    said = " | ".join(assumptions(real))
+    assert "no height_mm" in said and "no rh_pct" in said, said
+    assert "force_min_N" not in said, f"a record's events give F_min, yet: {said}"
+    path, _ = traces[2]
+    with_height = tmp_path / "with_height.csv"
+    pd.read_csv(path).assign(height_mm=80.0).to_csv(with_height, index=False)
+    (d,) = load_inputs([with_height])
+    assert d.frame["height_mm"].iloc[0] == 80.0
+    said = " | ".join(assumptions(d))
+    assert "no height_mm" not in said and "force_min_N" not in said, said
+
+
 REAL = REPO / "data" / "real"
 
 
