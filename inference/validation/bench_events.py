@@ -15,7 +15,9 @@ Then the whole command, as a user runs it: ``janssen events FILE -o OUT`` in a
 fresh process on two 10⁶-sample CSV files, the simulated record written by
 pandas (17-digit numbers, 40 MB) and the real record tiled in its own number
 format (27 MB), and the imports alone (``python -c "import
-janssen.inference.events"``, with ``pass``, numpy and pandas for scale): wall
+janssen.inference.events"``, with ``pass``, numpy and pandas for scale) and the
+floor of a reader built on pandas (its import and ``pandas.read_csv`` of the same
+file, no checks, no detection): wall
 time and CPU time (user + system, from ``getrusage``), medians of
 ``--process-repeats`` (3) runs, and the imports' share of the whole. On a
 loaded machine the wall time is the CPU time times the contention (the load
@@ -153,9 +155,15 @@ def run_process_benchmark(n=1_000_000, repeats=3) -> pd.DataFrame:
                                                  str(path), "-o", str(Path(folder) / "e.csv"),
                                                  *options]
                     for name, (path, options) in inputs.items()}
-        runs = {what: [] for what in (*imports, *commands)}
+        # The floor of any reader built on pandas: the imports and the fastest
+        # parse of the same file (pandas' C parser, no checks), nothing else.
+        floors = {f"floor: import pandas + read_csv ({name})":
+                  [python, "-c", f"import pandas; pandas.read_csv({str(path)!r}, engine='c')"]
+                  for name, (path, _) in inputs.items()}
+        every = {**imports, **floors, **commands}
+        runs = {what: [] for what in every}
         for _ in range(repeats):
-            for what, command in {**imports, **commands}.items():
+            for what, command in every.items():
                 runs[what].append(_child_run(command))
     rows = []
     for what, times in runs.items():
