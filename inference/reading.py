@@ -892,6 +892,8 @@ def parse_numbers(path, name, strings, rows, *, decimal=".") -> np.ndarray:
             if not _NUMBER.fullmatch(cell):
                 hint = next((f"; fields separated by '{s}'? use commas" for s in ";\t|"
                              if s in cell), "")
+                if name in _WORD_HINTS:
+                    hint = f"; {_WORD_HINTS[name]}"
                 if decimal == "." and _COMMA_NUMBER.fullmatch(cell):
                     hint = ("; a decimal comma? save the file with decimal points, or with "
                             "';' between columns")
@@ -899,6 +901,11 @@ def parse_numbers(path, name, strings, rows, *, decimal=".") -> np.ndarray:
                                  row=int(rows[i]), column=name)
             values[i] = float(cell)
     return values
+
+
+#: What a numeric column holds, for a cell written as a word ("up", "push").
+_WORD_HINTS = {"direction": "direction is +1 (piston pushed up, ε = +1) or -1 (piston "
+                            "moved down, ε = -1)"}
 
 
 def _first_line(err) -> str:

@@ -208,6 +208,8 @@ BAD = [
     ("mu and friction force", "velocity_um_s,mu,friction_force_N,normal_force_N\n1,.1,.2,2\n",
      1, "mu", "not both"),
     ("non-numeric", COLUMN + "77,5\n80,five\n", 3, "force_N", "'five' is not a number"),
+    ("direction as a word", "height_mm,direction,force_N\n77,up,5\n", 2, "direction",
+     "'up' is not a number; direction is +1 (piston pushed up"),
     ("quoted decimal comma", COLUMN + "77,5\n80,\"5,5\"\n", 3, "force_N",
      "a decimal comma? save the file with decimal points"),
     ("decimal comma in a comma file", COLUMN + "77,5\n80,5,5\n", 3, None,
