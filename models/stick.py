@@ -92,6 +92,10 @@ __all__ = [
     "SATURATE_AT",
     "continued_stick_time",
     "slider_peak_curvature",
+    "PEAK_END_FACTOR",
+    "FAR_EXCESS",
+    "continued_rows",
+    "peak_gap_rows",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -115,6 +119,13 @@ SMOOTH_REL = 0.1
 #: The continuation past the tangency, ``t_peak exp(x)``, is held at ``x = −SATURATE_AT``
 #: below it (``t ≈ 4·10⁻¹⁸ t_peak``: ``F_max = F_min`` to rounding).
 SATURATE_AT = 40.0
+#: ``t_peak`` within this factor of the search interval's ends is taken as held there
+#: (``g′ ≠ 0``): no Newton correction of it, no gradient.
+PEAK_END_FACTOR = 10.0
+#: A root more than this many widths ``δ = SMOOTH_REL · t_peak`` beyond the peak is its
+#: own continuation (``exp(−FAR_EXCESS²) ≈ 1.6e-28`` below rounding): the fused loop
+#: (:func:`continued_rows`) then skips the search for the peak.
+FAR_EXCESS = 8.0
 #: Use the compiled loops (:mod:`.stick_loops`); False runs the same loops interpreted.
 FAST_SOLVERS = True
 
@@ -230,6 +241,44 @@ def peak_slope_rows(v, h, p0, q, constants: Constants = PAPER, *, compiled=None)
                               PEAK_UTOL)
     return (t.reshape(shape), d1.reshape(shape), d2.reshape(shape), d3.reshape(shape),
             jac.reshape((2, 5) + shape))
+
+
+def continued_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None):
+    """Stick time continued through the transition, and its gradient, by one loop.
+
+    The value is :func:`continued_stick_time` of the larger root, ``t_peak``
+    (corrected by one Newton step where it is interior), ``G = g(t_peak)`` and ``c =
+    −g″(t_peak)``, as :func:`.stick_ops.continued_stick_time_tensor` composes them;
+    the loop of :mod:`.stick_loops` evaluates it and its derivatives by the chain rule
+    in closed form, and skips the search for the peak on rows whose root lies more
+    than :data:`FAR_EXCESS` widths beyond it (where the continuation is the root).
+
+    Returns
+    -------
+    t, regime, jac : ndarray
+        ``t`` [s] (0 on ``NEVER_SLIPS`` rows), the :class:`Regime` of each row, and
+        ``jac`` (shape ``(5,) + shape``): ``dt/d`` each of ``(V, F_min, H, p_s0, q_s)``.
+    """
+    shape, flat = _rows(v, fmin, h, p0, q)
+    c = constants
+    fused = loops(compiled=FAST_SOLVERS if compiled is None else compiled).continued
+    t, regime, jac = fused(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
+                           HORIZON_S, MAX_ITER, RTOL, math.log(PEAK_FLOOR_S),
+                           math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL, PEAK_END_FACTOR,
+                           SMOOTH_REL, SATURATE_AT, FAR_EXCESS)
+    return t.reshape(shape), regime.reshape(shape), jac.reshape((5,) + shape)
+
+
+def peak_gap_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None):
+    """``G = max_t g(t)`` [N] of each row and ``∂g/∂θ`` at the fixed ``t_peak`` (the
+    envelope theorem's gradient), for ``θ = (V, F_min, H, p_s0, q_s)``: ``(G, jac)``,
+    ``jac`` of shape ``(5,) + shape``. ``t_peak`` as :func:`peak_rows` finds it."""
+    shape, flat = _rows(v, fmin, h, p0, q)
+    c = constants
+    fused = loops(compiled=FAST_SOLVERS if compiled is None else compiled).peak_gap
+    gap, jac = fused(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
+                     math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
+    return gap.reshape(shape), jac.reshape((5,) + shape)
 
 
 def solve_stick_time(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,

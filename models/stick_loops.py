@@ -9,9 +9,18 @@ eqs. 2–3; the physics and the regimes are described in :mod:`.stick`):
   (``newton_of``) for a strength law ``S(t), dS/dt``: the Janssen column's
   ``F₊₁(H; K µs(t))`` or the slider's ``F_N µs(t)``;
 - :func:`build_loops` ``.peak``: the Illinois variant of regula falsi for the
-  maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971)).
+  maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971));
+- :func:`build_loops` ``.continued`` and ``.peak_gap``: the two fused per-row
+  quantities a column stick-slip likelihood needs (the stick time continued
+  through the transition, :func:`.stick.continued_stick_time`, and ``max g``),
+  each with its gradient in closed form by the chain rule through the root,
+  ``t_peak``, ``g(t_peak)`` and ``g″(t_peak)``; the continuation skips the peak
+  search on rows whose root lies far beyond it (:data:`.stick.FAR_EXCESS`).
+  One Op each (:class:`.stick_ops.FusedRowsOp`): the symbolic composition
+  they replace was ~900 of a stick-slip model's ~1070 graph nodes, 2 s of its
+  3 s compile and 60 % of its gradient's cost.
 
-Both are built by :func:`build_loops` from one source: with ``jit =
+All are built by :func:`build_loops` from one source: with ``jit =
 numba.njit`` they are compiled (the fast path, ~1 s of compilation, then ~1 µs
 per row; the machine code is kept on disk by :mod:`.kernel_cache`, keyed on the
 source of every module the loops run), with the identity they run as plain Python on
@@ -55,6 +64,8 @@ class Loops(NamedTuple):
     stick: object
     peak: object
     slider: object
+    continued: object
+    peak_gap: object
 
 
 def _where(condition, a, b):
@@ -309,6 +320,39 @@ def build_loops(jit) -> Loops:
         return psi / t, (psi_u - psi) / t2, (psi_uu - 3.0 * psi_u + 2.0 * psi) / (t2 * t)
 
     @jit
+    def peak_row(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol,
+                 jac, i):
+        # t_peak of one row by Illinois on φ(u), and g′, g″, g‴ there (slopes into jac[:, :, i])
+        q_search = maximum(q, 0.0)  # the search needs α ≥ 0; the slopes take q as is
+        log_alpha = log(maximum(alpha_of(h, q_search, radius), 1e-300))
+        log_rate = log(stiffness * v * 1e-6)
+        lo, hi = u_floor, u_horizon
+        f_lo = phi(lo, log_alpha, log_rate, h, p0, q_search, radius, weight)
+        f_hi = phi(hi, log_alpha, log_rate, h, p0, q_search, radius, weight)
+        u = lo if f_lo <= 0 else hi  # φ of one sign throughout: the maximum is at an end
+        if f_lo > 0 and f_hi < 0:
+            kept = 0  # +1: hi moved last, −1: lo moved last
+            for _ in range(max_iter):
+                trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
+                f = phi(trial, log_alpha, log_rate, h, p0, q_search, radius, weight)
+                # Illinois: an end kept twice in a row has its φ halved, which
+                # restores superlinear convergence where plain regula falsi stalls.
+                if f < 0:
+                    if kept == 1:
+                        f_lo *= 0.5
+                    hi, f_hi, kept = trial, f, 1
+                else:
+                    if kept == -1:
+                        f_hi *= 0.5
+                    lo, f_lo, kept = trial, f, -1
+                u = trial
+                if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
+                    break
+        t = math.exp(u)
+        d1, d2, d3 = slopes(t, v, h, p0, q, radius, weight, stiffness, jac, i)
+        return t, d1, d2, d3
+
+    @jit
     def peak(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol):
         n = v.size
         t_out = np.empty(n)
@@ -317,37 +361,126 @@ def build_loops(jit) -> Loops:
         d3_out = np.empty(n)
         jac = np.empty((2, 5, n))
         for i in range(n):
-            q_search = maximum(q[i], 0.0)  # the search needs α ≥ 0; the slopes take q as is
-            log_alpha = log(maximum(alpha_of(h[i], q_search, radius), 1e-300))
-            log_rate = log(stiffness * v[i] * 1e-6)
-            lo, hi = u_floor, u_horizon
-            f_lo = phi(lo, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
-            f_hi = phi(hi, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
-            u = lo if f_lo <= 0 else hi  # φ of one sign throughout: the maximum is at an end
-            if f_lo > 0 and f_hi < 0:
-                kept = 0  # +1: hi moved last, −1: lo moved last
-                for _ in range(max_iter):
-                    trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
-                    f = phi(trial, log_alpha, log_rate, h[i], p0[i], q_search, radius, weight)
-                    # Illinois: an end kept twice in a row has its φ halved, which
-                    # restores superlinear convergence where plain regula falsi stalls.
-                    if f < 0:
-                        if kept == 1:
-                            f_lo *= 0.5
-                        hi, f_hi, kept = trial, f, 1
-                    else:
-                        if kept == -1:
-                            f_hi *= 0.5
-                        lo, f_lo, kept = trial, f, -1
-                    u = trial
-                    if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
-                        break
-            t_out[i] = math.exp(u)
-            d1_out[i], d2_out[i], d3_out[i] = slopes(t_out[i], v[i], h[i], p0[i], q[i], radius,
-                                                     weight, stiffness, jac, i)
+            t_out[i], d1_out[i], d2_out[i], d3_out[i] = peak_row(
+                v[i], h[i], p0[i], q[i], radius, stiffness, weight, u_floor, u_horizon,
+                max_iter, utol, jac, i)
         return t_out, d1_out, d2_out, d3_out, jac
 
-    return Loops(stick, peak, slider)
+    @jit
+    def gap_partials(t, v, fmin, h, p0, q, radius, weight, stiffness, out):
+        # g(t) = S(t) − F_min − kVt and ∂g/∂(V, F_min, H, p_s0, q_s) at fixed t (into out);
+        # returns (g, g′)
+        log_weight = log(weight * h)
+        rate = stiffness * v * 1e-6
+        s, ds = column_strength(t, h, p0, q, radius, log_weight, alpha_of(h, q, radius))
+        ds_h, ds_p, ds_q = column_partials(t, h, p0, q, radius, log_weight, 0.0)
+        out[0] = -stiffness * 1e-6 * t
+        out[1] = -1.0
+        out[2] = ds_h
+        out[3] = ds_p
+        out[4] = ds_q
+        return s - fmin - rate * t, ds - rate
+
+    @jit
+    def peak_gap(v, fmin, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter,
+                 utol):
+        # max_t g(t) per row and its envelope-theorem gradient ∂g/∂θ at the fixed t_peak
+        n = v.size
+        gap = np.empty(n)
+        jac = np.empty((5, n))
+        slope_jac = np.empty((2, 5, 1))
+        partial = np.empty(5)
+        for i in range(n):
+            t = peak_row(v[i], h[i], p0[i], q[i], radius, stiffness, weight, u_floor,
+                         u_horizon, max_iter, utol, slope_jac, 0)[0]
+            gap[i] = gap_partials(t, v[i], fmin[i], h[i], p0[i], q[i], radius, weight,
+                                  stiffness, partial)[0]
+            for j in range(5):
+                jac[j, i] = partial[j]
+        return gap, jac
+
+    @jit
+    def continued(v, fmin, h, p0, q, radius, stiffness, weight, horizon, max_iter, rtol,
+                  u_floor, u_horizon, peak_max_iter, utol, end_factor, smooth_rel,
+                  saturate_at, far_excess):
+        # The stick time continued through the transition (stick.continued_stick_time of
+        # the root, t_peak, G = g(t_peak) and c = −g″(t_peak)) and its gradient in
+        # (V, F_min, H, p_s0, q_s), in closed form by the chain rule through those four.
+        n = v.size
+        k = np.full(n, stiffness)
+        t_root, regime, jac_root = stick(v, fmin, h, p0, q, k, radius, weight, horizon,
+                                         max_iter, rtol)
+        t_out = np.zeros(n)
+        jac = np.zeros((5, n))
+        slope_jac = np.empty((2, 5, 1))
+        partial = np.empty(5)
+        dtp = np.empty(5)
+        for i in range(n):
+            if regime[i] == 2:  # NEVER_SLIPS: t = 0, no gradient
+                continue
+            stick_row = regime[i] == 0
+            if stick_row:
+                # Far beyond the peak (D > far_excess·δ) the continuation is the root to
+                # rounding (exp(−D²/δ²) < 1e-27): g′ < 0 at t_root/(1 + far_excess·s)
+                # puts t_peak left of it (g is concave), with no search for the peak.
+                t_test = t_root[i] / (1.0 + far_excess * smooth_rel)
+                log_weight = log(weight * h[i])
+                slope = column_strength(t_test, h[i], p0[i], q[i], radius, log_weight,
+                                        alpha_of(h[i], q[i], radius))[1] \
+                    - stiffness * v[i] * 1e-6
+                if slope < 0:
+                    t_out[i] = t_root[i]
+                    for j in range(5):
+                        jac[j, i] = jac_root[j, i]
+                    continue
+            t0, d1, d2, d3 = peak_row(v[i], h[i], p0[i], q[i], radius, stiffness, weight,
+                                      u_floor, u_horizon, peak_max_iter, utol, slope_jac, 0)
+            # t_peak = t0 − g′/g″ (one Newton step: the implicit-function gradient of
+            # t_peak) where the maximum is interior, else t0 held (no gradient).
+            interior = (t0 > end_factor * math.exp(u_floor)
+                        and t0 < math.exp(u_horizon) / end_factor and d2 < 0)
+            t_peak = t0 - d1 / d2 if interior else t0
+            for j in range(5):
+                dtp[j] = -(slope_jac[0, j, 0] / d2 - d1 * slope_jac[1, j, 0] / (d2 * d2)) \
+                    if interior else 0.0
+            delta = smooth_rel * t_peak
+            if stick_row:
+                excess = t_root[i] - t_peak
+                r = excess / delta
+                a = math.sqrt(-expm1(-r * r)) if excess > 0 else 0.0
+                if a > 0:  # (a = 0 also where r² underflows: the root is t_peak to rounding)
+                    e = math.exp(-r * r)
+                    t_out[i] = t_peak + excess * a
+                    for j in range(5):
+                        dd = jac_root[j, i] - dtp[j]
+                        dr = (dd - r * smooth_rel * dtp[j]) / delta
+                        jac[j, i] = dtp[j] + dd * a + excess * (r * e / a) * dr
+                else:
+                    t_out[i] = t_peak
+                    for j in range(5):
+                        jac[j, i] = dtp[j]
+                continue
+            # no root (STEADY): t = t_peak exp(x), x = clip(2G/(c δ t_peak), −saturate_at, 0)
+            gap, g1 = gap_partials(t_peak, v[i], fmin[i], h[i], p0[i], q[i], radius, weight,
+                                   stiffness, partial)
+            c_raw = -(d2 + d3 * (t_peak - t0))
+            scale_raw = maximum(c_raw, 0.0) * delta * t_peak
+            scale = scale_raw if scale_raw > 1e-300 else 1e-300
+            y = 2.0 * gap / scale
+            x = minimum(maximum(y, -saturate_at), 0.0)
+            em1 = expm1(x)
+            t_out[i] = t_peak + t_peak * em1
+            for j in range(5):
+                dgap = partial[j] + g1 * dtp[j]
+                dc = -(slope_jac[1, j, 0] + d3 * dtp[j]) if c_raw > 0 else 0.0
+                dscale = smooth_rel * (dc * t_peak * t_peak + 2.0 * c_raw * t_peak * dtp[j]) \
+                    if scale_raw > 1e-300 else 0.0
+                dx = (2.0 * dgap / scale - 2.0 * gap * dscale / (scale * scale)) \
+                    if -saturate_at < y < 0 else 0.0
+                jac[j, i] = dtp[j] * (1.0 + em1) + t_peak * (1.0 + em1) * dx
+        return t_out, regime, jac
+
+    return Loops(stick, peak, slider, continued, peak_gap)
 
 
 _LOOPS: list = []
@@ -380,6 +513,9 @@ def loops(*, compiled=True) -> Loops:
             for rows in (built.stick, built.slider):  # compile (or load) now, not mid-fit
                 rows(one, one, one, one, one, one, 1.0, 1.0, 1.0, 1, 1e-13)
             built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
+            built.peak_gap(one, one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
+            built.continued(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13, -1.0, 1.0,
+                            1, 1e-12, 10.0, 0.1, 40.0, 8.0)
         except Exception:  # no working Numba: the same loops, interpreted
             built = interpreted_loops()
         _LOOPS.append(built)

@@ -10,7 +10,14 @@
   loop) and one symbolic Newton step; :func:`peak_gap_tensor`: ``max_t g(t)``,
   whose gradient is the envelope theorem, ``∂g/∂θ`` at the fixed ``t_peak``;
 - :func:`continued_stick_time_tensor` and its slider twin: the stick time
-  continued through the transition (:func:`.stick.continued_stick_time`).
+  continued through the transition (:func:`.stick.continued_stick_time`). The
+  column's, and its :func:`peak_gap_tensor`, are one :class:`FusedRowsOp` each,
+  whose loop evaluates the value and its gradient (measured on
+  ``data/stickslip.csv``: the model's graph 1073 → 720 nodes before rewriting,
+  ``logp, ∇logp`` compiled in 1.2 s of CPU instead of 3.1 s, a gradient in 54 µs
+  instead of 142 µs); :func:`continued_stick_time_graph` and
+  :func:`peak_gap_graph` compose the same symbolically, the references of the
+  tests.
 
 No symbolic second or third derivative of the Janssen strength enters a
 graph: those made PyTensor's rewriting of a stick-slip model take 8–9 s of
@@ -36,17 +43,24 @@ from pytensor.graph.op import Op
 from . import stick
 from .constants import PAPER, Constants
 from .stick import (
+    FAR_EXCESS,
     HORIZON_S,
+    PEAK_END_FACTOR,
     PEAK_FLOOR_S,
+    SATURATE_AT,
+    SMOOTH_REL,
     Regime,
+    continued_rows,
     continued_stick_time,
+    peak_gap_rows,
     peak_slope_rows,
     slider_peak_curvature,
     stick_gap,
 )
 from .stick_loops import loops
 
-__all__ = ["StickTimeOp", "PeakTimeOp", "stick_time_tensor", "peak_gap_tensor",
+__all__ = ["StickTimeOp", "PeakTimeOp", "FusedRowsOp", "stick_time_tensor", "peak_gap_tensor",
+           "peak_gap_graph", "continued_stick_time_graph",
            "slider_stick_time_tensor", "peak_tensor", "continued_stick_time_tensor",
            "slider_continued_stick_time_tensor", "register_numba"]
 
@@ -151,6 +165,58 @@ class PeakTimeOp(Op):
         return grads
 
 
+class FusedRowsOp(Op):
+    """One output per row of the column law and its Jacobian, from one fused row loop.
+
+    ``kind`` is ``"continued"``: the stick time continued through the transition
+    (:func:`.stick.continued_rows`; outputs ``(t, regime, jac)``), or ``"peak_gap"``:
+    ``max_t g(t)`` with the envelope theorem's gradient (:func:`.stick.peak_gap_rows`;
+    outputs ``(G, jac)``). Inputs ``(V, F_min, H, K·µs0, K·βs)``; ``jac[j]`` is the
+    derivative of the first output in input ``j``, computed by the loop in closed
+    form, so the graph holds neither ``g`` nor the continuation symbolically (they
+    were ~900 of a stick-slip model's ~1070 nodes before rewriting, and most of its
+    compile time).
+    """
+
+    __props__ = ("constants", "kind")
+
+    def __init__(self, constants, kind):
+        self.constants = constants
+        self.kind = kind
+
+    def make_node(self, *inputs):
+        inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
+        ndim = inputs[0].ndim
+        out = pt.TensorType("float64", shape=(None,) * ndim)
+        jac = pt.TensorType("float64", shape=(5,) + (None,) * ndim)
+        if self.kind == "continued":
+            regime = pt.TensorType("int8", shape=(None,) * ndim)
+            return Apply(self, inputs, [out(), regime(), jac()])
+        return Apply(self, inputs, [out(), jac()])
+
+    def perform(self, node, inputs, outputs):
+        rows = continued_rows if self.kind == "continued" else peak_gap_rows
+        for storage, value in zip(outputs, rows(*inputs, self.constants), strict=True):
+            storage[0] = value
+
+    def infer_shape(self, node, shapes):
+        jac = (5, *shapes[0])
+        return [shapes[0], shapes[0], jac] if self.kind == "continued" else [shapes[0], jac]
+
+    def connection_pattern(self, node):
+        if self.kind == "continued":
+            return [[True, False, True] for _ in node.inputs]
+        return [[True, True] for _ in node.inputs]
+
+    def pullback(self, inputs, outputs, cotangents):
+        jac = outputs[-1]
+        if not isinstance(cotangents[-1].type, DisconnectedType):
+            raise NotImplementedError("FusedRowsOp: the Jacobian output has no gradient")
+        if isinstance(cotangents[0].type, DisconnectedType):
+            return [pt.zeros_like(x) for x in inputs]
+        return [cotangents[0] * jac[j] for j in range(len(inputs))]
+
+
 _OP_CACHE: dict = {}
 
 
@@ -199,20 +265,24 @@ def peak_gap_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     """``max_t g(t)`` as a differentiable PyTensor expression [N].
 
     The gradient follows the envelope theorem: at the maximum ``∂g/∂t = 0``,
-    so ``d max g/dθ = ∂g/∂θ`` evaluated at the fixed ``t_peak``. The Op
-    returns ``t_peak``; ``g`` is then built symbolically from the shared
-    :func:`.stick.stick_gap` with ``t_peak`` held constant.
+    so ``d max g/dθ = ∂g/∂θ`` evaluated at the fixed ``t_peak``. One Op
+    (:class:`FusedRowsOp`, :func:`.stick.peak_gap_rows`) finds ``t_peak`` and
+    evaluates ``g`` and ``∂g/∂θ`` there; :func:`peak_gap_graph` is the same
+    quantity composed from :class:`PeakTimeOp` and the symbolic :func:`.stick.stick_gap`.
     """
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
+    return _op(FusedRowsOp, constants, "peak_gap")(*inputs)[0]
+
+
+def peak_gap_graph(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                   constants: Constants = PAPER):
+    """:func:`peak_gap_tensor` composed symbolically: ``t_peak`` from :class:`PeakTimeOp`
+    held fixed, ``g`` from :func:`.stick.stick_gap` (a reference for the fused Op)."""
     inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
     t_peak = disconnected_grad(_op(PeakTimeOp, constants)(*inputs)[0])
     v, fmin, h, p0, q = inputs
     return stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0,
                      q_s=q, constants=constants)
-
-
-#: ``t_peak`` within this factor of the search interval's ends is taken as held there
-#: (``g′ ≠ 0``): no Newton correction, no gradient.
-_PEAK_END_FACTOR = 10.0
 
 
 def peak_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
@@ -229,7 +299,7 @@ def peak_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     v, fmin, h, p0, q = inputs
     t0, d1, d2, d3, _ = _op(PeakTimeOp, constants)(*inputs)
     t0, d3 = disconnected_grad(t0), disconnected_grad(d3)
-    interior = ((t0 > _PEAK_END_FACTOR * PEAK_FLOOR_S) & (t0 < HORIZON_S / _PEAK_END_FACTOR)
+    interior = ((t0 > PEAK_END_FACTOR * PEAK_FLOOR_S) & (t0 < HORIZON_S / PEAK_END_FACTOR)
                 & (d2 < 0))
     t_peak = t0 - pt.switch(interior, d1 / pt.switch(interior, d2, -1.0), 0.0)
     gap = stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h, p_s0=p0, q_s=q,
@@ -243,11 +313,23 @@ def continued_stick_time_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q
                                 constants: Constants = PAPER):
     """Stick time of the column law continued through the transition (differentiable).
 
-    :func:`.stick.continued_stick_time` of the Op's root (:func:`stick_time_tensor`)
-    and :func:`peak_tensor`: continuous and C¹ in the parameters where a row's root
-    appears or vanishes. Rows that never slip (``α ≥ 1``, beyond the horizon) keep
-    ``t = 0``. Returns ``(t_s, regime)``.
+    :func:`.stick.continued_stick_time` of the root, ``t_peak``, ``G`` and ``c``,
+    continuous and C¹ in the parameters where a row's root appears or vanishes. Rows
+    that never slip (``α ≥ 1``, beyond the horizon) keep ``t = 0``. One Op
+    (:class:`FusedRowsOp`, :func:`.stick.continued_rows`) evaluates it and its
+    gradient; :func:`continued_stick_time_graph` composes the same from
+    :func:`stick_time_tensor` and :func:`peak_tensor`. Returns ``(t_s, regime)``.
     """
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
+    t, regime, _ = _op(FusedRowsOp, constants, "continued")(*inputs)
+    return t, regime
+
+
+def continued_stick_time_graph(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                               constants: Constants = PAPER):
+    """:func:`continued_stick_time_tensor` composed symbolically from the root's Op
+    (:func:`stick_time_tensor`), :func:`peak_tensor` and :func:`.stick.continued_stick_time`
+    (the reference the fused Op is tested against; ~900 graph nodes with its gradient)."""
     kw = dict(velocity_um_s=velocity_um_s, force_min_N=force_min_N, height_m=height_m,
               p_s0=p_s0, q_s=q_s, constants=constants)
     t_root, regime = stick_time_tensor(**kw)
@@ -316,7 +398,7 @@ def register_numba() -> bool:
     compiled = loops()
     if not hasattr(compiled.stick, "py_func"):  # Numba failed: the loops are interpreted
         return False
-    stick_loop, peak_loop, slider_loop = compiled
+    stick_loop, peak_loop, slider_loop = compiled.stick, compiled.peak, compiled.slider
 
     @register_funcify_default_op_cache_key(StickTimeOp)
     def _funcify_stick(op, node=None, **kwargs):
@@ -352,6 +434,38 @@ def register_numba() -> bool:
                     jac.reshape((2, 5) + shape))
 
         return peak_time, source_version()
+
+    continued_loop, peak_gap_loop = compiled.continued, compiled.peak_gap
+
+    @register_funcify_default_op_cache_key(FusedRowsOp)
+    def _funcify_fused(op, node=None, **kwargs):
+        c = op.constants
+        radius, weight, stiffness = c.radius_m, c.weight_per_height_N_m, c.stiffness_N_m
+        u_floor, u_horizon = math.log(stick.PEAK_FLOOR_S), math.log(HORIZON_S)
+        max_iter, rtol = stick.MAX_ITER, stick.RTOL
+        peak_iter, utol = stick.PEAK_MAX_ITER, stick.PEAK_UTOL
+
+        if op.kind == "continued":
+            @numba_njit
+            def fused(v, fmin, h, p0, q):
+                shape = v.shape
+                t, regime, jac = continued_loop(
+                    v.ravel().copy(), fmin.ravel().copy(), h.ravel().copy(),
+                    p0.ravel().copy(), q.ravel().copy(), radius, stiffness, weight, HORIZON_S,
+                    max_iter, rtol, u_floor, u_horizon, peak_iter, utol, PEAK_END_FACTOR,
+                    SMOOTH_REL, SATURATE_AT, FAR_EXCESS)
+                return t.reshape(shape), regime.reshape(shape), jac.reshape((5,) + shape)
+        else:
+            @numba_njit
+            def fused(v, fmin, h, p0, q):
+                shape = v.shape
+                gap, jac = peak_gap_loop(v.ravel().copy(), fmin.ravel().copy(),
+                                         h.ravel().copy(), p0.ravel().copy(), q.ravel().copy(),
+                                         radius, stiffness, weight, u_floor, u_horizon,
+                                         peak_iter, utol)
+                return gap.reshape(shape), jac.reshape((5,) + shape)
+
+        return fused, source_version()
 
     return True
 
