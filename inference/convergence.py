@@ -25,7 +25,7 @@ MCMC", Bayesian Analysis 16 (2021) 667, arXiv:1903.08008:
 
 import numpy as np
 
-__all__ = ["MIN_DRAWS", "split_chains", "rank_normalise", "r_hat", "ess_bulk"]
+__all__ = ["MIN_DRAWS", "split_chains", "average_ranks", "rank_normalise", "r_hat", "ess_bulk"]
 
 #: Fewest draws per chain for which either estimator is defined (ArviZ's rule).
 MIN_DRAWS = 4
@@ -42,13 +42,31 @@ def split_chains(draws):
     return np.vstack((a[:, :half], a[:, a.shape[1] - half:]))
 
 
+def average_ranks(values):
+    """Ranks 1…n of the flattened ``values``, ties given their average rank.
+
+    ``scipy.stats.rankdata(values, method="average")`` (the ranks ArviZ uses) by the
+    same algorithm, in NumPy: importing ``scipy.stats`` costs 0.4–1.1 s of a fit
+    here, for this function alone.
+    """
+    a = np.ravel(np.asarray(values, float))
+    order = np.argsort(a, kind="mergesort")
+    inverse = np.empty(a.size, dtype=np.intp)
+    inverse[order] = np.arange(a.size)
+    ordered = a[order]
+    first = np.r_[True, ordered[1:] != ordered[:-1]]  # each run of equal values starts
+    dense = np.cumsum(first)[inverse]
+    starts = np.r_[np.flatnonzero(first), a.size]
+    return 0.5 * (starts[dense] + starts[dense - 1] + 1)
+
+
 def rank_normalise(draws):
     """Normal scores of the pooled ranks (Blom's offset 3/8), same shape as ``draws``."""
+    # scipy.special once draws exist (not at import: janssen check imports .summary)
     from scipy.special import ndtri
-    from scipy.stats import rankdata
 
     a = np.asarray(draws, float)
-    ranks = rankdata(a, method="average").reshape(a.shape)
+    ranks = average_ranks(a).reshape(a.shape)
     return ndtri((ranks - 0.375) / (a.size + 0.25))
 
 
@@ -90,6 +108,7 @@ def r_hat(draws) -> float:
 
 def _autocovariance(a):
     """Biased autocovariance of each row at every lag, by FFT (zero-padded to ≥ 2n)."""
+    # scipy (.stats +1.1 s, .fft +0.5 s) once draws exist: janssen check imports .summary
     from scipy.fft import irfft, next_fast_len, rfft
 
     n = a.shape[1]

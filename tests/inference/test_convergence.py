@@ -100,3 +100,20 @@ def test_summary_equals_arviz_stats_summary():
                     "r_hat": row["r_hat"]}
         for key, value in expected.items():
             assert ours[name][key] == pytest.approx(value, rel=1e-10), (name, key)
+
+
+@pytest.mark.parametrize("values", [
+    np.random.default_rng(0).normal(size=1000),
+    np.random.default_rng(1).integers(0, 5, size=(4, 100)).astype(float),  # many ties
+    np.array([1.0]),
+    np.array([2.0, 2.0, 2.0]),
+    np.array([np.inf, -np.inf, 0.0, 0.0, -1e-300]),
+], ids=["continuous", "ties", "one", "all-equal", "infinite"])
+def test_average_ranks_equal_scipy_rankdata(values):
+    """The NumPy ranks (no scipy.stats import in a fit) are scipy's 'average' ranks."""
+    from janssen.inference.convergence import average_ranks
+    from scipy.stats import rankdata
+
+    expected = rankdata(values, method="average").ravel()
+    got = average_ranks(values)
+    assert np.array_equal(got, expected), f"first differing rank at {np.argmax(got != expected)}"
