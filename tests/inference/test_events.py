@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from helpers.paths import REPO
+from janssen.inference.despike import running_median
 from janssen.inference.events import EVENT_COLUMNS, find_events, summary_table
 from janssen.models import PAPER, janssen_force
 from janssen.models.trace import simulate_trace
@@ -464,6 +465,32 @@ def test_real_stick_slip_record_matches_the_reference_catalogue():
     rate = K168 * V_REAL * 1e-6
     slope = result.summary["loading_slope_median_N_s"]
     assert abs(slope / rate - 1) <= 0.15, f"loading slope {slope / rate - 1:+.1%} off kV"
+    assert result.summary["clean_stick_slip"] is True, result.summary["verdict"]
+
+
+@pytest.mark.parametrize("slower", [4, 30])
+def test_the_detector_carries_over_to_a_slower_drive(slower):
+    """The constants are in samples and noise units, so a record of the same slips at a
+    drive ``slower`` times slower (more samples a cycle, its own noise, one-sample
+    spikes and quantisation) gives the same slips: made from the real record (median of
+    7 to remove its spikes, interpolated onto a grid ``slower`` times denser, 0.15 mN
+    white noise, 0.4 % spikes of 2–10 mN of either sign, 0.18 mN steps), times and V
+    rescaled alike. The truth is the catalogue's count, as for the record itself."""
+    record = pd.read_csv(REAL / "spring_slider_k168_v1100.csv")
+    t, f = record["time_s"].to_numpy(), record["force_N"].to_numpy()
+    rng = np.random.default_rng(slower)
+    fine = np.arange(0.0, t[-1], (t[1] - t[0]) / slower)
+    force = np.interp(fine, t, running_median(f, 3)) + rng.normal(0, 1.5e-4, fine.size)
+    spikes = rng.random(fine.size) < 0.004
+    force[spikes] += rng.choice([-1, 1], spikes.sum()) * rng.uniform(2e-3, 1e-2, spikes.sum())
+    force = np.round(force / 1.8e-4) * 1.8e-4
+    result = find_events(fine * slower, force, velocity_um_s=V_REAL / slower,
+                         constants=PAPER.with_values(stiffness_N_m=K168))
+    n_ref = len(pd.read_csv(REAL / "spring_slider_k168_v1100_reference_slips.csv")) - 1
+    n = result.n_events
+    assert abs(n / n_ref - 1) <= 0.10, (
+        f"{n} complete cycles at a {slower}x slower drive, reference {n_ref} "
+        f"({n / n_ref - 1:+.1%})")
     assert result.summary["clean_stick_slip"] is True, result.summary["verdict"]
 
 
