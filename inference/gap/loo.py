@@ -20,10 +20,143 @@ from pytensor.graph.replace import vectorize_graph
 from ..unconstrained import forward_transforms, to_unconstrained
 from .compiled import batched_logp, unconstrained_draws
 
-__all__ = ["joint_log_likelihood", "joint_loo"]
+__all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo"]
 
 
 _SAMPLE_DIMS = ("chain", "draw")
+
+#: arviz's errors for a tail PSIS cannot fit: a constant tail, fewer than 5 tail draws.
+_UNFITTABLE_TAIL = ("All tail values are the same", "n_draws_tail must be at least 5")
+
+
+def relative_efficiency(tree) -> float:
+    """PSIS's relative efficiency r_eff: mean ESS / draws over the posterior's variables.
+
+    arviz's own rule (one chain: 1), but blind to variables whose ESS is not
+    defined (a variable constant over the draws gives NaN, which would make
+    r_eff NaN); 1 when none is defined.
+    """
+    post = tree["posterior"].to_dataset()
+    n = post.sizes["chain"] * post.sizes["draw"]
+    if post.sizes["chain"] == 1:
+        return 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ess = post.azstats.ess(method="mean")
+        values = np.hstack([np.ravel(ess[v].values) for v in ess.data_vars]) / n
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else 1.0
+
+
+def _unsmoothed(ll, draws_distinct):
+    """Normalised raw log weights ``−ll − logsumexp(−ll)`` of one observation, and k̂.
+
+    k̂ = −inf where ``ll`` is the same in every draw of a posterior that does
+    move (the observation depends on no sampled parameter: the weights are
+    uniform and IS-LOO is exact, elpd_i = ll_i); +inf otherwise (a tail of
+    repeated values or too few draws: nothing to fit a Pareto tail to).
+    """
+    from scipy.special import logsumexp
+
+    lw = -ll - logsumexp(-ll)
+    exact = draws_distinct and np.ptp(ll) == 0
+    return lw, -np.inf if exact else np.inf
+
+
+def psis_log_weights(tree, var_name="joint", *, r_eff=None):
+    """Pareto-smoothed log weights and k̂ per observation, where a tail can be fitted.
+
+    PSIS (Vehtari et al. 2024) fits a generalised Pareto distribution to the
+    largest M importance ratios r_s = 1/p(y_i | θ_s) of an observation
+    (M ≈ 3·sqrt(S/r_eff) of S draws) and replaces them by its quantiles; k̂ is
+    its shape. arviz raises instead when those M ratios are all equal or M < 5.
+    A constant tail means that the M draws with the smallest likelihood of y_i
+    give it the *same* value: for a continuous posterior, the draws repeat (a
+    chain stuck at one point: NUTS returns its start when every trajectory
+    diverges; seed 1160 of the study's K_moves case: the shared fit with one of
+    its two chains at one point for all 500 draws), or y_i's
+    likelihood depends on no sampled parameter. Smoothing has then nothing to
+    do (the quantiles of a point mass are that point) and the weights are the
+    raw ratios, normalised. k̂, though, cannot be estimated from a tail with no
+    spread; it is +inf, the convention of R's ``loo`` and of arviz's moment
+    matching for this case, so that the row counts as unreliable (above
+    ``good_k``) and the report says so, since its draws are not a sample of
+    the posterior to trust. Where arviz's fit of such a tail returns k̂ = NaN
+    (many repeated values but not all; it leaves the weights unsmoothed) k̂
+    is +inf too: a NaN would pass every ``k > good_k`` test. The one exception
+    is an observation whose log-likelihood is the same in *every* draw of a
+    posterior that moves: the ratios are constant, the weights uniform and
+    IS-LOO exact (elpd_i = ll_i), k̂ = −inf (a tail with no heaviness at all).
+    Fewer than 5 tail draws (S < 25): raw weights, k̂ = +inf.
+
+    Parameters
+    ----------
+    tree : DataTree
+        With ``posterior`` and ``log_likelihood[var_name]`` of dims
+        (chain, draw, observation).
+    var_name : str
+    r_eff : float, optional
+        Default :func:`relative_efficiency` of ``tree``.
+
+    Returns
+    -------
+    log_weights : DataArray
+        Normalised log weights, dims (observation, chain, draw), as arviz's.
+    pareto_k : DataArray
+        dims (observation,).
+    degenerate : int
+        Observations whose tail could not be fitted (raw weights; k̂ = ±inf).
+    """
+    ll = tree["log_likelihood"][var_name].transpose(*_SAMPLE_DIMS, "observation")
+    r_eff = relative_efficiency(tree) if r_eff is None else r_eff
+    try:
+        log_weights, pareto_k = ll.azstats.psislw(r_eff=r_eff, dim=list(_SAMPLE_DIMS))
+    except ValueError as err:
+        if not any(m in str(err) for m in _UNFITTABLE_TAIL):
+            raise
+        return _per_observation(tree, ll, r_eff)
+    return (log_weights, *_unestimated_as_inf(pareto_k))
+
+
+def _unestimated_as_inf(pareto_k):
+    """k̂ = NaN (arviz's fit of a tail with many repeated values) as +inf; and how many.
+
+    Where the shape estimate is NaN arviz leaves the weights unsmoothed; a NaN
+    k̂ would pass every ``k > good_k`` test and count the row as reliable."""
+    k = np.asarray(pareto_k.values, float).copy()
+    nan = np.isnan(k)
+    k[nan] = np.inf
+    return pareto_k.copy(data=k), int(nan.sum())
+
+
+def _per_observation(tree, ll, r_eff):
+    """:func:`psis_log_weights` one observation at a time (a tail arviz cannot fit)."""
+    post = tree["posterior"].to_dataset()
+    draws_distinct = any(np.ptp(np.asarray(post[v], float).reshape(-1)) > 0
+                         for v in post.data_vars)
+    values = np.asarray(ll.values, float)
+    lw, k, degenerate = np.empty(values.shape), np.empty(values.shape[-1]), 0
+    for i in range(values.shape[-1]):
+        column = ll.isel(observation=[i])
+        try:
+            w, ki = column.azstats.psislw(r_eff=r_eff, dim=list(_SAMPLE_DIMS))
+            lw[..., i] = w.transpose(*_SAMPLE_DIMS, "observation").values[..., 0]
+            k[i] = float(ki.values[0])
+            if np.isnan(k[i]):
+                k[i], degenerate = np.inf, degenerate + 1
+        except ValueError as err:
+            if not any(m in str(err) for m in _UNFITTABLE_TAIL):
+                raise
+            w, k[i] = _unsmoothed(values[..., i].reshape(-1), draws_distinct)
+            lw[..., i] = w.reshape(values.shape[:-1])
+            degenerate += 1
+    dims = (*_SAMPLE_DIMS, "observation")
+    log_weights = xr.DataArray(lw, dims=dims, coords=ll.coords).transpose("observation",
+                                                                          *_SAMPLE_DIMS)
+    pareto_k = xr.DataArray(k, dims=("observation",),
+                            coords={c: v for c, v in ll.coords.items()
+                                    if v.dims == ("observation",)})
+    return log_weights, pareto_k, degenerate
 
 
 def joint_log_likelihood(tree):
@@ -125,9 +258,12 @@ def joint_loo(result, *, moment_match=True, compiled=None):
         # on stderr; the counts and the largest k are reported with the result instead.
         warnings.simplefilter("ignore", UserWarning)
         warnings.filterwarnings("ignore", message="overflow encountered in exp")
-        elpd = az.loo(tree, pointwise=True, var_name="joint")
+        log_weights, pareto_k, degenerate = psis_log_weights(tree)
+        elpd = az.loo(tree, pointwise=True, var_name="joint", reff=relative_efficiency(tree),
+                      log_weights=log_weights, pareto_k=pareto_k)
         k_psis = np.asarray(elpd.pareto_k)
-        info = {"max_pareto_k_psis": float(k_psis.max()), "moment_matched": 0}
+        info = {"max_pareto_k_psis": float(k_psis.max()), "moment_matched": 0,
+                "degenerate_tails": degenerate}
         high = int((k_psis > elpd.good_k).sum())
         if moment_match and high:
             names = sorted(result.tree["log_likelihood"].data_vars)

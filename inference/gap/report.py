@@ -13,7 +13,8 @@ from .data import GAP_LAWS, GapResult
 from .figures import gap_figures
 from .verdict import mean_sd_text
 
-__all__ = ["MODEL_KEYS", "WEIGHTS_NOTE", "gap_json", "format_report", "write_gap_outputs"]
+__all__ = ["MODEL_KEYS", "WEIGHTS_NOTE", "finite_json", "gap_json", "format_report",
+           "write_gap_outputs"]
 
 
 #: What stacking weights are, printed with them (and in the JSON).
@@ -24,11 +25,30 @@ WEIGHTS_NOTE = ("stacking weights (Yao et al. 2018) are the mixture of the model
 
 
 MODEL_KEYS = ("elpd_loo", "se", "weight", "p_loo", "elpd_diff", "dse", "max_pareto_k",
-               "max_pareto_k_psis", "n_high_k", "good_k", "moment_matched", "n_observations")
+              "max_pareto_k_psis", "n_high_k", "good_k", "moment_matched", "degenerate_tails",
+              "n_observations")
+
+
+def finite_json(value):
+    """``value`` with every non-finite float as None: a k̂ of ±inf (:func:`.loo.psis_log_weights`)
+    or an undefined R-hat would otherwise be written as ``Infinity`` / ``NaN``, which is not
+    JSON."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def gap_json(result: GapResult) -> dict:
-    """The JSON object of DESIGN.md §6 for ``janssen gap`` (plus context keys)."""
+    """The JSON object of DESIGN.md §6 for ``janssen gap`` (plus context keys); non-finite
+    numbers are null."""
+    return finite_json(_gap_payload(result))
+
+
+def _gap_payload(result: GapResult) -> dict:
     any_fit = result.fits["mu_differs"]
     return {
         "delta_b": result.delta_b,

@@ -123,7 +123,9 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
         Rows: cases; columns: :data:`.compare.VERDICT_LABELS`.
     runs : list of dict
         case, seed, label, status, the static-K check (consistent, z), Δelpd
-        (K_moves − mu_differs) and its se, K_moves's divergences, wall time.
+        (K_moves − mu_differs) and its se, K_moves's divergences, the laws whose
+        sampling diagnostics failed, LOO rows without a fittable Pareto tail
+        (:func:`.loo.psis_log_weights`), wall time.
     """
     runs, compiled = [], None
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,8 +142,9 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
                                      **fit_kw)
                     compiled = result.compiled
                 except ValueError as err:
-                    # e.g. arviz's PSIS on a stuck chain ("All tail values are the same"):
-                    # recorded as a failed run, not the end of the study.
+                    # A run that cannot finish is recorded as failed, not the end of the
+                    # study. (arviz's PSIS on a stuck chain, "All tail values are the same",
+                    # seeds 1160 and 1170, was one: now raw weights, k = inf, .loo.)
                     runs.append({"case": case, "seed": s, "label": "failed", "error": str(err)})
                     if progress is not None:
                         progress(runs)
@@ -155,6 +158,11 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
                              "delta_elpd": km["elpd_diff"], "delta_elpd_se": km["se"],
                              "divergences_K_moves":
                                  result.fits["K_moves"].diagnostics["divergences"],
+                             "diagnostics_failed": ",".join(
+                                 law for law, fit in result.fits.items()
+                                 if not fit.diagnostics["ok"]),
+                             "degenerate_tails": sum(i.get("degenerate_tails", 0)
+                                                     for i in result.loo.values()),
                              "wall_s": result.timing["wall_s"]})
                 if progress is not None:
                     progress(runs)

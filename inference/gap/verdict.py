@@ -159,6 +159,13 @@ def loo_note(loo) -> str | None:
     if bad:
         notes.append("LOO is unreliable (Pareto k above good_k) in " + "; ".join(bad)
                      + ": read those elpds as rough.")
+    flat = [f"{law} ({info['degenerate_tails']} rows)" for law, info in loo.items()
+            if info.get("degenerate_tails")]
+    if flat:
+        notes.append("LOO: no Pareto tail could be fitted (the largest importance ratios are "
+                     "all equal, usually draws repeated by a stuck chain) in "
+                     + "; ".join(flat) + "; those rows use raw importance weights and count "
+                     "as unreliable (k = inf).")
     return " ".join(notes) or None
 
 
