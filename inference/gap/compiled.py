@@ -48,7 +48,7 @@ from ..summary import diagnostics, summarize
 from ..unconstrained import forward_transforms, logp_dlogp, to_unconstrained
 
 __all__ = ["SCALABLE", "CompiledLaw", "compile_law", "observations_as_shared", "use_datasets",
-           "batched_logp", "sample_law", "unconstrained_draws"]
+           "batched_logp", "prior_scaling_terms", "sample_law", "unconstrained_draws"]
 
 
 #: Parameters whose prior width the sensitivity analysis scales (shared factors).
@@ -74,6 +74,7 @@ class CompiledLaw:
     observed: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     logp_batched: object = None
+    prior_scaling: object = None
     datasets_used: int = 1
 
     @property
@@ -221,6 +222,35 @@ def batched_logp(cl: CompiledLaw):
         cl.logp_batched = pytensor.function(
             [q], vectorize_graph(model.logp(jacobian=True, sum=True), replace))
     return cl.logp_batched
+
+
+def prior_scaling_terms(cl: CompiledLaw, posterior, factors) -> np.ndarray:
+    """Σ over ``factors`` of ``log π(θ; sd·s) − log π(θ; sd)`` per posterior draw, shape (S,).
+
+    ``factors`` is ``{name: s}`` for names in ``cl.scales``: the
+    ``prior_scaling_<name>`` Potentials of the graph evaluated at those
+    factors, the log importance weights that take a fit at factor 1 to one at
+    ``s`` (:mod:`.reweight`). Compiled on first use and kept (one small
+    batched function per law); the shared factors are 1 again afterwards.
+    """
+    names = [n for n in cl.scales if n in factors]
+    if cl.prior_scaling is None:
+        model = cl.spec.model
+        q = pt.dmatrix("q")
+        replace = {v: q[:, i] for i, v in enumerate(model.value_vars)}
+        terms = model.replace_rvs_by_values([model[f"prior_scaling_{n}"] for n in cl.scales])
+        cl.prior_scaling = pytensor.function(
+            [q], [pt.broadcast_to(vectorize_graph(t, replace), (q.shape[0],)) for t in terms])
+    u = unconstrained_draws(cl, posterior)
+    try:
+        for name in names:
+            cl.scales[name].set_value(float(factors[name]))
+        values = cl.prior_scaling(np.ascontiguousarray(u.reshape(-1, u.shape[-1])))
+    finally:
+        for name in names:
+            cl.scales[name].set_value(1.0)
+    picked = [v for n, v in zip(cl.scales, values, strict=True) if n in names]
+    return np.sum(picked, axis=0) if picked else np.zeros(u.shape[0] * u.shape[1])
 
 
 def unconstrained_draws(cl: CompiledLaw, posterior) -> np.ndarray:

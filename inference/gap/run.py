@@ -25,7 +25,7 @@ __all__ = ["run_gap"]
 def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             priors=None, fixed=None, constants=None, ci_prob=0.94,
             sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS,
-            moment_match=True, compiled=None) -> GapResult:
+            moment_match=True, compiled=None, reweight=True) -> GapResult:
     """Fit shared, K_moves and mu_differs to the same data and compare them.
 
     Parameters
@@ -47,6 +47,10 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         K(V) at that column velocity. ``()`` skips them.
     moment_match : bool
         Correct high-Pareto-k rows of LOO by moment matching.
+    reweight : bool
+        Sensitivity settings by Pareto-smoothed importance reweighting of the
+        base draws, a refit only where k̂ says it is unreliable
+        (:mod:`.reweight`); False refits every law a setting touches.
     compiled : dict, optional
         ``{law: CompiledLaw}`` of an earlier run on a dataset of the same
         design (``result.compiled``): its compiled models take these data,
@@ -80,7 +84,7 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                            loo_cache, ci_prob, moment_match,
                            (db, kappa, short_verdict(findings),
                             differences["K_moves_vs_mu_differs"]),
-                           static_from_data=static_from_data)
+                           static_from_data=static_from_data, reweight=reweight)
     sensitivity_s = time.perf_counter() - start - base_s
     notes = [humidity_note(groups), k_note(groups, fits)]
     notes += [n for n in [loo_note(infos)] if n]
@@ -104,6 +108,8 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                      timing={"wall_s": time.perf_counter() - start, "compile_s": compile_s,
                              "base_fits_s": fits_s, "base_s": base_s,
                              "sensitivity_s": sensitivity_s,
-                             "refits": sum(len(v["refit"]) for v in sens["settings"].values())},
+                             "refits": sum(len(v["refit"]) for v in sens["settings"].values()),
+                             "reweighted": sum(len(v["reweighted"])
+                                               for v in sens["settings"].values())},
                      one_wall_law=wall, wall_draws=wall_draws, compiled=compiled,
                      ignored_columns=ignored_columns(datasets))

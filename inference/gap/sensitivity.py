@@ -1,20 +1,25 @@
-"""Sensitivity by refitting the compiled models: prior widths, the K(V) anchor, the level.
+"""Sensitivity to prior widths and the K(V) anchor, by reweighting; the level assumption.
 
 - prior widths: the prior sd of K (with K_dyn) and of κ multiplied by 3 and
-  by 1/3 (:data:`DEFAULT_SENSITIVITY`); the models holding the parameter
-  are refitted;
-- anchors: K_moves refitted with the prior of K(V) placed at the column's
-  slowest and at its fastest velocity instead of their geometric mean
-  (:data:`DEFAULT_ANCHORS`): the verdict must not move with it;
+  by 1/3 (:data:`DEFAULT_SENSITIVITY`), in the models holding the parameter;
+- anchors: K_moves's prior of K(V) placed at the column's slowest and at its
+  fastest velocity instead of their geometric mean (:data:`DEFAULT_ANCHORS`):
+  the verdict must not move with it;
 - the level assumption is reported beside them: the LOO comparison gives the
   column a friction level of its own, the one-wall-law reading
   (:mod:`.wall`) ties it to the slider's; both are in the findings.
 
-Each refit samples a model compiled once (:mod:`.compiled`): the prior
-widths and the anchor are shared variables of its graph. arviz's
-power-scaling ``psense`` is not used: half of these models' prior is a
-``pm.Potential`` on the products K·µ, which ``pm.compute_log_prior`` does
-not see.
+A setting changes a prior only, so each law it touches is first evaluated by
+Pareto-smoothed importance reweighting of its base draws (:mod:`.reweight`;
+no sampling). Where PSIS's k̂ of those weights, or of a LOO row under them,
+is above ``good_k``, the law is refitted instead: a refit samples the model
+compiled once (:mod:`.compiled`), whose prior widths and anchor are shared
+variables of its graph. Each setting records which laws were ``reweighted``
+and which ``refit``, with the weights' k̂. ``run_sensitivity(...,
+reweight=False)`` refits every law (the earlier method, for comparison).
+arviz's power-scaling ``psense`` is not used: half of these models' prior is
+a ``pm.Potential`` on the products K·µ, which ``pm.compute_log_prior`` does
+not see; the weights here are those Potentials' own terms.
 """
 
 import math
@@ -22,8 +27,12 @@ import math
 from janssen.models.priors import Prior, prior_for
 
 from .compare import short_verdict
+from .compiled import prior_scaling_terms
 from .data import GAP_LAWS
 from .fits import evaluate_laws, fit_laws
+from .invariance import anchor_log_weights
+from .loo import relative_efficiency
+from .reweight import good_k, reweighted_fit, reweighted_loo, smoothed_log_weights
 
 __all__ = ["DEFAULT_SENSITIVITY", "DEFAULT_ANCHORS", "scaled_prior", "factor_text",
            "run_sensitivity"]
@@ -80,30 +89,88 @@ def _used_prior(compiled, name, priors):
     return prior_for(name, priors)
 
 
-def _entry(fits, refits, loo_cache, ci_prob, moment_match, reference, static_from_data,
+def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_from_data,
            compiled):
+    """One setting's results; ``changed`` is ``{law: (how, fit, weights k̂ or None)}``
+    for the laws the setting touches, ``how`` "reweighted" or "refit"."""
     ref_db, ref_kappa, _, ref_km = reference
     infos, differences, (db, _, _, kappa), findings = evaluate_laws(
         fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
         compiled=compiled)
     km = differences["K_moves_vs_mu_differs"]
     return {
-        "refit": sorted(refits), "delta_b": db, "kappa": kappa,
+        "refit": sorted(law for law, c in changed.items() if c[0] == "refit"),
+        "reweighted": sorted(law for law, c in changed.items() if c[0] == "reweighted"),
+        "weights_k_hat": {law: c[2] for law, c in changed.items() if c[2] is not None},
+        "delta_b": db, "kappa": kappa,
         "shift_sd": {"delta_b": _shift(db, ref_db), "kappa": _shift(kappa, ref_kappa),
                      "K_moves_vs_mu_differs_se": ((km["elpd_diff"] - ref_km["elpd_diff"])
                                                   / ref_km["se"] if ref_km["se"] else 0.0)},
         "models": {law: {k: infos[law][k] for k in ("elpd_loo", "se", "weight")}
                    for law in GAP_LAWS},
         "differences": differences, "findings": findings, "verdict": short_verdict(findings),
-        "diagnostics_ok": all(f.diagnostics["ok"] for f in refits.values()),
+        # A reweighted law's draws are its base fit's: the base diagnostics apply.
+        "diagnostics_ok": all(c[1].diagnostics["ok"] for c in changed.values()),
         "max_pareto_k": max(infos[law]["max_pareto_k"] for law in GAP_LAWS),
         "loo_reliable": not any(infos[law]["n_high_k"] for law in GAP_LAWS),
     }
 
 
+def _reweighted(base, base_elpd, log_w, *, seed, settings):
+    """``(fit, elpd, info, k̂)`` of ``base`` reweighted by raw log weights ``log_w``, or
+    ``(None, None, None, k̂)`` where PSIS says the weights, or a LOO row under them that
+    the base's LOO did not need to correct, are unreliable (:mod:`.reweight`: the caller
+    refits)."""
+    lw, k_hat = smoothed_log_weights(log_w, r_eff=relative_efficiency(base.tree))
+    if k_hat > good_k(lw.size):
+        return None, None, None, k_hat
+    elpd, info = reweighted_loo(base, log_w, base=base_elpd)
+    if info["new_high_k"]:
+        return None, None, None, k_hat
+    return reweighted_fit(base, lw, seed=seed, settings=settings), elpd, info, k_hat
+
+
+def _log_weights(compiled, base, law, *, prior_scales=None, anchor_decades=None):
+    """Raw log importance weights that take ``base[law]``'s draws to the setting's prior."""
+    if anchor_decades is not None:
+        return anchor_log_weights(base[law], anchor_decades)
+    return prior_scaling_terms(compiled[law], base[law].tree["posterior"], prior_scales)
+
+
+def _setting(compiled, base, laws, kw, loo_cache, *, reweight, prior_scales=None,
+             anchor_decades=None):
+    """Reweight each of ``laws`` where PSIS allows (all refitted without ``reweight``),
+    refit the others; the fits, what was done to each law, and the LOO cache to evaluate
+    them with."""
+    fits, changed, cache = dict(base), {}, dict(loo_cache)
+    setting = dict(prior_scales=prior_scales, anchor_decades=anchor_decades)
+    recorded = ({"k_anchor_decades": anchor_decades} if anchor_decades is not None
+                else {"prior_scales": prior_scales})
+    to_refit = []
+    for i, law in enumerate(laws):
+        fit = k_hat = None
+        if reweight:
+            fit, elpd, info, k_hat = _reweighted(
+                base[law], loo_cache[law][1], _log_weights(compiled, base, law, **setting),
+                seed=kw["seed"] + 7919 * (i + 1), settings=recorded)
+        if fit is None:
+            to_refit.append(law)
+            changed[law] = ("refit", None, k_hat)
+            continue
+        fits[law], cache[law] = fit, (fit, elpd, info)
+        changed[law] = ("reweighted", base[law], k_hat)
+    if to_refit:
+        refits = fit_laws(compiled, to_refit, kw, **setting)
+        fits.update(refits)
+        changed.update({law: ("refit", refits[law], changed[law][2]) for law in to_refit})
+    return fits, changed, cache
+
+
 def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, loo_cache,
-                    ci_prob, moment_match, reference, *, static_from_data=True):
-    """Refits under scaled prior widths and moved anchors; what changed.
+                    ci_prob, moment_match, reference, *, static_from_data=True,
+                    reweight=True):
+    """Each setting by reweighting the base draws (a refit where PSIS's k̂ says the
+    reweighting is unreliable, or for every law with ``reweight=False``); what changed.
 
     ``reference`` is ``(delta_b, kappa, verdict label, K_moves − mu_differs
     difference)`` of the base fits.
@@ -118,13 +185,14 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
             skipped.append(f"{key} (the models do not sample {name} with a prior width "
                            "to scale)")
             continue
-        refits = fit_laws(compiled, laws, kw, prior_scales={n: factor for n in names})
+        fits, changed, cache = _setting(compiled, base, laws, kw, loo_cache, reweight=reweight,
+                                        prior_scales={n: factor for n in names})
         prior = "; ".join(f"{n}: {scaled_prior(_used_prior(compiled, n, priors), factor)}"
                           for n in names)
         out[key] = {"kind": "prior width", "parameter": name, "factor": factor,
                     "prior": prior,
-                    **_entry({**base, **refits}, refits, loo_cache, ci_prob, moment_match,
-                             reference, static_from_data, compiled)}
+                    **_entry(fits, changed, cache, ci_prob, moment_match, reference,
+                             static_from_data, compiled)}
     km = compiled.get("K_moves")
     for where in anchors:
         if km is None or km.anchor is None:
@@ -133,17 +201,19 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
         frame = km.spec.observed["obs_column"]["velocity_um_s"]
         v = float(frame.min() if where == "slowest" else frame.max())
         a = math.log10(v / km.spec.constants.v_ref_um_s)
-        refits = fit_laws(compiled, ["K_moves"], kw, anchor_decades=a)
+        fits, changed, cache = _setting(compiled, base, ["K_moves"], kw, loo_cache,
+                                        reweight=reweight, anchor_decades=a)
         out[f"anchor_{where}"] = {"kind": "anchor", "parameter": "K_dyn",
                                   "prior": f"K_dyn = K({v:g} µm/s), the {where} velocity",
                                   "anchor_velocity_um_s": v,
-                                  **_entry({**base, **refits}, refits, loo_cache, ci_prob,
-                                           moment_match, reference, static_from_data,
-                                           compiled)}
+                                  **_entry(fits, changed, cache, ci_prob, moment_match,
+                                           reference, static_from_data, compiled)}
     ref_label = reference[2]
     changed = [k for k, v in out.items() if v["verdict"] != ref_label]
-    return {"method": "refits of the compiled models: prior widths scaled (models holding "
-                      "the parameter), K_moves's K(V) anchor moved",
+    return {"method": "the base draws reweighted to each setting's prior (Pareto-smoothed "
+                      "importance weights; a refit of the compiled model where k̂ > good_k): "
+                      "prior widths scaled (models holding the parameter), K_moves's K(V) "
+                      "anchor moved",
             "base_verdict": ref_label, "settings": out, "changed": changed,
             "stable": not changed, "skipped": skipped}
 

@@ -306,22 +306,50 @@ def test_confusion_matrix_full():
     assert counts.loc["K_moves", "mu_differs"] <= 2, counts
 
 
-def test_sensitivity_refits_report_the_shift_and_the_verdict(results):
+def test_sensitivity_reports_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
     assert set(sens["settings"]) == {"K_sd_x3", "anchor_slowest", "anchor_fastest"}, sens
     s = sens["settings"]["K_sd_x3"]
-    assert set(s["refit"]) == set(gap.GAP_LAWS), sens
+    # Every law holding K is evaluated under the wider prior, by reweighting where the
+    # weights' k̂ allows (here, for a prior the static data dominate: all), else a refit.
+    assert set(s["refit"]) | set(s["reweighted"]) == set(gap.GAP_LAWS), sens
+    assert set(s["reweighted"]) == set(gap.GAP_LAWS), (s["weights_k_hat"], s["refit"])
+    assert all(k <= 0.7 for k in s["weights_k_hat"].values()), s["weights_k_hat"]
     assert "sigma=1.5" in s["prior"], s["prior"]
     # Tripod + static Janssen pin K far tighter than its prior: a wider prior moves nothing.
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
     assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
-    # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone refitted,
+    # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone changed,
     # the verdict kept.
     for key in ("anchor_slowest", "anchor_fastest"):
         a = sens["settings"][key]
-        assert a["refit"] == ["K_moves"] and a["verdict"] == sens["base_verdict"], a
+        assert a["refit"] + a["reweighted"] == ["K_moves"], a
+        assert a["verdict"] == sens["base_verdict"], a
+
+
+@pytest.mark.slow
+def test_reweighted_sensitivity_agrees_with_refits(results, files):
+    """The same settings refitted (``reweight=False``, the compiled laws of the b_col run:
+    three K refits and two anchor refits, ~40 s): Δelpd(K_moves − mu_differs) within half
+    its se of the reweighted one, κ and delta_b within half a posterior sd, the same
+    verdict. (On the bundled files, measured: shifts of Δelpd 0.06 se against 0.05 refitted
+    for K sd × 3, −0.66 against −0.76 for × 1/3.)"""
+    r = results("b_col")
+    refit = gap.run_gap(load_datasets(files["b_col"]), seed=7, sensitivity=(("K", 3.0),),
+                        compiled=r.compiled, reweight=False, **BUDGET)
+    se = r.differences["K_moves_vs_mu_differs"]["se"]
+    for key, a in r.sensitivity["settings"].items():
+        b = refit.sensitivity["settings"][key]
+        assert b["reweighted"] == [] and b["refit"], b
+        da = a["differences"]["K_moves_vs_mu_differs"]["elpd_diff"]
+        db = b["differences"]["K_moves_vs_mu_differs"]["elpd_diff"]
+        assert abs(da - db) < 0.5 * se, f"{key}: Δelpd reweighted {da:+.2f}, refit {db:+.2f}"
+        for q in ("kappa", "delta_b"):
+            miss = (a[q]["mean"] - b[q]["mean"]) / b[q]["sd"] if b[q]["sd"] else 0.0
+            assert abs(miss) < 0.5, f"{key}: {q} reweighted − refit = {miss:+.2f} sd"
+        assert a["verdict"] == b["verdict"], (key, a["verdict"], b["verdict"])
 
 
 def test_anchor_moves_delta_elpd_by_less_than_a_quarter_se(results):
