@@ -2,11 +2,11 @@
 
 
 def __getattr__(name):
-    # ``__version__`` is the installed distribution's (``janssen`` itself is a namespace
-    # package, so each subpackage carries it). Read on first access: importing
-    # importlib.metadata costs ~0.2 s (`python -X importtime`), which `janssen --help` and
-    # every command would otherwise pay.
     if name == "__version__":
+        # The installed distribution's (``janssen`` itself is a namespace package, so each
+        # subpackage carries it). Read on first access: importing importlib.metadata
+        # costs ~0.1 s (`python -X importtime`), which `janssen --help` and every command
+        # would otherwise pay.
         from importlib.metadata import version
 
         return version("janssen")

@@ -69,6 +69,9 @@ for stick-slip (one vectorised stick-time solve over draws × rows).
 import math
 
 import numpy as np
+from janssen.models import log_janssen_force, mu_dynamic, solve_stick_time
+from janssen.models.scenes import previous_cycle, slider_loading_start
+from janssen.models.stick import solve_slider_stick_time
 
 __all__ = ["ALPHA", "MAX_DRAWS", "MIN_PIT_POINTS", "MIN_PAIRS", "MIN_NOISE_DOF",
            "RATES_MEASURED", "assess", "block_predictions", "loo_pit", "pit_uniformity",
@@ -152,8 +155,6 @@ def _values(posterior, fixed, max_draws):
 
 
 def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
-    from janssen.models import log_janssen_force
-
     K = value("K", 1.0)
     mu = value(mu_name)[:, None]
     if slopes:
@@ -169,8 +170,6 @@ def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
 
 
 def _slider_block(f, value, constants):
-    from janssen.models import mu_dynamic
-
     rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
     loc = mu_dynamic(f["velocity_um_s"].to_numpy()[None, :],
                      None if rh is None else rh[None, :],
@@ -183,8 +182,6 @@ def _slider_block(f, value, constants):
 
 
 def _stickslip_block(f, value, constants):
-    from janssen.models import solve_stick_time
-
     K = value("K", 1.0)[:, None]
     p_s0 = K * value("mu_s0")[:, None]
     if "rh_pct" in f:
@@ -214,9 +211,6 @@ def _stickslip_block(f, value, constants):
 
 
 def _slider_stickslip_block(f, value):
-    from janssen.models.scenes import previous_cycle, slider_loading_start
-    from janssen.models.stick import solve_slider_stick_time
-
     mu0 = value("mu_s0_slider")[:, None]
     beta = np.maximum(value("beta_s_slider", 0.0)[:, None], 0.0)
     shape = (mu0.shape[0], len(f))
@@ -329,6 +323,7 @@ def loo_pit(y, loc, scale, *, cap=WEIGHT_CAP):
     (n,) array
         ``u_i`` in [0, 1]; NaN where no draw predicts the row.
     """
+    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
     from scipy.special import ndtr
 
     z = (y[None, :] - loc) / scale
@@ -364,6 +359,7 @@ def pit_uniformity(pit, *, alpha):
     Null: iid U(0, 1) (the model generated the data). Statistic: the KS
     distance D; fails when its p-value is below ``alpha``.
     """
+    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
     from scipy.stats import kstest
 
     u = np.asarray(pit, float)
@@ -419,6 +415,7 @@ def residual_structure(z, x, groups, *, alpha):
         Statistic ``r₁ = Σ z_i z_{i+1} / Σ z_i²`` (within groups); null: iid
         residuals, ``r₁·√pairs ~ N(0, 1)``; fails on a p-value below ``alpha``.
     """
+    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
     from scipy.stats import norm
 
     z, x, groups = np.asarray(z, float), np.asarray(x, float), np.asarray(groups)
@@ -470,6 +467,7 @@ def replicate_noise(e, replicate, sigma, *, sigma_free, alpha,
         ``T = Σ n_g r̄_g² / s_w²`` and of ``ν s_w²/σ̂² ~ χ²_ν`` (lower tail).
         With stated sds: ``statistic`` = RMS of ``e/sd``, ``Σ (e/sd)² ~ χ²_n``.
     """
+    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
     from scipy.stats import chi2
     from scipy.stats import f as f_dist
 

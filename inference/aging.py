@@ -12,6 +12,11 @@ per posterior draw with the forward functions of :mod:`janssen.models`.
 import math
 
 import numpy as np
+from janssen.models.friction import aging_exponent_of_product, mu_static_aged
+from janssen.models.janssen import janssen_argument
+from janssen.models.scenes import DEFAULT_HEIGHT_M
+from janssen.models.special import dlog_exprel
+from janssen.models.stick import solve_peak_gap
 
 from .summary import draw_summary
 
@@ -46,10 +51,6 @@ def local_aging_exponent(*, height_m, p_s, q_s, constants):
     constants : Constants
         Supplies ``R``.
     """
-    from janssen.models.friction import aging_exponent_of_product
-    from janssen.models.janssen import janssen_argument
-    from janssen.models.special import dlog_exprel
-
     x = janssen_argument(height_m, p=p_s, constants=constants)
     return aging_exponent_of_product(height_m, q_s, constants.radius_m) * dlog_exprel(x)
 
@@ -86,8 +87,6 @@ def transition_velocity(*, p_s0, q_s, height_m, force_min_N, lo_um_s, hi_um_s, c
         ``V_c`` per draw; NaN where the interval does not bracket the transition
         (the model sticks at both ends, or slides at both).
     """
-    from janssen.models.stick import solve_peak_gap
-
     p_s0, q_s = np.broadcast_arrays(np.asarray(p_s0, float), np.asarray(q_s, float))
     f_min = force_min_N if callable(force_min_N) else (lambda v: force_min_N)
 
@@ -110,8 +109,6 @@ def transition_velocity(*, p_s0, q_s, height_m, force_min_N, lo_um_s, hi_um_s, c
 
 def _stickslip_setting(frame, values, constants):
     """Height [m], the F_min law (a callable of V [µm/s]) and its description."""
-    from janssen.models.scenes import DEFAULT_HEIGHT_M
-
     height = float(frame["height_mm"].mean() * 1e-3) if "height_mm" in frame \
         else DEFAULT_HEIGHT_M
     if "f_min" in values:
@@ -147,8 +144,6 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
         the rows hold both stick-slip and steady rows. Each a :func:`draw_summary`
         with ``conditions`` and a ``note``.
     """
-    from janssen.models.friction import aging_exponent_of_product, mu_static_aged
-
     out = {}
     if frame is None or "q_s" not in values or "p_s0" not in values:
         return out

@@ -13,14 +13,14 @@ import os
 import signal
 import sys
 
+# The subcommand bodies are in .commands; each imports the library it needs when it
+# runs, so that --help and check stay light (.commands and .output: standard library).
+from .commands import COMMANDS
+from .engine_names import ENGINES  # the one definition; importing it costs nothing
 from .errors import EXIT_BAD_INPUT, EXIT_DIAGNOSTICS, EXIT_FAILURE, DiagnosticsFailed, InputError
+from .output import Interrupted, install_signal_handlers, received_signal, report_interrupted
 
 __all__ = ["main", "build_parser"]
-
-from .engine_names import ENGINES  # the one definition; importing it costs nothing
-
-# The subcommand bodies are in .commands, imported when a subcommand runs; each
-# imports the library it needs, so that --help and check stay light.
 
 
 class _Parser(argparse.ArgumentParser):
@@ -116,13 +116,9 @@ def main(argv=None) -> int:
     """Run ``janssen``; returns the exit status."""
     args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")  # figures go to files, never to a window
-    from .output import Interrupted, install_signal_handlers, received_signal, report_interrupted
-
     # SIGINT and SIGTERM unwind (outputs are then committed whole or not at all).
     install_signal_handlers()
     try:
-        from .commands import COMMANDS
-
         status = COMMANDS[args.command](args) or 0
         # The process ends next: freezing the heap skips a garbage collection of
         # PyMC's object graph at exit (0.7–1.4 s after a fit).

@@ -8,9 +8,14 @@ takes a Namespace. The fitting commands (``fit``, ``gap``, ``sbc``) end alike
 (:func:`_finish`): the output folder written whole, then one JSON object or
 the text report, then, under ``--strict``, a failure that exits 3.
 
-Imports of the library are inside each command: ``janssen events`` and
-``janssen check`` must not pay for PyMC (``import pymc`` alone is ~0.8 s), and
-``janssen --help`` imports nothing of the pipeline.
+Imports of the library are inside each command (each marked by a comment):
+imported up front, the libraries of all seven commands cost every start,
+``janssen --help`` included, about 4 s more (``python -c "import numpy; import
+janssen.inference.commands, janssen.inference.fitting, janssen.inference.gap,
+janssen.inference.validation.calibration, janssen.inference.validation.benchmark,
+janssen.inference.events, janssen.inference.simulation"`` against ``python -c
+"import numpy"``, medians of 3 on two loaded cores); ``janssen events`` and
+``janssen check`` load no PyMC (``import pymc``: +1 s over NumPy).
 """
 
 import json
@@ -19,6 +24,7 @@ import time
 from pathlib import Path
 
 from .errors import DiagnosticsFailed, InputError
+from .output import check_output_location
 
 __all__ = ["COMMANDS", "command_fit", "command_check", "command_gap", "command_simulate",
            "command_events", "command_sbc", "command_benchmark"]
@@ -26,8 +32,6 @@ __all__ = ["COMMANDS", "command_fit", "command_check", "command_gap", "command_s
 
 def _out_folder(out) -> None:
     """Refuse an ``--out`` that is a file or cannot be written, before any work (exit 2)."""
-    from .output import check_output_location
-
     if out and Path(out).exists() and not Path(out).is_dir():
         raise InputError(f"--out {out}: exists and is not a directory")
     check_output_location(out)  # unwritable or full: exit 2 before sampling
@@ -36,6 +40,7 @@ def _out_folder(out) -> None:
 def _fit_options(args):
     """The options ``fit`` and ``gap`` share, checked and parsed:
     ``(fixed, constants, priors)``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from janssen.models.constants import PAPER
 
     from .fitting import check_budget, parse_priors, parse_settings
@@ -49,6 +54,7 @@ def _fit_options(args):
 def _note(datasets) -> None:
     """The ignored-columns / how-read note line on stderr (after the work: a run
     that fails prints its error line only)."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .fitting import input_note
 
     note = input_note(datasets)
@@ -81,6 +87,7 @@ def _strict(args, failed: dict) -> None:
 
 def command_fit(args) -> int:
     """``janssen fit FILE... [--at ...] [--out DIR] [--json] [--strict]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .conditions import format_report, parse_at, table_notes
     from .fitting import (
         beta_s_notes,
@@ -131,6 +138,7 @@ def command_fit(args) -> int:
 
 def command_check(args) -> int:
     """``janssen check FILE... [--json]``: validate, name the scenes, list parameters."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .fitting import check_report, declared_setup, load_inputs
 
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
@@ -163,6 +171,7 @@ def command_check(args) -> int:
 
 def command_gap(args) -> int:
     """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv ...] [--out DIR] [--json]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .gap import format_report, gap_json, load_in_order, run_gap, write_gap_outputs
 
     fixed, constants, priors = _fit_options(args)
@@ -183,6 +192,7 @@ def command_gap(args) -> int:
 def command_simulate(args) -> int:
     """``janssen simulate SCENE --design DESIGN.csv --set NAME=VALUE... -o OUT.csv``:
     one summary line on stderr, nothing on stdout."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .simulation import write_simulation
 
     print(write_simulation(args.scene, args.design, args.output, settings=args.set,
@@ -193,6 +203,7 @@ def command_simulate(args) -> int:
 def command_events(args) -> int:
     """``janssen events TRACE.csv -o EVENTS.csv [--velocity-um-s V] [--stiffness-N-m K]
     [--json]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .events import write_events
 
     _, payload, text = write_events(args.trace, args.output, velocity_um_s=args.velocity_um_s,
@@ -205,6 +216,7 @@ def command_events(args) -> int:
 
 def command_sbc(args) -> int:
     """``janssen sbc SCENE [--sims N] [--engine E] [--workers N | --scheduler ADDRESS]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .validation.calibration import format_sbc_table, run_sbc, sbc_json, write_sbc_outputs
 
     _out_folder(args.out)  # before minutes of simulations, not after
@@ -227,6 +239,7 @@ def command_sbc(args) -> int:
 
 def command_benchmark(args) -> int:
     """``janssen benchmark [--out DIR] [--quick]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
     from .validation.benchmark import write_benchmark
 
     print(write_benchmark(args.out, quick=args.quick,

@@ -17,13 +17,15 @@ plain arrays and frames; :mod:`.fitting` wires them in (:func:`report`).
 import math
 
 import numpy as np
+from janssen.models.friction import mu_dynamic, mu_static_aged
+from janssen.models.scenes import PRODUCTS
 
 from .aging import derived_quantities
 from .errors import UsageError
-from .summary import draw_summary
+from .summary import draw_summary, format_table
 
 __all__ = ["VARIABLES", "LEVELS", "RENAMED_AT_DATA", "parse_at", "check_at",
-           "frames_by_kind", "row_values", "reference_values", "parameter_conditions",
+           "row_values", "reference_values", "parameter_conditions",
            "resolve_conditions", "quantities_at", "report", "describe", "table_notes",
            "format_report", "SAME_VALUE_RTOL", "DEPENDS_ON"]
 
@@ -128,16 +130,6 @@ def _condition_set(text) -> dict:
             raise UsageError(f"--at {text!r}: rh_pct must be in [0, 100]")
         conditions[name] = number
     return conditions
-
-
-def frames_by_kind(datasets) -> dict:
-    """``{kind: DataFrame}``: the rows of the datasets of each kind, concatenated."""
-    import pandas as pd
-
-    kinds = {}
-    for ds in datasets:
-        kinds.setdefault(ds.kind, []).append(ds.frame)
-    return {k: pd.concat(v, ignore_index=True) for k, v in kinds.items()}
 
 
 def check_at(requested, held, rows, constants) -> None:
@@ -324,8 +316,6 @@ def quantities_at(conditions, values, rows, constants) -> tuple:
         ``{name: reason}`` for a quantity of the model these conditions are out of
         reach of (a variable moved without the slope that would carry it).
     """
-    from janssen.models.friction import mu_dynamic, mu_static_aged
-
     out, missing = {}, {}
 
     def reach(name, kind, slopes):
@@ -453,8 +443,6 @@ def report(*, values, names, held, rows, stickslip_frame, requested, constants,
 def table_notes(parameter_conditions, names) -> tuple:
     """``(labels, notes)`` of the fit table: the name each row is shown under and
     what it refers to (the conditions of a level, the factors of a product)."""
-    from janssen.models.scenes import PRODUCTS
-
     factors = {product: name for name, product in PRODUCTS.items()}
     labels, notes = {}, {}
     for name in names:
@@ -473,8 +461,6 @@ def table_notes(parameter_conditions, names) -> tuple:
 def format_report(reporting, ci_prob) -> str:
     """The text under the fit table: the quantities at each condition set, then α,
     its local exponent and V_c, in the table's columns (no ESS: derived per draw)."""
-    from .summary import format_table
-
     blocks = []
     for entry in reporting.get("at", []):
         rows = {k: v for k, v in entry.items() if isinstance(v, dict) and "mean" in v}

@@ -20,9 +20,15 @@ Bands are the 3 %–97 % (or ``ci_prob``) quantiles of the posterior
 predictive at each observed point, joined along the x axis.
 """
 
-import numpy as np
-from janssen.models.friction import mu_static_aged
+import textwrap
+from pathlib import Path
 
+import numpy as np
+from janssen.models.constants import PAPER
+from janssen.models.friction import force_min_level, mu_static_aged
+
+from .events import reduce_trace
+from .loading import sniff_kind
 from .plotting import group_labels, pyplot
 
 __all__ = ["fit_figures", "trace_figure", "PPC_GROUP"]
@@ -64,8 +70,6 @@ def _force_min_panel(ax, tree, frame, steady, constants):
     Steady rows carry no F_min (nothing slips); they are marked at the fitted
     level, where the model puts the start of a loading that never ends.
     """
-    from janssen.models.friction import force_min_level
-
     ax.plot(frame["velocity_um_s"], frame["force_min_N"], "v", ms=3.5, color="0.4",
             label="F_min (observed)")
     post = tree["posterior"]
@@ -218,8 +222,6 @@ def _adequacy_figure(plt, residuals, adequacy):
 
 
 def _wrap(text, width=110):
-    import textwrap
-
     return "\n".join(textwrap.wrap(text, width))
 
 
@@ -238,10 +240,6 @@ def trace_figure(path, *, constants=None, plt=None):
     started from (▲). Bottom: the first cycles enlarged, samples shown. The
     title carries the summary's verdict (clean stick-slip at ``kV`` or not).
     """
-    from janssen.models.constants import PAPER
-
-    from .events import reduce_trace
-
     plt = plt or pyplot()
     result, usable, velocity = reduce_trace(path, constants=constants or PAPER)
     t = usable["time_s"].to_numpy()
@@ -305,10 +303,6 @@ def fit_figures(result, out_dir) -> list:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
     if result.residuals:
         save(_adequacy_figure(plt, result.residuals, result.adequacy), "adequacy")
-    from pathlib import Path
-
-    from .loading import sniff_kind
-
     for path in map(Path, getattr(result, "inputs", [])):
         if path.is_file() and sniff_kind(path) == "trace":
             save(trace_figure(path, constants=spec.constants, plt=plt), f"trace_{path.stem}")

@@ -12,7 +12,27 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+from janssen.data import path as data_path
+from janssen.models.constants import PAPER
+from janssen.models.model_builder import frames_by_kind
+from janssen.models.priors import (
+    DEFAULT_PRIORS,
+    RATIONALE,
+    k_prior_defaults,
+    k_prior_rule,
+    parse_prior,
+    prior_for,
+)
+from janssen.models.scenes import PRODUCTS, build_model, fixable_products, held_parameters
+
+from . import conditions
+from .adequacy import assess
 from .errors import InputError, UsageError
+from .output import atomic_directory
+from .reuse import compiled_spec, in_fits
+from .settings import split_settings
+from .summary import diagnostics, summarize
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "DEFAULT_DATASETS", "default_paths", "check_budget", "check_conditions",
@@ -26,9 +46,7 @@ DEFAULT_DATASETS = ("column_height_16um.csv",)
 
 def default_paths() -> list[Path]:
     """Paths of the bundled default datasets."""
-    from janssen.data import path
-
-    return [path(name) for name in DEFAULT_DATASETS]
+    return [data_path(name) for name in DEFAULT_DATASETS]
 
 
 @dataclass
@@ -93,11 +111,6 @@ def parse_settings(texts, constants):
     constants : Constants
         ``constants`` with the named constants replaced.
     """
-    from janssen.models.priors import DEFAULT_PRIORS
-    from janssen.models.scenes import PRODUCTS
-
-    from .settings import split_settings
-
     fixed, changes = split_settings(texts, [*DEFAULT_PRIORS, *PRODUCTS.values()])
     try:
         constants = constants.with_values(**changes)
@@ -108,8 +121,6 @@ def parse_settings(texts, constants):
 
 def parse_priors(texts) -> dict:
     """``--prior NAME=Dist(args)`` texts into ``{name: Prior}``."""
-    from janssen.models.priors import DEFAULT_PRIORS, parse_prior
-
     priors = {}
     for text in texts:
         try:
@@ -124,8 +135,6 @@ def parse_priors(texts) -> dict:
 
 
 def _build(datasets, priors, fixed, constants, column_law="own"):
-    from janssen.models.scenes import build_model, held_parameters
-
     try:
         held = held_parameters(datasets, column_law=column_law)
     except ValueError as err:
@@ -172,16 +181,15 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         µs(t); none: the data's median conditions.
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
+    # PyMC (+1 s over NumPy; .engines +1.4 s, it compiles with PyMC) when a fit runs:
+    # janssen check imports this module and samples nothing
     from .engines import paused_gc
 
     with paused_gc():  # ~15 % of a small fit is the cyclic GC; see engines.paused_gc
+        # as above: PyMC only when a fit runs
         import pymc as pm
-        from janssen.models.constants import PAPER
 
-        from .adequacy import assess
         from .engines import EngineUnavailable, run_engine
-        from .reuse import compiled_spec, in_fits
-        from .summary import diagnostics, summarize
 
         constants = constants or PAPER
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
@@ -224,8 +232,6 @@ def reported_names(spec, tree) -> list:
     """The table's parameters: the model's, each followed by the product K·parameter
     that the model samples for it (``q_b`` = K·b, ``q_s`` = K·βs...) when that is not
     reported already: the data identify the product, K·b and K·βs included."""
-    from janssen.models.scenes import PRODUCTS
-
     names = []
     for name in spec.parameters:
         names.append(name)
@@ -238,8 +244,6 @@ def reported_names(spec, tree) -> list:
 def posterior_values(spec, tree) -> dict:
     """``{name: draws}`` of every scalar posterior variable (chains concatenated),
     with the fixed parameters as floats."""
-    import numpy as np
-
     post = tree["posterior"]
     values = {name: np.asarray(post[name]).reshape(-1) for name in post.data_vars
               if post[name].ndim == 2}
@@ -249,14 +253,12 @@ def posterior_values(spec, tree) -> dict:
 def report_conditions(spec, tree, datasets, at, ci_prob) -> dict:
     """The conditions of each level, the quantities at ``at``, α and V_c
     (:func:`.conditions.report`) for a fitted model."""
-    from .conditions import frames_by_kind, report, row_values
-
     frames = frames_by_kind(datasets)
-    return report(values=posterior_values(spec, tree), names=spec.parameters,
-                  held={*spec.parameters, *spec.fixed},
-                  rows=row_values(frames, stiffness_N_m=spec.constants.stiffness_N_m),
-                  stickslip_frame=frames.get("stickslip"), requested=list(at or []),
-                  constants=spec.constants, ci_prob=ci_prob)
+    rows = conditions.row_values(frames, stiffness_N_m=spec.constants.stiffness_N_m)
+    return conditions.report(values=posterior_values(spec, tree), names=spec.parameters,
+                             held={*spec.parameters, *spec.fixed}, rows=rows,
+                             stickslip_frame=frames.get("stickslip"), requested=list(at or []),
+                             constants=spec.constants, ci_prob=ci_prob)
 
 
 #: Decades of stick times below which βs (aging per decade of log t) is reported as
@@ -270,8 +272,6 @@ def beta_s_notes(result) -> list:
 
     Stick times are the rows' ``t_stick_s`` where given, else ``(F_max − F_min)/(kV)``.
     """
-    import numpy as np
-
     spec, notes = result.spec, []
     for block, name in (("obs_stickslip", "beta_s"), ("obs_slider_stickslip", "beta_s_slider")):
         f = spec.observed.get(block)
@@ -340,6 +340,8 @@ def ignored_columns(datasets) -> dict:
 
 def assumed_columns(datasets) -> dict:
     """``{FILE: [assumption, ...]}`` for the optional columns a file lacks."""
+    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
+    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
     from .loading import assumptions
 
     out = {str(ds.path): assumptions(ds) for ds in datasets}
@@ -359,10 +361,11 @@ def input_note(datasets) -> str | None:
 
 def write_outputs(result: FitResult, out_dir) -> None:
     """Posterior (netCDF), summary CSV, JSON and figures, all or nothing."""
+    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
+    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
     import pandas as pd
 
-    from .figures import fit_figures
-    from .output import atomic_directory
+    from .figures import fit_figures  # reads trace files (.events): pandas-bearing too
 
     with atomic_directory(out_dir) as tmp:
         result.tree.to_netcdf(tmp / "posterior.nc")
@@ -394,11 +397,6 @@ def declared_setup(settings) -> dict:
     load); given explicitly they declare a trace or event file without a height
     to be a slider on a spring (:func:`load_inputs`).
     """
-    from janssen.models.priors import DEFAULT_PRIORS
-    from janssen.models.scenes import PRODUCTS
-
-    from .settings import split_settings
-
     _, changes = split_settings(settings or [], [*DEFAULT_PRIORS, *PRODUCTS.values()])
     return {k: float(v) for k, v in changes.items() if k in SLIDER_SETUP}
 
@@ -433,9 +431,8 @@ def slider_dataset(path, table, setup):
     :func:`.events.trace_dataset`). A record that is not clean stick-slip at
     ``kV`` (the near-inertial regime: the force rises slower than ``kV`` and the
     drops are rounded) is refused: the quasi-static model does not describe it."""
-    import numpy as np
-    from janssen.models.constants import PAPER
-
+    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
+    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
     from .events import reduce_trace, trace_dataset
     from .loading import Dataset, dataset_from_table
 
@@ -474,6 +471,8 @@ def load_inputs(files, *, setup=None) -> list:
     one with neither is a granular column (at the assumed height, stated in the
     report).
     """
+    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
+    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
     from .events import trace_dataset
     from .loading import dataset_from_table
     from .reading import read_table
@@ -495,18 +494,15 @@ def load_inputs(files, *, setup=None) -> list:
 def check_conditions(datasets, requested, fixed, constants) -> None:
     """Refuse ``--at`` conditions at which this model reports nothing (exit 2,
     before sampling; :func:`.conditions.check_at`)."""
-    from janssen.models.scenes import held_parameters
-
-    from .conditions import check_at, frames_by_kind, row_values
-
     if not requested:
         return
     try:
         held = {*held_parameters(datasets), *fixed}
     except ValueError as err:
         raise UsageError(str(err)) from None
-    rows = row_values(frames_by_kind(datasets), stiffness_N_m=constants.stiffness_N_m)
-    check_at(requested, held, rows, constants)
+    rows = conditions.row_values(frames_by_kind(datasets),
+                                 stiffness_N_m=constants.stiffness_N_m)
+    conditions.check_at(requested, held, rows, constants)
 
 
 def check_report(datasets, *, settings=(), prior_texts=()) -> dict:
@@ -531,10 +527,6 @@ def check_report(datasets, *, settings=(), prior_texts=()) -> dict:
         A ``--set`` of a name the model does not hold, or of a parameter and its
         product together.
     """
-    from janssen.models.constants import PAPER
-    from janssen.models.priors import RATIONALE, k_prior_defaults, k_prior_rule, prior_for
-    from janssen.models.scenes import PRODUCTS, fixable_products, held_parameters
-
     fixed, constants = parse_settings(settings, PAPER)
     # The K-prior rule (models.priors.k_prior_defaults): say which default applied.
     kinds = [ds.kind for ds in datasets]

@@ -109,6 +109,8 @@ def report_interrupted(signum) -> None:
 def _watchdog(signum):
     time.sleep(GRACE_S)
     with _swap_lock:
+        # multiprocessing (+11 ms, half of `import janssen.inference.cli`, -X importtime)
+        # only in a run whose grace has run out
         import multiprocessing
 
         for child in multiprocessing.active_children():  # sbc --workers: the pool
@@ -121,7 +123,7 @@ def _watchdog(signum):
         # semaphores; left registered, its resource tracker would print a "leaked
         # semaphore" warning after the interrupted line. Run those finalizers first.
         try:
-            from multiprocessing import util
+            from multiprocessing import util  # as above
 
             util._run_finalizers(0)
         except Exception:  # the exit must happen whatever the finalizers do

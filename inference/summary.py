@@ -3,12 +3,15 @@
 The summary of each scalar parameter is the dict of DESIGN.md §6: mean, sd,
 equal-tailed credible interval (``ci_low``, ``ci_high``) at ``ci_prob``,
 bulk ESS and rank-normalised split R-hat (ArviZ 1's estimators, computed by
-:mod:`.convergence` without importing ``arviz_stats``).
+:mod:`.convergence` without importing ``arviz_stats``, whose LOO machinery costs
++2.9 s over NumPy; the estimators are the same).
 """
 
 import math
 
 import numpy as np
+
+from .convergence import ess_bulk, r_hat
 
 __all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table",
            "format_footer", "draw_summary"]
@@ -44,10 +47,6 @@ def summarize(tree, names, *, ci_prob=0.94, mcmc=True) -> dict:
     dict
         ``{name: {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}}``.
     """
-    # ESS and R-hat from .convergence, not arviz_stats.summary: importing arviz_stats
-    # pulls in its LOO machinery (~1 s), and these are the same estimators.
-    from .convergence import ess_bulk, r_hat
-
     posterior = tree["posterior"]
     tail = (1.0 - ci_prob) / 2.0
     out = {}

@@ -38,15 +38,15 @@ _TENSOR_FUNCTIONS = ("stick_time_tensor", "peak_gap_tensor", "slider_stick_time_
 
 
 def __getattr__(name):
-    # The Ops' module imports pytensor (~0.5 s, `python -c "import pytensor.tensor"`),
-    # which NumPy-only use of janssen.models need not pay: loaded on first access.
     if name in _TENSOR_FUNCTIONS:
+        # The Ops' module imports pytensor (+0.2–0.6 s over NumPy, `python -c "import
+        # pytensor.tensor"`), which NumPy-only use of janssen.models need not pay.
         from . import stick_ops
 
         return getattr(stick_ops, name)
-    # __version__: the installed distribution's (janssen is a namespace package, so each
-    # subpackage carries it); importlib.metadata costs ~0.2 s of import, paid on access.
     if name == "__version__":
+        # The installed distribution's (janssen is a namespace package, so each subpackage
+        # carries it); importlib.metadata costs ~0.1 s (-X importtime), paid on access.
         from importlib.metadata import version
 
         return version("janssen")

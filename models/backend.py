@@ -41,6 +41,8 @@ _PYTENSOR = None
 def _pytensor_namespace() -> SimpleNamespace:
     global _PYTENSOR
     if _PYTENSOR is None:
+        # pytensor: +0.2–0.6 s over NumPy, paid only when a tensor reaches the physics
+        # (the NumPy namespace above serves simulate, events and the figures).
         import pytensor.tensor as pt
 
         _PYTENSOR = SimpleNamespace(

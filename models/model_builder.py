@@ -36,6 +36,8 @@ PRODUCTS = {
 
 def frames_by_kind(datasets):
     """``{kind: one frame}``: the datasets of each kind concatenated."""
+    # pandas (+0.3–0.7 s): the frames exist only once a CSV is read; janssen.models stays
+    # NumPy-only on import (the bad-option exit of janssen fit reads no CSV)
     import pandas as pd
 
     kinds = {}
@@ -64,6 +66,7 @@ class Builder:
 
     def plain(self, name):
         """A parameter sampled directly from its prior (or fixed)."""
+        # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
         import pymc as pm
 
         if name in self.fixed:
@@ -80,6 +83,7 @@ class Builder:
 
     def times_k(self, name):
         """``K × parameter`` sampled as the product (see the module docstring)."""
+        # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
         import pymc as pm
         import pytensor.tensor as pt
 
@@ -143,6 +147,7 @@ def mirrored(builder, name):
     divergence points). On ``s`` the likelihood is near Gaussian and the fold at 0
     is a kink of bounded slope.
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor.tensor as pt
 
@@ -176,6 +181,7 @@ def ar1_level(builder, name, rho):
     (seed 2): scaling by the exact GLS precision ``√(n (1 − ρ)² + (1 − ρ²))``
     with the GLS mean as centre (ESS 225, one chain adapted a 20× smaller step).
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor.tensor as pt
 

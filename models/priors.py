@@ -66,6 +66,7 @@ class Prior:
 
     def pymc_dist(self):
         """The unnamed PyMC distribution (``pm.X.dist(**args)``)."""
+        # PyMC when a model is built: janssen check reads the priors only (pymc: +1 s)
         import pymc as pm
 
         return getattr(pm, self.dist).dist(**self.args)

@@ -63,9 +63,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .constants import PAPER, Constants
-from .janssen import invert_janssen
+from .friction import mu_dynamic
+from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
-from .priors import DEFAULT_PRIORS, prior_for
+from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
     MIN_AR_CYCLES,
@@ -340,6 +341,7 @@ def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
     The column level's prior (``mu_d_ref``'s) is on µ_a, at the anchor, so
     V_ref does not enter K_moves at all; ``mu_d_ref`` (at V_ref) is reported.
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor
     import pytensor.tensor as pt
@@ -419,9 +421,8 @@ def _column_product(builder, f, held, slider, column_law, c):
 def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
     """Likelihood of measured Janssen forces: ``log F ~ Normal(log F_ε(H; p), σ)``,
     with σ the per-point ``force_sd_N / force_N`` when given, else ``sigma_name``."""
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
-
-    from .janssen import log_janssen_force
 
     log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
                               direction=f["direction"].to_numpy(), constants=constants)
@@ -442,10 +443,9 @@ def _slider_scene(builder, frames, held, observed, c) -> dict:
     relative in quadrature gave no gain (−0.8 ± 0.4 against relative) and a funnel
     (divergences) where one of the two scales goes to zero.
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor.tensor as pt
-
-    from .friction import mu_dynamic
 
     f = frames["slider"]
     slider = {"mu_ref": builder.plain("mu_ref_slider"),
@@ -463,6 +463,7 @@ def _slider_scene(builder, frames, held, observed, c) -> dict:
 
 def _static_scene(builder, frames, observed, c):
     """Likelihood of the tripod angles and of the static Janssen forces (µs, K·µs)."""
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor.tensor as pt
 
@@ -507,9 +508,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     -------
     ModelSpec
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
-
-    from .priors import k_prior_defaults
 
     # The K-prior rule (K counted once), then the user's priors over it.
     priors = {**k_prior_defaults(ds.kind for ds in datasets), **dict(priors or {})}
@@ -550,8 +550,6 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
 
 def default_prior_table(names, kinds=()):
     """``[(name, prior, rationale)]`` for ``janssen check`` (the K-prior rule applied)."""
-    from .priors import RATIONALE, k_prior_defaults
-
     defaults = {**DEFAULT_PRIORS, **k_prior_defaults(kinds)}
     return [(n, defaults.get(n), RATIONALE.get(n, "")) for n in names]
 

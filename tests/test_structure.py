@@ -1,169 +1,77 @@
-"""The package's structure stays put: no import cycle, no private name used across modules.
+"""The package's structure stays put: no import cycle, no private name used across modules,
+tests that mirror the packages, function-local imports that say why.
 
 Every module under ``models/`` and ``inference/`` is parsed with :mod:`ast`
-(nothing is imported); each ``import`` and ``from … import`` statement,
-module-level or inside a function, is an edge of the import graph of
-``janssen.models`` and ``janssen.inference``. The tests fail, naming the
-modules, on
+(nothing is imported; the checker is :mod:`helpers.structure`). The tests
+fail, naming the modules and lines, on
 
 - an import cycle (a function-local import hides a cycle from Python's
   import machinery, not from this graph);
 - a ``_private`` name imported from another module, or read from an imported
   module as ``module._name``;
 - a package folder that ``pyproject.toml`` does not list (a non-editable
-  install would silently leave it out).
+  install would silently leave it out);
+- a test file outside a folder of ``tests/`` that mirrors a package folder
+  (``tests/inference/gap/`` for ``inference/gap/``), or a basename used twice;
+- an import of a heavy library (:data:`helpers.structure.HEAVY_LIBRARIES`) or
+  of a janssen module inside a function, without a comment on the same line or
+  directly above its run of imports saying why it is not at the module's top (a
+  measured start-up cost, or an optional extra).
 
-The checker itself is tested on small made-up packages, so a test that
-passes here could have failed. Cost: well under a second.
+Each check is also run on small made-up packages, so a test that passes here
+could have failed. Cost: well under a second.
 """
 
-import ast
 import tomllib
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import pytest
+from helpers.paths import REPO
+from helpers.structure import (
+    find_cycles,
+    import_graph,
+    misplaced_tests,
+    module_files,
+    package_folders,
+    private_imports,
+    unexplained_local_imports,
+)
+
 #: Top-level folders and the package each one is installed as.
 PACKAGES = {"models": "janssen.models", "inference": "janssen.inference"}
+#: Folders of the repository a test folder may mirror besides the packages: the notebooks
+#: (``tests/notebooks/`` executes them with their runner, ``notebooks/run.py``).
+MIRRORED_FOLDERS = {"notebooks"}
+#: Test files directly in ``tests/``: the checks of the layout of the whole package.
+ROOT_TESTS = {"test_structure.py"}
 
-# ---------------------------------------------------------------------------
-# the checker
-# ---------------------------------------------------------------------------
-
-
-def module_files(root: Path, packages: dict) -> dict:
-    """``{dotted module name: path}`` of every ``.py`` file under the package folders."""
-    out = {}
-    for folder, package in packages.items():
-        for path in sorted((root / folder).rglob("*.py")):
-            parts = path.relative_to(root / folder).with_suffix("").parts
-            if "__pycache__" in parts:
-                continue
-            if parts[-1] == "__init__":
-                parts = parts[:-1]
-            out[".".join((package, *parts))] = path
-    return out
-
-
-def _resolve(module: str, is_package: bool, level: int, target: str | None) -> str:
-    """Absolute name of ``from <level dots><target> import …`` written in ``module``."""
-    if level == 0:
-        return target or ""
-    base = module.split(".")
-    base = base if is_package else base[:-1]
-    base = base[:len(base) - (level - 1)]
-    return ".".join(base + ([target] if target else []))
+#: Modules whose function-local imports are being rewritten by other sessions (issue 14,
+#: the files outside this session's ownership): their unexplained imports are tolerated
+#: until the lead engineer empties this set. An entry with nothing left to tolerate fails
+#: the test, so the set can only shrink.
+LOCAL_IMPORTS_PENDING = {
+    "janssen.inference.engines",
+    "janssen.inference.events",
+    "janssen.inference.gap.compiled",
+    "janssen.inference.gap.reweight",
+    "janssen.inference.gap.invariance",
+    "janssen.inference.gap.loo",
+    "janssen.inference.gap.study",
+    "janssen.inference.gap.timing",
+    "janssen.inference.gap.verdict",
+    "janssen.inference.loading",
+    "janssen.inference.reuse",
+    "janssen.models.kernel_cache",
+    "janssen.models.scene_stickslip",
+    "janssen.models.stick_ops",
+}
 
 
-def imports_of(module: str, path: Path, modules: dict):
-    """``[(imported module, private name or None, line)]`` of every import in ``path``.
-
-    ``from pkg import name`` where ``pkg.name`` is a module is an import of
-    that module; ``module._name`` reads of an imported module count as
-    private-name imports.
-    """
-    tree = ast.parse(path.read_text(), filename=str(path))
-    is_package = path.name == "__init__.py"
-    found, aliases = [], {}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            for a in node.names:
-                if a.name in modules:
-                    found.append((a.name, None, node.lineno))
-                    aliases[a.asname or a.name] = a.name
-        elif isinstance(node, ast.ImportFrom):
-            source = _resolve(module, is_package, node.level, node.module)
-            for a in node.names:
-                sub = f"{source}.{a.name}"
-                if sub in modules:
-                    found.append((sub, None, node.lineno))
-                    aliases[a.asname or a.name] = sub
-                elif source in modules:
-                    private = a.name.startswith("_") and not a.name.startswith("__")
-                    found.append((source, a.name if private else None, node.lineno))
-    for node in ast.walk(tree):
-        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
-                and node.value.id in aliases and node.attr.startswith("_")
-                and not node.attr.startswith("__")):
-            found.append((aliases[node.value.id], node.attr, node.lineno))
-    return found
+def _setuptools_config() -> dict:
+    return tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
 
 
-def import_graph(modules: dict) -> dict:
-    """``{module: {imported module: first line}}`` within the packages (self-imports dropped)."""
-    graph = {}
-    for name, path in modules.items():
-        edges = {}
-        for target, _, line in imports_of(name, path, modules):
-            if target != name:
-                edges.setdefault(target, line)
-        graph[name] = edges
-    return graph
-
-
-def find_cycles(graph: dict) -> list:
-    """Every strongly connected component with more than one module.
-
-    Tarjan's algorithm. Returns ``[(modules joined by ↔, one cycle through
-    them as a → b (line) → … → a)]``.
-    """
-    index, low, stack, on_stack, comps = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on_stack.add(v)
-        for w in graph.get(v, {}):
-            if w not in graph:
-                continue
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on_stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on_stack.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                comps.append(set(comp))
-
-    for v in sorted(graph):
-        if v not in index:
-            visit(v)
-    return [(" ↔ ".join(sorted(comp)), _cycle_in(graph, comp)) for comp in comps]
-
-
-def _cycle_in(graph, comp) -> str:
-    """A readable cycle ``a (line) → b (line) → … → a`` inside one component."""
-    start = min(comp)
-    path, seen, v = [start], {start}, start
-    while True:
-        nxt = sorted(w for w in graph[v] if w in comp)
-        w = next((w for w in nxt if w == start), None) or next(
-            (w for w in nxt if w not in seen), nxt[0])
-        path.append(f"{w} (line {graph[v][w]} of {v.rsplit('.', 1)[-1]})")
-        if w == start or w in seen:
-            return " → ".join(path)
-        seen.add(w)
-        v = w
-
-
-def private_imports(modules: dict) -> list:
-    """``[(importing module, "module._name", line)]`` across modules."""
-    out = []
-    for name, path in modules.items():
-        for target, private, line in imports_of(name, path, modules):
-            if private and target != name:
-                out.append((name, f"{target}.{private}", line))
-    return out
-
-
-def violations(root: Path = ROOT) -> dict:
-    """All violations: ``{(importing module or "cycle", what): message with lines}``."""
+def violations(root=REPO) -> dict:
+    """Cycles and private imports: ``{(importing module or "cycle", what): message}``."""
     modules = module_files(root, PACKAGES)
     found = {("cycle", members): path for members, path in find_cycles(import_graph(modules))}
     found |= {(m, f"private {what}"): f"{m}, line {line}: imports {what}"
@@ -185,12 +93,12 @@ def test_no_import_cycle_and_no_private_name_across_modules():
 def test_every_package_folder_is_listed_in_pyproject():
     """A folder with modules that pyproject's package list leaves out would be missing
     from a wheel while the editable install (and so the test suite) still finds it."""
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    config = _setuptools_config()
     listed = set(config["packages"])
-    on_disk = {name for name, path in module_files(ROOT, PACKAGES).items()
+    on_disk = {name for name, path in module_files(REPO, PACKAGES).items()
                if path.name == "__init__.py"}
     folders_without_init = sorted(
-        str(d.relative_to(ROOT)) for folder in PACKAGES for d in (ROOT / folder).rglob("*")
+        str(d.relative_to(REPO)) for folder in PACKAGES for d in (REPO / folder).rglob("*")
         if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))
         and not (d / "__init__.py").exists())
     assert not folders_without_init, f"module folders without __init__.py: {folders_without_init}"
@@ -198,6 +106,23 @@ def test_every_package_folder_is_listed_in_pyproject():
     assert not missing, f"packages on disk that pyproject.toml does not list: {missing}"
     for package in on_disk:
         assert package in listed
+
+
+def test_tests_mirror_the_packages():
+    mirrored = set(package_folders(_setuptools_config())) | MIRRORED_FOLDERS
+    found = misplaced_tests(REPO / "tests", mirrored, ROOT_TESTS)
+    assert not found, "test layout (tests/ mirrors the packages):\n  " + "\n  ".join(found)
+
+
+def test_function_local_imports_say_why():
+    found = unexplained_local_imports(module_files(REPO, PACKAGES))
+    stale = sorted(LOCAL_IMPORTS_PENDING - set(found))
+    assert not stale, f"nothing left to tolerate in {stale}: remove from LOCAL_IMPORTS_PENDING"
+    found = {m: lines for m, lines in found.items() if m not in LOCAL_IMPORTS_PENDING}
+    assert not found, (
+        "function-local imports of heavy libraries or janssen modules without a comment "
+        "saying why (move them to the module's top, or give the measured reason):\n  "
+        + "\n  ".join(f"{m}, {line}" for m in sorted(found) for line in found[m]))
 
 
 def test_version_is_exposed():
@@ -210,15 +135,19 @@ def test_version_is_exposed():
 
 
 # ---------------------------------------------------------------------------
-# the checker on a made-up package: it does fail
+# the checker on made-up packages: it does fail
 # ---------------------------------------------------------------------------
 
 
-def _package(tmp_path, files):
+def _write(root, files):
     for rel, text in files.items():
-        path = tmp_path / "models" / rel
+        path = root / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
+
+
+def _package(tmp_path, files):
+    _write(tmp_path / "models", files)
     return module_files(tmp_path, {"models": "janssen.models"})
 
 
@@ -247,3 +176,58 @@ def test_checker_finds_private_imports_and_reads(tmp_path):
     found = sorted((m, what) for m, what, _ in private_imports(modules))
     assert found == [("janssen.models.b", "janssen.models.a._hidden"),
                      ("janssen.models.sub.c", "janssen.models.a._hidden")], found
+
+
+def test_package_folders_follow_the_package_dir_mapping():
+    config = {"packages": ["janssen.models", "janssen.inference", "janssen.inference.gap",
+                           "janssen.data"],
+              "package-dir": {"janssen.models": "models", "janssen.inference": "inference",
+                              "janssen.data": "data"}}
+    assert package_folders(config) == {
+        "models": "janssen.models", "inference": "janssen.inference",
+        "inference/gap": "janssen.inference.gap", "data": "janssen.data"}
+
+
+def test_checker_finds_misplaced_tests_and_repeated_basenames(tmp_path):
+    _write(tmp_path, {name: "" for name in (
+        "tests/test_structure.py",           # allowed at the root
+        "tests/test_loose.py",               # directly in tests/
+        "tests/models/test_friction.py",     # mirrors models/
+        "tests/modles/test_typo.py",         # mirrors nothing
+        "tests/inference/gap/test_gap.py",   # mirrors inference/gap/
+        "tests/inference/test_friction.py",  # basename taken by tests/models/
+        "tests/helpers/checks.py",           # not a test file
+    )})
+    found = misplaced_tests(tmp_path / "tests", {"models", "inference", "inference/gap"},
+                            {"test_structure.py"})
+    assert [line.split(":")[0].split(" held")[0] for line in found] == [
+        "tests/modles/test_typo.py", "tests/test_loose.py", "basename test_friction.py"], found
+    assert "tests/inference/test_friction.py, tests/models/test_friction.py" in found[-1], found
+
+
+@pytest.mark.parametrize("source, unexplained", [
+    ("import pymc\n", []),                                            # module top: fine
+    ("def f():\n    import pymc\n", ["line 2: pymc"]),
+    ("def f():\n    import scipy.stats as st\n", ["line 2: scipy.stats"]),
+    ("def f():\n    from arviz_stats import loo\n", ["line 2: arviz_stats"]),
+    ("def f():\n    from .b import g\n", ["line 2: .b"]),
+    ("def f():\n    from janssen.models import PAPER\n", ["line 2: janssen.models"]),
+    ("def f():\n    def g():\n        import pandas\n", ["line 3: pandas"]),  # nested
+    ("def f():\n    import json\n    import numpy as np\n", []),    # not heavy, not ours
+    ("def f():\n    import pymc  # 1.8 s, not needed by check\n", []),
+    ("def f():\n    # pymc: 1.8 s, not needed by check\n    import pymc\n", []),
+    ("def f():\n    # why\n\n    import pymc\n", ["line 4: pymc"]),  # comment not adjacent
+    ("def f():\n    # why\n    import pymc\n\n    from .b import g\n", []),  # one run
+    ("def f():\n    # why\n    import pymc\n    x = 1\n    from .b import g\n",
+     ["line 5: .b"]),                                                 # a new run
+    ("def f():\n    from . import b\n", ["line 2: .b"]),
+    ("def f():\n    x = 1  # a comment on code\n    import pymc\n", ["line 3: pymc"]),
+    ("def f():\n    s = '# not a comment'\n    import pymc\n", ["line 3: pymc"]),
+    ("def f():\n    from .b import (  # why\n        g,\n    )\n", []),
+    ("def f():\n    import nutpie  # noqa: F401\n", ["line 2: nutpie"]),  # no reason
+    ("def f():\n    import nutpie  # noqa: F401  (optional extra)\n", []),
+])
+def test_checker_finds_unexplained_local_imports(tmp_path, source, unexplained):
+    modules = _package(tmp_path, {"__init__.py": "", "a.py": source, "b.py": "g = 1\n"})
+    found = unexplained_local_imports(modules).get("janssen.models.a", [])
+    assert found == unexplained, f"{source!r}: {found}"

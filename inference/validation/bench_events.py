@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ...data import DATA_DIR
 from ...models import janssen_force
 from ...models.trace import simulate_trace
 from ..events import find_events
@@ -93,9 +94,7 @@ def _real_row(n, repeats):
 
 
 def _real_record_path():
-    import janssen.data
-
-    return Path(janssen.data.__file__).parent / "real" / "spring_slider_k168_v1100.csv"
+    return DATA_DIR / "real" / "spring_slider_k168_v1100.csv"
 
 
 def _tiled_real_record(n):
@@ -178,10 +177,12 @@ def run_process_benchmark(n=1_000_000, repeats=3) -> pd.DataFrame:
 
 
 def _plot(table, path):
+    # matplotlib here: the Agg backend is chosen before pyplot is imported, and only
+    # the figure needs it (pyplot: +0.5 s over NumPy)
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after use("Agg"), as above
 
     fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
     sim = table[table["record"] == "simulated"]

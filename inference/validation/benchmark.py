@@ -33,6 +33,7 @@ budget), ``benchmark_parameters.csv`` (per parameter), ``error_vs_time.png``,
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -40,6 +41,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from janssen.data import path as data_path
+from janssen.models.constants import PAPER
+from janssen.models.janssen import invert_janssen, log_janssen_force
+from janssen.models.priors import DEFAULT_PRIORS
+from janssen.models.scenes import build_model
+from janssen.models.stick import solve_stick_time
+from scipy.optimize import curve_fit
+
+from ..engines import GRID_MAX_DIM, grid_quadrature, run_engine
+from ..gap.timing import time_gap as time_gap_command
+from ..loading import load_datasets
+from ..output import atomic_directory
+from .stability import format_stability, run_stability
 
 __all__ = ["BENCHMARK_SCENES", "BUDGETS", "QUICK_BUDGETS", "run_benchmark", "plain_pymc_script",
            "time_commands", "speed_table", "format_speed", "SPEED_TARGETS", "curve_fit_baseline",
@@ -79,12 +94,7 @@ CHAINS = 2
 
 
 def _build(files):
-    from janssen.data import path
-    from janssen.models.scenes import build_model
-
-    from ..loading import load_datasets
-
-    datasets = load_datasets([path(f) for f in files])
+    datasets = load_datasets([data_path(f) for f in files])
     return datasets, build_model(datasets)
 
 
@@ -99,8 +109,6 @@ def _moments(tree, names):
 
 def _run(files, engine, budget, seed):
     """One engine run on a fresh model: moments, wall time and diagnostics."""
-    from ..engines import run_engine
-
     _, spec = _build(files)
     kw = {"draws": 1000, "chains": CHAINS}
     if engine in ("nuts", "nutpie", "laplace"):
@@ -123,8 +131,6 @@ def _run(files, engine, budget, seed):
 
 def reference_posterior(files, *, quick=False, seed=1):
     """``({name: (mean, sd)}, label, seconds)`` of the reference posterior of a scene."""
-    from ..engines import GRID_MAX_DIM, grid_quadrature, run_engine
-
     _, spec = _build(files)
     d = sum(int(np.size(v)) for v in spec.model.initial_point().values())
     start = time.perf_counter()
@@ -153,12 +159,6 @@ def curve_fit_baseline(files, *, k_fixed=None):
     with ``K`` fixed at its prior centre (curve_fit cannot split them); noise
     scales are not estimated. Standard errors are ``sqrt(diag(pcov))``.
     """
-    from janssen.models.constants import PAPER
-    from janssen.models.janssen import invert_janssen, log_janssen_force
-    from janssen.models.priors import DEFAULT_PRIORS
-    from janssen.models.stick import solve_stick_time
-    from scipy.optimize import curve_fit
-
     datasets, _ = _build(files)
     f = datasets[0].frame
     kind = datasets[0].kind
@@ -252,10 +252,11 @@ _COLOURS = {"nuts": "C0", "nutpie": "C4", "laplace": "C1", "advi": "C2", "advi_c
 
 def plot_error_vs_time(rows, path):
     """Two rows of panels (mean error, sd error) against wall time, one column per scene."""
+    # matplotlib here: the Agg backend is chosen before pyplot is imported
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after use("Agg"), as above
 
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     fig, axes = plt.subplots(2, len(scenes), figsize=(3.4 * len(scenes), 6.4), squeeze=False)
@@ -345,8 +346,6 @@ def _timed(cmd, **kw):
 def _timed_cpu(cmd, **kw):
     """``(wall s, CPU s, process)``: CPU is user + system of the child and its children,
     the figure that a machine loaded by other jobs distorts least."""
-    import resource
-
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall, proc = _timed(cmd, **kw)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -411,15 +410,13 @@ def speed_table(*, repeats=3, sbc=True, stickslip_sbc=True) -> list:
     stickslip --sims 100 --workers 2``, ``repeats`` times each (SBC: once).
     Nothing is asserted: the figures depend on the machine and its load.
     """
-    from janssen.data import path
-
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         pair = {"work": "fit_default_vs_plain_pymc", "pairs": [],
                 "target_ratio": SPEED_TARGETS["fit_default_vs_plain_pymc"]}
         for seed in range(1, repeats + 1):
             script = Path(tmp) / f"plain_fit_{seed}.py"
-            script.write_text(plain_pymc_script(path("column_height_16um.csv"), seed=seed))
+            script.write_text(plain_pymc_script(data_path("column_height_16um.csv"), seed=seed))
             nan = float("nan")
             p_wall, p_cpu, proc = _timed_cpu([sys.executable, str(script)])
             if proc.returncode != 0:
@@ -441,7 +438,7 @@ def speed_table(*, repeats=3, sbc=True, stickslip_sbc=True) -> list:
         pair["ratio_cpu"] = pair["median_ours_cpu_s"] / pair["median_plain_cpu_s"]
         rows.append(pair)
     rows.append(_command_row("fit_stickslip", _janssen_cmd() + [
-        "fit", str(path("stickslip.csv")), "--json"], repeats,
+        "fit", str(data_path("stickslip.csv")), "--json"], repeats,
         ess=lambda out: json.loads(out)["diagnostics"]["min_ess_bulk"]))
     if sbc:
         rows.append(_command_row("sbc_column_60", _janssen_cmd() + [
@@ -477,8 +474,6 @@ def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
     stick-slip rows if ``stickslip``). Also ``janssen --help``, ``janssen
     check`` and (if ``stickslip``) the whole ``janssen gap`` (:func:`time_gap`).
     """
-    from janssen.data import path
-
     out = {"speed": speed_table(repeats=repeats, sbc=sbc, stickslip_sbc=stickslip)}
     pair = out["speed"][0]
     out["fit_default_s"] = [p["ours_s"] for p in pair["pairs"]]
@@ -486,7 +481,7 @@ def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
     out["fit_min_ess_bulk"] = [p["ours_min_ess_bulk"] for p in pair["pairs"]]
     out["speedup_median"] = 1.0 / pair["ratio"]
     out["help_s"] = min(_timed(_janssen_cmd() + ["--help"])[0] for _ in range(3))
-    out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(path("stickslip.csv"))])[0]
+    out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(data_path("stickslip.csv"))])[0]
                          for _ in range(3))
     if stickslip:
         out.update(time_gap(repeats=repeats))
@@ -497,8 +492,6 @@ def time_gap(repeats=3) -> dict:
     """Wall and CPU time of the whole ``janssen gap`` of the four bundled files
     (:func:`janssen.inference.gap.timing.time_gap`: fresh processes, medians,
     run_gap's phases). Measured, never asserted: the figure depends on the load."""
-    from ..gap.timing import time_gap as time_gap_command
-
     return time_gap_command(repeats=repeats, echo=None)
 
 
@@ -509,7 +502,7 @@ def time_gap(repeats=3) -> dict:
 
 def _engines_available():
     try:
-        import nutpie  # noqa: F401
+        import nutpie  # noqa: F401  (an optional extra: its absence is the answer)
         return True
     except ImportError:
         return False
@@ -517,8 +510,6 @@ def _engines_available():
 
 def run_benchmark(*, quick=False, scenes=None, seed=1, log=print) -> tuple[list, list]:
     """Every scene × engine × budget; returns (summary rows, parameter rows)."""
-    from ..engines import GRID_MAX_DIM
-
     budgets = dict(QUICK_BUDGETS if quick else BUDGETS)
     if not _engines_available():
         budgets.pop("nutpie", None)
@@ -590,11 +581,6 @@ def write_benchmark(out, *, quick=False, log=None) -> str:
     str
         The tables a person reads.
     """
-    import pandas as pd
-
-    from ..output import atomic_directory
-    from .stability import format_stability, run_stability
-
     quick = bool(quick)
     rows, prows = run_benchmark(quick=quick, log=log or (lambda s: None))
     stability = run_stability(quick=quick)

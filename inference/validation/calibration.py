@@ -76,9 +76,11 @@ multiple sample comparison", Statistics and Computing 32 (2022); Tesso et
 al., "LOO-PIT predictive model checking", arXiv:2603.02928.
 """
 
+import collections
 import functools
 import json
 import math
+import multiprocessing
 import re
 import sys
 import tempfile
@@ -86,12 +88,27 @@ import threading
 import time
 import warnings
 import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from janssen.data import DATA_DIR
+from janssen.models.constants import PAPER
+from janssen.models.priors import prior_for
+from janssen.models.scenes import PRODUCTS, build_model, held_parameters
+from pymc.pytensorf import compile as pm_compile
+from pymc.pytensorf import reseed_rngs
+from pytensor.tensor.random.type import RandomGeneratorType
 
+from ..engines import ENGINES, quiet_pymc, run_engine
 from ..errors import InputError, UsageError
+from ..loading import load_dataset
+from ..output import atomic_directory
+from ..reuse import compiled_spec
+from ..simulation import PARAMETERS, read_design, simulate
 
 __all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "MAX_ATTEMPTS", "Task", "scene_designs",
            "simulate_once", "run_sbc", "rank_tests", "sbc_json", "sbc_figure",
@@ -154,8 +171,6 @@ class _Design:
 # --------------------------------------------------------------------------- designs
 
 def _design_names():
-    from janssen.data import DATA_DIR
-
     return sorted(p.stem for p in (DATA_DIR / "designs").glob("*.csv"))
 
 
@@ -178,11 +193,6 @@ def scene_designs(scene: str) -> tuple:
 @functools.lru_cache(maxsize=None)
 def _bundled(names: tuple):
     """Designs and the datasets of the bundled files (for the held parameters)."""
-    from janssen.data import DATA_DIR
-
-    from ..loading import load_dataset
-    from ..simulation import read_design
-
     datasets = [load_dataset(DATA_DIR / f"{n}.csv") for n in names]
     designs = [_Design(n, ds.kind, read_design(DATA_DIR / "designs" / f"{n}.csv"))
                for n, ds in zip(names, datasets, strict=True)]
@@ -199,9 +209,6 @@ def _prior_sampler(items: tuple, thread: int):
     every call, ~0.4 s); its random generators are reseeded for each
     simulation, so threads of one Dask worker must not share it.
     """
-    from pymc.pytensorf import compile as pm_compile
-    from pytensor.tensor.random.type import RandomGeneratorType
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         fn = pm_compile([], [prior.pymc_dist() for _, prior in items], random_seed=0)
@@ -211,9 +218,6 @@ def _prior_sampler(items: tuple, thread: int):
 
 def _prior_draws(names, priors, seed_sequence):
     """Generator of prior draws ``{name: value}`` of ``names``, reproducible from the seed."""
-    from janssen.models.priors import prior_for
-    from pymc.pytensorf import reseed_rngs
-
     items = tuple((n, prior_for(n, priors)) for n in names)
     fn, rngs = _prior_sampler(items, threading.get_ident())
     reseed_rngs(rngs, [int(x) for x in seed_sequence.generate_state(4)])
@@ -226,8 +230,6 @@ def _prior_draws(names, priors, seed_sequence):
 
 def _with_products(truth: dict) -> dict:
     """Add the products ``p = K·µ``... that the model reports."""
-    from janssen.models.scenes import PRODUCTS
-
     out = dict(truth)
     if "K" in truth:
         out.update({product: truth["K"] * truth[name] for name, product in PRODUCTS.items()
@@ -245,10 +247,6 @@ def _reason(err: InputError) -> str:
 
 def _simulate_table(design: _Design, truth: dict, rng, constants):
     """The file an experiment of ``design`` would give at ``truth``, with the model's noise."""
-    import pandas as pd
-
-    from ..simulation import PARAMETERS, simulate
-
     params = {n: truth.get(n, 0.0) for n in PARAMETERS}
     if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
         params["c_rh"] = truth.get("c_rh_s", 0.0)
@@ -271,8 +269,6 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
 
 def _load_tables(tables, folder):
     """Write the tables as CSV files and read them back as a user's files would be."""
-    from ..loading import load_dataset
-
     datasets = []
     for name, table in tables:
         path = Path(folder) / f"{name}.csv"
@@ -283,8 +279,6 @@ def _load_tables(tables, folder):
 
 def _draw_data(designs, held, priors, constants, seeds, rejected):
     """Prior draws and simulated datasets until one is usable; count the rejections."""
-    from janssen.models.scenes import held_parameters
-
     draws = _prior_draws(held, priors, seeds[0])
     rng = np.random.default_rng(seeds[1])
     with tempfile.TemporaryDirectory(prefix="janssen-sbc-") as folder:
@@ -326,12 +320,6 @@ def _seeds(seed: int, index: int, designs: tuple):
 
 def _fit_draws(datasets, task, fit_seed):
     """Posterior draws ``{name: 1-d array}`` of the reported parameters, and fit stats."""
-    from janssen.models.constants import PAPER
-    from janssen.models.scenes import build_model
-
-    from ..engines import run_engine
-    from ..reuse import compiled_spec
-
     spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
     # Every simulation of a scene has the bundled design: one compiled model per process,
     # the simulated observations swapped in (the same posterior as a fresh build).
@@ -359,14 +347,9 @@ def simulate_once(task: Task) -> dict:
         ``divergences`` (NUTS); on failure ``error``. ``timing`` holds the
         wall times (the only entries that differ between identical runs).
     """
-    from ..engines import quiet_pymc
-
     quiet_pymc()
     start = time.perf_counter()
     designs, bundled = _bundled(task.designs)
-    from janssen.models.constants import PAPER
-    from janssen.models.scenes import held_parameters
-
     held = held_parameters(bundled)
     prior_seed, noise_seed, fit_seed = _seeds(task.seed, task.index, task.designs)
     record = {"index": task.index, "rejected": {"prior": {}, "data": {}}}
@@ -440,11 +423,6 @@ def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POO
             yield simulate(task)
             progress()
         return
-    import collections
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
-
     fresh, suspects = collections.deque(tasks), collections.deque()
     deaths = collections.Counter()
     while fresh or suspects:
@@ -496,6 +474,7 @@ def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POO
 
 def _map_dask(tasks, scheduler, progress):
     try:
+        # dask.distributed: an optional extra (janssen[dask]), absent from a plain install
         from distributed import Client, as_completed
     except ImportError:
         raise UsageError("--scheduler needs the optional package dask.distributed "
@@ -566,11 +545,6 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
         ``coverage_94``), ``rejected``, ``failed``, ``records`` (one per
         simulation, by index) and ``timing``.
     """
-    from janssen.models.constants import PAPER
-    from janssen.models.scenes import build_model
-
-    from ..engines import ENGINES
-
     if sims < 1:
         raise UsageError("--sims must be at least 1")
     if workers < 1:
@@ -640,6 +614,8 @@ def rank_tests(records, names, *, rank_draws, seed) -> dict:
         "coverage_94", "mean_rank"}}`` (``None`` where no simulation
         completed); ``coverage`` is the 94 % one.
     """
+    # arviz_stats (+2.9 s over NumPy) and scipy.stats (+1.1 s) in the parent only, at the
+    # end: each spawned SBC worker imports this module and needs neither
     from arviz_stats.base import array_stats
     from scipy.stats import chisquare
 
@@ -677,11 +653,13 @@ def sbc_figure(result: dict, path, *, band_prob=0.95):
     with probability ``band_prob`` under uniform ranks (Säilynoja et al.
     2022, ``arviz_stats.ecdf_utils.ecdf_pit``).
     """
+    # matplotlib (Agg chosen before pyplot) and arviz_stats for the figure only: each
+    # spawned SBC worker imports this module (pyplot +0.5 s, arviz_stats +2.9 s)
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from arviz_stats.ecdf_utils import ecdf_pit
+    import matplotlib.pyplot as plt  # as above
+    from arviz_stats.ecdf_utils import ecdf_pit  # as above
 
     names = list(result["parameters"])
     ok = [r for r in result["records"] if "error" not in r]
@@ -716,8 +694,6 @@ def sbc_figure(result: dict, path, *, band_prob=0.95):
 
 
 def _records_table(result):
-    import pandas as pd
-
     rows = []
     for r in result["records"]:
         row = {"index": r["index"], "attempts": r.get("attempts"), "error": r.get("error", "")}
@@ -729,8 +705,6 @@ def _records_table(result):
 
 def write_sbc_outputs(result: dict, out_dir) -> list:
     """``sbc.json``, ``simulations.csv`` (one row per simulation) and ``sbc_ecdf.png``."""
-    from ..output import atomic_directory
-
     with atomic_directory(out_dir) as tmp:
         (tmp / "sbc.json").write_text(json.dumps(sbc_json(result), indent=2) + "\n")
         _records_table(result).to_csv(tmp / "simulations.csv", index=False)

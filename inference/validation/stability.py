@@ -38,7 +38,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import pymc as pm
+from janssen.models.janssen import janssen_force, log_janssen_force
+from janssen.models.scenes import build_model
+from janssen.models.stick import Regime, solve_peak_gap, solve_stick_time, strength
 
+from ..engines import laplace_approximation, run_engine
+from ..loading import Dataset
+from ..summary import summarize
 from ..unconstrained import (
     forward_transforms,
     logp_dlogp,
@@ -66,9 +74,6 @@ _K = 1.08
 
 def _column_frame(rng, *, heights_m, p, directions=(1, -1), velocity=16.0, rh=42.0,
                   noise=0.005, b=0.0, velocities=None):
-    import pandas as pd
-    from janssen.models.janssen import janssen_force
-
     rows = []
     for v in (velocities if velocities is not None else [velocity]):
         for eps in directions:
@@ -81,9 +86,6 @@ def _column_frame(rng, *, heights_m, p, directions=(1, -1), velocity=16.0, rh=42
 
 
 def _stick_frame(rng, *, velocities, force_min, p_s0, q_s, height_m=0.077, noise=0.01):
-    import pandas as pd
-    from janssen.models.stick import Regime, solve_stick_time
-
     sol = solve_stick_time(velocity_um_s=velocities, force_min_N=force_min,
                            height_m=height_m, p_s0=p_s0, q_s=q_s)
     stick = sol.regime == Regime.STICK_SLIP
@@ -96,8 +98,6 @@ def _stick_frame(rng, *, velocities, force_min, p_s0, q_s, height_m=0.077, noise
 
 def _transition_velocity(*, force_min, p_s0, q_s, height_m=0.077):
     """``V_c`` where ``max g = 0``, by bisection in log V [µm/s]."""
-    from janssen.models.stick import solve_peak_gap
-
     lo, hi = -4.0, 4.0
     for _ in range(80):
         mid = 0.5 * (lo + hi)
@@ -109,8 +109,6 @@ def _transition_velocity(*, force_min, p_s0, q_s, height_m=0.077):
 
 def make_case(name, seed=0):
     """``(frame, truth, what)`` of a case: the simulated data and the true parameters."""
-    from janssen.models.stick import strength
-
     rng = np.random.default_rng([seed, CASES.index(name)])
     R = 0.018
     if name == "tall_column":
@@ -161,8 +159,6 @@ def _datasets(frame):
     """The case's frame as a Dataset, bypassing the loader's plausibility rules
     (a 50 R column pushed up carries 10⁶ N: absurd in the lab, a fair test of
     the numerics)."""
-    from ..loading import Dataset
-
     kind = "stickslip" if "force_max_N" in frame else "column"
     return [Dataset(path=Path(f"<stability:{kind}>"), scene=kind, kind=kind, frame=frame,
                     rows=np.arange(2, len(frame) + 2))]
@@ -202,9 +198,6 @@ def naive_ridge_model(frame):
     ``(K, µ)``; the toolkit samples ``(K, p = K·µ)`` instead (see
     :mod:`janssen.models.scenes`).
     """
-    import pymc as pm
-    from janssen.models.janssen import log_janssen_force
-
     h = frame["height_mm"].to_numpy() * 1e-3
     with pm.Model() as model:
         K = pm.TruncatedNormal("K", mu=1.08, sigma=0.05, lower=0)
@@ -219,11 +212,6 @@ def naive_ridge_model(frame):
 
 def run_case(name, *, draws=500, chains=2, seed=0, naive=False) -> dict:
     """Fit one case with NUTS and report its diagnostics (one row of the report)."""
-    from janssen.models.scenes import build_model
-
-    from ..engines import laplace_approximation, run_engine
-    from ..summary import summarize
-
     frame, truth, what = make_case(name, seed)
     start = time.perf_counter()
     spec = build_model(_datasets(frame))
@@ -234,8 +222,6 @@ def run_case(name, *, draws=500, chains=2, seed=0, naive=False) -> dict:
         model, params = spec.model, spec.parameters
         initvals = spec.chain_initvals(chains, seed)
     if naive:  # what a user's plain pm.sample() gives on the (K, µ) ridge
-        import pymc as pm
-
         tree = pm.sample(draws=draws, chains=chains, cores=1, random_seed=seed, model=model,
                          progressbar=False, compute_convergence_checks=False)
         timing = {"cores": 1}
