@@ -21,9 +21,12 @@ variables take its observed values, and the spec returned is the new one
 and its reported outputs (free variables and deterministics, in terms of
 the value variables) must be the same computation as the template's
 (:func:`pytensor.graph.basic.equal_computations`) once each model's observed
-constants are identified with the other's. So any difference in a covariate,
-a prior hyperparameter, a fixed value or the set of rows that stick compiles
-a model of its own; only the observed values may differ. Models holding
+constants, and its ``pm.Data`` variables (of the same names and shapes: values
+computed from the observations, such as the stick-slip rows' inverted
+``K·µs``), are identified with the other's; those are swapped in too. So any
+difference in a covariate, a prior hyperparameter, a fixed value or the set of
+rows that stick compiles a model of its own; only the observed values (and the
+data computed from them) may differ. Models holding
 shared settings of their own (``spec.shared``: the gap's K(V) anchor) are
 never reused here (:mod:`.gap.compiled` handles those).
 
@@ -41,8 +44,10 @@ import numpy as np
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
            "clear", "across_fits", "in_fits"]
 
-#: Compiled models kept per thread (least recently used dropped first).
-MAX_MODELS = 8
+#: Compiled models kept per thread (least recently used dropped first). A stick-slip
+#: SBC of 100 simulations draws 14 distinct sets of sticking rows (seed 0): 25
+#: compiles with 8 kept, 14 with 16.
+MAX_MODELS = 16
 
 _LOCAL = threading.local()
 #: Whether :func:`janssen.inference.fitting.fit` reuses compiled models (:func:`across_fits`).
@@ -93,15 +98,16 @@ def _signature(model):
                *model.deterministics, *model.unobserved_value_vars]
     rngs = [v for v in graph_inputs(outputs) if isinstance(v.type, RandomType)]
     observed = [model.rvs_to_values[rv] for rv in model.observed_RVs]
-    return outputs, observed, [*model.value_vars, *rngs]
+    return outputs, observed, [*model.value_vars, *rngs, *model.data_vars]
 
 
 def _names(spec):
     model = spec.model
     transforms = tuple(type(model.rvs_to_transforms.get(rv)).__name__ for rv in model.free_RVs)
+    data = tuple((d.name, np.shape(d.get_value())) for d in model.data_vars)
     return (tuple(v.name for v in model.value_vars),
             tuple(rv.name for rv in model.observed_RVs), transforms,
-            tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters))
+            tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters), data)
 
 
 def same_structure(cm: CompiledModel, spec) -> bool:
@@ -145,6 +151,8 @@ def _use(cm: CompiledModel, spec):
     model, template = spec.model, cm.spec.model
     for rv in model.observed_RVs:
         cm.observed[rv.name].set_value(np.array(model.rvs_to_values[rv].data))
+    for data in model.data_vars:  # pm.Data: values derived from the data (same shape)
+        template[data.name].set_value(np.array(data.get_value()))
     # Start values not given by the spec's initvals come from the model's own (data-driven).
     for rv in model.free_RVs:
         template.rvs_to_initial_values[template[rv.name]] = model.rvs_to_initial_values.get(rv)

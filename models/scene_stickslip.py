@@ -275,7 +275,10 @@ def column_stickslip(builder, frame, held, constants, observed):
         obs = f["force_max_N"].to_numpy()[stick]
         s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
         pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, observed=np.log(obs))
-        kmu_inverted = invert_janssen(obs, h[stick], constants=c)
+        # The paper's inversion of each row's F_max, data and not a constant of the graph
+        # (pm.Data): models of one design with other observations are then one compiled
+        # model (inference/reuse.py swaps the data in).
+        kmu_inverted = pm.Data("kmu_inverted", invert_janssen(obs, h[stick], constants=c))
         pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
         observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
         if "sigma_f_min" in held:

@@ -99,3 +99,38 @@ def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
     assert reuse.compiled_spec(spec(0.16))[0].model is recent.model, "recent model not reused"
     assert reuse.compiled_spec(spec(0.15))[0].model is not old.model, (
         "the oldest model was kept past MAX_MODELS")
+
+
+def test_stick_slip_models_of_one_design_are_one_compiled_model(tmp_path):
+    """Two stick-slip files of one design, the same rows sticking, other F_max and F_min
+    (as in an SBC): one compiled model, whose draws and data-derived deterministic (the
+    inverted K·µs of each row, a pm.Data) are the fresh build's, bit for bit. Before,
+    that deterministic was a constant of the graph and every simulation compiled anew.
+    A stick-slip file whose rows stick differently is a model of its own."""
+    from janssen.data import path as data_path
+
+    source = data_path("stickslip.csv")
+    first = load_dataset(source)
+    frame = pd.read_csv(source)
+    frame["force_max_N"] *= 1.002
+    frame["force_min_N"] += 0.01
+    frame.to_csv(tmp_path / "second.csv", index=False)
+    second = load_dataset(tmp_path / "second.csv")
+    template, fn = reuse.compiled_spec(build_model([first]))
+    _draws(template, fn)
+    reused, reused_fn = reuse.compiled_spec(build_model([second]))
+    assert reused.model is template.model and reused_fn is fn, "not reused"
+    got, tree = _draws(reused, reused_fn)
+    want, fresh_tree = _draws(build_model([second]))
+    for name in want:
+        assert np.array_equal(got[name], want[name]), f"{name}: reused differs from fresh"
+    assert np.array_equal(np.asarray(tree["posterior"]["mu_s_inverted"]),
+                          np.asarray(fresh_tree["posterior"]["mu_s_inverted"])), \
+        "the reused model kept the template's inverted K·µs"
+    steady = frame.copy()
+    last_stick = steady.index[steady["regime"] == "stick-slip"][-1]
+    steady.loc[last_stick, ["force_max_N", "force_min_N", "t_stick_s"]] = np.nan
+    steady.loc[last_stick, "regime"] = "steady"
+    steady.to_csv(tmp_path / "third.csv", index=False)
+    third, _ = reuse.compiled_spec(build_model([load_dataset(tmp_path / "third.csv")]))
+    assert third.model is not template.model, "reused across sticking rows"
