@@ -4,6 +4,14 @@
 out); :func:`load_inputs` reads the files, :func:`write_outputs` writes a
 fit's folder. The command bodies are in :mod:`.commands`. The default
 dataset (no file given) is listed in :data:`DEFAULT_DATASETS`.
+
+Two kinds of import sit inside the functions that need them, each marked: PyMC
+(and :mod:`.engines`, which imports it; +1 s over NumPy), since ``janssen
+check`` imports this module and samples nothing; and the pandas-bearing modules
+(:mod:`.loading`, :mod:`.events`, :mod:`.reading`, :mod:`.figures`; pandas +0.3–0.7 s),
+since a bad option of ``janssen fit`` exits 2 before any file is read (medians
+of 3 fresh processes, ``python -c "import numpy; import X"`` against ``import
+numpy``, two loaded cores).
 """
 
 import json
@@ -181,12 +189,11 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         µs(t); none: the data's median conditions.
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
-    # PyMC (+1 s over NumPy; .engines +1.4 s, it compiles with PyMC) when a fit runs:
-    # janssen check imports this module and samples nothing
+    # PyMC (.engines imports it) only when a fit runs (module docstring)
     from .engines import paused_gc
 
     with paused_gc():  # ~15 % of a small fit is the cyclic GC; see engines.paused_gc
-        # as above: PyMC only when a fit runs
+        # as above
         import pymc as pm
 
         from .engines import EngineUnavailable, run_engine
@@ -340,8 +347,7 @@ def ignored_columns(datasets) -> dict:
 
 def assumed_columns(datasets) -> dict:
     """``{FILE: [assumption, ...]}`` for the optional columns a file lacks."""
-    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
-    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
+    # pandas-bearing: imported here, not at the top (module docstring)
     from .loading import assumptions
 
     out = {str(ds.path): assumptions(ds) for ds in datasets}
@@ -361,8 +367,7 @@ def input_note(datasets) -> str | None:
 
 def write_outputs(result: FitResult, out_dir) -> None:
     """Posterior (netCDF), summary CSV, JSON and figures, all or nothing."""
-    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
-    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
+    # pandas-bearing: imported here, not at the top (module docstring)
     import pandas as pd
 
     from .figures import fit_figures  # reads trace files (.events): pandas-bearing too
@@ -431,8 +436,7 @@ def slider_dataset(path, table, setup):
     :func:`.events.trace_dataset`). A record that is not clean stick-slip at
     ``kV`` (the near-inertial regime: the force rises slower than ``kV`` and the
     drops are rounded) is refused: the quasi-static model does not describe it."""
-    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
-    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
+    # pandas-bearing: imported here, not at the top (module docstring)
     from .events import reduce_trace, trace_dataset
     from .loading import Dataset, dataset_from_table
 
@@ -471,8 +475,7 @@ def load_inputs(files, *, setup=None) -> list:
     one with neither is a granular column (at the assumed height, stated in the
     report).
     """
-    # pandas-bearing, imported when a CSV is read: the bad-option exit of fit (exit 2
-    # before any file) pays no pandas (+0.3–0.7 s over NumPy)
+    # pandas-bearing: imported here, not at the top (module docstring)
     from .events import trace_dataset
     from .loading import dataset_from_table
     from .reading import read_table
