@@ -108,7 +108,7 @@ def r_hat(draws) -> float:
 
 def _autocovariance(a):
     """Biased autocovariance of each row at every lag, by FFT (zero-padded to ≥ 2n)."""
-    # scipy (.stats +1.1 s, .fft +0.5 s) once draws exist: janssen check imports .summary
+    # scipy.fft (+0.5 s over NumPy) once draws exist: janssen check imports .summary
     from scipy.fft import irfft, next_fast_len, rfft
 
     n = a.shape[1]
