@@ -310,6 +310,23 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
 # ---------------------------------------------------------------------------
 
 
+def _trusted(fn):
+    """``fn`` with its compiled function's input checks off (``trust_input``).
+
+    ``ValueGradFunction`` has no ``trust_input`` of its own (setting it, as
+    :func:`.unconstrained.logp_dlogp` does, reaches nothing): the PyTensor function
+    inside it checks and copies every input, 5 µs of a 15–50 µs gradient here and
+    ~10 % of an SBC run's CPU (cProfile: ``_validate_inputs`` on 356 000 calls of 60
+    column simulations). Every caller here passes a contiguous float64 vector of
+    the raveled layout (NUTS its ``RaveledVars.data``, the optimiser and the
+    warm start NumPy vectors).
+    """
+    inner = getattr(fn, "_pytensor_function", None)
+    if inner is not None:
+        inner.trust_input = True
+    return fn
+
+
 def _eval_cost(fn, x, repeats=20):
     """Seconds per ``logp, dlogp`` evaluation at ``x``."""
     fn(x)
@@ -340,7 +357,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_acce
     from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
 
     t0 = time.perf_counter()
-    fn = logp_dlogp(model) if fn is None else fn  # a refit of a compiled model reuses it
+    fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
     first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
     compile_s = time.perf_counter() - t0
@@ -410,7 +427,7 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals):
 
 def _laplace(model, *, draws, chains, seed, initvals, fn=None):
     t0 = time.perf_counter()
-    fn = logp_dlogp(model) if fn is None else fn
+    fn = _trusted(logp_dlogp(model) if fn is None else fn)
     compile_s = time.perf_counter() - t0
     lap = laplace_approximation(model, initvals=(initvals or [{}])[0], fn=fn)
     rng = np.random.default_rng([seed, 0x1A9])

@@ -380,72 +380,100 @@ def _median(values):
     return float(np.median(finite)) if finite else float("nan")
 
 
-def _command_row(name, cmd, repeats, *, ess=None):
-    walls, cpus, esss = [], [], []
-    for _ in range(repeats):
-        wall, cpu, proc = _timed_cpu(cmd)
-        ok = proc.returncode == 0
-        walls.append(wall if ok else float("nan"))
-        cpus.append(cpu if ok else float("nan"))
-        if ok and ess is not None:
-            esss.append(ess(proc.stdout))
-    row = {"work": name, "command": " ".join(cmd[2:]), "wall_s": walls, "cpu_s": cpus,
-           "median_wall_s": _median(walls), "median_cpu_s": _median(cpus),
-           "target_s": SPEED_TARGETS.get(name)}
+def _load():
+    """The 1-minute load average (None where the platform has none)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
+
+
+def _command_row(name, cmd, *, ess=None):
+    """An empty row of :func:`speed_table` for ``cmd`` (runs are added by :func:`_run_into`)."""
+    row = {"work": name, "command": " ".join(cmd[2:]), "cmd": cmd, "wall_s": [], "cpu_s": [],
+           "load_avg": [], "target_s": SPEED_TARGETS.get(name)}
     if ess is not None:
-        row["min_ess_bulk"] = esss
+        row["min_ess_bulk"], row["ess"] = [], ess
     return row
 
 
-def speed_table(*, repeats=3, sbc=True, stickslip_sbc=True) -> list:
-    """The rows of issue 16's speed table, measured in this run.
+def _run_into(row):
+    """One run of ``row``'s command: its wall and CPU seconds, the load before it."""
+    row["load_avg"].append(_load())
+    wall, cpu, proc = _timed_cpu(row["cmd"])
+    ok = proc.returncode == 0
+    row["wall_s"].append(wall if ok else float("nan"))
+    row["cpu_s"].append(cpu if ok else float("nan"))
+    if ok and "ess" in row:
+        row["min_ess_bulk"].append(row["ess"](proc.stdout))
+
+
+def _plain_pair(tmp, seed, pair):
+    """One pair of the plain-PyMC comparison: the script, then ours, same seed."""
+    nan = float("nan")
+    script = Path(tmp) / f"plain_fit_{seed}.py"
+    script.write_text(plain_pymc_script(data_path("column_height_16um.csv"), seed=seed))
+    load = _load()
+    p_wall, p_cpu, proc = _timed_cpu([sys.executable, str(script)])
+    if proc.returncode != 0:
+        p_wall = p_cpu = nan
+    plain_ess = _plain_min_ess(proc.stdout) if proc.returncode == 0 else nan
+    o_wall, o_cpu, proc = _timed_cpu(_janssen_cmd() + ["fit", "--json", "--seed", str(seed)])
+    if proc.returncode != 0:
+        o_wall = o_cpu = nan
+    ours_ess = (json.loads(proc.stdout)["diagnostics"]["min_ess_bulk"]
+                if proc.returncode == 0 else nan)
+    pair["pairs"].append({"seed": seed, "ours_s": o_wall, "plain_s": p_wall,
+                          "ours_cpu_s": o_cpu, "plain_cpu_s": p_cpu,
+                          "ours_min_ess_bulk": ours_ess, "plain_min_ess_bulk": plain_ess,
+                          "load_avg": load})
+
+
+def speed_table(*, repeats=3, sbc=True, stickslip_sbc=True, sbc_repeats=None) -> list:
+    """The rows of issue 16's speed table, measured in this run, interleaved.
 
     Row 1 is ``janssen fit --json`` of the default dataset against the plain
     PyMC script (:func:`plain_pymc_script`) on the same file, pair by pair:
-    each repeat runs the script, then our command, with the same seed;
+    each pair runs the script, then our command, with the same seed;
     ``ratio`` is the median of our wall times over the median of the
     script's, ``ratio_cpu`` the same for CPU, and both report their smallest
     bulk ESS. The other rows time ``janssen fit data/stickslip.csv``,
     ``janssen sbc column --sims 60`` and (``stickslip_sbc``) ``janssen sbc
-    stickslip --sims 100 --workers 2``, ``repeats`` times each (SBC: once).
-    Nothing is asserted: the figures depend on the machine and its load.
+    stickslip --sims 100 --workers 2``. The runs are interleaved: round ``r``
+    runs pair ``r``, then one run of each other row (SBC rows in the first
+    ``sbc_repeats`` rounds, by default all), so that a change of the machine's
+    load falls on every row alike; each run records the 1-minute load average
+    before it (``load_avg``). Medians over the runs; nothing is asserted: the
+    figures depend on the machine and its load.
     """
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        pair = {"work": "fit_default_vs_plain_pymc", "pairs": [],
-                "target_ratio": SPEED_TARGETS["fit_default_vs_plain_pymc"]}
-        for seed in range(1, repeats + 1):
-            script = Path(tmp) / f"plain_fit_{seed}.py"
-            script.write_text(plain_pymc_script(data_path("column_height_16um.csv"), seed=seed))
-            nan = float("nan")
-            p_wall, p_cpu, proc = _timed_cpu([sys.executable, str(script)])
-            if proc.returncode != 0:
-                p_wall = p_cpu = nan
-            plain_ess = _plain_min_ess(proc.stdout) if proc.returncode == 0 else nan
-            o_wall, o_cpu, proc = _timed_cpu(_janssen_cmd() + ["fit", "--json", "--seed",
-                                                                str(seed)])
-            if proc.returncode != 0:
-                o_wall = o_cpu = nan
-            ours_ess = (json.loads(proc.stdout)["diagnostics"]["min_ess_bulk"]
-                        if proc.returncode == 0 else nan)
-            pair["pairs"].append({"seed": seed, "ours_s": o_wall, "plain_s": p_wall,
-                                  "ours_cpu_s": o_cpu, "plain_cpu_s": p_cpu,
-                                  "ours_min_ess_bulk": ours_ess,
-                                  "plain_min_ess_bulk": plain_ess})
-        for key in ("ours_s", "plain_s", "ours_cpu_s", "plain_cpu_s"):
-            pair[f"median_{key}"] = _median([p[key] for p in pair["pairs"]])
-        pair["ratio"] = pair["median_ours_s"] / pair["median_plain_s"]
-        pair["ratio_cpu"] = pair["median_ours_cpu_s"] / pair["median_plain_cpu_s"]
-        rows.append(pair)
-    rows.append(_command_row("fit_stickslip", _janssen_cmd() + [
-        "fit", str(data_path("stickslip.csv")), "--json"], repeats,
-        ess=lambda out: json.loads(out)["diagnostics"]["min_ess_bulk"]))
+    sbc_repeats = repeats if sbc_repeats is None else sbc_repeats
+    pair = {"work": "fit_default_vs_plain_pymc", "pairs": [],
+            "target_ratio": SPEED_TARGETS["fit_default_vs_plain_pymc"]}
+    fit = _command_row("fit_stickslip", _janssen_cmd() + [
+        "fit", str(data_path("stickslip.csv")), "--json"],
+        ess=lambda out: json.loads(out)["diagnostics"]["min_ess_bulk"])
+    sbc_rows = []
     if sbc:
-        rows.append(_command_row("sbc_column_60", _janssen_cmd() + [
-            "sbc", "column", "--sims", "60", "--json"], 1))
+        sbc_rows.append(_command_row("sbc_column_60", _janssen_cmd() + [
+            "sbc", "column", "--sims", "60", "--json"]))
     if sbc and stickslip_sbc:
-        rows.append(_command_row("sbc_stickslip_100_workers_2", _janssen_cmd() + [
-            "sbc", "stickslip", "--sims", "100", "--workers", "2", "--json"], 1))
+        sbc_rows.append(_command_row("sbc_stickslip_100_workers_2", _janssen_cmd() + [
+            "sbc", "stickslip", "--sims", "100", "--workers", "2", "--json"]))
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            _plain_pair(tmp, r + 1, pair)
+            _run_into(fit)
+            for row in sbc_rows if r < sbc_repeats else ():
+                _run_into(row)
+    for key in ("ours_s", "plain_s", "ours_cpu_s", "plain_cpu_s"):
+        pair[f"median_{key}"] = _median([p[key] for p in pair["pairs"]])
+    pair["ratio"] = pair["median_ours_s"] / pair["median_plain_s"]
+    pair["ratio_cpu"] = pair["median_ours_cpu_s"] / pair["median_plain_cpu_s"]
+    rows = [pair]
+    for row in [fit, *sbc_rows]:
+        row.pop("cmd"), row.pop("ess", None)
+        row["median_wall_s"], row["median_cpu_s"] = _median(row["wall_s"]), _median(row["cpu_s"])
+        rows.append(row)
     return rows
 
 
@@ -459,11 +487,16 @@ def format_speed(rows) -> str:
             lines.append(f"{'fit default / plain PyMC':<30}{r['ratio']:>12.2f}x"
                          f"{r['ratio_cpu']:>11.2f}x{r['target_ratio']:>9.2f}x  "
                          f"ours {r['median_ours_s']:.2f} s, plain {r['median_plain_s']:.2f} s; "
-                         f"min ESS ours {min(ess):.0f}, plain {min(plain_ess):.0f}")
+                         f"min ESS ours {min(ess):.0f}, plain {min(plain_ess):.0f}; load "
+                         f"{min(p['load_avg'] or 0 for p in r['pairs']):.1f}-"
+                         f"{max(p['load_avg'] or 0 for p in r['pairs']):.1f}")
             continue
-        note = (f"min ESS {min(r['min_ess_bulk']):.0f}" if r.get("min_ess_bulk") else "")
+        notes = [f"{len(r['wall_s'])} run(s)"]
+        notes += [f"min ESS {min(r['min_ess_bulk']):.0f}"] if r.get("min_ess_bulk") else []
+        loads = [x for x in r.get("load_avg", []) if x is not None]
+        notes += [f"load {min(loads):.1f}-{max(loads):.1f}"] if loads else []
         lines.append(f"{r['work']:<30}{r['median_wall_s']:>12.1f}s{r['median_cpu_s']:>11.1f}s"
-                     f"{r['target_s']:>9.1f}s  {note}")
+                     f"{r['target_s']:>9.1f}s  {', '.join(notes)}")
     return "\n".join(lines)
 
 
