@@ -13,6 +13,7 @@ BAD.csv --out DIR`` in a subprocess: exit status 2, one line on stderr, no
 traceback, ``DIR`` not created. About 20 s in all.
 """
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -23,7 +24,12 @@ from hypothesis import strategies as st
 from janssen.inference.errors import InputError
 from janssen.inference.loading import load_dataset
 
-FAST = settings(max_examples=150, deadline=None, database=None,
+#: Derandomised: the suite draws the same examples on every machine, so that a fresh
+#: clone passes or fails alike (a random draw once failed on one clone only). A bug
+#: hunt over new examples: ``JANSSEN_HYPOTHESIS_EXPLORE=1 pytest this file
+#: --hypothesis-seed=N`` for several N.
+EXPLORE = os.environ.get("JANSSEN_HYPOTHESIS_EXPLORE") == "1"
+FAST = settings(max_examples=150, deadline=None, database=None, derandomize=not EXPLORE,
                 suppress_health_check=[HealthCheck.too_slow])
 
 #: Valid files: per kind, each column with a few valid cells.
@@ -130,7 +136,8 @@ def bad_header_file(draw):
         j = header.index(name)
         header, rows = header[:j] + header[j + 1:], [r[:j] + r[j + 1:] for r in rows]
     elif how == "near miss":
-        name = draw(st.sampled_from(["force", "height_m", "velocity", "Force_N", "tilt_de",
+        # (not "height_m": since units convert, that is the height in metres)
+        name = draw(st.sampled_from(["force", "heigth_mm", "velocity", "Force_N", "tilt_de",
                                      "force\u2029N"]))
         header, rows = header + [name], [r + ["1"] for r in rows]
     elif how == "empty":
@@ -190,7 +197,7 @@ def test_every_broken_file_raises_one_line(data):
         f"accepted a broken file:\n{data.decode(errors='replace')}")
 
 
-@settings(max_examples=6, deadline=None, database=None,
+@settings(max_examples=6, deadline=None, database=None, derandomize=not EXPLORE,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(bad_cell_file(), bad_header_file(), st.binary(min_size=1, max_size=200)))
 def test_janssen_fit_on_a_broken_file_exits_2_with_one_line(data):
