@@ -99,6 +99,7 @@ from ..models.constants import PAPER, Constants
 from ..models.trace import TRUE_EVENT_COLUMNS
 from .despike import hampel
 from .errors import InputError
+from .loading import Dataset
 from .output import atomic_file
 from .reading import KINDS, read_table
 
@@ -688,9 +689,9 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
     conservative uncertainty for the mean). Without a height column the
     paper's H = 77 mm is used.
     """
-    from janssen.models.scenes import DEFAULT_HEIGHT_M
-
-    from .loading import Dataset
+    # local: the scene module and the model builders it imports cost ~70 ms that
+    # `janssen events` (this module's other user) never needs
+    from janssen.models.scene_stickslip import DEFAULT_HEIGHT_M
 
     table = table or _read_trace(path)
     read = {"ignored": table.ignored, "notes": table.notes}

@@ -167,6 +167,8 @@ def assumptions(dataset) -> list:
     notes = [f"no {column}: {text}" for (kind, column), text in ASSUMED.items()
              if kind == dataset.kind and column not in dataset.given]
     if dataset.kind == "stickslip":
+        # local: `janssen events` imports this module (for Dataset); the scene module
+        # and the model builders it imports cost ~70 ms that it never needs
         from janssen.models.scene_stickslip import known_force_min
 
         known = known_force_min(dataset.frame)

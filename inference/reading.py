@@ -52,6 +52,8 @@ import difflib
 import io
 import math
 import re
+import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -1039,9 +1041,6 @@ def _not_finite(body, dialect, j, i, required) -> str:
 
 def _benchmark(n_rows=1_000_000, repeats=5):
     """Time :func:`read_table` on a ``n_rows`` trace (4 columns), best of ``repeats``."""
-    import tempfile
-    import time
-
     t = np.arange(n_rows) * 1e-3
     columns = np.column_stack([t, 5.0 + 0.1 * np.sin(t), np.ones(n_rows), np.full(n_rows, 77.0)])
     with tempfile.TemporaryDirectory() as folder:

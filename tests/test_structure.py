@@ -50,7 +50,6 @@ ROOT_TESTS = {"test_structure.py"}
 #: the test, so the set can only shrink.
 LOCAL_IMPORTS_PENDING = {
     "janssen.inference.engines",
-    "janssen.inference.events",
     "janssen.inference.gap.compiled",
     "janssen.inference.gap.reweight",
     "janssen.inference.gap.invariance",
@@ -58,7 +57,6 @@ LOCAL_IMPORTS_PENDING = {
     "janssen.inference.gap.study",
     "janssen.inference.gap.timing",
     "janssen.inference.gap.verdict",
-    "janssen.inference.loading",
     "janssen.inference.reuse",
     "janssen.models.kernel_cache",
     "janssen.models.scene_stickslip",
