@@ -124,16 +124,27 @@ def _prior_scale_terms(spec):
     return scales
 
 
-def _loglik_function(model):
-    """Batched pointwise log-likelihood: unconstrained draws (n, d) → [(n, rows)] per variable."""
+def _loglik_function(model, scales):
+    """Batched pointwise log-likelihood and prior-scaling terms, compiled together.
+
+    Returns ``(names, loglik, scaling)``: ``loglik`` maps unconstrained draws
+    (n, d) to ``[(n, rows)]`` per observed variable (sorted ``names``);
+    ``scaling`` to ``[(n,)]``, the ``prior_scaling_<name>`` Potentials of
+    ``scales`` at the factors their shared variables hold when called
+    (:func:`prior_scaling_terms`). One function for both: a second compile of
+    the few Potential nodes cost ~0.3 s a law.
+    """
     value_vars = list(model.value_vars)
     q = pt.dmatrix("q")
     replace = {v: q[:, i] for i, v in enumerate(value_vars)}
     names = sorted(rv.name for rv in model.observed_RVs)
     terms = model.logp(vars=[model[n] for n in names], sum=False)
     terms = [vectorize_graph(t, replace).reshape((q.shape[0], -1)) for t in terms]
-    f = pytensor.function([q], terms)
-    return names, f
+    potentials = model.replace_rvs_by_values([model[f"prior_scaling_{n}"] for n in scales])
+    scaling = [pt.broadcast_to(vectorize_graph(t, replace), (q.shape[0],)) for t in potentials]
+    f = pytensor.function([q], terms + scaling)
+    n = len(terms)
+    return names, (lambda x: f(x)[:n]), (lambda x: f(x)[n:])
 
 
 def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
@@ -150,10 +161,11 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
         observed = observations_as_shared(spec.model)
         scales = _prior_scale_terms(spec)
         fn = logp_dlogp(spec.model)
-        loglik = _loglik_function(spec.model)
+        names, loglik, scaling = _loglik_function(spec.model, scales)
         forward = forward_transforms(spec.model, batch_ndim=len(_SAMPLE_DIMS))
     anchor = spec.shared.get("k_anchor_decades")
-    return CompiledLaw(law=law, spec=spec, fn=fn, loglik=loglik, forward=forward,
+    return CompiledLaw(law=law, spec=spec, fn=fn, loglik=(names, loglik), forward=forward,
+                       prior_scaling=scaling,
                        value_names=[v.name for v in spec.model.value_vars], scales=scales,
                        inputs=[str(ds.path) for ds in datasets],
                        compile_s=time.perf_counter() - start,
@@ -230,17 +242,10 @@ def prior_scaling_terms(cl: CompiledLaw, posterior, factors) -> np.ndarray:
     ``factors`` is ``{name: s}`` for names in ``cl.scales``: the
     ``prior_scaling_<name>`` Potentials of the graph evaluated at those
     factors, the log importance weights that take a fit at factor 1 to one at
-    ``s`` (:mod:`.reweight`). Compiled on first use and kept (one small
-    batched function per law); the shared factors are 1 again afterwards.
+    ``s`` (:mod:`.reweight`); compiled with the log-likelihood
+    (:func:`_loglik_function`). The shared factors are 1 again afterwards.
     """
     names = [n for n in cl.scales if n in factors]
-    if cl.prior_scaling is None:
-        model = cl.spec.model
-        q = pt.dmatrix("q")
-        replace = {v: q[:, i] for i, v in enumerate(model.value_vars)}
-        terms = model.replace_rvs_by_values([model[f"prior_scaling_{n}"] for n in cl.scales])
-        cl.prior_scaling = pytensor.function(
-            [q], [pt.broadcast_to(vectorize_graph(t, replace), (q.shape[0],)) for t in terms])
     u = unconstrained_draws(cl, posterior)
     try:
         for name in names:

@@ -17,6 +17,7 @@ anchor gave Δelpd −0.17, +1.25, −0.06 with a pointwise se of 0.6–1.7, aga
 a ¼-se target of ≈ 0.15.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -30,10 +31,21 @@ def _draws(post, name):
     return np.asarray(post[name], float).reshape(-1)
 
 
-def _logp(prior, values):
+@functools.lru_cache(maxsize=32)
+def _logp_function(prior):
+    """``values ↦ log π(values)``, compiled once per prior (``.eval()`` compiled anew at
+    every call: ~0.25 s each, eight a sensitivity run)."""
     import pymc as pm
+    import pytensor
+    import pytensor.tensor as pt
 
-    return np.asarray(pm.logp(prior.pymc_dist(), np.asarray(values, float)).eval(), float)
+    x = pt.dvector("x")
+    return pytensor.function([x], pm.logp(prior.pymc_dist(), x))
+
+
+def _logp(prior, values):
+    values = np.asarray(values, float)
+    return np.asarray(_logp_function(prior)(values.reshape(-1)), float).reshape(values.shape)
 
 
 def anchor_log_weights(fit, anchor_decades) -> np.ndarray:

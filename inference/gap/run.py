@@ -61,7 +61,7 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     -------
     GapResult
     """
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), [time.process_time()]
     groups = classify(datasets)
     priors, fixed = dict(priors or {}), dict(fixed or {})
     held = check_names(datasets, priors, fixed)
@@ -70,14 +70,17 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     compiled = compile_laws(datasets, GAP_LAWS, held, priors, fixed, constants,
                             compiled=compiled)
     compile_s = time.perf_counter() - start
+    cpu.append(time.process_time())
     fits = fit_laws(compiled, GAP_LAWS, kw)
     fits_s = time.perf_counter() - start - compile_s
+    cpu.append(time.process_time())
     loo_cache = {}
     static_from_data = any(ds.kind == "static_janssen" for ds in groups["static"])
     infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(
         fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
         compiled=compiled)
     base_s = time.perf_counter() - start
+    cpu.append(time.process_time())
     wall, wall_draws = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
                                     static_from_data=static_from_data)
     sens = run_sensitivity(compiled, sensitivity, anchors, fits, held, kw, priors, fixed,
@@ -86,6 +89,7 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                             differences["K_moves_vs_mu_differs"]),
                            static_from_data=static_from_data, reweight=reweight)
     sensitivity_s = time.perf_counter() - start - base_s
+    cpu.append(time.process_time())
     notes = [humidity_note(groups), k_note(groups, fits)]
     notes += [n for n in [loo_note(infos)] if n]
     notes += [f"Sensitivity skipped: {s}." for s in sens["skipped"]]
@@ -110,6 +114,11 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                              "sensitivity_s": sensitivity_s,
                              "refits": sum(len(v["refit"]) for v in sens["settings"].values()),
                              "reweighted": sum(len(v["reweighted"])
-                                               for v in sens["settings"].values())},
+                                               for v in sens["settings"].values()),
+                             # CPU seconds of this process per phase: on a shared machine
+                             # the wall times above stretch with the load, these do not.
+                             **{f"{phase}_cpu_s": b - a for phase, a, b in zip(
+                                 ("compile", "base_fits", "base_loo", "sensitivity"),
+                                 cpu[:-1], cpu[1:], strict=True)}},
                      one_wall_law=wall, wall_draws=wall_draws, compiled=compiled,
                      ignored_columns=ignored_columns(datasets))

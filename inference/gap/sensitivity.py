@@ -150,8 +150,11 @@ def _setting(compiled, base, laws, kw, loo_cache, *, reweight, prior_scales=None
     for i, law in enumerate(laws):
         fit = k_hat = None
         if reweight:
+            _, base_elpd, base_info = loo_cache[law]
             fit, elpd, info, k_hat = _reweighted(
-                base[law], loo_cache[law][1], _log_weights(compiled, base, law, **setting),
+                # only a base LOO that moment-matched rows has a correction to carry
+                base[law], base_elpd if base_info["moment_matched"] else None,
+                _log_weights(compiled, base, law, **setting),
                 seed=kw["seed"] + 7919 * (i + 1), settings=recorded)
         if fit is None:
             to_refit.append(law)

@@ -2,12 +2,13 @@
 
 :func:`time_gap` runs the command on the four bundled files (column against
 velocity and RH, slider, tripod, static Janssen; sensitivity included: three
-fits and ten refits) in a fresh process ``repeats`` times and prints, for
-each run and as medians, the wall time, the CPU time of the process (user +
-system, ``RUSAGE_CHILDREN``), the machine's load average, and the phases
-``run_gap`` records in ``timing`` (compilation of the three laws, the three
-fits, their LOO and findings, the sensitivity refits); what is left of the
-wall time is the process start-up and imports. The README's gap timing and
+fits, and ten settings by reweighting or refits) in a fresh process
+``repeats`` times and prints, for each run and as medians, the wall time,
+the CPU time of the process (user + system, ``RUSAGE_CHILDREN``), the
+machine's load average, and the phases ``run_gap`` records in ``timing``,
+wall and CPU (compilation of the three laws, the three fits, their LOO and
+findings, the sensitivity settings); what is left of the wall time is the
+process start-up, imports and the report. The README's gap timing and
 ``janssen benchmark``'s gap section come from it
 (``python -m janssen.inference.gap.timing [REPEATS]``).
 
@@ -25,7 +26,7 @@ import subprocess
 import sys
 import time
 
-__all__ = ["GAP_FILES", "PHASES", "time_gap", "main"]
+__all__ = ["GAP_FILES", "PHASES", "CPU_PHASES", "time_gap", "main"]
 
 
 #: The bundled files of the README's ``janssen gap`` command.
@@ -33,6 +34,9 @@ GAP_FILES = ("column_velocity_rh.csv", "slider_rh40.csv", "tripod.csv", "static_
 
 #: Phases of ``run_gap``'s ``timing`` (seconds), in the order they run.
 PHASES = ("compile_s", "base_fits_s", "base_s", "sensitivity_s", "wall_s")
+
+#: The CPU seconds ``run_gap`` records for its phases (comparable under load).
+CPU_PHASES = ("compile_cpu_s", "base_fits_cpu_s", "base_loo_cpu_s", "sensitivity_cpu_s")
 
 
 def _one_run(files, extra_args):
@@ -48,7 +52,8 @@ def _one_run(files, extra_args):
            "returncode": proc.returncode}
     if proc.returncode == 0:
         timing = json.loads(proc.stdout).get("timing", {})
-        run["run_gap"] = {k: timing[k] for k in (*PHASES, "refits") if k in timing}
+        run["run_gap"] = {k: timing[k] for k in (*PHASES, *CPU_PHASES, "refits", "reweighted")
+                          if k in timing}
         run["startup_s"] = wall - timing.get("wall_s", float("nan"))
     else:
         run["error"] = proc.stderr.strip().splitlines()[-1:] or [""]
@@ -98,13 +103,19 @@ def time_gap(repeats=3, *, files=None, extra_args=(), echo=print) -> dict:
 def _run_line(i, run) -> str:
     if run["returncode"] != 0:
         return f"run {i}: exit {run['returncode']}: {run['error'][0]}"
-    phases = run["run_gap"]
-    parts = [f"compile {phases['compile_s']:.1f}", f"3 fits {phases['base_fits_s']:.1f}",
-             f"their LOO {phases['base_s'] - phases['compile_s'] - phases['base_fits_s']:.1f}",
-             f"{phases.get('refits', '?')} refits {phases['sensitivity_s']:.1f}",
+    p = run["run_gap"]
+    cpu = {k: p.get(f"{k}_cpu_s", float("nan"))
+           for k in ("compile", "base_fits", "base_loo", "sensitivity")}
+    parts = [f"compile {p['compile_s']:.1f} ({cpu['compile']:.1f})",
+             f"3 fits {p['base_fits_s']:.1f} ({cpu['base_fits']:.1f})",
+             f"their LOO {p['base_s'] - p['compile_s'] - p['base_fits_s']:.1f} "
+             f"({cpu['base_loo']:.1f})",
+             f"sensitivity, {p.get('reweighted', '?')} reweighted + {p.get('refits', '?')} "
+             f"refits {p['sensitivity_s']:.1f} ({cpu['sensitivity']:.1f})",
              f"start-up, imports, report {run['startup_s']:.1f}"]
     return (f"run {i}: {run['wall_s']:.1f} s wall, {run['cpu_s']:.1f} s CPU, load "
-            f"{run['load_before']:.1f}→{run['load_after']:.1f}; " + ", ".join(parts) + " s")
+            f"{run['load_before']:.1f}→{run['load_after']:.1f}; phases wall (CPU) "
+            + ", ".join(parts) + " s")
 
 
 def main(argv=None) -> int:

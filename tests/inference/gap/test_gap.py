@@ -456,7 +456,7 @@ JANSSEN = [sys.executable, "-m", "janssen.inference.cli"]
 
 def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
     """``janssen gap --json --out`` in a subprocess. ``--set K=1.08`` keeps it cheap: the
-    K-prior sensitivity is then skipped (and says so), the κ settings refit K_moves only."""
+    K-prior sensitivity is then skipped (and says so), the κ settings change K_moves only."""
     out = tmp_path / "gap-out"
     _, slider, tripod, _ = map(str, files["b_col"])
     # A column the toolkit does not know: ignored, said on stderr, listed in gap.json.
@@ -483,7 +483,8 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
     sens = report["sensitivity"]
     assert set(sens["settings"]) == {"kappa_sd_x3", "kappa_sd_x1/3", "anchor_slowest",
                                      "anchor_fastest"}, sens
-    assert all(v["refit"] == ["K_moves"] for v in sens["settings"].values()), sens
+    assert all(v["refit"] + v["reweighted"] == ["K_moves"] for v in sens["settings"].values()), \
+        sens
     assert len(sens["skipped"]) == 2 and all("K_sd" in s for s in sens["skipped"]), sens
     written = {p.name for p in out.iterdir()}
     assert written >= {"posterior_shared.nc", "posterior_K_moves.nc", "posterior_mu_differs.nc",
