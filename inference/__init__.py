@@ -3,11 +3,8 @@
 
 def __getattr__(name):
     if name == "__version__":
-        # The installed distribution's (``janssen`` itself is a namespace package, so each
-        # subpackage carries it). Read on first access: importing importlib.metadata
-        # costs ~0.1 s (`python -X importtime`), which `janssen --help` and every command
-        # would otherwise pay.
-        from importlib.metadata import version
+        # janssen.__version__ (the installed distribution's), read on access
+        import janssen
 
-        return version("janssen")
+        return janssen.__version__
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -47,11 +47,27 @@ def _add_fit_options(p):
     p.add_argument("--strict", action="store_true", help="exit 3 if diagnostics fail")
 
 
+class _Version(argparse.Action):
+    """``--version``: the installed distribution's, read only when asked (importing
+    importlib.metadata costs ~0.1 s that every command would pay at parser build)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        # local: the package's __version__ reads importlib.metadata, only when asked
+        import janssen
+
+        print(f"janssen {janssen.__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``janssen`` with all subcommands."""
     parser = _Parser(prog="janssen", description=(
         "Bayesian inference of wall friction in confined granular columns "
         "(inverted Janssen model of Ovarlez, Kolb & Clément)."))
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("fit", help="fit CSV datasets (the bundled default if none)")
@@ -120,6 +136,7 @@ def main(argv=None) -> int:
     install_signal_handlers()
     try:
         status = COMMANDS[args.command](args) or 0
+        sys.stdout.flush()  # a closed pipe raises here, not in the interpreter's exit
         # The process ends next: freezing the heap skips a garbage collection of
         # PyMC's object graph at exit (0.7–1.4 s after a fit).
         gc.freeze()
@@ -130,6 +147,12 @@ def main(argv=None) -> int:
     except DiagnosticsFailed as err:
         print(f"janssen: diagnostics failed: {err}", file=sys.stderr)
         return EXIT_DIAGNOSTICS
+    except BrokenPipeError:
+        # the reader of stdout went away (`janssen check F | head`): what it read is
+        # whole; stop quietly, as `cat` does, and keep Python from a second error
+        # while it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except (KeyboardInterrupt, Interrupted) as err:
         signum = getattr(err, "signum", signal.SIGINT)
         report_interrupted(signum)

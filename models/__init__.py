@@ -45,11 +45,10 @@ def __getattr__(name):
 
         return getattr(stick_ops, name)
     if name == "__version__":
-        # The installed distribution's (janssen is a namespace package, so each subpackage
-        # carries it); importlib.metadata costs ~0.1 s (-X importtime), paid on access.
-        from importlib.metadata import version
+        # janssen.__version__ (the installed distribution's), read on access
+        import janssen
 
-        return version("janssen")
+        return janssen.__version__
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [

@@ -22,6 +22,8 @@ Each check is also run on small made-up packages, so a test that passes here
 could have failed. Cost: well under a second.
 """
 
+import subprocess
+import sys
 import tomllib
 
 import pytest
@@ -126,10 +128,16 @@ def test_function_local_imports_say_why():
 def test_version_is_exposed():
     from importlib.metadata import version
 
+    import janssen
     import janssen.inference
     import janssen.models
 
+    assert janssen.__version__ == version("janssen"), janssen.__version__
     assert janssen.models.__version__ == janssen.inference.__version__ == version("janssen")
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "--version"],
+                          capture_output=True, text=True, timeout=60)
+    assert (proc.returncode, proc.stdout) == (0, f"janssen {version('janssen')}\n"), proc
+
 
 
 # ---------------------------------------------------------------------------

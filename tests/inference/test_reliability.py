@@ -370,3 +370,19 @@ def test_a_simulation_that_keeps_killing_its_worker_is_recorded_as_failed(tmp_pa
     # the run's record of it: counted among the failed simulations of the result
     result = {"failed": {i: r["error"] for i, r in records.items() if "error" in r}}
     assert list(result["failed"]) == [2]
+
+
+def test_a_closed_pipe_is_not_an_internal_error():
+    """`janssen check F | head -1`: the reader of stdout goes away; the command stops
+    quietly with 128 + SIGPIPE, not an internal error or Python's "Exception ignored".
+    The pipe's read end is closed before the command starts, so every write fails."""
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "check",
+                               str(data_path("column_velocity_rh.csv"))],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 128 + signal.SIGPIPE, proc.stderr
+    assert proc.stderr == "", proc.stderr
