@@ -73,8 +73,8 @@ def psis_log_weights(tree, var_name="joint", *, r_eff=None):
     A constant tail means that the M draws with the smallest likelihood of y_i
     give it the *same* value: for a continuous posterior, the draws repeat (a
     chain stuck at one point: NUTS returns its start when every trajectory
-    diverges; seed 1160 of the study's K_moves case: the shared fit with one of
-    its two chains at one point for all 500 draws), or y_i's
+    diverges; seeds 1160 and 1170 of the study's K_moves case: the shared fit
+    with one of its two chains at one point for all 500 draws), or y_i's
     likelihood depends on no sampled parameter. Smoothing has then nothing to
     do (the quantiles of a point mass are that point) and the weights are the
     raw ratios, normalised. k̂, though, cannot be estimated from a tail with no

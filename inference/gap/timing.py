@@ -12,6 +12,12 @@ process start-up, imports and the report. The README's gap timing and
 ``janssen benchmark``'s gap section come from it
 (``python -m janssen.inference.gap.timing [REPEATS]``).
 
+Measured (commit of this docstring, ``python -m janssen.inference.gap.timing 3``,
+two cores shared with three other jobs, load average 4.7–5.0): median 40.8 s
+wall, 26.6 s CPU; CPU by phase: compile 11.8, three fits 9.2, their LOO 0.7,
+ten sensitivity settings (all reweighted) 2.4, start-up, imports and report
+≈ 2.6. The 20 s target is not met (README, "The gap").
+
 The figure depends on the machine's load (on a shared two-core machine the
 wall time is the CPU time times up to the load average divided by 2), so
 CPU time is the comparable number between runs, and ratios are measured
