@@ -278,7 +278,12 @@ def column_stickslip(builder, frame, held, constants, observed):
         # The paper's inversion of each row's F_max, data and not a constant of the graph
         # (pm.Data): models of one design with other observations are then one compiled
         # model (inference/reuse.py swaps the data in).
-        kmu_inverted = pm.Data("kmu_inverted", invert_janssen(obs, h[stick], constants=c))
+        inverted = invert_janssen(obs, h[stick], constants=c)
+        # pm.Data refuses NaN, which is the inversion of an F_max that no K·µ gives
+        # (a spring-slider record fitted as a column); such data stay a constant,
+        # and their model is not reused
+        kmu_inverted = (pm.Data("kmu_inverted", inverted) if np.isfinite(inverted).all()
+                        else pt.as_tensor(inverted))
         pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
         observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
         if "sigma_f_min" in held:
