@@ -135,13 +135,15 @@ def format_report(result: GapResult) -> str:
                      + ("consistent" if w["static_K_consistent"] else "INCONSISTENT"))
     sens = s.sensitivity
     if sens["settings"]:
-        lines += ["", "sensitivity (refits of the compiled models):",
-                  f"  {'setting':<16}{'prior':<52}{'delta_b':>17}{'kappa':>17}  verdict",
+        lines += ["", "sensitivity (the base draws reweighted to each setting's prior; "
+                      "refitted where PSIS's k̂ > good_k):",
+                  f"  {'setting':<16}{'prior':<52}{'delta_b':>17}{'kappa':>17}  how      verdict",
                   f"  {'base':<16}{'':<52}{mean_sd_text(s.delta_b):>17}"
-                  f"{mean_sd_text(s.kappa):>17}  {sens['base_verdict']}"]
+                  f"{mean_sd_text(s.kappa):>17}  {'':<9}{sens['base_verdict']}"]
         for key, v in sens["settings"].items():
+            how = "refit" if v.get("refit") else "reweight"
             lines.append(f"  {key:<16}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
-                         f"{mean_sd_text(v['kappa']):>17}  {v['verdict']}")
+                         f"{mean_sd_text(v['kappa']):>17}  {how:<9}{v['verdict']}")
     lines += ["", "verdict:"] + textwrap.wrap(s.verdict, 92, initial_indent="  ",
                                               subsequent_indent="  ")
     if s.notes:
@@ -164,7 +166,9 @@ def _sensitivity_frame(result):
     for key, v in result.sensitivity["settings"].items():
         rows[key] = {"prior": v["prior"], "delta_b_mean": v["delta_b"]["mean"],
                      "delta_b_sd": v["delta_b"]["sd"], "kappa_mean": v["kappa"]["mean"],
-                     "kappa_sd": v["kappa"]["sd"], "verdict": v["verdict"]}
+                     "kappa_sd": v["kappa"]["sd"], "verdict": v["verdict"],
+                     "reweighted": " ".join(v.get("reweighted", [])),
+                     "refit": " ".join(v.get("refit", []))}
     return pd.DataFrame(rows).T.rename_axis("setting")
 
 
