@@ -6,7 +6,8 @@ and its gradient by the chain rule in closed form. The references here are the s
 quantities composed symbolically from the root's Op, ``peak_tensor`` and
 ``stick.continued_stick_time`` (``continued_stick_time_graph``, ``peak_gap_graph``:
 the model's graph before the fused Op), finite differences, and the interpreted loop.
-Cost: ~15 s (the symbolic references compile for a few seconds each).
+Cost: ~15 s (the symbolic references compile for a few seconds each); the slow
+fit comparison ~70 s.
 """
 
 import numpy as np
@@ -186,3 +187,32 @@ def test_fused_op_values_and_gradient_equal_its_loop():
     t_loop, _, jac_loop = continued_rows(*(rows[name] for name in ARGS))
     assert np.array_equal(t, t_loop) and np.array_equal(jac, jac_loop)
     assert PAPER.stiffness_N_m == 40000.0  # the constants the loop was given
+
+
+@pytest.mark.slow
+def test_fit_with_the_fused_ops_is_the_fit_of_the_composition(monkeypatch):
+    """The speed work leaves the posterior of data/stickslip.csv where it was: the
+    default fit (seed 0) with the fused Ops and with the symbolic composition the model
+    held before (a fresh build of each) agree in every reported mean to within 4
+    combined Monte Carlo standard errors, √(mcse₁² + mcse₂²) with mcse = sd/√ESS_bulk
+    (the draws themselves differ: the logp differs at 1e-13, and the chains
+    decorrelate from the first step a rounding flips). Measured: |Δ| ≤ 2.5 mcse over
+    4 seeds. Cost: 72 s beside an SBC run (two fits and the compile of both)."""
+    from janssen.data import path as data_path
+    from janssen.inference.fitting import fit
+    from janssen.inference.loading import load_dataset
+    from janssen.models import stick_ops
+
+    datasets = [load_dataset(data_path("stickslip.csv"))]
+    fused = fit(datasets, predictive=False).summary
+    monkeypatch.setattr(stick_ops, "continued_stick_time_tensor",
+                        stick_ops.continued_stick_time_graph)
+    monkeypatch.setattr(stick_ops, "peak_gap_tensor", stick_ops.peak_gap_graph)
+    composed = fit(datasets, predictive=False).summary
+    for name, a in fused.items():
+        b = composed[name]
+        mcse = np.hypot(a["sd"] / np.sqrt(a["ess_bulk"]), b["sd"] / np.sqrt(b["ess_bulk"]))
+        off = abs(a["mean"] - b["mean"]) / mcse
+        assert off <= 4.0, (f"{name}: fused mean {a['mean']:.6g}, composition "
+                            f"{b['mean']:.6g}: {off:.1f} Monte Carlo errors apart")
+        assert abs(a["sd"] / b["sd"] - 1) < 0.15, f"{name}: sd {a['sd']:.3g} vs {b['sd']:.3g}"
