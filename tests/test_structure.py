@@ -52,13 +52,6 @@ ROOT_TESTS = {"test_structure.py"}
 #: the test, so the set can only shrink.
 LOCAL_IMPORTS_PENDING = {
     "janssen.inference.engines",
-    "janssen.inference.gap.compiled",
-    "janssen.inference.gap.reweight",
-    "janssen.inference.gap.invariance",
-    "janssen.inference.gap.loo",
-    "janssen.inference.gap.study",
-    "janssen.inference.gap.timing",
-    "janssen.inference.gap.verdict",
     "janssen.inference.reuse",
     "janssen.models.kernel_cache",
     "janssen.models.scene_stickslip",

@@ -36,9 +36,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pymc as pm
 import pytensor
 import pytensor.tensor as pt
 import xarray as xr
+from janssen.models.priors import Prior
+from janssen.models.scenes import build_model
 from pytensor.graph.replace import vectorize_graph
 
 from ..engines import EngineUnavailable, paused_gc, run_engine
@@ -104,9 +107,6 @@ def observations_as_shared(model) -> dict:
 
 def _prior_scale_terms(spec):
     """Add ``log π(θ; s·sd) − log π(θ; sd)`` for each scalable prior; return the factors."""
-    import pymc as pm
-    from janssen.models.priors import Prior
-
     scales = {}
     with spec.model:
         for name in SCALABLE:
@@ -149,8 +149,6 @@ def _loglik_function(model, scales):
 
 def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
     """Build the model of ``law`` once and compile what its fits need."""
-    from janssen.models.scenes import build_model
-
     start = time.perf_counter()
     with paused_gc():
         try:
@@ -203,8 +201,6 @@ def use_datasets(cl: CompiledLaw, datasets) -> CompiledLaw:
     go into ``cl``'s shared variables, its start values into ``cl``'s model.
     ``cl`` itself is updated and returned (its earlier data are gone).
     """
-    from janssen.models.scenes import build_model
-
     s = cl.settings
     spec = build_model(datasets, priors=dict(s["priors"]), fixed=dict(s["fixed"]),
                        constants=s["constants"], column_law=cl.law)

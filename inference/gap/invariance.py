@@ -21,6 +21,10 @@ import functools
 import math
 
 import numpy as np
+import pymc as pm
+import pytensor
+import pytensor.tensor as pt
+from scipy.special import logsumexp
 
 from .loo import joint_log_likelihood
 
@@ -35,10 +39,6 @@ def _draws(post, name):
 def _logp_function(prior):
     """``values ↦ log π(values)``, compiled once per prior (``.eval()`` compiled anew at
     every call: ~0.25 s each, eight a sensitivity run)."""
-    import pymc as pm
-    import pytensor
-    import pytensor.tensor as pt
-
     x = pt.dvector("x")
     return pytensor.function([x], pm.logp(prior.pymc_dist(), x))
 
@@ -90,8 +90,6 @@ def v_ref_log_weights(fit, law, v_ref_um_s) -> np.ndarray:
 
 def reweighted_elpd(fit, log_w=None) -> np.ndarray:
     """Pointwise IS-LOO elpd of ``fit`` under the draws' log weights ``log_w`` (None: 0)."""
-    from scipy.special import logsumexp
-
     ll = joint_log_likelihood(fit.tree)["log_likelihood"]["joint"]
     ll = np.asarray(ll.transpose("chain", "draw", "observation"), float)
     ll = ll.reshape(-1, ll.shape[-1])

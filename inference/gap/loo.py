@@ -16,6 +16,7 @@ import pytensor
 import pytensor.tensor as pt
 import xarray as xr
 from pytensor.graph.replace import vectorize_graph
+from scipy.special import logsumexp
 
 from ..unconstrained import forward_transforms, to_unconstrained
 from .compiled import batched_logp, unconstrained_draws
@@ -56,8 +57,6 @@ def _unsmoothed(ll, draws_distinct):
     uniform and IS-LOO is exact, elpd_i = ll_i); +inf otherwise (a tail of
     repeated values or too few draws: nothing to fit a Pareto tail to).
     """
-    from scipy.special import logsumexp
-
     lw = -ll - logsumexp(-ll)
     exact = draws_distinct and np.ptp(ll) == 0
     return lw, -np.inf if exact else np.inf

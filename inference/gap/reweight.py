@@ -35,9 +35,11 @@ to 0.2 (median of the ten −0.07): no refit.
 
 import dataclasses
 
+import arviz as az
 import numpy as np
 import xarray as xr
 from arviz_base import from_dict
+from scipy.special import logsumexp
 
 from ..summary import summarize
 from .loo import joint_log_likelihood, psis_log_weights, relative_efficiency
@@ -128,9 +130,6 @@ def reweighted_loo(fit, log_w, *, base=None):
         correction and ``new_high_k`` the rows above ``good_k`` that the base
         did not correct (a refit's moment matching would be needed there).
     """
-    import arviz as az
-    from scipy.special import logsumexp
-
     tree = joint_log_likelihood(fit.tree)
     ll = tree["log_likelihood"]["joint"].transpose(*_SAMPLE_DIMS, "observation")
     w = xr.DataArray(np.asarray(log_w, float).reshape(ll.shape[:2]), dims=_SAMPLE_DIMS)

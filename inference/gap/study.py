@@ -24,11 +24,15 @@ static-K check sees the level); ``paper_like`` lies between (the bundled
 levels cross near 16 µm/s, K(10 µm/s) = p/µ_slider ≈ 1.11 against 1.08).
 """
 
+import argparse
 import tempfile
+import time
 from pathlib import Path
 
+import janssen.data
 import numpy as np
 import pandas as pd
+from janssen.models import janssen_force
 
 from ..loading import load_datasets
 from ..simulation import simulate
@@ -51,8 +55,6 @@ CASES = ("no_gap", "K_moves", "mu_differs", "paper_like")
 
 def design_folder() -> Path:
     """The bundled designs (``data/designs`` of the repository)."""
-    import janssen.data
-
     return Path(janssen.data.__file__).resolve().parent / "designs"
 
 
@@ -75,8 +77,6 @@ def _column_product(case, v, rh):
 
 def simulate_case(case, folder, *, seed) -> list:
     """Write the four files of one simulated dataset of ``case``; return their paths."""
-    from janssen.models import janssen_force
-
     designs, folder = design_folder(), Path(folder)
     column = pd.read_csv(designs / "column_velocity_rh.csv")
     p = _column_product(case, column["velocity_um_s"].to_numpy(float),
@@ -191,9 +191,6 @@ def main(argv=None) -> int:
     table; ``--out`` writes one row per simulated dataset (the notebook's and
     the README's table are made from it with :func:`table`).
     """
-    import argparse
-    import time
-
     parser = argparse.ArgumentParser(prog="python -m janssen.inference.gap.study")
     parser.add_argument("n_per_case", type=int)
     parser.add_argument("--draws", type=int, default=500)

@@ -32,6 +32,8 @@ import subprocess
 import sys
 import time
 
+from janssen.data import path
+
 __all__ = ["GAP_FILES", "PHASES", "CPU_PHASES", "time_gap", "main"]
 
 
@@ -87,8 +89,6 @@ def time_gap(repeats=3, *, files=None, extra_args=(), echo=print) -> dict:
         wall, CPU, load average before and after, ``run_gap`` phases and
         ``startup_s``), ``target_s`` = 20.
     """
-    from janssen.data import path
-
     files = [str(f) for f in (files or [path(name) for name in GAP_FILES])]
     runs = []
     for i in range(repeats):

@@ -6,6 +6,8 @@ whether K or µ causes it*; when K_moves and mu_differs are within the
 separation rule of :mod:`.compare` it says "the data cannot separate these".
 """
 
+from janssen.models.priors import k_prior_rule
+
 from .compare import SEPARATION_MIN_ELPD, SEPARATION_SE
 from .data import rh_values
 from .sensitivity import factor_text
@@ -126,8 +128,6 @@ def humidity_note(groups) -> str:
 
 
 def k_note(groups, fits) -> str:
-    from janssen.models.priors import k_prior_rule
-
     k = fits["mu_differs"].summary.get("K")
     prior = fits["mu_differs"].spec.priors.get("K")
     if k is None:
