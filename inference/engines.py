@@ -44,6 +44,14 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import pymc as pm
+import pytensor
+import pytensor.tensor as pt
+from arviz_base import from_dict
+from pymc.initial_point import make_initial_point_fn
+from pymc.pytensorf import join_nonshared_inputs
+from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
+from pytensor.graph.replace import vectorize_graph
 
 from .engine_names import ENGINES
 from .errors import UsageError
@@ -120,8 +128,6 @@ def quiet_pymc():
 
 def _start_vectors(model, initvals, chains, layout):
     """Each chain's start as a raveled unconstrained vector (no jitter)."""
-    from pymc.initial_point import make_initial_point_fn
-
     starts = []
     for i in range(chains):
         overrides = (initvals[i % len(initvals)] if isinstance(initvals, list | tuple)
@@ -148,11 +154,6 @@ def _evaluate(fn, X):
 
 def _batched_logp(model):
     """``X (n, d) ↦ logp`` vectorised over rows where the graph allows, else a loop."""
-    import pytensor
-    import pytensor.tensor as pt
-    from pymc.pytensorf import join_nonshared_inputs
-    from pytensor.graph.replace import vectorize_graph
-
     (lp,), x = join_nonshared_inputs(model.initial_point(), [model.logp()], model.value_vars)
     X = pt.matrix("X")
     try:
@@ -232,6 +233,7 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         Hessian is not positive definite (then ``cov`` has its negative
         eigenvalues clipped to the positive ones' scale).
     """
+    # local: scipy.optimize (+0.3 s) for the Laplace engine only
     from scipy.optimize import minimize
 
     fn = fn or logp_dlogp(model)
@@ -287,8 +289,6 @@ def _observed_data(model):
 
 def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, attrs=None):
     """DataTree (posterior, observed_data[, sample_stats]) from draws ``X (chains·draws, d)``."""
-    from arviz_base import from_dict
-
     names, outputs = _reported_outputs(model)
     fn = raveled_function(model, outputs)
     values = _evaluate(fn, X)
@@ -353,9 +353,6 @@ def _choose_cores(cost_s, steps, chains):
 
 def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_accept=0.8,
           fn=None):
-    import pymc as pm
-    from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
-
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
@@ -408,9 +405,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_acce
 
 
 def _nutpie(model, *, draws, tune, chains, seed, initvals):
-    import pymc as pm
-
     try:
+        # local: nutpie is an optional extra (pip install janssen[nutpie])
         import nutpie  # noqa: F401
     except ImportError:
         raise EngineUnavailable("engine nutpie needs the optional package nutpie "
@@ -440,8 +436,6 @@ def _laplace(model, *, draws, chains, seed, initvals, fn=None):
 
 
 def _advi(model, *, draws, chains, seed, initvals, iterations=None, warm=True):
-    import pymc as pm
-
     t0 = time.perf_counter()
     layout = value_layout(model)
     kwargs = {"start": (initvals or [{}])[0]}

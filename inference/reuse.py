@@ -91,6 +91,8 @@ def _signature(model):
     Its random generators are identified in graph order. ``model.logp()``
     itself would do too, but costs ~0.4 s to build (PyMC's logp rewrites).
     """
+    # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
+    # fitting imports this module at its top and janssen check imports fitting
     from pytensor.graph.traversal import graph_inputs
     from pytensor.tensor.random.type import RandomType
 
@@ -112,6 +114,8 @@ def _names(spec):
 
 def same_structure(cm: CompiledModel, spec) -> bool:
     """Whether ``spec``'s model is ``cm``'s template up to the observed values."""
+    # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
+    # fitting imports this module at its top and janssen check imports fitting
     from pytensor.graph.basic import equal_computations
 
     if spec.shared or _names(spec) != cm.names:
@@ -130,6 +134,8 @@ def compile_model(spec) -> CompiledModel:
     The spec's model is changed in place (its observed data become shared
     variables holding the same values), so it fits exactly as before.
     """
+    # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
+    # fitting imports this module at its top and janssen check imports fitting
     import pytensor
 
     from .unconstrained import logp_dlogp
@@ -194,6 +200,7 @@ def compiled_spec(spec):
             models.append(models.pop(i))  # most recently used last
             return _use(cm, spec), cm.fn
     if spec.shared:  # settings of its own: compiled for this spec, not kept
+        # local: PyMC and PyTensor (.unconstrained) only once a fit compiles
         from .unconstrained import logp_dlogp
 
         return spec, logp_dlogp(spec.model)

@@ -36,6 +36,7 @@ SOURCES = ("stick_loops.py", "special.py", "friction.py")
 def source_key(directory=None) -> str:
     """Hex SHA-256 (16 digits) of :data:`SOURCES` (in ``directory``, by default this
     package's) and the Numba and Python versions."""
+    # local: Numba (+0.4–0.6 s) only when kernels are cached; janssen.models stays NumPy-only
     import numba
 
     here = Path(directory) if directory is not None else Path(__file__).resolve().parent
@@ -60,6 +61,7 @@ def _cache_class(directory: Path, key: str, name: str):
     """A Numba cache class that stores in ``directory`` and keys every entry on ``key``
     and ``name`` (closures built by one factory share a qualname, so the name keeps
     them apart: the column's and the slider's row drivers have the same signature)."""
+    # local: Numba (+0.4–0.6 s) only when kernels are cached; janssen.models stays NumPy-only
     from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
 
     class SourceKeyedLocator(_CacheLocator):

@@ -63,11 +63,16 @@ constant" is a statement about the column.
 """
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 
+from .friction import aging_exponent_of_product, force_min_level, humidity_law
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
+from .priors import prior_for
+from .stick import slider_peak_gap
 
 __all__ = ["MIN_AR_CYCLES", "DEFAULT_HEIGHT_M", "stick_slip_mask", "known_force_min",
            "force_min_anchor_velocity", "stickslip_held", "slider_stickslip_held",
@@ -194,10 +199,8 @@ def _force_min_level(builder, frame, held, stick, constants):
     moves the prior's argument by ``f_min_slope · Δ``, ~0.1 N for a slope the data
     allow, against a prior sd of 5 N: the fit does not feel it.
     """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
-
-    from .friction import force_min_level
-    from .priors import prior_for
 
     known = known_force_min(frame)
     v = frame["velocity_um_s"].to_numpy(float)
@@ -228,9 +231,8 @@ def _force_min_level(builder, frame, held, stick, constants):
 
 def _aging_products(builder, frame, held, constants):
     """``K·µs0(RH)`` and ``K·βs(RH)`` of every row (declares them and their RH slopes)."""
+    # PyTensor at model build only (pytensor.tensor +0.2 s): janssen check builds none
     import pytensor.tensor as pt
-
-    from .friction import humidity_law
 
     n = len(frame)
     rh = frame["rh_pct"].to_numpy(float) if "rh_pct" in frame else None
@@ -249,10 +251,11 @@ def _aging_products(builder, frame, held, constants):
 
 def column_stickslip(builder, frame, held, constants, observed):
     """Likelihood of the column stick-slip rows of ``frame`` (see the module docstring)."""
+    # PyMC, PyTensor and the Ops (which import PyTensor) at model build only: janssen
+    # check imports this module and builds none (pymc +1 s, pytensor.tensor +0.2 s)
     import pymc as pm
     import pytensor.tensor as pt
 
-    from .friction import aging_exponent_of_product
     from .stick_ops import continued_stick_time_tensor, peak_gap_tensor
 
     c, f = constants, frame
@@ -320,11 +323,12 @@ def slider_stickslip(builder, datasets, held, observed):
     record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
     uncertainty of ``µs0`` counts the cycles' correlation.
     """
+    # pandas, PyMC, PyTensor and the Ops at model build only: the models package stays
+    # NumPy-only on import (pandas +0.3 s, pymc +1 s), janssen check builds none
     import pandas as pd
     import pymc as pm
     import pytensor.tensor as pt
 
-    from .stick import slider_peak_gap
     from .stick_ops import slider_continued_stick_time_tensor
 
     files = [ds for ds in datasets if ds.kind == "slider_stickslip"]
@@ -420,9 +424,6 @@ def previous_cycle(f):
 
 def record_names(datasets, kind) -> list:
     """One variable-safe name per file of ``kind`` (its stem), in order, made unique."""
-    import re
-    from pathlib import Path
-
     names = []
     for ds in datasets:
         if ds.kind == kind:

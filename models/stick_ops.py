@@ -344,14 +344,12 @@ def slider_continued_stick_time_tensor(*, velocity_um_s, force_min_N, stiffness_
     As :func:`continued_stick_time_tensor`, with the slider's closed-form ``t_peak``
     and ``g″(t_peak)`` (:func:`.stick.slider_peak_gap`). Returns ``(t_s, regime)``.
     """
-    from .stick import slider_peak_gap
-
     kw = dict(velocity_um_s=velocity_um_s, force_min_N=force_min_N,
               stiffness_N_m=stiffness_N_m, normal_load_N=normal_load_N, mu_s0=mu_s0,
               beta_s=beta_s)
     t_root, regime = slider_stick_time_tensor(**kw)
     v, fmin, k, fn, mu0, beta = _tensor_inputs(*kw.values())
-    t_peak, gap = slider_peak_gap(velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k,
+    t_peak, gap = stick.slider_peak_gap(velocity_um_s=v, force_min_N=fmin, stiffness_N_m=k,
                                   normal_load_N=fn, mu_s0=mu0, beta_s=beta)
     curvature = slider_peak_curvature(t_peak_s=t_peak, normal_load_N=fn, beta_s=beta)
     return _continued(t_root, regime, t_peak, gap, curvature), regime
@@ -389,6 +387,8 @@ def register_numba() -> bool:
     if not stick.FAST_SOLVERS:
         return False
     try:
+        # local, inside try: the Numba backend is optional in PyTensor, and importing it
+        # imports Numba (+0.4–0.6 s), paid only when the Ops are registered
         from pytensor.link.numba.dispatch.basic import (
             numba_njit,
             register_funcify_default_op_cache_key,

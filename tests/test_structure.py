@@ -46,19 +46,6 @@ MIRRORED_FOLDERS = {"notebooks"}
 #: Test files directly in ``tests/``: the checks of the layout of the whole package.
 ROOT_TESTS = {"test_structure.py"}
 
-#: Modules whose function-local imports are being rewritten by other sessions (issue 14,
-#: the files outside this session's ownership): their unexplained imports are tolerated
-#: until the lead engineer empties this set. An entry with nothing left to tolerate fails
-#: the test, so the set can only shrink.
-LOCAL_IMPORTS_PENDING = {
-    "janssen.inference.engines",
-    "janssen.inference.reuse",
-    "janssen.models.kernel_cache",
-    "janssen.models.scene_stickslip",
-    "janssen.models.stick_ops",
-}
-
-
 def _setuptools_config() -> dict:
     return tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
 
@@ -109,9 +96,6 @@ def test_tests_mirror_the_packages():
 
 def test_function_local_imports_say_why():
     found = unexplained_local_imports(module_files(REPO, PACKAGES))
-    stale = sorted(LOCAL_IMPORTS_PENDING - set(found))
-    assert not stale, f"nothing left to tolerate in {stale}: remove from LOCAL_IMPORTS_PENDING"
-    found = {m: lines for m, lines in found.items() if m not in LOCAL_IMPORTS_PENDING}
     assert not found, (
         "function-local imports of heavy libraries or janssen modules without a comment "
         "saying why (move them to the module's top, or give the measured reason):\n  "
