@@ -313,8 +313,8 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
 def _trusted(fn):
     """``fn`` with its compiled function's input checks off (``trust_input``).
 
-    ``ValueGradFunction`` has no ``trust_input`` of its own (setting it, as
-    :func:`.unconstrained.logp_dlogp` does, reaches nothing): the PyTensor function
+    ``ValueGradFunction`` has no ``trust_input`` of its own (setting it on the
+    wrapper reaches nothing): the PyTensor function
     inside it checks and copies every input, 5 µs of a 15–50 µs gradient here and
     ~10 % of an SBC run's CPU (cProfile: ``_validate_inputs`` on 356 000 calls of 60
     column simulations). Every caller here passes a contiguous float64 vector of

@@ -49,7 +49,8 @@ def unravel_point(x, layout):
 def logp_dlogp(model):
     """Compiled ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector."""
     fn = model.logp_dlogp_function(ravel_inputs=True)
-    fn.trust_input = True
+    # (input checks stay on here; engines._trusted turns them off where every input
+    # is known to be a contiguous float64 vector of the layout)
     fn.set_extra_values({})
     return fn
 
