@@ -9,27 +9,27 @@ from . import determinism  # noqa: F401
 from .constants import PAPER, Constants
 from .friction import aging_exponent, mu_dynamic, mu_from_tilt, mu_static_aged
 from .janssen import (
-                      hydrostatic_weight,
-                      invert_janssen,
-                      janssen_argument,
-                      janssen_force,
-                      log_janssen_force,
-                      saturation_force,
+    hydrostatic_weight,
+    invert_janssen,
+    janssen_argument,
+    janssen_force,
+    log_janssen_force,
+    saturation_force,
 )
 from .special import dlog_exprel, exprel, log_exprel, log_exprel_prime
 from .stick import (
-                      HORIZON_S,
-                      Regime,
-                      StickSolution,
-                      continued_stick_time,
-                      slider_peak_gap,
-                      slider_stick_gap,
-                      slider_strength,
-                      solve_peak_gap,
-                      solve_slider_stick_time,
-                      solve_stick_time,
-                      stick_gap,
-                      strength,
+    HORIZON_S,
+    Regime,
+    StickSolution,
+    continued_stick_time,
+    slider_peak_gap,
+    slider_stick_gap,
+    slider_strength,
+    solve_peak_gap,
+    solve_slider_stick_time,
+    solve_stick_time,
+    stick_gap,
+    strength,
 )
 
 _TENSOR_FUNCTIONS = ("stick_time_tensor", "peak_gap_tensor", "slider_stick_time_tensor",
