@@ -589,9 +589,9 @@ def test_op_inside_a_pymc_model_has_finite_logp_and_dlogp():
 # ---------------------------------------------------------------------------
 # one loop, two runners: compiled (Numba) = interpreted (Python)
 # ---------------------------------------------------------------------------
-# Moved from tests/test_stability.py (now tests/inference/validation/), where the compiled kernels were a second copy
-# checked against a vectorised NumPy solver; the loops of stick_loops are now the
-# only copy, so the check is that Numba runs them as Python does.
+# Moved from test_stability.py (now in tests/inference/validation/), where the compiled
+# kernels were a second copy checked against a vectorised NumPy solver; the loops of
+# stick_loops are now the only copy, so the check is that Numba runs them as Python does.
 
 
 def _rows(n=20000, seed=2):
