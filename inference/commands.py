@@ -88,7 +88,7 @@ def _strict(args, failed: dict) -> None:
 def command_fit(args) -> int:
     """``janssen fit FILE... [--at ...] [--out DIR] [--json] [--strict]``."""
     # when the command runs: each loads only its own library (see the module docstring)
-    from .conditions import format_report, parse_at, table_notes
+    from .conditions import format_conditions, parse_at, table_notes
     from .fitting import (
         beta_s_notes,
         check_conditions,
@@ -119,7 +119,7 @@ def command_fit(args) -> int:
                  f"{len(result.inputs)} file(s), engine {result.engine}, "
                  f"{result.timing['wall_s']:.1f} s",
                  format_table(result.summary, result.ci_prob, labels=labels, notes=notes)]
-        extra = format_report(result.conditions, result.ci_prob)
+        extra = format_conditions(result.conditions, result.ci_prob)
         lines += [extra] if extra else []
         lines += [f"assumed for {path}: {'; '.join(what)}"
                   for path, what in result.assumed.items()]

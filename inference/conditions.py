@@ -27,7 +27,7 @@ from .summary import draw_summary, format_table
 __all__ = ["VARIABLES", "LEVELS", "RENAMED_AT_DATA", "parse_at", "check_at",
            "row_values", "reference_values", "parameter_conditions",
            "resolve_conditions", "quantities_at", "report", "describe", "table_notes",
-           "format_report", "SAME_VALUE_RTOL", "DEPENDS_ON"]
+           "format_conditions", "SAME_VALUE_RTOL", "DEPENDS_ON"]
 
 #: Condition variables of ``--at`` and their units.
 VARIABLES = {"velocity_um_s": "µm/s", "rh_pct": "%", "stick_time_s": "s"}
@@ -458,7 +458,7 @@ def table_notes(parameter_conditions, names) -> tuple:
     return labels, notes
 
 
-def format_report(reporting, ci_prob) -> str:
+def format_conditions(reporting, ci_prob) -> str:
     """The text under the fit table: the quantities at each condition set, then α,
     its local exponent and V_c, in the table's columns (no ESS: derived per draw)."""
     blocks = []

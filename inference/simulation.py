@@ -79,6 +79,7 @@ from ..models import (
     solve_stick_time,
 )
 from ..models.friction import force_min_level, humidity_law
+from ..models.model_builder import PRODUCTS
 from .errors import InputError, UsageError
 from .output import atomic_file
 from .reading import check_cells, parse_numbers, read_table
@@ -106,9 +107,10 @@ PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
 
 #: Products ``K × parameter`` that ``--set`` accepts instead of the parameter
 #: (the names of ``janssen fit``): ``--set K=1.08 --set p=0.14`` is
-#: ``mu_d_ref = 0.14/1.08``.
-PRODUCTS = {"p": "mu_d_ref", "q_b": "b", "q_rh": "c_rh", "p_s0": "mu_s0", "q_s": "beta_s",
-            "q_rh_beta_s": "c_rh_beta_s", "p_static": "mu_s_static"}
+#: ``mu_d_ref = 0.14/1.08``. Product name → parameter, from the models' one table
+#: (:data:`janssen.models.model_builder.PRODUCTS`, parameter → product).
+SETTABLE_PRODUCTS = {product: name for name, product in PRODUCTS.items()
+                     if name in PARAMETERS}
 
 #: Constants that ``--set`` accepts (fields of :class:`~janssen.models.Constants`).
 
@@ -452,8 +454,8 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 def parse_simulation_settings(settings) -> tuple[dict, dict]:
     """Split ``--set`` options into simulation parameters and constants
     (:func:`.settings.split_settings` with :data:`PARAMETERS`)."""
-    params, constant_values = split_settings(settings, (*PARAMETERS, *PRODUCTS))
-    return resolve_products(params, PRODUCTS), constant_values
+    params, constant_values = split_settings(settings, (*PARAMETERS, *SETTABLE_PRODUCTS))
+    return resolve_products(params, SETTABLE_PRODUCTS), constant_values
 
 
 def _format(values) -> list:

@@ -16,7 +16,9 @@ fail, naming the modules and lines, on
 - an import of a heavy library (:data:`helpers.structure.HEAVY_LIBRARIES`) or
   of a janssen module inside a function, without a comment on the same line or
   directly above its run of imports saying why it is not at the module's top (a
-  measured start-up cost, or an optional extra).
+  measured start-up cost, or an optional extra);
+- a public module-level name (constant, function, class) that two modules
+  define (one name, one meaning; each module's ``main`` excepted).
 
 Each check is also run on small made-up packages, so a test that passes here
 could have failed. Cost: well under a second.
@@ -35,6 +37,7 @@ from helpers.structure import (
     module_files,
     package_folders,
     private_imports,
+    public_names_defined_twice,
     unexplained_local_imports,
 )
 
@@ -100,6 +103,28 @@ def test_function_local_imports_say_why():
         "function-local imports of heavy libraries or janssen modules without a comment "
         "saying why (move them to the module's top, or give the measured reason):\n  "
         + "\n  ".join(f"{m}, {line}" for m in sorted(found) for line in found[m]))
+
+
+def test_no_public_name_means_two_things():
+    """A public name (a constant, function or class) is defined in one module only:
+    ``SCENES`` once meant three things and ``PRODUCTS`` two opposite mappings."""
+    found = public_names_defined_twice(module_files(REPO, PACKAGES))
+    assert not found, ("public names defined in more than one module (rename one, or "
+                       "import the other):\n  " + "\n  ".join(
+                           f"{name}: {', '.join(where)}" for name, where in sorted(found.items())))
+
+
+def test_checker_finds_a_name_defined_twice(tmp_path):
+    modules = _package(tmp_path, {
+        "__init__.py": "from .a import TABLE\n",
+        "a.py": "TABLE = {'p': 'mu'}\ndef main():\n    pass\n_helper = 1\n",
+        "b.py": "TABLE = {'mu': 'p'}\ndef main():\n    pass\n_helper = 2\n",
+        "c.py": "from .a import TABLE\nclass Fit:\n    pass\n",
+        "d.py": "def Fit():\n    pass\n",
+    })
+    assert public_names_defined_twice(modules) == {
+        "TABLE": ["janssen.models.a", "janssen.models.b"],
+        "Fit": ["janssen.models.c", "janssen.models.d"]}
 
 
 def test_version_is_exposed():

@@ -57,7 +57,7 @@ __all__ = ["SCALABLE", "CompiledLaw", "compile_law", "observations_as_shared", "
 #: Parameters whose prior width the sensitivity analysis scales (shared factors).
 SCALABLE = ("K", "K_dyn", "kappa")
 
-_SAMPLE_DIMS = ("chain", "draw")
+SAMPLE_DIMS = ("chain", "draw")
 
 
 @dataclass
@@ -160,7 +160,7 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
         scales = _prior_scale_terms(spec)
         fn = logp_dlogp(spec.model)
         names, loglik, scaling = _loglik_function(spec.model, scales)
-        forward = forward_transforms(spec.model, batch_ndim=len(_SAMPLE_DIMS))
+        forward = forward_transforms(spec.model, batch_ndim=len(SAMPLE_DIMS))
     anchor = spec.shared.get("k_anchor_decades")
     return CompiledLaw(law=law, spec=spec, fn=fn, loglik=(names, loglik), forward=forward,
                        prior_scaling=scaling,
@@ -257,7 +257,7 @@ def prior_scaling_terms(cl: CompiledLaw, posterior, factors) -> np.ndarray:
 def unconstrained_draws(cl: CompiledLaw, posterior) -> np.ndarray:
     """The posterior's draws in the unconstrained space, shape (chain, draw, d)."""
     post = posterior.to_dataset() if hasattr(posterior, "to_dataset") else posterior
-    post = post.transpose(*_SAMPLE_DIMS, ...)
+    post = post.transpose(*SAMPLE_DIMS, ...)
     draws = to_unconstrained(cl.forward, {rv: post[rv].values for rv in cl.forward})
     return np.stack([np.asarray(draws[n], float) for n in cl.value_names], axis=-1)
 
@@ -270,7 +270,7 @@ def _log_likelihood_group(cl, tree):
     out = {}
     for name, v in zip(names, values, strict=True):
         dim = f"{name}_dim_0"
-        out[name] = xr.DataArray(v.reshape(chains, draws, -1), dims=(*_SAMPLE_DIMS, dim),
+        out[name] = xr.DataArray(v.reshape(chains, draws, -1), dims=(*SAMPLE_DIMS, dim),
                                  coords={dim: np.arange(v.shape[1])})
     return xr.Dataset(out)
 

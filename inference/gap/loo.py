@@ -19,12 +19,11 @@ from pytensor.graph.replace import vectorize_graph
 from scipy.special import logsumexp
 
 from ..unconstrained import forward_transforms, to_unconstrained
-from .compiled import batched_logp, unconstrained_draws
+from .compiled import SAMPLE_DIMS, batched_logp, unconstrained_draws
 
 __all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo"]
 
 
-_SAMPLE_DIMS = ("chain", "draw")
 
 #: arviz's errors for a tail PSIS cannot fit: a constant tail, fewer than 5 tail draws.
 _UNFITTABLE_TAIL = ("All tail values are the same", "n_draws_tail must be at least 5")
@@ -106,10 +105,10 @@ def psis_log_weights(tree, var_name="joint", *, r_eff=None):
     degenerate : int
         Observations whose tail could not be fitted (raw weights; k̂ = ±inf).
     """
-    ll = tree["log_likelihood"][var_name].transpose(*_SAMPLE_DIMS, "observation")
+    ll = tree["log_likelihood"][var_name].transpose(*SAMPLE_DIMS, "observation")
     r_eff = relative_efficiency(tree) if r_eff is None else r_eff
     try:
-        log_weights, pareto_k = ll.azstats.psislw(r_eff=r_eff, dim=list(_SAMPLE_DIMS))
+        log_weights, pareto_k = ll.azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
     except ValueError as err:
         if not any(m in str(err) for m in _UNFITTABLE_TAIL):
             raise
@@ -138,8 +137,8 @@ def _per_observation(tree, ll, r_eff):
     for i in range(values.shape[-1]):
         column = ll.isel(observation=[i])
         try:
-            w, ki = column.azstats.psislw(r_eff=r_eff, dim=list(_SAMPLE_DIMS))
-            lw[..., i] = w.transpose(*_SAMPLE_DIMS, "observation").values[..., 0]
+            w, ki = column.azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
+            lw[..., i] = w.transpose(*SAMPLE_DIMS, "observation").values[..., 0]
             k[i] = float(ki.values[0])
             if np.isnan(k[i]):
                 k[i], degenerate = np.inf, degenerate + 1
@@ -149,9 +148,9 @@ def _per_observation(tree, ll, r_eff):
             w, k[i] = _unsmoothed(values[..., i].reshape(-1), draws_distinct)
             lw[..., i] = w.reshape(values.shape[:-1])
             degenerate += 1
-    dims = (*_SAMPLE_DIMS, "observation")
+    dims = (*SAMPLE_DIMS, "observation")
     log_weights = xr.DataArray(lw, dims=dims, coords=ll.coords).transpose("observation",
-                                                                          *_SAMPLE_DIMS)
+                                                                          *SAMPLE_DIMS)
     pareto_k = xr.DataArray(k, dims=("observation",),
                             coords={c: v for c, v in ll.coords.items()
                                     if v.dims == ("observation",)})
@@ -170,9 +169,9 @@ def joint_log_likelihood(tree):
     parts = []
     for name in sorted(ll.data_vars):
         da = ll[name]
-        (obs_dim,) = [d for d in da.dims if d not in _SAMPLE_DIMS]
+        (obs_dim,) = [d for d in da.dims if d not in SAMPLE_DIMS]
         parts.append(da.rename({obs_dim: "observation"}).drop_vars("observation"))
-    joint = xr.concat(parts, dim="observation").transpose(*_SAMPLE_DIMS, "observation")
+    joint = xr.concat(parts, dim="observation").transpose(*SAMPLE_DIMS, "observation")
     return xr.DataTree.from_dict({"posterior": tree["posterior"].to_dataset(),
                                   "log_likelihood": xr.Dataset({"joint": joint})})
 
@@ -188,8 +187,8 @@ def _built_functions(spec, tree, names):
     """
     model = spec.model
     value_vars = list(model.value_vars)
-    post = tree["posterior"].to_dataset().transpose(*_SAMPLE_DIMS, ...)
-    forward = forward_transforms(model, batch_ndim=len(_SAMPLE_DIMS))
+    post = tree["posterior"].to_dataset().transpose(*SAMPLE_DIMS, ...)
+    forward = forward_transforms(model, batch_ndim=len(SAMPLE_DIMS))
     draws = to_unconstrained(forward, {rv: post[rv].values for rv in forward})
     u = np.stack([np.asarray(draws[v.name], dtype=float) for v in value_vars], axis=-1)
     q = pt.dmatrix("q")
@@ -213,19 +212,19 @@ def _compiled_functions(cl, tree):
 
 def _moment_match_functions(u, f_logp, f_loglik, value_names):
     """``upars`` and the two callables :func:`arviz.loo_moment_match` takes."""
-    upars = xr.DataArray(u, dims=(*_SAMPLE_DIMS, "upar"), coords={"upar": list(value_names)})
+    upars = xr.DataArray(u, dims=(*SAMPLE_DIMS, "upar"), coords={"upar": list(value_names)})
 
     def flat(u):
-        u = u.transpose(*_SAMPLE_DIMS, ...)
+        u = u.transpose(*SAMPLE_DIMS, ...)
         return u, np.ascontiguousarray(u.values.reshape(-1, u.shape[-1]))
 
     def log_prob(u):
         u, x = flat(u)
-        return xr.DataArray(f_logp(x).reshape(u.shape[:2]), dims=_SAMPLE_DIMS)
+        return xr.DataArray(f_logp(x).reshape(u.shape[:2]), dims=SAMPLE_DIMS)
 
     def log_lik_i(u, i):
         u, x = flat(u)
-        return xr.DataArray(f_loglik(x)[:, int(i)].reshape(u.shape[:2]), dims=_SAMPLE_DIMS)
+        return xr.DataArray(f_loglik(x)[:, int(i)].reshape(u.shape[:2]), dims=SAMPLE_DIMS)
 
     return upars, log_prob, log_lik_i
 

@@ -42,11 +42,11 @@ from arviz_base import from_dict
 from scipy.special import logsumexp
 
 from ..summary import summarize
+from .compiled import SAMPLE_DIMS
 from .loo import joint_log_likelihood, psis_log_weights, relative_efficiency
 
 __all__ = ["smoothed_log_weights", "reweighted_fit", "reweighted_loo", "good_k"]
 
-_SAMPLE_DIMS = ("chain", "draw")
 
 
 def good_k(n_draws) -> float:
@@ -90,7 +90,7 @@ def reweighted_fit(fit, log_weights, *, seed, settings):
     base fit. ``settings`` goes into ``timing["settings"]`` (the factors and
     anchor the draws now stand for).
     """
-    post = fit.tree["posterior"].to_dataset().transpose(*_SAMPLE_DIMS, ...)
+    post = fit.tree["posterior"].to_dataset().transpose(*SAMPLE_DIMS, ...)
     chains, draws = post.sizes["chain"], post.sizes["draw"]
     idx = _systematic_indices(log_weights, chains * draws, np.random.default_rng(seed))
     idx = np.random.default_rng([seed, 1]).permutation(idx)  # no order across chains
@@ -131,8 +131,8 @@ def reweighted_loo(fit, log_w, *, base=None):
         did not correct (a refit's moment matching would be needed there).
     """
     tree = joint_log_likelihood(fit.tree)
-    ll = tree["log_likelihood"]["joint"].transpose(*_SAMPLE_DIMS, "observation")
-    w = xr.DataArray(np.asarray(log_w, float).reshape(ll.shape[:2]), dims=_SAMPLE_DIMS)
+    ll = tree["log_likelihood"]["joint"].transpose(*SAMPLE_DIMS, "observation")
+    w = xr.DataArray(np.asarray(log_w, float).reshape(ll.shape[:2]), dims=SAMPLE_DIMS)
     r_eff = relative_efficiency(tree)
 
     def psis_loo(weights):

@@ -44,7 +44,7 @@ from ...models.trace import simulate_trace
 from ..events import find_events
 from ..output import atomic_file
 
-__all__ = ["run_benchmark", "main"]
+__all__ = ["time_detection", "run_process_benchmark", "main"]
 
 SIZES = (10_000, 30_000, 100_000, 300_000, 1_000_000)
 RATE_HZ = 100.0
@@ -59,7 +59,7 @@ def _simulated(n, seed):
                           force_min_sd_N=0.03, jitter=0.5, seed=seed)
 
 
-def run_benchmark(sizes=SIZES, repeats=5, seed=0) -> pd.DataFrame:
+def time_detection(sizes=SIZES, repeats=5, seed=0) -> pd.DataFrame:
     """Median wall time of ``find_events`` for each record length (a DataFrame)."""
     rows = []
     for n in sizes:
@@ -210,7 +210,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = run_benchmark(repeats=args.repeats)
+    table = time_detection(repeats=args.repeats)
     print(table.to_string(index=False, formatters={
         "median_s": "{:.4f}".format, "min_s": "{:.4f}".format,
         "ns_per_sample": "{:.0f}".format}))

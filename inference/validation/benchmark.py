@@ -52,7 +52,7 @@ from janssen.models.stick import solve_stick_time
 from scipy.optimize import curve_fit
 
 from ..engines import GRID_MAX_DIM, grid_quadrature, run_engine
-from ..gap.timing import time_gap as time_gap_command
+from ..gap.timing import time_gap
 from ..loading import load_datasets
 from ..output import atomic_directory
 from .stability import format_stability, run_stability
@@ -231,7 +231,7 @@ def _worst(rows, key):
     return r[key], r["parameter"]
 
 
-def format_table(rows) -> str:
+def format_benchmark(rows) -> str:
     """The benchmark rows as an aligned text table (failed engines say so)."""
     head = (f"{'scene':<10}{'engine':<10}{'budget':>7}{'wall_s':>9}{'excl_s':>9}"
             f"{'mean_err[sd]':>14}{'sd_rel_err':>12}  worst (mean / sd)")
@@ -506,7 +506,7 @@ def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
 
     ``speed``: :func:`speed_table` (the issue-16 table; SBC rows if ``sbc``,
     stick-slip rows if ``stickslip``). Also ``janssen --help``, ``janssen
-    check`` and (if ``stickslip``) the whole ``janssen gap`` (:func:`time_gap`).
+    check`` and (if ``stickslip``) the whole ``janssen gap`` (:func:`gap_speed`).
     """
     out = {"speed": speed_table(repeats=repeats, sbc=sbc, stickslip_sbc=stickslip)}
     pair = out["speed"][0]
@@ -518,15 +518,15 @@ def time_commands(*, repeats=3, stickslip=True, sbc=True) -> dict:
     out["check_s"] = min(_timed(_janssen_cmd() + ["check", str(data_path("stickslip.csv"))])[0]
                          for _ in range(3))
     if stickslip:
-        out.update(time_gap(repeats=repeats))
+        out.update(gap_speed(repeats=repeats))
     return out
 
 
-def time_gap(repeats=3) -> dict:
+def gap_speed(repeats=3) -> dict:
     """Wall and CPU time of the whole ``janssen gap`` of the four bundled files
     (:func:`janssen.inference.gap.timing.time_gap`: fresh processes, medians,
     run_gap's phases). Measured, never asserted: the figure depends on the load."""
-    return time_gap_command(repeats=repeats, echo=None)
+    return time_gap(repeats=repeats, echo=None)
 
 
 # ---------------------------------------------------------------------------
@@ -626,7 +626,7 @@ def write_benchmark(out, *, quick=False, log=None) -> str:
         pd.DataFrame(stability).to_csv(tmp / "stability.csv", index=False)
         (tmp / "speed.json").write_text(json.dumps(speed, indent=2) + "\n")
         plot_error_vs_time(rows, tmp / "error_vs_time.png")
-    lines = [format_table(rows), "", format_stability(stability)]
+    lines = [format_benchmark(rows), "", format_stability(stability)]
     if speed:
         lines += ["", format_speed(speed["speed"]),
                   f"janssen --help {speed['help_s']:.2f} s, janssen check {speed['check_s']:.2f} s"]

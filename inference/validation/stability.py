@@ -55,15 +55,15 @@ from ..unconstrained import (
     value_layout,
 )
 
-__all__ = ["CASES", "QUICK_CASES", "BENCH_QUICK_CASES", "make_case", "run_case", "run_stability",
-           "format_stability", "naive_ridge_model", "Z_MAX", "CLOUD_SDS"]
+__all__ = ["STABILITY_CASES", "QUICK_CASES", "BENCH_QUICK_CASES", "make_case", "run_case",
+           "run_stability", "format_stability", "naive_ridge_model", "Z_MAX", "CLOUD_SDS"]
 
 #: Truth counts as recovered when every identified parameter is within Z_MAX sds.
 Z_MAX = 3.5
 #: Half width of the cloud of points, in Laplace sds, where logp and dlogp are checked.
 CLOUD_SDS = 10.0
 
-CASES = ("tall_column", "near_zero_friction", "saturation", "five_decades",
+STABILITY_CASES = ("tall_column", "near_zero_friction", "saturation", "five_decades",
          "stick_0p1_to_1e5", "transition", "ridge", "tiny_sd")
 #: Cases cheap enough for ``--quick`` (no stick-time solver in the loop).
 QUICK_CASES = ("tall_column", "near_zero_friction", "saturation", "five_decades", "ridge",
@@ -109,7 +109,7 @@ def _transition_velocity(*, force_min, p_s0, q_s, height_m=0.077):
 
 def make_case(name, seed=0):
     """``(frame, truth, what)`` of a case: the simulated data and the true parameters."""
-    rng = np.random.default_rng([seed, CASES.index(name)])
+    rng = np.random.default_rng([seed, STABILITY_CASES.index(name)])
     R = 0.018
     if name == "tall_column":
         heights = R * np.geomspace(0.06, 50, 16)
@@ -152,7 +152,7 @@ def make_case(name, seed=0):
         heights = np.arange(10, 160, 10) * 1e-3
         return (_column_frame(rng, heights_m=heights, p=0.1404, noise=1e-5),
                 {"p": 0.1404}, "noise 1e-5: sd/mean ~ 1e-6")
-    raise ValueError(f"unknown stability case {name!r}; known: {', '.join(CASES)}")
+    raise ValueError(f"unknown stability case {name!r}; known: {', '.join(STABILITY_CASES)}")
 
 
 def _datasets(frame):
@@ -260,7 +260,7 @@ def run_stability(*, quick=False, seed=0) -> list:
     the naive (K, µ) ridge under plain ``pm.sample()``."""
     draws = 300 if quick else 1000
     rows = [run_case(name, draws=draws, seed=seed)
-            for name in (BENCH_QUICK_CASES if quick else CASES)]
+            for name in (BENCH_QUICK_CASES if quick else STABILITY_CASES)]
     rows.append(run_case("ridge", draws=draws, seed=seed, naive=True))
     return rows
 

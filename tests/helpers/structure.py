@@ -307,3 +307,32 @@ def unexplained_local_imports(modules: dict) -> dict:
         if found:
             out[name] = found
     return out
+
+
+# ---------------------------------------------------------------------------
+# one meaning per public name
+# ---------------------------------------------------------------------------
+
+#: Public names every runnable module may define for itself (``python -m ...``).
+ENTRY_POINTS = frozenset({"main"})
+
+
+def public_names_defined_twice(modules: dict) -> dict:
+    """``{name: [modules]}`` of public module-level names (functions, classes,
+    assigned names) that more than one module defines; a re-export (an import)
+    is not a definition, and :data:`ENTRY_POINTS` are exempt."""
+    defined = {}
+    for module, path in modules.items():
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names = [node.name]
+            elif isinstance(node, ast.Assign):
+                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                names = [node.target.id]
+            else:
+                continue
+            for name in names:
+                if not name.startswith("_") and name not in ENTRY_POINTS:
+                    defined.setdefault(name, []).append(module)
+    return {name: where for name, where in defined.items() if len(where) > 1}
