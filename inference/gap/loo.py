@@ -24,7 +24,6 @@ from .compiled import SAMPLE_DIMS, batched_logp, unconstrained_draws
 __all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo"]
 
 
-
 #: arviz's errors for a tail PSIS cannot fit: a constant tail, fewer than 5 tail draws.
 _UNFITTABLE_TAIL = ("All tail values are the same", "n_draws_tail must be at least 5")
 

@@ -48,7 +48,6 @@ from .loo import joint_log_likelihood, psis_log_weights, relative_efficiency
 __all__ = ["smoothed_log_weights", "reweighted_fit", "reweighted_loo", "good_k"]
 
 
-
 def good_k(n_draws) -> float:
     """PSIS's threshold min(1 − 1/log10 S, 0.7) for S draws (Vehtari et al. 2024)."""
     return float(min(1.0 - 1.0 / np.log10(n_draws), 0.7))
