@@ -65,7 +65,35 @@ __all__ = ["StickTimeOp", "PeakTimeOp", "FusedRowsOp", "stick_time_tensor", "pea
            "slider_continued_stick_time_tensor", "register_numba"]
 
 
-class StickTimeOp(Op):
+class _RowsWithJacobianOp(Op):
+    """An Op of a row loop whose last output is the Jacobian of its first:
+    ``jac[j] = d(output 0)/d(input j)``, computed by the loop in closed form, so
+    the gradient is the cotangent of output 0 times those rows (the other
+    outputs, a regime or a slope, carry none through here)."""
+
+    @staticmethod
+    def _row_outputs(inputs, jac_rows, *, regime):
+        """``(inputs as float64 tensors, output types)``: output 0, the int8 regime
+        (if ``regime``), and the ``(jac_rows, ...)`` Jacobian."""
+        inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
+        ndim = inputs[0].ndim
+        types = [pt.TensorType("float64", shape=(None,) * ndim)]
+        if regime:
+            types.append(pt.TensorType("int8", shape=(None,) * ndim))
+        types.append(pt.TensorType("float64", shape=(jac_rows,) + (None,) * ndim))
+        return inputs, [t() for t in types]
+
+    def pullback(self, inputs, outputs, cotangents):
+        if not isinstance(cotangents[-1].type, DisconnectedType):
+            raise NotImplementedError(f"{type(self).__name__}: the Jacobian output has no "
+                                      "gradient")
+        if isinstance(cotangents[0].type, DisconnectedType):
+            return [pt.zeros_like(x) for x in inputs]
+        jac = outputs[-1]
+        return [cotangents[0] * jac[j] for j in range(len(inputs))]
+
+
+class StickTimeOp(_RowsWithJacobianOp):
     """Larger root of ``g(t)`` per row, the regime (:class:`.stick.Regime`) and
     ``dt/dθ``, for the strength law ``law`` (``"column"`` or ``"slider"``).
 
@@ -85,12 +113,7 @@ class StickTimeOp(Op):
         self.law = law
 
     def make_node(self, *inputs):
-        inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
-        ndim = inputs[0].ndim
-        t_type = pt.TensorType("float64", shape=(None,) * ndim)
-        r_type = pt.TensorType("int8", shape=(None,) * ndim)
-        jac_type = pt.TensorType("float64", shape=(6,) + (None,) * ndim)
-        return Apply(self, inputs, [t_type(), r_type(), jac_type()])
+        return Apply(self, *self._row_outputs(inputs, 6, regime=True))
 
     def perform(self, node, inputs, outputs):
         c = self.constants
@@ -110,14 +133,6 @@ class StickTimeOp(Op):
 
     def connection_pattern(self, node):
         return [[True, False, True] for _ in node.inputs]
-
-    def pullback(self, inputs, outputs, cotangents):
-        if not isinstance(cotangents[2].type, DisconnectedType):
-            raise NotImplementedError("StickTimeOp: the Jacobian output has no gradient")
-        if isinstance(cotangents[0].type, DisconnectedType):
-            return [pt.zeros_like(x) for x in inputs]
-        jac = outputs[2]
-        return [cotangents[0] * jac[j] for j in range(len(inputs))]
 
 
 class PeakTimeOp(Op):
@@ -165,7 +180,7 @@ class PeakTimeOp(Op):
         return grads
 
 
-class FusedRowsOp(Op):
+class FusedRowsOp(_RowsWithJacobianOp):
     """One output per row of the column law and its Jacobian, from one fused row loop.
 
     ``kind`` is ``"continued"``: the stick time continued through the transition
@@ -185,14 +200,7 @@ class FusedRowsOp(Op):
         self.kind = kind
 
     def make_node(self, *inputs):
-        inputs = [pt.as_tensor_variable(a, dtype="float64") for a in inputs]
-        ndim = inputs[0].ndim
-        out = pt.TensorType("float64", shape=(None,) * ndim)
-        jac = pt.TensorType("float64", shape=(5,) + (None,) * ndim)
-        if self.kind == "continued":
-            regime = pt.TensorType("int8", shape=(None,) * ndim)
-            return Apply(self, inputs, [out(), regime(), jac()])
-        return Apply(self, inputs, [out(), jac()])
+        return Apply(self, *self._row_outputs(inputs, 5, regime=self.kind == "continued"))
 
     def perform(self, node, inputs, outputs):
         rows = continued_rows if self.kind == "continued" else peak_gap_rows
@@ -207,14 +215,6 @@ class FusedRowsOp(Op):
         if self.kind == "continued":
             return [[True, False, True] for _ in node.inputs]
         return [[True, True] for _ in node.inputs]
-
-    def pullback(self, inputs, outputs, cotangents):
-        jac = outputs[-1]
-        if not isinstance(cotangents[-1].type, DisconnectedType):
-            raise NotImplementedError("FusedRowsOp: the Jacobian output has no gradient")
-        if isinstance(cotangents[0].type, DisconnectedType):
-            return [pt.zeros_like(x) for x in inputs]
-        return [cotangents[0] * jac[j] for j in range(len(inputs))]
 
 
 _OP_CACHE: dict = {}
