@@ -717,10 +717,11 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
         kind = "stickslip"
     frame = frame.reset_index(drop=True)
     # "given": the dataset's columns that the record supplies (the reduction
-    # makes force_min_N, force_max_N from the samples; the height is the
-    # default unless the record has one), so that the report's assumptions
-    # name only what was really assumed
-    given = tuple(c for c in frame.columns if c != "height_mm" or c in in_file)
+    # makes force_min_N, force_max_N or the steady force from the samples; the
+    # height is the default unless the record has one, the direction always), so
+    # that the report's assumptions name what was assumed and nothing else
+    defaulted = {"direction"} | ({"height_mm"} - set(in_file))
+    given = tuple(c for c in frame.columns if c not in defaulted)
     return Dataset(path=Path(path), scene=kind, kind=kind, frame=frame,
                    rows=np.arange(2, len(frame) + 2), given=given, **read)
 

@@ -78,6 +78,15 @@ def test_a_record_reports_only_the_columns_it_lacks(traces, tmp_path):
     assert d.frame["height_mm"].iloc[0] == 80.0
     said = " | ".join(assumptions(d))
     assert "no height_mm" not in said and "force_min_N" not in said, said
+    t = np.arange(0, 60, 0.01)
+    steady = tmp_path / "steady.csv"
+    noise = 0.003 * np.random.default_rng(0).normal(size=t.size)
+    pd.DataFrame({"time_s": t, "force_N": 7.378 + noise,
+                  "velocity_um_s": 50.0}).to_csv(steady, index=False)
+    (d,) = load_inputs([steady])
+    said = " | ".join(assumptions(d))
+    assert d.kind == "column" and "no direction" in said, f"{d.kind}: {said}"
+    assert "no velocity_um_s" not in said, said
 
 
 REAL = REPO / "data" / "real"
