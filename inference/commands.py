@@ -51,6 +51,15 @@ def _fit_options(args):
     return fixed, constants, parse_priors(args.prior)
 
 
+def _cache_compiles() -> None:
+    """Rewritten graphs from the on-disk cache (:mod:`.compile_cache`) for this command:
+    the commands that compile models (fit, gap, sbc, benchmark) turn it on."""
+    # when the command runs: PyTensor is imported only by the commands that compile
+    from .compile_cache import enable
+
+    enable()
+
+
 def _note(datasets) -> None:
     """The ignored-columns / how-read note line on stderr (after the work: a run
     that fails prints its error line only)."""
@@ -99,6 +108,8 @@ def command_fit(args) -> int:
         write_outputs,
     )
     from .summary import format_footer, format_table
+
+    _cache_compiles()
 
     fixed, constants, priors = _fit_options(args)
     requested = parse_at(args.at)
@@ -174,6 +185,8 @@ def command_gap(args) -> int:
     # when the command runs: each loads only its own library (see the module docstring)
     from .gap import format_report, gap_json, load_in_order, run_gap, write_gap_outputs
 
+    _cache_compiles()
+
     fixed, constants, priors = _fit_options(args)
     datasets = load_in_order(args.files)
     result = run_gap(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
@@ -219,6 +232,8 @@ def command_sbc(args) -> int:
     # when the command runs: each loads only its own library (see the module docstring)
     from .validation.calibration import format_sbc_table, run_sbc, sbc_json, write_sbc_outputs
 
+    _cache_compiles()
+
     _out_folder(args.out)  # before minutes of simulations, not after
     step = max(1, args.sims // 10)
     t0 = time.perf_counter()
@@ -241,6 +256,8 @@ def command_benchmark(args) -> int:
     """``janssen benchmark [--out DIR] [--quick]``."""
     # when the command runs: each loads only its own library (see the module docstring)
     from .validation.benchmark import write_benchmark
+
+    _cache_compiles()
 
     print(write_benchmark(args.out, quick=args.quick,
                           log=lambda line: print(line, file=sys.stderr)))

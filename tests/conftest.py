@@ -7,7 +7,7 @@ Every in-process fit of the session reuses the compiled model of its design
 
 import pytest
 from helpers.checks import INPUT_KINDS
-from janssen.inference import reuse
+from janssen.inference import compile_cache, reuse
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -24,3 +24,12 @@ def _compile_once_per_design():
 def input_kind(request):
     """Input type of the array arguments: ndarray, TensorConstant or TensorVariable."""
     return request.param
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _rewritten_graphs_from_the_cache():
+    """The session compiles through the on-disk graph cache, as the command line does
+    (:mod:`janssen.inference.compile_cache`; a cached graph computes what a fresh one
+    does, bit for bit: ``tests/inference/test_compile_cache.py``)."""
+    with compile_cache.enabled():
+        yield

@@ -103,6 +103,7 @@ from pymc.pytensorf import compile as pm_compile
 from pymc.pytensorf import reseed_rngs
 from pytensor.tensor.random.type import RandomGeneratorType
 
+from .. import compile_cache
 from ..engines import ENGINES, quiet_pymc, run_engine
 from ..errors import InputError, UsageError
 from ..loading import load_dataset
@@ -408,6 +409,12 @@ def _stop_pool(pool):
         proc.join(timeout=2.0)  # worker prints lands after the interrupted line
 
 
+def _worker_start(graphs):
+    """A pool worker compiles through the parent's graph cache (if it has one on)."""
+    if graphs is not None:
+        compile_cache.enable(graphs)
+
+
 def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POOL_RESTARTS):
     """Yield one record per task, serially or on a process pool of ``workers``.
 
@@ -428,7 +435,9 @@ def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POO
     while fresh or suspects:
         # spawn: a fresh interpreter per worker, no forked PyTensor/BLAS state
         pool = ProcessPoolExecutor(max_workers=workers,
-                                   mp_context=multiprocessing.get_context("spawn"))
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_start,
+                                   initargs=(compile_cache.current_directory(),))
         running, lost = {}, []
         try:
             while (fresh or suspects or running) and not lost:

@@ -1,0 +1,264 @@
+"""The on-disk cache of rewritten graphs (inference/compile_cache.py) changes no result.
+
+A function compiled from a cache entry must compute what the freshly
+rewritten one computes, bit for bit (values and gradients of a model's
+``logp, ∇logp`` at several points, NUTS draws of a whole ``janssen fit``);
+the key must be the same in another process (other hash seed) and differ
+when a constant, an input's type or janssen's source changes, but not when
+a shared variable's value changes (one entry serves every dataset of a
+design, and the function then reads the new value); a corrupt entry or an
+unwritable folder must fall back to the ordinary compile.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytensor
+import pytensor.tensor as pt
+import pytest
+from helpers import datasets
+from janssen.inference import compile_cache
+from janssen.inference.loading import load_dataset
+from janssen.inference.unconstrained import logp_dlogp
+from janssen.models.scenes import build_model
+from pytensor.compile.maker import FunctionMaker
+from pytensor.compile.mode import Mode
+
+
+@pytest.fixture(autouse=True)
+def _store_every_graph(monkeypatch):
+    """The small graphs here rewrite faster than the threshold for storing."""
+    monkeypatch.setattr(compile_cache, "MIN_REWRITE_S", 0.0)
+
+
+@pytest.fixture
+def cache(tmp_path):
+    """The cache on in an empty folder of its own; the session's state afterwards."""
+    before = compile_cache.is_enabled() and compile_cache._STATE["directory"]
+    directory = tmp_path / "graphs"
+    compile_cache.enable(directory)
+    yield directory
+    if before:
+        compile_cache.enable(before)
+    else:
+        compile_cache.disable()
+
+
+def _counts():
+    return dict(compile_cache.statistics())
+
+
+def _delta(before, key):
+    return compile_cache.statistics().get(key, 0) - before.get(key, 0)
+
+
+def _model(tmp_path):
+    return build_model([load_dataset(datasets.column_heights(tmp_path))]).model
+
+
+def _points(n, d):
+    return np.random.default_rng(3).normal(scale=0.4, size=(n, d))
+
+
+def test_a_cached_logp_and_gradient_equal_the_rewritten_ones(tmp_path, cache):
+    model = _model(tmp_path)
+    before = _counts()
+    fresh = logp_dlogp(model)
+    assert _delta(before, "stores") >= 1, f"nothing stored: {compile_cache.statistics()}"
+    before = _counts()
+    cached = logp_dlogp(model)
+    assert _delta(before, "hits") >= 1, f"no hit: {compile_cache.statistics()}"
+    for x in _points(5, sum(np.size(v) for v in model.initial_point().values())):
+        lp_f, g_f = fresh(x)
+        lp_c, g_c = cached(x)
+        assert lp_c == lp_f and np.array_equal(g_c, g_f), (
+            f"cached logp/grad differ at {x}: logp {lp_c} vs {lp_f}, "
+            f"max |Δgrad| {np.max(np.abs(g_c - g_f))}")
+
+
+def test_one_entry_serves_new_shared_values_and_reads_them(cache):
+    data = pytensor.shared(np.array([1.0, 2.0, 3.0]), name="data", shape=(3,))
+    x = pt.dvector("x")
+    out = pt.sum(pt.exp(x) * data) + pt.log1p(pt.sum(x ** 2))
+    before = _counts()
+    f1 = pytensor.function([x], out)
+    key_stores = _delta(before, "stores")
+    data.set_value(np.array([4.0, -1.0, 0.5]))
+    before = _counts()
+    f2 = pytensor.function([x], out)
+    hits = _delta(before, "hits")
+    point = np.array([0.1, -0.2, 0.3])
+    expected = np.sum(np.exp(point) * [4.0, -1.0, 0.5]) + np.log1p(np.sum(point ** 2))
+    assert key_stores == 1 and hits == 1, f"stores {key_stores}, hits {hits} (want 1, 1)"
+    assert np.isclose(f2(point), expected, rtol=1e-14), f"{f2(point)} != {expected}"
+    assert f1(point) == f2(point), "the first function does not read the new value"
+
+
+def test_a_constant_of_another_value_is_another_entry(cache):
+    x = pt.dvector("x")
+    before = _counts()
+    f1 = pytensor.function([x], pt.sum(pt.exp(x) * np.array([1.0, 2.0])))
+    f2 = pytensor.function([x], pt.sum(pt.exp(x) * np.array([1.0, 2.5])))
+    assert _delta(before, "hits") == 0, "a graph with other constants was served from cache"
+    point = np.array([0.3, -0.1])
+    assert f2(point) == pytest.approx(np.exp(0.3) + 2.5 * np.exp(-0.1), rel=1e-14)
+    assert f1(point) != f2(point)
+
+
+#: Keys of a model's log density and of a graph with a shared variable, printed by a
+#: fresh interpreter (the model's file is the one argument).
+_KEYS = """
+import sys
+import numpy as np, pytensor, pytensor.tensor as pt
+from pytensor.compile.maker import FunctionMaker
+from pytensor.compile.mode import get_mode
+from janssen.inference import compile_cache as cc
+from janssen.inference.loading import load_dataset
+from janssen.models.scenes import build_model
+model = build_model([load_dataset(sys.argv[1])]).model
+ins = [FunctionMaker.wrap_in(v) for v in model.value_vars]
+print(cc.graph_key(ins, [FunctionMaker.wrap_out(model.logp())], get_mode(None), environment="e"))
+x = pt.dvector("x")
+d = pytensor.shared(np.ones(3), name="d", shape=(3,))
+outs = [FunctionMaker.wrap_out(pt.sum(pt.exp(x) * d) + np.float64(2.0))]
+ins = [FunctionMaker.wrap_in(x), pytensor.In(d, value=d.container, implicit=True)]
+print(cc.graph_key(ins, outs, get_mode(None), environment="e"))
+"""
+
+
+def _keys_in_subprocess(path, hash_seed):
+    env = {**os.environ, "PYTHONHASHSEED": str(hash_seed)}
+    run = subprocess.run([sys.executable, "-c", _KEYS, str(path)], capture_output=True,
+                         text=True, env=env)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return tuple(run.stdout.split()[-2:])
+
+
+def test_the_key_is_the_same_in_another_process(tmp_path):
+    path = datasets.column_heights(tmp_path)
+    keys = {_keys_in_subprocess(path, seed) for seed in (1, 2, 3)}
+    assert len(keys) == 1, f"the key depends on the process: {keys}"
+
+
+def test_janssens_source_is_part_of_the_key(tmp_path):
+    package = tmp_path / "janssen"
+    root = compile_cache.Path(compile_cache.__file__).resolve().parents[1]
+    for folder in ("models", "inference"):
+        shutil.copytree(root / folder, package / folder,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(root / "__init__.py", package / "__init__.py")
+    before = compile_cache.environment_key(package)
+    assert compile_cache.environment_key(package) == before, "the key is not deterministic"
+    friction = package / "models" / "friction.py"
+    friction.write_text(friction.read_text() + "\n# an edit\n")
+    assert compile_cache.environment_key(package) != before, "an edit of janssen kept the key"
+
+
+def test_a_corrupt_entry_is_compiled_afresh(cache):
+    x = pt.dvector("x")
+    out = pt.sum(pt.sin(x) ** 2 + pt.cos(x) * pt.exp(-x))
+    pytensor.function([x], out)
+    entries = list(cache.glob("*.pkl"))
+    assert entries, "nothing was stored"
+    for entry in entries:
+        entry.write_bytes(entry.read_bytes()[:40])  # a truncated write
+    before = _counts()
+    f = pytensor.function([x], out)
+    point = np.array([0.2, 1.0])
+    assert _delta(before, "bad_entries") >= 1, compile_cache.statistics()
+    expected = np.sum(np.sin(point) ** 2 + np.cos(point) * np.exp(-point))
+    assert f(point) == pytest.approx(expected, rel=1e-14)
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0,
+                    reason="root writes into a read-only folder")
+def test_an_unwritable_folder_leaves_compiles_as_they_were(tmp_path):
+    directory = tmp_path / "ro"
+    directory.mkdir()
+    directory.chmod(0o500)
+    try:
+        with compile_cache.enabled(directory):
+            x = pt.dvector("x")
+            before = _counts()
+            f = pytensor.function([x], pt.sum(pt.tanh(x) * pt.exp(x)))
+            assert _delta(before, "store_failures") == 1, compile_cache.statistics()
+            assert f(np.array([0.5])) == pytest.approx(np.tanh(0.5) * np.exp(0.5), rel=1e-14)
+    finally:
+        directory.chmod(0o700)
+
+
+def test_a_failing_write_leaves_compiles_as_they_were(tmp_path, monkeypatch):
+    """The store itself failing (a full disk; any user, root too) leaves the compile."""
+    def refuse(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    with compile_cache.enabled(tmp_path / "full"):
+        monkeypatch.setattr(compile_cache, "_store", refuse)
+        x = pt.dvector("x")
+        before = _counts()
+        f = pytensor.function([x], pt.sum(pt.arctan(x) * pt.exp(x)))
+        assert _delta(before, "store_failures") == 1, compile_cache.statistics()
+        assert f(np.array([0.5])) == pytest.approx(np.arctan(0.5) * np.exp(0.5), rel=1e-14)
+    assert not list((tmp_path / "full").glob("*.pkl"))
+
+
+def test_disable_restores_pytensors_maker_and_the_switch_keeps_it_off(tmp_path, monkeypatch):
+    with compile_cache.enabled(tmp_path / "a"):
+        assert Mode().function_maker is compile_cache.CachingFunctionMaker
+    if not compile_cache.is_enabled():
+        assert Mode().function_maker is FunctionMaker
+    monkeypatch.setenv("JANSSEN_COMPILE_CACHE", "0")
+    state = compile_cache._STATE["directory"]
+    compile_cache.disable()
+    try:
+        assert compile_cache.enable(tmp_path / "b") is None
+        assert Mode().function_maker is FunctionMaker
+    finally:
+        if state:
+            monkeypatch.delenv("JANSSEN_COMPILE_CACHE")
+            compile_cache.enable(state)
+
+
+def _fit_json(path, cache_dir, switch):
+    env = {**os.environ, "JANSSEN_CACHE_DIR": str(cache_dir), "JANSSEN_COMPILE_CACHE": switch}
+    run = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "fit", path, "--json",
+                          "--draws", "300", "--tune", "200", "--seed", "11"],
+                         capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout)
+
+
+def test_a_fit_from_cached_graphs_is_the_fit_without_them(tmp_path):
+    path = datasets.column_heights(tmp_path)
+    cache_dir = tmp_path / "cache"
+    off = _fit_json(path, cache_dir, "0")
+    assert not list(cache_dir.glob("graphs-*/*.pkl")), "the switched-off cache wrote"
+    first = _fit_json(path, cache_dir, "1")
+    stored = list(cache_dir.glob("graphs-*/*.pkl"))
+    second = _fit_json(path, cache_dir, "1")
+    assert stored, "the first run stored no graph"
+    for name, row in off["parameters"].items():
+        for run, label in ((first, "storing"), (second, "from the cache")):
+            got = run["parameters"][name]
+            assert got["mean"] == row["mean"] and got["sd"] == row["sd"], (
+                f"{name} {label}: mean {got['mean']} sd {got['sd']} against "
+                f"{row['mean']} {row['sd']} without the cache")
+
+
+def test_old_environments_are_removed_and_the_one_in_use_kept(tmp_path):
+    base = tmp_path / "janssen"
+    for k in range(compile_cache.KEEP_ENVIRONMENTS + 2):
+        folder = base / f"graphs-old{k}"
+        folder.mkdir(parents=True)
+        (folder / "entry.pkl").write_bytes(b"x")
+        os.utime(folder, (1000 + k, 1000 + k))
+    with compile_cache.enabled(base / "graphs-now"):
+        pass
+    kept = sorted(p.name for p in base.iterdir())
+    newest = [f"graphs-old{k}" for k in range(compile_cache.KEEP_ENVIRONMENTS + 2)]
+    want = sorted(["graphs-now", *newest[-(compile_cache.KEEP_ENVIRONMENTS - 1):]])
+    assert kept == want, f"kept {kept}, want {want}"
