@@ -116,7 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                                  "(tripod + static Janssen) or a bundled design name")
     p.add_argument("--sims", type=int, default=100)
     p.add_argument("--engine", choices=ENGINES, default="nuts")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per CPU, at most one per "
+                        "10 simulations)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", metavar="DIR")

@@ -20,12 +20,15 @@ MCMC", Bayesian Analysis 16 (2021) 667, arXiv:1903.08008:
 - bulk ESS: ``S / τ̂`` of the rank-normalised split chains, ``τ̂`` from the
   autocorrelations combined over chains (their eq. 10) truncated by Geyer's
   initial positive and monotone sequences (Geyer 1992), with the floor
-  ``τ̂ ≥ 1/log10(S)`` that ArviZ applies.
+  ``τ̂ ≥ 1/log10(S)`` that ArviZ applies;
+- tail ESS (:func:`ess_tail`, for the calibration's choice of thinning): the
+  ESS of the indicators of the 5 % and 95 % quantiles (§4.3).
 """
 
 import numpy as np
 
-__all__ = ["MIN_DRAWS", "split_chains", "average_ranks", "rank_normalise", "r_hat", "ess_bulk"]
+__all__ = ["MIN_DRAWS", "split_chains", "average_ranks", "rank_normalise", "r_hat", "ess_bulk",
+           "ess_tail"]
 
 #: Fewest draws per chain for which either estimator is defined (ArviZ's rule).
 MIN_DRAWS = 4
@@ -172,3 +175,28 @@ def ess_bulk(draws) -> float:
     if not _valid(a, 1):
         return float("nan")
     return _ess(rank_normalise(split_chains(a)))
+
+
+def ess_tail(draws, prob=0.05) -> float:
+    """Tail effective sample size: the smaller ESS of the indicators θ ≤ q(prob) and
+    θ ≤ q(1 − prob) of the split chains (Vehtari et al. 2021, §4.3; ArviZ's
+    ``method="tail"``, quantiles by linear interpolation).
+
+    Parameters
+    ----------
+    draws : (chains, n) array
+    prob : float
+        The lower tail probability (5 %: the 5 % and 95 % quantiles).
+
+    Returns
+    -------
+    float
+        NaN for too few draws or non-finite draws.
+    """
+    a = np.asarray(draws, float)
+    if a.ndim == 1:
+        a = a[None, :]
+    if not _valid(a, 1):
+        return float("nan")
+    low, high = np.quantile(a, sorted((prob, 1.0 - prob)))
+    return min(_ess(split_chains((a <= q).astype(float))) for q in (low, high))

@@ -81,6 +81,7 @@ import functools
 import json
 import math
 import multiprocessing
+import os
 import re
 import sys
 import tempfile
@@ -101,9 +102,11 @@ from janssen.models.priors import prior_for
 from janssen.models.scenes import PRODUCTS, build_model, held_parameters
 from pymc.pytensorf import compile as pm_compile
 from pymc.pytensorf import reseed_rngs
+from pytensor.compile.mode import Mode
 from pytensor.tensor.random.type import RandomGeneratorType
 
 from .. import compile_cache
+from ..convergence import ess_bulk, ess_tail
 from ..engines import ENGINES, quiet_pymc, run_engine
 from ..errors import InputError, UsageError
 from ..loading import load_dataset
@@ -111,9 +114,9 @@ from ..output import atomic_directory
 from ..reuse import compiled_spec
 from ..simulation import PARAMETERS, read_design, simulate
 
-__all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "MAX_ATTEMPTS", "Task", "scene_designs",
-           "simulate_once", "run_sbc", "rank_tests", "sbc_json", "sbc_figure",
-           "format_sbc_table"]
+__all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "AUTO_THIN", "MAX_ATTEMPTS", "Task",
+           "scene_designs", "simulate_once", "auto_workers", "run_sbc", "rank_tests", "sbc_json",
+           "sbc_figure", "format_sbc_table"]
 
 #: Scene name → bundled designs (``data/designs/NAME.csv``) simulated together.
 #: Any single bundled design name (``column_velocity_rh``...) is accepted as well.
@@ -127,9 +130,19 @@ SBC_SCENES = {
 }
 #: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
 RANK_DRAWS = 99
-#: Draws per rank draw: the fit draws L·THIN and every THIN-th is ranked (NUTS
-#: draws are autocorrelated); the coverage intervals use all of them.
-THIN = 10
+#: Draws per rank draw: the fit draws L·thin and every thin-th is ranked (NUTS
+#: draws are autocorrelated); the coverage intervals use all of them. ``"auto"``
+#: (the default) thins by the chain's own autocorrelation: :data:`AUTO_THIN`.
+THIN = "auto"
+#: ``thin="auto"``: a fit of L·3 draws is kept if its smallest bulk and tail ESS
+#: over the reported parameters is at least L (the L rank draws, every third,
+#: then hold an ESS of about L: Talts et al.'s "thin to the ESS", §5.1); else the
+#: simulation is fitted again with L·10 draws (the fixed thinning of earlier
+#: releases). The first number only sets the cost: on the column (K and µ
+#: correlated) the chains' ESS per draw was 0.37–0.87 (16 simulations at L·2,
+#: median 0.6), so L·2 failed the rule for 38 % of simulations and L·3 passes
+#: most of them in 600 NUTS steps instead of 1300.
+AUTO_THIN = (3, 10)
 #: Rejected prior draws or datasets after which a simulation counts as failed.
 MAX_ATTEMPTS = 50
 #: Central interval masses whose coverage is reported.
@@ -156,7 +169,7 @@ class Task:
     seed: int
     engine: str = "nuts"
     rank_draws: int = RANK_DRAWS
-    thin: int = THIN
+    thin: int | str = THIN
     tune: int | None = None
     priors: tuple = ()
     constants: object = None
@@ -208,11 +221,16 @@ def _prior_sampler(items: tuple, thread: int):
 
     Compiled once per process and thread (PyMC's ``pm.draw`` compiles on
     every call, ~0.4 s); its random generators are reseeded for each
-    simulation, so threads of one Dask worker must not share it.
+    simulation, so threads of one Dask worker must not share it. Linked by
+    PyTensor's Python linker, not Numba: the draws are the same bit for bit
+    (the truncated normals are SciPy's either way; checked on the column,
+    slider and stick-slip priors, 50 draws each), and Numba's first call
+    cost 0.8–2.4 s of JIT per process, the cost of ~5 column simulations.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fn = pm_compile([], [prior.pymc_dist() for _, prior in items], random_seed=0)
+        fn = pm_compile([], [prior.pymc_dist() for _, prior in items], random_seed=0,
+                        mode=Mode(linker="py", optimizer="fast_run"))
     rngs = [v for v in fn.get_shared() if isinstance(v.type, RandomGeneratorType)]
     return fn, rngs
 
@@ -319,13 +337,32 @@ def _seeds(seed: int, index: int, designs: tuple):
     return [np.random.SeedSequence(entropy, spawn_key=(index, k)) for k in range(3)]
 
 
-def _fit_draws(datasets, task, fit_seed):
+def _rank_ess(draws, names) -> float:
+    """The smallest bulk and tail ESS over ``names`` of one chain's draws."""
+    return min(min(ess_bulk(draws[n]), ess_tail(draws[n])) for n in names)
+
+
+def _fit_thinned(datasets, task, fit_seed):
+    """The fit of a simulation under ``task.thin`` (:data:`AUTO_THIN` if "auto"):
+    ``(names, draws, stats, thin)``; ``stats["rank_ess"]``, the ESS that chose it."""
+    *pilots, last = AUTO_THIN if task.thin == "auto" else (int(task.thin),)
+    for thin in pilots:
+        names, draws, stats = _fit_draws(datasets, task, fit_seed, thin)
+        stats["rank_ess"] = _rank_ess(draws, names)
+        if stats["rank_ess"] >= task.rank_draws:  # NaN (a stuck chain) is not enough
+            return names, draws, stats, thin
+    names, draws, stats = _fit_draws(datasets, task, fit_seed, last)
+    stats["rank_ess"] = _rank_ess(draws, names)
+    return names, draws, stats, last
+
+
+def _fit_draws(datasets, task, fit_seed, thin):
     """Posterior draws ``{name: 1-d array}`` of the reported parameters, and fit stats."""
     spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
     # Every simulation of a scene has the bundled design: one compiled model per process,
     # the simulated observations swapped in (the same posterior as a fresh build).
     spec, fn = compiled_spec(spec)
-    tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * task.thin,
+    tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * thin,
                               tune=task.tune, chains=1, seed=fit_seed,
                               initvals=spec.chain_initvals(1, fit_seed), fn=fn)
     post = tree["posterior"]
@@ -344,8 +381,9 @@ def simulate_once(task: Task) -> dict:
     dict
         ``index``; ``rejected`` ({"prior": {reason: n}, "data": {reason: n}});
         on success ``truth``, ``rank`` (0…L), ``in_50`` / ``in_94`` (truth
-        inside the central interval), ``mean``, ``sd`` per parameter and
-        ``divergences`` (NUTS); on failure ``error``. ``timing`` holds the
+        inside the central interval), ``mean``, ``sd`` per parameter,
+        ``divergences`` (NUTS), ``thin`` (the thinning used) and ``rank_ess``
+        (the fit's smallest bulk/tail ESS); on failure ``error``. ``timing`` holds the
         wall times (the only entries that differ between identical runs).
     """
     quiet_pymc()
@@ -363,15 +401,17 @@ def simulate_once(task: Task) -> dict:
         record["timing"] = {"wall_s": time.perf_counter() - start}
         return record
     try:
-        names, draws, stats = _fit_draws(datasets, task, int(fit_seed.generate_state(1)[0]))
+        names, draws, stats, thin = _fit_thinned(datasets, task,
+                                                 int(fit_seed.generate_state(1)[0]))
     except Exception as err:  # a failed fit is recorded, it must not stop the run
         record["error"] = f"fit failed: {type(err).__name__}: {err}".splitlines()[0]
         record["timing"] = {"wall_s": time.perf_counter() - start}
         return record
     truth = _with_products(truth)
     record["truth"] = {n: truth[n] for n in names}
-    record["rank"] = {n: int(np.sum(draws[n][::task.thin][:task.rank_draws] < truth[n]))
+    record["rank"] = {n: int(np.sum(draws[n][::thin][:task.rank_draws] < truth[n]))
                       for n in names}
+    record["thin"], record["rank_ess"] = thin, stats["rank_ess"]
     for level in COVERAGE_LEVELS:
         q = [(1 - level) / 2, (1 + level) / 2]
         record[f"in_{round(100 * level)}"] = {
@@ -407,6 +447,18 @@ def _stop_pool(pool):
             proc.terminate()
     for proc in procs:  # reap them (a fraction of a second), so that nothing a dying
         proc.join(timeout=2.0)  # worker prints lands after the interrupted line
+
+
+#: Simulations per worker below which a process pool does not pay: a spawned worker
+#: costs ~3 s to start (imports, the compile from the graph cache), about ten column
+#: simulations (measured, README "Speed").
+SIMS_PER_WORKER = 10
+
+
+def auto_workers(sims: int) -> int:
+    """Local worker processes for ``sims`` simulations: one per CPU, no more than one
+    per :data:`SIMS_PER_WORKER` simulations (1: in this process)."""
+    return max(1, min(os.cpu_count() or 1, sims // SIMS_PER_WORKER))
 
 
 def _worker_start(graphs):
@@ -515,7 +567,7 @@ def _merge_rejections(records):
 
 
 def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN, tune=None,
-            seed=0, workers=1, scheduler=None, priors=None, constants=None,
+            seed=0, workers=None, scheduler=None, priors=None, constants=None,
             progress=None) -> dict:
     """Simulation-based calibration of ``scene`` with ``sims`` simulations.
 
@@ -527,15 +579,17 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
         Number of simulations.
     engine : str
         Inference engine (:mod:`.engines`), one chain per fit.
-    rank_draws, thin : int
-        L, the draws the truth is ranked among, and the thinning: each fit
-        draws ``rank_draws · thin``.
+    rank_draws : int
+        L, the draws the truth is ranked among.
+    thin : int or "auto"
+        Each fit draws ``rank_draws · thin`` and ranks every ``thin``-th;
+        "auto": by the chain's ESS (:data:`AUTO_THIN`).
     tune : int, optional
         NUTS tuning steps (the engine's default if None).
     seed : int
         Seed of everything; simulation ``i`` depends on ``(seed, i)`` only.
-    workers : int
-        Local processes (1: in this process).
+    workers : int, optional
+        Local processes (1: in this process); None: :func:`auto_workers`.
     scheduler : str or distributed.Client, optional
         A Dask scheduler address (or client) to run the simulations on.
     priors : dict, optional
@@ -556,14 +610,17 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     """
     if sims < 1:
         raise UsageError("--sims must be at least 1")
+    if workers is None:
+        workers = 1 if scheduler is not None else auto_workers(sims)
     if workers < 1:
         raise UsageError("--workers must be at least 1")
     if scheduler is not None and workers != 1:
         raise UsageError("give --workers N or --scheduler ADDRESS, not both")
     if engine not in ENGINES:
         raise UsageError(f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
-    if rank_draws < 1 or thin < 1:
-        raise UsageError("rank_draws and thin must be at least 1")
+    if rank_draws < 1 or not (thin == "auto" or isinstance(thin, int) and thin >= 1):
+        raise UsageError(f"rank_draws must be at least 1 and thin 'auto' or at least 1, got "
+                         f"{rank_draws} and {thin!r}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {seed}")
     names = scene_designs(scene)
@@ -586,7 +643,10 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     ok = [r for r in records if "error" not in r]
     result = {
         "scene": scene, "designs": list(names), "sims": sims, "completed": len(ok),
-        "engine": engine, "rank_draws": rank_draws, "thin": thin, "seed": int(seed),
+        "engine": engine, "rank_draws": rank_draws, "thin": thin,
+        "thin_used": {str(t): sum(r["thin"] == t for r in ok)
+                      for t in sorted({r["thin"] for r in ok})},
+        "seed": int(seed),
         "parameters": rank_tests(ok, reported, rank_draws=rank_draws, seed=int(seed)),
         "rejected": _merge_rejections(records),
         "failed": {r["index"]: r["error"] for r in records if "error" in r},
@@ -728,7 +788,7 @@ def format_sbc_table(result: dict) -> str:
     n_prior, n_data = sum(rej["prior"].values()), sum(rej["data"].values())
     head = (f"janssen sbc: {result['scene']} ({', '.join(result['designs'])}), "
             f"{result['completed']}/{result['sims']} simulations, engine {result['engine']}, "
-            f"L = {result['rank_draws']}, seed {result['seed']}, "
+            f"L = {result['rank_draws']}, thin {_thin_text(result)}, seed {result['seed']}, "
             f"{result['timing']['wall_s']:.0f} s")
     lines = [head, f"redrawn: {n_prior} prior draws outside the physics, {n_data} simulated "
                    f"datasets unusable; {len(result['failed'])} simulations failed"]
@@ -746,6 +806,13 @@ def format_sbc_table(result: dict) -> str:
                      f"{s['coverage_50']:>11.2f}{s['coverage_94']:>11.2f}")
     lines.append(_verdict(result))
     return "\n".join(lines)
+
+
+def _thin_text(result) -> str:
+    used = result.get("thin_used") or {}
+    if result["thin"] != "auto" or not used:
+        return str(result["thin"])
+    return "auto (" + ", ".join(f"{t} in {n}" for t, n in used.items()) + ")"
 
 
 def _verdict(result) -> str:

@@ -9,7 +9,7 @@ known autocorrelation, ties, one chain, odd lengths and the smallest sizes.
 import numpy as np
 import pytest
 from arviz_base import from_dict
-from janssen.inference.convergence import MIN_DRAWS, ess_bulk, r_hat, split_chains
+from janssen.inference.convergence import MIN_DRAWS, ess_bulk, ess_tail, r_hat, split_chains
 from janssen.inference.summary import summarize
 
 arviz_stats = pytest.importorskip("arviz_stats")
@@ -48,6 +48,9 @@ def test_ess_bulk_and_r_hat_equal_arviz_stats(case):
     ref = _arviz(draws)
     assert ess_bulk(draws) == pytest.approx(ref["ess_bulk"], rel=1e-10, nan_ok=True), case
     assert r_hat(draws) == pytest.approx(ref["r_hat"], rel=1e-10, nan_ok=True), case
+    # ArviZ's thinning rule's tail ESS (5 % and 95 % quantiles; its summary's uses 11/89 %)
+    tail = arviz_stats.base.array_stats.ess(draws, method="tail", prob=0.95)
+    assert ess_tail(draws) == pytest.approx(tail, rel=1e-10, nan_ok=True), case
 
 
 def test_ess_of_an_ar1_chain_is_near_its_known_value():

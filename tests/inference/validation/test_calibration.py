@@ -88,6 +88,57 @@ def test_a_process_pool_gives_the_serial_results(small_sbc):
         [comparable(r) for r in small_sbc["records"][:4]]
 
 
+def _ar1_chain(rho, n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.empty(n)
+    x[0] = rng.standard_normal()
+    for t in range(1, n):
+        x[t] = rho * x[t - 1] + math.sqrt(1 - rho**2) * rng.standard_normal()
+    return x
+
+
+@pytest.mark.parametrize("rho, thin, fits", [
+    (0.0, "auto", [3]),        # independent draws: ESS ≈ 3L, the pilot is kept
+    (0.9, "auto", [3, 10]),    # τ ≈ 19: ESS ≈ 3L/19 < L, fitted again at L·10
+    (0.9, 5, [5]),             # a fixed thinning is used as given
+])
+def test_auto_thinning_keeps_the_pilot_only_when_its_ess_reaches_l(monkeypatch, rho, thin,
+                                                                     fits):
+    """The rule of :data:`calibration.AUTO_THIN` with the real ESS estimators on chains
+    of known autocorrelation (the fits themselves replaced)."""
+    calls = []
+
+    def fake_fit(datasets, task, fit_seed, thin):
+        calls.append(thin)
+        return ["a"], {"a": _ar1_chain(rho, task.rank_draws * thin)}, {}
+
+    monkeypatch.setattr(cal, "_fit_draws", fake_fit)
+    task = cal.Task(designs=("tripod",), index=0, seed=0, rank_draws=99, thin=thin)
+    names, draws, stats, used = cal._fit_thinned([], task, 1)
+    assert calls == fits, f"rho {rho}, thin {thin}: fits at {calls}, want {fits}"
+    assert used == fits[-1] and len(draws["a"]) == 99 * used
+    if thin == "auto" and used == cal.AUTO_THIN[0]:
+        assert stats["rank_ess"] >= 99, stats
+
+
+def test_an_auto_thinned_sbc_records_its_thinning():
+    r = cal.run_sbc("tripod", sims=6, engine="nuts", rank_draws=39, tune=150, seed=7,
+                    workers=1)
+    assert r["thin"] == "auto" and sum(r["thin_used"].values()) == r["completed"] == 6
+    for rec in r["records"]:
+        assert rec["thin"] in cal.AUTO_THIN, rec
+        if rec["thin"] == cal.AUTO_THIN[0]:  # a kept pilot met the rule
+            assert rec["rank_ess"] >= 39, rec
+    assert "thin auto (" in cal.format_sbc_table(r)
+
+
+def test_auto_workers_pay_only_for_enough_simulations():
+    cpus = os.cpu_count() or 1
+    assert cal.auto_workers(1) == cal.auto_workers(cal.SIMS_PER_WORKER - 1) == 1
+    assert cal.auto_workers(60) == max(1, min(cpus, 60 // cal.SIMS_PER_WORKER))
+    assert cal.run_sbc.__kwdefaults__["workers"] is None
+
+
 def test_a_dask_cluster_gives_the_serial_results(small_sbc):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
