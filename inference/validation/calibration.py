@@ -625,8 +625,13 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
         raise UsageError(f"--seed must be a non-negative integer, got {seed}")
     names = scene_designs(scene)
     _, bundled = _bundled(names)
-    priors = dict(priors or {})
-    reported = build_model(bundled, priors=priors, constants=constants or PAPER).parameters
+    bundled_spec = build_model(bundled, priors=dict(priors or {}), constants=constants or PAPER)
+    reported = bundled_spec.parameters
+    # Truths are drawn from the priors the fits use: the model's own rules (with a static
+    # Janssen file K is counted once, under the weak prior) and the user's overrides.
+    # Drawn from the default narrow K prior and fitted under the weak one, static_janssen
+    # failed SBC: K p = 0.0004, µ_s p = 0.006, 94 % intervals covering 100 of 100.
+    priors = {**bundled_spec.priors, **dict(priors or {})}
     tasks = [Task(designs=names, index=i, seed=int(seed), engine=engine, rank_draws=rank_draws,
                   thin=thin, tune=tune, priors=tuple(sorted(priors.items())),
                   constants=constants) for i in range(sims)]

@@ -132,6 +132,19 @@ def test_an_auto_thinned_sbc_records_its_thinning():
     assert "thin auto (" in cal.format_sbc_table(r)
 
 
+@pytest.mark.parametrize("scene, k_prior", [("static_janssen", "weak"), ("column", "default")])
+def test_truths_are_drawn_from_the_priors_the_fits_use(monkeypatch, scene, k_prior):
+    """With a static Janssen file the model counts K once (the weak prior): the truths
+    must come from that prior too (from the default one, SBC failed: p = 0.0004)."""
+    from janssen.models.priors import DEFAULT_PRIORS, K_WEAK_PRIOR
+
+    tasks = []
+    monkeypatch.setattr(cal, "_map_local", lambda t, workers, tick: tasks.extend(t) or [])
+    cal.run_sbc(scene, sims=2, workers=1)
+    want = K_WEAK_PRIOR if k_prior == "weak" else DEFAULT_PRIORS["K"]
+    assert dict(tasks[0].priors)["K"] == want, dict(tasks[0].priors)["K"]
+
+
 def test_auto_workers_pay_only_for_enough_simulations():
     cpus = os.cpu_count() or 1
     assert cal.auto_workers(1) == cal.auto_workers(cal.SIMS_PER_WORKER - 1) == 1
