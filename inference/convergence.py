@@ -156,6 +156,15 @@ def _ess(a):
     return float("nan") if np.isnan(rho).any() else float(a.size / tau)
 
 
+def _chains(draws):
+    """``draws`` as a (chains, n) float array (one chain if 1-d), or None where an ESS
+    is undefined (too few or non-finite draws)."""
+    a = np.asarray(draws, float)
+    if a.ndim == 1:
+        a = a[None, :]
+    return a if _valid(a, 1) else None
+
+
 def ess_bulk(draws) -> float:
     """Bulk effective sample size: the ESS of the rank-normalised split chains.
 
@@ -169,12 +178,8 @@ def ess_bulk(draws) -> float:
     float
         NaN for too few draws or non-finite draws.
     """
-    a = np.asarray(draws, float)
-    if a.ndim == 1:
-        a = a[None, :]
-    if not _valid(a, 1):
-        return float("nan")
-    return _ess(rank_normalise(split_chains(a)))
+    a = _chains(draws)
+    return float("nan") if a is None else _ess(rank_normalise(split_chains(a)))
 
 
 def ess_tail(draws, prob=0.05) -> float:
@@ -193,10 +198,8 @@ def ess_tail(draws, prob=0.05) -> float:
     float
         NaN for too few draws or non-finite draws.
     """
-    a = np.asarray(draws, float)
-    if a.ndim == 1:
-        a = a[None, :]
-    if not _valid(a, 1):
+    a = _chains(draws)
+    if a is None:
         return float("nan")
     low, high = np.quantile(a, sorted((prob, 1.0 - prob)))
     return min(_ess(split_chains((a <= q).astype(float))) for q in (low, high))
