@@ -70,7 +70,7 @@ from pytensor.graph.op import Op
 from pytensor.graph.traversal import io_toposort
 
 __all__ = ["CONFIG_FLAGS", "MIN_REWRITE_S", "MAX_ENTRIES", "KEEP_ENVIRONMENTS", "environment_key",
-           "graph_key", "cache_directory", "enable", "disable", "enabled", "is_enabled",
+           "graph_key", "graphs_directory", "enable", "disable", "enabled", "is_enabled",
            "current_directory", "statistics"]
 
 #: PyTensor flags that change what the rewriter makes of a graph.
@@ -121,8 +121,9 @@ def environment_key(package_root=None) -> str:
     return digest.hexdigest()[:16]
 
 
-def cache_directory(environment: str) -> Path:
-    """``<user cache>/janssen/graphs-<environment>`` (as :mod:`janssen.models.kernel_cache`)."""
+def graphs_directory(environment: str) -> Path:
+    """``<user cache>/janssen/graphs-<environment>``, beside the stick-slip kernels'
+    :func:`janssen.models.kernel_cache.cache_directory`."""
     root = os.environ.get("JANSSEN_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME")
     base = Path(root) if root else Path.home() / ".cache"
     if not os.environ.get("JANSSEN_CACHE_DIR"):
@@ -385,7 +386,7 @@ def enable(directory=None):
     Parameters
     ----------
     directory : path, optional
-        Where entries live (default :func:`cache_directory` of
+        Where entries live (default :func:`graphs_directory` of
         :func:`environment_key`). ``JANSSEN_COMPILE_CACHE=0`` leaves the
         cache off whatever is passed.
 
@@ -399,7 +400,7 @@ def enable(directory=None):
     if _STATE["environment"] is None:
         _STATE["environment"] = environment_key()
     _STATE["directory"] = Path(directory) if directory else \
-        cache_directory(_STATE["environment"])
+        graphs_directory(_STATE["environment"])
     _prune(_STATE["directory"])
     Mode.function_maker = property(_caching_maker)
     return _STATE["directory"]
