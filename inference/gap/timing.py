@@ -12,11 +12,13 @@ process start-up, imports and the report. The README's gap timing and
 ``janssen benchmark``'s gap section come from it
 (``python -m janssen.inference.gap.timing [REPEATS]``).
 
-Measured (commit of this docstring, ``python -m janssen.inference.gap.timing 3``,
-two cores shared with three other jobs, load average 4.7–5.0): median 40.8 s
-wall, 26.6 s CPU; CPU by phase: compile 11.8, three fits 9.2, their LOO 0.7,
-ten sensitivity settings (all reweighted) 2.4, start-up, imports and report
-≈ 2.6. The 20 s target is not met (README, "The gap").
+Measured (``python -m janssen.inference.gap.timing 3`` on the two idle cores,
+load 0.4–0.9): median 18.0 s wall, 18.2 s CPU (runs 24.6, 17.9, 18.0 s: the
+first compiled afresh, the others took the rewritten graphs from
+:mod:`janssen.inference.compile_cache`); CPU by phase of a run from the cache:
+compile 4.8 (11.1 afresh), three fits 8.1, their LOO 0.5, ten sensitivity
+settings (all reweighted) 1.7, start-up, imports and report ≈ 2.7. The 20 s
+target is met from the second run on a machine (README, "The gap").
 
 The figure depends on the machine's load (on a shared two-core machine the
 wall time is the CPU time times up to the load average divided by 2), so
