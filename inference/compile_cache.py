@@ -157,6 +157,11 @@ def _value_token(value) -> str:
     if isinstance(value, AbstractSet):
         return "{" + ",".join(sorted(_value_token(v) for v in value)) + "}"
     if isinstance(value, type) or callable(value) and hasattr(value, "__qualname__"):
+        # A module-level function or class is its name; a closure or a lambda is not
+        # (two closures of one factory share a qualname and differ in their cells):
+        # such a graph gets no key and compiles as usual.
+        if "<" in value.__qualname__ or getattr(value, "__closure__", None):
+            raise TypeError(f"{value.__qualname__}: a local function has no stable key")
         return f"{getattr(value, '__module__', '')}.{value.__qualname__}"
     return f"p[{_sha(pickle.dumps(value, protocol=5))}]"
 

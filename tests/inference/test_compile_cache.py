@@ -262,3 +262,38 @@ def test_old_environments_are_removed_and_the_one_in_use_kept(tmp_path):
     newest = [f"graphs-old{k}" for k in range(compile_cache.KEEP_ENVIRONMENTS + 2)]
     want = sorted(["graphs-now", *newest[-(compile_cache.KEEP_ENVIRONMENTS - 1):]])
     assert kept == want, f"kept {kept}, want {want}"
+
+
+class _ScaleBy(pytensor.graph.op.Op):
+    """An Op whose behaviour is a function property (a closure of a factory, here)."""
+
+    __props__ = ("fn",)
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def make_node(self, x):
+        x = pt.as_tensor_variable(x)
+        return pytensor.graph.basic.Apply(self, [x], [x.type()])
+
+    def perform(self, node, inputs, outputs):
+        outputs[0][0] = np.asarray(self.fn(inputs[0]))
+
+
+def _scaler(k):
+    return lambda x: k * x
+
+
+@pytest.mark.filterwarnings("ignore:Numba will use object mode")
+def test_an_op_holding_a_closure_is_never_served_from_the_cache(cache):
+    """Two closures of one factory share a name: keyed by it, the second graph would
+    compute with the first's closure. Such graphs get no key (compiled as usual)."""
+    x = pt.dvector("x")
+    before = _counts()
+    f2 = pytensor.function([x], pt.sum(pt.exp(_ScaleBy(_scaler(2.0))(x))))
+    f3 = pytensor.function([x], pt.sum(pt.exp(_ScaleBy(_scaler(3.0))(x))))
+    assert _delta(before, "hits") == 0 and _delta(before, "unkeyed") == 2, \
+        compile_cache.statistics()
+    point = np.array([0.1, 0.2])
+    assert f2(point) == pytest.approx(np.sum(np.exp(2 * point)), rel=1e-14)
+    assert f3(point) == pytest.approx(np.sum(np.exp(3 * point)), rel=1e-14)
