@@ -37,9 +37,11 @@ the ordinary compile; entries are written whole (temporary file, then
 rename) or not at all. Functions with updates (random draws), profiling, or
 rewriting cheaper than :data:`MIN_REWRITE_S` bypass the cache.
 
-Scope: while :func:`enable` is on (the ``janssen`` command line turns it on
-for every command, the test session for its run, ``JANSSEN_COMPILE_CACHE=0``
-keeps it off), functions compiled in this process go through it;
+Scope: while :func:`enable` is on (the ``janssen`` commands that compile, ``fit``,
+``gap``, ``sbc`` and ``benchmark``, turn it on, and so do the SBC pool's workers
+and the test session; ``JANSSEN_COMPILE_CACHE=0`` keeps it off; a script that
+calls the library turns it on with :func:`enable`), functions compiled in this
+process go through it;
 :func:`disable` restores PyTensor's own ``FunctionMaker``. The directory is
 ``<user cache>/janssen/graphs-<environment key>`` (``JANSSEN_CACHE_DIR``,
 ``XDG_CACHE_HOME`` or ``~/.cache``; never in the repository).
