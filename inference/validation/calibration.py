@@ -345,15 +345,12 @@ def _rank_ess(draws, names) -> float:
 def _fit_thinned(datasets, task, fit_seed):
     """The fit of a simulation under ``task.thin`` (:data:`AUTO_THIN` if "auto"):
     ``(names, draws, stats, thin)``; ``stats["rank_ess"]``, the ESS that chose it."""
-    *pilots, last = AUTO_THIN if task.thin == "auto" else (int(task.thin),)
-    for thin in pilots:
+    for thin in AUTO_THIN if task.thin == "auto" else (int(task.thin),):
         names, draws, stats = _fit_draws(datasets, task, fit_seed, thin)
         stats["rank_ess"] = _rank_ess(draws, names)
         if stats["rank_ess"] >= task.rank_draws:  # NaN (a stuck chain) is not enough
-            return names, draws, stats, thin
-    names, draws, stats = _fit_draws(datasets, task, fit_seed, last)
-    stats["rank_ess"] = _rank_ess(draws, names)
-    return names, draws, stats, last
+            break  # (the last thinning is kept whatever its ESS)
+    return names, draws, stats, thin
 
 
 def _fit_draws(datasets, task, fit_seed, thin):
