@@ -223,8 +223,8 @@ def _prior_sampler(items: tuple, thread: int):
     every call, ~0.4 s); its random generators are reseeded for each
     simulation, so threads of one Dask worker must not share it. Linked by
     PyTensor's Python linker, not Numba: the draws are the same bit for bit
-    (the truncated normals are SciPy's either way; checked on the column,
-    slider and stick-slip priors, 50 draws each), and Numba's first call
+    (the truncated normals are SciPy's either way; checked on the priors of
+    all six scenes of :data:`SBC_SCENES`, 50 draws each), and Numba's first call
     cost 0.8–2.4 s of JIT per process, the cost of ~5 column simulations.
     """
     with warnings.catch_warnings():
