@@ -114,7 +114,7 @@ from ..output import atomic_directory
 from ..reuse import compiled_spec
 from ..simulation import PARAMETERS, read_design, simulate
 
-__all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "AUTO_THIN", "MAX_ATTEMPTS", "Task",
+__all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "AUTO_THIN", "REFIT_MARGIN", "MAX_ATTEMPTS", "Task",
            "scene_designs", "simulate_once", "auto_workers", "run_sbc", "rank_tests", "sbc_json",
            "sbc_figure", "format_sbc_table"]
 
@@ -136,13 +136,17 @@ RANK_DRAWS = 99
 THIN = "auto"
 #: ``thin="auto"``: a fit of L·3 draws is kept if its smallest bulk and tail ESS
 #: over the reported parameters is at least L (the L rank draws, every third,
-#: then hold an ESS of about L: Talts et al.'s "thin to the ESS", §5.1); else the
-#: simulation is fitted again with L·10 draws (the fixed thinning of earlier
-#: releases). The first number only sets the cost: on the column (K and µ
-#: correlated) the chains' ESS per draw was 0.37–0.87 (16 simulations at L·2,
-#: median 0.6), so L·2 failed the rule for 38 % of simulations and L·3 passes
-#: most of them in 600 NUTS steps instead of 1300.
+#: then hold an ESS of about L: Talts et al.'s "thin to the ESS", §5.1). Else the
+#: simulation is fitted again with the thinning the pilot's own ESS per draw asks
+#: for (:func:`_refit_thin`), and if that still falls short, with L·10 draws (the
+#: fixed thinning of earlier releases, kept whatever its ESS). The first number
+#: only sets the cost: on the column (K and µ correlated) the chains' ESS per draw
+#: was 0.37–0.87 (16 simulations at L·2, median 0.6), so L·2 failed the rule for
+#: 38 % of simulations and L·3 passes most of them in 600 NUTS steps instead of 1300.
 AUTO_THIN = (3, 10)
+#: Safety factor on the thinning the pilot's ESS per draw predicts: an ESS from
+#: L·3 draws is itself uncertain by ~10–20 %.
+REFIT_MARGIN = 1.3
 #: Rejected prior draws or datasets after which a simulation counts as failed.
 MAX_ATTEMPTS = 50
 #: Central interval masses whose coverage is reported.
@@ -345,12 +349,25 @@ def _rank_ess(draws, names) -> float:
 def _fit_thinned(datasets, task, fit_seed):
     """The fit of a simulation under ``task.thin`` (:data:`AUTO_THIN` if "auto"):
     ``(names, draws, stats, thin)``; ``stats["rank_ess"]``, the ESS that chose it."""
-    for thin in AUTO_THIN if task.thin == "auto" else (int(task.thin),):
+    thin = AUTO_THIN[0] if task.thin == "auto" else int(task.thin)
+    while True:
         names, draws, stats = _fit_draws(datasets, task, fit_seed, thin)
         stats["rank_ess"] = _rank_ess(draws, names)
-        if stats["rank_ess"] >= task.rank_draws:  # NaN (a stuck chain) is not enough
-            break  # (the last thinning is kept whatever its ESS)
-    return names, draws, stats, thin
+        if task.thin != "auto" or thin == AUTO_THIN[-1] or stats["rank_ess"] >= task.rank_draws:
+            return names, draws, stats, thin  # (NaN, a stuck chain, is not enough)
+        thin = _refit_thin(thin, stats["rank_ess"], task.rank_draws)
+
+
+def _refit_thin(thin, ess, rank_draws) -> int:
+    """The next thinning after a fit at ``thin`` whose smallest ESS ``ess`` fell short of
+    ``rank_draws`` (L): the one at which its ESS per draw would reach L, times
+    :data:`REFIT_MARGIN`, at least one more than ``thin``, at most ``AUTO_THIN[-1]``
+    (also when ``ess`` is NaN or zero: a stuck chain predicts nothing)."""
+    last = AUTO_THIN[-1]
+    if not ess > 0:
+        return last
+    wanted = math.ceil(REFIT_MARGIN * thin * rank_draws / ess)
+    return int(min(last, max(thin + 1, wanted)))
 
 
 def _fit_draws(datasets, task, fit_seed, thin):

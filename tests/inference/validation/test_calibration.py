@@ -99,7 +99,8 @@ def _ar1_chain(rho, n, seed=0):
 
 @pytest.mark.parametrize("rho, thin, fits", [
     (0.0, "auto", [3]),        # independent draws: ESS ≈ 3L, the pilot is kept
-    (0.9, "auto", [3, 10]),    # τ ≈ 19: ESS ≈ 3L/19 < L, fitted again at L·10
+    (0.6, "auto", [3, 6]),     # τ = 4: ESS ≈ 0.75 L; 1.3·3L/ESS asks for 6, where ESS ≈ 1.5 L
+    (0.9, "auto", [3, 10]),    # τ = 19: ESS ≈ 3L/19, which would ask for 25: capped at 10
     (0.9, 5, [5]),             # a fixed thinning is used as given
 ])
 def test_auto_thinning_keeps_the_pilot_only_when_its_ess_reaches_l(monkeypatch, rho, thin,
@@ -117,8 +118,21 @@ def test_auto_thinning_keeps_the_pilot_only_when_its_ess_reaches_l(monkeypatch, 
     names, draws, stats, used = cal._fit_thinned([], task, 1)
     assert calls == fits, f"rho {rho}, thin {thin}: fits at {calls}, want {fits}"
     assert used == fits[-1] and len(draws["a"]) == 99 * used
-    if thin == "auto" and used == cal.AUTO_THIN[0]:
+    if thin == "auto" and used < cal.AUTO_THIN[-1]:  # a kept fit met the rule
         assert stats["rank_ess"] >= 99, stats
+
+
+@pytest.mark.parametrize("thin, ess, want", [
+    (3, 98.0, 4),           # just short: 1.3·3·99/98 = 3.9, so 4
+    (3, 99.0 * 0.9, 5),     # ceil(1.3·3/0.9) = 5
+    (3, 30.0, 10),          # would ask for 13: capped
+    (3, 0.0, 10),           # no information: the last thinning
+    (3, float("nan"), 10),  # a stuck chain
+    (9, 98.0, 10),          # at least one more, never past the cap
+])
+def test_the_refit_thinning_follows_the_pilots_ess_per_draw(thin, ess, want):
+    got = cal._refit_thin(thin, ess, 99)
+    assert got == want, f"thin {thin}, ESS {ess}: refit at {got}, want {want}"
 
 
 def test_an_auto_thinned_sbc_records_its_thinning():
@@ -126,8 +140,8 @@ def test_an_auto_thinned_sbc_records_its_thinning():
                     workers=1)
     assert r["thin"] == "auto" and sum(r["thin_used"].values()) == r["completed"] == 6
     for rec in r["records"]:
-        assert rec["thin"] in cal.AUTO_THIN, rec
-        if rec["thin"] == cal.AUTO_THIN[0]:  # a kept pilot met the rule
+        assert cal.AUTO_THIN[0] <= rec["thin"] <= cal.AUTO_THIN[-1], rec
+        if rec["thin"] < cal.AUTO_THIN[-1]:  # a kept fit met the rule
             assert rec["rank_ess"] >= 39, rec
     assert "thin auto (" in cal.format_sbc_table(r)
 
