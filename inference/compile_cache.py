@@ -31,6 +31,10 @@ Entry
     the graph is set up (the ``DestroyHandler`` and the protection of
     immutable inputs): a graph that fails them is compiled afresh.
 
+The same store holds PyMC's rewrite of a model's log density before its
+gradient is taken (``rewrite_pregrad``, :func:`_cached_pregrad`), the one
+rewrite of a model's compile that does not go through ``FunctionMaker``.
+
 Anything that cannot be keyed (an Op that does not pickle), loaded (a
 truncated or foreign file) or stored (a read-only directory) falls back to
 the ordinary compile; entries are written whole (temporary file, then
@@ -63,13 +67,14 @@ from pathlib import Path
 
 import numpy as np
 import pytensor
+from pytensor.compile.io import In, SymbolicOutput
 from pytensor.compile.maker import FunctionMaker
 from pytensor.compile.mode import Mode
 from pytensor.compile.sharedvalue import SharedVariable
-from pytensor.graph.basic import Constant
+from pytensor.graph.basic import Constant, Variable
 from pytensor.graph.fg import FunctionGraph
 from pytensor.graph.op import Op
-from pytensor.graph.traversal import io_toposort
+from pytensor.graph.traversal import graph_inputs, io_toposort
 
 __all__ = ["CONFIG_FLAGS", "MIN_REWRITE_S", "MAX_ENTRIES", "KEEP_ENVIRONMENTS", "environment_key",
            "graph_key", "graphs_directory", "enable", "disable", "enabled", "is_enabled",
@@ -95,6 +100,7 @@ _FORMAT = 2  # of the stored payload; part of the key
 _STATE = {"directory": None, "environment": None}
 _STATS = Counter()
 _ORIGINAL_MAKER = Mode.function_maker  # the property PyTensor defines
+_ORIGINAL_PREGRAD = [None]  # PyMC's rewrite_pregrad, once the cache has been enabled
 
 
 def _sha(data: bytes) -> str:
@@ -195,15 +201,19 @@ def _query_token(query) -> str:
     return f"{type(query).__qualname__}({', '.join(fields)})"
 
 
+def _flags_token():
+    return [(name, repr(getattr(pytensor.config, name, None))) for name in CONFIG_FLAGS]
+
+
 def _mode_token(mode) -> str:
     linker = mode.linker
     state = sorted((k, repr(v)) for k, v in vars(linker).items() if k != "fgraph")
-    flags = [(name, repr(getattr(pytensor.config, name, None))) for name in CONFIG_FLAGS]
     return (f"linker={type(linker).__module__}.{type(linker).__qualname__}{state} "
-            f"optimizer={_query_token(mode.provided_optimizer)} flags={flags}")
+            f"optimizer={_query_token(mode.provided_optimizer)} flags={_flags_token()}")
 
 
-def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="") -> str:
+def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="",
+              purpose="function") -> str:
     """The cache key of a function: hex SHA-256 of its graph before rewriting.
 
     Parameters
@@ -211,10 +221,14 @@ def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="") ->
     inputs : list of SymbolicInput
         As ``FunctionMaker`` receives them (shared variables included).
     outputs : list of SymbolicOutput
-    mode : Mode
+    mode : Mode or None
+        None for a rewrite that is not a compile (:func:`_cached_pregrad`): the
+        rewriting flags are keyed then, without a linker.
     accept_inplace : bool
     environment : str
         :func:`environment_key`.
+    purpose : str
+        What the entry is the result of ("function": ``FunctionMaker``'s rewriting).
 
     Raises
     ------
@@ -222,7 +236,9 @@ def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="") ->
         If the graph holds something that does not pickle, or a root that is
         neither an input nor a constant (the caller then compiles as usual).
     """
-    h = hashlib.sha256(f"{environment} inplace={accept_inplace} {_mode_token(mode)}\n".encode())
+    mode_text = _mode_token(mode) if mode is not None else f"flags={_flags_token()}"
+    h = hashlib.sha256(f"{environment} {purpose} inplace={accept_inplace} {mode_text}\n"
+                       .encode())
     index = {}
     for k, spec in enumerate(inputs):
         v = spec.variable
@@ -295,10 +311,10 @@ def _load(path, variables):
     return outputs
 
 
-def _store(path, fgraph):
+def _store(path, inputs, outputs):
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
-    _GraphPickler(buffer, fgraph.inputs).dump(list(fgraph.outputs))
+    _GraphPickler(buffer, inputs).dump(list(outputs))
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -358,7 +374,7 @@ class CachingFunctionMaker(FunctionMaker):
         if time.perf_counter() - start < MIN_REWRITE_S:
             return
         try:
-            _store(path, self.fgraph)
+            _store(path, self.fgraph.inputs, self.fgraph.outputs)
             _STATS["stores"] += 1
         except Exception:  # read-only or full disk, an unpicklable node: not cached
             _STATS["store_failures"] += 1
@@ -366,6 +382,60 @@ class CachingFunctionMaker(FunctionMaker):
 
 def _caching_maker(self):
     return CachingFunctionMaker
+
+
+def _cached_pregrad(cost):
+    """PyMC's ``rewrite_pregrad`` of a model's ``logp`` through the cache.
+
+    ``Model.logp_dlogp_function`` rewrites the log density (canonicalise,
+    stabilise) before it takes the gradient; that is ~0.5 s of each stick-slip
+    model's ~1.9 s compile, and the same in every process. The entry is keyed
+    like a function's (:func:`graph_key`, with the graph's free roots, the value
+    variables and shared data, as its inputs) and holds the rewritten graph,
+    which then goes on to ``pytensor.grad`` and the (cached) compile as before.
+    """
+    directory = _STATE["directory"]
+    original = _ORIGINAL_PREGRAD[0]
+    if directory is None or not isinstance(cost, Variable):
+        return original(cost)
+    roots = [v for v in graph_inputs([cost]) if not isinstance(v, Constant)]
+    try:
+        key = graph_key([In(v) for v in roots], [SymbolicOutput(cost)], None,
+                        environment=_STATE["environment"], purpose="pymc.rewrite_pregrad")
+    except Exception:  # as for functions: no key, the ordinary rewrite
+        _STATS["pregrad_unkeyed"] += 1
+        return original(cost)
+    path = directory / f"pregrad-{key}.pkl"
+    if path.exists():
+        try:
+            (stored,) = _load(path, roots)
+            if stored.type != cost.type:
+                raise TypeError("the stored graph has another type")
+            _STATS["pregrad_hits"] += 1
+            return stored
+        except Exception:  # truncated, foreign or invalid: rewrite afresh
+            _STATS["pregrad_bad_entries"] += 1
+    start = time.perf_counter()
+    rewritten = original(cost)
+    _STATS["pregrad_misses"] += 1
+    if time.perf_counter() - start >= MIN_REWRITE_S:
+        try:
+            _store(path, roots, [rewritten])
+            _STATS["pregrad_stores"] += 1
+        except Exception:  # read-only or full disk, an unpicklable node: not cached
+            _STATS["pregrad_store_failures"] += 1
+    return rewritten
+
+
+def _route_pregrad(on: bool):
+    """Point PyMC's model compiler at :func:`_cached_pregrad` (or back at its own)."""
+    # local: PyMC is imported by whatever compiles a model; the cache itself needs
+    # only PyTensor (its tests compile plain functions)
+    import pymc.model.core as core
+
+    if _ORIGINAL_PREGRAD[0] is None:
+        _ORIGINAL_PREGRAD[0] = core.rewrite_pregrad
+    core.rewrite_pregrad = _cached_pregrad if on else _ORIGINAL_PREGRAD[0]
 
 
 def _prune(directory: Path):
@@ -410,6 +480,7 @@ def enable(directory=None):
         graphs_directory(_STATE["environment"])
     _prune(_STATE["directory"])
     Mode.function_maker = property(_caching_maker)
+    _route_pregrad(True)
     return _STATE["directory"]
 
 
@@ -417,6 +488,8 @@ def disable():
     """PyTensor's own ``FunctionMaker`` again (entries stay on disk)."""
     _STATE["directory"] = None
     Mode.function_maker = _ORIGINAL_MAKER
+    if _ORIGINAL_PREGRAD[0] is not None:
+        _route_pregrad(False)
 
 
 def is_enabled() -> bool:
@@ -444,5 +517,6 @@ def enabled(directory=None):
 
 def statistics() -> dict:
     """Counts since the process started: hits, misses, stores, bypassed, unkeyed,
-    bad_entries, store_failures."""
+    bad_entries, store_failures of compiled functions, and the same with a
+    ``pregrad_`` prefix for PyMC's pre-gradient rewrites (:func:`_cached_pregrad`)."""
     return dict(_STATS)

@@ -21,6 +21,7 @@ import pytensor
 import pytensor.tensor as pt
 import pytest
 from helpers import datasets
+from janssen.data import DATA_DIR
 from janssen.inference import compile_cache
 from janssen.inference.loading import load_dataset
 from janssen.inference.unconstrained import logp_dlogp
@@ -78,6 +79,31 @@ def test_a_cached_logp_and_gradient_equal_the_rewritten_ones(tmp_path, cache):
         assert lp_c == lp_f and np.array_equal(g_c, g_f), (
             f"cached logp/grad differ at {x}: logp {lp_c} vs {lp_f}, "
             f"max |Δgrad| {np.max(np.abs(g_c - g_f))}")
+
+
+def test_the_logp_rewritten_before_its_gradient_is_served_from_the_cache(cache):
+    """PyMC's pre-gradient rewrite of the stick-slip model's logp (~0.5 s of its
+    compile) is stored, then served; logp and ∇logp then equal those of a compile
+    with the cache off, bit for bit."""
+    model = build_model([load_dataset(DATA_DIR / "stickslip.csv")]).model
+    compile_cache.disable()
+    reference = logp_dlogp(model)
+    compile_cache.enable(cache)
+    before = _counts()
+    logp_dlogp(model)
+    stored = sorted(p.name for p in cache.iterdir() if p.name.startswith("pregrad-"))
+    assert _delta(before, "pregrad_stores") == 1 and len(stored) == 1, (
+        f"pregrad entries {stored}, statistics {compile_cache.statistics()}")
+    before = _counts()
+    cached = logp_dlogp(model)
+    assert _delta(before, "pregrad_hits") == 1 and _delta(before, "pregrad_misses") == 0, \
+        compile_cache.statistics()
+    for x in _points(5, sum(np.size(v) for v in model.initial_point().values())):
+        lp_r, g_r = reference(x)
+        lp_c, g_c = cached(x)
+        assert lp_c == lp_r and np.array_equal(g_c, g_r), (
+            f"logp/grad through the cached rewrite differ at {x}: logp {lp_c} vs {lp_r}, "
+            f"max |Δgrad| {np.max(np.abs(g_c - g_r))}")
 
 
 def test_one_entry_serves_new_shared_values_and_reads_them(cache):
