@@ -125,6 +125,12 @@ def files(tmp_path_factory):
     return out
 
 
+def _scenario(name):
+    """The xdist group of the tests that read ``results(name)``: one worker runs that
+    scenario's study once (tests/conftest.py groups the rest by module fixture)."""
+    return pytest.mark.xdist_group(f"gap-{name}")
+
+
 @pytest.fixture(scope="module")
 def results(files):
     """run_gap of each scenario (b_col with a one-setting sensitivity)."""
@@ -151,6 +157,7 @@ def _recovered(summary, truth, what, n_sd=3.0):
 # ---------------------------------------------------------------------------
 
 
+@_scenario("no_gap")
 def test_no_gap_when_the_column_strengthens_like_the_slider(results):
     r = results("no_gap")
     db = r.delta_b
@@ -163,7 +170,8 @@ def test_no_gap_when_the_column_strengthens_like_the_slider(results):
         {law: f.diagnostics for law, f in r.fits.items()}
 
 
-@pytest.mark.parametrize("name", ["no_gap", "b_col"])
+@pytest.mark.parametrize("name", [pytest.param(n, marks=_scenario(n))
+                                  for n in ("no_gap", "b_col")])
 def test_K_moves_samples_without_divergences(results, name):
     """K_moves samples the product and the log-slope at the anchor (what the column
     identifies) with K_dyn: no ridge left for NUTS (the (K_dyn, µ, κ) version had 37
@@ -173,7 +181,8 @@ def test_K_moves_samples_without_divergences(results, name):
     assert d["divergences"] == 0 and d["max_r_hat"] < 1.02 and d["min_ess_bulk"] > 200, d
 
 
-@pytest.mark.parametrize("name", ["K_of_V", "b_col"])
+@pytest.mark.parametrize("name", [pytest.param(n, marks=_scenario(n))
+                                  for n in ("K_of_V", "b_col")])
 def test_a_paper_sized_gap_is_found_but_K_and_mu_are_not_told_apart(results, name):
     r = results(name)
     _, db_true, kappa_true = SCENARIOS[name]
@@ -187,6 +196,7 @@ def test_a_paper_sized_gap_is_found_but_K_and_mu_are_not_told_apart(results, nam
     assert r.verdict.startswith("There is a gap"), r.verdict
 
 
+@_scenario("K_of_V")
 def test_one_wall_law_recovers_K_of_V_with_its_band(results):
     """Data made by K(V) = 1.08 + κ·log10 V under one wall law: K(V) = p/µ_slider holds
     the truth at every column velocity inside its band, moves by κ per decade, and its
@@ -203,6 +213,7 @@ def test_one_wall_law_recovers_K_of_V_with_its_band(results):
     _recovered(d, KAPPA_TRUE * 1.0, "K(10 µm/s) − K_static")
 
 
+@_scenario("level")
 def test_static_K_check_fails_when_the_column_level_differs(results):
     """K constant, column friction level 25 % above the slider's: p/µ_slider at 10 µm/s is
     ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails, the verdict
@@ -229,6 +240,7 @@ def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
     assert "Force data cannot split those" in r.verdict, r.verdict
 
 
+@_scenario("K_of_V")
 def test_verdict_does_not_depend_on_v_ref(files, results):
     """V_ref over five decades (1e-3 … 1e2 µm/s): the same verdict from refits, and the
     formulation's Δelpd = elpd(K_moves) − elpd(mu_differs) moves by less than a quarter of
@@ -306,6 +318,7 @@ def test_confusion_matrix_full():
     assert counts.loc["K_moves", "mu_differs"] <= 2, counts
 
 
+@_scenario("b_col")
 def test_sensitivity_reports_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
@@ -329,6 +342,7 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
         assert a["verdict"] == sens["base_verdict"], a
 
 
+@_scenario("b_col")
 @pytest.mark.slow
 def test_reweighted_sensitivity_agrees_with_refits(results, files):
     """The same settings refitted (``reweight=False``, the compiled laws of the b_col run:
@@ -356,6 +370,7 @@ def test_reweighted_sensitivity_agrees_with_refits(results, files):
         assert a["verdict"] == b["verdict"], (key, a["verdict"], b["verdict"])
 
 
+@_scenario("b_col")
 def test_anchor_moves_delta_elpd_by_less_than_a_quarter_se(results):
     """K(V)'s anchor moved to the slowest and to the fastest column velocity (and a decade
     beyond each): with the power law K_dyn·(V/V_a)^κ the family is unchanged and only the
@@ -377,6 +392,7 @@ def test_anchor_moves_delta_elpd_by_less_than_a_quarter_se(results):
         print(key, "refit:", r.sensitivity["settings"][key]["shift_sd"])
 
 
+@_scenario("b_col")
 def test_loo_is_on_the_joint_pointwise_log_likelihood(results, files):
     r = results("b_col")
     tree = r.fits["mu_differs"].tree
@@ -394,6 +410,7 @@ def test_loo_is_on_the_joint_pointwise_log_likelihood(results, files):
         assert info["max_pareto_k"] <= info["max_pareto_k_psis"] + 1e-12, info
 
 
+@_scenario("K_of_V")
 @pytest.mark.parametrize("law", gap.GAP_LAWS)
 def test_column_friction_reproduces_the_models_likelihood(results, law):
     """The NumPy mirror of the column law gives the model's own log-likelihood."""
