@@ -24,8 +24,9 @@ from helpers import datasets
 from janssen.data import DATA_DIR
 from janssen.inference import compile_cache
 from janssen.inference.loading import load_dataset
-from janssen.inference.unconstrained import logp_dlogp
+from janssen.inference.unconstrained import logp_dlogp, ravel_point, value_layout
 from janssen.models.scenes import build_model
+from pymc.initial_point import make_initial_point_fn
 from pytensor.compile.maker import FunctionMaker
 from pytensor.compile.mode import Mode
 
@@ -85,7 +86,8 @@ def test_the_logp_rewritten_before_its_gradient_is_served_from_the_cache(cache):
     """PyMC's pre-gradient rewrite of the stick-slip model's logp (~0.5 s of its
     compile) is stored, then served; logp and ∇logp then equal those of a compile
     with the cache off, bit for bit."""
-    model = build_model([load_dataset(DATA_DIR / "stickslip.csv")]).model
+    spec = build_model([load_dataset(DATA_DIR / "stickslip.csv")])
+    model = spec.model
     compile_cache.disable()
     reference = logp_dlogp(model)
     compile_cache.enable(cache)
@@ -98,9 +100,14 @@ def test_the_logp_rewritten_before_its_gradient_is_served_from_the_cache(cache):
     cached = logp_dlogp(model)
     assert _delta(before, "pregrad_hits") == 1 and _delta(before, "pregrad_misses") == 0, \
         compile_cache.statistics()
-    for x in _points(5, sum(np.size(v) for v in model.initial_point().values())):
+    # the fits' start (the data's initial values, unconstrained) and points near it
+    start = make_initial_point_fn(model=model, overrides=spec.initvals, jitter_rvs=set(),
+                                  return_transformed=True)(0)
+    x0 = ravel_point(start, value_layout(model))
+    for x in x0 + 0.05 * _points(5, x0.size):
         lp_r, g_r = reference(x)
         lp_c, g_c = cached(x)
+        assert np.isfinite(lp_r) and np.isfinite(g_r).all(), f"no finite logp at {x}: {lp_r}"
         assert lp_c == lp_r and np.array_equal(g_c, g_r), (
             f"logp/grad through the cached rewrite differ at {x}: logp {lp_c} vs {lp_r}, "
             f"max |Δgrad| {np.max(np.abs(g_c - g_r))}")
@@ -140,6 +147,7 @@ def test_a_constant_of_another_value_is_another_entry(cache):
 _KEYS = """
 import sys
 import numpy as np, pytensor, pytensor.tensor as pt
+from pymc.initial_point import make_initial_point_fn
 from pytensor.compile.maker import FunctionMaker
 from pytensor.compile.mode import get_mode
 from janssen.inference import compile_cache as cc
