@@ -57,12 +57,7 @@ def pytest_collection_modifyitems(config, items):
     (or class-, package-) scoped fixtures it uses, with their parameters; a test
     that names its own ``xdist_group`` (the gap tests, by scenario) keeps it. Tests
     without such a fixture are spread one by one. Without xdist the marks do nothing.
-
-    Tests marked ``heavy`` (a minute or more) are moved to the front: xdist hands out
-    the groups first, then single tests in this order, so the long ones do not start
-    last and leave one process running alone at the end.
     """
-    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)  # stable
     for item in items:
         if item.get_closest_marker("xdist_group") is not None:
             continue

@@ -145,7 +145,6 @@ def test_nuts_chains_are_the_same_sequential_or_parallel(tripod):
         "the choice of cores changed the draws"
 
 
-@pytest.mark.heavy
 def test_benchmark_quick_runs_end_to_end(tmp_path):
     out = tmp_path / "bench"
     env = {**os.environ, "MPLBACKEND": "Agg"}

@@ -82,7 +82,6 @@ def test_tripod_and_static_janssen_identify_K(tmp_path):
         f"K sd {result.summary['K']['sd']:.3g} should shrink below the prior's {prior_sd}")
 
 
-@pytest.mark.heavy
 def test_joint_fit_of_column_stickslip_and_static_data(tmp_path):
     paths = [sd.column_velocity(tmp_path), sd.stickslip(tmp_path), sd.tripod(tmp_path),
              sd.static_janssen(tmp_path)]

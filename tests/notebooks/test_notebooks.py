@@ -10,12 +10,10 @@ message. The figures and numbers are not checked here (each notebook checks
 its own invariants, e.g. the transition velocity against the stick-time
 solver); the tests prove that the notebooks run on the current API.
 
-Cost: each notebook is a test of its own, in a fresh kernel in a folder of its
-own (they share no files), so that pytest-xdist runs them on separate cores
-beside the rest of the suite (each kernel mostly uses one core; run two at a
-time inside one test process, they competed with the other worker for the
-same two cores). 04_gap is the longest (3 NUTS fits and 8 refits with LOO,
-about 100 s however few the draws: compilation and LOO dominate).
+Cost: all notebooks run in one module fixture, two at a time (each kernel
+mostly uses one core): 1.5 to 3.5 minutes on a shared two-core machine,
+dominated by 04_gap (3 NUTS fits and 8 refits with LOO, about 100 s however
+few the draws: compilation and LOO dominate).
 Needs the dev extras nbclient, nbformat and ipykernel.
 """
 
@@ -32,6 +30,8 @@ NOTEBOOK_DIR = REPO / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
 #: Posterior draws per chain in the test runs (the notebooks default to 1000).
 TEST_DRAWS = 150
+#: The slowest notebooks, started first.
+LONGEST = ["04_gap.ipynb", "05_engines.ipynb"]
 
 
 def _runner():
@@ -49,6 +49,18 @@ def _source(cell):
     return "".join(cell["source"]) if isinstance(cell["source"], list) else cell["source"]
 
 
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    """``{name: Run}`` of every notebook, executed two at a time."""
+    # Longest first, so that the two slots finish together (04_gap alone is about
+    # as long as the other four).
+    order = sorted(NOTEBOOKS, key=lambda p: (p.name not in LONGEST, LONGEST.index(p.name)
+                                             if p.name in LONGEST else 0, p.name))
+    runs = _runner().execute_all(order, draws=TEST_DRAWS, cwd=tmp_path_factory.mktemp("nb"),
+                                 timeout=900, jobs=2)
+    return {run.path.name: run for run in runs}
+
+
 def test_the_six_notebooks_are_there():
     names = [p.name for p in NOTEBOOKS]
     assert names == ["01_janssen_screening.ipynb", "02_velocity_humidity.ipynb",
@@ -56,10 +68,9 @@ def test_the_six_notebooks_are_there():
                      "06_slider_stickslip.ipynb"], names
 
 
-@pytest.mark.heavy
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs_without_error(path, tmp_path):
-    (run,) = _runner().execute_all([path], draws=TEST_DRAWS, cwd=tmp_path, timeout=900)
+def test_notebook_runs_without_error(path, executed):
+    run = executed[path.name]
     assert run.error is None, f"{path.name} failed after {run.seconds:.0f} s:\n{run.error}"
 
 

@@ -226,7 +226,6 @@ def test_static_K_check_fails_when_the_column_level_differs(results):
     assert "The static-K check fails" in r.verdict, r.verdict
 
 
-@pytest.mark.heavy
 def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
     """K(V) meets the static K at the slowest column velocity (the study's K_moves case):
     the check passes and the honest verdict is 'cannot separate'."""
@@ -292,7 +291,6 @@ def test_check_says_which_K_prior_applied(files, capsys):
     assert "K prior: the paper's TruncatedNormal(mu=1.08, sigma=0.05" in capsys.readouterr().out
 
 
-@pytest.mark.heavy
 def test_small_confusion_matrix():
     """One dataset per case, a small budget: the cases the static-K check can tell apart
     come out right; K_moves (which a slope-only µ difference mimics) is not called
