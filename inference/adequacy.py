@@ -73,6 +73,8 @@ from janssen.models import log_janssen_force, mu_dynamic, solve_stick_time
 from janssen.models.scenes import previous_cycle, slider_loading_start
 from janssen.models.stick import solve_slider_stick_time
 
+from .kolmogorov import ks_uniform
+
 __all__ = ["ALPHA", "MAX_DRAWS", "MIN_PIT_POINTS", "MIN_PAIRS", "MIN_NOISE_DOF",
            "RATES_MEASURED", "assess", "block_predictions", "loo_pit", "pit_uniformity",
            "pit_outliers", "residual_structure", "replicate_noise", "verdict"]
@@ -359,20 +361,17 @@ def pit_uniformity(pit, *, alpha):
     Null: iid U(0, 1) (the model generated the data). Statistic: the KS
     distance D; fails when its p-value is below ``alpha``.
     """
-    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
-    from scipy.stats import kstest
-
     u = np.asarray(pit, float)
     u = u[np.isfinite(u)]
     if u.size < MIN_PIT_POINTS:
         return _not_applicable(f"{u.size} observations; the uniformity test needs "
                                f"{MIN_PIT_POINTS}")
-    res = kstest(u, "uniform")
-    ok = bool(res.pvalue >= alpha)
-    note = (f"LOO-PIT of {u.size} observations uniform (KS D = {res.statistic:.2f})" if ok
-            else f"LOO-PIT of {u.size} observations not uniform (KS D = {res.statistic:.2f}, "
+    d, p = ks_uniform(u)
+    ok = bool(p >= alpha)
+    note = (f"LOO-PIT of {u.size} observations uniform (KS D = {d:.2f})" if ok
+            else f"LOO-PIT of {u.size} observations not uniform (KS D = {d:.2f}, "
                  f"mean {u.mean():.2f})")
-    return _check(res.statistic, alpha, res.pvalue, ok, note)
+    return _check(d, alpha, p, ok, note)
 
 
 def pit_outliers(pit, *, alpha):
@@ -415,8 +414,9 @@ def residual_structure(z, x, groups, *, alpha):
         Statistic ``r₁ = Σ z_i z_{i+1} / Σ z_i²`` (within groups); null: iid
         residuals, ``r₁·√pairs ~ N(0, 1)``; fails on a p-value below ``alpha``.
     """
-    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
-    from scipy.stats import norm
+    # scipy.special when a check runs, not for janssen check (imports us via fitting); not
+    # scipy.stats (+0.5–0.7 s, :mod:`.kolmogorov`)
+    from scipy.special import ndtr
 
     z, x, groups = np.asarray(z, float), np.asarray(x, float), np.asarray(groups)
     order = np.lexsort((np.arange(len(z)), x, groups))
@@ -430,7 +430,7 @@ def residual_structure(z, x, groups, *, alpha):
     if denom <= 0:
         return _not_applicable("residuals are all zero")
     r1 = float(np.sum(zs[1:][same] * zs[:-1][same]) / denom * len(zs) / (pairs + 1))
-    p = float(norm.sf(r1 * math.sqrt(pairs)))
+    p = float(ndtr(-r1 * math.sqrt(pairs)))  # the normal upper tail
     runs = int(np.sum(np.sign(zs[1:][same]) != np.sign(zs[:-1][same]))) + 1
     ok = bool(p >= alpha)
     note = (f"no structure in the residuals (lag-1 r = {r1:.2f})" if ok else
@@ -467,9 +467,9 @@ def replicate_noise(e, replicate, sigma, *, sigma_free, alpha,
         ``T = Σ n_g r̄_g² / s_w²`` and of ``ν s_w²/σ̂² ~ χ²_ν`` (lower tail).
         With stated sds: ``statistic`` = RMS of ``e/sd``, ``Σ (e/sd)² ~ χ²_n``.
     """
-    # scipy (.stats: +1.1 s) when a check runs, not for janssen check (imports us via fitting)
-    from scipy.stats import chi2
-    from scipy.stats import f as f_dist
+    # scipy.special when a check runs, not for janssen check (imports us via fitting); not
+    # scipy.stats (+0.5–0.7 s, :mod:`.kolmogorov`)
+    from scipy.special import chdtr, chdtrc, fdtrc
 
     e = np.asarray(e, float)
     if not np.all(np.isfinite(e)):
@@ -478,7 +478,7 @@ def replicate_noise(e, replicate, sigma, *, sigma_free, alpha,
         sd = np.broadcast_to(np.asarray(sigma, float), e.shape)
         t = float(np.sum((e / sd) ** 2))
         ratio = math.sqrt(t / e.size)
-        p = float(chi2.sf(t, e.size))
+        p = float(chdtrc(e.size, t))  # the χ² upper tail
         ok = bool(p >= alpha)
         note = (f"residuals {ratio:.2g}× the stated noise (force_sd)" if ok or ratio < 10 else
                 f"residuals {ratio:.0f}× the stated noise (force_sd)")
@@ -496,9 +496,9 @@ def replicate_noise(e, replicate, sigma, *, sigma_free, alpha,
     if s_w <= TINY_SCALE:
         return _not_applicable("replicate rows are identical (no scatter)")
     t = float(np.sum(counts * means**2)) / s_w**2
-    p_lof = float(f_dist.sf(t / m, m, nu))
+    p_lof = float(fdtrc(m, nu, t / m))  # the F upper tail
     sig = float(np.mean(sigma))
-    p_sigma = float(chi2.cdf(nu * s_w**2 / sig**2, nu))
+    p_sigma = float(chdtr(nu, nu * s_w**2 / sig**2))  # the χ² lower tail
     p = min(1.0, 2.0 * min(p_lof, p_sigma))
     ratio = float(np.sqrt(np.mean(e**2)) / s_w)
     ok = bool(p >= alpha)
