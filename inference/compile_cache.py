@@ -370,14 +370,20 @@ class CachingFunctionMaker(FunctionMaker):
                 _STATS["bad_entries"] += 1
         start = time.perf_counter()
         super().__init__(inputs, outputs, **kw)
-        _STATS["misses"] += 1
-        if time.perf_counter() - start < MIN_REWRITE_S:
-            return
-        try:
-            _store(path, self.fgraph.inputs, self.fgraph.outputs)
-            _STATS["stores"] += 1
-        except Exception:  # read-only or full disk, an unpicklable node: not cached
-            _STATS["store_failures"] += 1
+        _keep(path, self.fgraph.inputs, self.fgraph.outputs, time.perf_counter() - start)
+
+
+def _keep(path, inputs, outputs, seconds, kind=""):
+    """After a miss: count it, and store the rewritten graph if rewriting it took
+    :data:`MIN_REWRITE_S` or more. ``kind`` prefixes the statistics ("pregrad_")."""
+    _STATS[kind + "misses"] += 1
+    if seconds < MIN_REWRITE_S:
+        return
+    try:
+        _store(path, inputs, outputs)
+        _STATS[kind + "stores"] += 1
+    except Exception:  # read-only or full disk, an unpicklable node: not cached
+        _STATS[kind + "store_failures"] += 1
 
 
 def _caching_maker(self):
@@ -417,13 +423,7 @@ def _cached_pregrad(cost):
             _STATS["pregrad_bad_entries"] += 1
     start = time.perf_counter()
     rewritten = original(cost)
-    _STATS["pregrad_misses"] += 1
-    if time.perf_counter() - start >= MIN_REWRITE_S:
-        try:
-            _store(path, roots, [rewritten])
-            _STATS["pregrad_stores"] += 1
-        except Exception:  # read-only or full disk, an unpicklable node: not cached
-            _STATS["pregrad_store_failures"] += 1
+    _keep(path, roots, [rewritten], time.perf_counter() - start, kind="pregrad_")
     return rewritten
 
 

@@ -52,6 +52,11 @@ def _matrix(n: int, d: float):
     return H, k
 
 
+def _rescaled(M, e):
+    """``(M, e)`` of the same ``M · 10^e``, with ``M`` brought back below 1e140."""
+    return (M / _SCALE, e + 140) if np.abs(M).max() > _SCALE else (M, e)
+
+
 def _power(H, n: int):
     """``Hⁿ`` as ``(M, e)`` with ``Hⁿ = M · 10^e`` (squaring, rescaled by 1e140)."""
     result, e_result = None, 0
@@ -61,14 +66,10 @@ def _power(H, n: int):
             if result is None:
                 result, e_result = base.copy(), e_base
             else:
-                result, e_result = result @ base, e_result + e_base
-                if np.abs(result).max() > _SCALE:
-                    result, e_result = result / _SCALE, e_result + 140
+                result, e_result = _rescaled(result @ base, e_result + e_base)
         n >>= 1
         if n:
-            base, e_base = base @ base, 2 * e_base
-            if np.abs(base).max() > _SCALE:
-                base, e_base = base / _SCALE, e_base + 140
+            base, e_base = _rescaled(base @ base, 2 * e_base)
     return result, e_result
 
 
