@@ -8,12 +8,14 @@ all, so that summaries, figures and comparisons do not care which engine ran
 (DESIGN.md §5).
 
 =========  ===============================================================
-``nuts``   PyMC's NUTS, warm-started from the Laplace approximation: the
-           chains start at independent draws from it and the (dense) mass
-           matrix starts at its covariance, so a short tuning phase
-           suffices (:data:`WARM_TUNE`; dense only where the Laplace
-           correlations exceed :data:`DENSE_ABOVE`); chains run in this process when a
-           gradient is cheap, in parallel processes when it is not.
+``nuts``   NUTS (:mod:`.sampler`: Stan's algorithm, on PyMC's model and its
+           compiled ``logp, ∇logp``), warm-started from the Laplace
+           approximation: the chains start at independent draws from it and
+           the (dense) metric starts at its covariance, so a short tuning
+           phase suffices (:data:`WARM_TUNE`; dense only where the Laplace
+           correlations exceed :data:`DENSE_ABOVE`). The chains run one after
+           another in this process: with PyMC's per-step overhead gone a
+           worker process's ~3 s start-up costs more than any chain here.
 ``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra).
 ``laplace`` Gaussian at the posterior mode in the unconstrained space,
            covariance the inverse Hessian (finite differences of the exact
@@ -38,9 +40,9 @@ JMLR 15 (2014).
 import contextlib
 import gc
 import logging
-import os
 import time
 import warnings
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,11 +52,11 @@ import pytensor.tensor as pt
 from arviz_base import from_dict
 from pymc.initial_point import make_initial_point_fn
 from pymc.pytensorf import join_nonshared_inputs
-from pymc.step_methods.hmc.quadpotential import QuadPotentialDiagAdapt, QuadPotentialFullAdapt
 from pytensor.graph.replace import vectorize_graph
 
 from .engine_names import ENGINES
 from .errors import UsageError
+from .sampler import nuts_chain
 from .unconstrained import (
     logp_dlogp,
     ravel_point,
@@ -85,8 +87,13 @@ ADVI_WARM_RATE = 1e-4
 DENSE_ABOVE = 0.3
 #: Relative finite-difference step of the Hessian, in units of each variable's scale.
 HESSIAN_STEP = 1e-4
-#: Wall time a worker process costs to start [s] (forkserver + imports), measured here.
-PROCESS_START_S = 3.0
+#: Pseudo-draws of the Laplace covariance in each tuning window's metric estimate
+#: (50, PyMC's ``initial_weight`` here before, kept a poor Laplace covariance a third of
+#: the last window's estimate: near_zero_friction's min ESS over seeds 1–4 at 2 × 500
+#: draws was 163–425 with 50, 361–447 with 10, against PyMC's 322–523).
+WARM_PRIOR_WEIGHT = 10
+#: Pseudo-draws of the unit covariance of a cold start (no Laplace warm start).
+COLD_PRIOR_WEIGHT = 10
 
 
 class EngineUnavailable(Exception):
@@ -287,10 +294,22 @@ def _observed_data(model):
     return out
 
 
+_REPORTED = weakref.WeakKeyDictionary()
+
+
+def _reported_function(model):
+    """``(names, x ↦ reported values)`` compiled once per model: a template of
+    :mod:`.reuse` is fitted many times, with its data in shared variables that the
+    function reads at each call."""
+    if model not in _REPORTED:
+        names, outputs = _reported_outputs(model)
+        _REPORTED[model] = (names, raveled_function(model, outputs))
+    return _REPORTED[model]
+
+
 def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, attrs=None):
     """DataTree (posterior, observed_data[, sample_stats]) from draws ``X (chains·draws, d)``."""
-    names, outputs = _reported_outputs(model)
-    fn = raveled_function(model, outputs)
+    names, fn = _reported_function(model)
     values = _evaluate(fn, X)
     draws = len(X) // chains
     posterior = {n: v.reshape((chains, draws) + v.shape[1:]) for n, v in zip(names, values,
@@ -327,32 +346,7 @@ def _trusted(fn):
     return fn
 
 
-def _eval_cost(fn, x, repeats=20):
-    """Seconds per ``logp, dlogp`` evaluation at ``x``."""
-    fn(x)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn(x)
-    return (time.perf_counter() - start) / repeats
-
-
-def _choose_cores(cost_s, steps, chains):
-    """Sequential chains unless parallel ones save more than process start-up costs.
-
-    ``steps`` is the NUTS iterations per chain; a step is ~4 gradient
-    evaluations plus ~0.3 ms of PyMC's Python overhead once adapted.
-    """
-    cpus = os.cpu_count() or 1
-    if chains < 2 or cpus < 2:
-        return 1
-    serial = chains * steps * (4 * cost_s + 3e-4)
-    workers = min(chains, cpus)
-    parallel = serial / workers + PROCESS_START_S
-    return workers if parallel < serial else 1
-
-
-def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_accept=0.8,
-          fn=None):
+def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=0.8, fn=None):
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
@@ -379,27 +373,31 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, cores=None, target_acce
             starts.append(x)
         sd = lap.sd
         corr = lap.cov / np.outer(sd, sd)
-        if np.max(np.abs(corr - np.eye(n))) > DENSE_ABOVE:
-            potential = QuadPotentialFullAdapt(n, lap.mode.copy(), initial_cov=lap.cov.copy(),
-                                               initial_weight=50, rng=rng)
-        else:  # nearly uncorrelated: a diagonal mass matrix is as good and cheaper per step
-            potential = QuadPotentialDiagAdapt(n, lap.mode.copy(), sd**2, 50, rng=rng)
+        # dense where the Laplace correlations are strong (the K·µs0–K·βs ridge of a
+        # stick-slip fit); nearly uncorrelated, a diagonal metric is as good and cheaper
+        dense = np.max(np.abs(corr - np.eye(n))) > DENSE_ABOVE
+        inverse_mass, prior_weight = (lap.cov.copy() if dense else sd**2), WARM_PRIOR_WEIGHT
         tune = WARM_TUNE if tune is None else tune
     else:
         starts = _start_vectors(model, initvals or [{}], chains, layout)
-        potential = QuadPotentialDiagAdapt(n, np.mean(starts, axis=0), np.ones(n), 10, rng=rng)
+        inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
         tune = draws if tune is None else tune
-    cost = _eval_cost(fn, starts[0])
-    cores = cores or _choose_cores(cost, draws + tune, chains)
-    step = pm.NUTS(model=model, potential=potential, logp_dlogp_func=fn,
-                   target_accept=target_accept)
-    starts_dicts = [unravel_point(x, layout) for x in starts]
     sample_start = time.perf_counter()
-    tree = pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, step=step,
-                     initvals=starts_dicts, random_seed=seed, progressbar=False,
-                     compute_convergence_checks=False, model=model)
+    X, stats = [], []
+    for chain, x0 in enumerate(starts):
+        # each chain its own generator: chain c's draws do not depend on how many run
+        chain_rng = np.random.default_rng([seed, chain, 0x4E75])
+        draws_c, stats_c, _ = nuts_chain(fn, x0, draws=draws, tune=tune, rng=chain_rng,
+                                         inverse_mass=inverse_mass, prior_weight=prior_weight,
+                                         target_accept=target_accept)
+        X.append(draws_c)
+        stats.append(stats_c)
+    sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}
+    tree = _tree_from_unconstrained(model, np.concatenate(X), chains, engine="nuts",
+                                    sample_stats=sample_stats,
+                                    attrs={"tuning_steps": tune})
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
-            "cores": cores, "tune": tune, "grad_eval_us": cost * 1e6,
+            "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
             "warm_start": bool(lap is not None and lap.converged)}
     return tree, info
 
@@ -608,7 +606,7 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``cores`` and ``target_accept`` (nuts), ``fn`` (nuts and laplace: a
+        ``target_accept`` (nuts), ``fn`` (nuts and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
         :func:`.reuse.compiled_spec` gives; other engines ignore it).
 
@@ -630,7 +628,6 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     quiet_pymc()
     start = time.perf_counter()
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="QuadPotentialFullAdapt is an experimental")
         warnings.filterwarnings("ignore", message=".*object mode")
         if engine == "nuts":
             tree, info = _nuts(model, draws=draws, tune=tune, chains=chains, seed=seed,

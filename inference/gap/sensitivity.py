@@ -91,8 +91,9 @@ def _used_prior(compiled, name, priors):
 
 def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_from_data,
            compiled):
-    """One setting's results; ``changed`` is ``{law: (how, fit, weights k̂ or None)}``
-    for the laws the setting touches, ``how`` "reweighted" or "refit"."""
+    """One setting's results; ``changed`` is ``{law: (how, fit, weights k̂ or None, why)}``
+    for the laws the setting touches, ``how`` "reweighted" or "refit" (``why`` the
+    reason for a refit, else None)."""
     ref_db, ref_kappa, _, ref_km = reference
     infos, differences, (db, _, _, kappa), findings = evaluate_laws(
         fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
@@ -102,6 +103,7 @@ def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_fr
         "refit": sorted(law for law, c in changed.items() if c[0] == "refit"),
         "reweighted": sorted(law for law, c in changed.items() if c[0] == "reweighted"),
         "weights_k_hat": {law: c[2] for law, c in changed.items() if c[2] is not None},
+        "refit_why": {law: c[3] for law, c in changed.items() if c[0] == "refit"},
         "delta_b": db, "kappa": kappa,
         "shift_sd": {"delta_b": _shift(db, ref_db), "kappa": _shift(kappa, ref_kappa),
                      "K_moves_vs_mu_differs_se": ((km["elpd_diff"] - ref_km["elpd_diff"])
@@ -117,17 +119,19 @@ def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_fr
 
 
 def _reweighted(base, base_elpd, log_w, *, seed, settings):
-    """``(fit, elpd, info, k̂)`` of ``base`` reweighted by raw log weights ``log_w``, or
-    ``(None, None, None, k̂)`` where PSIS says the weights, or a LOO row under them that
-    the base's LOO did not need to correct, are unreliable (:mod:`.reweight`: the caller
-    refits)."""
+    """``(fit, elpd, info, k̂, why)`` of ``base`` reweighted by raw log weights ``log_w``,
+    or ``(None, None, None, k̂, why)`` where PSIS says the weights, or a LOO row under them
+    that the base's LOO did not need to correct, are unreliable (:mod:`.reweight`: the
+    caller refits; ``why`` says which)."""
     lw, k_hat = smoothed_log_weights(log_w, r_eff=relative_efficiency(base.tree))
-    if k_hat > good_k(lw.size):
-        return None, None, None, k_hat
+    limit = good_k(lw.size)
+    if k_hat > limit:
+        return None, None, None, k_hat, f"the weights' k̂ {k_hat:.2f} > {limit:.2f}"
     elpd, info = reweighted_loo(base, log_w, base=base_elpd)
     if info["new_high_k"]:
-        return None, None, None, k_hat
-    return reweighted_fit(base, lw, seed=seed, settings=settings), elpd, info, k_hat
+        return None, None, None, k_hat, (f"{info['new_high_k']} LOO row(s) with k̂ > "
+                                         f"{limit:.2f} under the weights")
+    return reweighted_fit(base, lw, seed=seed, settings=settings), elpd, info, k_hat, None
 
 
 def _log_weights(compiled, base, law, *, prior_scales=None, anchor_decades=None):
@@ -149,23 +153,24 @@ def _setting(compiled, base, laws, kw, loo_cache, *, reweight, prior_scales=None
     to_refit = []
     for i, law in enumerate(laws):
         fit = k_hat = None
+        why = "reweighting off"
         if reweight:
             _, base_elpd, base_info = loo_cache[law]
-            fit, elpd, info, k_hat = _reweighted(
+            fit, elpd, info, k_hat, why = _reweighted(
                 # only a base LOO that moment-matched rows has a correction to carry
                 base[law], base_elpd if base_info["moment_matched"] else None,
                 _log_weights(compiled, base, law, **setting),
                 seed=kw["seed"] + 7919 * (i + 1), settings=recorded)
         if fit is None:
             to_refit.append(law)
-            changed[law] = ("refit", None, k_hat)
+            changed[law] = ("refit", None, k_hat, why)
             continue
         fits[law], cache[law] = fit, (fit, elpd, info)
-        changed[law] = ("reweighted", base[law], k_hat)
+        changed[law] = ("reweighted", base[law], k_hat, None)
     if to_refit:
         refits = fit_laws(compiled, to_refit, kw, **setting)
         fits.update(refits)
-        changed.update({law: ("refit", refits[law], changed[law][2]) for law in to_refit})
+        changed.update({law: ("refit", refits[law], *changed[law][2:]) for law in to_refit})
     return fits, changed, cache
 
 

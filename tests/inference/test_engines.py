@@ -137,12 +137,45 @@ def test_fit_adds_log_likelihood_and_predictive_for_an_approximation():
     assert result.diagnostics["divergences"] == 0
 
 
-def test_nuts_chains_are_the_same_sequential_or_parallel(tripod):
-    a, _ = _fit(tripod, "nuts", cores=1)
-    b, _ = _fit(tripod, "nuts", cores=2)
-    assert np.array_equal(a["posterior"]["mu_s_static"].values,
-                          b["posterior"]["mu_s_static"].values), \
-        "the choice of cores changed the draws"
+def test_nuts_chain_draws_do_not_depend_on_how_many_chains_run(tripod):
+    # each chain has its own generator and its own Laplace start: chain 0 of a
+    # one-chain run is chain 0 of a three-chain run, draw for draw
+    one, _ = run_engine(tripod.model, engine="nuts", draws=200, chains=1, seed=SEED,
+                        initvals=tripod.chain_initvals(1, SEED))
+    three, _ = run_engine(tripod.model, engine="nuts", draws=200, chains=3, seed=SEED,
+                          initvals=tripod.chain_initvals(3, SEED))
+    a = one["posterior"]["mu_s_static"].values
+    b = three["posterior"]["mu_s_static"].values
+    assert a.shape == (1, 200) and b.shape == (3, 200)
+    assert np.array_equal(a[0], b[0]), "chain 0 changed with the number of chains"
+    assert not np.array_equal(b[0], b[1]), "two chains drew the same sequence"
+
+
+def test_nuts_records_the_samplers_statistics(tripod):
+    tree, _ = _fit(tripod, "nuts")
+    stats = tree["sample_stats"]
+    for name in ("diverging", "tree_depth", "n_steps", "acceptance_rate", "energy", "lp",
+                 "step_size", "reached_max_treedepth"):
+        assert name in stats and stats[name].dims == ("chain", "draw"), f"sample_stats lacks {name}"
+    # lp is the model's log density at each draw (the unconstrained one NUTS samples)
+    from janssen.inference.unconstrained import (
+        forward_transforms,
+        logp_dlogp,
+        ravel_point,
+        to_unconstrained,
+        value_layout,
+    )
+
+    fn = logp_dlogp(tripod.model)
+    layout = value_layout(tripod.model)
+    forward = forward_transforms(tripod.model)
+    post = tree["posterior"]
+    for c, d in ((0, 0), (1, 999)):
+        point = to_unconstrained(forward, {rv: post[rv].values[c, d] for rv in forward})
+        lp = float(fn(ravel_point(point, layout))[0])
+        recorded = float(stats["lp"].values[c, d])
+        assert abs(lp - recorded) < 1e-8 * max(1.0, abs(lp)), \
+            f"draw ({c}, {d}): recorded lp {recorded} vs the model's {lp}"
 
 
 def test_benchmark_quick_runs_end_to_end(tmp_path):

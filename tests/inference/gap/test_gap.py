@@ -324,11 +324,16 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
     sens = r.sensitivity
     assert set(sens["settings"]) == {"K_sd_x3", "anchor_slowest", "anchor_fastest"}, sens
     s = sens["settings"]["K_sd_x3"]
-    # Every law holding K is evaluated under the wider prior, by reweighting where the
-    # weights' k̂ allows (here, for a prior the static data dominate: all), else a refit.
+    # Every law holding K is evaluated under the wider prior, by reweighting where PSIS
+    # allows, else a refit that says why. For a prior the static data dominate the
+    # weights' k̂ allows every law; a LOO row under the weights may still cross good_k
+    # (it depends on the draws: with PyMC's sampler none did at this seed, with ours
+    # one row of K_moves does), and then that law alone is refitted.
     assert set(s["refit"]) | set(s["reweighted"]) == set(gap.GAP_LAWS), sens
-    assert set(s["reweighted"]) == set(gap.GAP_LAWS), (s["weights_k_hat"], s["refit"])
     assert all(k <= 0.7 for k in s["weights_k_hat"].values()), s["weights_k_hat"]
+    assert len(s["reweighted"]) >= 2, (s["weights_k_hat"], s["refit_why"])
+    assert set(s["refit_why"]) == set(s["refit"]) and all(
+        "LOO row" in why for why in s["refit_why"].values()), s["refit_why"]
     assert "sigma=1.5" in s["prior"], s["prior"]
     # Tripod + static Janssen pin K far tighter than its prior: a wider prior moves nothing.
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]

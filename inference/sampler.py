@@ -1,0 +1,368 @@
+"""The No-U-Turn sampler on a compiled ``x ↦ (logp, ∇logp)``, lean enough to cost little
+more than its gradients.
+
+The ``nuts`` engine (:mod:`.engines`) samples a PyMC model through this module:
+the model, its transforms and its compiled log density and gradient are
+PyMC's; the trajectory is built here. PyMC's own ``pm.sample`` spends
+110–150 µs of Python per gradient evaluation around a 17–85 µs gradient
+(measured on this project's column and stick-slip files, ``python
+inference/sampler.py``-style timing in the Speed section of the README), so
+that its sampler, not the model, was most of a fit and of an SBC run.
+
+The algorithm is Stan's (Betancourt, "A Conceptual Introduction to
+Hamiltonian Monte Carlo", arXiv:1701.02434, appendix A; Stan's
+``base_nuts``): multinomial sampling of the trajectory's points, biased
+progressive sampling between a trajectory and its new subtree, uniform
+progressive sampling within a subtree, the generalised no-U-turn criterion on
+the summed momenta with the extra checks across merged subtrees, and a
+divergence where the energy error exceeds :data:`MAX_ENERGY_ERROR`. Tuning is
+Stan's too: dual averaging of the step size towards ``target_accept``
+(Hoffman & Gelman, JMLR 15 (2014), §3.2; γ = 0.05, t₀ = 10, κ = 0.75) and
+windowed estimates of the covariance (the inverse mass matrix) in doubling
+slow windows between a fast start and a fast end (:func:`adaptation_windows`);
+unlike Stan's, the step-size averaging is not restarted when the metric
+changes (see :func:`nuts_chain`).
+Each window's estimate is shrunk towards the starting covariance with
+``prior_weight`` pseudo-draws: a Laplace covariance warm start (the engine's
+default) is thus refined, not thrown away, by a short tuning.
+
+Chains run one after another in this process, each from its own random
+generator ``default_rng([seed, chain, ...])``, so the draws of chain ``c`` do
+not depend on how many chains run.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "StepSizeAdaptation", "adaptation_windows",
+           "Metric", "nuts_chain"]
+
+#: Energy error above which a trajectory is divergent (Stan's ``max_deltaH``).
+MAX_ENERGY_ERROR = 1000.0
+#: Most doublings of a trajectory (2¹⁰ − 1 leapfrog steps at most).
+MAX_TREE_DEPTH = 10
+
+
+class StepSizeAdaptation:
+    """Dual averaging of ``log ε`` towards a mean acceptance ``target`` (Hoffman & Gelman §3.2).
+
+    Parameters
+    ----------
+    step_size : float
+        The initial step size; the iterates are shrunk towards ``log(10 ε)``.
+    target : float
+        Target mean Metropolis acceptance of a trajectory's points.
+    """
+
+    GAMMA, T0, KAPPA = 0.05, 10.0, 0.75
+
+    def __init__(self, step_size, target):
+        self.target = target
+        self.mu = math.log(10.0 * step_size)
+        self.count, self.s_bar, self.x_bar = 0, 0.0, 0.0
+        self.step_size = step_size
+
+    def update(self, accept):
+        """One tuning iteration with mean acceptance ``accept``; returns the next step size."""
+        self.count += 1
+        eta = 1.0 / (self.count + self.T0)
+        self.s_bar = (1.0 - eta) * self.s_bar + eta * (self.target - min(accept, 1.0))
+        x = self.mu - self.s_bar * math.sqrt(self.count) / self.GAMMA
+        weight = self.count ** -self.KAPPA
+        self.x_bar = (1.0 - weight) * self.x_bar + weight * x
+        self.step_size = math.exp(x)
+        return self.step_size
+
+    def final(self):
+        """The step size to sample with: the averaged iterate."""
+        return math.exp(self.x_bar) if self.count else self.step_size
+
+
+def adaptation_windows(tune, *, init_buffer=75, term_buffer=50, base_window=25):
+    """End iterations of the slow (metric) windows of a tuning of ``tune`` iterations.
+
+    Stan's schedule: a fast window of ``init_buffer`` iterations (step size
+    only), slow windows of doubling length from ``base_window`` (each ending
+    in a new metric), the last stretched to the fast end window of
+    ``term_buffer``; a tuning too short for that is split 15 % / 75 % / 10 %.
+    Fewer than 20 iterations adapt the step size only.
+
+    Returns
+    -------
+    list of (int, int)
+        Each slow window's first iteration and its end (exclusive), 0-based.
+    """
+    if tune < 20:
+        return []
+    if init_buffer + term_buffer + base_window > tune:
+        init_buffer, term_buffer = int(0.15 * tune), int(0.1 * tune)
+        base_window = tune - init_buffer - term_buffer
+    windows, start, size = [], init_buffer, base_window
+    last = tune - term_buffer
+    while start < last:
+        end = start + size
+        if end + 2 * size > last:  # the next window would not fit: stretch this one
+            end = last
+        windows.append((start, end))
+        start, size = end, 2 * size
+    return windows
+
+
+@dataclass
+class Metric:
+    """The Euclidean metric: inverse mass matrix ``Σ`` (dense ``(d, d)`` or diagonal ``(d,)``).
+
+    Momenta are drawn as ``p ~ N(0, Σ⁻¹)`` and the velocity is ``Σ p``; the
+    kinetic energy is ``p·Σp / 2``.
+    """
+
+    inverse_mass: np.ndarray
+
+    def __post_init__(self):
+        cov = np.asarray(self.inverse_mass, float)
+        self.dense = cov.ndim == 2
+        self.inverse_mass = cov
+        if self.dense:
+            # p = C⁻ᵀ z for Σ = C Cᵀ has covariance Σ⁻¹; the inverse is formed once.
+            self._draw = np.linalg.inv(np.linalg.cholesky(cov)).T
+        else:
+            self._draw = 1.0 / np.sqrt(cov)
+
+    def velocity(self, p):
+        return self.inverse_mass @ p if self.dense else self.inverse_mass * p
+
+    def momentum(self, rng):
+        z = rng.standard_normal(len(self.inverse_mass))
+        return self._draw @ z if self.dense else self._draw * z
+
+
+def _criterion(v_minus, v_plus, rho):
+    """The generalised no-U-turn criterion holds: both ends still move along ``rho``."""
+    return float(v_plus @ rho) > 0.0 and float(v_minus @ rho) > 0.0
+
+
+class _Trajectory:
+    """One NUTS transition's tree building, for a fixed step size and metric."""
+
+    __slots__ = ("f", "metric", "eps", "rng", "h0", "n_leapfrog", "sum_accept", "divergent")
+
+    def __init__(self, f, metric, eps, rng, h0):
+        self.f, self.metric, self.eps, self.rng, self.h0 = f, metric, eps, rng, h0
+        self.n_leapfrog, self.sum_accept, self.divergent = 0, 0.0, False
+
+    def leapfrog(self, state, direction):
+        """One leapfrog step from ``state = (x, p, v, logp, grad)``; the new state and energy."""
+        x, p, v, _, g = state
+        eps = direction * self.eps
+        p_half = p + (0.5 * eps) * g
+        x_new = x + eps * self.metric.velocity(p_half)
+        lp, g_new = self.f(x_new)
+        p_new = p_half + (0.5 * eps) * g_new
+        v_new = self.metric.velocity(p_new)
+        energy = 0.5 * float(p_new @ v_new) - float(lp)
+        return (x_new, p_new, v_new, lp, g_new), energy
+
+    def build(self, state, depth, direction):
+        """A subtree of ``2**depth`` steps from ``state``.
+
+        Returns ``(valid, end, proposal, log_weight, rho, p_begin, v_begin, p_end,
+        v_end)``: whether no divergence or U-turn ended it, its far end state, the
+        point it proposes, the log of its summed weights ``exp(H0 − H)``, its summed
+        momenta, and the momenta and velocities at its near and far ends.
+        """
+        if depth == 0:
+            new, energy = self.leapfrog(state, direction)
+            self.n_leapfrog += 1
+            if not math.isfinite(energy):
+                energy = math.inf
+            log_w = self.h0 - energy
+            self.sum_accept += 1.0 if log_w > 0 else math.exp(log_w)
+            if -log_w > MAX_ENERGY_ERROR:
+                self.divergent = True
+                return (False, new, new, -math.inf, new[1], new[1], new[2], new[1], new[2])
+            return (True, new, new, log_w, new[1], new[1], new[2], new[1], new[2])
+        first = self.build(state, depth - 1, direction)
+        if not first[0]:
+            return first
+        _, mid, prop_first, lw_first, rho_first, p_beg, v_beg, p_first_end, v_first_end = first
+        second = self.build(mid, depth - 1, direction)
+        if not second[0]:
+            return second
+        _, end, prop_second, lw_second, rho_second, p_second_beg, v_second_beg, p_end, v_end = \
+            second
+        log_w = np.logaddexp(lw_first, lw_second)
+        # Uniform progressive sampling within a subtree: the second half's proposal
+        # with the probability of its share of the weight.
+        proposal = prop_second if math.log(self.rng.random()) < lw_second - log_w \
+            else prop_first
+        rho = rho_first + rho_second
+        valid = (_criterion(v_beg, v_end, rho)
+                 and _criterion(v_beg, v_second_beg, rho_first + p_second_beg)
+                 and _criterion(v_first_end, v_end, rho_second + p_first_end))
+        return (valid, end, proposal, float(log_w), rho, p_beg, v_beg, p_end, v_end)
+
+
+def _transition(f, state, metric, eps, rng, max_depth):
+    """One NUTS transition from ``state``: the new state and its statistics."""
+    x, _, _, lp, g = state
+    p = metric.momentum(rng)
+    v = metric.velocity(p)
+    start = (x, p, v, lp, g)
+    h0 = 0.5 * float(p @ v) - float(lp)
+    tr = _Trajectory(f, metric, eps, rng, h0)
+    forward = backward = start
+    sample = start
+    rho = p.copy()
+    log_w = 0.0  # log exp(H0 − H0)
+    # momenta and velocities at the far and near ends of the forward and backward halves
+    p_ff = p_fb = p_bf = p_bb = p
+    v_ff = v_fb = v_bf = v_bb = v
+    depth = 0
+    while depth < max_depth:
+        if rng.random() > 0.5:  # extend forward: the old trajectory is the backward part
+            p_bf, v_bf, rho_b = p_ff, v_ff, rho
+            valid, forward, proposal, lw_sub, rho_f, p_fb, v_fb, p_ff, v_ff = \
+                tr.build(forward, depth, 1.0)
+        else:  # extend backward: the old trajectory is the forward part
+            p_fb, v_fb, rho_f = p_bb, v_bb, rho
+            valid, backward, proposal, lw_sub, rho_b, p_bf, v_bf, p_bb, v_bb = \
+                tr.build(backward, depth, -1.0)
+        if not valid:
+            break
+        depth += 1
+        # Biased progressive sampling: the new subtree's proposal with the ratio of its
+        # weight to the old trajectory's (capped at 1).
+        if lw_sub > log_w or math.log(rng.random()) < lw_sub - log_w:
+            sample = proposal
+        log_w = float(np.logaddexp(log_w, lw_sub))
+        rho = rho_b + rho_f
+        if not (_criterion(v_bb, v_ff, rho)
+                and _criterion(v_bb, v_fb, rho_b + p_fb)
+                and _criterion(v_bf, v_ff, rho_f + p_bf)):
+            break
+    x_s, p_s, v_s, lp_s, _ = sample
+    stats = {"diverging": tr.divergent, "tree_depth": depth, "n_steps": tr.n_leapfrog,
+             "acceptance_rate": tr.sum_accept / max(tr.n_leapfrog, 1),
+             "energy": 0.5 * float(p_s @ v_s) - float(lp_s), "lp": float(lp_s),
+             "step_size": eps, "reached_max_treedepth": depth >= max_depth}
+    return sample, stats
+
+
+def _initial_step_size(f, state, metric, rng, eps=1.0):
+    """Stan's heuristic: double or halve ``eps`` until one leapfrog's acceptance crosses 0.8."""
+    x, _, _, lp, g = state
+    p = metric.momentum(rng)
+    v = metric.velocity(p)
+    h0 = 0.5 * float(p @ v) - float(lp)
+    tr = _Trajectory(f, metric, eps, rng, h0)
+
+    def log_accept(e):
+        tr.eps = e
+        _, energy = tr.leapfrog((x, p, v, lp, g), 1.0)
+        return h0 - energy if math.isfinite(energy) else -math.inf
+
+    up = log_accept(eps) > math.log(0.8)
+    for _ in range(50):
+        eps = eps * 2.0 if up else eps / 2.0
+        if (log_accept(eps) > math.log(0.8)) != up:
+            break
+    return eps
+
+
+def _shrunk_covariance(draws, prior_cov, prior_weight, dense):
+    """The window's sample covariance shrunk towards ``prior_cov`` with ``prior_weight`` draws."""
+    n = len(draws)
+    if dense:
+        sample = np.cov(draws, rowvar=False) if n > 1 else prior_cov
+        cov = (n * sample + prior_weight * prior_cov) / (n + prior_weight)
+        return 0.5 * (cov + cov.T)
+    sample = np.var(draws, axis=0, ddof=1) if n > 1 else prior_cov
+    return (n * sample + prior_weight * prior_cov) / (n + prior_weight)
+
+
+def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
+               target_accept=0.8, max_depth=MAX_TREE_DEPTH, adapt_metric=True):
+    """One NUTS chain: tuning, then ``draws`` kept draws.
+
+    Parameters
+    ----------
+    f : callable
+        ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector (float64).
+    x0 : ndarray (d,)
+        Start; its logp must be finite.
+    draws, tune : int
+        Kept and tuning iterations.
+    rng : numpy.random.Generator
+    inverse_mass : ndarray (d,) or (d, d)
+        The starting covariance (the metric's inverse mass): diagonal or dense.
+    prior_weight : float
+        Pseudo-draws of the starting covariance in each window's estimate.
+    target_accept : float
+        Target of the step-size adaptation.
+    max_depth : int
+        Most tree doublings.
+    adapt_metric : bool
+        Whether the tuning re-estimates the covariance (else step size only).
+
+    Returns
+    -------
+    X : ndarray (draws, d)
+    stats : dict of ndarray (draws,)
+        ``diverging``, ``tree_depth``, ``n_steps``, ``acceptance_rate``,
+        ``energy``, ``lp``, ``step_size``, ``reached_max_treedepth``.
+    info : dict
+        ``step_size`` (final), ``inverse_mass`` (final), ``tune_divergences``.
+    """
+    # a leapfrog step into a region of huge gradients overflows the kinetic energy:
+    # that is a divergence (energy inf), not a warning
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _chain(f, x0, draws=draws, tune=tune, rng=rng, inverse_mass=inverse_mass,
+                      prior_weight=prior_weight, target_accept=target_accept,
+                      max_depth=max_depth, adapt_metric=adapt_metric)
+
+
+def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept, max_depth,
+           adapt_metric):
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    lp, g = f(x0)
+    if not math.isfinite(float(lp)):
+        raise ValueError("the chain's start has a non-finite log density")
+    prior_cov = np.asarray(inverse_mass, float)
+    metric = Metric(prior_cov.copy())
+    state = (x0, None, None, lp, np.asarray(g, float))
+    adapt = StepSizeAdaptation(_initial_step_size(f, state, metric, rng), target_accept)
+    windows = adaptation_windows(tune) if adapt_metric else []
+    ends = {end for _, end in windows}
+    window, tune_divergences = [], 0
+    for i in range(tune):
+        state, st = _transition(f, state, metric, adapt.step_size, rng, max_depth)
+        tune_divergences += st["diverging"]
+        adapt.update(st["acceptance_rate"])
+        if windows and windows[0][0] <= i < windows[-1][1]:
+            window.append(state[0])
+            if i + 1 in ends:
+                metric = Metric(_shrunk_covariance(np.asarray(window), prior_cov, prior_weight,
+                                                   metric.dense))
+                # The step-size averaging goes on across the change (as PyMC's does), not
+                # restarted at 10 ε as Stan's: measured on a 3-d Gaussian (4 seeds, 500
+                # tuning steps), a restart before the 50-step fast end left ε at 0.80
+                # and 4.6 gradients a draw (acceptance 0.91 for a target of 0.8), going
+                # on gave ε = 1.04, 3.0 gradients a draw (acceptance 0.85).
+                window = []
+    eps = adapt.final() if tune else adapt.step_size
+    d = len(x0)
+    X = np.empty((draws, d))
+    names = ("diverging", "tree_depth", "n_steps", "acceptance_rate", "energy", "lp",
+             "step_size", "reached_max_treedepth")
+    columns = {k: [] for k in names}
+    for i in range(draws):
+        state, st = _transition(f, state, metric, eps, rng, max_depth)
+        X[i] = state[0]
+        for k in names:
+            columns[k].append(st[k])
+    stats = {k: np.asarray(v) for k, v in columns.items()}
+    return X, stats, {"step_size": eps, "inverse_mass": metric.inverse_mass,
+                      "tune_divergences": int(tune_divergences)}
+
