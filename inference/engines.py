@@ -67,7 +67,7 @@ from .unconstrained import (
 
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
            "GRID_HALF_WIDTH",
-           "WARM_TUNE", "Laplace", "laplace_approximation", "GridQuadrature",
+           "WARM_TUNE", "TARGET_ACCEPT", "Laplace", "laplace_approximation", "GridQuadrature",
            "grid_quadrature", "weighted_moments", "quiet_pymc"]
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
@@ -87,6 +87,11 @@ ADVI_WARM_RATE = 1e-4
 DENSE_ABOVE = 0.3
 #: Relative finite-difference step of the Hessian, in units of each variable's scale.
 HESSIAN_STEP = 1e-4
+#: Mean acceptance the NUTS step size is tuned to. Not PyMC's 0.8: PyMC's tuning at
+#: 0.8 lands at ~0.84 (stick-slip recovery file, seeds 1 and 11), ours on its target, with
+#: larger steps: a lone divergence at 1 seed in 8 at 0.8 (0.81 realised), none in 4 at
+#: 0.85 (0.86–0.91 realised, ~5 gradients a draw against PyMC's 4.6).
+TARGET_ACCEPT = 0.85
 #: Pseudo-draws of the Laplace covariance in each tuning window's metric estimate
 #: (50, PyMC's ``initial_weight`` here before, kept a poor Laplace covariance a third of
 #: the last window's estimate: near_zero_friction's min ESS over seeds 1–4 at 2 × 500
@@ -346,7 +351,8 @@ def _trusted(fn):
     return fn
 
 
-def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=0.8, fn=None):
+def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
+    target_accept = TARGET_ACCEPT if target_accept is None else target_accept
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
@@ -606,7 +612,7 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``target_accept`` (nuts), ``fn`` (nuts and laplace: a
+        ``target_accept`` (nuts; default :data:`TARGET_ACCEPT`), ``fn`` (nuts and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
         :func:`.reuse.compiled_spec` gives; other engines ignore it).
 

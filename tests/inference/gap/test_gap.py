@@ -380,19 +380,25 @@ def test_anchor_moves_delta_elpd_by_less_than_a_quarter_se(results):
     """K(V)'s anchor moved to the slowest and to the fastest column velocity (and a decade
     beyond each): with the power law K_dyn·(V/V_a)^κ the family is unchanged and only the
     wide K_dyn and level priors are read at moved points, so Δelpd(K_moves − mu_differs),
-    on the same draws reweighted, moves by less than ¼ se. The refits' shifts (the
-    sensitivity report) add LOO noise and are printed."""
+    on the same draws reweighted, moves by less than ¼ se (1 se a decade beyond the data,
+    see below). The refits' shifts (the sensitivity report) add LOO noise and are
+    printed."""
     from janssen.inference.gap import invariance
 
     r = results("b_col")
     km, mu = r.fits["K_moves"], r.fits["mu_differs"]
     se = r.differences["K_moves_vs_mu_differs"]["se"]
     v = km.spec.observed["obs_column"]["velocity_um_s"]
-    for a in (math.log10(v.min()), math.log10(v.max()), math.log10(v.min()) - 1,
-              math.log10(v.max()) + 1):
+    # At the data's ends ¼ se. A decade beyond them the weights lean on the draws' tails
+    # (10^(κΔ), the priors far out), and at this budget (2 × 400 draws) the estimate's
+    # own Monte Carlo noise reaches ~0.6 se (seeds 7–9: 0.27–0.61 with our NUTS, up to
+    # 0.22 with PyMC's); it converges to the invariance: at 2 × 4000 draws, seed 7,
+    # every shift is within 0.03 se. There the bound is 1 se.
+    for a, bound in ((math.log10(v.min()), 0.25), (math.log10(v.max()), 0.25),
+                     (math.log10(v.min()) - 1, 1.0), (math.log10(v.max()) + 1, 1.0)):
         s = invariance.delta_elpd_shift(km, mu, w_k_moves=invariance.anchor_log_weights(km, a),
                                         w_mu_differs=None, se=se)
-        assert abs(s["shift_se"]) < 0.25, f"anchor at 10^{a:g} µm/s: Δelpd moved by {s}"
+        assert abs(s["shift_se"]) < bound, f"anchor at 10^{a:g} µm/s: Δelpd moved by {s}"
     for key in ("anchor_slowest", "anchor_fastest"):
         print(key, "refit:", r.sensitivity["settings"][key]["shift_sd"])
 
