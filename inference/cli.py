@@ -32,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _add_fit_options(p):
     p.add_argument("--engine", choices=ENGINES, default="nuts",
-                   help="inference engine (default: nuts, PyMC's NUTS)")
+                   help="inference engine (default: nuts, NUTS on PyMC's compiled gradient)")
     p.add_argument("--draws", type=int, default=1000, help="posterior draws per chain")
     p.add_argument("--tune", type=int, default=None, help="tuning steps per chain")
     p.add_argument("--chains", type=int, default=2, help="number of chains")

@@ -112,13 +112,18 @@ def _names(spec):
             tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters), data)
 
 
-def same_structure(cm: CompiledModel, spec) -> bool:
-    """Whether ``spec``'s model is ``cm``'s template up to the observed values."""
+def same_structure(cm: CompiledModel, spec, names=None) -> bool:
+    """Whether ``spec``'s model is ``cm``'s template up to the observed values.
+
+    ``names`` is ``_names(spec)`` when the caller has it: it costs ~25 ms (PyMC's
+    ``unobserved_value_vars``), and :func:`compiled_spec` compares one spec with up to
+    :data:`MAX_MODELS` templates (cProfile, 30 stick-slip SBC simulations: 6 s of 80
+    went to recomputing it for each template)."""
     # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
     # fitting imports this module at its top and janssen check imports fitting
     from pytensor.graph.basic import equal_computations
 
-    if spec.shared or _names(spec) != cm.names:
+    if spec.shared or (_names(spec) if names is None else names) != cm.names:
         return False
     outputs, observed, inputs = _signature(spec.model)
     ref_outputs, ref_observed, ref_inputs = cm.signature
@@ -195,8 +200,9 @@ def compiled_spec(spec):
     spec before asking for the next (within a thread).
     """
     models = _cache()
+    names = _names(spec) if models and not spec.shared else None
     for i, cm in enumerate(models):
-        if same_structure(cm, spec):
+        if same_structure(cm, spec, names):
             models.append(models.pop(i))  # most recently used last
             return _use(cm, spec), cm.fn
     if spec.shared:  # settings of its own: compiled for this spec, not kept
