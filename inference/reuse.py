@@ -133,11 +133,12 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
     return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
 
 
-def compile_model(spec) -> CompiledModel:
+def compile_model(spec, names=None) -> CompiledModel:
     """Make ``spec``'s model a template: shared observations, ``logp, ∇logp`` compiled.
 
     The spec's model is changed in place (its observed data become shared
-    variables holding the same values), so it fits exactly as before.
+    variables holding the same values), so it fits exactly as before. ``names``
+    is ``_names(spec)`` when the caller has computed it.
     """
     # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
     # fitting imports this module at its top and janssen check imports fitting
@@ -154,7 +155,7 @@ def compile_model(spec) -> CompiledModel:
         model.rvs_to_values[rv] = shared
         observed[rv.name] = shared
     return CompiledModel(spec=spec, fn=logp_dlogp(model), observed=observed,
-                         signature=signature, names=_names(spec))
+                         signature=signature, names=_names(spec) if names is None else names)
 
 
 def _use(cm: CompiledModel, spec):
@@ -210,7 +211,7 @@ def compiled_spec(spec):
         from .unconstrained import logp_dlogp
 
         return spec, logp_dlogp(spec.model)
-    cm = compile_model(spec)
+    cm = compile_model(spec, names)
     cm.fits = 1
     models.append(cm)
     del models[:-MAX_MODELS]

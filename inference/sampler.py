@@ -36,13 +36,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "StepSizeAdaptation", "adaptation_windows",
-           "Metric", "nuts_chain"]
+__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "STAT_NAMES", "StepSizeAdaptation",
+           "adaptation_windows", "Metric", "nuts_chain"]
 
 #: Energy error above which a trajectory is divergent (Stan's ``max_deltaH``).
 MAX_ENERGY_ERROR = 1000.0
 #: Most doublings of a trajectory (2¹⁰ − 1 leapfrog steps at most).
 MAX_TREE_DEPTH = 10
+#: The statistics of each transition (``sample_stats``), in the order they are computed.
+STAT_NAMES = ("diverging", "tree_depth", "n_steps", "acceptance_rate", "energy", "lp",
+              "step_size", "reached_max_treedepth")
 
 
 class StepSizeAdaptation:
@@ -243,11 +246,9 @@ def _transition(f, state, metric, eps, rng, max_depth):
                 and _criterion(v_bf, v_ff, rho_f + p_bf)):
             break
     x_s, p_s, v_s, lp_s, _ = sample
-    stats = {"diverging": tr.divergent, "tree_depth": depth, "n_steps": tr.n_leapfrog,
-             "acceptance_rate": tr.sum_accept / max(tr.n_leapfrog, 1),
-             "energy": 0.5 * float(p_s @ v_s) - float(lp_s), "lp": float(lp_s),
-             "step_size": eps, "reached_max_treedepth": depth >= max_depth}
-    return sample, stats
+    stats = (tr.divergent, depth, tr.n_leapfrog, tr.sum_accept / max(tr.n_leapfrog, 1),
+             0.5 * float(p_s @ v_s) - float(lp_s), float(lp_s), eps, depth >= max_depth)
+    return sample, dict(zip(STAT_NAMES, stats, strict=True))
 
 
 def _initial_step_size(f, state, metric, rng, eps=1.0):
@@ -354,13 +355,11 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     eps = adapt.final() if tune else adapt.step_size
     d = len(x0)
     X = np.empty((draws, d))
-    names = ("diverging", "tree_depth", "n_steps", "acceptance_rate", "energy", "lp",
-             "step_size", "reached_max_treedepth")
-    columns = {k: [] for k in names}
+    columns = {k: [] for k in STAT_NAMES}
     for i in range(draws):
         state, st = _transition(f, state, metric, eps, rng, max_depth)
         X[i] = state[0]
-        for k in names:
+        for k in STAT_NAMES:
             columns[k].append(st[k])
     stats = {k: np.asarray(v) for k, v in columns.items()}
     return X, stats, {"step_size": eps, "inverse_mass": metric.inverse_mass,
