@@ -70,6 +70,7 @@ import math
 
 import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic, solve_stick_time
+from janssen.models.model_builder import varies
 from janssen.models.scenes import previous_cycle, slider_loading_start
 from janssen.models.stick import solve_slider_stick_time
 
@@ -160,7 +161,9 @@ def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
     K = value("K", 1.0)
     mu = value(mu_name)[:, None]
     if slopes:
-        decades = np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
+        # a file without velocities has one (no b is held): its term is 0, like RH's
+        decades = (np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
+                   if "velocity_um_s" in f else 0.0)
         d_rh = f["rh_pct"].to_numpy() - constants.rh_ref_pct if "rh_pct" in f else 0.0
         mu = mu + value("b", 0.0)[:, None] * decades + value("c_rh", 0.0)[:, None] * d_rh
     loc = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=K[:, None] * mu,
@@ -276,7 +279,7 @@ def block_predictions(spec, posterior, *, max_draws=MAX_DRAWS) -> dict:
             if name == "obs_column":
                 if {"kappa", "b_col"} & set(posterior.data_vars) or (
                         "b" not in spec.parameters and "b" not in spec.fixed
-                        and f["velocity_um_s"].nunique() > 1):
+                        and varies(f, "velocity_um_s")):
                     raise KeyError("gap laws")  # the slider's b enters: not predicted here
                 y, loc, scale, free = _janssen_block(f, value, c, mu_name="mu_d_ref",
                                                      sigma_name="sigma_column", slopes=True)
@@ -529,7 +532,7 @@ def _block_residuals(name, block):
     e = y - mean_loc
     f = block["frame"]
     x_col, x_label, group_cols, rep_cols, _ = _LAYOUT[name]
-    if name == "obs_column" and f["velocity_um_s"].nunique() > 1:
+    if name == "obs_column" and varies(f, "velocity_um_s"):
         x_col, x_label = "velocity_um_s", "velocity V [µm/s]"
         group_cols = ("direction", "height_mm", "rh_pct")
     x = f[x_col].to_numpy(float) if x_col else np.arange(len(f), dtype=float)

@@ -214,3 +214,26 @@ def test_cli_footer_json_and_strict_on_a_misfit(tmp_path):
         assert {"statistic", "threshold", "p_value", "ok", "note"} <= set(check), name
     assert out["diagnostics"]["ok"] in (True, False)  # the sampler's, kept apart
     assert "adequacy_s" in out["timing"]
+
+
+def test_a_column_file_without_velocity_or_humidity_is_checked(tmp_path):
+    # only the required columns and the direction: the fit assumes one velocity and one
+    # humidity, and its adequacy is checked like the full file's (it used to report
+    # "too few rows for any adequacy check": the velocity term looked the column up)
+    import pandas as pd
+    from janssen.data import path
+    from janssen.inference.loading import load_datasets
+
+    frame = pd.read_csv(path("column_height_16um.csv"))
+    file = tmp_path / "column_required.csv"
+    frame[["height_mm", "direction", "force_N"]].to_csv(file, index=False)
+    adeq = _fit(load_datasets([file])).adequacy
+    full = _fit(load_datasets([path("column_height_16um.csv")])).adequacy
+
+    def applicable(report):
+        return {k for k, c in report["checks"].items() if c["ok"] is not None}
+
+    assert "not_checked" not in adeq, adeq["not_checked"]
+    assert applicable(adeq) == applicable(full) and {"loo_pit", "residual_structure"} <= \
+        applicable(adeq), (adeq["checks"], full["checks"])
+    assert adeq["ok"] is True, adeq["verdict"]
