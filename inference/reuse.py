@@ -21,12 +21,14 @@ variables take its observed values, and the spec returned is the new one
 and its reported outputs (free variables and deterministics, in terms of
 the value variables) must be the same computation as the template's
 (:func:`pytensor.graph.basic.equal_computations`) once each model's observed
-constants, and its ``pm.Data`` variables (of the same names and shapes: values
-computed from the observations, such as the stick-slip rows' inverted
-``K·µs``), are identified with the other's; those are swapped in too. So any
-difference in a covariate, a prior hyperparameter, a fixed value or the set of
-rows that stick compiles a model of its own; only the observed values (and the
-data computed from them) may differ. Models holding
+values and its ``pm.Data`` variables (of the same names and types) are
+identified with the other's; those are swapped in. The data are values computed
+from the observations (the stick-slip rows' inverted ``K·µs``) and the outcomes
+a design does not fix: which rows stick, as index arrays of no fixed length
+(:func:`janssen.models.scene_stickslip.column_stickslip`), so that the lengths of
+the observations may differ too. Any difference in a covariate, a prior
+hyperparameter or a fixed value compiles a model of its own, and so does one in
+the parameters held (a dataset whose rows all stick, or none). Models holding
 shared settings of their own (``spec.shared``: the gap's K(V) anchor) are
 never reused here (:mod:`.gap.compiled` handles those).
 
@@ -44,9 +46,9 @@ import numpy as np
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
            "clear", "across_fits", "in_fits"]
 
-#: Compiled models kept per thread (least recently used dropped first). A stick-slip
-#: SBC of 100 simulations draws 14 distinct sets of sticking rows (seed 0): 25
-#: compiles with 8 kept, 14 with 16.
+#: Compiled models kept per thread (least recently used dropped first). Before the
+#: column's sticking rows were data, a stick-slip SBC of 100 simulations drew 14
+#: distinct models (seed 0), 25 compiles with 8 kept, 14 with 16.
 MAX_MODELS = 16
 
 _LOCAL = threading.local()
@@ -106,7 +108,9 @@ def _signature(model):
 def _names(spec):
     model = spec.model
     transforms = tuple(type(model.rvs_to_transforms.get(rv)).__name__ for rv in model.free_RVs)
-    data = tuple((d.name, np.shape(d.get_value())) for d in model.data_vars)
+    # A pm.Data variable's type, not its value's shape: data of no fixed length (the rows
+    # of a branch that stick) may differ in length between the models of one compiled model
+    data = tuple((d.name, d.type) for d in model.data_vars)
     return (tuple(v.name for v in model.value_vars),
             tuple(rv.name for rv in model.observed_RVs), transforms,
             tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters), data)
@@ -127,8 +131,11 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
         return False
     outputs, observed, inputs = _signature(spec.model)
     ref_outputs, ref_observed, ref_inputs = cm.signature
+    # The observed values' lengths may differ (the template's are of no fixed length):
+    # where a length is part of the model it is in the graph that is compared
     if len(outputs) != len(ref_outputs) or len(inputs) != len(ref_inputs) or any(
-            a.type != b.type for a, b in zip(observed, ref_observed, strict=True)):
+            (a.type.dtype, a.type.ndim) != (b.type.dtype, b.type.ndim)
+            for a, b in zip(observed, ref_observed, strict=True)):
         return False
     return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
 
@@ -143,15 +150,19 @@ def compile_model(spec, names=None) -> CompiledModel:
     # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
     # fitting imports this module at its top and janssen check imports fitting
     import pytensor
+    from pytensor.compile.sharedvalue import SharedVariable
 
     from .unconstrained import logp_dlogp
 
     model = spec.model
     signature = _signature(model)
     observed = {}
-    for rv, constant in zip(model.observed_RVs, signature[1], strict=True):
-        shared = pytensor.shared(np.array(constant.data), name=f"{rv.name}_observed",
-                                 shape=constant.type.shape)
+    for rv, value in zip(model.observed_RVs, signature[1], strict=True):
+        if isinstance(value, SharedVariable):  # observed as pm.Data: swapped in as data
+            observed[rv.name] = value
+            continue
+        shared = pytensor.shared(np.array(value.data), name=f"{rv.name}_observed",
+                                 shape=(None,) * value.type.ndim)
         model.rvs_to_values[rv] = shared
         observed[rv.name] = shared
     return CompiledModel(spec=spec, fn=logp_dlogp(model), observed=observed,
@@ -162,7 +173,10 @@ def _use(cm: CompiledModel, spec):
     """``spec`` fitted through ``cm``: its observations in the template's shared variables."""
     model, template = spec.model, cm.spec.model
     for rv in model.observed_RVs:
-        cm.observed[rv.name].set_value(np.array(model.rvs_to_values[rv].data))
+        value = model.rvs_to_values[rv]
+        # a constant of the graph, or a shared variable (observed as pm.Data)
+        cm.observed[rv.name].set_value(np.array(value.get_value() if hasattr(
+            value, "get_value") else value.data))
     for data in model.data_vars:  # pm.Data: values derived from the data (same shape)
         template[data.name].set_value(np.array(data.get_value()))
     # Start values not given by the spec's initvals come from the model's own (data-driven).

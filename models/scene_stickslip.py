@@ -223,7 +223,9 @@ def _force_min_level(builder, frame, held, stick, constants):
     builder.init_scales["f_min_anchor"] = max(builder.initial.get("sigma_f_min", 0.0),
                                               1e-3 * abs(start))
     anchor = pm.Flat("f_min_anchor")
-    level = pm.Deterministic("f_min", anchor - slope * d_anchor)
+    # The anchor follows the rows that stick, an outcome (see column_stickslip): data.
+    level = pm.Deterministic("f_min", anchor - slope * pm.Data("f_min_anchor_decades",
+                                                               d_anchor))
     pm.Potential("prior_f_min", pm.logp(prior.pymc_dist(), level))
     builder.reported.insert(first, "f_min")
     return force_min_level(v, f_min=level, f_min_slope=slope, constants=constants)
@@ -270,39 +272,68 @@ def column_stickslip(builder, frame, held, constants, observed):
     sigma_f = builder.plain("sigma_f_min") if "sigma_f_min" in held else 0.0
     v = f["velocity_um_s"].to_numpy()
     load_rate = c.stiffness_N_m * v * 1e-6
+    # Which rows stick is an outcome, not the design: simulated datasets of one design
+    # (SBC) stick on different rows. So the rows of each branch are data (pm.Data, of
+    # no fixed length), taken from the design's arrays in the graph: the models of one
+    # design are one compiled model, whatever rows stick (inference/reuse.py).
     if stick.any():
+        rows = pm.Data("rows_stickslip", np.flatnonzero(stick))
         t, _ = continued_stick_time_tensor(
-            velocity_um_s=v[stick], force_min_N=level[stick], height_m=h[stick],
-            p_s0=p_s0[stick], q_s=q_s[stick], constants=c)
-        fmax = level[stick] + load_rate[stick] * t
+            velocity_um_s=_take(v, rows), force_min_N=_take(level, rows),
+            height_m=_take(h, rows), p_s0=_take(p_s0, rows), q_s=_take(q_s, rows),
+            constants=c)
+        fmax = _take(level, rows) + _take(load_rate, rows) * t
         obs = f["force_max_N"].to_numpy()[stick]
-        s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
-        pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, observed=np.log(obs))
+        s = _data_or_constant("rel_sd_stickslip", f["force_max_sd_N"].to_numpy()[stick] / obs) \
+            if sigma is None else sigma
+        # The observations as data too (of no fixed length, as the rows): a fresh build
+        # is then the compiled model's graph exactly, and samples what it samples
+        pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, shape=rows.shape,
+                  observed=_data_or_constant("log_force_max", np.log(obs)))
         # The paper's inversion of each row's F_max, data and not a constant of the graph
         # (pm.Data): models of one design with other observations are then one compiled
         # model (inference/reuse.py swaps the data in).
-        inverted = invert_janssen(obs, h[stick], constants=c)
-        # pm.Data refuses NaN, which is the inversion of an F_max that no K·µ gives
-        # (a spring-slider record fitted as a column); such data stay a constant,
-        # and their model is not reused
-        kmu_inverted = (pm.Data("kmu_inverted", inverted) if np.isfinite(inverted).all()
-                        else pt.as_tensor(inverted))
+        kmu_inverted = _data_or_constant("kmu_inverted", invert_janssen(obs, h[stick],
+                                                                        constants=c))
         pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
         observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
         if "sigma_f_min" in held:
-            pm.Normal("obs_force_min", mu=level[stick], sigma=sigma_f,
-                      observed=f["force_min_N"].to_numpy(float)[stick])
+            pm.Normal("obs_force_min", mu=_take(level, rows), sigma=sigma_f, shape=rows.shape,
+                      observed=_data_or_constant("force_min", f["force_min_N"].to_numpy(
+                          float)[stick]))
             observed["obs_force_min"] = f[stick]
     if (~stick).any():
-        gap = peak_gap_tensor(velocity_um_s=v[~stick], force_min_N=level[~stick],
-                              height_m=h[~stick], p_s0=p_s0[~stick], q_s=q_s[~stick],
-                              constants=c)
+        rows = pm.Data("rows_steady", np.flatnonzero(~stick))
+        gap = peak_gap_tensor(velocity_um_s=_take(v, rows), force_min_N=_take(level, rows),
+                              height_m=_take(h, rows), p_s0=_take(p_s0, rows),
+                              q_s=_take(q_s, rows), constants=c)
         # The strength's relative scatter: σ, or the stick-slip rows' stated one.
-        rel = sigma if sigma is not None else float(np.median(
-            f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick]))
-        scale = rel * level[~stick]
+        rel = sigma if sigma is not None else _data_or_constant("rel_sd_steady", float(
+            np.median(f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick])))
+        scale = rel * _take(level, rows)
         pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), -gap / scale).sum())
         observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
+
+
+def _take(values, rows):
+    """``values[rows]``: a design's per-row array (or tensor) at the rows of a branch."""
+    # PyTensor at model build only (see column_stickslip)
+    import pytensor.tensor as pt
+
+    return pt.as_tensor_variable(values)[rows]
+
+
+def _data_or_constant(name, values):
+    """``values`` as model data (``pm.Data``, swapped in when a compiled model is reused),
+    or as a constant where they hold a NaN, which ``pm.Data`` refuses (the inversion of an
+    ``F_max`` no ``K·µ`` gives: a spring-slider record fitted as a column); such a model
+    is not reused."""
+    # PyMC, PyTensor at model build only (see column_stickslip)
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    finite = np.isfinite(values).all()
+    return pm.Data(name, values) if finite else pt.as_tensor(np.asarray(values, float))
 
 
 # --------------------------------------------------------------------------- slider

@@ -102,11 +102,12 @@ def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
 
 
 def test_stick_slip_models_of_one_design_are_one_compiled_model(tmp_path):
-    """Two stick-slip files of one design, the same rows sticking, other F_max and F_min
-    (as in an SBC): one compiled model, whose draws and data-derived deterministic (the
-    inverted K·µs of each row, a pm.Data) are the fresh build's, bit for bit. Before,
-    that deterministic was a constant of the graph and every simulation compiled anew.
-    A stick-slip file whose rows stick differently is a model of its own."""
+    """Stick-slip files of one design, other F_max and F_min (as in an SBC), and other
+    rows sticking (an SBC's simulations stick on different rows): one compiled model,
+    whose draws and data-derived deterministic (the inverted K·µs of each row, a
+    pm.Data) are the fresh build's, bit for bit. Before, that deterministic, and the
+    rows of each branch, were constants of the graph, and every set of sticking rows
+    compiled anew."""
     from janssen.data import path as data_path
 
     source = data_path("stickslip.csv")
@@ -115,22 +116,24 @@ def test_stick_slip_models_of_one_design_are_one_compiled_model(tmp_path):
     frame["force_max_N"] *= 1.002
     frame["force_min_N"] += 0.01
     frame.to_csv(tmp_path / "second.csv", index=False)
-    second = load_dataset(tmp_path / "second.csv")
-    template, fn = reuse.compiled_spec(build_model([first]))
-    _draws(template, fn)
-    reused, reused_fn = reuse.compiled_spec(build_model([second]))
-    assert reused.model is template.model and reused_fn is fn, "not reused"
-    got, tree = _draws(reused, reused_fn)
-    want, fresh_tree = _draws(build_model([second]))
-    for name in want:
-        assert np.array_equal(got[name], want[name]), f"{name}: reused differs from fresh"
-    assert np.array_equal(np.asarray(tree["posterior"]["mu_s_inverted"]),
-                          np.asarray(fresh_tree["posterior"]["mu_s_inverted"])), \
-        "the reused model kept the template's inverted K·µs"
     steady = frame.copy()
     last_stick = steady.index[steady["regime"] == "stick-slip"][-1]
     steady.loc[last_stick, ["force_max_N", "force_min_N", "t_stick_s"]] = np.nan
     steady.loc[last_stick, "regime"] = "steady"
     steady.to_csv(tmp_path / "third.csv", index=False)
-    third, _ = reuse.compiled_spec(build_model([load_dataset(tmp_path / "third.csv")]))
-    assert third.model is not template.model, "reused across sticking rows"
+    template, fn = reuse.compiled_spec(build_model([first]))
+    _draws(template, fn)
+    for name, what in (("second.csv", "other observations"),
+                       ("third.csv", "another row steady")):
+        ds = load_dataset(tmp_path / name)
+        reused, reused_fn = reuse.compiled_spec(build_model([ds]))
+        assert reused.model is template.model and reused_fn is fn, f"not reused: {what}"
+        got, tree = _draws(reused, reused_fn)
+        want, fresh_tree = _draws(build_model([ds]))
+        for p in want:
+            assert np.array_equal(got[p], want[p]), (
+                f"{what}: {p} reused differs from fresh by up to "
+                f"{np.max(np.abs(got[p] - want[p])):.3g}")
+        assert np.array_equal(np.asarray(tree["posterior"]["mu_s_inverted"]),
+                              np.asarray(fresh_tree["posterior"]["mu_s_inverted"])), \
+            f"{what}: the reused model kept the template's inverted K·µs"
