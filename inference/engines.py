@@ -49,7 +49,7 @@ import numpy as np
 import pymc as pm
 import pytensor
 import pytensor.tensor as pt
-from arviz_base import from_dict
+import xarray as xr
 from pymc.initial_point import make_initial_point_fn
 from pymc.pytensorf import join_nonshared_inputs
 from pytensor.graph.replace import vectorize_graph
@@ -312,6 +312,26 @@ def _reported_function(model):
     return _REPORTED[model]
 
 
+def _dataset(values: dict, sample_dims: tuple):
+    """An ``xarray.Dataset`` of ``values`` in ArviZ's layout: the sample dimensions first
+    (``chain``, ``draw``), then ``<name>_dim_<i>``, each with integer coordinates.
+
+    ``arviz_base.from_dict`` builds the same (a test compares them); importing
+    ``arviz_base`` costs ~0.27 s a process (its NumPyro module asks ``lazy_loader``
+    for JAX, whose absence is looked up through ``inspect.stack``), more than a
+    column fit's sampling.
+    """
+    variables, coords = {}, {}
+    for name, value in values.items():
+        value = np.asarray(value)
+        dims = list(sample_dims) + [f"{name}_dim_{i}"
+                                    for i in range(value.ndim - len(sample_dims))]
+        variables[name] = (dims, value)
+        for dim, size in zip(dims, value.shape, strict=True):
+            coords.setdefault(dim, np.arange(size))
+    return xr.Dataset(variables, coords=coords)
+
+
 def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, attrs=None):
     """DataTree (posterior, observed_data[, sample_stats]) from draws ``X (chains·draws, d)``."""
     names, fn = _reported_function(model)
@@ -319,11 +339,13 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
     draws = len(X) // chains
     posterior = {n: v.reshape((chains, draws) + v.shape[1:]) for n, v in zip(names, values,
                                                                               strict=True)}
-    groups = {"posterior": posterior, "observed_data": _observed_data(model)}
+    groups = {"posterior": _dataset(posterior, ("chain", "draw")),
+              "observed_data": _dataset(_observed_data(model), ())}
     if sample_stats:
-        groups["sample_stats"] = {k: np.reshape(v, (chains, draws) + np.shape(v)[1:])
-                                  for k, v in sample_stats.items()}
-    tree = from_dict(groups)
+        groups["sample_stats"] = _dataset(
+            {k: np.reshape(v, (chains, draws) + np.shape(v)[1:])
+             for k, v in sample_stats.items()}, ("chain", "draw"))
+    tree = xr.DataTree.from_dict(groups)
     tree["posterior"].attrs.update({"inference_library": f"janssen:{engine}",
                                     **(attrs or {})})
     return tree

@@ -211,3 +211,25 @@ def test_the_compiled_gradient_is_a_fresh_array_at_every_call(tripod):
     assert g2 is not g1 and np.array_equal(g1, kept_g) and float(lp1) == kept_lp, \
         "a second call changed the first call's outputs"
     assert not np.array_equal(g1, g2), "the two points should have different gradients"
+
+
+def test_trees_are_laid_out_as_arviz_lays_them_out():
+    """The engines build their DataTree groups themselves (``arviz_base`` costs ~0.27 s
+    to import); the layout must be ``arviz_base.from_dict``'s: dimension names, their
+    order, coordinates and values, for scalars, vectors and the sample-less
+    observed_data."""
+    import xarray as xr
+    from arviz_base import from_dict
+    from janssen.inference.engines import _dataset
+
+    rng = np.random.default_rng(3)
+    posterior = {"K": rng.normal(size=(2, 5)), "mu": rng.normal(size=(2, 5, 3)),
+                 "H": rng.normal(size=(2, 5, 2, 4))}
+    observed = {"obs": rng.normal(size=7), "level": np.float64(1.5)}
+    want = from_dict({"posterior": posterior, "observed_data": observed})
+    for group, got in (("posterior", _dataset(posterior, ("chain", "draw"))),
+                       ("observed_data", _dataset(observed, ()))):
+        expected = want[group].to_dataset()
+        for name in expected.data_vars:
+            assert got[name].dims == expected[name].dims, (group, name, got[name].dims)
+        xr.testing.assert_identical(got.drop_attrs(), expected.drop_attrs())
