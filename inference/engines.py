@@ -411,11 +411,14 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
+    # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
+    # the argument's type and passes the raveled vector on (~1.5 µs of each call)
+    gradient = getattr(fn, "_pytensor_function", fn)
     X, stats = [], []
     for chain, x0 in enumerate(starts):
         # each chain its own generator: chain c's draws do not depend on how many run
         chain_rng = np.random.default_rng([seed, chain, 0x4E75])
-        draws_c, stats_c, _ = nuts_chain(fn, x0, draws=draws, tune=tune, rng=chain_rng,
+        draws_c, stats_c, _ = nuts_chain(gradient, x0, draws=draws, tune=tune, rng=chain_rng,
                                          inverse_mass=inverse_mass, prior_weight=prior_weight,
                                          target_accept=target_accept)
         X.append(draws_c)

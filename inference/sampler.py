@@ -134,16 +134,34 @@ class Metric:
             self._draw = 1.0 / np.sqrt(cov)
 
     def velocity(self, p):
-        return self.inverse_mass @ p if self.dense else self.inverse_mass * p
+        return self.inverse_mass.dot(p) if self.dense else self.inverse_mass * p
 
     def momentum(self, rng):
         z = rng.standard_normal(len(self.inverse_mass))
-        return self._draw @ z if self.dense else self._draw * z
+        return self._draw.dot(z) if self.dense else self._draw * z
+
+
+def _logaddexp(a, b):
+    """``log(exp(a) + exp(b))`` of two floats, as ``numpy.logaddexp`` computes it (to the
+    bit: the same libm calls), without its ~1 µs of array dispatch a call."""
+    if a == b:
+        return a + _LOG2
+    d = a - b
+    if d > 0:
+        return a + math.log1p(math.exp(-d))
+    if d <= 0:
+        return b + math.log1p(math.exp(d))
+    return d  # NaN
+
+
+_LOG2 = math.log(2.0)
 
 
 def _criterion(v_minus, v_plus, rho):
     """The generalised no-U-turn criterion holds: both ends still move along ``rho``."""
-    return float(v_plus @ rho) > 0.0 and float(v_minus @ rho) > 0.0
+    # ndarray.dot, not @: half the dispatch cost on these short vectors (~1.2 against
+    # ~2.2 µs a product), the same BLAS call
+    return v_plus.dot(rho) > 0.0 and v_minus.dot(rho) > 0.0
 
 
 class _Trajectory:
@@ -164,7 +182,7 @@ class _Trajectory:
         lp, g_new = self.f(x_new)
         p_new = p_half + (0.5 * eps) * g_new
         v_new = self.metric.velocity(p_new)
-        energy = 0.5 * float(p_new @ v_new) - float(lp)
+        energy = 0.5 * float(p_new.dot(v_new)) - float(lp)
         return (x_new, p_new, v_new, lp, g_new), energy
 
     def build(self, state, depth, direction):
@@ -195,7 +213,7 @@ class _Trajectory:
             return second
         _, end, prop_second, lw_second, rho_second, p_second_beg, v_second_beg, p_end, v_end = \
             second
-        log_w = np.logaddexp(lw_first, lw_second)
+        log_w = _logaddexp(lw_first, lw_second)
         # Uniform progressive sampling within a subtree: the second half's proposal
         # with the probability of its share of the weight.
         proposal = prop_second if math.log(self.rng.random()) < lw_second - log_w \
@@ -204,7 +222,7 @@ class _Trajectory:
         valid = (_criterion(v_beg, v_end, rho)
                  and _criterion(v_beg, v_second_beg, rho_first + p_second_beg)
                  and _criterion(v_first_end, v_end, rho_second + p_first_end))
-        return (valid, end, proposal, float(log_w), rho, p_beg, v_beg, p_end, v_end)
+        return (valid, end, proposal, log_w, rho, p_beg, v_beg, p_end, v_end)
 
 
 def _transition(f, state, metric, eps, rng, max_depth):
@@ -213,7 +231,7 @@ def _transition(f, state, metric, eps, rng, max_depth):
     p = metric.momentum(rng)
     v = metric.velocity(p)
     start = (x, p, v, lp, g)
-    h0 = 0.5 * float(p @ v) - float(lp)
+    h0 = 0.5 * float(p.dot(v)) - float(lp)
     tr = _Trajectory(f, metric, eps, rng, h0)
     forward = backward = start
     sample = start
@@ -239,7 +257,7 @@ def _transition(f, state, metric, eps, rng, max_depth):
         # weight to the old trajectory's (capped at 1).
         if lw_sub > log_w or math.log(rng.random()) < lw_sub - log_w:
             sample = proposal
-        log_w = float(np.logaddexp(log_w, lw_sub))
+        log_w = _logaddexp(log_w, lw_sub)
         rho = rho_b + rho_f
         if not (_criterion(v_bb, v_ff, rho)
                 and _criterion(v_bb, v_fb, rho_b + p_fb)
@@ -247,7 +265,7 @@ def _transition(f, state, metric, eps, rng, max_depth):
             break
     x_s, p_s, v_s, lp_s, _ = sample
     stats = (tr.divergent, depth, tr.n_leapfrog, tr.sum_accept / max(tr.n_leapfrog, 1),
-             0.5 * float(p_s @ v_s) - float(lp_s), float(lp_s), eps, depth >= max_depth)
+             0.5 * float(p_s.dot(v_s)) - float(lp_s), float(lp_s), eps, depth >= max_depth)
     return sample, dict(zip(STAT_NAMES, stats, strict=True))
 
 
@@ -256,7 +274,7 @@ def _initial_step_size(f, state, metric, rng, eps=1.0):
     x, _, _, lp, g = state
     p = metric.momentum(rng)
     v = metric.velocity(p)
-    h0 = 0.5 * float(p @ v) - float(lp)
+    h0 = 0.5 * float(p.dot(v)) - float(lp)
     tr = _Trajectory(f, metric, eps, rng, h0)
 
     def log_accept(e):

@@ -529,9 +529,12 @@ def _map_local(tasks, workers, progress, *, simulate=simulate_once, restarts=POO
         except BaseException:
             _stop_pool(pool)
             raise
-        pool.shutdown(wait=True)
         if not lost:
+            # Every result is in: the workers end while the parent ranks (joining
+            # them took 1.35 s, the tail of a 19 s column SBC).
+            pool.shutdown(wait=False)
             continue
+        pool.shutdown(wait=True)
         names = ", ".join(str(t.index) for t in lost)
         print(f"janssen sbc: a worker process died running simulation(s) {names}",
               file=sys.stderr, flush=True)
@@ -656,6 +659,8 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
         if progress is not None:
             progress(done[0], sims)
 
+    if scheduler is not None or workers > 1:  # this process mostly waits: import now
+        threading.Thread(target=_import_rank_tests, daemon=True).start()
     results = (_map_dask(tasks, scheduler, tick) if scheduler is not None
                else _map_local(tasks, workers, tick))
     records = sorted(results, key=lambda r: r["index"])
@@ -690,6 +695,14 @@ def fractional_ranks(ranks, *, rank_draws, seed):
     ranks = np.asarray(ranks, float)
     jitter = np.random.default_rng([seed, 0x5BC]).uniform(size=ranks.shape)
     return (ranks + jitter) / (rank_draws + 1)
+
+
+def _import_rank_tests():
+    """Import what :func:`rank_tests` needs (arviz_stats, which imports scipy.stats: ~1.9 s),
+    in a thread while the workers simulate, not after them."""
+    # local: the rank tests' libraries, in the parent only (see rank_tests)
+    from arviz_stats.base import array_stats  # noqa: F401
+    from scipy.stats import chisquare  # noqa: F401
 
 
 def rank_tests(records, names, *, rank_draws, seed) -> dict:

@@ -201,16 +201,19 @@ def test_benchmark_quick_runs_end_to_end(tmp_path):
 def test_the_compiled_gradient_is_a_fresh_array_at_every_call(tripod):
     # the NUTS loop keeps the gradient of each trajectory end while it evaluates others
     # (inference/sampler.py): an output buffer reused between calls would corrupt them
+    from janssen.inference.engines import _trusted
     from janssen.inference.unconstrained import logp_dlogp
 
-    fn = logp_dlogp(tripod.model)
-    x = np.zeros(len(fn(np.zeros(2))[1]))
-    lp1, g1 = fn(x)
-    kept_lp, kept_g = float(lp1), np.array(g1)
-    lp2, g2 = fn(x + 0.1)
-    assert g2 is not g1 and np.array_equal(g1, kept_g) and float(lp1) == kept_lp, \
-        "a second call changed the first call's outputs"
-    assert not np.array_equal(g1, g2), "the two points should have different gradients"
+    wrapper = _trusted(logp_dlogp(tripod.model))
+    # both the PyMC wrapper and the compiled function inside it, which the NUTS loop calls
+    for name, fn in (("wrapper", wrapper), ("compiled", wrapper._pytensor_function)):
+        x = np.zeros(len(fn(np.zeros(2))[1]))
+        lp1, g1 = fn(x)
+        kept_lp, kept_g = float(lp1), np.array(g1)
+        lp2, g2 = fn(x + 0.1)
+        assert g2 is not g1 and np.array_equal(g1, kept_g) and float(lp1) == kept_lp, \
+            f"{name}: a second call changed the first call's outputs"
+        assert not np.array_equal(g1, g2), "the two points should have different gradients"
 
 
 def test_trees_are_laid_out_as_arviz_lays_them_out():
