@@ -56,7 +56,7 @@ from pytensor.graph.replace import vectorize_graph
 
 from .engine_names import ENGINES
 from .errors import UsageError
-from .sampler import nuts_chain
+from .sampler import STAN_REGULARISER, nuts_chain
 from .unconstrained import (
     logp_dlogp,
     ravel_point,
@@ -97,8 +97,13 @@ TARGET_ACCEPT = 0.85
 #: the last window's estimate: near_zero_friction's min ESS over seeds 1–4 at 2 × 500
 #: draws was 163–425 with 50, 361–447 with 10, against PyMC's 322–523).
 WARM_PRIOR_WEIGHT = 10
-#: Pseudo-draws of the unit covariance of a cold start (no Laplace warm start).
-COLD_PRIOR_WEIGHT = 10
+#: Pseudo-draws of Stan's regulariser (``1e-3·I``, :data:`.sampler.STAN_REGULARISER`) in
+#: a cold start's window estimates (no Laplace warm start; the metric starts at the unit
+#: matrix). Shrunk towards the unit matrix instead, with 10 pseudo-draws, a variance of
+#: 1e-5 was estimated at 0.02: on the real k = 168 slider record (whose Laplace fails at
+#: βs's mirror point) the step size fell to 2e-4, every other draw at the tree-depth cap,
+#: min ESS 70 in 220 s; PyMC's pm.sample stepped 0.28.
+COLD_PRIOR_WEIGHT = 5
 
 
 class EngineUnavailable(Exception):
@@ -405,10 +410,12 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         # stick-slip fit); nearly uncorrelated, a diagonal metric is as good and cheaper
         dense = np.max(np.abs(corr - np.eye(n))) > DENSE_ABOVE
         inverse_mass, prior_weight = (lap.cov.copy() if dense else sd**2), WARM_PRIOR_WEIGHT
+        shrink_target = None  # the Laplace covariance itself
         tune = WARM_TUNE if tune is None else tune
     else:
         starts = _start_vectors(model, initvals or [{}], chains, layout)
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
+        shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
     # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
@@ -420,7 +427,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         chain_rng = np.random.default_rng([seed, chain, 0x4E75])
         draws_c, stats_c, _ = nuts_chain(gradient, x0, draws=draws, tune=tune, rng=chain_rng,
                                          inverse_mass=inverse_mass, prior_weight=prior_weight,
-                                         target_accept=target_accept)
+                                         target_accept=target_accept,
+                                         shrink_target=shrink_target)
         X.append(draws_c)
         stats.append(stats_c)
     sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}

@@ -36,13 +36,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "STAT_NAMES", "StepSizeAdaptation",
-           "adaptation_windows", "Metric", "nuts_chain"]
+__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "STAN_REGULARISER", "STAT_NAMES",
+           "StepSizeAdaptation", "adaptation_windows", "Metric", "nuts_chain"]
 
 #: Energy error above which a trajectory is divergent (Stan's ``max_deltaH``).
 MAX_ENERGY_ERROR = 1000.0
 #: Most doublings of a trajectory (2¹⁰ − 1 leapfrog steps at most).
 MAX_TREE_DEPTH = 10
+#: Stan's regularisation of a window's covariance estimate: shrunk towards this times
+#: the unit matrix with 5 pseudo-draws (``(n Σ + 5·1e-3 I)/(n + 5)``).
+STAN_REGULARISER = 1e-3
 #: The statistics of each transition (``sample_stats``), in the order they are computed.
 STAT_NAMES = ("diverging", "tree_depth", "n_steps", "acceptance_rate", "energy", "lp",
               "step_size", "reached_max_treedepth")
@@ -302,7 +305,8 @@ def _shrunk_covariance(draws, prior_cov, prior_weight, dense):
 
 
 def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
-               target_accept=0.8, max_depth=MAX_TREE_DEPTH, adapt_metric=True):
+               target_accept=0.8, max_depth=MAX_TREE_DEPTH, adapt_metric=True,
+               shrink_target=None):
     """One NUTS chain: tuning, then ``draws`` kept draws.
 
     Parameters
@@ -317,13 +321,20 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
     inverse_mass : ndarray (d,) or (d, d)
         The starting covariance (the metric's inverse mass): diagonal or dense.
     prior_weight : float
-        Pseudo-draws of the starting covariance in each window's estimate.
+        Pseudo-draws of ``shrink_target`` in each window's estimate.
     target_accept : float
         Target of the step-size adaptation.
     max_depth : int
         Most tree doublings.
     adapt_metric : bool
         Whether the tuning re-estimates the covariance (else step size only).
+    shrink_target : ndarray, optional
+        The covariance each window's estimate is shrunk towards (the shape of
+        ``inverse_mass``); default ``inverse_mass``, a start worth trusting (a
+        Laplace covariance). For an arbitrary start (the unit matrix) give Stan's
+        ``1e-3·I`` (:data:`STAN_REGULARISER`, with a ``prior_weight`` of 5): shrunk
+        towards the unit matrix, a variance of 1e-5 with 500 window draws and 10
+        pseudo-draws was estimated at 0.02, and the step size fell 1000-fold.
 
     Returns
     -------
@@ -339,17 +350,18 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
     with np.errstate(over="ignore", invalid="ignore"):
         return _chain(f, x0, draws=draws, tune=tune, rng=rng, inverse_mass=inverse_mass,
                       prior_weight=prior_weight, target_accept=target_accept,
-                      max_depth=max_depth, adapt_metric=adapt_metric)
+                      max_depth=max_depth, adapt_metric=adapt_metric,
+                      shrink_target=shrink_target)
 
 
 def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept, max_depth,
-           adapt_metric):
+           adapt_metric, shrink_target):
     x0 = np.ascontiguousarray(x0, dtype=float)
     lp, g = f(x0)
     if not math.isfinite(float(lp)):
         raise ValueError("the chain's start has a non-finite log density")
-    prior_cov = np.asarray(inverse_mass, float)
-    metric = Metric(prior_cov.copy())
+    metric = Metric(np.array(inverse_mass, float))
+    prior_cov = np.asarray(inverse_mass if shrink_target is None else shrink_target, float)
     state = (x0, None, None, lp, np.asarray(g, float))
     adapt = StepSizeAdaptation(_initial_step_size(f, state, metric, rng), target_accept)
     windows = adaptation_windows(tune) if adapt_metric else []

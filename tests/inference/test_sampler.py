@@ -182,3 +182,27 @@ def test_dual_averaging_moves_the_step_against_the_acceptance_error():
         f"an acceptance of 0.2 left the step at {low.step_size:.3g} (average {low.final():.3g})"
     assert high.step_size > 1.0 and high.final() > 1.0, \
         f"full acceptance left the step at {high.step_size:.3g} (average {high.final():.3g})"
+
+
+def test_a_cold_start_learns_variances_far_below_one():
+    """The engines' cold start (unit metric, no Laplace) shrinks each window's estimate
+    towards Stan's 1e-3·I with 5 pseudo-draws. Shrunk towards the unit start with 10, a
+    variance of 1e-5 was estimated at ~0.02 and the step size fell ~1000-fold (the real
+    k = 168 slider record: 220 s, min ESS 70). Target sds 1, 1e-2 and 3e-3: the tuned
+    metric must hold each variance within a factor 4 (Stan's regulariser itself floors
+    a variance near 5e-3/(n + 5), ~1.6e-5 for the last window's ~300 draws: 2–3 times
+    the smallest here), and the step size stay near the unit-scale one a matched metric
+    allows (above 0.3)."""
+    from janssen.inference.engines import COLD_PRIOR_WEIGHT
+    from janssen.inference.sampler import STAN_REGULARISER
+
+    sd = np.array([1.0, 1e-2, 3e-3])
+    f = _gaussian(np.zeros(3), np.diag(sd**2))
+    X, stats, info = _chains(f, 0.5 * sd, np.ones(3), chains=1, draws=500, tune=600,
+                             seed=3, target_accept=0.85, prior_weight=COLD_PRIOR_WEIGHT,
+                             shrink_target=STAN_REGULARISER * np.ones(3))
+    ratio = info["inverse_mass"] / sd**2
+    assert np.all((ratio > 0.5) & (ratio < 4.0)), \
+        f"tuned variances / true variances {np.round(ratio, 3)} (want within 0.5–4)"
+    assert info["step_size"] > 0.3, f"step size {info['step_size']:.3g} after tuning"
+    _check_moments(X, np.zeros(3), sd, "cold start")
