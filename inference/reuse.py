@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
-           "clear", "across_fits", "in_fits"]
+           "clear", "across_fits", "in_fits", "observations_as_shared"]
 
 #: Compiled models kept per thread (least recently used dropped first). Before the
 #: column's sticking rows were data, a stick-slip SBC of 100 simulations drew 14
@@ -140,6 +140,35 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
     return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
 
 
+def observations_as_shared(model, *, any_length=False) -> dict:
+    """Replace each observed variable's data by a shared variable; ``{obs name: shared}``.
+
+    ``model.rvs_to_values`` maps an observed variable to its data, a
+    ``TensorConstant`` of the graph; a shared variable of the same dtype and value in
+    its place gives the same log density (the same values enter the same operations)
+    and lets a caller change the data without a new graph. Its static shape is the
+    constant's, or of no fixed length with ``any_length`` (:func:`compile_model`: the
+    rows of a branch may differ in number). Observations given as ``pm.Data`` are
+    shared already: left as they are, and not in the result (they are the model's
+    data variables).
+    """
+    # local: PyTensor only once a fit compiles (see same_structure)
+    import pytensor
+    from pytensor.compile.sharedvalue import SharedVariable
+
+    observed = {}
+    for rv in model.observed_RVs:
+        value = model.rvs_to_values[rv]
+        if isinstance(value, SharedVariable):
+            continue
+        shape = (None,) * value.type.ndim if any_length else value.type.shape
+        shared = pytensor.shared(np.array(value.data), name=f"{rv.name}_observed",
+                                 shape=shape)
+        model.rvs_to_values[rv] = shared
+        observed[rv.name] = shared
+    return observed
+
+
 def compile_model(spec, names=None) -> CompiledModel:
     """Make ``spec``'s model a template: shared observations, ``logp, ∇logp`` compiled.
 
@@ -149,22 +178,11 @@ def compile_model(spec, names=None) -> CompiledModel:
     """
     # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
     # fitting imports this module at its top and janssen check imports fitting
-    import pytensor
-    from pytensor.compile.sharedvalue import SharedVariable
-
     from .unconstrained import logp_dlogp
 
     model = spec.model
     signature = _signature(model)
-    observed = {}
-    for rv, value in zip(model.observed_RVs, signature[1], strict=True):
-        if isinstance(value, SharedVariable):  # observed as pm.Data: swapped in as data
-            observed[rv.name] = value
-            continue
-        shared = pytensor.shared(np.array(value.data), name=f"{rv.name}_observed",
-                                 shape=(None,) * value.type.ndim)
-        model.rvs_to_values[rv] = shared
-        observed[rv.name] = shared
+    observed = observations_as_shared(model, any_length=True)
     return CompiledModel(spec=spec, fn=logp_dlogp(model), observed=observed,
                          signature=signature, names=_names(spec) if names is None else names)
 
@@ -173,11 +191,10 @@ def _use(cm: CompiledModel, spec):
     """``spec`` fitted through ``cm``: its observations in the template's shared variables."""
     model, template = spec.model, cm.spec.model
     for rv in model.observed_RVs:
-        value = model.rvs_to_values[rv]
-        # a constant of the graph, or a shared variable (observed as pm.Data)
-        cm.observed[rv.name].set_value(np.array(value.get_value() if hasattr(
-            value, "get_value") else value.data))
-    for data in model.data_vars:  # pm.Data: values derived from the data (same shape)
+        if rv.name in cm.observed:  # a constant of the graph (pm.Data: swapped in below)
+            cm.observed[rv.name].set_value(np.array(model.rvs_to_values[rv].data))
+    # pm.Data: values derived from the data, the rows of a branch, observations as data
+    for data in model.data_vars:
         template[data.name].set_value(np.array(data.get_value()))
     # Start values not given by the spec's initvals come from the model's own (data-driven).
     for rv in model.free_RVs:

@@ -278,11 +278,11 @@ def column_stickslip(builder, frame, held, constants, observed):
     # design are one compiled model, whatever rows stick (inference/reuse.py).
     if stick.any():
         rows = pm.Data("rows_stickslip", np.flatnonzero(stick))
+        level_rows = _take(level, rows)
         t, _ = continued_stick_time_tensor(
-            velocity_um_s=_take(v, rows), force_min_N=_take(level, rows),
-            height_m=_take(h, rows), p_s0=_take(p_s0, rows), q_s=_take(q_s, rows),
-            constants=c)
-        fmax = _take(level, rows) + _take(load_rate, rows) * t
+            velocity_um_s=_take(v, rows), force_min_N=level_rows, height_m=_take(h, rows),
+            p_s0=_take(p_s0, rows), q_s=_take(q_s, rows), constants=c)
+        fmax = level_rows + _take(load_rate, rows) * t
         obs = f["force_max_N"].to_numpy()[stick]
         s = _data_or_constant("rel_sd_stickslip", f["force_max_sd_N"].to_numpy()[stick] / obs) \
             if sigma is None else sigma
@@ -298,19 +298,20 @@ def column_stickslip(builder, frame, held, constants, observed):
         pm.Deterministic("mu_s_inverted", kmu_inverted / builder.K)
         observed["obs_stickslip"] = f[stick].assign(height_m=h[stick])
         if "sigma_f_min" in held:
-            pm.Normal("obs_force_min", mu=_take(level, rows), sigma=sigma_f, shape=rows.shape,
+            pm.Normal("obs_force_min", mu=level_rows, sigma=sigma_f, shape=rows.shape,
                       observed=_data_or_constant("force_min", f["force_min_N"].to_numpy(
                           float)[stick]))
             observed["obs_force_min"] = f[stick]
     if (~stick).any():
         rows = pm.Data("rows_steady", np.flatnonzero(~stick))
-        gap = peak_gap_tensor(velocity_um_s=_take(v, rows), force_min_N=_take(level, rows),
+        level_rows = _take(level, rows)
+        gap = peak_gap_tensor(velocity_um_s=_take(v, rows), force_min_N=level_rows,
                               height_m=_take(h, rows), p_s0=_take(p_s0, rows),
                               q_s=_take(q_s, rows), constants=c)
         # The strength's relative scatter: σ, or the stick-slip rows' stated one.
         rel = sigma if sigma is not None else _data_or_constant("rel_sd_steady", float(
             np.median(f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick])))
-        scale = rel * _take(level, rows)
+        scale = rel * level_rows
         pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), -gap / scale).sum())
         observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
 

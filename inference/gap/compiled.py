@@ -15,7 +15,7 @@ PyTensor shared variables of that one graph:
 - the observed values: each observed variable's data, a constant of the
   graph :func:`janssen.models.scenes.build_model` makes, is replaced by a
   shared variable ``<obs name>_observed`` before anything is compiled
-  (:func:`observations_as_shared`; the graph-level form of ``pm.Data``, so
+  (:func:`janssen.inference.reuse.observations_as_shared`; the graph-level form of ``pm.Data``, so
   that ``models/scenes.py`` stays as it is). :func:`use_datasets` puts
   another dataset of the same design (the simulation study's) into them: a
   new dataset costs sampling only, and the Numba kernels, whose cache key
@@ -47,10 +47,11 @@ from pytensor.graph.replace import vectorize_graph
 from ..engines import EngineUnavailable, paused_gc, run_engine
 from ..errors import UsageError
 from ..fitting import FitResult
+from ..reuse import observations_as_shared
 from ..summary import diagnostics, summarize
 from ..unconstrained import forward_transforms, logp_dlogp, to_unconstrained
 
-__all__ = ["SCALABLE", "CompiledLaw", "compile_law", "observations_as_shared", "use_datasets",
+__all__ = ["SCALABLE", "CompiledLaw", "compile_law", "use_datasets",
            "batched_logp", "prior_scaling_terms", "sample_law", "unconstrained_draws"]
 
 
@@ -84,25 +85,6 @@ class CompiledLaw:
     def anchor(self):
         """The shared ``k_anchor_decades`` (K_moves), or None."""
         return self.spec.shared.get("k_anchor_decades")
-
-
-def observations_as_shared(model) -> dict:
-    """Replace each observed variable's data by a shared variable; ``{obs name: shared}``.
-
-    ``model.rvs_to_values`` maps an observed variable to its data, a
-    ``TensorConstant`` of the graph; a shared variable of the same type and
-    value in its place gives the same log density (the same values enter the
-    same operations) and lets :func:`use_datasets` change the data without a
-    new graph.
-    """
-    observed = {}
-    for rv in model.observed_RVs:
-        constant = model.rvs_to_values[rv]
-        shared = pytensor.shared(np.array(constant.data), name=f"{rv.name}_observed",
-                                 shape=constant.type.shape)
-        model.rvs_to_values[rv] = shared
-        observed[rv.name] = shared
-    return observed
 
 
 def _prior_scale_terms(spec):

@@ -206,3 +206,18 @@ def test_a_cold_start_learns_variances_far_below_one():
         f"tuned variances / true variances {np.round(ratio, 3)} (want within 0.5–4)"
     assert info["step_size"] > 0.3, f"step size {info['step_size']:.3g} after tuning"
     _check_moments(X, np.zeros(3), sd, "cold start")
+
+
+@pytest.mark.parametrize("a, b", [
+    (0.0, 0.0), (-1.5, -1.5), (3.0, -2.0), (-2.0, 3.0), (1e-300, -1e-300), (700.0, -700.0),
+    (-750.0, -760.0), (1e308, 1e308), (-math.inf, 2.0), (2.0, -math.inf),
+    (-math.inf, -math.inf), (math.inf, 1.0), (math.inf, math.inf), (math.inf, -math.inf),
+    (math.nan, 1.0), (1.0, math.nan)])
+def test_logaddexp_is_numpys_to_the_bit(a, b):
+    """The tree's weights are summed with a math-module logaddexp (NumPy's costs ~1 µs of
+    dispatch a call); it must give NumPy's value exactly, at equal arguments, far apart,
+    at ±inf and NaN, so that the draws stay NumPy's."""
+    from janssen.inference.sampler import _logaddexp
+
+    got, want = _logaddexp(a, b), float(np.logaddexp(a, b))
+    assert got == want or (math.isnan(got) and math.isnan(want)), (a, b, got, want)
