@@ -63,8 +63,8 @@ import pandas as pd
 from .errors import InputError
 
 __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLUMNS",
-           "TEXT_COLUMNS", "KNOWN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES", "Table",
-           "read_table", "check_cells", "parse_numbers"]
+           "TEXT_COLUMNS", "KNOWN_COLUMNS", "WRITTEN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES",
+           "Table", "read_table", "check_cells", "parse_numbers"]
 
 SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
@@ -180,6 +180,14 @@ MEASUREMENT_KINDS = tuple(KINDS)
 
 #: Every column name any kind knows, and the design-only ones (``janssen simulate``).
 KNOWN_COLUMNS = frozenset(c for spec in KINDS.values() for c in spec.columns)
+
+#: Columns the toolkit writes that no kind reads: those of ``janssen events``'
+#: per-cycle table (:data:`janssen.inference.events.EVENT_COLUMNS`) beyond the
+#: stick-slip columns. A fit ignores them, as any column it does not know, but
+#: does not take them for a misspelt known name (``force_start_N`` is not a
+#: near miss of ``force_sd_N``): what the toolkit writes, it reads back.
+WRITTEN_COLUMNS = frozenset({"t_slip_s", "force_start_N", "loading_slope_N_s", "amplitude_N",
+                             "force_start_fit_N", "force_max_fit_N"})
 
 #: Units a header may give instead of a column's own, by the column's unit:
 #: ``{own unit: {other unit: factor to the own unit}}``. ``force_mN`` is read
@@ -700,7 +708,7 @@ def _canonical_names(path, fields, row, *, keep_unknown):
             name, what = ALIASES[name]
             if what == "percent":
                 percent.add(name)
-        elif name not in KNOWN_COLUMNS:
+        elif name not in KNOWN_COLUMNS and name not in WRITTEN_COLUMNS:
             guess = known_lower.get(name.lower()) or next(
                 iter(difflib.get_close_matches(name, sorted(KNOWN_COLUMNS), n=1,
                                                cutoff=NEAR_MISS_RATIO)), None)

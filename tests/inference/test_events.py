@@ -21,6 +21,7 @@ import pytest
 from helpers.paths import REPO
 from janssen.inference.despike import running_median
 from janssen.inference.events import EVENT_COLUMNS, find_events, summary_table
+from janssen.inference.reading import WRITTEN_COLUMNS, read_table
 from janssen.models import PAPER, janssen_force
 from janssen.models.trace import simulate_trace
 
@@ -231,6 +232,22 @@ def test_cli_summary_and_csv(trace_csv, tmp_path):
     table = pd.read_csv(out)
     assert len(table) == len(sim.events) - 1
     assert {"velocity_um_s", "height_mm", *EVENT_COLUMNS} <= set(table.columns)
+
+
+def test_the_events_table_reads_back_as_a_stick_slip_file(trace_csv, tmp_path):
+    """What ``janssen events`` writes, ``janssen fit`` reads: its per-cycle columns
+    that no kind uses are ignored, not refused as near misses of a known name
+    (``force_start_N`` is close to ``force_sd_N``)."""
+    path, sim = trace_csv
+    out = tmp_path / "EVENTS.csv"
+    assert _run(path, "-o", out).returncode == 0
+    table = read_table(out)
+    assert table.spec.kind == "stickslip", table.spec.kind
+    unused = set(EVENT_COLUMNS) - set(table.spec.columns)
+    assert unused and unused <= WRITTEN_COLUMNS, unused - WRITTEN_COLUMNS
+    assert set(table.ignored) == unused, table.ignored
+    assert len(table.frame) == len(sim.events) - 1
+    np.testing.assert_allclose(table.frame["force_max_N"], pd.read_csv(out)["force_max_N"])
 
 
 def test_cli_json_and_velocity_option(trace_csv, tmp_path):
