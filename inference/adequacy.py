@@ -69,10 +69,10 @@ for stick-slip (one vectorised stick-time solve over draws × rows).
 import math
 
 import numpy as np
-from janssen.models import log_janssen_force, mu_dynamic, solve_stick_time
+from janssen.models import log_janssen_force, mu_dynamic
 from janssen.models.model_builder import varies
 from janssen.models.scenes import previous_cycle, slider_loading_start
-from janssen.models.stick import solve_slider_stick_time
+from janssen.models.stick import continued_rows, slider_continued_rows
 
 from .kolmogorov import ks_uniform
 
@@ -202,13 +202,15 @@ def _stickslip_block(f, value, constants):
         v / constants.v_ref_um_s)
     p_s0, q_s = np.broadcast_arrays(p_s0, q_s)
     shape = (p_s0.shape[0], len(f))
-    sol = solve_stick_time(velocity_um_s=np.broadcast_to(v, shape),
-                           force_min_N=np.broadcast_to(fmin, shape),
-                           height_m=np.broadcast_to(f["height_m"].to_numpy(), shape),
-                           p_s0=np.broadcast_to(p_s0, shape),
-                           q_s=np.broadcast_to(np.maximum(q_s, 0.0), shape), constants=constants)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        loc = np.log(sol.force_max_N)  # NaN where this draw puts the row in no slip
+    # The likelihood's F_max (models.scene_stickslip): the stick time continued through
+    # the transition, so that a draw that puts a row past it predicts the row as the
+    # likelihood does, rather than not at all (which made every check but the PIT's
+    # inapplicable, "residuals not finite", and the verdict silent on those rows)
+    t, _, _ = continued_rows(np.broadcast_to(v, shape), np.broadcast_to(fmin, shape),
+                             np.broadcast_to(f["height_m"].to_numpy(), shape),
+                             np.broadcast_to(p_s0, shape),
+                             np.broadcast_to(np.maximum(q_s, 0.0), shape), constants)
+    loc = np.log(fmin + constants.stiffness_N_m * v * 1e-6 * t)
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
@@ -218,17 +220,11 @@ def _stickslip_block(f, value, constants):
 def _slider_stickslip_block(f, value):
     mu0 = value("mu_s0_slider")[:, None]
     beta = np.maximum(value("beta_s_slider", 0.0)[:, None], 0.0)
-    shape = (mu0.shape[0], len(f))
-    row = {c: np.broadcast_to(f[c].to_numpy(), shape)
-           for c in ("velocity_um_s", "stiffness_N_m", "normal_load_N")}
-    sol = solve_slider_stick_time(velocity_um_s=row["velocity_um_s"],
-                                  force_min_N=np.broadcast_to(slider_loading_start(f), shape),
-                                  stiffness_N_m=row["stiffness_N_m"],
-                                  normal_load_N=row["normal_load_N"],
-                                  mu_s0=np.broadcast_to(mu0, shape),
-                                  beta_s=np.broadcast_to(beta, shape))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        loc = np.log(sol.force_max_N)  # NaN where this draw puts the row in no slip
+    v, k = f["velocity_um_s"].to_numpy(), f["stiffness_N_m"].to_numpy()
+    fmin = slider_loading_start(f)
+    # continued through the transition, as the likelihood's (_stickslip_block says why)
+    t, _ = slider_continued_rows(v, fmin, f["normal_load_N"].to_numpy(), mu0, beta, k)
+    loc = np.log(fmin + k * v * 1e-6 * t)
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False

@@ -30,6 +30,7 @@ _NUMPY = SimpleNamespace(
     sqrt=np.sqrt,
     tan=np.tan,
     where=np.where,
+    eq=np.equal,
     maximum=np.maximum,
     minimum=np.minimum,
     asarray=lambda x: np.asarray(x, dtype=float),
@@ -56,6 +57,7 @@ def _pytensor_namespace() -> SimpleNamespace:
             sqrt=pt.sqrt,
             tan=pt.tan,
             where=pt.switch,
+            eq=pt.eq,
             maximum=pt.maximum,
             minimum=pt.minimum,
             asarray=pt.as_tensor_variable,
@@ -75,7 +77,7 @@ def namespace(*values) -> SimpleNamespace:
     Returns
     -------
     SimpleNamespace
-        ``exp, log, log1p, expm1, log10, abs, sqrt, tan, where, maximum, minimum,
+        ``exp, log, log1p, expm1, log10, abs, sqrt, tan, where, eq, maximum, minimum,
         asarray`` from NumPy, or their PyTensor equivalents (``where`` is
         ``pt.switch``) if any value is a PyTensor variable.
     """

@@ -96,6 +96,8 @@ __all__ = [
     "FAR_EXCESS",
     "continued_rows",
     "peak_gap_rows",
+    "continued_by_regime",
+    "slider_continued_rows",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -534,6 +536,41 @@ def continued_stick_time(*, t_root_s, stick, t_peak_s, gap_N, curvature_N_s2,
                      safe * xp.sqrt(-xp.expm1(-(safe / delta) * (safe / delta))), 0.0)
     below = t_peak_s * xp.expm1(x_no_root)  # t = t_peak exp(u/(δ t_peak)) − t_peak
     return t_peak_s + xp.where(stick, above, below)
+
+
+def continued_by_regime(*, t_root_s, regime, t_peak_s, gap_N, curvature_N_s2):
+    """:func:`continued_stick_time` of rows of any :class:`Regime` [s].
+
+    The root where the row sticks and slips, the continuation past the tangency
+    where it slides steadily, and 0 where it never slips (``F_max = F_min``, the
+    no-slip value). NumPy or PyTensor: the likelihood's stick time
+    (:func:`.stick_ops.continued_stick_time_graph`,
+    :func:`.stick_ops.slider_continued_stick_time_tensor`) and its predictive check
+    (:func:`slider_continued_rows`) are this one function.
+    """
+    xp = namespace(t_root_s, t_peak_s, gap_N, curvature_N_s2)
+    t = continued_stick_time(t_root_s=t_root_s, stick=xp.eq(regime, Regime.STICK_SLIP),
+                             t_peak_s=t_peak_s, gap_N=gap_N, curvature_N_s2=curvature_N_s2)
+    return xp.where(xp.eq(regime, Regime.NEVER_SLIPS), 0.0, t)
+
+
+def slider_continued_rows(v, fmin, normal_load, mu0, beta, stiffness):
+    """A slider's stick time continued through the transition, in NumPy [s].
+
+    The value of :func:`.stick_ops.slider_continued_stick_time_tensor`, the slider
+    likelihood's stick time, for rows as :func:`slider_rows` takes them (unchecked,
+    broadcasting). Returns ``(t, regime)``.
+    """
+    v, fmin, normal_load, mu0, beta, stiffness = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (v, fmin, normal_load, mu0, beta, stiffness)))
+    t_root, regime = slider_rows(v, fmin, normal_load, mu0, beta, stiffness)
+    kw = dict(velocity_um_s=v, force_min_N=fmin, stiffness_N_m=stiffness,
+              normal_load_N=normal_load, mu_s0=mu0, beta_s=beta)
+    t_peak, gap = slider_peak_gap(**kw)
+    curvature = slider_peak_curvature(t_peak_s=t_peak, normal_load_N=normal_load, beta_s=beta)
+    t = continued_by_regime(t_root_s=t_root, regime=regime, t_peak_s=t_peak, gap_N=gap,
+                            curvature_N_s2=curvature)
+    return t, regime
 
 
 def slider_peak_curvature(*, t_peak_s, normal_load_N, beta_s):

@@ -49,9 +49,7 @@ from .stick import (
     PEAK_FLOOR_S,
     SATURATE_AT,
     SMOOTH_REL,
-    Regime,
     continued_rows,
-    continued_stick_time,
     peak_gap_rows,
     peak_slope_rows,
     slider_peak_curvature,
@@ -356,10 +354,8 @@ def slider_continued_stick_time_tensor(*, velocity_um_s, force_min_N, stiffness_
 
 
 def _continued(t_root, regime, t_peak, gap, curvature):
-    stick_rows_ = pt.eq(regime, Regime.STICK_SLIP)
-    t = continued_stick_time(t_root_s=t_root, stick=stick_rows_, t_peak_s=t_peak, gap_N=gap,
-                             curvature_N_s2=curvature)
-    return pt.switch(pt.eq(regime, Regime.NEVER_SLIPS), 0.0, t)
+    return stick.continued_by_regime(t_root_s=t_root, regime=regime, t_peak_s=t_peak,
+                                     gap_N=gap, curvature_N_s2=curvature)
 
 
 # ---------------------------------------------------------------------------

@@ -17,6 +17,7 @@ What these tests prove:
 import json
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -124,6 +125,38 @@ def test_replicate_noise_null_rate_and_power():
 
 
 # ---------------------------------------------------------------- whole fits
+
+
+def test_rows_past_the_transition_are_predicted_as_the_likelihood_predicts_them():
+    """A stick-slip row whose draws leave it no root (a slider's loading that starts
+    above F_N µs0, as 6 of the 110 cycles of the real k = 168 record read from
+    ``janssen events``) is predicted by the likelihood's continued stick time, not
+    left out: a NaN location made the residual and scatter checks inapplicable
+    ("residuals not finite") and the verdict said the model fits."""
+    import pandas as pd
+    import xarray as xr
+    from janssen.models import PAPER
+    from janssen.models.stick import slider_continued_rows
+
+    fmin = np.array([0.100, 0.104, 0.112, 0.106, 0.101, 0.103, 0.099, 0.105, 0.102, 0.104])
+    frame = pd.DataFrame({"velocity_um_s": 1100.0, "force_min_N": fmin,
+                          "force_max_N": fmin + 0.01, "stiffness_N_m": 168.0,
+                          "normal_load_N": 0.3})
+    mu0, beta = np.array([[0.355, 0.36, 0.365]]), np.array([[0.002, 0.003, 0.004]])
+    posterior = xr.Dataset({"mu_s0_slider": (("chain", "draw"), mu0),
+                            "beta_s_slider": (("chain", "draw"), beta),
+                            "sigma_slider_stickslip": (("chain", "draw"), [[0.05] * 3])})
+    spec = SimpleNamespace(observed={"obs_slider_stickslip": frame}, fixed={},
+                           constants=PAPER, parameters=list(posterior.data_vars))
+    loc = ad.block_predictions(spec, posterior)["obs_slider_stickslip"]["loc"]
+    assert np.all(np.isfinite(loc)), f"{np.sum(~np.isfinite(loc))} locations not finite"
+    t, regime = slider_continued_rows(1100.0, fmin, 0.3, mu0.T, beta.T, 168.0)
+    assert np.any(regime != 0) and np.any(regime == 0), "want rows on both sides"
+    np.testing.assert_allclose(loc, np.log(fmin + 168.0 * 1100.0 * 1e-6 * t), rtol=1e-14)
+    report, _ = ad.assess(spec, posterior)
+    inapplicable = {k: c["note"] for k, c in report["checks"].items() if c["ok"] is None}
+    assert "residual_structure" not in inapplicable and "noise" not in inapplicable, \
+        inapplicable
 
 
 def test_misfit_is_rare_on_data_simulated_from_the_column_model():

@@ -318,3 +318,20 @@ def test_beta_s_note_names_the_decades_the_stick_times_span():
     assert notes == ["beta_s_slider is weakly identified: the stick times span 1.0 decades "
                      "(under 1.5)"], f"one decade of stick times gave {notes}"
     assert beta_s_notes(result([1.0, 100.0])) == [], "two decades should not be flagged"
+
+
+def test_numpy_continued_stick_time_is_the_likelihoods():
+    """:func:`slider_continued_rows` (the predictive check's, NumPy) is the likelihood's
+    continued stick time (PyTensor) to rounding, on both sides of the tangency and
+    far from it, with the same regimes."""
+    from janssen.models.stick import slider_continued_rows
+
+    mu0 = np.concatenate([np.linspace(0.30, 0.345, 50), np.linspace(0.345, 0.36, 2001),
+                          np.linspace(0.36, 0.6, 50)])
+    fmax, _, regime = _continued_along_mu0("slider", mu0)
+    t, regime_np = slider_continued_rows(1100.0, 0.105, 0.3, mu0, 0.003, 168.0)
+    assert np.array_equal(regime_np, regime), "regimes differ"
+    assert len(set(regime.tolist())) >= 2, "the line does not cross the tangency"
+    mine = 0.105 + 168.0 * 1100.0 * 1e-6 * t
+    worst = np.max(np.abs(mine / fmax - 1))
+    assert worst < 1e-13, f"NumPy F_max off the likelihood's by {worst:.1e} relative"
