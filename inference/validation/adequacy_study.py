@@ -37,7 +37,8 @@ STUDY_SCENES = {
                         {"K": 1.08, "mu_d_ref": 0.11023, "b": 0.012, "c_rh": 0.002663}, 0.005),
     "slider": ("slider_rh40.csv",
                {"mu_ref_slider": 0.09216, "b_slider": 0.027, "c_rh_slider": 0.0}, 0.03),
-    "stickslip": ("stickslip.csv", {"K": 1.08, "mu_s0": 0.125, "beta_s": 0.018}, 0.01),
+    "stickslip": ("stickslip.csv", {"K": 1.08, "mu_s0": 0.125, "beta_s": 0.018, "f_min": 6.92,
+                                    "f_min_slope": 0.0, "sigma_f_min": 0.03}, 0.01),
     "tripod": ("tripod.csv", {"mu_s_static": 0.17}, 0.03),
     "static_janssen": ("static_janssen.csv", {"K": 1.08, "mu_s_static": 0.17}, 0.005),
 }
