@@ -102,9 +102,7 @@ WARM_PRIOR_WEIGHT = 10
 #: matrix). Shrunk towards the unit matrix instead, with 10 pseudo-draws, a variance of
 #: 1e-5 was estimated at 0.02: on the real k = 168 slider record (whose Laplace fails at
 #: βs's mirror point) the step size fell to 2e-4, every other draw at the tree-depth cap,
-#: min ESS 70 in 220 s; PyMC's pm.sample stepped 0.28. That regulariser shrinks the
-#: first window only; each later one is shrunk towards the window before it
-#: (``nuts_chain(rolling=True)``, which says why).
+#: min ESS 70 in 220 s; PyMC's pm.sample stepped 0.28.
 COLD_PRIOR_WEIGHT = 5
 
 
@@ -417,7 +415,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     else:
         starts = _start_vectors(model, initvals or [{}], chains, layout)
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
-        shrink_target = STAN_REGULARISER * np.ones(n)  # the first window's; then rolling
+        shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
     # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
@@ -430,8 +428,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         draws_c, stats_c, _ = nuts_chain(gradient, x0, draws=draws, tune=tune, rng=chain_rng,
                                          inverse_mass=inverse_mass, prior_weight=prior_weight,
                                          target_accept=target_accept,
-                                         shrink_target=shrink_target,
-                                         rolling=shrink_target is not None)
+                                         shrink_target=shrink_target)
         X.append(draws_c)
         stats.append(stats_c)
     sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}

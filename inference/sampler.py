@@ -306,7 +306,7 @@ def _shrunk_covariance(draws, prior_cov, prior_weight, dense):
 
 def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
                target_accept=0.8, max_depth=MAX_TREE_DEPTH, adapt_metric=True,
-               shrink_target=None, rolling=False):
+               shrink_target=None):
     """One NUTS chain: tuning, then ``draws`` kept draws.
 
     Parameters
@@ -335,14 +335,6 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         ``1e-3·I`` (:data:`STAN_REGULARISER`, with a ``prior_weight`` of 5): shrunk
         towards the unit matrix, a variance of 1e-5 with 500 window draws and 10
         pseudo-draws was estimated at 0.02, and the step size fell 1000-fold.
-    rolling : bool
-        Shrink each window's estimate towards the previous window's, the first
-        towards ``shrink_target``: a regulariser of each variance's own scale. Stan's
-        fixed ``1e-3·I`` adds ``5e-3/(n + 5)`` to every variance, ~7e-6 for the last
-        window of a 1000-step tuning: it doubled the variance of the slider's βs
-        (9e-6) on the real k = 168 record, where the step size then fell to
-        0.07–0.09 and ρ's ESS to 56–67 in 2 × 1000 draws (rolling: steps 0.11–0.20,
-        min ESS 289–571 over seeds 1–3, with 0.55–0.75× the gradients).
 
     Returns
     -------
@@ -359,11 +351,11 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         return _chain(f, x0, draws=draws, tune=tune, rng=rng, inverse_mass=inverse_mass,
                       prior_weight=prior_weight, target_accept=target_accept,
                       max_depth=max_depth, adapt_metric=adapt_metric,
-                      shrink_target=shrink_target, rolling=rolling)
+                      shrink_target=shrink_target)
 
 
 def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept, max_depth,
-           adapt_metric, shrink_target, rolling=False):
+           adapt_metric, shrink_target):
     x0 = np.ascontiguousarray(x0, dtype=float)
     lp, g = f(x0)
     if not math.isfinite(float(lp)):
@@ -384,8 +376,6 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
             if i + 1 in ends:
                 metric = Metric(_shrunk_covariance(np.asarray(window), prior_cov, prior_weight,
                                                    metric.dense))
-                if rolling:  # the next window is shrunk towards this one's estimate
-                    prior_cov = metric.inverse_mass
                 # The step-size averaging goes on across the change (as PyMC's does), not
                 # restarted at 10 ε as Stan's: measured on a 3-d Gaussian (4 seeds, 500
                 # tuning steps), a restart before the 50-step fast end left ε at 0.80

@@ -185,9 +185,8 @@ def test_dual_averaging_moves_the_step_against_the_acceptance_error():
 
 
 def test_a_cold_start_learns_variances_far_below_one():
-    """The engines' cold start (unit metric, no Laplace) shrinks its first window's
-    estimate towards Stan's 1e-3·I with 5 pseudo-draws (and each later one towards the
-    one before, as the next test checks). Shrunk towards the unit start with 10, a
+    """The engines' cold start (unit metric, no Laplace) shrinks each window's estimate
+    towards Stan's 1e-3·I with 5 pseudo-draws. Shrunk towards the unit start with 10, a
     variance of 1e-5 was estimated at ~0.02 and the step size fell ~1000-fold (the real
     k = 168 slider record: 220 s, min ESS 70). Target sds 1, 1e-2 and 3e-3: the tuned
     metric must hold each variance within a factor 4 (Stan's regulariser itself floors
@@ -201,36 +200,12 @@ def test_a_cold_start_learns_variances_far_below_one():
     f = _gaussian(np.zeros(3), np.diag(sd**2))
     X, stats, info = _chains(f, 0.5 * sd, np.ones(3), chains=1, draws=500, tune=600,
                              seed=3, target_accept=0.85, prior_weight=COLD_PRIOR_WEIGHT,
-                             shrink_target=STAN_REGULARISER * np.ones(3), rolling=True)
+                             shrink_target=STAN_REGULARISER * np.ones(3))
     ratio = info["inverse_mass"] / sd**2
     assert np.all((ratio > 0.5) & (ratio < 4.0)), \
         f"tuned variances / true variances {np.round(ratio, 3)} (want within 0.5–4)"
     assert info["step_size"] > 0.3, f"step size {info['step_size']:.3g} after tuning"
     _check_moments(X, np.zeros(3), sd, "cold start")
-
-
-@pytest.mark.parametrize("seed", [0, 1])
-def test_a_cold_starts_later_windows_carry_no_absolute_floor(seed):
-    """After its first window a cold start shrinks each window towards the previous one
-    (``rolling``), not towards Stan's fixed 1e-3·I, which adds ~5e-3/(n + 5) to every
-    variance: with a 1000-step tuning it held variances of 9e-6 and 1e-6 at 2× and 11×
-    (seeds 0–5), and the step size at 0.28 (the real k = 168 slider record, whose βs
-    has a variance of 9e-6: ρ's ESS 56–67 against 289–306 rolling). Rolling, seeds
-    0–5 tuned them within 0.84–1.11× with steps 0.93–1.02; asserted: within 0.7–1.4×,
-    step above 0.7."""
-    from janssen.inference.engines import COLD_PRIOR_WEIGHT
-    from janssen.inference.sampler import STAN_REGULARISER
-
-    sd = np.array([1.0, 3e-3, 1e-3])
-    f = _gaussian(np.zeros(3), np.diag(sd**2))
-    X, stats, info = _chains(f, 0.5 * sd, np.ones(3), chains=1, draws=1000, tune=1000,
-                             seed=seed, target_accept=0.85, prior_weight=COLD_PRIOR_WEIGHT,
-                             shrink_target=STAN_REGULARISER * np.ones(3), rolling=True)
-    ratio = info["inverse_mass"] / sd**2
-    assert np.all((ratio > 0.7) & (ratio < 1.4)), \
-        f"tuned variances / true variances {np.round(ratio, 3)} (want within 0.7–1.4)"
-    assert info["step_size"] > 0.7, f"step size {info['step_size']:.3g} after tuning"
-    _check_moments(X, np.zeros(3), sd, "cold start, rolling")
 
 
 @pytest.mark.parametrize("a, b", [
