@@ -107,7 +107,7 @@ def command_fit(args) -> int:
         result_json,
         write_outputs,
     )
-    from .summary import format_footer, format_table
+    from .summary import diagnostics_advice, format_footer, format_table
 
     _cache_compiles()
 
@@ -135,6 +135,8 @@ def command_fit(args) -> int:
         lines += [f"assumed for {path}: {'; '.join(what)}"
                   for path, what in result.assumed.items()]
         lines.append(format_footer(result.diagnostics, result.adequacy))
+        lines += [f"note: {line}" for line in diagnostics_advice(
+            result.summary, result.diagnostics, draws=args.draws)]
         lines += [f"note: {line}" for line in beta_s_notes(result)]
         return "\n".join(lines)
 

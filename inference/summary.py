@@ -14,7 +14,7 @@ import numpy as np
 from .convergence import ess_bulk, r_hat
 
 __all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table",
-           "format_footer", "draw_summary"]
+           "format_footer", "draw_summary", "diagnostics_advice"]
 
 #: Diagnostics thresholds (Vehtari et al. 2021: R-hat < 1.01, ESS > 100 per chain).
 R_HAT_MAX = 1.01
@@ -79,6 +79,41 @@ def diagnostics(tree, summary: dict) -> dict:
           and min_ess is not None and min_ess >= ESS_BULK_MIN)
     return {"divergences": divergences, "max_r_hat": max_r_hat, "min_ess_bulk": min_ess,
             "ok": bool(ok)}
+
+
+def diagnostics_advice(summary: dict, diagnostics: dict, *, draws: int) -> list[str]:
+    """What to do about failed sampler diagnostics, a line each (empty when they pass).
+
+    Names the parameter that sets the worst ESS and R-hat, and the ``--draws`` that
+    would bring the bulk ESS to :data:`ESS_BULK_MIN` (it grows about linearly with
+    the draws) with a fifth to spare. Divergences are told apart: more draws do not
+    remove the bias they signal.
+    """
+    d = diagnostics
+    if d["ok"]:
+        return []
+    lines = []
+    if d["divergences"]:
+        lines.append(f"{d['divergences']} divergent transitions: the sampler met curvature "
+                     "it could not follow, and the draws may be biased; more draws do not "
+                     "fix that (narrow a weakly identified parameter with --prior, or "
+                     "check that the model suits these data)")
+    rated = {n: s for n, s in summary.items() if s.get("ess_bulk") is not None}
+    if rated:
+        worst = min(rated, key=lambda n: rated[n]["ess_bulk"])
+        ess = rated[worst]["ess_bulk"]
+        r_hats = {n: s["r_hat"] for n, s in rated.items() if s.get("r_hat") is not None}
+        worst_r = max(r_hats, key=r_hats.get) if r_hats else None
+        if ess < ESS_BULK_MIN or (worst_r and r_hats[worst_r] >= R_HAT_MAX):
+            needed = int(math.ceil(draws * 1.2 * ESS_BULK_MIN / max(ess, 1.0) / 100) * 100)
+            what = (f"bulk ESS of {worst} is {ess:.0f} (under {ESS_BULK_MIN})"
+                    if ess < ESS_BULK_MIN else "")
+            if worst_r and r_hats[worst_r] >= R_HAT_MAX:
+                what += ("; " if what else "") + (f"R-hat of {worst_r} is "
+                                                  f"{r_hats[worst_r]:.3f} (from {R_HAT_MAX})")
+            lines.append(f"{what}: the chains are too short for these draws to be trusted; "
+                         f"rerun with --draws {max(needed, draws + 100)}")
+    return lines
 
 
 def _fmt(x, width=11):

@@ -120,3 +120,28 @@ def test_average_ranks_equal_scipy_rankdata(values):
     expected = rankdata(values, method="average").ravel()
     got = average_ranks(values)
     assert np.array_equal(got, expected), f"first differing rank at {np.argmax(got != expected)}"
+
+
+def _row(ess, r_hat):
+    return {"mean": 0.0, "sd": 1.0, "ci_low": -2.0, "ci_high": 2.0, "ess_bulk": ess,
+            "r_hat": r_hat}
+
+
+def test_failed_diagnostics_say_which_parameter_and_how_many_draws():
+    """A short ESS names its parameter and the --draws that would reach 400 with a
+    fifth to spare (ESS grows about linearly with draws); divergences are told
+    apart (more draws do not remove their bias); passing diagnostics say nothing."""
+    from janssen.inference.summary import diagnostics_advice
+
+    summary = {"rho": _row(191.0, 1.007), "mu": _row(620.0, 1.002), "pred": _row(None, None)}
+    failed = {"divergences": 0, "max_r_hat": 1.007, "min_ess_bulk": 191.0, "ok": False}
+    (line,) = diagnostics_advice(summary, failed, draws=1000)
+    assert "bulk ESS of rho is 191" in line and "--draws 2600" in line, line
+    assert "R-hat" not in line, line
+    summary["mu"]["r_hat"] = 1.028
+    (line,) = diagnostics_advice(summary, {**failed, "max_r_hat": 1.028}, draws=1000)
+    assert "R-hat of mu is 1.028" in line and "rho" in line, line
+    lines = diagnostics_advice({"mu": _row(900.0, 1.001)},
+                               {**failed, "divergences": 3, "min_ess_bulk": 900.0}, draws=500)
+    assert len(lines) == 1 and "3 divergent" in lines[0] and "--draws" not in lines[0], lines
+    assert diagnostics_advice(summary, {**failed, "ok": True}, draws=1000) == []
