@@ -106,10 +106,12 @@ from .reading import KINDS, read_table
 __all__ = ["EventsResult", "find_events", "summary_table", "write_events", "EVENT_COLUMNS",
            "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
 
-#: Columns of :attr:`EventsResult.events`.
-#: The simulator's true-event columns (:data:`janssen.models.trace.TRUE_EVENT_COLUMNS`)
-#: and the ends of each cycle's fitted loading line.
-EVENT_COLUMNS = [*TRUE_EVENT_COLUMNS, "force_start_fit_N", "force_max_fit_N"]
+#: Columns of :attr:`EventsResult.events`: the cycle's number (its slip's, counted from
+#: the first slip of the record: consecutive cycles have consecutive numbers, and a
+#: cycle lost at a sampling gap leaves a gap), the simulator's true-event columns
+#: (:data:`janssen.models.trace.TRUE_EVENT_COLUMNS`) and the ends of each cycle's
+#: fitted loading line.
+EVENT_COLUMNS = ["cycle", *TRUE_EVENT_COLUMNS, "force_start_fit_N", "force_max_fit_N"]
 #: Fewest usable samples for a record to be analysed.
 MIN_SAMPLES = 10
 #: MAD → standard deviation for Gaussian data.
@@ -389,7 +391,7 @@ def _cycles(t, f, *, onset, end, peak, low, observed):
     t_begin = 0.5 * (t[start - 1] + t[start]) - t[start]
     t_slip = 0.5 * (t[stop] + t[np.minimum(stop + 1, t.size - 1)]) - t[start]
     return pd.DataFrame({
-        "t_slip_s": t[stop], "force_max_N": f[peak[k]], "force_min_N": f[low[k]],
+        "cycle": k, "t_slip_s": t[stop], "force_max_N": f[peak[k]], "force_min_N": f[low[k]],
         "force_start_N": f[low[k - 1]], "t_stick_s": t[stop] - t[start],
         "loading_slope_N_s": slope, "amplitude_N": f[peak[k]] - f[low[k]],
         "force_start_fit_N": intercept + slope * t_begin,
@@ -709,6 +711,7 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
         if result.n_events == 0:
             raise InputError("stick-slip record with no complete cycle to fit", file=path)
         frame = pd.DataFrame({"velocity_um_s": table["velocity_um_s"],
+                              "cycle": table["cycle"],
                               "force_min_N": table["force_start_fit_N"],
                               "force_max_N": table["force_max_fit_N"],
                               "height_mm": table["height_mm"],

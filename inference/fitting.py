@@ -450,8 +450,8 @@ def slider_dataset(path, table, setup):
                              "(the spring loads at kV until F_N µs(t)) does not describe "
                              "this record (near the inertial regime?): not fitted", file=path)
         ds = trace_dataset(path, table=table, constants=constants)
+        # its cycles in time order, numbered (.events), for the AR(1) scatter
         frame = ds.frame.drop(columns=["height_mm"], errors="ignore")
-        frame = frame.assign(cycle=np.arange(len(frame)))  # time order (AR(1) scatter)
         base = ds
     else:
         base = dataset_from_table(table)

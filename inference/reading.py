@@ -149,7 +149,7 @@ KINDS = {
         # so in its regime column) may have no force_min_N column.
         required=(("velocity_um_s", "force_max_N", "force_min_N"),
                   ("velocity_um_s", "force_max_N", "regime")),
-        optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N"),
+        optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle"),
         defaults=(("regime", "stick-slip"),)),
     "tripod": SceneSpec(kind="tripod", scene="static", required=(("tilt_deg",),)),
     "static_janssen": SceneSpec(
@@ -170,7 +170,7 @@ KINDS = {
         kind="slider_stickslip", scene="slider_stickslip",
         required=(("velocity_um_s", "force_max_N", "force_min_N", "stiffness_N_m",
                    "normal_load_N"),),
-        optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N"),
+        optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle"),
         defaults=(("regime", "stick-slip"),), detect="normal_load_N"),
 }
 """File kinds by name; :attr:`SceneSpec.scene` maps each kind to its scene."""
@@ -278,6 +278,10 @@ CELL_RULES = {
     "tilt_deg": [(lambda v: (v <= 0) | (v >= 90), "tilt {v:g}° is outside (0, 90) degrees")],
     "mu": [(lambda v: (v <= 0) | (v >= 2), "friction coefficient {v:g} is outside (0, 2)")],
     "t_stick_s": [(lambda v: v <= 0, "stick time {v:g} s is not positive")],
+    # a record's cycles in time order (janssen events numbers them): rows numbered
+    # n and n + 1 are consecutive cycles, whose F_max the slider model links (AR(1))
+    "cycle": [(lambda v: (v < 0) | (v != np.floor(v)), "cycle {v:g} is not a whole number "
+                                                        "0, 1, 2, …")],
     "stiffness_N_m": [
         (lambda v: v <= 0, "spring stiffness {v:g} N/m is not positive"),
         (lambda v: v > 1e9, "spring stiffness {v:g} N/m is implausibly large (over 1 GN/m)")],

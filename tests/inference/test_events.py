@@ -537,6 +537,37 @@ def test_cli_real_record_with_stiffness(tmp_path):
     assert not (tmp_path / "x.csv").exists()
 
 
+def test_the_real_records_events_fit_as_its_trace_does(tmp_path):
+    """EVENTS.csv numbers its cycles (``cycle``), so that a fit of the table links
+    consecutive cycles as a fit of the trace does: the slider's AR(1) scatter is held
+    for both, on the same pairs of rows. Without the numbers the table's fit had no
+    AR(1) term and its residuals a lag-1 r of 0.65 ("model misfit")."""
+    from janssen.inference.fitting import load_inputs
+    from janssen.models.scenes import held_parameters, previous_cycle
+
+    out = tmp_path / "e.csv"
+    assert _run(REAL / "spring_slider_k168_v1100.csv", "-o", out,
+                "--stiffness-N-m", K168).returncode == 0
+    setup = {"normal_load_N": 0.3, "stiffness_N_m": K168}
+    (events,) = load_inputs([out], setup=setup)
+    (trace,) = load_inputs([REAL / "spring_slider_k168_v1100.csv"], setup=setup)
+    assert "cycle" not in events.ignored, events.ignored
+    for ds in (events, trace):
+        assert "rho_slider_stickslip" in held_parameters([ds]), ds.path
+    links = previous_cycle(events.frame)
+    assert np.array_equal(links, previous_cycle(trace.frame)), "different AR(1) links"
+    assert (links >= 0).sum() == len(links) - 1, f"{(links >= 0).sum()} links, {len(links)} rows"
+
+
+def test_a_cycle_number_must_be_a_whole_number(tmp_path):
+    path = tmp_path / "e.csv"
+    path.write_text("velocity_um_s,force_max_N,force_min_N,cycle\n1,7.0,6.9,0\n1,7.1,6.9,1.5\n")
+    proc = subprocess.run([*JANSSEN[:-1], "fit", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and "cycle 1.5 is not a whole number" in proc.stderr, \
+        proc.stderr
+
+
 # ------------------------------------------------------- a record without a velocity
 
 def _without_velocity(tmp_path, source):
