@@ -405,13 +405,14 @@ def residual_structure(z, x, groups, *, alpha):
     groups : (n,) array
         Label of the group of other conditions; pairs are taken within groups.
     alpha : float
-        Threshold of the one-sided p-value.
+        Threshold of the two-sided p-value.
 
     Returns
     -------
     dict
         Statistic ``r₁ = Σ z_i z_{i+1} / Σ z_i²`` (within groups); null: iid
-        residuals, ``r₁·√pairs ~ N(0, 1)``; fails on a p-value below ``alpha``.
+        residuals, ``r₁·√pairs ~ N(0, 1)``; fails on a two-sided p-value below
+        ``alpha``: a trend (``r₁ > 0``) or residuals that alternate (``r₁ < 0``).
     """
     # scipy.special when a check runs, not for janssen check (imports us via fitting); not
     # scipy.stats (+0.5–0.7 s, :mod:`.kolmogorov`)
@@ -429,12 +430,22 @@ def residual_structure(z, x, groups, *, alpha):
     if denom <= 0:
         return _not_applicable("residuals are all zero")
     r1 = float(np.sum(zs[1:][same] * zs[:-1][same]) / denom * len(zs) / (pairs + 1))
-    p = float(ndtr(-r1 * math.sqrt(pairs)))  # the normal upper tail
+    # Both tails: a trend (r > 0) is a wrong functional form; residuals that alternate
+    # (r < 0) are rows of two populations interleaved, as push and pull rows of one
+    # height fitted as one branch (a column file without its direction column: r =
+    # −0.95, which the upper tail alone called "no residual trend").
+    p = float(min(1.0, 2.0 * ndtr(-abs(r1) * math.sqrt(pairs))))
     runs = int(np.sum(np.sign(zs[1:][same]) != np.sign(zs[:-1][same]))) + 1
     ok = bool(p >= alpha)
-    note = (f"no structure in the residuals (lag-1 r = {r1:.2f})" if ok else
-            f"residuals follow a trend (lag-1 r = {r1:.2f}, {runs} sign runs in "
-            f"{pairs + 1} points): a wrong functional form")
+    if ok:
+        note = f"no structure in the residuals (lag-1 r = {r1:.2f})"
+    elif r1 > 0:
+        note = (f"residuals follow a trend (lag-1 r = {r1:.2f}, {runs} sign runs in "
+                f"{pairs + 1} points): a wrong functional form")
+    else:
+        note = (f"residuals alternate (lag-1 r = {r1:.2f}, {runs} sign runs in "
+                f"{pairs + 1} points): rows of two populations interleaved (a column "
+                "that tells them apart missing?)")
     return _check(r1, alpha, p, ok, note, pairs=pairs)
 
 
@@ -634,8 +645,9 @@ def _phrase(name, check):
             f" (fitted σ {check['sigma_ratio']:.2g}× it)" if check["ok"] is False and x < 3
             else "")
     if name == "residual_structure":
-        return ("residual trend" if check["ok"] is False else "no residual trend") + \
-            f" (lag-1 r = {check['statistic']:.2f})"
+        word = "no residual trend" if check["ok"] is not False else (
+            "residual trend" if check["statistic"] > 0 else "residuals alternate")
+        return f"{word} (lag-1 r = {check['statistic']:.2f})"
     if name == "loo_pit":
         return ("LOO-PIT not uniform" if check["ok"] is False else "LOO-PIT uniform") + \
             f" (p = {check['p_value']:.2g})"

@@ -99,6 +99,12 @@ def test_residual_structure_null_rate_and_power():
     trend = np.cos(np.linspace(0, np.pi, 20)) * 2 + 0.3 * rng.standard_normal(20)
     check = ad.residual_structure(trend, x, groups, alpha=ALPHA)
     assert check["ok"] is False, check
+    # Two populations interleaved (push and pull rows of each height as one branch):
+    # residuals that alternate, the lower tail.
+    alternate = np.tile([1.0, -1.0], 10) + 0.3 * rng.standard_normal(20)
+    check = ad.residual_structure(alternate, np.arange(20.0), groups, alpha=ALPHA)
+    assert check["ok"] is False and check["statistic"] < 0, check
+    assert "alternate" in check["note"], check["note"]
     assert ad.residual_structure(np.ones(3), np.arange(3.0), np.zeros(3),
                                  alpha=ALPHA)["ok"] is None
 
@@ -157,6 +163,27 @@ def test_rows_past_the_transition_are_predicted_as_the_likelihood_predicts_them(
     inapplicable = {k: c["note"] for k, c in report["checks"].items() if c["ok"] is None}
     assert "residual_structure" not in inapplicable and "noise" not in inapplicable, \
         inapplicable
+
+
+def test_a_column_file_without_its_direction_column_is_a_misfit(tmp_path):
+    """The bundled push-and-pull column file with its direction column dropped: both
+    branches fitted as ε = +1, residuals alternating between heights' push and pull
+    rows (lag-1 r = −0.95). The residual check, one-sided before, said "no residual
+    trend" and the verdict "model fits the data"."""
+    import pandas as pd
+
+    path = tmp_path / "no_direction.csv"
+    pd.read_csv(REPO / "data" / "column_height_16um.csv")[["height_mm", "force_N"]].to_csv(
+        path, index=False)
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "fit", str(path),
+                           "--json", "--draws", "300", "--seed", "1"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)["adequacy"]
+    structure = report["checks"]["residual_structure"]
+    assert structure["ok"] is False and structure["statistic"] < -0.5, structure
+    assert report["verdict"].startswith("model misfit") and "alternate" in report["verdict"], \
+        report["verdict"]
 
 
 def test_misfit_is_rare_on_data_simulated_from_the_column_model():
