@@ -361,6 +361,15 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
 # ---------------------------------------------------------------------------
 
 
+def _compiled(fn):
+    """The PyTensor function inside PyMC's ``ValueGradFunction`` ``fn``, else ``fn``.
+
+    It is the wrapper's private ``_pytensor_function``; this is the one place that
+    reaches into it (:func:`_trusted` and the NUTS loop use it).
+    """
+    return getattr(fn, "_pytensor_function", fn)
+
+
 def _trusted(fn):
     """``fn`` with its compiled function's input checks off (``trust_input``).
 
@@ -372,8 +381,8 @@ def _trusted(fn):
     the raveled layout (NUTS its ``RaveledVars.data``, the optimiser and the
     warm start NumPy vectors).
     """
-    inner = getattr(fn, "_pytensor_function", None)
-    if inner is not None:
+    inner = _compiled(fn)
+    if inner is not fn:
         inner.trust_input = True
     return fn
 
@@ -420,7 +429,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     sample_start = time.perf_counter()
     # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
     # the argument's type and passes the raveled vector on (~1.5 µs of each call)
-    gradient = getattr(fn, "_pytensor_function", fn)
+    gradient = _compiled(fn)
     X, stats = [], []
     for chain, x0 in enumerate(starts):
         # each chain its own generator: chain c's draws do not depend on how many run
