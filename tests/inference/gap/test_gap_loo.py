@@ -148,10 +148,17 @@ def test_non_finite_numbers_are_null_in_the_json():
 def test_study_seed_that_crashed_now_runs():
     """The study's K_moves dataset of seed 1160 (500 draws, 300 tune, 2 chains), whose
     shared fit had a chain stuck at one point and crashed arviz's PSIS: it now gives a
-    verdict, with the stuck rows counted. About 40 s on two cores."""
+    verdict. About 40 s on two cores.
+
+    The chain no longer sticks at this seed (the sampler's tuning has changed since:
+    ``degenerate_tails`` is 0), so this run shows that the study goes through, not
+    how a stuck chain is handled; that is the tests above, on a chain stuck by
+    construction (``test_stuck_chain_gives_raw_weights_and_an_unreliable_k``). It
+    asserted the stuck rows here too, and failed once the chain moved."""
+    from janssen.inference.gap.compare import VERDICT_LABELS
     from janssen.inference.gap.study import confusion_matrix
 
     counts, runs = confusion_matrix(1, cases=("K_moves",), seed=1160, draws=500, tune=300,
                                     chains=2)
     assert counts["failed"].sum() == 0, runs
-    assert runs[0]["degenerate_tails"] > 0 and "shared" in runs[0]["diagnostics_failed"], runs
+    assert runs[0]["label"] in VERDICT_LABELS, runs
