@@ -35,20 +35,23 @@ test: $(VENV)/.stamp-dev
 test-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow
 
-# The slow tests CI runs (.ci/run): one of each kind, so that the whole CI stays
-# under 45 min on two cores. Left to `make test-slow`: the full SBC of slider,
-# static_janssen, static and stickslip (~16 min; tripod and column stand for
-# them), the full gap confusion matrix (~10 min), the misfit-rate study of
-# every scene, nutpie (an optional extra) and the two xfail stability cases.
+# The slow tests CI runs (.ci/run), so that the whole CI stays under 45 min on two
+# cores: every scene's full SBC (2.6 min warm for the four beside tripod and column,
+# which took ~16 min when they were left out), the stick-slip and tripod misfit-rate
+# studies, and one of each other kind. Two slow tests outside this list had failed
+# unseen (a study that could not simulate, a seed whose premise had gone). Left to
+# `make test-slow`: the full gap confusion matrix (~10 min), the misfit-rate study of
+# the other scenes, nutpie (an optional extra) and the two xfail stability cases.
 # pytest exits 4 if a name below no longer matches a test (5 if none runs): CI fails.
 CI_SLOW := \
-	"tests/inference/validation/test_calibration.py::test_full_sbc[tripod]" \
-	"tests/inference/validation/test_calibration.py::test_full_sbc[column]" \
+	tests/inference/validation/test_calibration.py::test_full_sbc \
 	tests/inference/test_fit_recovery.py::test_joint_fit_full_budget \
 	tests/inference/gap/test_gap.py::test_five_decades_at_low_noise_separate_K_from_mu \
+	tests/inference/gap/test_gap_loo.py::test_study_seed_that_crashed_now_runs \
 	tests/models/test_slider_stickslip.py::test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses \
 	tests/inference/validation/test_stability.py::test_stick_times_from_a_tenth_of_a_second_to_1e5_s \
-	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]"
+	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]" \
+	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[stickslip]"
 
 test-ci-slow: $(VENV)/.stamp-dev
 	$(PY) -m pytest -m slow $(CI_SLOW)
