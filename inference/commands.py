@@ -167,15 +167,17 @@ def command_check(args) -> int:
     if "k_prior" in report:
         print(report["k_prior"])
     print("parameters the model holds:")
+    # as wide as the longest name (sigma_slider_stickslip is 22), so the priors line up
+    width = max([15, *(len(r["name"]) for r in report["parameters"])])
     for r in report["parameters"]:
         if "fixed_product" in r:
-            print(f"  {r['name']:<15} {r['fixed_product']} = K·{r['name']} fixed at "
+            print(f"  {r['name']:<{width}} {r['fixed_product']} = K·{r['name']} fixed at "
                   f"{r['fixed']:g} ({r['name']} = {r['fixed_product']}/K follows K)")
         elif "fixed" in r:
-            print(f"  {r['name']:<15} fixed at {r['fixed']:g}")
+            print(f"  {r['name']:<{width}} fixed at {r['fixed']:g}")
         else:
             extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""
-            print(f"  {r['name']:<15} {r['prior']:<45} {r['why']}{extra}")
+            print(f"  {r['name']:<{width}} {r['prior']:<45} {r['why']}{extra}")
     sys.stdout.flush()
     return 0
 
