@@ -450,7 +450,7 @@ def slider_dataset(path, table, setup):
                              "(the spring loads at kV until F_N µs(t)) does not describe "
                              "this record (near the inertial regime?): not fitted", file=path)
         ds = trace_dataset(path, table=table, constants=constants)
-        # its cycles in time order, numbered (.events), for the AR(1) scatter
+        # ds.frame keeps the cycles' numbers (.events): the AR(1) scatter's links
         frame = ds.frame.drop(columns=["height_mm"], errors="ignore")
         base = ds
     else:

@@ -244,7 +244,8 @@ def test_the_events_table_reads_back_as_a_stick_slip_file(trace_csv, tmp_path):
     table = read_table(out)
     assert table.spec.kind == "stickslip", table.spec.kind
     unused = set(EVENT_COLUMNS) - set(table.spec.columns)
-    assert unused and unused <= WRITTEN_COLUMNS, unused - WRITTEN_COLUMNS
+    # the reader's list is a copy of these names: the two must not drift apart
+    assert unused == WRITTEN_COLUMNS, unused ^ WRITTEN_COLUMNS
     assert set(table.ignored) == unused, table.ignored
     assert len(table.frame) == len(sim.events) - 1
     np.testing.assert_allclose(table.frame["force_max_N"], pd.read_csv(out)["force_max_N"])
@@ -562,8 +563,8 @@ def test_the_real_records_events_fit_as_its_trace_does(tmp_path):
 def test_a_cycle_number_must_be_a_whole_number(tmp_path):
     path = tmp_path / "e.csv"
     path.write_text("velocity_um_s,force_max_N,force_min_N,cycle\n1,7.0,6.9,0\n1,7.1,6.9,1.5\n")
-    proc = subprocess.run([*JANSSEN[:-1], "fit", str(path)], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "janssen.inference.cli", "fit", str(path)],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "cycle 1.5 is not a whole number" in proc.stderr, \
         proc.stderr
 
