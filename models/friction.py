@@ -17,8 +17,9 @@ import math
 from .backend import namespace
 from .constants import PAPER, Constants
 
-__all__ = ["mu_dynamic", "mu_static_aged", "aging_exponent", "aging_exponent_of_product",
-           "mu_from_tilt", "humidity_law", "force_min_level"]
+__all__ = ["mu_dynamic", "mu_dynamic_at", "condition_offsets", "mu_static_aged",
+           "aging_exponent", "aging_exponent_of_product", "mu_from_tilt", "humidity_law",
+           "force_min_level", "force_min_at"]
 
 LOG10_E = math.log10(math.e)
 
@@ -42,11 +43,59 @@ def mu_dynamic(velocity_um_s, rh_pct=None, *, mu_ref, b, c_rh=0.0,
     constants : Constants
         Supplies ``V_ref`` [µm/s] and ``RH_ref`` [%].
     """
-    xp = namespace(velocity_um_s, rh_pct, mu_ref, b, c_rh)
-    mu = mu_ref + b * xp.log10(velocity_um_s / constants.v_ref_um_s)
-    if rh_pct is not None:
-        mu = mu + c_rh * (rh_pct - constants.rh_ref_pct)
-    return mu
+    decades, rh_offset = condition_offsets(velocity_um_s, rh_pct, constants=constants)
+    return mu_dynamic_at(decades, rh_offset, mu_ref=mu_ref, b=b, c_rh=c_rh)
+
+
+def condition_offsets(velocity_um_s, rh_pct=None, *, constants: Constants = PAPER):
+    """Where the laws see a condition: ``(d, ΔRH) = (log10(V/V_ref), RH − RH_ref)``.
+
+    The models take these offsets as data (computed here, in NumPy, from a
+    file's columns), so that neither reference is a constant of their graphs:
+    a change of ``V_ref`` or ``RH_ref`` is then new data for the same compiled
+    model (:meth:`janssen.models.model_builder.Builder.covariate`).
+
+    Parameters
+    ----------
+    velocity_um_s : array_like or TensorVariable
+        ``V`` [µm/s], positive.
+    rh_pct : array_like, optional
+        ``RH`` [%]; ``None`` gives ``ΔRH = 0.0`` (no humidity term).
+    constants : Constants
+        Supplies ``V_ref`` [µm/s] and ``RH_ref`` [%].
+
+    Returns
+    -------
+    decades : like ``velocity_um_s``
+        ``log10(V/V_ref)`` [decades].
+    rh_offset : like ``rh_pct``, or 0.0
+        ``RH − RH_ref`` [%].
+    """
+    xp = namespace(velocity_um_s, rh_pct)
+    decades = xp.log10(velocity_um_s / constants.v_ref_um_s)
+    return decades, (0.0 if rh_pct is None else rh_pct - constants.rh_ref_pct)
+
+
+def mu_dynamic_at(decades, rh_offset=0.0, *, mu_ref, b, c_rh=0.0):
+    """``µd = µd_ref + b·d + c_rh·ΔRH`` at the offsets of :func:`condition_offsets`.
+
+    The one writing of the dynamic friction law (DESIGN.md §2): :func:`mu_dynamic`
+    and the models' column and slider likelihoods call it.
+
+    Parameters
+    ----------
+    decades : float, array_like or TensorVariable
+        ``d = log10(V/V_ref)`` [decades].
+    rh_offset : float, array_like or TensorVariable
+        ``ΔRH = RH − RH_ref`` [%]; the number 0 adds no term.
+    mu_ref, b, c_rh : float or TensorVariable
+        ``µd`` at the references [-], its change per decade of ``V`` [-] and per
+        per cent of RH [1/%].
+    """
+    mu = mu_ref + b * decades
+    if isinstance(rh_offset, int | float) and rh_offset == 0:
+        return mu
+    return mu + c_rh * rh_offset
 
 
 def mu_static_aged(stick_time_s, *, mu_s0, beta_s):
@@ -138,5 +187,11 @@ def force_min_level(velocity_um_s, *, f_min, f_min_slope=0.0, constants: Constan
     constants : Constants
         Supplies ``V_ref`` [µm/s].
     """
-    xp = namespace(velocity_um_s, f_min, f_min_slope)
-    return f_min + f_min_slope * xp.log10(velocity_um_s / constants.v_ref_um_s)
+    decades, _ = condition_offsets(velocity_um_s, constants=constants)
+    return force_min_at(decades, f_min=f_min, f_min_slope=f_min_slope)
+
+
+def force_min_at(decades, *, f_min, f_min_slope=0.0):
+    """``F_min = f_min + f_min_slope·d`` [N] at ``d = log10(V/V_ref)`` (see
+    :func:`force_min_level`, which calls it, as the stick-slip likelihood does)."""
+    return f_min + f_min_slope * decades

@@ -81,6 +81,28 @@ class Builder:
         self.init_scales[name] = prior.scale()
         return getattr(pm, prior.dist)(name, **prior.args)
 
+    def covariate(self, name, values):
+        """A row covariate of the design, ``log10(V/V_ref)`` or ``RH − RH_ref``, as model data.
+
+        ``pm.Data`` rather than a constant of the graph: the graph, its rewritten
+        form on disk (:mod:`janssen.inference.compile_cache`, which keys shared
+        variables by name and type, not value) and its Numba kernels are then the
+        same whatever the references and the conditions. The gap's refits at
+        another ``V_ref`` compile nothing new, and models of one structure with
+        other velocities are one compiled model (:mod:`janssen.inference.reuse`
+        swaps the data in). A number (a file without the column: the term
+        vanishes) stays a number; values holding a NaN, which ``pm.Data`` refuses,
+        stay a constant.
+        """
+        # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
+        import pymc as pm
+        import pytensor.tensor as pt
+
+        if np.ndim(values) == 0:
+            return float(values)
+        values = np.asarray(values, float)
+        return pm.Data(name, values) if np.isfinite(values).all() else pt.as_tensor(values)
+
     def times_k(self, name):
         """``K × parameter`` sampled as the product (see the module docstring)."""
         # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)

@@ -68,7 +68,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .friction import aging_exponent_of_product, force_min_level, humidity_law
+from .friction import aging_exponent_of_product, force_min_at, humidity_law
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
 from .priors import prior_for
@@ -203,15 +203,15 @@ def _force_min_level(builder, frame, held, stick, constants):
     import pymc as pm
 
     known = known_force_min(frame)
-    v = frame["velocity_um_s"].to_numpy(float)
     if known is not None:
         builder.fixed["f_min"] = known
         return known * np.ones(len(frame))
     if "f_min_slope" not in held:
         return builder.plain("f_min") * np.ones(len(frame))
+    decades = builder.covariate("velocity_decades_stickslip", _decades(frame, constants))
     if "f_min" in builder.fixed or "f_min_slope" in builder.fixed:
-        return force_min_level(v, f_min=builder.plain("f_min"),
-                               f_min_slope=builder.plain("f_min_slope"), constants=constants)
+        return force_min_at(decades, f_min=builder.plain("f_min"),
+                            f_min_slope=builder.plain("f_min_slope"))
 
     first = len(builder.reported)
     slope = builder.plain("f_min_slope")
@@ -228,7 +228,7 @@ def _force_min_level(builder, frame, held, stick, constants):
                                                                d_anchor))
     pm.Potential("prior_f_min", pm.logp(prior.pymc_dist(), level))
     builder.reported.insert(first, "f_min")
-    return force_min_level(v, f_min=level, f_min_slope=slope, constants=constants)
+    return force_min_at(decades, f_min=level, f_min_slope=slope)
 
 
 def _aging_products(builder, frame, held, constants):

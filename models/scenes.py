@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .constants import PAPER, Constants
-from .friction import mu_dynamic
+from .friction import condition_offsets, mu_dynamic_at
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
@@ -291,7 +291,7 @@ def column_product(*, K, mu_ref, decades, d_rh=0.0, b=0.0, c_rh=0.0, kappa=0.0,
     """
     k_decades = decades if k_decades is None else k_decades
     k_of_v = K * 10.0 ** (kappa * k_decades) if not _is_zero(kappa) else K
-    return k_of_v * (mu_ref + b * decades + c_rh * d_rh)
+    return k_of_v * mu_dynamic_at(decades, d_rh, mu_ref=mu_ref, b=b, c_rh=c_rh)
 
 
 def _is_zero(x) -> bool:
@@ -394,10 +394,12 @@ def _column_product(builder, f, held, slider, column_law, c):
     """``K(V)·µ(V, RH)`` of the column rows under ``column_law`` (declares the variables)."""
     # A file without velocity (or RH) is at one velocity: the law's terms in it
     # vanish and mu_d_ref is the friction at that velocity (DESIGN.md §3).
-    decades = np.log10(f["velocity_um_s"].fillna(c.v_ref_um_s).to_numpy() / c.v_ref_um_s) \
-        if "velocity_um_s" in f else 0.0
-    d_rh = (f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() - c.rh_ref_pct) if "rh_pct" in f \
-        else 0.0
+    velocity = f["velocity_um_s"].fillna(c.v_ref_um_s).to_numpy() if "velocity_um_s" in f \
+        else c.v_ref_um_s
+    rh = f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() if "rh_pct" in f else None
+    decades, d_rh = condition_offsets(velocity, rh, constants=c)
+    decades = builder.covariate("velocity_decades_column", decades)
+    d_rh = builder.covariate("rh_offset_column", d_rh)
     if "K_dyn" in held:
         # K_moves: the column's own K(V); the static K (if any data hold it) apart.
         return _k_moves_product(builder, f, held, slider, decades, d_rh, c)
@@ -452,8 +454,10 @@ def _slider_scene(builder, frames, held, observed, c) -> dict:
               "b": builder.plain("b_slider") if "b_slider" in held else 0.0,
               "c_rh": builder.plain("c_rh_slider") if "c_rh_slider" in held else 0.0}
     rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
-    mu = mu_dynamic(f["velocity_um_s"].to_numpy(), rh, mu_ref=slider["mu_ref"],
-                    b=slider["b"], c_rh=slider["c_rh"], constants=c)
+    decades, d_rh = condition_offsets(f["velocity_um_s"].to_numpy(), rh, constants=c)
+    mu = mu_dynamic_at(builder.covariate("velocity_decades_slider", decades),
+                       builder.covariate("rh_offset_slider", d_rh),
+                       mu_ref=slider["mu_ref"], b=slider["b"], c_rh=slider["c_rh"])
     mu = mu * pt.ones(len(f))
     pm.Normal("obs_slider", mu=mu, sigma=builder.plain("sigma_slider") * pt.abs(mu),
               observed=f["mu"].to_numpy())

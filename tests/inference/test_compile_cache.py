@@ -131,6 +131,28 @@ def test_one_entry_serves_new_shared_values_and_reads_them(cache):
     assert f1(point) == f2(point), "the first function does not read the new value"
 
 
+def test_a_model_at_another_v_ref_is_served_from_the_cache(tmp_path, cache):
+    """V_ref enters a model only through its rows' offsets log10(V/V_ref), which are
+    data (``Builder.covariate``): the gap's refits at another V_ref rewrite nothing, and
+    read the new offsets (the log density moves)."""
+    from janssen.models.constants import PAPER
+
+    files = [load_dataset(datasets.column_velocity(tmp_path)),
+             load_dataset(datasets.slider(tmp_path))]
+    first = build_model(files, column_law="shared").model
+    logp_dlogp(first)
+    before = _counts()
+    other = build_model(files, column_law="shared",
+                        constants=PAPER.with_values(v_ref_um_s=100.0)).model
+    fn = logp_dlogp(other)
+    misses = {k: _delta(before, k) for k in ("misses", "pregrad_misses")}
+    assert _delta(before, "hits") >= 1 and not any(misses.values()), (
+        f"misses {misses}, statistics {compile_cache.statistics()}")
+    # b_slider ≠ 0 (PyMC's initial point has b = 0, where the offsets do not count)
+    x = ravel_point(other.initial_point(), value_layout(other)) + 0.01
+    assert fn(x)[0] != logp_dlogp(first)(x)[0], "the offsets at V_ref = 100 were not read"
+
+
 def test_a_constant_of_another_value_is_another_entry(cache):
     x = pt.dvector("x")
     before = _counts()

@@ -4,7 +4,9 @@ Two datasets of one design differ only in their observed values; a model
 compiled for the first and given the second's observations must sample
 exactly what a fresh build of the second samples (same seed: the same
 draws, bit for bit), and a model differing in anything else (a covariate, a
-prior, a fixed value) must not be reused. A few seconds: NUTS at 200 draws.
+prior, a fixed value) must not be reused. The condition offsets, log10(V/V_ref) and
+RH − RH_ref, are data (``Builder.covariate``): other velocities or another V_ref
+are the same compiled model. A few seconds: NUTS at 200 draws.
 """
 
 import numpy as np
@@ -85,6 +87,32 @@ def test_only_the_observed_values_may_differ(tmp_path):
     }
     for what, spec in others.items():
         assert not reuse.same_structure(cm, spec), f"reused across {what}"
+
+
+def test_other_velocities_or_another_v_ref_are_the_same_compiled_model(tmp_path):
+    """The offsets log10(V/V_ref) of the column and slider rows are data: a file at other
+    velocities, or the same file at V_ref = 100 µm/s, reuses the compiled model, and a fit
+    through it is the fresh build's, bit for bit (the observations are the same; only the
+    offsets, and through them the reported µd_ref at V_ref, differ)."""
+    from janssen.models.constants import PAPER
+
+    column, slider = datasets.column_velocity(tmp_path), datasets.slider(tmp_path)
+    first = [load_dataset(column), load_dataset(slider)]
+    template, fn = reuse.compiled_spec(build_model(first, column_law="shared"))
+    _draws(template, fn)
+    faster = [_scaled(column, tmp_path, "velocity_um_s", 3.0, "fast.csv"), first[1]]
+    other_ref = PAPER.with_values(v_ref_um_s=100.0)
+    for what, spec in {"other velocities": lambda: build_model(faster, column_law="shared"),
+                       "V_ref = 100": lambda: build_model(first, column_law="shared",
+                                                          constants=other_ref)}.items():
+        reused, reused_fn = reuse.compiled_spec(spec())
+        assert reused.model is template.model and reused_fn is fn, f"{what}: not reused"
+        got, _ = _draws(reused, reused_fn)
+        want, _ = _draws(spec())
+        for name in want:
+            assert np.array_equal(got[name], want[name]), (
+                f"{what}, {name}: reused differs from fresh by up to "
+                f"{np.max(np.abs(got[name] - want[name])):.3g}")
 
 
 def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
