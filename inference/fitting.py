@@ -38,7 +38,7 @@ from . import conditions
 from .adequacy import assess
 from .errors import InputError, UsageError
 from .output import atomic_directory
-from .reuse import compiled_spec, in_fits
+from .reuse import compiled_spec, in_fits, observations_as_shared
 from .settings import split_settings
 from .summary import diagnostics, summarize
 
@@ -203,6 +203,13 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         options = {}
         if in_fits() and engine in ("nuts", "laplace"):  # the tests: one compile a design
             spec, options["fn"] = compiled_spec(spec)
+        elif engine in ("nuts", "laplace"):
+            # The observations as shared variables, not constants of the graph: the
+            # graph cache (keyed by shared variables' names, not values) and Numba's
+            # kernels then serve any file of this design, not only this one (cold
+            # caches, a column file with other forces after the bundled one: 4.8 s
+            # without, see the README's Speed)
+            observations_as_shared(spec.model)
         try:
             tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
                                       chains=chains, seed=seed,

@@ -255,7 +255,8 @@ def _interrupt(argv, out, signum, *, after_s, cwd):
     (["fit", "--draws", "200000", "--tune", "200"], signal.SIGTERM),
     (["gap", str(data_path("column_velocity_rh.csv")), str(data_path("slider_rh40.csv")),
       "--draws", "200000"], signal.SIGINT),
-    (["sbc", "tripod", "--sims", "40", "--workers", "2"], signal.SIGTERM),
+    # 400: 40 simulations ran through in under the 12 s once their compiles were cached
+    (["sbc", "tripod", "--sims", "400", "--workers", "2"], signal.SIGTERM),
 ], ids=["fit-SIGTERM", "gap-SIGINT", "sbc-workers-SIGTERM"])
 def test_a_signal_during_a_run_leaves_the_previous_output(command, signum, tmp_path):
     out = previous_output(tmp_path / "out")
