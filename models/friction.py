@@ -19,7 +19,7 @@ from .constants import PAPER, Constants
 
 __all__ = ["mu_dynamic", "mu_dynamic_at", "condition_offsets", "mu_static_aged",
            "aging_exponent", "aging_exponent_of_product", "mu_from_tilt", "humidity_law",
-           "force_min_level", "force_min_at"]
+           "humidity_law_at", "force_min_level", "force_min_at"]
 
 LOG10_E = math.log10(math.e)
 
@@ -167,7 +167,15 @@ def humidity_law(rh_pct, *, value, c_rh, constants: Constants = PAPER):
     constants : Constants
         Supplies ``RH_ref`` [%].
     """
-    return value + c_rh * (rh_pct - constants.rh_ref_pct)
+    _, rh_offset = condition_offsets(1.0, rh_pct, constants=constants)
+    return humidity_law_at(rh_offset, value=value, c_rh=c_rh)
+
+
+def humidity_law_at(rh_offset, *, value, c_rh):
+    """``value + c_rh·ΔRH`` at ``ΔRH = RH − RH_ref`` (:func:`condition_offsets`): the one
+    writing of :func:`humidity_law`, which the stick-slip likelihood calls with its rows'
+    offsets as data."""
+    return value + c_rh * rh_offset
 
 
 def force_min_level(velocity_um_s, *, f_min, f_min_slope=0.0, constants: Constants = PAPER):

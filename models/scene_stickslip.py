@@ -68,7 +68,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .friction import aging_exponent_of_product, force_min_at, humidity_law
+from .friction import aging_exponent_of_product, condition_offsets, force_min_at, humidity_law_at
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
 from .priors import prior_for
@@ -239,15 +239,18 @@ def _aging_products(builder, frame, held, constants):
     n = len(frame)
     rh = frame["rh_pct"].to_numpy(float) if "rh_pct" in frame else None
     p_s0 = builder.times_k("mu_s0")
+    if {"c_rh_s", "c_rh_beta_s"} & set(held):
+        _, d_rh = condition_offsets(1.0, rh, constants=constants)
+        d_rh = builder.covariate("rh_offset_stickslip", d_rh)
     if "c_rh_s" in held:
-        p_s0 = humidity_law(rh, value=p_s0, c_rh=builder.times_k("c_rh_s"), constants=constants)
+        p_s0 = humidity_law_at(d_rh, value=p_s0, c_rh=builder.times_k("c_rh_s"))
     q_ref = builder.times_k("beta_s") if "beta_s" in held else 0.0
     q_s = q_ref
     if "c_rh_beta_s" in held:
         # βs(RH) ≥ 0: a row the slope would give negative aging has none (the data keep
         # every row's βs positive; the clip only guards the solver during warm-up).
-        q_s = pt.maximum(humidity_law(rh, value=q_ref, c_rh=builder.times_k("c_rh_beta_s"),
-                                      constants=constants), 0.0)
+        q_s = pt.maximum(humidity_law_at(d_rh, value=q_ref,
+                                         c_rh=builder.times_k("c_rh_beta_s")), 0.0)
     return p_s0 * pt.ones(n), q_s * pt.ones(n), q_ref
 
 
