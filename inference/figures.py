@@ -7,6 +7,9 @@ One figure per observed variable, on the paper's axes with units:
 - slider: µ against velocity (Fig. 3a);
 - stick-slip: F_max and F_min [N] against velocity (Fig. 2b), and the
   inverted µs against stick time (Fig. 3b);
+- slider stick-slip (``slider_stickslip.png``): each cycle's F_max in time
+  order with its posterior-predictive band, and F_max / F_N against the
+  observed stick time with the fitted µs0 + βs·log10 t;
 - tripod: sliding angles [deg]; static Janssen: force against height;
 - a pair plot of the parameters;
 - ``adequacy.png``: standardized residuals against the covariate of each
@@ -166,6 +169,56 @@ def _aging_figure(plt, tree, frame, constants, ci_prob):
     return fig
 
 
+def _slider_stickslip_figure(plt, tree, frame, ci_prob):
+    """A slider's cycles: F_max in time order with the posterior predictive (left), and
+    µ = F_max / F_N against the observed stick time (F_max − F_min)/(kV) with the fitted
+    strength law µs0 + βs·log10 t (right; Heslot et al. 1994, Fig. 4)."""
+    levels = [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2]
+    draws = np.exp(_draws(tree, "obs_slider_stickslip"))
+    f_max = np.exp(np.asarray(tree["observed_data"]["obs_slider_stickslip"]))
+    order = frame["cycle"].to_numpy(float) if "cycle" in frame else np.arange(len(frame),
+                                                                             dtype=float)
+    records = frame["record"].to_numpy() if "record" in frame else np.zeros(len(frame))
+    fig, (ax_c, ax_t) = plt.subplots(1, 2, figsize=(10, 4))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    lo, med, hi = np.quantile(draws, levels, axis=0)
+    for i, record in enumerate(np.unique(records)):
+        mask, color = records == record, colors[i % len(colors)]
+        ax_c.fill_between(order[mask], lo[mask], hi[mask], color=color, alpha=0.25, lw=0,
+                          step="mid")
+        ax_c.plot(order[mask], f_max[mask], "o", ms=2.5, color=color,
+                  label="F_max (observed)" if i == 0 else None)
+    ax_c.set_xlabel("cycle" if "cycle" in frame else "row")
+    ax_c.set_ylabel("force at slip F_max [N]")
+    ax_c.set_title(f"cycles and {100 * ci_prob:g}% posterior predictive")
+    ax_c.legend(fontsize=7)
+
+    load = frame["normal_load_N"].to_numpy(float)
+    rate = (frame["stiffness_N_m"] * frame["velocity_um_s"] * 1e-6).to_numpy(float)
+    t = (f_max - frame["force_min_N"].to_numpy(float)) / rate
+    ok = t > 0
+    ax_t.plot(t[ok], f_max[ok] / load[ok], "o", ms=2.5, color=colors[0],
+              label="F_max / F_N at the observed stick time")
+    post = tree["posterior"]
+    mu0 = np.asarray(post["mu_s0_slider"]).ravel()
+    beta = np.asarray(post["beta_s_slider"]).ravel() if "beta_s_slider" in post \
+        else np.zeros_like(mu0)
+    if ok.any():
+        grid = np.logspace(np.log10(t[ok].min()) - 0.2, np.log10(t[ok].max()) + 0.2, 100)
+        curves = mu_static_aged(grid[None, :], mu_s0=mu0[:, None], beta_s=beta[:, None])
+        clo, cmed, chi = np.quantile(curves, levels, axis=0)
+        ax_t.fill_between(grid, clo, chi, color=colors[1], alpha=0.3, lw=0)
+        ax_t.plot(grid, cmed, color=colors[1], lw=1,
+                  label=f"µs0 + βs log10 t ({100 * ci_prob:g}% posterior)")
+    ax_t.set_xscale("log")
+    ax_t.set_xlabel("stick time t [s]")
+    ax_t.set_ylabel("µ = F / F_N [-]")
+    ax_t.set_title("strength against stick time")
+    ax_t.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def _pair_figure(plt, tree, names):
     """Corner plot of up to 8 parameters: histograms on the diagonal, draws below.
 
@@ -319,6 +372,9 @@ def fit_figures(result, out_dir) -> list:
     if "obs_stickslip" in spec.observed and "mu_s_inverted" in tree["posterior"]:
         save(_aging_figure(plt, tree, spec.observed["obs_stickslip"], spec.constants,
                            result.ci_prob), "aging")
+    if "obs_slider_stickslip" in spec.observed:
+        save(_slider_stickslip_figure(plt, tree, spec.observed["obs_slider_stickslip"],
+                                      result.ci_prob), "slider_stickslip")
     if len(spec.parameters) >= 2:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
     if result.residuals:

@@ -335,3 +335,18 @@ def test_numpy_continued_stick_time_is_the_likelihoods():
     mine = 0.105 + 168.0 * 1100.0 * 1e-6 * t
     worst = np.max(np.abs(mine / fmax - 1))
     assert worst < 1e-13, f"NumPy F_max off the likelihood's by {worst:.1e} relative"
+
+
+def test_a_slider_table_fit_draws_its_cycles_and_strength_law(capsys, tmp_path):
+    """``--out`` of a slider stick-slip fit holds ``slider_stickslip.png``: the cycles with
+    their predictive band, and F_max / F_N against the stick time with the fitted law."""
+    from matplotlib.image import imread
+
+    out = tmp_path / "fit"
+    status = cli.main(["fit", str(REPO / "data" / "slider_stickslip.csv"), *TINY,
+                       "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 0, err
+    image = imread(out / "slider_stickslip.png")
+    assert image.shape[1] > 1.5 * image.shape[0], f"not two panels side by side: {image.shape}"
+    assert image[..., :3].std() > 0.05, "an empty figure"
