@@ -141,6 +141,16 @@ def _tripod_figure(plt, tree, frame, ci_prob):
     return fig
 
 
+def _aging_band(ax, t, mu0, beta, levels, *, label, **style):
+    """The posterior band and median of ``µs0 + βs·log10 t`` from draws ``mu0``, ``beta``,
+    over the stick times ``t`` [s] and 0.3 decade beyond them."""
+    grid = np.logspace(np.log10(t.min()) - 0.3, np.log10(t.max()) + 0.3, 100)
+    curves = mu_static_aged(grid[None, :], mu_s0=mu0[:, None], beta_s=beta[:, None])
+    lo, med, hi = np.quantile(curves, levels, axis=0)
+    ax.fill_between(grid, lo, hi, alpha=0.25, lw=0, **style)
+    ax.plot(grid, med, lw=1, label=label, **style)
+
+
 def _aging_figure(plt, tree, frame, constants, ci_prob):
     """Inverted µs against stick time (the paper's Fig. 3b), with posterior spread."""
     mu = np.asarray(tree["posterior"]["mu_s_inverted"])
@@ -154,12 +164,8 @@ def _aging_figure(plt, tree, frame, constants, ci_prob):
                 label="inverted from F_max (spread from K)")
     post = tree["posterior"]
     if "beta_s" in post:
-        grid = np.logspace(np.log10(t.min()) - 0.3, np.log10(t.max()) + 0.3, 100)
-        mu0, beta = np.asarray(post["mu_s0"]).ravel(), np.asarray(post["beta_s"]).ravel()
-        curves = mu_static_aged(grid[None, :], mu_s0=mu0[:, None], beta_s=beta[:, None])
-        clo, cmed, chi = np.quantile(curves, levels, axis=0)
-        ax.fill_between(grid, clo, chi, alpha=0.25, lw=0)
-        ax.plot(grid, cmed, lw=1, label="µs0 + βs log10 t (posterior)")
+        _aging_band(ax, t, np.asarray(post["mu_s0"]).ravel(), np.asarray(post["beta_s"]).ravel(),
+                    levels, label="µs0 + βs log10 t (posterior)")
     ax.set_xscale("log")
     ax.set_xlabel("stick time t [s]")
     ax.set_ylabel("static friction µs [-]")
@@ -204,12 +210,8 @@ def _slider_stickslip_figure(plt, tree, frame, ci_prob):
     beta = np.asarray(post["beta_s_slider"]).ravel() if "beta_s_slider" in post \
         else np.zeros_like(mu0)
     if ok.any():
-        grid = np.logspace(np.log10(t[ok].min()) - 0.2, np.log10(t[ok].max()) + 0.2, 100)
-        curves = mu_static_aged(grid[None, :], mu_s0=mu0[:, None], beta_s=beta[:, None])
-        clo, cmed, chi = np.quantile(curves, levels, axis=0)
-        ax_t.fill_between(grid, clo, chi, color=colors[1], alpha=0.3, lw=0)
-        ax_t.plot(grid, cmed, color=colors[1], lw=1,
-                  label=f"µs0 + βs log10 t ({100 * ci_prob:g}% posterior)")
+        _aging_band(ax_t, t[ok], mu0, beta, levels, color=colors[1],
+                    label=f"µs0 + βs log10 t ({100 * ci_prob:g}% posterior)")
     ax_t.set_xscale("log")
     ax_t.set_xlabel("stick time t [s]")
     ax_t.set_ylabel("µ = F / F_N [-]")
