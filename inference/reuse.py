@@ -26,12 +26,12 @@ identified with the other's; those are swapped in. The data are values computed
 from the observations (the stick-slip rows' inverted ``K·µs``) and the outcomes
 a design does not fix: which rows stick, as index arrays of no fixed length
 (:func:`janssen.models.scene_stickslip.column_stickslip`), so that the lengths of
-the observations may differ too. The condition offsets of the rows,
-log10(V/V_ref) and RH − RH_ref, are data as well
-(:meth:`janssen.models.model_builder.Builder.covariate`): other velocities or
-humidities, or another V_ref, are the same compiled model. Any difference in
-another covariate (heights), a prior hyperparameter or a fixed value compiles
-a model of its own, and so does one in
+the observations may differ too. The rows' covariates, the condition offsets
+log10(V/V_ref) and RH − RH_ref and a column's heights, directions and stated
+scatter, are data as well (:meth:`janssen.models.model_builder.Builder.covariate`):
+other velocities, humidities or heights, or another V_ref, are the same compiled
+model. Any difference in a prior hyperparameter or a fixed value compiles a
+model of its own, and so does one in
 the parameters held (a dataset whose rows all stick, or none). Models holding
 shared settings of their own (``spec.shared``: the gap's K(V) anchor) are
 never reused here (:mod:`.gap.compiled` handles those).

@@ -82,7 +82,9 @@ class Builder:
         return getattr(pm, prior.dist)(name, **prior.args)
 
     def covariate(self, name, values):
-        """A row covariate of the design, ``log10(V/V_ref)`` or ``RH − RH_ref``, as model data.
+        """A row covariate of the design as model data: the condition offsets
+        ``log10(V/V_ref)`` and ``RH − RH_ref``, a column's heights, directions and
+        stated relative scatter.
 
         ``pm.Data`` rather than a constant of the graph: the graph, its rewritten
         form on disk (:mod:`janssen.inference.compile_cache`, which keys shared

@@ -426,10 +426,16 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
     # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
 
-    log_f = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=p,
-                              direction=f["direction"].to_numpy(), constants=constants)
-    sigma = (f["force_sd_N"] / f["force_N"]).to_numpy() if "force_sd_N" in f \
-        else builder.plain(sigma_name)
+    # The rows' heights, directions and stated scatter as data (Builder.covariate): files
+    # of one shape then share one compiled graph, whatever their numbers.
+    kind = name.removeprefix("obs_")
+    log_f = log_janssen_force(builder.covariate(f"{kind}_height_m",
+                                                f["height_mm"].to_numpy() * 1e-3), p=p,
+                              direction=builder.covariate(f"{kind}_direction",
+                                                          f["direction"].to_numpy(float)),
+                              constants=constants)
+    sigma = builder.covariate(f"{kind}_rel_sd", (f["force_sd_N"] / f["force_N"]).to_numpy()) \
+        if "force_sd_N" in f else builder.plain(sigma_name)
     pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
 
 

@@ -177,6 +177,8 @@ from janssen.inference.loading import load_dataset
 from janssen.models.scenes import build_model
 model = build_model([load_dataset(sys.argv[1])]).model
 ins = [FunctionMaker.wrap_in(v) for v in model.value_vars]
+# the model's data (pm.Data: the rows' covariates) are shared inputs, as a compile has them
+ins += [pytensor.In(d, value=d.container, implicit=True) for d in model.data_vars]
 print(cc.graph_key(ins, [FunctionMaker.wrap_out(model.logp())], get_mode(None), environment="e"))
 x = pt.dvector("x")
 d = pytensor.shared(np.ones(3), name="d", shape=(3,))

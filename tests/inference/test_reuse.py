@@ -3,10 +3,11 @@
 Two datasets of one design differ only in their observed values; a model
 compiled for the first and given the second's observations must sample
 exactly what a fresh build of the second samples (same seed: the same
-draws, bit for bit), and a model differing in anything else (a covariate, a
-prior, a fixed value) must not be reused. The condition offsets, log10(V/V_ref) and
-RH − RH_ref, are data (``Builder.covariate``): other velocities or another V_ref
-are the same compiled model. A few seconds: NUTS at 200 draws.
+draws, bit for bit), and a model differing in anything else (a parameter, a
+prior, a fixed value) must not be reused. The rows' covariates, log10(V/V_ref),
+RH − RH_ref and a column's heights and directions, are data (``Builder.covariate``):
+other velocities, heights or another V_ref are the same compiled model. A few
+seconds: NUTS at 200 draws.
 """
 
 import numpy as np
@@ -77,9 +78,12 @@ def test_only_the_observed_values_may_differ(tmp_path):
     cm = reuse.compile_model(build_model([ds]))
     assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "force_N", 1.1,
                                                          "f.csv")]))
+    # the heights are data too (Builder.covariate): other heights are the same structure
+    assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "height_mm", 1.01,
+                                                         "h.csv")]))
     others = {
-        "a covariate (heights)": build_model([_scaled(path, tmp_path, "height_mm", 1.01,
-                                                      "h.csv")]),
+        "a parameter more (the velocity varies: b)": build_model([load_dataset(
+            datasets.column_velocity(tmp_path))]),
         "a prior": build_model([ds], priors=dict([parse_prior(
             "K=TruncatedNormal(mu=1.0, sigma=0.05, lower=0)")])),
         "a fixed value": build_model([ds], fixed={"K": 1.0}),
@@ -89,11 +93,10 @@ def test_only_the_observed_values_may_differ(tmp_path):
         assert not reuse.same_structure(cm, spec), f"reused across {what}"
 
 
-def test_other_velocities_or_another_v_ref_are_the_same_compiled_model(tmp_path):
-    """The offsets log10(V/V_ref) of the column and slider rows are data: a file at other
-    velocities, or the same file at V_ref = 100 µm/s, reuses the compiled model, and a fit
-    through it is the fresh build's, bit for bit (the observations are the same; only the
-    offsets, and through them the reported µd_ref at V_ref, differ)."""
+def test_other_velocities_heights_or_v_ref_are_the_same_compiled_model(tmp_path):
+    """The offsets log10(V/V_ref) of the column and slider rows and the column's heights
+    are data: a file at other velocities or heights, or the same file at V_ref = 100 µm/s,
+    reuses the compiled model, and a fit through it is the fresh build's, bit for bit."""
     from janssen.models.constants import PAPER
 
     column, slider = datasets.column_velocity(tmp_path), datasets.slider(tmp_path)
@@ -101,8 +104,10 @@ def test_other_velocities_or_another_v_ref_are_the_same_compiled_model(tmp_path)
     template, fn = reuse.compiled_spec(build_model(first, column_law="shared"))
     _draws(template, fn)
     faster = [_scaled(column, tmp_path, "velocity_um_s", 3.0, "fast.csv"), first[1]]
+    taller = [_scaled(column, tmp_path, "height_mm", 1.2, "tall.csv"), first[1]]
     other_ref = PAPER.with_values(v_ref_um_s=100.0)
     for what, spec in {"other velocities": lambda: build_model(faster, column_law="shared"),
+                       "other heights": lambda: build_model(taller, column_law="shared"),
                        "V_ref = 100": lambda: build_model(first, column_law="shared",
                                                           constants=other_ref)}.items():
         reused, reused_fn = reuse.compiled_spec(spec())
