@@ -12,7 +12,13 @@ per posterior draw with the forward functions of :mod:`janssen.models`.
 import math
 
 import numpy as np
-from janssen.models.friction import aging_exponent_of_product, mu_static_aged
+from janssen.models.friction import (
+    aging_exponent_of_product,
+    force_min_level,
+    humidity_law_at,
+    humidity_offset,
+    mu_static_aged,
+)
 from janssen.models.janssen import janssen_argument
 from janssen.models.scenes import DEFAULT_HEIGHT_M
 from janssen.models.special import dlog_exprel
@@ -116,7 +122,7 @@ def _stickslip_setting(frame, values, constants):
         level, slope = values["f_min"], values.get("f_min_slope", 0.0)
 
         def force_min(v):
-            return level + slope * np.log10(v / constants.v_ref_um_s)
+            return force_min_level(v, f_min=level, f_min_slope=slope, constants=constants)
 
         return height, force_min, "F_min: the fitted level f_min"
     median = float(frame["force_min_N"].median())
@@ -150,10 +156,10 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
     height, force_min, f_min_text = _stickslip_setting(frame, values, constants)
     data = rows.get("stickslip", {})
     rh = float(np.median(data["rh_pct"])) if data.get("rh_pct", np.empty(0)).size else None
-    d_rh = 0.0 if rh is None else rh - constants.rh_ref_pct
+    d_rh = humidity_offset(rh, constants=constants)
     # K·µs0 and K·βs at the rows' RH (the scene's humidity terms, models/scene_stickslip.py).
-    p_s0 = values["p_s0"] + values.get("q_rh_s", 0.0) * d_rh
-    q_s = values["q_s"] + values.get("q_rh_beta_s", 0.0) * d_rh
+    p_s0 = humidity_law_at(d_rh, value=values["p_s0"], c_rh=values.get("q_rh_s", 0.0))
+    q_s = humidity_law_at(d_rh, value=values["q_s"], c_rh=values.get("q_rh_beta_s", 0.0))
     alpha = aging_exponent_of_product(height, q_s, constants.radius_m)
     out["alpha"] = {**draw_summary(alpha, ci_prob),
                     "conditions": {"height_m": height},

@@ -17,7 +17,8 @@ import math
 from .backend import namespace
 from .constants import PAPER, Constants
 
-__all__ = ["mu_dynamic", "mu_dynamic_at", "condition_offsets", "mu_static_aged",
+__all__ = ["mu_dynamic", "mu_dynamic_at", "velocity_decades", "humidity_offset",
+           "mu_static_aged",
            "aging_exponent", "aging_exponent_of_product", "mu_from_tilt", "humidity_law",
            "humidity_law_at", "force_min_level", "force_min_at"]
 
@@ -43,41 +44,33 @@ def mu_dynamic(velocity_um_s, rh_pct=None, *, mu_ref, b, c_rh=0.0,
     constants : Constants
         Supplies ``V_ref`` [µm/s] and ``RH_ref`` [%].
     """
-    decades, rh_offset = condition_offsets(velocity_um_s, rh_pct, constants=constants)
-    return mu_dynamic_at(decades, rh_offset, mu_ref=mu_ref, b=b, c_rh=c_rh)
+    return mu_dynamic_at(velocity_decades(velocity_um_s, constants=constants),
+                         humidity_offset(rh_pct, constants=constants),
+                         mu_ref=mu_ref, b=b, c_rh=c_rh)
 
 
-def condition_offsets(velocity_um_s, rh_pct=None, *, constants: Constants = PAPER):
-    """Where the laws see a condition: ``(d, ΔRH) = (log10(V/V_ref), RH − RH_ref)``.
+def velocity_decades(velocity_um_s, *, constants: Constants = PAPER):
+    """``d = log10(V/V_ref)`` [decades], where the laws see a velocity ``V`` [µm/s].
 
-    The models take these offsets as data (computed here, in NumPy, from a
-    file's columns), so that neither reference is a constant of their graphs:
-    a change of ``V_ref`` or ``RH_ref`` is then new data for the same compiled
-    model (:meth:`janssen.models.model_builder.Builder.covariate`).
-
-    Parameters
-    ----------
-    velocity_um_s : array_like or TensorVariable
-        ``V`` [µm/s], positive.
-    rh_pct : array_like, optional
-        ``RH`` [%]; ``None`` gives ``ΔRH = 0.0`` (no humidity term).
-    constants : Constants
-        Supplies ``V_ref`` [µm/s] and ``RH_ref`` [%].
-
-    Returns
-    -------
-    decades : like ``velocity_um_s``
-        ``log10(V/V_ref)`` [decades].
-    rh_offset : like ``rh_pct``, or 0.0
-        ``RH − RH_ref`` [%].
+    The models take these offsets (and :func:`humidity_offset`'s) as data, computed
+    here in NumPy from a file's columns, so that neither reference is a constant of
+    their graphs: a change of ``V_ref`` or ``RH_ref`` is new data for the same
+    compiled model (:meth:`janssen.models.model_builder.Builder.covariate`). NumPy
+    or PyTensor; ``constants`` supplies ``V_ref`` [µm/s].
     """
-    xp = namespace(velocity_um_s, rh_pct)
-    decades = xp.log10(velocity_um_s / constants.v_ref_um_s)
-    return decades, (0.0 if rh_pct is None else rh_pct - constants.rh_ref_pct)
+    xp = namespace(velocity_um_s)
+    return xp.log10(velocity_um_s / constants.v_ref_um_s)
+
+
+def humidity_offset(rh_pct, *, constants: Constants = PAPER):
+    """``ΔRH = RH − RH_ref`` [%] (see :func:`velocity_decades`); ``None`` (no RH column)
+    gives the number 0.0, which adds no humidity term."""
+    return 0.0 if rh_pct is None else rh_pct - constants.rh_ref_pct
 
 
 def mu_dynamic_at(decades, rh_offset=0.0, *, mu_ref, b, c_rh=0.0):
-    """``µd = µd_ref + b·d + c_rh·ΔRH`` at the offsets of :func:`condition_offsets`.
+    """``µd = µd_ref + b·d + c_rh·ΔRH`` at the offsets :func:`velocity_decades` and
+    :func:`humidity_offset`.
 
     The one writing of the dynamic friction law (DESIGN.md §2): :func:`mu_dynamic`
     and the models' column and slider likelihoods call it.
@@ -167,12 +160,12 @@ def humidity_law(rh_pct, *, value, c_rh, constants: Constants = PAPER):
     constants : Constants
         Supplies ``RH_ref`` [%].
     """
-    _, rh_offset = condition_offsets(1.0, rh_pct, constants=constants)
-    return humidity_law_at(rh_offset, value=value, c_rh=c_rh)
+    return humidity_law_at(humidity_offset(rh_pct, constants=constants), value=value,
+                           c_rh=c_rh)
 
 
 def humidity_law_at(rh_offset, *, value, c_rh):
-    """``value + c_rh·ΔRH`` at ``ΔRH = RH − RH_ref`` (:func:`condition_offsets`): the one
+    """``value + c_rh·ΔRH`` at ``ΔRH = RH − RH_ref`` (:func:`humidity_offset`): the one
     writing of :func:`humidity_law`, which the stick-slip likelihood calls with its rows'
     offsets as data."""
     return value + c_rh * rh_offset
@@ -195,8 +188,8 @@ def force_min_level(velocity_um_s, *, f_min, f_min_slope=0.0, constants: Constan
     constants : Constants
         Supplies ``V_ref`` [µm/s].
     """
-    decades, _ = condition_offsets(velocity_um_s, constants=constants)
-    return force_min_at(decades, f_min=f_min, f_min_slope=f_min_slope)
+    return force_min_at(velocity_decades(velocity_um_s, constants=constants), f_min=f_min,
+                        f_min_slope=f_min_slope)
 
 
 def force_min_at(decades, *, f_min, f_min_slope=0.0):

@@ -62,13 +62,18 @@ information on βs that a common level would throw away; the paper's "F_min
 constant" is a statement about the column.
 """
 
-import math
 import re
 from pathlib import Path
 
 import numpy as np
 
-from .friction import aging_exponent_of_product, condition_offsets, force_min_at, humidity_law_at
+from .friction import (
+    aging_exponent_of_product,
+    force_min_at,
+    humidity_law_at,
+    humidity_offset,
+    velocity_decades,
+)
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
 from .priors import prior_for
@@ -145,7 +150,7 @@ def slider_stickslip_held(datasets, frame, min_cycles=MIN_AR_CYCLES) -> list:
 
 
 def _decades(frame, constants):
-    return np.log10(frame["velocity_um_s"].to_numpy(float) / constants.v_ref_um_s)
+    return velocity_decades(frame["velocity_um_s"].to_numpy(float), constants=constants)
 
 
 def stickslip_initial(frame, constants) -> dict:
@@ -215,7 +220,7 @@ def _force_min_level(builder, frame, held, stick, constants):
 
     first = len(builder.reported)
     slope = builder.plain("f_min_slope")
-    d_anchor = math.log10(force_min_anchor_velocity(frame) / constants.v_ref_um_s)
+    d_anchor = float(velocity_decades(force_min_anchor_velocity(frame), constants=constants))
     prior = prior_for("f_min", builder.priors)
     builder.used_priors["f_min"] = prior
     start = builder.initial.get("f_min", prior.center())
@@ -240,8 +245,7 @@ def _aging_products(builder, frame, held, constants):
     rh = frame["rh_pct"].to_numpy(float) if "rh_pct" in frame else None
     p_s0 = builder.times_k("mu_s0")
     if {"c_rh_s", "c_rh_beta_s"} & set(held):
-        _, d_rh = condition_offsets(1.0, rh, constants=constants)
-        d_rh = builder.covariate("rh_offset_stickslip", d_rh)
+        d_rh = builder.covariate("rh_offset_stickslip", humidity_offset(rh, constants=constants))
     if "c_rh_s" in held:
         p_s0 = humidity_law_at(d_rh, value=p_s0, c_rh=builder.times_k("c_rh_s"))
     q_ref = builder.times_k("beta_s") if "beta_s" in held else 0.0

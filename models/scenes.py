@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .constants import PAPER, Constants
-from .friction import condition_offsets, mu_dynamic_at
+from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
@@ -238,10 +238,10 @@ def _law_start(frame, y, names, c):
     """Least-squares start of a linear friction law in log10 V and RH."""
     columns, keys = [np.ones(len(frame))], [names[0]]
     if len(names) > 1 and names[1] and varies(frame, "velocity_um_s"):
-        columns.append(np.log10(frame["velocity_um_s"].to_numpy() / c.v_ref_um_s))
+        columns.append(velocity_decades(frame["velocity_um_s"].to_numpy(), constants=c))
         keys.append(names[1])
     if len(names) > 2 and names[2] and varies(frame, "rh_pct"):
-        columns.append(frame["rh_pct"].to_numpy() - c.rh_ref_pct)
+        columns.append(humidity_offset(frame["rh_pct"].to_numpy(), constants=c))
         keys.append(names[2])
     coef = least_squares(y, columns)
     return {} if coef is None else dict(zip(keys, map(float, coef), strict=True))
@@ -347,7 +347,8 @@ def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
     import pytensor.tensor as pt
 
     v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
-    anchor = pytensor.shared(float(np.log10(v_anchor / c.v_ref_um_s)), name="k_anchor_decades")
+    anchor = pytensor.shared(float(velocity_decades(v_anchor, constants=c)),
+                             name="k_anchor_decades")
     builder.shared["k_anchor_decades"] = anchor
     d_a = decades - anchor
     slope = slider["b"] if "b_slider" in held else 0.0
@@ -397,9 +398,8 @@ def _column_product(builder, f, held, slider, column_law, c):
     velocity = f["velocity_um_s"].fillna(c.v_ref_um_s).to_numpy() if "velocity_um_s" in f \
         else c.v_ref_um_s
     rh = f["rh_pct"].fillna(c.rh_ref_pct).to_numpy() if "rh_pct" in f else None
-    decades, d_rh = condition_offsets(velocity, rh, constants=c)
-    decades = builder.covariate("velocity_decades_column", decades)
-    d_rh = builder.covariate("rh_offset_column", d_rh)
+    decades = builder.covariate("velocity_decades_column", velocity_decades(velocity, constants=c))
+    d_rh = builder.covariate("rh_offset_column", humidity_offset(rh, constants=c))
     if "K_dyn" in held:
         # K_moves: the column's own K(V); the static K (if any data hold it) apart.
         return _k_moves_product(builder, f, held, slider, decades, d_rh, c)
@@ -460,9 +460,9 @@ def _slider_scene(builder, frames, held, observed, c) -> dict:
               "b": builder.plain("b_slider") if "b_slider" in held else 0.0,
               "c_rh": builder.plain("c_rh_slider") if "c_rh_slider" in held else 0.0}
     rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
-    decades, d_rh = condition_offsets(f["velocity_um_s"].to_numpy(), rh, constants=c)
+    decades = velocity_decades(f["velocity_um_s"].to_numpy(), constants=c)
     mu = mu_dynamic_at(builder.covariate("velocity_decades_slider", decades),
-                       builder.covariate("rh_offset_slider", d_rh),
+                       builder.covariate("rh_offset_slider", humidity_offset(rh, constants=c)),
                        mu_ref=slider["mu_ref"], b=slider["b"], c_rh=slider["c_rh"])
     mu = mu * pt.ones(len(f))
     pm.Normal("obs_slider", mu=mu, sigma=builder.plain("sigma_slider") * pt.abs(mu),
