@@ -57,8 +57,13 @@ def _draws(tree, name):
     return np.asarray(da).reshape(-1, da.shape[-1])
 
 
+def _levels(ci_prob):
+    """The quantiles of a band: its lower end, the median, its upper end."""
+    return [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2]
+
+
 def _band_plot(ax, x, y_obs, draws, *, ci_prob, logx, label, color):
-    lo, med, hi = np.quantile(draws, [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2], axis=0)
+    lo, med, hi = np.quantile(draws, _levels(ci_prob), axis=0)
     order = np.argsort(x)
     ax.fill_between(x[order], lo[order], hi[order], color=color, alpha=0.25, lw=0)
     ax.plot(x[order], med[order], color=color, lw=1)
@@ -158,7 +163,7 @@ def _aging_figure(plt, tree, frame, constants, ci_prob):
     t = ((frame["force_max_N"] - frame["force_min_N"])
          / (constants.stiffness_N_m * frame["velocity_um_s"] * 1e-6)).to_numpy()
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    levels = [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2]
+    levels = _levels(ci_prob)
     lo, med, hi = np.quantile(mu, levels, axis=0)
     ax.errorbar(t, med, yerr=[med - lo, hi - med], fmt="o", ms=3.5, capsize=2,
                 label="inverted from F_max (spread from K)")
@@ -179,7 +184,7 @@ def _slider_stickslip_figure(plt, tree, frame, ci_prob):
     """A slider's cycles: F_max in time order with the posterior predictive (left), and
     µ = F_max / F_N against the observed stick time (F_max − F_min)/(kV) with the fitted
     strength law µs0 + βs·log10 t (right; Heslot et al. 1994, Fig. 4)."""
-    levels = [(1 - ci_prob) / 2, 0.5, (1 + ci_prob) / 2]
+    levels = _levels(ci_prob)
     draws = np.exp(_draws(tree, "obs_slider_stickslip"))
     f_max = np.exp(np.asarray(tree["observed_data"]["obs_slider_stickslip"]))
     order = frame["cycle"].to_numpy(float) if "cycle" in frame else np.arange(len(frame),
