@@ -56,6 +56,7 @@ from pytensor.graph.replace import vectorize_graph
 
 from .engine_names import ENGINES
 from .errors import UsageError
+from .optimize import minimize_bfgs
 from .sampler import STAN_REGULARISER, nuts_chain
 from .unconstrained import (
     logp_dlogp,
@@ -229,7 +230,8 @@ def _hessian(grad, x, scale):
 
 
 def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=None) -> Laplace:
-    """Mode of the posterior (BFGS on ``−logp``) and the inverse Hessian there.
+    """Mode of the posterior (BFGS on ``−logp``, :func:`.optimize.minimize_bfgs`) and the
+    inverse Hessian there.
 
     Parameters
     ----------
@@ -250,9 +252,6 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         Hessian is not positive definite (then ``cov`` has its negative
         eigenvalues clipped to the positive ones' scale).
     """
-    # local: scipy.optimize (+0.3 s) for the Laplace engine only
-    from scipy.optimize import minimize
-
     fn = fn or logp_dlogp(model)
     layout = value_layout(model)
     if x0 is None:
@@ -267,8 +266,7 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         return -float(lp), -np.asarray(g, float)
 
     with np.errstate(all="ignore"):
-        res = minimize(neg, x0, jac=True, method="BFGS",
-                       options={"maxiter": max_iter, "gtol": 1e-6})
+        res = minimize_bfgs(neg, x0, gtol=1e-6, max_iter=max_iter)
         x = res.x
         # BFGS's inverse-Hessian estimate gives each variable's scale for the step.
         scale = np.sqrt(np.clip(np.diag(np.atleast_2d(res.hess_inv)), 1e-16, None))
