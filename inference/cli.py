@@ -41,7 +41,8 @@ def _add_fit_options(p):
     p.add_argument("--prior", action="append", default=[], metavar="NAME=DIST(ARGS)",
                    help="override a prior, e.g. --prior 'K=Normal(1.08, 0.1)'")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="fix a parameter (or a constant such as radius_m) to a value")
+                   help="fix a parameter (or a constant such as radius_m) to a value; fit "
+                        "also takes a record's drive velocity_um_s when it has no such column")
     p.add_argument("--out", metavar="DIR", help="write posterior, summary and figures here")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--strict", action="store_true", help="exit 3 if diagnostics fail")

@@ -37,9 +37,10 @@ def _out_folder(out) -> None:
     check_output_location(out)  # unwritable or full: exit 2 before sampling
 
 
-def _fit_options(args):
+def _fit_options(args, setup=()):
     """The options ``fit`` and ``gap`` share, checked and parsed:
-    ``(fixed, constants, priors)``."""
+    ``(fixed, constants, priors)``; ``setup``: the record set-up names ``--set`` may
+    give too (``fit``: :data:`.settings.RECORD_SETUP`)."""
     # when the command runs: each loads only its own library (see the module docstring)
     from janssen.models.constants import PAPER
 
@@ -47,7 +48,7 @@ def _fit_options(args):
 
     check_budget(draws=args.draws, tune=args.tune, chains=args.chains, ci_prob=args.ci_prob)
     _out_folder(args.out)
-    fixed, constants = parse_settings(args.set, PAPER)
+    fixed, constants = parse_settings(args.set, PAPER, setup=setup)
     return fixed, constants, parse_priors(args.prior)
 
 
@@ -107,11 +108,12 @@ def command_fit(args) -> int:
         result_json,
         write_outputs,
     )
+    from .settings import RECORD_SETUP
     from .summary import diagnostics_advice, format_footer, format_table
 
     _cache_compiles()
 
-    fixed, constants, priors = _fit_options(args)
+    fixed, constants, priors = _fit_options(args, setup=RECORD_SETUP)
     requested = parse_at(args.at)
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2

@@ -504,8 +504,9 @@ def summary_table(results) -> pd.DataFrame:
 
 REQUIRED = KINDS["trace"].required[0]
 #: Why a fit refuses a record without a velocity, and what to do.
-NO_VELOCITY_FIT = ("fitting a record needs its drive velocity: add a velocity_um_s column "
-                   "(janssen events finds the slips without it, and takes --velocity-um-s)")
+NO_VELOCITY_FIT = ("fitting a record needs its drive velocity: --set velocity_um_s=V, or a "
+                   "velocity_um_s column (janssen events finds the slips without it, and "
+                   "takes --velocity-um-s)")
 #: What a record without a velocity lacks in ``janssen events``, and what gives it.
 NO_VELOCITY_NOTE = ("no drive velocity: the loading rate kV, the effective stiffness and the "
                     "verdict against kV are not available; give --velocity-um-s V (or a "
@@ -557,8 +558,9 @@ def _check_trace(table, velocity_option, *, need_velocity=True):
                                  file=path, row=int(rows[i]), column="velocity_um_s")
             column_v = float(v[given[0]])
             if velocity is not None and not math.isclose(velocity, column_v, rel_tol=1e-9):
-                raise InputError(f"--velocity-um-s {velocity:g} contradicts the file's "
-                                 f"velocity_um_s {column_v:g}", file=path, column="velocity_um_s")
+                raise InputError(f"the velocity given ({velocity:g} um/s, --velocity-um-s or "
+                                 f"--set velocity_um_s) contradicts the file's velocity_um_s "
+                                 f"{column_v:g}", file=path, column="velocity_um_s")
             velocity = column_v
     if velocity is None:
         if not need_velocity:

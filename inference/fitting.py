@@ -39,7 +39,7 @@ from .adequacy import assess
 from .errors import InputError, UsageError
 from .output import atomic_directory
 from .reuse import compiled_spec, in_fits, observations_as_shared
-from .settings import split_settings
+from .settings import RECORD_SETUP, split_settings
 from .summary import diagnostics, summarize
 
 __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
@@ -106,11 +106,13 @@ class FitResult:
     conditions: dict = field(default_factory=dict)
 
 
-def parse_settings(texts, constants):
+def parse_settings(texts, constants, *, setup=()):
     """Split ``--set NAME=VALUE`` into fixed parameters and changed constants.
 
     Any parameter name with a prior (or a product such as ``p``) is accepted
     here; whether this model holds it is checked when the model is built.
+    ``setup``: the record set-up names the command accepts (``fit`` and ``check``:
+    :data:`.settings.RECORD_SETUP`), read by :func:`declared_setup`, skipped here.
 
     Returns
     -------
@@ -119,7 +121,8 @@ def parse_settings(texts, constants):
     constants : Constants
         ``constants`` with the named constants replaced.
     """
-    fixed, changes = split_settings(texts, [*DEFAULT_PRIORS, *PRODUCTS.values()])
+    fixed, changes = split_settings(texts, [*DEFAULT_PRIORS, *PRODUCTS.values()], setup=setup)
+    changes = {k: v for k, v in changes.items() if k not in RECORD_SETUP}
     try:
         constants = constants.with_values(**changes)
     except ValueError as err:
@@ -403,14 +406,17 @@ SLIDER_SETUP = ("stiffness_N_m", "normal_load_N")
 
 
 def declared_setup(settings) -> dict:
-    """``{stiffness_N_m, normal_load_N}`` given by ``--set`` (the slider's set-up).
+    """``{stiffness_N_m, normal_load_N, velocity_um_s}`` given by ``--set``: the
+    slider's set-up, and a record's drive velocity.
 
-    These are also constants (the column's probe stiffness, the bead slider's
-    load); given explicitly they declare a trace or event file without a height
-    to be a slider on a spring (:func:`load_inputs`).
+    ``stiffness_N_m`` and ``normal_load_N`` are also constants (the column's probe
+    stiffness, the bead slider's load); given explicitly they declare a trace or
+    event file without a height to be a slider on a spring (:func:`load_inputs`).
+    ``velocity_um_s`` is the drive velocity of a record without that column.
     """
-    _, changes = split_settings(settings or [], [*DEFAULT_PRIORS, *PRODUCTS.values()])
-    return {k: float(v) for k, v in changes.items() if k in SLIDER_SETUP}
+    _, changes = split_settings(settings or [], [*DEFAULT_PRIORS, *PRODUCTS.values()],
+                                setup=RECORD_SETUP)
+    return {k: float(v) for k, v in changes.items() if k in (*SLIDER_SETUP, *RECORD_SETUP)}
 
 
 def _slider_setup(path, frame, setup):
@@ -451,12 +457,14 @@ def slider_dataset(path, table, setup):
     declared = [n for n in SLIDER_SETUP if n not in table.frame]
     if table.spec.kind == "trace":
         constants = PAPER.with_values(stiffness_N_m=values["stiffness_N_m"])
-        result, _, _ = reduce_trace(path, constants=constants, table=table)
+        velocity = setup.get("velocity_um_s")
+        result, _, _ = reduce_trace(path, velocity_um_s=velocity, constants=constants,
+                                    table=table)
         if result.summary.get("clean_stick_slip") is False:
             raise InputError(f"{result.summary['verdict']}; the slider stick-slip model "
                              "(the spring loads at kV until F_N µs(t)) does not describe "
                              "this record (near the inertial regime?): not fitted", file=path)
-        ds = trace_dataset(path, table=table, constants=constants)
+        ds = trace_dataset(path, velocity_um_s=velocity, table=table, constants=constants)
         # ds.frame keeps the cycles' numbers (.events): the AR(1) scatter's links
         frame = ds.frame.drop(columns=["height_mm"], errors="ignore")
         base = ds
@@ -480,7 +488,8 @@ def load_inputs(files, *, setup=None) -> list:
     trace or stick-slip file with a normal load (its own column or ``--set
     normal_load_N``) and no height is a slider on a spring (:func:`slider_dataset`);
     one with neither is a granular column (at the assumed height, stated in the
-    report).
+    report). ``setup["velocity_um_s"]`` (``--set velocity_um_s``) is the drive
+    velocity of the records without that column.
     """
     # pandas-bearing: imported here, not at the top (module docstring)
     from .events import trace_dataset
@@ -488,16 +497,21 @@ def load_inputs(files, *, setup=None) -> list:
     from .reading import read_table
 
     setup = dict(setup or {})
-    datasets = []
+    datasets, records = [], 0
     for f in files or default_paths():
         table = read_table(f)  # each file is read once
         kind = table.spec.kind
+        records += kind == "trace"
         if kind in ("trace", "stickslip") and _is_slider(f, table.frame, setup):
             datasets.append(slider_dataset(f, table, setup))
         elif kind == "trace":
-            datasets.append(trace_dataset(f, table=table))
+            datasets.append(trace_dataset(f, velocity_um_s=setup.get("velocity_um_s"),
+                                          table=table))
         else:
             datasets.append(dataset_from_table(table))
+    if "velocity_um_s" in setup and not records:
+        raise UsageError("--set velocity_um_s: the drive velocity of a force record (time_s, "
+                         "force_N) without that column; none of the files is a record")
     return datasets
 
 
@@ -537,7 +551,7 @@ def check_report(datasets, *, settings=(), prior_texts=()) -> dict:
         A ``--set`` of a name the model does not hold, or of a parameter and its
         product together.
     """
-    fixed, constants = parse_settings(settings, PAPER)
+    fixed, constants = parse_settings(settings, PAPER, setup=RECORD_SETUP)
     # The K-prior rule (models.priors.k_prior_defaults): say which default applied.
     kinds = [ds.kind for ds in datasets]
     priors = {**k_prior_defaults(kinds), **parse_priors(prior_texts)}

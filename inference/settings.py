@@ -11,13 +11,17 @@ from janssen.models.constants import PAPER
 
 from .errors import UsageError
 
-__all__ = ["CONSTANTS", "split_settings", "resolve_products"]
+__all__ = ["CONSTANTS", "RECORD_SETUP", "split_settings", "resolve_products"]
 
 #: Names of the constants that ``--set`` may change (fields of ``Constants``).
 CONSTANTS = tuple(PAPER.as_dict())
+#: Set-up values of a force record that ``fit`` and ``check`` take from ``--set``
+#: when the record lacks the column: its drive velocity [µm/s] (a raw record is
+#: often just time and force; ``janssen events`` takes it as ``--velocity-um-s``).
+RECORD_SETUP = ("velocity_um_s",)
 
 
-def split_settings(settings, parameters) -> tuple[dict, dict]:
+def split_settings(settings, parameters, *, setup=()) -> tuple[dict, dict]:
     """Split ``--set`` options into parameter values and constant values.
 
     Parameters
@@ -26,13 +30,17 @@ def split_settings(settings, parameters) -> tuple[dict, dict]:
         ``NAME=VALUE`` texts.
     parameters : iterable of str
         Parameter names the command accepts.
+    setup : iterable of str
+        Record set-up names the command accepts too (:data:`RECORD_SETUP`),
+        returned with the constants.
 
     Returns
     -------
     params, constant_values : dict
-        Name → float, for parameters and for constants (:data:`CONSTANTS`).
+        Name → float, for parameters and for constants (:data:`CONSTANTS`)
+        and set-up values.
     """
-    parameters = tuple(parameters)
+    parameters, setup = tuple(parameters), tuple(setup)
     params, constant_values = {}, {}
     for item in settings or []:
         name, sep, text = item.partition("=")
@@ -41,11 +49,12 @@ def split_settings(settings, parameters) -> tuple[dict, dict]:
             raise UsageError(f"--set {item!r}: expected NAME=VALUE")
         if name in parameters:
             target = params
-        elif name in CONSTANTS:
+        elif name in CONSTANTS or name in setup:
             target = constant_values
         else:
+            also = f"; a record's set-up: {', '.join(setup)}" if setup else ""
             raise UsageError(f"--set {name}: unknown name; parameters: {', '.join(parameters)}; "
-                             f"constants: {', '.join(CONSTANTS)}")
+                             f"constants: {', '.join(CONSTANTS)}{also}")
         if name in target:
             raise UsageError(f"--set {name} given twice")
         try:

@@ -627,3 +627,41 @@ def test_fit_of_a_record_without_a_velocity_is_one_line_naming_the_column(tmp_pa
         lines = capsys.readouterr().err.strip().splitlines()
         assert status == 2 and len(lines) == 1, (status, lines)
         assert "velocity_um_s" in lines[0] and "--velocity-um-s" in lines[0], lines[0]
+        assert "--set velocity_um_s=V" in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("source, setup", [
+    (REAL / "spring_slider_k168_v1100.csv", {"normal_load_N": 0.30117, "stiffness_N_m": K168}),
+    (REAL.parent / "traces" / "trace_50um_s.csv", {}),  # a column's steady record
+])
+def test_set_velocity_gives_a_record_without_the_column_its_velocity(tmp_path, source, setup):
+    """``--set velocity_um_s=V`` (fit, check) stands for the column: the same rows."""
+    from janssen.inference.fitting import declared_setup, load_inputs
+
+    velocity = float(pd.read_csv(source)["velocity_um_s"].iloc[0])
+    texts = [f"{k}={v}" for k, v in setup.items()]
+    given = declared_setup([*texts, f"velocity_um_s={velocity}"])
+    assert given == {**setup, "velocity_um_s": velocity}, given
+    (bare,) = load_inputs([_without_velocity(tmp_path, source)], setup=given)
+    (reference,) = load_inputs([source], setup=declared_setup(texts))
+    assert bare.kind == reference.kind, (bare.kind, reference.kind)
+    pd.testing.assert_frame_equal(bare.frame, reference.frame)
+
+
+def test_set_velocity_is_refused_where_it_means_nothing_or_contradicts(tmp_path, capsys):
+    from janssen.inference.cli import main
+
+    source = REAL / "spring_slider_k168_v1100.csv"
+    spring = ["--set", "normal_load_N=0.30117", "--set", "stiffness_N_m=168"]
+    cases = [
+        (["fit", str(source), *spring, "--set", "velocity_um_s=1000"], "contradicts"),
+        (["check", str(REPO / "data" / "column_velocity_rh.csv"), "--set", "velocity_um_s=3"],
+         "none of the files is a record"),
+        (["gap", str(REPO / "data" / "column_velocity_rh.csv"),
+          str(REPO / "data" / "slider_rh40.csv"), "--set", "velocity_um_s=3"], "unknown name"),
+    ]
+    for argv, message in cases:
+        status = main(argv)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert status == 2 and len(lines) == 1, (argv[0], status, lines)
+        assert message in lines[0], (argv[0], lines[0])
