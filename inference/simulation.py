@@ -46,6 +46,12 @@ observed column from ``numpy.random.default_rng(seed)``):
 
 - forces (``force_N``, ``force_max_N``): multiplicative log-normal,
   ``x·exp(REL·z)``;
+- slider stick-slip: the strength, not ``F_max``: each row's ``F_N µs(t)`` is
+  multiplied by ``exp(REL·z)`` before its root is solved (the cycle-to-cycle
+  strength scatter of the slider's likelihood,
+  :func:`janssen.models.scene_stickslip.slider_stickslip`); ``force_max_N`` and
+  ``t_stick_s`` are that root's, so ``t = (F_max − F_min)/(kV)`` exactly, and a
+  row whose strength never catches its load is steady;
 - ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x`` (relative on µ, as
   the slider's likelihood is);
 - ``force_min_N`` of the F_min level: additive normal with sd ``sigma_f_min``
@@ -305,9 +311,10 @@ def _stickslip(design, params, constants):
     return observed
 
 
-def _slider_stickslip(design, params, constants):
-    """A slider on a spring: ``t_stick`` the root of ``F_N µs(t) − F_min − kVt`` (eqs. 2–3
-    with the slider's strength), ``k`` and ``F_N`` from the design."""
+def _slider_stickslip(design, params, constants, log_strength_scatter=None):
+    """A slider on a spring: ``t_stick`` the root of ``F_N µs(t) e^ε − F_min − kVt`` (eqs.
+    2–3 with the slider's strength), ``k`` and ``F_N`` from the design, ``ε`` the rows'
+    ``log_strength_scatter`` (0 when None)."""
     _require(params, ["mu_s0_slider", "beta_s_slider"], "slider_stickslip")
     if params["beta_s_slider"] < 0:
         raise UsageError("beta_s_slider must be non-negative (aging strengthens), got "
@@ -318,6 +325,8 @@ def _slider_stickslip(design, params, constants):
     force_min = _numbers(design, "force_min_N", rule="positive")
     stiffness = _numbers(design, "stiffness_N_m", rule="positive")
     normal_load = _numbers(design, "normal_load_N", rule="positive")
+    if log_strength_scatter is not None:  # F_N scales the strength F_N µs(t) and nothing else
+        normal_load = normal_load * np.exp(log_strength_scatter)
     sol = solve_slider_stick_time(velocity_um_s=velocity, force_min_N=force_min,
                                   stiffness_N_m=stiffness, normal_load_N=normal_load,
                                   mu_s0=params["mu_s0_slider"],
@@ -425,17 +434,21 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
             raise InputError(f"the design already has {name!r}, an output of the {scene} scene",
                              file=design.attrs.get("file"), column=name)
 
-    observed = _FORWARD[scene](design, params, constants)
+    if scene == "slider_stickslip":
+        # its noise is the strength's, drawn before the root is solved (module docstring)
+        scatter = float(noise_rel) * np.random.default_rng(int(seed)).standard_normal(
+            len(design)) if noise_rel > 0 else None
+        observed = _slider_stickslip(design, params, constants, log_strength_scatter=scatter)
+    else:
+        observed = _FORWARD[scene](design, params, constants)
     absolute = {"force_min_N": params["sigma_f_min"]} if (
         "force_min_N" in observed and "sigma_f_min" in params) else {}
     if absolute and not params["sigma_f_min"] >= 0:
         raise UsageError(f"sigma_f_min must be >= 0, got {params['sigma_f_min']}")
-    if noise_rel > 0 or any(absolute.values()):
+    if scene != "slider_stickslip" and (noise_rel > 0 or any(absolute.values())):
         _add_noise(observed, float(noise_rel), int(seed), absolute)
-        if scene in ("stickslip", "slider_stickslip"):  # the stick times of the observed forces
-            stiffness = (_numbers(design, "stiffness_N_m") if scene == "slider_stickslip"
-                         else constants.stiffness_N_m)
-            load_rate = stiffness * _numbers(design, "velocity_um_s") * 1e-6
+        if scene == "stickslip":  # the stick times of the observed forces
+            load_rate = constants.stiffness_N_m * _numbers(design, "velocity_um_s") * 1e-6
             start = observed["force_min_N"] if "force_min_N" in observed else \
                 _numbers(design, "force_min_N")
             observed["t_stick_s"] = (observed["force_max_N"] - start) / load_rate

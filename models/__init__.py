@@ -22,6 +22,8 @@ from .stick import (
     Regime,
     StickSolution,
     continued_stick_time,
+    slider_log_jacobian,
+    slider_log_strength,
     slider_peak_gap,
     slider_stick_gap,
     slider_strength,
@@ -60,7 +62,8 @@ __all__ = [
     "HORIZON_S", "Regime", "StickSolution", "solve_stick_time", "solve_peak_gap",
     "peak_gap_tensor", "stick_gap",
     "stick_time_tensor", "strength",
-    "slider_strength", "slider_stick_gap", "solve_slider_stick_time", "slider_peak_gap",
+    "slider_strength", "slider_log_strength", "slider_log_jacobian", "slider_stick_gap",
+    "solve_slider_stick_time", "slider_peak_gap",
     "continued_stick_time", "slider_stick_time_tensor", "continued_stick_time_tensor",
     "slider_continued_stick_time_tensor", "peak_tensor",
 ]

@@ -174,10 +174,11 @@ RATIONALE = {
                     "paper-on-paper µs ≈ 0.3–0.6 (a rough range, Heslot et al. 1994)",
     "beta_s_slider": "slider aging per decade, positive; paper-on-paper ≈ 0.01–0.05 "
                      "(a rough range, Heslot et al. 1994)",
-    "sigma_slider_stickslip": "relative scatter of a slider's F_max (on log F_max; with "
-                              "rho_slider_stickslip the cycle-to-cycle innovation); real "
-                              "records scatter ~10 %",
-    "rho_slider_stickslip": "cycle-to-cycle correlation of a record's F_max scatter (a "
+    "sigma_slider_stickslip": "relative scatter of a slider's strength from cycle to cycle "
+                              "(on log F_max at the observed stick time; with "
+                              "rho_slider_stickslip the innovation); real records scatter "
+                              "~10 %",
+    "rho_slider_stickslip": "cycle-to-cycle correlation of a record's strength scatter (a "
                             "track whose strength varies along it); flat on (-0.99, 0.99)",
     "sigma_column": "relative force noise (on log F)",
     "sigma_slider": "relative noise of µ (sd σ·µ, as simulate draws it; PSIS-LOO on the "

@@ -59,9 +59,14 @@ sensor noise far below the cycle-to-cycle scatter of ``F_max``, and the starts
 really differ from cycle to cycle (the slip's overshoot sets them). A loading that
 starts higher reaches the strength sooner, so the spread of the starts is
 information on βs that a common level would throw away; the paper's "F_min
-constant" is a statement about the column.
+constant" is a statement about the column. With ``F_min`` and ``F_max`` both
+observed, each cycle's stick time is too, and the slider's cycle-to-cycle
+scatter is put on the strength at that time (:func:`slider_stickslip`): the
+slider's likelihood solves no root, where the column's (its ``F_min`` a fitted
+level, its stick times unobserved) solves one per row.
 """
 
+import math
 import re
 from pathlib import Path
 
@@ -77,7 +82,7 @@ from .friction import (
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
 from .priors import prior_for
-from .stick import slider_peak_gap
+from .stick import slider_log_jacobian, slider_log_strength, slider_peak_gap
 
 __all__ = ["MIN_AR_CYCLES", "DEFAULT_HEIGHT_M", "stick_slip_mask", "known_force_min",
            "force_min_anchor_velocity", "stickslip_held", "slider_stickslip_held",
@@ -179,14 +184,25 @@ def stickslip_initial(frame, constants) -> dict:
 
 
 def slider_stickslip_initial(frame) -> dict:
-    """Start of the slider's µs0 (the median ``F_max / F_N``) and βs."""
+    """Start of the slider's µs0 (the median ``F_max / F_N``) and βs (0.01, or less
+    where the rows' slip branch asks for less)."""
     f = frame[stick_slip_mask(frame)]
     # The paper's inversion for a slider: µs(t) = F_max / F_N at t = ΔF / (kV).
-    mu = (f["force_max_N"] / f["normal_load_N"]).to_numpy()
+    fmax = f["force_max_N"].to_numpy()
+    mu0 = float(np.median(fmax / f["normal_load_N"].to_numpy()))
     # Not a regression of µ on log10 t: t = ΔF/(kV) holds F_max itself, so that slope
     # is biased upwards (0.06 per decade on the k = 168 record, where the posterior
-    # is near 0.002), and a chain started there sat where every row has no root.
-    return {"mu_s0_slider": float(np.median(mu)), "beta_s_slider": 0.01}
+    # is near 0.002). The start must lie on every row's slip branch, where the
+    # likelihood's Jacobian is finite (stick.slider_log_jacobian): βs r < ln10 µs(t)
+    # with r = F_max/ΔF, i.e. βs (r − ln10 log10 t) < ln10 µs0. A quarter of the
+    # largest such βs leaves room for the chains' jitter of the start.
+    rise = fmax - slider_loading_start(f)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = rise / (f["stiffness_N_m"].to_numpy() * f["velocity_um_s"].to_numpy() * 1e-6)
+        denominator = fmax / rise - math.log(10) * np.log10(t)
+        limits = math.log(10) * mu0 / denominator[(rise > 0) & (denominator > 0)]
+    beta = min(0.01, 0.25 * float(limits.min())) if limits.size else 0.01
+    return {"mu_s0_slider": mu0, "beta_s_slider": beta}
 
 
 # --------------------------------------------------------------------------- column
@@ -350,15 +366,26 @@ def _data_or_constant(name, values):
 def slider_stickslip(builder, datasets, held, observed):
     """Likelihood of slider stick-slip rows (strength ``F_N µs(t)``, per-file ``k``, ``F_N``).
 
-    ``log F_max ~ Normal(log(F_min + kV t_stick), σ)`` on stick-slip rows, the
-    steady rows' ``log Φ(−max g / (σ S*))`` (``S*`` the peak strength; a steady row
-    without ``F_min`` starts from the median ``F_min`` of the stick-slip rows), and
-    for each file the model's ``F_max`` at its median ``F_min``
-    (``force_max_N_pred_<file>``, noise-free).
-    With ``rho_slider_stickslip`` (a record's cycles in time order) the scatter
-    is AR(1) from cycle to cycle: a row with a previous cycle ``j`` has the
-    conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``m`` the model's ``log
-    F_max``, ``y`` the observed; ``σ`` is then the innovation scale, and a
+    The scatter is the strength's, from cycle to cycle: a cycle's strength is
+    ``F_N µs(t) e^ε`` and it slips where the load ``F_min + kVt`` reaches it.
+    With the observed ``F_max`` and ``F_min`` the stick time ``t_i = (F_max −
+    F_min)/(kV)`` is known, so on stick-slip rows ``log F_max ~ Normal(m_i, σ)``
+    with ``m_i = log(F_N µs(t_i))``, times the change of variables from ``ε`` to
+    ``log F_max`` (:func:`~.stick.slider_log_jacobian`, a ``pm.Potential``
+    ``slider_stickslip_jacobian``): no root is solved. (Scatter on ``F_max``
+    around the root of ``g`` instead made the likelihood's slope in µs0 spike at
+    the cycles near their tangency, and NUTS mix poorly on the real k = 168
+    record: min bulk ESS 51–303 over four seeds.) The steady rows add
+    ``log Φ(−max g / (σ S*))``, the chance that the strength stays below the
+    load (``S*`` the peak strength; to first order in ``ε`` the strength
+    scatter's ``Φ(ε_min / σ)``; a steady row without ``F_min`` starts from the
+    median ``F_min`` of the stick-slip rows), and for each file the model's
+    ``F_max`` at its median ``F_min`` (``force_max_N_pred_<file>``, the root at
+    ``ε = 0``).
+    With ``rho_slider_stickslip`` (a record's cycles in time order) ``ε`` is
+    AR(1) from cycle to cycle: a row with a previous cycle ``j`` has the
+    conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``y`` the observed ``log
+    F_max``, so ``y_j − m_j = ε_j``; ``σ`` is then the innovation scale, and a
     record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
     uncertainty of ``µs0`` counts the cycles' correlation.
     """
@@ -396,8 +423,23 @@ def slider_stickslip(builder, datasets, held, observed):
 
     if stick.any():
         obs = f["force_max_N"].to_numpy()[stick]
+        rise = obs - fmin[stick]
+        if not np.all(rise > 0):
+            i = int(np.flatnonzero(~(rise > 0))[0])
+            raise ValueError(f"slider stick-slip rows: a cycle whose force_max_N "
+                             f"({obs[i]:.6g} N) is not above its force_min_N "
+                             f"({fmin[stick][i]:.6g} N) has no stick time")
         s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
-        m, y = pt.log(force_max(stick, fmin[stick])), np.log(obs)
+        # Values computed from the observations, as model data: a reused compiled model
+        # (inference/reuse.py) swaps them in with the observations.
+        t_obs = _data_or_constant("slider_stick_time_s",
+                                  rise / (k[stick] * v[stick] * 1e-6))
+        ratio = _data_or_constant("slider_force_ratio", obs / rise)
+        m = slider_log_strength(t_obs, normal_load_N=fn[stick], mu_s0=mu0, beta_s=beta)
+        y = np.log(obs)
+        if "beta_s_slider" in held:
+            pm.Potential("slider_stickslip_jacobian",
+                         slider_log_jacobian(t_obs, ratio, mu_s0=mu0, beta_s=beta).sum())
         if rho is not None:
             prev = previous_cycle(f[stick].reset_index(drop=True))
             has = prev >= 0

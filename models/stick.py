@@ -84,6 +84,8 @@ __all__ = [
     "PEAK_FLOOR_S",
     "FAST_SOLVERS",
     "slider_strength",
+    "slider_log_strength",
+    "slider_log_jacobian",
     "slider_stick_gap",
     "slider_rows",
     "solve_slider_stick_time",
@@ -375,6 +377,66 @@ def slider_strength(t_s, *, normal_load_N, mu_s0, beta_s):
         ``µs`` at 1 s and the aging rate per decade [-].
     """
     return normal_load_N * mu_static_aged(t_s, mu_s0=mu_s0, beta_s=beta_s)
+
+
+def slider_log_strength(t_s, *, normal_load_N, mu_s0, beta_s):
+    """``log(F_N µs(t))``, the log strength of a slider stuck ``t`` seconds.
+
+    The centre of the slider's strength scatter (:func:`slider_log_jacobian`
+    says why it is taken at the observed stick time). Where ``µs(t) ≤ 0`` (a
+    draw far out: βs large against µs0) the strength is not physical; its log
+    is then that of ``F_N`` alone, finite, and :func:`slider_log_jacobian` is
+    −∞ there, which excludes such parameters.
+
+    Parameters
+    ----------
+    t_s, normal_load_N, mu_s0, beta_s : array_like or TensorVariable
+        As :func:`slider_strength`.
+    """
+    xp = namespace(t_s, normal_load_N, mu_s0, beta_s)
+    mu = mu_static_aged(t_s, mu_s0=mu_s0, beta_s=beta_s)
+    return xp.log(normal_load_N) + xp.log(xp.where(mu > 0, mu, 1.0))
+
+
+def slider_log_jacobian(t_s, force_ratio, *, mu_s0, beta_s):
+    """``log(dε / d log F_max)`` of a slider's cycle: the strength scatter's change of variables.
+
+    The slider's likelihood puts the cycle-to-cycle scatter on the strength:
+    a cycle's strength is ``F_N µs(t) e^ε`` and the slip happens where the load
+    ``F_min + kVt`` reaches it (the larger root of ``g``, eqs. 2–3). Given the
+    observed ``F_max`` and ``F_min``, the stick time ``t = (F_max − F_min)/(kV)``
+    and ``ε = log F_max − log(F_N µs(t))`` are explicit, so no root is solved (the
+    root's slope in µs0 near the tangency, ~31 s per unit µs0 over 1e-4, is what
+    kept NUTS from mixing on the real k = 168 record when the scatter was put on
+    ``F_max``). The density of ``log F_max`` is that of ``ε`` times::
+
+        dε/dlog F_max = 1 − βs F_max / (ln 10 · µs(t) · (F_max − F_min))
+
+    positive exactly when the load crosses the strength from below at ``t``
+    (``g`` falls through zero: the slip root). Where it is not (or ``µs(t) ≤ 0``)
+    no cycle slips at that ``F_max``: −∞.
+
+    Parameters
+    ----------
+    t_s : array_like or TensorVariable
+        Observed stick time ``(F_max − F_min)/(kV)`` [s], positive.
+    force_ratio : array_like or TensorVariable
+        ``F_max / (F_max − F_min)`` [-], above 1.
+    mu_s0, beta_s : array_like or TensorVariable
+        ``µs`` at 1 s and the aging rate per decade [-], ``βs ≥ 0``.
+
+    Returns
+    -------
+    array or TensorVariable
+        The log Jacobian [-], ≤ 0; −∞ outside the slip branch.
+    """
+    xp = namespace(t_s, force_ratio, mu_s0, beta_s)
+    mu = mu_static_aged(t_s, mu_s0=mu_s0, beta_s=beta_s)
+    x = beta_s * force_ratio / (math.log(10) * xp.where(mu > 0, mu, 1.0))
+    slips = (mu > 0) & (x < 1)
+    # the log of a value clipped into its domain on the other branch, so that neither
+    # branch's value nor its gradient is NaN (a NaN gradient survives a where)
+    return xp.where(slips, xp.log1p(-xp.where(slips, x, 0.0)), -np.inf)
 
 
 def slider_stick_gap(t_s, *, velocity_um_s, force_min_N, stiffness_N_m, normal_load_N,

@@ -41,9 +41,12 @@ STUDY_SCENES = {
                                     "f_min_slope": 0.0, "sigma_f_min": 0.03}, 0.01),
     "tripod": ("tripod.csv", {"mu_s_static": 0.17}, 0.03),
     "static_janssen": ("static_janssen.csv", {"K": 1.08, "mu_s_static": 0.17}, 0.005),
+    "slider_stickslip": ("slider_stickslip.csv", {"mu_s0_slider": 0.40, "beta_s_slider": 0.03},
+                         0.01),
 }
 _SIM_SCENE = {"column": "column", "column_velocity": "column", "slider": "slider",
-              "stickslip": "stickslip", "tripod": "static", "static_janssen": "static"}
+              "stickslip": "stickslip", "tripod": "static", "static_janssen": "static",
+              "slider_stickslip": "slider_stickslip"}
 
 
 def simulated_dataset(scene, seed, folder, *, offset_N=0.0):

@@ -127,6 +127,7 @@ SBC_SCENES = {
     "tripod": ("tripod",),
     "static_janssen": ("static_janssen",),
     "static": ("tripod", "static_janssen"),
+    "slider_stickslip": ("slider_stickslip",),
 }
 #: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
 RANK_DRAWS = 99
@@ -161,6 +162,9 @@ _KIND = {
     "stickslip": ("stickslip", "force_max_N", "log", "sigma_stickslip"),
     "tripod": ("static", "tilt_deg", "abs", "sigma_tilt"),
     "static_janssen": ("static", "force_N", "log", "sigma_static"),
+    # the slider's scatter is its strength's, drawn by simulate before the root is solved
+    "slider_stickslip": ("slider_stickslip", "force_max_N", "strength",
+                         "sigma_slider_stickslip"),
 }
 
 
@@ -251,6 +255,12 @@ def _prior_draws(names, priors, seed_sequence):
         yield {n: float(v) for (n, _), v in zip(items, values, strict=True)}
 
 
+def _ranked(names) -> list:
+    """The reported names that are ranked: all but a slider file's predicted F_max at its
+    median F_min (``force_max_N_pred_<file>``, a function of µs0 and βs, which are)."""
+    return [n for n in names if not n.startswith("force_max_N_pred_")]
+
+
 def _with_products(truth: dict) -> dict:
     """Add the products ``p = K·µ``... that the model reports."""
     out = dict(truth)
@@ -273,11 +283,14 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
     params = {n: truth.get(n, 0.0) for n in PARAMETERS}
     if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
         params["c_rh"] = truth.get("c_rh_s", 0.0)
-    # seed: the F_min level's noise (sigma_f_min, drawn inside simulate) must differ
-    # from one simulation to the next
-    table = simulate(_KIND[design.kind][0], design.frame, params=params, noise_rel=0.0,
+    scene, column, kind, sigma_name = _KIND[design.kind]
+    # seed: the F_min level's noise (sigma_f_min, drawn inside simulate) and the slider's
+    # strength scatter must differ from one simulation to the next
+    table = simulate(scene, design.frame, params=params,
+                     noise_rel=truth[sigma_name] if kind == "strength" else 0.0,
                      seed=int(rng.integers(2**31)), constants=constants)
-    _, column, kind, sigma_name = _KIND[design.kind]
+    if kind == "strength":
+        return table
     z = rng.standard_normal(len(table))
     sigma = truth[sigma_name]
     exact = table[column].to_numpy(dtype=float)
@@ -422,6 +435,7 @@ def simulate_once(task: Task) -> dict:
         record["timing"] = {"wall_s": time.perf_counter() - start}
         return record
     truth = _with_products(truth)
+    names = _ranked(names)
     record["truth"] = {n: truth[n] for n in names}
     record["rank"] = {n: int(np.sum(draws[n][::thin][:task.rank_draws] < truth[n]))
                       for n in names}
@@ -643,7 +657,7 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     names = scene_designs(scene)
     _, bundled = _bundled(names)
     bundled_spec = build_model(bundled, priors=dict(priors or {}), constants=constants or PAPER)
-    reported = bundled_spec.parameters
+    reported = _ranked(bundled_spec.parameters)
     # Truths are drawn from the priors the fits use: the model's own rules (with a static
     # Janssen file K is counted once, under the weak prior) and the user's overrides.
     # Drawn from the default narrow K prior and fitted under the weak one, static_janssen

@@ -134,11 +134,12 @@ def test_replicate_noise_null_rate_and_power():
 
 
 def test_rows_past_the_transition_are_predicted_as_the_likelihood_predicts_them():
-    """A stick-slip row whose draws leave it no root (a slider's loading that starts
-    above F_N µs0, as 6 of the 110 cycles of the real k = 168 record read from
-    ``janssen events``) is predicted by the likelihood's continued stick time, not
-    left out: a NaN location made the residual and scatter checks inapplicable
-    ("residuals not finite") and the verdict said the model fits."""
+    """A slider's stick-slip row whose draws leave its loading no root (a loading that
+    starts above F_N µs0, as 6 of the 110 cycles of the real k = 168 record read from
+    ``janssen events``) is predicted as the likelihood predicts it, not left out: a NaN
+    location made the residual and scatter checks inapplicable ("residuals not finite")
+    and the verdict said the model fits. The likelihood's centre is the log strength at
+    the row's observed stick time, log(F_N µs((F_max − F_min)/(kV))), on both sides."""
     import pandas as pd
     import xarray as xr
     from janssen.models import PAPER
@@ -156,9 +157,11 @@ def test_rows_past_the_transition_are_predicted_as_the_likelihood_predicts_them(
                            constants=PAPER, parameters=list(posterior.data_vars))
     loc = ad.block_predictions(spec, posterior)["obs_slider_stickslip"]["loc"]
     assert np.all(np.isfinite(loc)), f"{np.sum(~np.isfinite(loc))} locations not finite"
-    t, regime = slider_continued_rows(1100.0, fmin, 0.3, mu0.T, beta.T, 168.0)
+    _, regime = slider_continued_rows(1100.0, fmin, 0.3, mu0.T, beta.T, 168.0)
     assert np.any(regime != 0) and np.any(regime == 0), "want rows on both sides"
-    np.testing.assert_allclose(loc, np.log(fmin + 168.0 * 1100.0 * 1e-6 * t), rtol=1e-14)
+    t_obs = 0.01 / (168.0 * 1100.0 * 1e-6)
+    np.testing.assert_allclose(loc, np.log(0.3 * (mu0.T + beta.T * np.log10(t_obs)))
+                               * np.ones(len(fmin)), rtol=1e-14)
     report, _ = ad.assess(spec, posterior)
     inapplicable = {k: c["note"] for k, c in report["checks"].items() if c["ok"] is None}
     assert "residual_structure" not in inapplicable and "noise" not in inapplicable, \

@@ -10,7 +10,12 @@ What these tests prove:
   the event detector and fitted jointly (~60 s: two traces, NUTS 2 × 400 draws);
 - the real k = 168 N/m record (data/real/) is fitted end to end from its CSV through the
   command line, the scene is named by ``janssen check``, and the adequacy check passes
-  for the slider scene; the near-inertial k = 1002 N/m record is refused with a reason.
+  for the slider scene; its default fit mixes (the seed where the root-based likelihood
+  did not); the near-inertial k = 1002 N/m record is refused with a reason;
+- the strength-scatter likelihood is the density of what ``janssen simulate`` draws
+  (ε/σ normal, and log F_max's histogram with the Jacobian, near the tangency too); the
+  Jacobian is 0 at βs = 0, −∞ off the slip branch without NaN gradients, and its
+  gradient equals finite differences.
 """
 
 import json
@@ -214,6 +219,19 @@ def test_real_record_fitted_end_to_end_as_a_slider(capsys, tmp_path):
     assert checks["outliers"]["statistic"] <= 2, checks["outliers"]["note"]
 
 
+def test_real_record_mixes_at_the_default_budget(capsys):
+    """The default fit of the k = 168 record at seed 1, where the likelihood that
+    scattered F_max about the root of g (its slope in µs0 spiking at the cycles near
+    their tangency) left NUTS at min bulk ESS 51 and R-hat 1.05 ("diagnostics FAILED"):
+    the strength-scatter likelihood solves no root and mixes (633 at seeds 0–1)."""
+    status = cli.main(["fit", str(_real(K168)), "--set", f"normal_load_N={REAL_LOAD_N}",
+                       "--set", "stiffness_N_m=168", "--seed", "1", "--json"])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    d = json.loads(out.out)["diagnostics"]
+    assert d["ok"] and d["min_ess_bulk"] >= 400 and d["max_r_hat"] <= 1.01, d
+
+
 def test_near_inertial_record_is_refused_with_a_reason(capsys):
     path = _real(K1002)
     status = cli.main(["fit", str(path), "--set", f"normal_load_N={REAL_LOAD_N}",
@@ -350,3 +368,99 @@ def test_a_slider_table_fit_draws_its_cycles_and_strength_law(capsys, tmp_path):
     image = imread(out / "slider_stickslip.png")
     assert image.shape[1] > 1.5 * image.shape[0], f"not two panels side by side: {image.shape}"
     assert image[..., :3].std() > 0.05, "an empty figure"
+
+
+# --------------------------------------------------------------------------- the likelihood
+
+
+def _simulated_cycles(n, *, mu0, beta, sigma, fmin, seed):
+    """``n`` cycles of one design row from ``janssen simulate``'s strength scatter."""
+    from janssen.inference.simulation import simulate
+
+    design = pd.DataFrame({"velocity_um_s": [1100.0] * n, "force_min_N": fmin,
+                           "stiffness_N_m": 168.0, "normal_load_N": 0.3})
+    table = simulate("slider_stickslip", design, params={"mu_s0_slider": mu0,
+                                                         "beta_s_slider": beta},
+                     noise_rel=sigma, seed=seed)
+    return table[table["regime"] == "stick-slip"]
+
+
+@pytest.mark.parametrize("fmin", [0.09, 0.104])  # far from, and near, the tangency
+def test_the_likelihood_is_the_density_of_what_simulate_draws(fmin):
+    """``janssen simulate`` scatters the strength (ε ~ N(0, σ)) and solves the root; the
+    likelihood reads ε = log F_max − log(F_N µs(t_obs)) back and multiplies by the
+    Jacobian. So ε/σ of simulated cycles is N(0, 1) (a KS test), and the histogram of
+    log F_max follows φ(ε(y)/σ)/σ · J(y) (a χ² test: a missing or wrong Jacobian fails
+    it; at F_min = 0.104 N the cycles start 3 % below F_N µs at the peak of g, where
+    the Jacobian ranges 0.3–0.99)."""
+    from janssen.models.stick import slider_log_jacobian, slider_log_strength
+    from scipy import stats
+
+    mu0, beta, sigma = 0.36, 0.005, 0.02
+    cycles = _simulated_cycles(40000, mu0=mu0, beta=beta, sigma=sigma, fmin=fmin, seed=3)
+    fmax = cycles["force_max_N"].to_numpy()
+    t = (fmax - fmin) / (168.0 * 1100e-6)
+    eps = np.log(fmax) - slider_log_strength(t, normal_load_N=0.3, mu_s0=mu0, beta_s=beta)
+    # rows that did not slip (ε below the tangency's) are left out by simulate as steady
+    eps_min = eps.min()
+    ks = stats.kstest(eps / sigma, lambda z: (stats.norm.cdf(z) - stats.norm.cdf(
+        eps_min / sigma)) / stats.norm.sf(eps_min / sigma))
+    assert ks.pvalue > 1e-3, f"ε/σ of simulated cycles not N(0, 1): KS p = {ks.pvalue:.2g}"
+    y = np.log(fmax)
+    edges = np.quantile(y, np.linspace(0, 1, 31))
+    grid = np.linspace(edges[0], edges[-1], 30001)
+    f_grid = np.exp(grid)
+    t_grid = (f_grid - fmin) / (168.0 * 1100e-6)
+    eps_grid = grid - slider_log_strength(t_grid, normal_load_N=0.3, mu_s0=mu0, beta_s=beta)
+    density = stats.norm.pdf(eps_grid, scale=sigma) * np.exp(
+        slider_log_jacobian(t_grid, f_grid / (f_grid - fmin), mu_s0=mu0, beta_s=beta))
+    mass = np.array([np.trapezoid(density[(grid >= a) & (grid <= b)],
+                                  grid[(grid >= a) & (grid <= b)])
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    expected = len(y) * mass / mass.sum()
+    observed = np.histogram(y, edges)[0]
+    chi2 = float(np.sum((observed - expected) ** 2 / expected))
+    p = stats.chi2.sf(chi2, len(observed) - 1)
+    assert p > 1e-3, (f"F_min {fmin}: log F_max histogram off the likelihood's density, "
+                      f"χ² = {chi2:.1f} on {len(observed) - 1} dof (p = {p:.2g})")
+    if fmin > 0.1:
+        J = np.exp(slider_log_jacobian(t, fmax / (fmax - fmin), mu_s0=mu0, beta_s=beta))
+        assert J.min() < 0.5, f"the near-tangent row should test the Jacobian: min J {J.min()}"
+
+
+def test_the_jacobian_at_its_edges_and_its_gradient():
+    """log J = log(1 − βs r/(ln10 µs(t))): 0 at βs = 0, −∞ off the slip branch (x ≥ 1,
+    or µs(t) ≤ 0) with a finite gradient on the branch next to it (no NaN leaks from
+    the other side of the where), NumPy equal to PyTensor, and the gradient equal to
+    finite differences."""
+    import pytensor
+    import pytensor.tensor as pt
+    from janssen.models.stick import slider_log_jacobian
+
+    t, r = np.array([1e-3, 0.1, 1.0, 1e4]), np.array([50.0, 10.0, 2.0, 1.0001])
+    assert np.all(slider_log_jacobian(t, r, mu_s0=0.36, beta_s=0.0) == 0.0)
+    # x = βs r / (ln10 (µs0 + βs log10 t)) = 1 at βs = ln10 µs0 / (r − ln10 log10 t): the
+    # first row's edge, approached from just below and above
+    edge = math.log(10) * 0.36 / (50.0 - math.log(10) * math.log10(1e-3))
+    below = slider_log_jacobian(1e-3, 50.0, mu_s0=0.36, beta_s=edge * (1 - 1e-9))
+    above = slider_log_jacobian(1e-3, 50.0, mu_s0=0.36, beta_s=edge * (1 + 1e-9))
+    assert np.isfinite(below) and below < -15 and above == -np.inf, (below, above)
+    # µs(t) ≤ 0: µs0 = 0.01, βs = 0.01 at t = 1 ms gives µs = −0.02
+    assert slider_log_jacobian(1e-3, 2.0, mu_s0=0.01, beta_s=0.01) == -np.inf
+    mu0, beta = pt.dscalar("mu0"), pt.dscalar("beta")
+    out = slider_log_jacobian(t, r, mu_s0=mu0, beta_s=beta).sum()
+    f = pytensor.function([mu0, beta], [out, *pt.grad(out, [mu0, beta])])
+    for point in [(0.36, 0.004), (0.36, 0.0), (0.5, 0.02)]:
+        value, *grad = f(*point)
+        np.testing.assert_allclose(value, slider_log_jacobian(t, r, mu_s0=point[0],
+                                                              beta_s=point[1]).sum(),
+                                   rtol=1e-13)
+        for i, h in enumerate((1e-7, 1e-9)):
+            up, down = list(point), list(point)
+            up[i] += h
+            down[i] -= h
+            fd = (f(*up)[0] - f(*down)[0]) / (2 * h)
+            assert abs(grad[i] - fd) <= 1e-5 * max(1.0, abs(fd)), (point, i, grad[i], fd)
+    # one row off the branch: the sum is −∞ and the gradient has no NaN
+    value, *grad = f(0.36, 0.5)
+    assert value == -np.inf and np.all(np.isfinite(grad)), (value, grad)

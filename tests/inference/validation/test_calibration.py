@@ -366,7 +366,8 @@ def test_janssen_sbc_end_to_end(tmp_path):
     assert {p.name for p in out.iterdir()} == {"sbc.json", "simulations.csv", "sbc_ecdf.png"}
 
 
-FULL_SCENES = ["tripod", "column", "slider", "static_janssen", "static", "stickslip"]
+FULL_SCENES = ["tripod", "column", "slider", "static_janssen", "static", "stickslip",
+               "slider_stickslip"]
 
 
 @pytest.mark.slow
