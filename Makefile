@@ -42,6 +42,7 @@ test-slow: $(VENV)/.stamp-dev
 # unseen (a study that could not simulate, a seed whose premise had gone). Left to
 # `make test-slow`: the full gap confusion matrix (~10 min), the misfit-rate study of
 # the other scenes, nutpie (an optional extra) and the two xfail stability cases.
+# The full SBCs run 200 simulations each (test_full_sbc's docstring says why).
 # pytest exits 4 if a name below no longer matches a test (5 if none runs): CI fails.
 CI_SLOW := \
 	tests/inference/validation/test_calibration.py::test_full_sbc \

@@ -373,10 +373,17 @@ FULL_SCENES = ["tripod", "column", "slider", "static_janssen", "static", "sticks
 @pytest.mark.slow
 @pytest.mark.parametrize("scene", FULL_SCENES)
 def test_full_sbc(scene, tmp_path):
-    """100 simulations with NUTS (L = 99) on two workers: every parameter calibrated."""
-    result = cal.run_sbc(scene, sims=100, workers=2)
+    """200 simulations with NUTS (L = 99) on two workers: every parameter calibrated.
+
+    200, not 100: at 100 the slider's seed-0 datasets put mu_ref_slider's ECDF p at
+    0.065 (PyMC's sampler), 0.016 (ours) and 0.0026 (ours warm-started by the NumPy
+    BFGS, whose mode equals SciPy's to 1e-8), against 0.01/3: the same 100 datasets at
+    the Bonferroni edge, moved across it by the chains' last bits. Pooled over seeds
+    0–3 (400 simulations) the scene gives p = 0.13 (χ²) and 0.14 (KS), and seed 0 at
+    200 gives 0.074. More simulations also make a real miscalibration's p smaller."""
+    result = cal.run_sbc(scene, sims=200, workers=2)
     cal.write_sbc_outputs(result, tmp_path / scene)
-    assert result["completed"] >= 95, result["failed"]
+    assert result["completed"] >= 190, result["failed"]
     alpha = 0.01 / len(result["parameters"])
     for name, s in result["parameters"].items():
         assert s["p_value"] > alpha, f"{scene} {name}: ranks not uniform, p = {s['p_value']:.3g}"
