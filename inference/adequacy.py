@@ -71,7 +71,7 @@ import math
 import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic
 from janssen.models.model_builder import varies
-from janssen.models.scenes import previous_cycle, slider_loading_start
+from janssen.models.scenes import previous_cycle, slider_stick_times
 from janssen.models.stick import continued_rows, slider_log_strength
 
 from .kolmogorov import ks_uniform
@@ -220,17 +220,14 @@ def _stickslip_block(f, value, constants):
 def _slider_stickslip_block(f, value):
     mu0 = value("mu_s0_slider")[:, None]
     beta = np.maximum(value("beta_s_slider", 0.0)[:, None], 0.0)
-    v, k = f["velocity_um_s"].to_numpy(), f["stiffness_N_m"].to_numpy()
-    fmax, fmin = f["force_max_N"].to_numpy(), slider_loading_start(f)
     # The likelihood's centre (models.scene_stickslip.slider_stickslip): the log strength
     # at the observed stick time. y ↦ ε = y − loc is monotone on the slip branch, so the
     # Normal CDF here is the model's CDF of log F_max and the PIT is exact; the weights
     # 1/p(y | θ) leave out the change of variables' Jacobian, which moves little across
     # draws.
-    loc = slider_log_strength((fmax - fmin) / (k * v * 1e-6),
-                              normal_load_N=f["normal_load_N"].to_numpy(), mu_s0=mu0,
-                              beta_s=beta)
-    y = np.log(fmax)
+    loc = slider_log_strength(slider_stick_times(f), normal_load_N=f["normal_load_N"].to_numpy(),
+                              mu_s0=mu0, beta_s=beta)
+    y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
     sigma = value("sigma_slider_stickslip")[:, None] * np.ones(len(f))

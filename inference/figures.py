@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from janssen.models.constants import PAPER
 from janssen.models.friction import force_min_level, mu_static_aged
+from janssen.models.scene_stickslip import slider_stick_times
 
 from .events import reduce_trace
 from .loading import sniff_kind
@@ -205,8 +206,7 @@ def _slider_stickslip_figure(plt, tree, frame, ci_prob):
     ax_c.legend(fontsize=7)
 
     load = frame["normal_load_N"].to_numpy(float)
-    rate = (frame["stiffness_N_m"] * frame["velocity_um_s"] * 1e-6).to_numpy(float)
-    t = (f_max - frame["force_min_N"].to_numpy(float)) / rate
+    t = slider_stick_times(frame)
     ok = t > 0
     ax_t.plot(t[ok], f_max[ok] / load[ok], "o", ms=2.5, color=colors[0],
               label="F_max / F_N at the observed stick time")

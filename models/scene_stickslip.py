@@ -87,7 +87,8 @@ from .stick import slider_log_jacobian, slider_log_strength, slider_peak_gap
 __all__ = ["MIN_AR_CYCLES", "DEFAULT_HEIGHT_M", "stick_slip_mask", "known_force_min",
            "force_min_anchor_velocity", "stickslip_held", "slider_stickslip_held",
            "stickslip_initial", "slider_stickslip_initial", "column_stickslip",
-           "slider_stickslip", "slider_loading_start", "previous_cycle", "record_names"]
+           "slider_stickslip", "slider_loading_start", "slider_stick_times", "previous_cycle",
+           "record_names"]
 
 #: Fewest cycles of one record in time order for the slider's AR(1) scatter.
 MIN_AR_CYCLES = 10
@@ -198,8 +199,7 @@ def slider_stickslip_initial(frame) -> dict:
     # largest such βs leaves room for the chains' jitter of the start.
     rise = fmax - slider_loading_start(f)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = rise / (f["stiffness_N_m"].to_numpy() * f["velocity_um_s"].to_numpy() * 1e-6)
-        denominator = fmax / rise - math.log(10) * np.log10(t)
+        denominator = fmax / rise - math.log(10) * np.log10(slider_stick_times(f))
         limits = math.log(10) * mu0 / denominator[(rise > 0) & (denominator > 0)]
     beta = min(0.01, 0.25 * float(limits.min())) if limits.size else 0.01
     return {"mu_s0_slider": mu0, "beta_s_slider": beta}
@@ -432,8 +432,7 @@ def slider_stickslip(builder, datasets, held, observed):
         s = (f["force_max_sd_N"].to_numpy()[stick] / obs) if sigma is None else sigma
         # Values computed from the observations, as model data: a reused compiled model
         # (inference/reuse.py) swaps them in with the observations.
-        t_obs = _data_or_constant("slider_stick_time_s",
-                                  rise / (k[stick] * v[stick] * 1e-6))
+        t_obs = _data_or_constant("slider_stick_time_s", slider_stick_times(f[stick]))
         ratio = _data_or_constant("slider_force_ratio", obs / rise)
         m = slider_log_strength(t_obs, normal_load_N=fn[stick], mu_s0=mu0, beta_s=beta)
         y = np.log(obs)
@@ -485,6 +484,14 @@ def slider_loading_start(f):
     column fits a level).
     """
     return f["force_min_N"].to_numpy()
+
+
+def slider_stick_times(f):
+    """Each slider row's observed stick time ``(F_max − F_min)/(kV)`` [s], ``F_min`` its
+    loading start (:func:`slider_loading_start`): where the likelihood reads the
+    strength (:func:`slider_stickslip`)."""
+    rate = f["stiffness_N_m"].to_numpy(float) * f["velocity_um_s"].to_numpy(float) * 1e-6
+    return (f["force_max_N"].to_numpy(float) - slider_loading_start(f)) / rate
 
 
 def previous_cycle(f):
