@@ -70,6 +70,7 @@ import math
 
 import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic
+from janssen.models.friction import aging_rate_at, humidity_law_at, humidity_offset
 from janssen.models.model_builder import varies
 from janssen.models.scenes import previous_cycle, slider_stick_times
 from janssen.models.stick import continued_rows, slider_log_strength
@@ -188,14 +189,13 @@ def _slider_block(f, value, constants):
 
 def _stickslip_block(f, value, constants):
     K = value("K", 1.0)[:, None]
-    p_s0 = K * value("mu_s0")[:, None]
-    if "rh_pct" in f:
-        p_s0 = p_s0 + K * value("c_rh_s", 0.0)[:, None] * (f["rh_pct"].to_numpy()
-                                                            - constants.rh_ref_pct)
-    q_s = K * value("beta_s", 0.0)[:, None]
-    if "rh_pct" in f:
-        q_s = q_s + K * value("c_rh_beta_s", 0.0)[:, None] * (f["rh_pct"].to_numpy()
-                                                               - constants.rh_ref_pct)
+    # the scene's humidity laws (models.scene_stickslip), βs(RH) clipped at 0 as there
+    d_rh = humidity_offset(f["rh_pct"].to_numpy() if "rh_pct" in f else None,
+                           constants=constants)
+    p_s0 = humidity_law_at(d_rh, value=K * value("mu_s0")[:, None],
+                           c_rh=K * value("c_rh_s", 0.0)[:, None])
+    q_s = aging_rate_at(d_rh, value=K * value("beta_s", 0.0)[:, None],
+                        c_rh=K * value("c_rh_beta_s", 0.0)[:, None])
     v = f["velocity_um_s"].to_numpy()
     # the fitted F_min level (models.scene_stickslip), not the rows' observed F_min
     fmin = value("f_min")[:, None] + value("f_min_slope", 0.0)[:, None] * np.log10(
@@ -209,7 +209,7 @@ def _stickslip_block(f, value, constants):
     t, _, _ = continued_rows(np.broadcast_to(v, shape), np.broadcast_to(fmin, shape),
                              np.broadcast_to(f["height_m"].to_numpy(), shape),
                              np.broadcast_to(p_s0, shape),
-                             np.broadcast_to(np.maximum(q_s, 0.0), shape), constants)
+                             np.broadcast_to(q_s, shape), constants)
     loc = np.log(fmin + constants.stiffness_N_m * v * 1e-6 * t)
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:

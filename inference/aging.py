@@ -14,6 +14,7 @@ import math
 import numpy as np
 from janssen.models.friction import (
     aging_exponent_of_product,
+    aging_rate_at,
     force_min_level,
     humidity_law_at,
     humidity_offset,
@@ -157,9 +158,11 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
     data = rows.get("stickslip", {})
     rh = float(np.median(data["rh_pct"])) if data.get("rh_pct", np.empty(0)).size else None
     d_rh = humidity_offset(rh, constants=constants)
-    # K·µs0 and K·βs at the rows' RH (the scene's humidity terms, models/scene_stickslip.py).
+    at_rh = {} if rh is None else {"rh_pct": rh}  # RH = 0 % (dry) is a condition too
+    # K·µs0 and K·βs at the rows' RH: the scene's own humidity laws (models/scene_stickslip.py),
+    # the aging rate's clipped at 0 as the likelihood clips it.
     p_s0 = humidity_law_at(d_rh, value=values["p_s0"], c_rh=values.get("q_rh_s", 0.0))
-    q_s = humidity_law_at(d_rh, value=values["q_s"], c_rh=values.get("q_rh_beta_s", 0.0))
+    q_s = aging_rate_at(d_rh, value=values["q_s"], c_rh=values.get("q_rh_beta_s", 0.0))
     alpha = aging_exponent_of_product(height, q_s, constants.radius_m)
     out["alpha"] = {**draw_summary(alpha, ci_prob),
                     "conditions": {"height_m": height},
@@ -171,7 +174,7 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
         local = local_aging_exponent(height_m=height,
                                      p_s=mu_static_aged(t, mu_s0=p_s0, beta_s=q_s),
                                      q_s=q_s, constants=constants)
-        where = {"height_m": height, "stick_time_s": t, **({"rh_pct": rh} if rh else {})}
+        where = {"height_m": height, "stick_time_s": t, **at_rh}
         out["alpha_local"] = {**draw_summary(local, ci_prob), "conditions": where,
                               "note": f"d ln S / d ln t at H = {1e3 * height:.4g} mm, "
                                       f"t = {t:.3g} s (the rows' median stick time)"}
@@ -187,7 +190,7 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
             k: None for k in ("mean", "sd", "ci_low", "ci_high")}
         out["v_c_um_s"] = {**summary, "label": VC_LABEL,
                            "bracketed": float(found.mean()),
-                           "conditions": {"height_m": height, **({"rh_pct": rh} if rh else {})},
+                           "conditions": {"height_m": height, **at_rh},
                            "note": f"{VC_LABEL} of the model's tangency (max g = 0); "
                                    f"{f_min_text}; bracketed in {found.mean():.0%} of "
                                    "the draws"}

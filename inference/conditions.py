@@ -17,7 +17,13 @@ plain arrays and frames; :mod:`.fitting` wires them in (:func:`report`).
 import math
 
 import numpy as np
-from janssen.models.friction import mu_dynamic, mu_static_aged
+from janssen.models.friction import (
+    aging_rate_at,
+    humidity_law_at,
+    humidity_offset,
+    mu_dynamic,
+    mu_static_aged,
+)
 from janssen.models.scenes import PRODUCTS
 
 from .aging import derived_quantities
@@ -329,7 +335,7 @@ def quantities_at(conditions, values, rows, constants) -> tuple:
 
     v, rh = conditions.get("velocity_um_s"), conditions.get("rh_pct")
     t = conditions.get("stick_time_s")
-    d_rh = 0.0 if rh is None else rh - constants.rh_ref_pct
+    d_rh = humidity_offset(rh, constants=constants)
     if "mu_d_ref" in values and reach("mu_d", *LEVELS["mu_d_ref"]):
         # Without b the level is at the data's velocity, which reach() has matched
         # to v: the law's velocity term is then b = 0 times a log of V/V_ref.
@@ -347,11 +353,13 @@ def quantities_at(conditions, values, rows, constants) -> tuple:
             b=values.get("b_slider", 0.0), c_rh=values.get("c_rh_slider", 0.0),
             constants=constants)
     if "mu_s0" in values and reach("mu_s", *LEVELS["mu_s0"]):
-        # µs0 and βs at RH: the scene's humidity terms (models/scene_stickslip.py).
+        # µs0 and βs at RH: the scene's own humidity laws (models/scene_stickslip.py),
+        # βs clipped at 0 as the likelihood clips it.
         mu = mu_static_aged(t if t is not None else 1.0,
-                            mu_s0=values["mu_s0"] + values.get("c_rh_s", 0.0) * d_rh,
-                            beta_s=values.get("beta_s", 0.0)
-                            + values.get("c_rh_beta_s", 0.0) * d_rh)
+                            mu_s0=humidity_law_at(d_rh, value=values["mu_s0"],
+                                                  c_rh=values.get("c_rh_s", 0.0)),
+                            beta_s=aging_rate_at(d_rh, value=values.get("beta_s", 0.0),
+                                                 c_rh=values.get("c_rh_beta_s", 0.0)))
         out["mu_s"] = mu
         if "K" in values:
             out["p_s"] = values["K"] * mu

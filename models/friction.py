@@ -7,6 +7,7 @@ Logs are base 10: the paper's ``α = 2·log(e)·H·K·βs/R`` implies it::
     µs        = tan θ                             tripod on a tilted plate
     α         = 2·log10(e)·H·K·βs / R             effective power law S ∝ t^α
     x(RH)     = x + c_rh·(RH − RH_ref)            humidity on µs0 and on βs
+    βs(RH)    = max(βs + c_rh_βs·(RH − RH_ref), 0)  aging never weakens
     F_min(V)  = f_min + f_min_slope·log10(V/V_ref)  force after a slip [N]
 
 All functions run on NumPy and PyTensor inputs and broadcast.
@@ -20,7 +21,7 @@ from .constants import PAPER, Constants
 __all__ = ["mu_dynamic", "mu_dynamic_at", "velocity_decades", "humidity_offset",
            "mu_static_aged",
            "aging_exponent", "aging_exponent_of_product", "mu_from_tilt", "humidity_law",
-           "humidity_law_at", "force_min_level", "force_min_at"]
+           "humidity_law_at", "aging_rate_at", "force_min_level", "force_min_at"]
 
 LOG10_E = math.log10(math.e)
 
@@ -169,6 +170,30 @@ def humidity_law_at(rh_offset, *, value, c_rh):
     writing of :func:`humidity_law`, which the stick-slip likelihood calls with its rows'
     offsets as data."""
     return value + c_rh * rh_offset
+
+
+def aging_rate_at(rh_offset, *, value, c_rh):
+    """The aging rate at a humidity, ``βs(RH) = max(βs + c_rh_βs·ΔRH, 0)`` [per decade].
+
+    The one writing of the aging rate's humidity law: the stick-slip likelihood
+    (:mod:`.scene_stickslip`) and every quantity reported from its posterior (``--at``,
+    α, its local exponent and ``V_c``) call it, so that they describe the model that
+    was fitted. A linear slope would make aging negative (the strength falling with
+    the stick time) beyond some RH; the model has no such rows, it gives them no
+    aging. ``value`` and ``c_rh`` may be ``βs`` and its slope or the products
+    ``K·βs`` and ``K·c_rh_βs`` (``K > 0`` commutes with the clip).
+
+    Parameters
+    ----------
+    rh_offset : float, array_like or TensorVariable
+        ``ΔRH = RH − RH_ref`` [%] (:func:`humidity_offset`).
+    value : float, array_like or TensorVariable
+        ``βs`` (or ``K·βs``) at ``RH_ref`` [-], non-negative.
+    c_rh : float, array_like or TensorVariable
+        Its humidity slope [1/%].
+    """
+    xp = namespace(rh_offset, value, c_rh)
+    return xp.maximum(humidity_law_at(rh_offset, value=value, c_rh=c_rh), 0.0)
 
 
 def force_min_level(velocity_um_s, *, f_min, f_min_slope=0.0, constants: Constants = PAPER):

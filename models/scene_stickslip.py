@@ -74,6 +74,7 @@ import numpy as np
 
 from .friction import (
     aging_exponent_of_product,
+    aging_rate_at,
     force_min_at,
     humidity_law_at,
     humidity_offset,
@@ -269,8 +270,7 @@ def _aging_products(builder, frame, held, constants):
     if "c_rh_beta_s" in held:
         # βs(RH) ≥ 0: a row the slope would give negative aging has none (the data keep
         # every row's βs positive; the clip only guards the solver during warm-up).
-        q_s = pt.maximum(humidity_law_at(d_rh, value=q_ref,
-                                         c_rh=builder.times_k("c_rh_beta_s")), 0.0)
+        q_s = aging_rate_at(d_rh, value=q_ref, c_rh=builder.times_k("c_rh_beta_s"))
     return p_s0 * pt.ones(n), q_s * pt.ones(n), q_ref
 
 

@@ -210,6 +210,55 @@ def test_mu_s_at_a_stick_time():
     assert abs(got["p_s"][0] - 1.08 * 0.179) < 1e-15
 
 
+#: βs = 0.018 at RH_ref = 40 % with a humidity slope of 0.001 per %: the linear law
+#: gives βs(RH 0 %) = 0.018 − 0.040 = −0.022, which the model clips to 0
+#: (models.friction.aging_rate_at, the stick-slip likelihood's βs(RH)).
+BETA_S, C_RH_BETA_S = 0.018, 0.001
+
+
+def test_mu_s_at_a_humidity_where_the_slope_would_make_aging_negative_has_none():
+    frame = pd.DataFrame({"velocity_um_s": [0.1, 1.0], "force_min_N": 6.0,
+                          "force_max_N": 7.0, "t_stick_s": [300.0, 30.0],
+                          "rh_pct": [10.0, 60.0]})
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    values = {"K": np.full(2, 1.08), "mu_s0": np.full(2, 0.125), "beta_s": np.full(2, BETA_S),
+              "c_rh_s": np.zeros(2), "c_rh_beta_s": np.full(2, C_RH_BETA_S)}
+    got, missing = quantities_at({"stick_time_s": 1000.0, "rh_pct": 0.0}, values, rows, PAPER)
+    assert not missing, missing
+    # βs(0 %) clipped to 0: µs(1000 s) = µs0, not 0.125 − 3 × 0.022 = 0.059
+    assert got["mu_s"][0] == 0.125, got["mu_s"]
+    # where the law stays positive it is the linear one: βs(60 %) = 0.038
+    got, _ = quantities_at({"stick_time_s": 1000.0, "rh_pct": 60.0}, values, rows, PAPER)
+    assert got["mu_s"][0] == pytest.approx(0.125 + 3 * 0.038, rel=1e-14), got["mu_s"]
+
+
+def test_derived_aging_at_a_dry_rh_is_clipped():
+    """At the rows' RH = 0 % the aging rate is clipped: α = 0, not the linear law's −0.18."""
+    frame = stickslip_frame().assign(rh_pct=0.0)
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    values = {"p_s0": np.full(4, P_S0), "q_s": np.full(4, 1.08 * BETA_S),
+              "q_rh_beta_s": np.full(4, 1.08 * C_RH_BETA_S)}
+    got = derived_quantities(values, rows, frame, PAPER, 0.94)
+    assert got["alpha"]["mean"] == 0.0, got["alpha"]
+    assert got["alpha_local"]["mean"] == 0.0, got["alpha_local"]
+    # Without aging the strength S(1 s) = 7.06 N does not grow and the load from 6.5 N
+    # reaches it at every velocity: the model sticks everywhere, no V_c in any draw.
+    assert got["v_c_um_s"]["bracketed"] == 0.0 and got["v_c_um_s"]["mean"] is None, \
+        got["v_c_um_s"]
+
+
+def test_derived_quantities_name_a_dry_rh_of_0():
+    """RH = 0 % (a dry run) is a condition, named as any other, not a missing one."""
+    frame = stickslip_frame().assign(rh_pct=0.0)
+    rows = row_values({"stickslip": frame}, stiffness_N_m=PAPER.stiffness_N_m)
+    got = derived_quantities({"p_s0": np.full(4, P_S0), "q_s": np.full(4, Q_S)}, rows, frame,
+                             PAPER, 0.94)
+    assert got["alpha_local"]["conditions"] == {"height_m": HEIGHT_M, "stick_time_s": 27.5,
+                                                "rh_pct": 0.0}, got["alpha_local"]
+    assert got["v_c_um_s"]["conditions"] == {"height_m": HEIGHT_M, "rh_pct": 0.0}, \
+        got["v_c_um_s"]
+
+
 # --- the local aging exponent --------------------------------------------------
 
 
