@@ -169,7 +169,10 @@ RATIONALE = {
     "mu_ref_slider": "positive, weakly informative",
     "b_slider": "slider velocity strengthening (paper: 0.027)",
     "c_rh_slider": "slider humidity slope per % RH",
-    "mu_s_static": "positive; tripod µs = 0.170 ± 0.005",
+    "mu_s_static": "positive, weak: sd 0.1 about the paper's tripod µs = 0.170 (± 0.005, "
+                   "20× narrower), so that a tripod's angles decide µs and the paper's "
+                   "own tripod is not counted again (as K is counted once); the bundled "
+                   "tripod.csv gives sd 0.001",
     "mu_s0_slider": "slider on a spring, µs at 1 s; positive, weakly informative around "
                     "paper-on-paper µs ≈ 0.3–0.6 (a rough range, Heslot et al. 1994)",
     "beta_s_slider": "slider aging per decade, positive; paper-on-paper ≈ 0.01–0.05 "

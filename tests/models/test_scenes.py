@@ -7,6 +7,7 @@ import pytest
 from helpers import datasets as sd
 from janssen.data import DATA_DIR
 from janssen.inference.loading import load_dataset, load_datasets
+from janssen.models.priors import DEFAULT_PRIORS, RATIONALE
 from janssen.models.scenes import build_model, held_parameters
 
 
@@ -44,6 +45,14 @@ def test_tripod_alone_has_no_K_and_static_janssen_brings_it(tmp_path):
     assert held([sd.tripod(tmp_path)]) == ["mu_s_static", "sigma_tilt"]
     both = held([sd.tripod(tmp_path), sd.static_janssen(tmp_path)])
     assert both[0] == "K" and "mu_s_static" in both and "sigma_static" in both
+
+
+def test_mu_s_static_prior_is_described_as_the_weak_prior_it_is():
+    """The rationale printed by janssen check gave the paper's ± 0.005 as if it were the
+    prior; the prior's sd is 0.1 (weak: the tripod data decide, DESIGN.md §4)."""
+    sigma = DEFAULT_PRIORS["mu_s_static"].args["sigma"]
+    text = RATIONALE["mu_s_static"]
+    assert f"sd {sigma:g}" in text and "weak" in text, (sigma, text)
 
 
 def test_joint_fit_shares_one_K(tmp_path):
