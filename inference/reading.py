@@ -6,8 +6,10 @@ DESIGN.md §3. Everything a file may hold is in three tables of this module:
   required and optional columns, the defaults of the optional ones, the
   columns whose empty cells are missing samples); a new kind of experiment is
   one entry;
-- :data:`CELL_RULES`, the rules every cell of a column obeys (sign, range,
-  plausible units), the same for a measurement, a trace and a design;
+- :data:`CELL_RULES`, the rules every cell of a column obeys (sign, range), and
+  :data:`PLAUSIBLE`, the magnitudes beyond which a value is a unit mistake (the
+  message says what it would be in each other unit that makes it plausible), the
+  same for a measurement, a trace and a design, whatever unit the header writes;
 - :data:`ALIASES`, other spellings of a column that say the same thing
   (``rh_pct_dry``: percent, even when every value is at most 1 %).
 
@@ -48,6 +50,7 @@ measures it.
 """
 
 import csv
+import dataclasses
 import difflib
 import io
 import math
@@ -64,7 +67,8 @@ from .errors import InputError
 
 __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLUMNS",
            "TEXT_COLUMNS", "KNOWN_COLUMNS", "WRITTEN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES",
-           "Table", "read_table", "check_cells", "parse_numbers"]
+           "PLAUSIBLE", "Plausible", "Table", "read_table", "check_cells",
+           "plausibility_error", "parse_numbers"]
 
 SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
@@ -241,37 +245,24 @@ NEAR_MISS_RATIO = 0.75
 # ------------------------------------------------------------------ cell rules
 
 def _force_rules(what="force"):
-    return [(lambda v: v <= 0, what + " {v:g} N is not positive"),
-            (lambda v: np.abs(v) > 1e4,
-             what + " {v:g} N is implausibly large: looks like millinewtons, expected newtons")]
+    return [(lambda v: v <= 0, what + " {v:g} N is not positive")]
 
 
 _POSITIVE_SD = [(lambda v: v <= 0, "standard deviation {v:g} N is not positive")]
 
 #: Per-cell rules of each column, applied to finite values in this order:
-#: ``(bad(values) -> bool array, message)``. The plausible ranges catch a
-#: unit mistake (metres in a mm column, nm/s in a µm/s column), not physics:
-#: the paper's velocities span 5 nm/s to 100 µm/s, heights 1–20 cm.
+#: ``(bad(values) -> bool array, message)``: sign and range, physics not units
+#: (the plausible magnitudes, which catch a unit mistake, are :data:`PLAUSIBLE`).
 CELL_RULES = {
-    "height_mm": [
-        (lambda v: v <= 0, "height {v:g} mm is not positive"),
-        (lambda v: v < 1, "height {v:g} mm is implausibly small: looks like metres, "
-                          "expected millimetres"),
-        (lambda v: v > 5000, "height {v:g} mm is implausibly large: looks like micrometres, "
-                             "expected millimetres")],
+    "height_mm": [(lambda v: v <= 0, "height {v:g} mm is not positive")],
     "force_N": _force_rules(),
     "force_max_N": _force_rules(),
     "force_min_N": _force_rules(),
     "friction_force_N": _force_rules(),
     "normal_force_N": _force_rules(),
-    "force_sd_N": _POSITIVE_SD + _force_rules()[1:],
-    "force_max_sd_N": _POSITIVE_SD + _force_rules()[1:],
-    "velocity_um_s": [
-        (lambda v: v <= 0, "velocity {v:g} µm/s is not positive"),
-        (lambda v: v < 1e-4, "velocity {v:g} µm/s is implausibly slow (below 0.1 nm/s): "
-                             "looks like metres per second, expected µm/s"),
-        (lambda v: v > 1e5, "velocity {v:g} µm/s is implausibly fast (over 10 cm/s): "
-                            "looks like nm/s, expected µm/s")],
+    "force_sd_N": _POSITIVE_SD,
+    "force_max_sd_N": _POSITIVE_SD,
+    "velocity_um_s": [(lambda v: v <= 0, "velocity {v:g} µm/s is not positive")],
     "rh_pct": [(lambda v: (v < 0) | (v > 100),
                 "relative humidity {v:g} % is outside [0, 100]")],
     "direction": [(lambda v: (v != 1) & (v != -1), "direction {v:g} is not +1 or -1")],
@@ -288,12 +279,137 @@ CELL_RULES = {
     "normal_load_N": _force_rules("normal load"),
 }
 
+
+@dataclass(frozen=True)
+class Plausible:
+    """The magnitudes a quantity can take, in its column's own unit.
+
+    A value outside them is a unit mistake rather than physics, and the message
+    says what the value would be in each other unit of the column's family
+    (:data:`UNIT_FACTORS`) that puts it inside, naming all of them when several do
+    (it does not guess which was meant). The range is the same whatever unit the
+    header writes: ``height_m`` 9 is a 9 m column, ``height_mm`` 9000 too.
+
+    Attributes
+    ----------
+    quantity : str
+        The quantity in words, for the message.
+    low, high : float
+        The range, in the column's own unit (``low`` 0: no lower bound).
+    small, large : str
+        Why a value below ``low`` or above ``high`` is not one.
+    """
+
+    quantity: str
+    low: float
+    high: float
+    small: str = ""
+    large: str = ""
+
+
+_FORCE = Plausible("force", 0.0, 1e4, large="implausibly large (over 10 kN, beyond the "
+                                              "force probes of these experiments)")
+
+#: Plausible magnitudes of each column (:class:`Plausible`). Heights: from one bead
+#: diameter (1.58 mm in the paper; 1 mm) to 50 m, a tall silo (industrial silos stand
+#: a few tens of metres; Janssen's law was made for them): the physics holds there
+#: (x = 2KµH/R ~ 10³ in an 18 mm tube, log exprel stays exact to 10⁴), and 77000 in
+#: height_mm (77 mm in µm) is still caught. Velocities: 0.1 nm/s (slower than any
+#: drive of these experiments, 5 nm/s) to 10 cm/s (inertial flow, not the
+#: quasi-static friction these models describe). Forces: up to 10 kN, beyond the
+#: force probes of the column, the slider and the tripod (the paper's are ~1–20 N),
+#: so that millinewtons written as newtons are caught down to 10 N.
+PLAUSIBLE = {
+    "height_mm": Plausible("height", 1.0, 5e4,
+                           small="implausibly small (under 1 mm, less than a bead: not a "
+                                 "column)",
+                           large="implausibly large (over 50 m, taller than a silo)"),
+    "velocity_um_s": Plausible("velocity", 1e-4, 1e5,
+                               small="implausibly slow (below 0.1 nm/s)",
+                               large="implausibly fast (over 10 cm/s)"),
+    **dict.fromkeys(("force_N", "force_max_N", "force_min_N", "friction_force_N",
+                     "normal_force_N", "force_sd_N", "force_max_sd_N"), _FORCE),
+    "normal_load_N": dataclasses.replace(_FORCE, quantity="normal load"),
+}
+
+#: The units of each family: ``(symbol, factor to the family's own unit, name in
+#: words, shown)``; a value is shown in the first unit marked ``shown`` in which it is
+#: at least 1 (``77 mm``, ``9 m``, not ``7.7 cm``).
+_UNITS = {
+    "mm": (("m", 1e3, "metres", True), ("cm", 10.0, "centimetres", False),
+           ("mm", 1.0, "millimetres", True), ("µm", 1e-3, "micrometres", True),
+           ("nm", 1e-6, "nanometres", True)),
+    "N": (("kN", 1e3, "kilonewtons", True), ("N", 1.0, "newtons", True),
+          ("mN", 1e-3, "millinewtons", True), ("µN", 1e-6, "micronewtons", True)),
+    "um_s": (("m/s", 1e6, "metres per second", True), ("mm/s", 1e3, "mm/s", True),
+             ("µm/s", 1.0, "µm/s", True), ("nm/s", 1e-3, "nm/s", True)),
+}
+
+
+def _own_unit(name):
+    """The family (:data:`UNIT_FACTORS` key) of a canonical column name."""
+    return next(u for u in sorted(UNIT_FACTORS, key=len, reverse=True)
+                if name.endswith("_" + u))
+
+
+def _header_unit(unit):
+    """A unit's spelling in a header (``µm`` → ``um``, ``m/s`` → ``m_s``)."""
+    return unit.replace("µ", "u").replace("/", "_")
+
+
+def _shown(value, own):
+    """``value`` [own unit] in the first shown unit of :data:`_UNITS` where it is ≥ 1."""
+    units = [u for u in _UNITS[own] if u[3]]
+    symbol, factor, _, _ = next((u for u in units if abs(value) >= u[1]), units[-1])
+    return f"{value / factor:.4g} {symbol}"
+
+
+def plausibility_error(name, value, *, unit=None):
+    """Why ``value`` of column ``name`` is implausible, or None if it is plausible.
+
+    Parameters
+    ----------
+    name : str
+        Canonical column name (a key of :data:`PLAUSIBLE`).
+    value : float
+        The value in the column's own unit (after any conversion of the header's).
+    unit : str, optional
+        The unit the header wrote (:data:`UNIT_FACTORS` spelling, ``m`` for
+        ``height_m``); default the column's own.
+
+    Returns
+    -------
+    str or None
+        One line: the value as written, the bound it breaks, and what it would be in
+        each other unit that makes it plausible.
+    """
+    rule, own = PLAUSIBLE[name], _own_unit(name)
+    magnitude = abs(value)
+    if rule.low <= magnitude <= rule.high:
+        return None
+    units = {_header_unit(symbol): (symbol, factor, words)
+             for symbol, factor, words, _ in _UNITS[own]}
+    symbol, factor, _ = units[own if unit is None else unit]
+    as_written = value / factor
+    stem = name[: -len(own)]
+    options = [f"{words} ({_shown(as_written * other_factor, own)} as {stem}{other})"
+               for other, (other_symbol, other_factor, words) in units.items()
+               if other_symbol != symbol
+               and rule.low <= abs(as_written) * other_factor <= rule.high]
+    why = rule.small if magnitude < rule.low else rule.large
+    guess = ("looks like " + " or ".join(options)) if options else \
+        f"not a plausible {rule.quantity} in any of " + ", ".join(
+            s for s, _, _, _ in _UNITS[own])
+    return f"{rule.quantity} {as_written:g} {symbol} is {why}: {guess}"
+
+
 #: Columns that describe the set-up of a whole file: one value per file.
 PER_FILE_COLUMNS = ("stiffness_N_m", "normal_load_N")
 
 
-def check_cells(path, name, values, rows, *, signed=False):
-    """Apply :data:`CELL_RULES` of column ``name`` to its finite ``values``.
+def check_cells(path, name, values, rows, *, signed=False, unit=None):
+    """Apply :data:`CELL_RULES` and :data:`PLAUSIBLE` of column ``name`` to its finite
+    ``values``.
 
     Parameters
     ----------
@@ -307,7 +423,12 @@ def check_cells(path, name, values, rows, *, signed=False):
     rows : numpy.ndarray
         The file's line number of each value.
     signed : bool
-        Skip the sign rules (a trace's force may read below zero).
+        Skip the sign rules (a trace's force may read below zero; its magnitude
+        is still checked).
+    unit : str, optional
+        The unit the header wrote the column in (``m`` for ``height_m``,
+        :data:`UNIT_FACTORS`), for the plausibility message; ``values`` are in the
+        column's own unit.
 
     Raises
     ------
@@ -323,6 +444,18 @@ def check_cells(path, name, values, rows, *, signed=False):
             i = bad[0]
             raise InputError(message.format(v=values[i]), file=path, row=int(rows[i]),
                              column=name)
+    if name in PLAUSIBLE:
+        rule = PLAUSIBLE[name]
+        with np.errstate(invalid="ignore"):
+            magnitude = np.abs(values)
+            bad = np.flatnonzero(((magnitude < rule.low) | (magnitude > rule.high))
+                                 & np.isfinite(values))
+        if bad.size:
+            i = bad[0]
+            own = _own_unit(name)
+            column = name if unit in (None, own) else name[: -len(own)] + unit
+            raise InputError(plausibility_error(name, float(values[i]), unit=unit),
+                             file=path, row=int(rows[i]), column=column)
 
 
 # --------------------------------------------------------------------- the table
@@ -351,6 +484,10 @@ class Table:
         decimal commas", "Windows-1252").
     percent : frozenset of str
         Columns whose header asserts percent (:data:`ALIASES`).
+    units : dict
+        ``{canonical name: unit}`` of the columns the header gave in another unit
+        (``{"height_mm": "m"}`` for ``height_m``), converted to the own unit in
+        ``frame``; :func:`check_cells` names the value as written.
     """
 
     path: Path
@@ -360,6 +497,7 @@ class Table:
     ignored: tuple = ()
     notes: tuple = ()
     percent: frozenset = frozenset()
+    units: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -406,12 +544,15 @@ def read_table(path, kind=None, *, expect=None) -> Table:
     fields, body, rows = _drop_empty_trailing_columns(
         path, _parse_header(path, header_line, header_row, dialect), body, rows, dialect,
         header_row, notes)
-    names, percent, factors = _canonical_names(path, fields, header_row,
-                                               keep_unknown=kind == "design")
+    names, percent, factors = _canonical_names(path, fields, header_row)
+    units = {name: unit for name, (_, _, unit) in factors.items()}
     if kind == "design":
         frame = _parse_body(path, names, body, rows, dialect, text_only=True)
+        for name, (field, factor, _) in factors.items():
+            frame[name] = _converted_text(path, field, frame[name], rows, factor)
+            notes.append(f"{field} read as {name} (x {factor:g})")
         return Table(path=path, spec=None, frame=frame, rows=rows, notes=tuple(notes),
-                     percent=percent)
+                     percent=percent, units=units)
     known = [n for n in names if n in KNOWN_COLUMNS]
     spec = KINDS[kind] if kind is not None else _detect(path, known, header_row)
     _check_required(path, spec, known, header_row)
@@ -423,15 +564,15 @@ def read_table(path, kind=None, *, expect=None) -> Table:
     used = [n for n in names if n in spec.columns]
     ignored = tuple(f for f, n in zip(fields, names, strict=True) if n not in spec.columns)
     frame = _parse_body(path, names, body, rows, dialect, keep=used)
-    for name, (field, factor) in factors.items():
+    for name, (field, factor, _) in factors.items():
         if name in frame:
             frame[name] = frame[name] * factor
             notes.append(f"{field} read as {name} (x {factor:g})")
-    frame = _check(path, spec, frame, rows, body, dialect, percent, names)
+    frame = _check(path, spec, frame, rows, body, dialect, percent, names, units)
     if spec.kind == "stickslip":
         _check_stick_rows_start(path, frame, header_row)
     return Table(path=path, spec=spec, frame=frame, rows=rows, ignored=ignored,
-                 notes=tuple(notes), percent=percent)
+                 notes=tuple(notes), percent=percent, units=units)
 
 
 # --------------------------------------------------------------------- reading
@@ -675,22 +816,24 @@ def _unbracketed(name: str) -> str:
 
 
 def _unit_factor(name: str):
-    """``(canonical name, factor)`` of a known column written in another unit, else None.
+    """``(canonical name, factor, unit)`` of a known column written in another unit,
+    else None.
 
-    ``force_max_mN`` → ``("force_max_N", 1e-3)`` (:data:`UNIT_FACTORS`).
+    ``force_max_mN`` → ``("force_max_N", 1e-3, "mN")`` (:data:`UNIT_FACTORS`).
     """
     for own, others in UNIT_FACTORS.items():
         for unit, factor in others.items():
             if name.endswith("_" + unit):
                 canonical = f"{name[: -len(unit)]}{own}"
                 if canonical in KNOWN_COLUMNS:
-                    return canonical, factor
+                    return canonical, factor, unit
     return None
 
 
-def _canonical_names(path, fields, row, *, keep_unknown):
+def _canonical_names(path, fields, row):
     """Canonical name of each header field (unknown ones as spelt), percent
-    columns, and the factor of each column given in another unit.
+    columns, and ``{canonical name: (field, factor, unit)}`` of each column given in
+    another unit (the same for every kind of file, a design's too).
 
     A near miss of a known name is an error; a duplicated column too.
     """
@@ -705,9 +848,9 @@ def _canonical_names(path, fields, row, *, keep_unknown):
         if name.lower() in _UNITLESS:
             # no unit in the name, so its case means nothing ("Direction", "MU")
             name = name.lower()
-        converted = None if keep_unknown or name in KNOWN_COLUMNS else _unit_factor(name)
+        converted = None if name in KNOWN_COLUMNS else _unit_factor(name)
         if converted is not None:
-            name, factors[name] = converted[0], (field, converted[1])
+            name, factors[converted[0]] = converted[0], (field, *converted[1:])
         if name in ALIASES:
             name, what = ALIASES[name]
             if what == "percent":
@@ -878,6 +1021,18 @@ def _tokenize(path, body: str, rows, sep) -> list:
     return cells
 
 
+def _converted_text(path, field, cells, rows, factor) -> pd.Series:
+    """A design's text column given in another unit, as text in the column's own unit.
+
+    A design's cells stay text (``janssen simulate`` copies them), so a column given
+    in another unit is converted here as a measurement's is, and written back with
+    15 significant digits (a double's decimal precision: ``0.077`` m is ``77`` mm).
+    Empty cells stay empty; a cell that is not a number is an error naming ``field``.
+    """
+    values = parse_numbers(path, field, cells, rows) * factor
+    return pd.Series(["" if np.isnan(v) else f"{v:.15g}" for v in values], index=cells.index)
+
+
 def parse_numbers(path, name, strings, rows, *, decimal=".") -> np.ndarray:
     """Float64 values of a text column; a cell that is not a number is an error.
 
@@ -928,7 +1083,7 @@ def _first_line(err) -> str:
 
 # -------------------------------------------------------------------- checking
 
-def _check(path, spec, frame, rows, body, dialect, percent, names) -> pd.DataFrame:
+def _check(path, spec, frame, rows, body, dialect, percent, names, units) -> pd.DataFrame:
     """Apply every rule of DESIGN.md §3 to the known columns."""
     def fail(i, column, message):
         raise InputError(message, file=path, row=int(rows[i]), column=column)
@@ -968,7 +1123,7 @@ def _check(path, spec, frame, rows, body, dialect, percent, names) -> pd.DataFra
         if bad.size:
             fail(bad[0], name, _not_finite(body, dialect, names.index(name), bad[0],
                                            name in required))
-        check_cells(path, name, v, rows, signed=name in spec.signed)
+        check_cells(path, name, v, rows, signed=name in spec.signed, unit=units.get(name))
     _check_columns(frame, steady, fail, percent)
     return frame
 

@@ -156,8 +156,13 @@ def read_design(path) -> pd.DataFrame:
     measurement file. Cells are kept as text (copied into the output; a
     decimal comma becomes a point); :func:`simulate` converts the ones it
     needs under the same cell rules as the loader. Every column is kept (a
-    design may carry labels), but a name close to a known one is an error.
-    ``frame.attrs["file"]`` holds the path, for error messages.
+    design may carry labels), but a name close to a known one is an error. A
+    column in another unit is read by the same rules as a measurement's
+    (``height_m`` is ``height_mm`` × 1000, :data:`.reading.UNIT_FACTORS`): it is
+    kept under the column's own name and unit, and so written to the output.
+    ``frame.attrs`` holds ``file`` (the path, for error messages), ``units``
+    (``{column: unit the header wrote}``, for their values as written) and
+    ``notes`` (how the file was read).
 
     Raises
     ------
@@ -168,7 +173,7 @@ def read_design(path) -> pd.DataFrame:
     """
     table = read_table(path, kind="design")
     frame = table.frame
-    frame.attrs["file"] = str(table.path)
+    frame.attrs.update(file=str(table.path), units=dict(table.units), notes=list(table.notes))
     return frame
 
 
@@ -202,7 +207,7 @@ def _numbers(design, name, *, default=None, rule=None):
         cell = str(design[name].iloc[bad[0]]).strip()
         what = "empty cell" if not cell else f"not a finite number: {cell!r}"
         raise InputError(what, file=file, row=int(rows[bad[0]]), column=name)
-    check_cells(file, name, values, rows)
+    check_cells(file, name, values, rows, unit=design.attrs.get("units", {}).get(name))
     return values
 
 
@@ -523,7 +528,8 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
         table.to_csv(tmp, index=False, lineterminator="\n")
 
     unused = sorted(set(params) - _used_parameters(scene, design, params))
-    note = f"; unused parameters: {', '.join(unused)}" if unused else ""
+    note = "".join(f"; {text}" for text in design.attrs.get("notes", ()))
+    note += f"; unused parameters: {', '.join(unused)}" if unused else ""
     if scene in ("stickslip", "slider_stickslip"):
         start = result["force_min_N"].to_numpy(float) if "force_min_N" in result else \
             _numbers(design, "force_min_N")

@@ -36,6 +36,7 @@ from janssen.inference.simulation import (
     parse_simulation_settings,
     read_design,
     simulate,
+    write_simulation,
 )
 
 DATA = REPO / "data"
@@ -515,6 +516,40 @@ def test_design_plausibility_is_the_loaders(tmp_path, velocity, accepted):
         except InputError:
             outcomes.append(False)
     assert outcomes == [accepted, accepted], f"V={velocity:g}: loader, design = {outcomes}"
+
+
+def test_a_design_in_metres_simulates_as_the_design_in_millimetres(tmp_path):
+    """One table of units for every file: ``height_m`` in a design is height_mm × 1000
+    as in a measurement (it was refused: "did you mean 'height_mm'?"), a 9 m column
+    included; the two designs write the same bytes, under the column's own name."""
+    metres, millimetres = tmp_path / "design_m.csv", tmp_path / "design_mm.csv"
+    metres.write_text("height_m,direction\n0.02,1\n0.077,-1\n9,-1\n")
+    millimetres.write_text("height_mm,direction\n20,1\n77,-1\n9000,-1\n")
+    outputs, summaries = {}, {}
+    for design in (metres, millimetres):
+        out = tmp_path / f"out_{design.stem}.csv"
+        summaries[design.stem] = write_simulation("column", design, out,
+                                                  settings=COLUMN_SETS[:2], noise=0.01, seed=5)
+        outputs[design.stem] = out.read_bytes()
+    assert "height_m read as height_mm (x 1000)" in summaries["design_m"], summaries
+    assert outputs["design_m"] == outputs["design_mm"], outputs
+    rows = read_rows(tmp_path / "out_design_m.csv")
+    assert [r["height_mm"] for r in rows] == ["20", "77", "9000"], rows
+    # the 9 m column (x = 2pH/R ≈ 119, saturated at ρgπR²λ): eq. 1 within its 1 % noise
+    exact = float(janssen_ref(9.0, COLUMN["K"] * COLUMN["mu_d_ref"], -1))
+    assert abs(float(rows[2]["force_N"]) / exact - 1) < 0.05, (rows[2], exact)
+
+
+def test_a_design_height_out_of_bounds_names_its_unit_and_the_plausible_others(tmp_path):
+    design = tmp_path / "design.csv"
+    design.write_text("height_m\n0.1\n90\n")
+    with pytest.raises(InputError) as err:
+        simulate("column", read_design(design), params=COLUMN)
+    message = str(err.value)
+    assert "row 3" in message and "'height_m'" in message, message
+    assert "height 90 m is implausibly large (over 50 m" in message, message
+    assert "centimetres (900 mm as height_cm) or millimetres (90 mm as height_mm)" \
+        in message, message
 
 
 def test_a_european_design_is_read(tmp_path):

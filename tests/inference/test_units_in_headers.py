@@ -83,3 +83,47 @@ def test_a_row_numbers_still_count_the_dropped_lines(tmp_path):
     with pytest.raises(InputError, match="row 4") as info:
         load_dataset(_write(tmp_path, text))
     assert "not positive" in str(info.value), info.value
+
+
+# --- plausible magnitudes: the same range whatever unit the header writes -----------
+
+def test_a_9_m_column_reads_in_metres_and_in_millimetres(tmp_path):
+    """A 9 m silo is a Janssen column: in height_m it is metres, and 9000 in height_mm
+    is a plausible height in mm (both were refused: "looks like micrometres")."""
+    for text in ("height_m,direction,force_N\n0.077,-1,2.2\n9,-1,3.1\n",
+                 "height_mm,direction,force_N\n77,-1,2.2\n9000,-1,3.1\n"):
+        data = load_dataset(_write(tmp_path, text))
+        np.testing.assert_allclose(data.values("height_mm"), [77.0, 9000.0], rtol=1e-12)
+
+
+@pytest.mark.parametrize(("text", "column", "words"), [
+    # only micrometres make 77000 a plausible height: named alone
+    ("height_mm,force_N\n77000,5\n", "height_mm",
+     "height 77000 mm is implausibly large (over 50 m, taller than a silo): looks like "
+     "micrometres (77 mm as height_um)"),
+    # 0.5 is a plausible height in m and in cm: both named, neither claimed
+    ("height_mm,force_N\n0.5,5\n", "height_mm",
+     "height 0.5 mm is implausibly small (under 1 mm, less than a bead: not a column): "
+     "looks like metres (500 mm as height_m) or centimetres (5 mm as height_cm)"),
+    # a value in a unit-suffixed column is named in that unit
+    ("height_m,force_N\n200,5\n", "height_m",
+     "height 200 m is implausibly large (over 50 m, taller than a silo): looks like "
+     "centimetres (2 m as height_cm) or millimetres (200 mm as height_mm)"),
+    ("height_mm,force_kN\n77,20\n", "force_kN",
+     "force 20 kN is implausibly large (over 10 kN, beyond the force probes of these "
+     "experiments): looks like newtons (20 N as force_N) or millinewtons (20 mN as "
+     "force_mN) or micronewtons (20 µN as force_uN)"),
+    ("velocity_mm_s,mu\n200,0.1\n", "velocity_mm_s",
+     "velocity 200 mm/s is implausibly fast (over 10 cm/s): looks like µm/s (200 µm/s as "
+     "velocity_um_s) or nm/s (200 nm/s as velocity_nm_s)"),
+    ("height_mm,force_N\n1e12,5\n", "height_mm",
+     "height 1e+12 mm is implausibly large (over 50 m, taller than a silo): not a "
+     "plausible height in any of m, cm, mm, µm, nm"),
+])
+def test_an_implausible_value_says_what_it_would_be_in_the_other_units(tmp_path, text,
+                                                                      column, words):
+    with pytest.raises(InputError) as err:
+        load_dataset(_write(tmp_path, text))
+    message = str(err.value)
+    assert f"row 2, column '{column}': {words}" in message, message
+    assert len(message.splitlines()) == 1, message
