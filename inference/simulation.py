@@ -79,6 +79,7 @@ from ..models import (
     PAPER,
     Constants,
     Regime,
+    janssen_argument,
     janssen_force,
     mu_dynamic,
     solve_slider_stick_time,
@@ -252,8 +253,28 @@ def _column(design, params, constants):
     mu = _friction_law(design, params, "column", mu_ref="mu_d_ref", b="b", c_rh="c_rh",
                        constants=constants)
     _check_positive_mu(design, mu, "mu_d")
-    force = janssen_force(height_m, p=params["K"] * mu, direction=direction, constants=constants)
-    return {"force_N": force}
+    return {"force_N": _janssen_forces(design, height_m, params["K"] * mu, direction,
+                                       constants)}
+
+
+def _janssen_forces(design, height_m, p, direction, constants):
+    """Eq. (1) on the design's rows; a force beyond the largest float is refused.
+
+    Pushed up (ε = +1) a column's force grows as ``e^x``, ``x = 2pH/R``: past
+    ``x ≈ 709`` (H/R ≈ 2500 at p = 0.14) it exceeds 1e308 N, which would be written
+    as an empty cell. Such a column jams rather than slides: the row is an error.
+    """
+    with np.errstate(over="ignore"):
+        force = janssen_force(height_m, p=p, direction=direction, constants=constants)
+    bad = np.flatnonzero(~np.isfinite(force))
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        x = np.broadcast_to(janssen_argument(height_m, p=p, constants=constants), force.shape)
+        raise InputError(f"the Janssen force overflows: x = 2·K·µ·H/R = {x[bad[0]]:.4g} "
+                         "pushed up (direction +1) gives F = W·exprel(x) > 1e308 N; a column "
+                         "this tall jams (use direction -1, or a shorter column)",
+                         file=file, row=row)
+    return force
 
 
 def _slider(design, params, constants):
@@ -350,9 +371,8 @@ def _static(design, params, constants):
     _require(params, ["K"], "static", "a static Janssen design (it has height_mm)")
     height_m = _numbers(design, "height_mm", rule="positive") * 1e-3
     direction = _numbers(design, "direction", default=-1, rule="direction")
-    force = janssen_force(height_m, p=params["K"] * mu_s, direction=direction,
-                          constants=constants)
-    return {"force_N": force}
+    return {"force_N": _janssen_forces(design, height_m, params["K"] * mu_s, direction,
+                                       constants)}
 
 
 _FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,

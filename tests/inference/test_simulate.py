@@ -552,6 +552,18 @@ def test_a_design_height_out_of_bounds_names_its_unit_and_the_plausible_others(t
         in message, message
 
 
+def test_a_column_pushed_up_beyond_the_largest_float_is_refused_not_left_empty(tmp_path):
+    """ε = +1 at 50 m: x = 2pH/R = 780, F = W·exprel(x) > 1e308 N; it was written as an
+    empty force_N cell."""
+    design = tmp_path / "design.csv"
+    design.write_text("height_m,direction\n9,1\n50,1\n50,-1\n")
+    with pytest.raises(InputError) as err:
+        simulate("column", read_design(design), params={"K": 1.08, "mu_d_ref": 0.13})
+    message = str(err.value)
+    assert "row 3" in message and "x = 2·K·µ·H/R = 780" in message and "overflows" in message, \
+        message
+
+
 def test_a_european_design_is_read(tmp_path):
     """';' with decimal commas: the cells are read as the numbers they mean."""
     design = tmp_path / "design.csv"
