@@ -79,6 +79,7 @@ from ..models import (
     PAPER,
     Constants,
     Regime,
+    janssen_argument,
     janssen_force,
     mu_dynamic,
     solve_slider_stick_time,
@@ -156,8 +157,13 @@ def read_design(path) -> pd.DataFrame:
     measurement file. Cells are kept as text (copied into the output; a
     decimal comma becomes a point); :func:`simulate` converts the ones it
     needs under the same cell rules as the loader. Every column is kept (a
-    design may carry labels), but a name close to a known one is an error.
-    ``frame.attrs["file"]`` holds the path, for error messages.
+    design may carry labels), but a name close to a known one is an error. A
+    column in another unit is read by the same rules as a measurement's
+    (``height_m`` is ``height_mm`` × 1000, :data:`.reading.UNIT_FACTORS`): it is
+    kept under the column's own name and unit, and so written to the output.
+    ``frame.attrs`` holds ``file`` (the path, for error messages), ``units``
+    (``{column: unit the header wrote}``, for their values as written) and
+    ``notes`` (how the file was read).
 
     Raises
     ------
@@ -168,7 +174,7 @@ def read_design(path) -> pd.DataFrame:
     """
     table = read_table(path, kind="design")
     frame = table.frame
-    frame.attrs["file"] = str(table.path)
+    frame.attrs.update(file=str(table.path), units=dict(table.units), notes=list(table.notes))
     return frame
 
 
@@ -202,7 +208,7 @@ def _numbers(design, name, *, default=None, rule=None):
         cell = str(design[name].iloc[bad[0]]).strip()
         what = "empty cell" if not cell else f"not a finite number: {cell!r}"
         raise InputError(what, file=file, row=int(rows[bad[0]]), column=name)
-    check_cells(file, name, values, rows)
+    check_cells(file, name, values, rows, unit=design.attrs.get("units", {}).get(name))
     return values
 
 
@@ -247,8 +253,28 @@ def _column(design, params, constants):
     mu = _friction_law(design, params, "column", mu_ref="mu_d_ref", b="b", c_rh="c_rh",
                        constants=constants)
     _check_positive_mu(design, mu, "mu_d")
-    force = janssen_force(height_m, p=params["K"] * mu, direction=direction, constants=constants)
-    return {"force_N": force}
+    return {"force_N": _janssen_forces(design, height_m, params["K"] * mu, direction,
+                                       constants)}
+
+
+def _janssen_forces(design, height_m, p, direction, constants):
+    """Eq. (1) on the design's rows; a force beyond the largest float is refused.
+
+    Pushed up (ε = +1) a column's force grows as ``e^x``, ``x = 2pH/R``: past
+    ``x ≈ 709`` (H/R ≈ 2500 at p = 0.14) it exceeds 1e308 N, which would be written
+    as an empty cell. Such a column jams rather than slides: the row is an error.
+    """
+    with np.errstate(over="ignore"):
+        force = janssen_force(height_m, p=p, direction=direction, constants=constants)
+    bad = np.flatnonzero(~np.isfinite(force))
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        x = np.broadcast_to(janssen_argument(height_m, p=p, constants=constants), force.shape)
+        raise InputError(f"the Janssen force overflows: x = 2·K·µ·H/R = {x[bad[0]]:.4g} "
+                         "pushed up (direction +1) gives F = W·exprel(x) > 1e308 N; a column "
+                         "this tall jams (use direction -1, or a shorter column)",
+                         file=file, row=row)
+    return force
 
 
 def _slider(design, params, constants):
@@ -345,9 +371,8 @@ def _static(design, params, constants):
     _require(params, ["K"], "static", "a static Janssen design (it has height_mm)")
     height_m = _numbers(design, "height_mm", rule="positive") * 1e-3
     direction = _numbers(design, "direction", default=-1, rule="direction")
-    force = janssen_force(height_m, p=params["K"] * mu_s, direction=direction,
-                          constants=constants)
-    return {"force_N": force}
+    return {"force_N": _janssen_forces(design, height_m, params["K"] * mu_s, direction,
+                                       constants)}
 
 
 _FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,
@@ -523,7 +548,8 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
         table.to_csv(tmp, index=False, lineterminator="\n")
 
     unused = sorted(set(params) - _used_parameters(scene, design, params))
-    note = f"; unused parameters: {', '.join(unused)}" if unused else ""
+    note = "".join(f"; {text}" for text in design.attrs.get("notes", ()))
+    note += f"; unused parameters: {', '.join(unused)}" if unused else ""
     if scene in ("stickslip", "slider_stickslip"):
         start = result["force_min_N"].to_numpy(float) if "force_min_N" in result else \
             _numbers(design, "force_min_N")
