@@ -105,6 +105,30 @@ class FitResult:
     assumed: dict = field(default_factory=dict)
     conditions: dict = field(default_factory=dict)
 
+    def plot(self, out_dir) -> list:
+        """Write the fit's figures into ``out_dir`` (created if absent): the PNGs of
+        ``janssen fit --out``, data on physical axes with posterior-predictive bands.
+
+        Returns
+        -------
+        list of Path
+            The figures written (``IPython.display.Image(path)`` shows one in a
+            notebook).
+
+        Raises
+        ------
+        ValueError
+            If the fit was run without its predictive groups (``predictive=False``).
+        """
+        if "posterior_predictive" not in self.tree.children:
+            raise ValueError("this fit has no posterior predictive: fit with predictive=True")
+        # pandas-bearing, and matplotlib: imported here, not at the top (module docstring)
+        from .figures import fit_figures
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        return fit_figures(self, out)
+
 
 def parse_settings(texts, constants, *, setup=()):
     """Split ``--set NAME=VALUE`` into fixed parameters and changed constants.

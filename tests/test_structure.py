@@ -46,8 +46,9 @@ PACKAGES = {"models": "janssen.models", "inference": "janssen.inference"}
 #: Folders of the repository a test folder may mirror besides the packages: the notebooks
 #: (``tests/notebooks/`` executes them with their runner, ``notebooks/run.py``).
 MIRRORED_FOLDERS = {"notebooks"}
-#: Test files directly in ``tests/``: the checks of the layout of the whole package.
-ROOT_TESTS = {"test_structure.py"}
+#: Test files directly in ``tests/``: the checks of the layout of the whole package, and
+#: the tests of the root package's own module (``api.py``: ``janssen.load``, ``fit``...).
+ROOT_TESTS = {"test_structure.py", "test_api.py"}
 
 def _setuptools_config() -> dict:
     return tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
