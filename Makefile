@@ -13,7 +13,7 @@ BOOTSTRAP_PYTHON ?= $(shell for p in python3.12 python3.13 \
 	  command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null \
 	  && { command -v $$p; break; }; done)
 
-.PHONY: demo test test-slow test-ci-slow notebooks benchmark sbc clean
+.PHONY: demo test test-slow test-ci-slow notebooks benchmark sbc docs clean
 
 $(VENV)/.stamp-base: pyproject.toml
 	@test -n "$(BOOTSTRAP_PYTHON)" || { echo "error: need Python >= 3.12 (pyenv install 3.12)"; exit 2; }
@@ -70,6 +70,17 @@ sbc: $(VENV)/.stamp-base
 NOTEBOOK_DRAWS ?= 1000
 notebooks: $(VENV)/.stamp-dev
 	$(PY) notebooks/run.py --draws $(NOTEBOOK_DRAWS) --jobs 2 --out notebook-output
+
+$(VENV)/.stamp-docs: $(VENV)/.stamp-base
+	$(PY) -m pip install --quiet -e '.[docs]'
+	touch $@
+
+# The documentation site into docs/_build/html/, offline, with warnings as errors (a
+# broken cross-reference or a docstring that does not parse fails the build). The pages
+# generated from the code, and the executed notebooks (the test suite's copies, or run
+# here when they are absent or stale): docs/_ext/janssen_pages.py.
+docs: $(VENV)/.stamp-docs
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 
 clean:
 	rm -rf $(VENV) $(OUT) notebook-output benchmark-output sbc-output

@@ -15,12 +15,18 @@ PNG (``<notebook>-<cell>-<n>.png``) are written to ``--out``; the stored
 notebooks in ``notebooks/`` are not touched and stay without outputs. A cell
 error stops that notebook, is printed, and makes the exit status 1.
 
-``tests/notebooks/test_notebooks.py`` uses :func:`execute_all` from here.
+``tests/notebooks/test_notebooks.py`` uses :func:`execute_all` from here, and
+keeps what it executed for the documentation (:func:`write_executed` into
+:data:`EXECUTED_DIR`): ``make docs`` renders those copies when their
+:func:`fingerprint` (the notebook and the code and data it runs) is current, and
+executes the notebooks itself, as the test does, when it is not. So the site
+shows what the tests ran.
 """
 
 import argparse
 import asyncio
 import base64
+import hashlib
 import os
 import sys
 import tempfile
@@ -28,10 +34,19 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
-__all__ = ["NOTEBOOK_DIR", "DRAWS_VARIABLE", "Run", "notebooks", "execute_all",
-           "save_figures", "strip_outputs", "main"]
+__all__ = ["NOTEBOOK_DIR", "DRAWS_VARIABLE", "EXECUTED_DIR", "DOCS_DRAWS", "Run", "notebooks",
+           "execute_all", "save_figures", "strip_outputs", "fingerprint", "write_executed",
+           "current_executed", "main"]
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent
+REPO = NOTEBOOK_DIR.parent
+#: Where executed copies are kept for the documentation (``docs/``, not in git).
+EXECUTED_DIR = REPO / "docs" / "_generated" / "notebooks"
+#: Draws per chain of the executed copies the documentation renders: the test suite's
+#: (``tests/notebooks/test_notebooks.py``), so that one run serves both.
+DOCS_DRAWS = 150
+#: What a notebook's outputs depend on besides itself: the package's code and data.
+_INPUTS = ("__init__.py", "api.py", "models", "inference", "data", "notebooks/figures")
 #: The one setting that scales every fit in the notebooks (posterior draws per chain).
 DRAWS_VARIABLE = "JANSSEN_NOTEBOOK_DRAWS"
 KERNEL_NAME = "janssen-notebooks"
@@ -145,6 +160,52 @@ def strip_outputs(path) -> bool:
         return False
     Path(path).write_text(text, encoding="utf-8")
     return True
+
+
+def fingerprint(path, *, draws: int) -> str:
+    """SHA-256 of a notebook, the draws it runs with, and every file of the package's
+    code and data it reads (:data:`_INPUTS`): an executed copy with this fingerprint
+    shows what executing the notebook now would show (up to the machine)."""
+    digest = hashlib.sha256(f"draws {draws}\n".encode())
+    files = [Path(path)]
+    for name in _INPUTS:
+        root = REPO / name
+        files += sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in
+                        p.parts) if root.is_dir() else [root]
+    for file in files:
+        digest.update(f"{file.relative_to(REPO) if file.is_relative_to(REPO) else file}\n"
+                      .encode())
+        digest.update(file.read_bytes())
+    return digest.hexdigest()
+
+
+def write_executed(run: Run, out_dir=EXECUTED_DIR, *, fingerprint: str) -> Path | None:
+    """Keep a successful run's executed notebook in ``out_dir``, stamped with the
+    ``fingerprint`` of what it ran (taken before it ran); a failed run is not kept.
+    Written whole (a temporary file renamed), so a reader never sees half of it."""
+    import nbformat
+
+    if run.error is not None:
+        return None
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run.nb.metadata["janssen"] = {"fingerprint": fingerprint}
+    target = out / run.path.name
+    tmp = target.with_suffix(f".{os.getpid()}.part")
+    nbformat.write(run.nb, tmp)
+    os.replace(tmp, target)
+    return target
+
+
+def current_executed(path, out_dir=EXECUTED_DIR, *, draws: int = DOCS_DRAWS) -> bool:
+    """Whether ``out_dir`` holds an executed copy of notebook ``path`` that is current."""
+    import nbformat
+
+    copy = Path(out_dir) / Path(path).name
+    if not copy.is_file():
+        return False
+    stamp = nbformat.read(copy, as_version=4).metadata.get("janssen", {})
+    return stamp.get("fingerprint") == fingerprint(path, draws=draws)
 
 
 def main(argv=None) -> int:

@@ -44,8 +44,9 @@ from helpers.structure import (
 #: Top-level folders and the package each one is installed as.
 PACKAGES = {"models": "janssen.models", "inference": "janssen.inference"}
 #: Folders of the repository a test folder may mirror besides the packages: the notebooks
-#: (``tests/notebooks/`` executes them with their runner, ``notebooks/run.py``).
-MIRRORED_FOLDERS = {"notebooks"}
+#: (``tests/notebooks/`` executes them with their runner, ``notebooks/run.py``) and the
+#: documentation (``tests/docs/`` checks the built site).
+MIRRORED_FOLDERS = {"notebooks", "docs"}
 #: Test files directly in ``tests/``: the checks of the layout of the whole package, and
 #: the tests of the root package's own module (``api.py``: ``janssen.load``, ``fit``...).
 ROOT_TESTS = {"test_structure.py", "test_api.py"}

@@ -51,13 +51,23 @@ def _source(cell):
 
 @pytest.fixture(scope="module")
 def executed(tmp_path_factory):
-    """``{name: Run}`` of every notebook, executed two at a time."""
+    """``{name: Run}`` of every notebook, executed two at a time.
+
+    The successful runs are kept for the documentation (``docs/_generated/notebooks/``,
+    stamped with the fingerprint of the code and data they ran): ``make docs`` renders
+    them instead of executing the notebooks again, so the site shows what was tested.
+    """
+    runner = _runner()
+    assert TEST_DRAWS == runner.DOCS_DRAWS, "the documentation renders the tests' runs"
     # Longest first, so that the two slots finish together (04_gap alone is about
     # as long as the other four).
     order = sorted(NOTEBOOKS, key=lambda p: (p.name not in LONGEST, LONGEST.index(p.name)
                                              if p.name in LONGEST else 0, p.name))
-    runs = _runner().execute_all(order, draws=TEST_DRAWS, cwd=tmp_path_factory.mktemp("nb"),
-                                 timeout=900, jobs=2)
+    stamps = {p.name: runner.fingerprint(p, draws=TEST_DRAWS) for p in order}
+    runs = runner.execute_all(order, draws=TEST_DRAWS, cwd=tmp_path_factory.mktemp("nb"),
+                              timeout=900, jobs=2)
+    for run in runs:
+        runner.write_executed(run, fingerprint=stamps[run.path.name])
     return {run.path.name: run for run in runs}
 
 
