@@ -22,14 +22,15 @@ imported by the first fit. ``janssen.design`` (DESIGN.md §7) is not built yet.
 from pathlib import Path
 
 from janssen.inference import fitting
+from janssen.inference.cli import build_parser
 from janssen.inference.errors import UsageError
 from janssen.models.constants import PAPER
 
 __all__ = ["load", "fit", "gap", "events", "simulate", "check"]
 
-#: The seed of the command line's ``--seed``: ``janssen.fit(files)`` and ``janssen fit
-#: FILE...`` draw the same numbers.
-DEFAULT_SEED = 20261214
+#: The default of the command line's ``--seed`` (read from its parser, the one place it
+#: is written): ``janssen.fit(files)`` and ``janssen fit FILE...`` draw the same numbers.
+DEFAULT_SEED = build_parser().parse_args(["fit"]).seed
 
 
 def _paths(paths) -> list:
@@ -81,10 +82,13 @@ def load(paths=None, *, velocity_um_s=None, stiffness_N_m=None, normal_load_N=No
     velocity_um_s : float, optional
         Drive velocity V [µm/s] of a force record that has no ``velocity_um_s``
         column (``--set velocity_um_s=V``).
-    stiffness_N_m, normal_load_N : float, optional
-        Spring stiffness k [N/m] and normal load F_N [N] of a slider on a spring,
-        for records and event tables that lack these columns (``--set``). A
-        record with a normal load and no height is a slider on a spring.
+    stiffness_N_m : float, optional
+        Spring stiffness k [N/m] of a slider on a spring, for records and event
+        tables without that column (``--set stiffness_N_m=K``).
+    normal_load_N : float, optional
+        Normal load F_N [N] of a slider on a spring, for records and event tables
+        without that column (``--set normal_load_N=F``). A record with a normal
+        load and no height is a slider on a spring.
 
     Returns
     -------
@@ -113,9 +117,12 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
         From :func:`load`, or paths to load; none: the bundled default dataset.
     engine : str
         ``"nuts"`` (the default), ``"nutpie"``, ``"laplace"``, ``"advi"`` or ``"grid"``.
-    draws, tune, chains : int
-        Posterior draws and tuning steps per chain, and the number of chains
-        (``tune=None``: the engine's default).
+    draws : int
+        Posterior draws per chain.
+    tune : int, optional
+        Tuning steps per chain (None: the engine's default).
+    chains : int
+        Number of chains.
     seed : int
         Random seed; the default is the command line's, so that ``janssen.fit(files)``
         and ``janssen fit FILE...`` give the same numbers.
@@ -284,9 +291,11 @@ def check(datasets=None, *, priors=None, fixed=None) -> dict:
     ----------
     datasets : list of Dataset, or str, Path or list of paths, optional
         From :func:`load`, or paths to load; none: the bundled default dataset.
-    priors, fixed : dict, optional
-        As for :func:`fit`: the report shows the priors and fixed values the fit
+    priors : dict, optional
+        Prior overrides, as for :func:`fit`: the report shows the priors the fit
         would use.
+    fixed : dict, optional
+        Fixed values, as for :func:`fit`.
 
     Returns
     -------

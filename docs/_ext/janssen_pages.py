@@ -27,6 +27,7 @@ incremental build rebuilds only what changed.
 import contextlib
 import importlib.util
 import io
+import os
 import re
 import tempfile
 from pathlib import Path
@@ -70,11 +71,14 @@ def formats_page() -> str:
         UNIT_FACTORS,
     )
 
-    out = ["## The kinds of file\n",
-           "A file's kind is decided by its header: the first kind whose required columns "
-           "are all present, or whose marker column is (a trace's `time_s`, a static "
-           "Janssen file's `friction`, a slider on a spring's `normal_load_N`). Every kind "
-           f"also accepts the label column(s) {_code(LABEL_COLUMNS)}.\n"]
+    markers = ", ".join(f"`{spec.detect}` for a {spec.label}" for spec in KINDS.values()
+                        if spec.detect)
+    out = ["## The kinds of file\n\n",
+           "A file's kind is decided by its header. A marker column decides it alone "
+           f"({markers}); otherwise the kind is the one whose required columns the header "
+           "holds, and a header that fits several, or none, is refused with what each "
+           "kind needs. Every kind also accepts the label column(s) "
+           f"{_code(LABEL_COLUMNS)}.\n\n"]
     rows = []
     for spec in KINDS.values():
         required = " or ".join("(" + _code(alt) + ")" for alt in spec.required)
@@ -91,7 +95,7 @@ def formats_page() -> str:
                f"Columns that describe a whole file's set-up, {_code(PER_FILE_COLUMNS)}, "
                "hold one value per file.\n")
 
-    out.append("\n## The rule of every cell\n")
+    out.append("\n## The rule of every cell\n\n")
     out.append("Each rule is checked on every finite value of its column; the first cell "
                "that breaks one stops the read with this message, naming the file, the "
                "row (the file's own line number) and the column (exit status 2, nothing "
@@ -102,7 +106,7 @@ def formats_page() -> str:
             rows.append([f"`{column}`", message.replace("{v:g}", "*x*")])
     out.append(_table(["column", "refused when"], rows))
 
-    out.append("\n## Other units\n")
+    out.append("\n## Other units\n\n")
     out.append("A column may be given in another unit, named in its header (`force_mN`, "
                "`height_cm`) or in brackets as spreadsheets write it (`Force [mN]`, "
                "`Height (mm)`); it is converted, with a note. Unit symbols are "
@@ -114,7 +118,7 @@ def formats_page() -> str:
     rows = [[f"`{alias}`", f"`{name}`", meaning] for alias, (name, meaning) in ALIASES.items()]
     out.append("\nOther spellings:\n\n" + _table(["header", "read as", "asserts"], rows))
 
-    out.append("\n## What an absent optional column means\n")
+    out.append("\n## What an absent optional column means\n\n")
     out.append("A file without an optional column still fits; the report says what was "
                "assumed (`\"assumed\"` in the JSON):\n\n")
     rows = [[kind, f"`{column}`", text] for (kind, column), text in ASSUMED.items()]
@@ -148,10 +152,23 @@ def parameters_page() -> str:
 
 # --------------------------------------------------------------- command line
 
+#: Width of the generated help text (argparse wraps to the terminal's, $COLUMNS): fixed,
+#: so that the page does not depend on the terminal that built it.
+HELP_COLUMNS = "100"
+
+
 def _help(parser, args) -> str:
     buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer), contextlib.suppress(SystemExit):
-        parser.parse_args([*args, "--help"])
+    saved = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = HELP_COLUMNS
+    try:
+        with contextlib.redirect_stdout(buffer), contextlib.suppress(SystemExit):
+            parser.parse_args([*args, "--help"])
+    finally:
+        if saved is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = saved
     return buffer.getvalue()
 
 
