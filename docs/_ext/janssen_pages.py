@@ -295,6 +295,12 @@ def generate(app) -> None:
     from sphinx.util import logging
 
     log = logging.getLogger(__name__).info
+    # furo's code styles (a11y_pygments) call logging.basicConfig(level=INFO) when
+    # imported, which would fill the build's output with every library's INFO records
+    # (arviz, pytensor); the root logger back at Python's default level
+    import logging as stdlib_logging
+
+    stdlib_logging.getLogger().setLevel(stdlib_logging.WARNING)
     _write(GENERATED / "formats.md", formats_page())
     _write(GENERATED / "parameters.md", parameters_page())
     _write(GENERATED / "cli.md", cli_page())
