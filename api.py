@@ -68,7 +68,7 @@ def _prior_texts(priors) -> list:
 def load(paths=None, *, velocity_um_s=None, stiffness_N_m=None, normal_load_N=None) -> list:
     """Read CSV files into datasets, as ``janssen fit FILE...`` reads them.
 
-    Every file is checked by the one reader (:mod:`janssen.inference.reading`):
+    Every file is checked by the one reader (``janssen.inference.reading``):
     its scene is decided by its columns, and a file that breaks a rule raises
     :class:`~janssen.inference.errors.InputError` naming the file, row and
     column. A raw force record (``time_s, force_N``) is reduced to its slip

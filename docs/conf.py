@@ -41,7 +41,6 @@ nb_merge_streams = True
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "none"      # the numpydoc sections say the types, with units
-autodoc_default_options = {"members": False}
 napoleon_google_docstring = False
 napoleon_numpy_docstring = True
 napoleon_use_rtype = False
@@ -50,3 +49,10 @@ html_theme = "furo"
 html_title = "janssen"
 html_static_path = []
 html_show_sourcelink = False
+
+# Every cross-reference to a janssen object must resolve (-W makes a broken one fail the
+# build). References by short or relative name inside the library's docstrings (to
+# modules this site does not document) and the types numpydoc names (array_like,
+# optional, pandas.DataFrame: no intersphinx, the build is offline) are not checked.
+nitpicky = True
+nitpick_ignore_regex = [(r"py:.*", r"(?!janssen\.).*")]
