@@ -154,7 +154,7 @@ def parameters_page() -> str:
 
 #: Width of the generated help text (argparse wraps to the terminal's, $COLUMNS): fixed,
 #: so that the page does not depend on the terminal that built it.
-HELP_COLUMNS = "100"
+HELP_COLUMNS = "88"
 
 
 def _help(parser, args) -> str:
