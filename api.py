@@ -34,8 +34,8 @@ DEFAULT_SEED = build_parser().parse_args(["fit"]).seed
 
 
 def _paths(paths) -> list:
-    """One path or many, as a list (a str or Path alone is one file)."""
-    if isinstance(paths, (str, Path)):
+    """One path (or dataset) or many, as a list (a str, Path or Dataset alone is one)."""
+    if isinstance(paths, (str, Path)) or hasattr(paths, "scene"):
         return [paths]
     return list(paths)
 

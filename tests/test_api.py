@@ -65,6 +65,7 @@ def test_load_one_path_many_and_the_default():
     assert kinds == ["column", "tripod"], kinds
     (default,) = janssen.load()
     assert default.path.name == "column_height_16um.csv", default.path
+    assert janssen.check(one)["files"] == janssen.check([one])["files"]  # one dataset alone
 
 
 def test_load_takes_a_record_set_up():
