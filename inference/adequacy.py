@@ -44,6 +44,22 @@ function with its null distribution:
     scatter). Where the file gives per-row sds instead of a fitted σ:
     ``Σ (e_i / sd_i)² ~ χ²_n`` (upper tail). Needs ``ν ≥`` :data:`MIN_NOISE_DOF`.
 
+``stick_times``
+    Slider stick-slip rows that carry their own ``t_stick_s`` (an events
+    table, a simulated one): the stick times the likelihood reads the strength
+    at, ``(F_max − F_min)/(kV)``, against that column. Both measure how long
+    each cycle loaded, so they agree where ``F_min`` is the force the cycle's
+    loading started from; where it is the force after the row's own slip (an
+    events table's ``force_min_N`` read without its ``force_start_N``) they do
+    not. Not a p-value: the statistic is their Pearson correlation ``r`` and
+    the check fails below :data:`STICK_TIME_MIN_R` (0.8). On the real k = 168
+    record's events table, read as its record is, r = 0.93 (the cycles'
+    loading slopes scatter by ~10 %: t_stick_s is a time, the other a force
+    over kV); read from the wrong F_min, 0.45; a table simulated with βs =
+    0.03 and independent post-slip forces, 1.00 against 0.06. It is outside
+    the Bonferroni family (a threshold on ``r``, not on a p-value) but a
+    failure makes the fit a misfit all the same.
+
 A check that cannot be computed for these data (too few rows, no
 replicates) is reported with ``"ok": null`` and a note, and does not count.
 The model fits when every applicable check has ``p ≥ ALPHA / k`` (Bonferroni
@@ -77,8 +93,8 @@ from janssen.models.stick import continued_rows, slider_log_strength
 from .kolmogorov import ks_uniform
 
 __all__ = ["ALPHA", "MAX_DRAWS", "MIN_PIT_POINTS", "MIN_PAIRS", "MIN_NOISE_DOF",
-           "RATES_MEASURED", "assess", "block_predictions", "loo_pit", "pit_uniformity",
-           "pit_outliers", "residual_structure", "replicate_noise", "verdict"]
+           "STICK_TIME_MIN_R", "RATES_MEASURED", "assess", "stick_time_agreement",
+           "block_predictions", "loo_pit", "pit_uniformity", "pit_outliers", "residual_structure", "replicate_noise", "verdict"]
 
 #: Family-wise false-alarm rate the thresholds aim at (Bonferroni over checks).
 ALPHA = 0.05
@@ -92,6 +108,9 @@ MIN_PAIRS = 5
 MIN_NOISE_DOF = 2
 #: Truncation of the importance weights, in units of their mean × √S (Ionides 2008).
 WEIGHT_CAP = 1.0
+#: Least correlation of a slider's likelihood stick times with its rows' own
+#: ``t_stick_s`` (the ``stick_times`` check; module docstring).
+STICK_TIME_MIN_R = 0.8
 #: Smallest scale [likelihood units] treated as a scale (guards 0/0 on exact data).
 TINY_SCALE = 1e-12
 
@@ -525,6 +544,34 @@ def replicate_noise(e, replicate, sigma, *, sigma_free, alpha,
 # --------------------------------------------------------------------------
 
 
+def stick_time_agreement(frame, *, min_r=STICK_TIME_MIN_R):
+    """The ``stick_times`` check (module docstring) of a slider's stick-slip rows.
+
+    Parameters
+    ----------
+    frame : DataFrame
+        The rows of ``obs_slider_stickslip``: ``force_max_N``, ``force_min_N``,
+        ``stiffness_N_m``, ``velocity_um_s`` and, for the check to apply,
+        ``t_stick_s`` [s].
+    min_r : float
+        Least Pearson correlation that passes.
+    """
+    if "t_stick_s" not in frame:
+        return _not_applicable("no t_stick_s column to compare the stick times with")
+    model = slider_stick_times(frame)
+    given = frame["t_stick_s"].to_numpy(float)
+    keep = np.isfinite(model) & np.isfinite(given)
+    if keep.sum() < MIN_PIT_POINTS or np.ptp(given[keep]) == 0 or np.ptp(model[keep]) == 0:
+        return _not_applicable(f"fewer than {MIN_PIT_POINTS} rows with distinct stick times")
+    r = float(np.corrcoef(model[keep], given[keep])[0, 1])
+    ok = bool(r >= min_r)
+    note = ("the stick times (F_max - F_min)/(kV) follow the rows' t_stick_s" if ok else
+            "the stick times (F_max - F_min)/(kV) do not follow the rows' t_stick_s: "
+            "force_min_N is not where each cycle's loading started (an events table's "
+            "force_min_N is the force after the row's own slip: keep its force_start_N)")
+    return _check(r, min_r, None, ok, f"{note} (r = {r:.2f})")
+
+
 def _labels(frame, columns):
     present = [c for c in columns if c in frame]
     if not present:
@@ -614,7 +661,9 @@ def assess(spec, posterior, *, alpha=ALPHA, max_draws=MAX_DRAWS):
         c["ok"] = bool(c["p_value"] >= each)
         if not c["ok"]:
             c["note"] = _failed_note(c)
-    ok = all(c["ok"] for c in applicable)
+    if "obs_slider_stickslip" in residuals:   # a threshold on r, outside the family
+        checks["stick_times"] = stick_time_agreement(blocks["obs_slider_stickslip"]["frame"])
+    ok = all(c["ok"] is not False for c in checks.values())
     report = {"ok": bool(ok), "checks": checks, "alpha": alpha}
     if skipped:
         report["not_checked"] = skipped
@@ -633,7 +682,7 @@ def _failed_note(check):
 
 
 #: Order in which failed checks are named in the verdict (most telling first).
-_VERDICT_ORDER = ("noise", "residual_structure", "loo_pit", "outliers")
+_VERDICT_ORDER = ("stick_times", "noise", "residual_structure", "loo_pit", "outliers")
 
 
 def _phrase(name, check):
@@ -650,6 +699,10 @@ def _phrase(name, check):
         word = "no residual trend" if check["ok"] is not False else (
             "residual trend" if check["statistic"] > 0 else "residuals alternate")
         return f"{word} (lag-1 r = {check['statistic']:.2f})"
+    if name == "stick_times":
+        return (f"stick times {'follow' if check['ok'] else 'do not follow'} the rows' "
+                f"t_stick_s (r = {check['statistic']:.2f}"
+                + ("" if check["ok"] else "; is force_min_N the loading's start?") + ")")
     if name == "loo_pit":
         return ("LOO-PIT not uniform" if check["ok"] is False else "LOO-PIT uniform") + \
             f" (p = {check['p_value']:.2g})"
@@ -660,7 +713,8 @@ def _phrase(name, check):
 def verdict(report, *, scenes=()):
     """The one-line verdict: "model fits the data: …" or "model misfit: …; X may not apply"."""
     checks = report["checks"]
-    applicable = [(k, checks[k]) for k in _VERDICT_ORDER if checks[k]["ok"] is not None]
+    applicable = [(k, checks[k]) for k in _VERDICT_ORDER
+                  if k in checks and checks[k]["ok"] is not None]
     if not applicable:
         return "model fit not checked: too few rows for any adequacy check"
     if report["ok"]:

@@ -99,9 +99,9 @@ from ..models.constants import PAPER, Constants
 from ..models.trace import TRUE_EVENT_COLUMNS
 from .despike import hampel
 from .errors import InputError
-from .loading import Dataset
+from .loading import Dataset, loading_start_columns
 from .output import atomic_file
-from .reading import KINDS, read_table
+from .reading import KINDS, LOADING_START_COLUMNS, read_table
 
 __all__ = ["EventsResult", "find_events", "summary_table", "write_events", "EVENT_COLUMNS",
            "MIN_SAMPLES", "reduce_trace", "trace_dataset"]
@@ -712,10 +712,14 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
     else:
         if result.n_events == 0:
             raise InputError("stick-slip record with no complete cycle to fit", file=path)
+        # the start and slip of each cycle's loading as an events table's are read
+        # (loading.loading_start_columns): the fitted line's ends
+        cycles = loading_start_columns(table[["force_min_N", "force_max_N",
+                                              *LOADING_START_COLUMNS]], path=path)
         frame = pd.DataFrame({"velocity_um_s": table["velocity_um_s"],
                               "cycle": table["cycle"],
-                              "force_min_N": table["force_start_fit_N"],
-                              "force_max_N": table["force_max_fit_N"],
+                              "force_min_N": cycles["force_min_N"],
+                              "force_max_N": cycles["force_max_N"],
                               "height_mm": table["height_mm"],
                               "regime": "stick-slip",
                               **({"rh_pct": table["rh_pct"]} if "rh_pct" in table else {})})
@@ -727,6 +731,8 @@ def trace_dataset(path, *, velocity_um_s=None, constants: Constants = PAPER, tab
     # that the report's assumptions name what was assumed and nothing else
     defaulted = {"direction"} | ({"height_mm"} - set(in_file))
     given = tuple(c for c in frame.columns if c not in defaulted)
+    if result.regime != "steady":   # the cycles' columns the loading was read from
+        given += tuple(c for c in LOADING_START_COLUMNS if c in table)
     return Dataset(path=Path(path), scene=kind, kind=kind, frame=frame,
                    rows=np.arange(2, len(frame) + 2), given=given, **read)
 

@@ -15,9 +15,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .errors import InputError
 from .reading import (
     KINDS,
     LABEL_COLUMNS,
+    LOADING_START_COLUMNS,
     SCENE_NAMES,
     TEXT_COLUMNS,
     SceneSpec,
@@ -26,7 +28,8 @@ from .reading import (
 
 __all__ = ["SceneSpec", "KINDS", "SCENE_NAMES", "LABEL_COLUMNS", "TEXT_COLUMNS", "Dataset",
            "load_dataset", "load_datasets", "dataset_from_table", "sniff_kind",
-           "assumptions", "ASSUMED"]
+           "assumptions", "ASSUMED", "loading_start_source", "loading_start_columns",
+           "loading_start_note"]
 
 
 #: What the fit assumes when a kind's optional column is absent (DESIGN.md §3:
@@ -136,10 +139,87 @@ def load_dataset(path, *, expect=None) -> Dataset:
     return dataset_from_table(read_table(path, expect=expect))
 
 
+def loading_start_source(columns):
+    """The columns a stick-slip file's cycles are read from: ``(start, slip)``, or None.
+
+    ``start`` is the force each cycle's loading started from, the ``F_min`` of
+    eqs. (2)–(3); ``slip`` the force at its slip. ``janssen events`` writes, per
+    cycle, ``force_min_N`` *after that cycle's own slip* and ``force_start_N`` after
+    the previous one (its loading's start), with the ends of the cycle's fitted
+    loading line (``force_start_fit_N``, ``force_max_fit_N``): a table holding
+    them is read as a fit of its record reads it (:func:`.events.trace_dataset`),
+    the fitted line's ends where both are given (the extremes of noisy samples
+    are biased outwards by about one noise sd; the line's ends are not), else
+    ``force_start_N``. None: no such column, ``force_min_N`` is the start (the
+    meaning DESIGN.md §2 gives it, and the one ``janssen simulate`` writes).
+    """
+    have = set(columns)
+    if {"force_start_fit_N", "force_max_fit_N"} <= have:
+        return "force_start_fit_N", "force_max_fit_N"
+    if "force_start_N" in have:
+        return "force_start_N", "force_max_N"
+    if "force_start_fit_N" in have:
+        return "force_start_fit_N", "force_max_N"
+    return None
+
+
+def loading_start_columns(frame, *, path=None, rows=None):
+    """``frame`` with ``force_min_N`` and ``force_max_N`` the start and the slip of each
+    cycle's loading (:func:`loading_start_source`), its start columns dropped.
+
+    Raises
+    ------
+    InputError
+        Where a stick-slip row's slip force is not above its start (no stick time),
+        naming the file, row and column.
+    """
+    source = loading_start_source(frame.columns)
+    if source is None:
+        return frame
+    start, slip = source
+    out = frame.assign(force_min_N=frame[start], force_max_N=frame[slip]).drop(
+        columns=[c for c in LOADING_START_COLUMNS if c in frame])
+    rise = (out["force_max_N"] - out["force_min_N"]).to_numpy(float)
+    bad = np.flatnonzero(rise <= 0)   # NaN (a steady row) compares False
+    if bad.size:
+        i = int(bad[0])
+        row = None if rows is None else int(np.asarray(rows)[i])
+        raise InputError(f"{slip} {out['force_max_N'].iloc[i]:g} N is not above {start} "
+                         f"{out['force_min_N'].iloc[i]:g} N: the cycle has no stick time",
+                         file=path, row=row, column=slip)
+    return out
+
+
+def loading_start_note(dataset):
+    """Which force a stick-slip dataset's cycles load from, in words (its ``given``
+    columns, :func:`loading_start_source`), or None where there is nothing to say.
+
+    A slider table without a start column is ambiguous: its ``force_min_N`` may be
+    the start (as DESIGN.md §2 and ``janssen simulate`` mean it) or the force after
+    the row's own slip (as ``janssen events`` writes it); the note says which was
+    taken. A column's ``F_min`` is a fitted level, the same in either reading.
+    """
+    source = loading_start_source(dataset.given)
+    if source is not None:
+        start, slip = source
+        read = (f"each cycle's loading start and slip force from {start} and {slip} (the "
+                "ends of its fitted loading line, as the fit of a record reads them)"
+                if slip != "force_max_N" else f"each cycle's loading start from {start}")
+        return (f"{read}: a cycle loads from the force after the previous slip; the force "
+                "after its own slip (an events table's force_min_N) is not used")
+    if dataset.kind == "slider_stickslip" and "force_min_N" in dataset.given:
+        return ("force_min_N taken as the force each cycle's loading started from (no "
+                "force_start_N column); if it is the force after the row's own slip, as in "
+                "a janssen events table, keep that table's force_start_N column")
+    return None
+
+
 def dataset_from_table(table) -> Dataset:
-    """The :class:`Dataset` of a measurement file read by :func:`.reading.read_table`."""
+    """The :class:`Dataset` of a measurement file read by :func:`.reading.read_table`
+    (a stick-slip file's cycles loading from :func:`loading_start_columns`)."""
     spec, frame = table.spec, table.frame
     given = tuple(frame.columns)
+    frame = loading_start_columns(frame, path=table.path, rows=table.rows)
     if "friction_force_N" in frame:
         frame["mu"] = frame["friction_force_N"].to_numpy() / frame["normal_force_N"].to_numpy()
     for name, value in spec.defaults:
@@ -166,6 +246,8 @@ def assumptions(dataset) -> list:
     """What the fit of ``dataset`` assumes for its absent optional columns, in words."""
     notes = [f"no {column}: {text}" for (kind, column), text in ASSUMED.items()
              if kind == dataset.kind and column not in dataset.given]
+    if (start := loading_start_note(dataset)) is not None:
+        notes.append(start)
     if dataset.kind == "stickslip":
         # local: `janssen events` imports this module (for Dataset); the scene module
         # and the model builders it imports cost ~70 ms that it never needs

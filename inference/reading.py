@@ -63,8 +63,8 @@ import pandas as pd
 from .errors import InputError
 
 __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLUMNS",
-           "TEXT_COLUMNS", "KNOWN_COLUMNS", "WRITTEN_COLUMNS", "ALIASES", "CELL_RULES", "REGIMES",
-           "Table", "read_table", "check_cells", "parse_numbers"]
+           "TEXT_COLUMNS", "KNOWN_COLUMNS", "WRITTEN_COLUMNS", "LOADING_START_COLUMNS", "ALIASES",
+           "CELL_RULES", "REGIMES", "Table", "read_table", "check_cells", "parse_numbers"]
 
 SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
@@ -133,6 +133,14 @@ class SceneSpec:
         return text + (" (friction = static)" if self.kind == "static_janssen" else "")
 
 
+#: Columns of ``janssen events``' per-cycle table that say where each cycle's loading
+#: started and ended (:data:`janssen.inference.events.EVENT_COLUMNS`): ``force_start_N``
+#: the force after the *previous* slip, ``force_start_fit_N`` and ``force_max_fit_N``
+#: the ends of the cycle's fitted loading line. A stick-slip file holding them is read
+#: as its record is (:func:`janssen.inference.loading.loading_start_columns`): its
+#: ``force_min_N`` (the force after the row's *own* slip) is not the loading's start.
+LOADING_START_COLUMNS = ("force_start_N", "force_start_fit_N", "force_max_fit_N")
+
 KINDS = {
     "column": SceneSpec(
         kind="column", scene="column", required=(("height_mm", "force_N"),),
@@ -149,7 +157,8 @@ KINDS = {
         # so in its regime column) may have no force_min_N column.
         required=(("velocity_um_s", "force_max_N", "force_min_N"),
                   ("velocity_um_s", "force_max_N", "regime")),
-        optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle"),
+        optional=("height_mm", "rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle",
+                  *LOADING_START_COLUMNS),
         defaults=(("regime", "stick-slip"),)),
     "tripod": SceneSpec(kind="tripod", scene="static", required=(("tilt_deg",),)),
     "static_janssen": SceneSpec(
@@ -170,7 +179,8 @@ KINDS = {
         kind="slider_stickslip", scene="slider_stickslip",
         required=(("velocity_um_s", "force_max_N", "force_min_N", "stiffness_N_m",
                    "normal_load_N"),),
-        optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle"),
+        optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle",
+                  *LOADING_START_COLUMNS),
         defaults=(("regime", "stick-slip"),), detect="normal_load_N"),
 }
 """File kinds by name; :attr:`SceneSpec.scene` maps each kind to its scene."""
@@ -183,11 +193,10 @@ KNOWN_COLUMNS = frozenset(c for spec in KINDS.values() for c in spec.columns)
 
 #: Columns the toolkit writes that no kind reads: those of ``janssen events``'
 #: per-cycle table (:data:`janssen.inference.events.EVENT_COLUMNS`) beyond the
-#: stick-slip columns. A fit ignores them, as any column it does not know, but
-#: does not take them for a misspelt known name (``force_start_N`` is not a
-#: near miss of ``force_sd_N``): what the toolkit writes, it reads back.
-WRITTEN_COLUMNS = frozenset({"t_slip_s", "force_start_N", "loading_slope_N_s", "amplitude_N",
-                             "force_start_fit_N", "force_max_fit_N"})
+#: stick-slip columns (and :data:`LOADING_START_COLUMNS`, which those kinds read). A
+#: fit ignores them, as any column it does not know, but does not take them for a
+#: misspelt known name (``amplitude_N``): what the toolkit writes, it reads back.
+WRITTEN_COLUMNS = frozenset({"t_slip_s", "loading_slope_N_s", "amplitude_N"})
 
 #: Units a header may give instead of a column's own, by the column's unit:
 #: ``{own unit: {other unit: factor to the own unit}}``. ``force_mN`` is read
@@ -216,7 +225,8 @@ ALIASES = {"rh_pct_dry": ("rh_pct", "percent")}
 # Empty cells allowed on the steady rows of a stickslip file (simulate writes
 # these rows with an empty force_max_N and force_min_N, DESIGN.md §6: no slip, so
 # neither a force at the slip nor one after it).
-_EMPTY_WHEN_STEADY = frozenset({"force_max_N", "force_min_N", "t_stick_s", "force_max_sd_N"})
+_EMPTY_WHEN_STEADY = frozenset({"force_max_N", "force_min_N", "t_stick_s", "force_max_sd_N",
+                                *LOADING_START_COLUMNS})
 
 _NAN_WORDS = ("nan", "NaN", "NAN")
 _SKIP_LINE = re.compile(r"^[^\S\n]*(?:#|$)", re.M)   # blank or comment line
@@ -262,6 +272,7 @@ CELL_RULES = {
     "force_N": _force_rules(),
     "force_max_N": _force_rules(),
     "force_min_N": _force_rules(),
+    **{name: _force_rules() for name in LOADING_START_COLUMNS},
     "friction_force_N": _force_rules(),
     "normal_force_N": _force_rules(),
     "force_sd_N": _POSITIVE_SD + _force_rules()[1:],

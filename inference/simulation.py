@@ -51,7 +51,11 @@ observed column from ``numpy.random.default_rng(seed)``):
   strength scatter of the slider's likelihood,
   :func:`janssen.models.scene_stickslip.slider_stickslip`); ``force_max_N`` and
   ``t_stick_s`` are that root's, so ``t = (F_max − F_min)/(kV)`` exactly, and a
-  row whose strength never catches its load is steady;
+  row whose strength never catches its load is steady; with
+  ``rho_slider_stickslip`` = ρ the rows' ``ε`` are AR(1) in row order (a record's
+  cycles in time order), ``ε_i = ρ ε_{i−1} + REL·z_i`` from the stationary
+  ``ε_1 = REL·z_1/√(1 − ρ²)``, as the slider's likelihood has it (REL the
+  innovation scale ``sigma_slider_stickslip``);
 - ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x`` (relative on µ, as
   the slider's likelihood is);
 - ``force_min_N`` of the F_min level: additive normal with sd ``sigma_f_min``
@@ -109,7 +113,7 @@ SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static
 PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
               "f_min", "f_min_slope", "sigma_f_min",
               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static", "mu_s0_slider",
-              "beta_s_slider")
+              "beta_s_slider", "rho_slider_stickslip")
 
 #: Products ``K × parameter`` that ``--set`` accepts instead of the parameter
 #: (the names of ``janssen fit``): ``--set K=1.08 --set p=0.14`` is
@@ -335,6 +339,20 @@ def _slider_stickslip(design, params, constants, log_strength_scatter=None):
     return {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
 
 
+def _ar1_series(z, rho):
+    """A stationary AR(1) series of unit innovations ``z``: ``e_1 = z_1/√(1 − ρ²)``,
+    ``e_i = ρ e_{i−1} + z_i`` (``ρ = 0``: ``z`` itself)."""
+    if not (math.isfinite(rho) and -1 < rho < 1):
+        raise UsageError(f"rho_slider_stickslip must be in (-1, 1), got {rho}")
+    e = np.array(z, dtype=float)
+    if rho == 0 or e.size == 0:
+        return e
+    e[0] /= math.sqrt(1.0 - rho * rho)
+    for i in range(1, e.size):   # a recursion: scipy.signal.lfilter's import costs more
+        e[i] += rho * e[i - 1]
+    return e
+
+
 def _static(design, params, constants):
     _require(params, ["mu_s_static"], "static")
     mu_s = params["mu_s_static"]
@@ -436,8 +454,9 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 
     if scene == "slider_stickslip":
         # its noise is the strength's, drawn before the root is solved (module docstring)
-        scatter = float(noise_rel) * np.random.default_rng(int(seed)).standard_normal(
-            len(design)) if noise_rel > 0 else None
+        scatter = float(noise_rel) * _ar1_series(
+            np.random.default_rng(int(seed)).standard_normal(len(design)),
+            params.get("rho_slider_stickslip", 0.0)) if noise_rel > 0 else None
         observed = _slider_stickslip(design, params, constants, log_strength_scatter=scatter)
     else:
         observed = _FORWARD[scene](design, params, constants)

@@ -387,7 +387,8 @@ def slider_stickslip(builder, datasets, held, observed):
     conditional ``Normal(m_i + ρ (y_j − m_j), σ)`` (``y`` the observed ``log
     F_max``, so ``y_j − m_j = ε_j``; ``σ`` is then the innovation scale, and a
     record's first cycle has the stationary ``σ / √(1 − ρ²)``), so that the
-    uncertainty of ``µs0`` counts the cycles' correlation.
+    uncertainty of ``µs0`` counts the cycles' correlation; a steady row (no
+    ``F_max``, so no ``ε`` observed next to it) has that stationary scale too.
     """
     # pandas, PyMC, PyTensor and the Ops at model build only: the models package stays
     # NumPy-only on import (pandas +0.3 s, pymc +1 s), janssen check builds none
@@ -466,6 +467,10 @@ def slider_stickslip(builder, datasets, held, observed):
         # F_min term (here F_min is each row's start, not a fitted level).
         rel = sigma if sigma is not None else float(np.median(
             f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick]))
+        if rho is not None:
+            # σ is then the AR(1) innovation; a steady row has no observed ε to condition
+            # on (no F_max), so its strength scatters with the stationary σ/√(1 − ρ²)
+            rel = rel / pt.sqrt(1.0 - rho**2)
         t_peak, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
                                       stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
                                       mu_s0=mu0, beta_s=beta)

@@ -440,7 +440,7 @@ def test_python_api_errors_are_input_errors():
     assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
                                "f_min", "f_min_slope", "sigma_f_min",
                                "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static",
-                               "mu_s0_slider", "beta_s_slider"}
+                               "mu_s0_slider", "beta_s_slider", "rho_slider_stickslip"}
 
 
 # ---------------------------------------------------------------------------

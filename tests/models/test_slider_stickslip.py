@@ -464,3 +464,37 @@ def test_the_jacobian_at_its_edges_and_its_gradient():
     # one row off the branch: the sum is −∞ and the gradient has no NaN
     value, *grad = f(0.36, 0.5)
     assert value == -np.inf and np.all(np.isfinite(grad)), (value, grad)
+
+
+def test_steady_rows_under_ar1_scatter_have_the_stationary_probability(tmp_path):
+    """With ``rho_slider_stickslip`` the likelihood's σ is the AR(1) innovation; a steady
+    row has no observed ε beside it, so its probability of never slipping is the
+    stationary scatter's, σ/√(1 − ρ²) (1.33 σ at ρ = 0.66). ``janssen simulate`` with
+    the same ρ draws the rows' strength scatter as that AR(1) series: 20 000 cycles of
+    one design row (F_min = 0.1068 N against F_N µs0 = 0.108 N, βs = 0: a row is steady
+    when ε < log(F_min / F_N µs0)) give a steady fraction that the model's steady-row
+    term, exp(its Potential / the steady rows), must match within 4 sd (sd from 100
+    batch means, the rows being correlated). Under the innovation σ the term gave
+    0.229 against the simulated 0.281 ± 0.0065 (8 sd off)."""
+    from janssen.inference.fitting import load_inputs
+    from janssen.inference.simulation import simulate
+    from janssen.models.scenes import build_model
+
+    n, fmin, mu0, sigma, rho = 20000, 0.1068, 0.36, 0.015, 0.66
+    design = pd.DataFrame({"velocity_um_s": 1100.0, "force_min_N": fmin,
+                           "stiffness_N_m": 168.0, "normal_load_N": 0.3,
+                           "cycle": np.arange(n)})
+    table = simulate("slider_stickslip", design,
+                     params={"mu_s0_slider": mu0, "beta_s_slider": 0.0,
+                             "rho_slider_stickslip": rho}, noise_rel=sigma, seed=2)
+    steady = (table["regime"] == "steady").to_numpy()
+    simulated = steady.mean()
+    sd = steady.reshape(100, -1).mean(axis=1).std(ddof=1) / 10.0
+    path = tmp_path / "ar1_cycles.csv"
+    table.to_csv(path, index=False)
+    spec = build_model(load_inputs([path]), fixed={
+        "mu_s0_slider": mu0, "sigma_slider_stickslip": sigma, "rho_slider_stickslip": rho})
+    model = math.exp(float(spec.model["steady_rows_slider"].eval()) / steady.sum())
+    assert abs(model - simulated) <= 4 * sd, (
+        f"model's P(steady) {model:.4f}, simulated {simulated:.4f} ± {sd:.4f} "
+        f"({(model - simulated) / sd:+.1f} sd)")
