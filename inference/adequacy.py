@@ -94,7 +94,8 @@ from .kolmogorov import ks_uniform
 
 __all__ = ["ALPHA", "MAX_DRAWS", "MIN_PIT_POINTS", "MIN_PAIRS", "MIN_NOISE_DOF",
            "STICK_TIME_MIN_R", "RATES_MEASURED", "assess", "stick_time_agreement",
-           "block_predictions", "loo_pit", "pit_uniformity", "pit_outliers", "residual_structure", "replicate_noise", "verdict"]
+           "block_predictions", "loo_pit", "pit_uniformity", "pit_outliers",
+           "residual_structure", "replicate_noise", "verdict"]
 
 #: Family-wise false-alarm rate the thresholds aim at (Bonferroni over checks).
 ALPHA = 0.05
