@@ -52,7 +52,8 @@ function with its null distribution:
     loading started from; where it is the force after the row's own slip (an
     events table's ``force_min_N`` read without its ``force_start_N``) they do
     not. Not a p-value: the statistic is their Pearson correlation ``r`` and
-    the check fails below :data:`STICK_TIME_MIN_R` (0.8). On the real k = 168
+    the check fails below :data:`STICK_TIME_MIN_R` (0.8); reported only for
+    rows with a ``t_stick_s`` column (a record reduced by the fit has none). On the real k = 168
     record's events table, read as its record is, r = 0.93 (the cycles'
     loading slopes scatter by ~10 %: t_stick_s is a time, the other a force
     over kV); read from the wrong F_min, 0.45; a table simulated with βs =
@@ -662,8 +663,9 @@ def assess(spec, posterior, *, alpha=ALPHA, max_draws=MAX_DRAWS):
         c["ok"] = bool(c["p_value"] >= each)
         if not c["ok"]:
             c["note"] = _failed_note(c)
-    if "obs_slider_stickslip" in residuals:   # a threshold on r, outside the family
-        checks["stick_times"] = stick_time_agreement(blocks["obs_slider_stickslip"]["frame"])
+    stick_rows = blocks.get("obs_slider_stickslip", {}).get("frame")
+    if stick_rows is not None and "t_stick_s" in stick_rows:   # a threshold on r, outside
+        checks["stick_times"] = stick_time_agreement(stick_rows)   # the Bonferroni family
     ok = all(c["ok"] is not False for c in checks.values())
     report = {"ok": bool(ok), "checks": checks, "alpha": alpha}
     if skipped:
