@@ -205,8 +205,8 @@ def loading_start_note(dataset):
         read = (f"each cycle's loading start and slip force from {start} and {slip} (the "
                 "ends of its fitted loading line, as the fit of a record reads them)"
                 if slip != "force_max_N" else f"each cycle's loading start from {start}")
-        return (f"{read}: a cycle loads from the force after the previous slip; the force "
-                "after its own slip (an events table's force_min_N) is not used")
+        return (f"{read}: a cycle loads from the force after the previous slip, not from "
+                "the one after its own")
     if dataset.kind == "slider_stickslip" and "force_min_N" in dataset.given:
         return ("force_min_N taken as the force each cycle's loading started from (no "
                 "force_start_N column); if it is the force after the row's own slip, as in "

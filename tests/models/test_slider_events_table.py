@@ -97,7 +97,7 @@ def test_a_table_with_force_start_only_loads_from_it(tmp_path):
     np.testing.assert_array_equal(table.frame["force_min_N"], raw["force_start_N"])
     np.testing.assert_array_equal(table.frame["force_max_N"], raw["force_max_N"])
     said = " ".join(assumptions(table))
-    assert "from force_start_N" in said and "is not used" in said, said
+    assert "from force_start_N" in said and "not from the one after its own" in said, said
 
 
 def test_a_table_without_a_start_says_what_it_took_and_adequacy_refuses_it(tmp_path):
