@@ -52,8 +52,17 @@ ringing after a slip, slips of very unequal size, gaps in the time stamps):
    samples ending at the onset, ``F_min`` the smallest of those starting at
    the end. The slip time is the onset and the stick time of a cycle runs
    from the end of the previous slip to this onset. The loading slope is a
-   least-squares line over the cycle's despiked samples, all cycles at once
-   with :func:`numpy.add.reduceat`.
+   least-squares line over the cycle's despiked samples from the previous
+   slip's ``F_min`` sample to this slip's ``F_max`` sample, all cycles at once
+   with :func:`numpy.add.reduceat`. Not from the end to the onset: those lie up
+   to ``2 · scale`` down the fall, and ``scale`` depends on the sampling rate
+   (on the quantised k = 168 record the MAD of the steps is one count at 2 kHz
+   and two at 1 kHz and 500 Hz, and the force's own wander on ms scales grows
+   the steps' scatter with the interval), so the fall's samples in the fit
+   made the median slope 0.1973, 0.1907 and 0.1881 N/s at 2 kHz, 1 kHz and
+   500 Hz; between the extremes it is 0.1995, 0.1974 and 0.2010 N/s (the
+   median's sd ~0.003 N/s). The onset and end still time the slip: a noisy
+   flat top has its largest sample anywhere along it.
 6. Only complete cycles are events: loading before the first slip (a start-up
    transient, or a cycle whose start was not recorded) and after the last one
    (a record ending mid-stick) is dropped, as is a final fall whose minimum
@@ -381,15 +390,20 @@ def _cycles(t, f, *, onset, end, peak, low, observed):
     """
     k = np.arange(1, peak.size)
     start, stop = end[k - 1], onset[k]
-    ok = observed[k] & observed[k - 1] & (stop > start)
-    k, start, stop = k[ok], start[ok], stop[ok]
-    slope, intercept = _loading_lines(t, f, start, stop)
+    # The loading line is fitted from the F_min sample after slip k − 1 to the F_max
+    # sample before slip k, not over the whole stick: the onset and end lie up to
+    # 2·scale down the fall (module docstring, step 5), and scale depends on the
+    # sampling rate, so samples of the fall in the fit made the slope the rate's
+    first, last = low[k - 1], peak[k]
+    ok = observed[k] & observed[k - 1] & (stop > start) & (last > first)
+    k, start, stop, first, last = k[ok], start[ok], stop[ok], first[ok], last[ok]
+    slope, intercept = _loading_lines(t, f, first, last)
     # The slip began somewhere between the last loading sample and the next one
     # (and the loading restarted between the first sample after the drop and the
     # one before it): evaluate the line half an interval out, which removes the
     # bias of about kV·dt/2 that the sample itself carries.
-    t_begin = 0.5 * (t[start - 1] + t[start]) - t[start]
-    t_slip = 0.5 * (t[stop] + t[np.minimum(stop + 1, t.size - 1)]) - t[start]
+    t_begin = 0.5 * (t[start - 1] + t[start]) - t[first]
+    t_slip = 0.5 * (t[stop] + t[np.minimum(stop + 1, t.size - 1)]) - t[first]
     return pd.DataFrame({
         "cycle": k, "t_slip_s": t[stop], "force_max_N": f[peak[k]], "force_min_N": f[low[k]],
         "force_start_N": f[low[k - 1]], "t_stick_s": t[stop] - t[start],

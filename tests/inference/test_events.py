@@ -12,6 +12,7 @@ the drop, good to ``4σ + kV·(edge_samples + 1)·dt``. The last tests run
 """
 
 import json
+import math
 import subprocess
 import sys
 
@@ -665,3 +666,29 @@ def test_set_velocity_is_refused_where_it_means_nothing_or_contradicts(tmp_path,
         lines = capsys.readouterr().err.strip().splitlines()
         assert status == 2 and len(lines) == 1, (argv[0], status, lines)
         assert message in lines[0], (argv[0], lines[0])
+
+
+@pytest.mark.parametrize("every", [2, 4])   # 1 kHz and 500 Hz
+def test_the_loading_slope_does_not_depend_on_the_sampling_rate(every):
+    """The k = 168 record (2 kHz) thinned to every 2nd and 4th sample: the median loading
+    slope stays within 2 of its own sd (that of a median, 1.2533 s/√n, here ~0.003 N/s)
+    of the full record's, and the record keeps its cycles (within 10 % of the
+    catalogue). When a slip's onset and end were the last and first samples within
+    2·scale of its extremes, the band (set by the steps' MAD: one count at 2 kHz, two
+    at 1 and 0.5 kHz on this quantised record) took in part of each fall: 0.1973,
+    0.1907, 0.1881 N/s (3 sd apart at 500 Hz)."""
+    record = pd.read_csv(REAL / "spring_slider_k168_v1100.csv")
+    constants = PAPER.with_values(stiffness_N_m=K168)
+    full = find_events(record["time_s"], record["force_N"], velocity_um_s=V_REAL,
+                       constants=constants)
+    thin = find_events(record["time_s"].to_numpy()[::every],
+                       record["force_N"].to_numpy()[::every], velocity_um_s=V_REAL,
+                       constants=constants)
+    slopes = thin.events["loading_slope_N_s"].to_numpy()
+    sd = 1.2533 * slopes.std(ddof=1) / math.sqrt(slopes.size)
+    a = full.summary["loading_slope_median_N_s"]
+    b = thin.summary["loading_slope_median_N_s"]
+    assert abs(b - a) <= 2 * sd, (f"median slope {b:.4f} N/s at 1/{every} of the rate against "
+                                  f"{a:.4f} N/s ({(b - a) / sd:+.1f} sd of {sd:.4f})")
+    n_ref = len(pd.read_csv(REAL / "spring_slider_k168_v1100_reference_slips.csv")) - 1
+    assert abs(thin.n_events / n_ref - 1) <= 0.10, (thin.n_events, n_ref)
