@@ -10,8 +10,12 @@ the tripod / static Janssen data on K, when given), see
 ==============  ============================================================
 ``shared``      K constant, the column's wall friction is the slider's law
                 (one b, the slider's humidity slope), with its own level
-``K_moves``     the column's wall friction is the slider's law and
-                K(V) = K + κ·log10(V/V_ref)
+``K_moves``     the column's wall friction is the slider's law (its b, the
+                column's own level) and K(V) = K_dyn·(V/V_anchor)^κ, a power
+                law (κ = d log10 K / d log10 V), K_dyn the flowing column's
+                K at V_anchor, the geometric mean of the column's velocities
+                (:func:`janssen.models.scenes.column_product`); V_ref does
+                not enter it
 ``mu_differs``  K constant, the column has its own b_col
 ==============  ============================================================
 
@@ -34,19 +38,29 @@ What is reported, and how:
   :func:`arviz.compare` computes ``dse``) and by at least
   :data:`SEPARATION_MIN_ELPD` (below which arviz itself flags the
   difference as unreliable);
-- prior sensitivity by refitting: the prior sd of K and of κ is multiplied
-  by 3 and by 1/3 (:data:`DEFAULT_SENSITIVITY`), the models holding that
-  parameter are refitted, and delta_b, κ, the comparison and the verdict
-  are recomputed. (arviz's power-scaling ``psense`` is not used: half of
-  these models' prior is a ``pm.Potential`` on the products K·µ, which
-  ``pm.compute_log_prior`` does not see.)
+- prior sensitivity: the prior sd of K (with K_dyn) and of κ is multiplied
+  by 3 and by 1/3 (:data:`DEFAULT_SENSITIVITY`), and K(V)'s anchor moved to
+  the slowest and fastest column velocity; the models holding that
+  parameter are reweighted to it (Pareto-smoothed importance weights, a
+  refit where k̂ says so), and delta_b, κ, the comparison and the verdict
+  are recomputed, each quantity's mean shift and sd ratio reported (a width
+  that follows a prior's is called prior-driven); the static-K check is
+  repeated with the tie 1 and 2 decades below the slowest column velocity.
+  (arviz's power-scaling ``psense`` is not used: half of these models' prior
+  is a ``pm.Potential`` on the products K·µ, which ``pm.compute_log_prior``
+  does not see.)
 
 The verdict separates two questions: *is there a gap* (delta_b's interval
-excludes 0 and the shared model loses the comparison), and *do the data say
-whether K or µ causes it*. K and µ enter the column force only as the
+excludes 0 and the shared model loses the comparison; read with the flowing
+K equal to the static K, measured or, without a static Janssen file, the
+paper's through K's prior), and *do the data say whether K or µ causes it*.
+With one wall law, K(V) = p/µ_slider is checked against the static K at the
+slowest column velocity; a failed check (label ``one wall law refuted``)
+refutes one wall law *with* K continuous from rest to that velocity, and
+leaves K or µ undecided. K and µ enter the column force only as the
 product K·µ(V), so ``K_moves`` and ``mu_differs`` predict the column nearly
 alike; the split comes from the slider and static data, from the priors, and
-from two weak structural signals: the curvature of (K + κ d)(µ + b d) over
+from two weak structural signals: the curvature of K_dyn·10^(κ d)·(µ + b d) over
 many decades, and, when the column spans several RH, the fact that K(V)
 multiplies the humidity term as well. When the two are within the
 separation rule the verdict says "the data cannot separate these".
@@ -59,7 +73,9 @@ Modules, one concern each (imports run downwards, no cycle):
 ``loo``           joint PSIS-LOO and moment matching
 ``compare``       elpd differences, the separation rule, the findings
 ``fits``          the fits of the three laws and what is computed from them
-``sensitivity``   prior scaling and the refits
+``wall``          one wall law: K(V) = p/µ_slider and the static-K check
+``reference``     V_ref refused where a friction level meets its bound 0
+``sensitivity``   prior scaling, reweighting or refits, the static tie moved
 ``verdict``       the verdict and the notes in words
 ``run``           :func:`run_gap`
 ``figures``       ``mu_velocity.png``, ``delta_b.png``

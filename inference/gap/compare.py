@@ -13,8 +13,9 @@ import math
 import arviz as az
 import numpy as np
 
-__all__ = ["SEPARATION_SE", "SEPARATION_MIN_ELPD", "VERDICT_LABELS", "elpd_difference",
-           "distinct", "compare_models", "decide", "overall_label", "short_verdict"]
+__all__ = ["SEPARATION_SE", "SEPARATION_MIN_ELPD", "VERDICT_LABELS", "REFUTED",
+           "elpd_difference", "distinct", "compare_models", "decide", "tested_hypothesis",
+           "overall_label", "short_verdict"]
 
 
 #: Two elpds differ when |Δelpd| exceeds this many standard errors of Δ ...
@@ -25,8 +26,16 @@ SEPARATION_SE = 2.0
 SEPARATION_MIN_ELPD = 4.0
 
 
+#: The label of a gap whose static-K check fails. The check refutes only the conjunction
+#: "one wall law *and* a K continuous from rest to the slowest column velocity": a column
+#: friction level of its own, a K that moves and meets the static K below that velocity,
+#: and a constant flowing K ≠ static K give the same column forces, so it names no cause.
+REFUTED = "one wall law refuted"
+
+
 #: The one-line answers the verdict can give (the confusion matrix's columns).
-VERDICT_LABELS = ("no gap", "inconclusive", "cannot separate", "K_moves", "mu_differs")
+VERDICT_LABELS = ("no gap", "inconclusive", "cannot separate", "K_moves", "mu_differs",
+                  REFUTED)
 
 
 def elpd_difference(a, b) -> dict:
@@ -80,8 +89,14 @@ def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -
         (K_moves and mu_differs distinct by LOO, free column level);
         ``favoured``: the better of the two when separable, else None;
         ``one_wall_law``: ``{"K_moves_by", "moves", "static_K_consistent",
-        "z", "K_slowest", "K_static"}``; ``overall``: one of
-        :data:`VERDICT_LABELS` (:func:`overall_label`).
+        "z", "K_slowest", "K_static", "tie_velocity_um_s", "tested", "refuted",
+        "rh_mismatch_pct"}`` (``tested``: the hypothesis the static-K check
+        tests, :func:`tested_hypothesis`; ``refuted``: the check failed);
+        ``k_or_mu``: what the free-level comparison says about the cause
+        (``cannot separate`` or the favoured law); ``refuted``: the
+        hypothesis the data refute (None when none is); ``undecided``: what
+        stays open, in words (None when there is no gap); ``overall``: one
+        of :data:`VERDICT_LABELS` (:func:`overall_label`).
     """
     excludes = delta_b["ci_low"] > 0 or delta_b["ci_high"] < 0
     s = differences["shared_vs_best"]
@@ -92,23 +107,60 @@ def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -
     separable = distinct(km)
     favoured = ("K_moves" if km["elpd_diff"] > 0 else "mu_differs") if separable else None
     out = {"delta_b_excludes_0": bool(excludes), "shared_loses": bool(loses),
-           "status": status, "separable": bool(separable), "favoured": favoured}
+           "status": status, "separable": bool(separable), "favoured": favoured,
+           "k_or_mu": favoured or "cannot separate", "refuted": None, "undecided": None}
     if one_wall_law is not None:
-        out["one_wall_law"] = {k: one_wall_law[k] for k in
-                               ("K_moves_by", "moves", "static_K_consistent", "z",
-                                "K_slowest", "K_static")}
+        tie = one_wall_law["K_slowest"]["velocity_um_s"]
+        out["one_wall_law"] = {
+            **{k: one_wall_law[k] for k in ("K_moves_by", "moves", "static_K_consistent",
+                                            "z", "K_slowest", "K_static")},
+            "tie_velocity_um_s": tie, "tested": tested_hypothesis(tie),
+            "refuted": not one_wall_law["static_K_consistent"],
+            "rh_mismatch_pct": one_wall_law.get("rh_mismatch_pct")}
     out["overall"] = overall_label(out)
+    if status == "gap":
+        out["refuted"], out["undecided"] = _refuted_and_undecided(out)
     return out
+
+
+def tested_hypothesis(tie_velocity_um_s) -> str:
+    """What the static-K check tests, in words: the conjunction it can refute."""
+    return (f"one wall law (the column's wall friction is the slider's, level and slope) "
+            f"with K continuous from rest to the slowest column velocity "
+            f"({tie_velocity_um_s:g} µm/s)")
+
+
+def _refuted_and_undecided(findings):
+    """``(refuted, undecided)`` in words, for a gap (see :func:`decide`)."""
+    wall = findings.get("one_wall_law")
+    free = (f"K or µ with a free column level: LOO favours {findings['favoured']}"
+            if findings["separable"] else
+            "K or µ: cannot separate from force data (K·µ is one product)")
+    if wall is None:
+        return None, free
+    tie = wall["tie_velocity_um_s"]
+    if wall["refuted"]:
+        return wall["tested"], (
+            f"{free}; a column friction level of its own, a K that moves and meets the "
+            f"static K below {tie:g} µm/s, and a constant flowing K ≠ static K give the "
+            "same column forces")
+    return None, (f"{free}; a K that moves and meets the static K at {tie:g} µm/s, and "
+                  "a column friction that differs from the slider's in slope only, give "
+                  "the same column forces")
 
 
 def overall_label(findings) -> str:
     """The verdict in one label of :data:`VERDICT_LABELS`.
 
     - ``no gap`` / ``inconclusive``: the status when there is no clear gap;
-    - ``mu_differs``: a gap, and the one-wall-law reading fails its test
-      (K(V_slowest) = p/µ_slider does not meet the static K): the column's
-      wall friction is not the slider's (taking K continuous from rest to
-      the slowest flow);
+    - :data:`REFUTED` (``one wall law refuted``): a gap, and the
+      one-wall-law reading fails its test (K(V_slowest) = p/µ_slider does
+      not meet the static K). That refutes one wall law *with* K continuous
+      from rest to the slowest column velocity, not the wall law alone: a
+      column friction level of its own, a K that moves and meets the static
+      K below that velocity, and a constant flowing K ≠ static K give the
+      same column forces, so K or µ stays undecided (``findings["k_or_mu"]``
+      says what LOO adds with a free level);
     - with the test passed: the LOO comparison's favourite when it separates
       the two (free column level), else ``cannot separate``: a K that moves
       and meets the static K, and a column friction that differs from the
@@ -118,7 +170,7 @@ def overall_label(findings) -> str:
         return findings["status"]
     wall = findings.get("one_wall_law")
     if wall is not None and not wall["static_K_consistent"]:
-        return "mu_differs"
+        return REFUTED
     return findings["favoured"] or "cannot separate"
 
 
@@ -129,4 +181,6 @@ def short_verdict(findings) -> str:
         return findings["status"]
     if label == "cannot separate":
         return "gap; cannot separate K and µ"
+    if label == REFUTED:
+        return "gap; one wall law with continuous K refuted, K or µ undecided"
     return f"gap; favours {label}"

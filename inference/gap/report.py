@@ -133,17 +133,10 @@ def format_report(result: GapResult) -> str:
                      f"{mean_sd_text(w['K_static'])} ({w['K_static']['source']}); "
                      f"K(slowest) − static K = {mean_sd_text(d)} (z {w['z']:+.1f}): "
                      + ("consistent" if w["static_K_consistent"] else "INCONSISTENT"))
-    sens = s.sensitivity
-    if sens["settings"]:
-        lines += ["", "sensitivity (the base draws reweighted to each setting's prior; "
-                      "refitted where PSIS's k̂ > good_k):",
-                  f"  {'setting':<16}{'prior':<52}{'delta_b':>17}{'kappa':>17}  how      verdict",
-                  f"  {'base':<16}{'':<52}{mean_sd_text(s.delta_b):>17}"
-                  f"{mean_sd_text(s.kappa):>17}  {'':<9}{sens['base_verdict']}"]
-        for key, v in sens["settings"].items():
-            how = "refit" if v.get("refit") else "reweight"
-            lines.append(f"  {key:<16}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
-                         f"{mean_sd_text(v['kappa']):>17}  {how:<9}{v['verdict']}")
+        if w.get("rh_mismatch_pct"):
+            lines.append(f"  column and slider {abs(w['rh_mismatch_pct']):g} % RH apart, no "
+                         "humidity slope held: K(V) compares them across it")
+    lines += _sensitivity_lines(s)
     lines += ["", "verdict:"] + textwrap.wrap(s.verdict, 92, initial_indent="  ",
                                               subsequent_indent="  ")
     if s.notes:
@@ -151,6 +144,50 @@ def format_report(result: GapResult) -> str:
         for note in s.notes:
             lines += textwrap.wrap(note, 92, initial_indent="  - ", subsequent_indent="    ")
     return "\n".join(lines)
+
+
+def _ratio_text(x):
+    return "—" if x is None else f"{x:.2f}"
+
+
+def _sensitivity_lines(s):
+    """The sensitivity table: per setting each quantity's mean ± sd, its mean shift (in
+    base sds) and its sd ratio to the base; then the static tie moved."""
+    sens, lines = s.sensitivity, []
+    if sens["settings"]:
+        lines += ["", "sensitivity (the base draws reweighted to each setting's prior; "
+                      "refitted where PSIS's k̂ > good_k; shift in base sds, sd× = sd over "
+                      "the base sd):",
+                  f"  {'setting':<16}{'prior':<52}{'delta_b':>17}{'shift':>7}{'sd×':>6}"
+                  f"{'kappa':>17}{'shift':>7}{'sd×':>6}{'Δelpd se×':>10}  how      verdict",
+                  f"  {'base':<16}{'':<52}{mean_sd_text(s.delta_b):>17}{'':>13}"
+                  f"{mean_sd_text(s.kappa):>17}{'':>13}{'':>10}  {'':<9}"
+                  f"{sens['base_verdict']}"]
+        for key, v in sens["settings"].items():
+            how = "refit" if v.get("refit") else "reweight"
+            sh, r = v["shift_sd"], v.get("sd_ratio", {})
+            lines.append(f"  {key:<16}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
+                         f"{sh['delta_b']:>+7.2f}{_ratio_text(r.get('delta_b')):>6}"
+                         f"{mean_sd_text(v['kappa']):>17}{sh['kappa']:>+7.2f}"
+                         f"{_ratio_text(r.get('kappa')):>6}"
+                         f"{_ratio_text(r.get('K_moves_vs_mu_differs')):>10}  {how:<9}"
+                         f"{v['verdict']}")
+        driven = [q for q, d in sens.get("prior_dependence", {}).items() if d["prior_driven"]]
+        if driven:
+            lines.append(f"  prior-driven widths: {', '.join(driven)} (an sd× beyond "
+                         "1.25 either way under a prior-width setting)")
+    ties = sens.get("static_tie") or []
+    if ties:
+        lines += ["", "static tie moved (the static-K check below the slowest column velocity):",
+                  f"  {'V [µm/s]':>10}{'K mean':>9}{'sd':>8}{'z':>7}  check         verdict"]
+        for t in ties:
+            if not t["evaluated"]:
+                lines.append(f"  {t['velocity_um_s']:>10g}  not evaluated: {t['why']}")
+                continue
+            check = "consistent" if t["static_K_consistent"] else "INCONSISTENT"
+            lines.append(f"  {t['velocity_um_s']:>10g}{t['K']['mean']:>9.3f}"
+                         f"{t['K']['sd']:>8.3f}{t['z']:>+7.1f}  {check:<14}{t['verdict']}")
+    return lines
 
 
 def _comparison_frame(result):
@@ -164,11 +201,23 @@ def _sensitivity_frame(result):
                      "kappa_sd": result.kappa["sd"],
                      "verdict": result.sensitivity["base_verdict"]}}
     for key, v in result.sensitivity["settings"].items():
+        ratio = v.get("sd_ratio", {})
         rows[key] = {"prior": v["prior"], "delta_b_mean": v["delta_b"]["mean"],
                      "delta_b_sd": v["delta_b"]["sd"], "kappa_mean": v["kappa"]["mean"],
                      "kappa_sd": v["kappa"]["sd"], "verdict": v["verdict"],
+                     "delta_b_shift_sd": v["shift_sd"]["delta_b"],
+                     "kappa_shift_sd": v["shift_sd"]["kappa"],
+                     "delta_elpd_shift_se": v["shift_sd"].get("K_moves_vs_mu_differs_se"),
+                     "delta_b_sd_ratio": ratio.get("delta_b"),
+                     "kappa_sd_ratio": ratio.get("kappa"),
+                     "delta_elpd_se_ratio": ratio.get("K_moves_vs_mu_differs"),
                      "reweighted": " ".join(v.get("reweighted", [])),
                      "refit": " ".join(v.get("refit", []))}
+    for t in result.sensitivity.get("static_tie") or []:
+        if t["evaluated"]:
+            rows[f"tie_{t['velocity_um_s']:g}um_s"] = {
+                "prior": f"static K tied at {t['velocity_um_s']:g} µm/s",
+                "verdict": t["verdict"]}
     return pd.DataFrame(rows).T.rename_axis("setting")
 
 

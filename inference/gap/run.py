@@ -8,11 +8,21 @@ from ..fitting import ignored_columns
 from .compare import short_verdict
 from .data import GAP_LAWS, GapResult, classify, rh_values
 from .fits import check_names, compile_laws, evaluate_laws, fit_laws
-from .sensitivity import DEFAULT_ANCHORS, DEFAULT_SENSITIVITY, run_sensitivity
+from .reference import check_reference
+from .sensitivity import (
+    DEFAULT_ANCHORS,
+    DEFAULT_SENSITIVITY,
+    DEFAULT_TIES,
+    run_sensitivity,
+    tie_sensitivity,
+    width_dependence,
+)
 from .verdict import (
+    gap_assumption,
     humidity_note,
     k_note,
     loo_note,
+    rh_mismatch_note,
     sensitivity_sentence,
     verdict_text,
     wall_sentence,
@@ -24,7 +34,7 @@ __all__ = ["run_gap"]
 
 def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             priors=None, fixed=None, constants=None, ci_prob=0.94,
-            sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS,
+            sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS, ties=DEFAULT_TIES,
             moment_match=True, compiled=None, reweight=True) -> GapResult:
     """Fit shared, K_moves and mu_differs to the same data and compare them.
 
@@ -45,6 +55,10 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     anchors : sequence of str
         ``"slowest"`` / ``"fastest"``: K_moves refitted with its prior on
         K(V) at that column velocity. ``()`` skips them.
+    ties : sequence of float
+        Decades below the slowest column velocity at which the static-K
+        check is repeated (:func:`.sensitivity.tie_sensitivity`, no refit).
+        ``()`` skips them.
     moment_match : bool
         Correct high-Pareto-k rows of LOO by moment matching.
     reweight : bool
@@ -60,6 +74,12 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     Returns
     -------
     GapResult
+
+    Raises
+    ------
+    UsageError
+        A V_ref (``constants.v_ref_um_s``) at which a fitted friction level
+        touches its positivity bound (:func:`.reference.check_reference`).
     """
     start, cpu = time.perf_counter(), [time.process_time()]
     groups = classify(datasets)
@@ -74,11 +94,13 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     fits = fit_laws(compiled, GAP_LAWS, kw)
     fits_s = time.perf_counter() - start - compile_s
     cpu.append(time.process_time())
+    check_reference(fits)
     loo_cache = {}
     static_from_data = any(ds.kind == "static_janssen" for ds in groups["static"])
     infos, differences, (db, bs, bc, kappa), findings = evaluate_laws(
         fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
         compiled=compiled)
+    findings["gap_assumes"] = gap_assumption(fits, (bs, bc), static_from_data)
     base_s = time.perf_counter() - start
     cpu.append(time.process_time())
     wall, wall_draws = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
@@ -88,10 +110,15 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                            (db, kappa, short_verdict(findings),
                             differences["K_moves_vs_mu_differs"]),
                            static_from_data=static_from_data, reweight=reweight)
+    sens.update(tie_sensitivity(fits["mu_differs"], findings, ties, ci_prob))
+    own = {"kappa": fits["K_moves"].spec.priors["kappa"]} \
+        if "kappa" in fits["K_moves"].spec.priors else {}
+    sens["prior_dependence"] = width_dependence(sens["settings"], own,
+                                                {"delta_b": db, "kappa": kappa})
     sensitivity_s = time.perf_counter() - start - base_s
     cpu.append(time.process_time())
     notes = [humidity_note(groups), k_note(groups, fits)]
-    notes += [n for n in [loo_note(infos)] if n]
+    notes += [n for n in [loo_note(infos), rh_mismatch_note(wall)] if n]
     notes += [f"Sensitivity skipped: {s}." for s in sens["skipped"]]
     if not wall["slider_covers"]:
         notes.append("One wall law: the slider was not measured over the whole column range; "

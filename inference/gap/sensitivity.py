@@ -7,7 +7,21 @@
   the verdict must not move with it;
 - the level assumption is reported beside them: the LOO comparison gives the
   column a friction level of its own, the one-wall-law reading
-  (:mod:`.wall`) ties it to the slider's; both are in the findings.
+  (:mod:`.wall`) ties it to the slider's; both are in the findings;
+- the static tie: the one-wall-law check ties the dynamic K to the static K
+  at the slowest column velocity; :func:`tie_sensitivity` moves that tie
+  1 and 2 decades below it (:data:`DEFAULT_TIES`, K(V) extrapolated by the
+  fitted laws, no refit) and says whether the check and the verdict change.
+
+Each setting records the shift of every reported quantity's mean (in base
+posterior sds, ``shift_sd``) and the ratio of its posterior sd to the
+base's (``sd_ratio``). A width that follows a prior's width is the prior's,
+not the data's: :func:`width_dependence` marks a quantity ``prior_driven``
+when a prior-width setting changes its posterior sd by more than
+:data:`PRIOR_DRIVEN_RATIO` either way, and gives posterior sd / prior sd for
+a quantity with a prior of its own (κ). Under K_moves the column fixes only
+the product and its log-slope at the anchor, so κ's width is K_dyn's prior's
+(its sd 0.014, 0.027, 0.040 for a K_dyn prior sd of 0.17, 0.5, 1.5).
 
 A setting changes a prior only, so each law it touches is first evaluated by
 Pareto-smoothed importance reweighting of its base draws (:mod:`.reweight`;
@@ -26,16 +40,18 @@ import math
 
 from janssen.models.priors import Prior, prior_for
 
-from .compare import short_verdict
+from .compare import overall_label, short_verdict
 from .compiled import prior_scaling_terms
 from .data import GAP_LAWS
 from .fits import evaluate_laws, fit_laws
 from .invariance import anchor_log_weights
 from .loo import relative_efficiency
 from .reweight import good_k, reweighted_fit, reweighted_loo, smoothed_log_weights
+from .wall import static_tie
 
-__all__ = ["DEFAULT_SENSITIVITY", "DEFAULT_ANCHORS", "scaled_prior", "factor_text",
-           "run_sensitivity"]
+__all__ = ["DEFAULT_SENSITIVITY", "DEFAULT_ANCHORS", "DEFAULT_TIES", "PRIOR_DRIVEN_RATIO",
+           "QUANTITIES", "POSTERIOR_QUANTITIES", "scaled_prior", "factor_text", "prior_sd",
+           "run_sensitivity", "width_dependence", "tie_sensitivity"]
 
 
 #: Prior sensitivity: (parameter, factor on its prior sd), each a set of refits.
@@ -44,6 +60,22 @@ DEFAULT_SENSITIVITY = (("K", 3.0), ("K", 1 / 3), ("kappa", 3.0), ("kappa", 1 / 3
 #: Where K_moves's prior on K(V) may sit instead of the geometric mean of the
 #: column's velocities (each a K_moves refit).
 DEFAULT_ANCHORS = ("slowest", "fastest")
+
+#: Where else the static-K check may tie the dynamic K to the static one: decades below
+#: the slowest column velocity (the base check ties them there).
+DEFAULT_TIES = (1.0, 2.0)
+
+#: A quantity is prior-driven when a prior-width setting multiplies its posterior sd by
+#: more than this, or divides it by more than this (a ×3 wider prior: a data-driven width
+#: moves by a few %, κ's under K_moves by ×1.5).
+PRIOR_DRIVEN_RATIO = 1.25
+
+#: The reported quantities of every setting (``shift_sd`` and ``sd_ratio``; the elpd
+#: difference's width is its standard error).
+QUANTITIES = ("delta_b", "kappa", "K_moves_vs_mu_differs")
+
+#: The posterior quantities whose width can be the prior's (:func:`width_dependence`).
+POSTERIOR_QUANTITIES = ("delta_b", "kappa")
 
 #: The prior-width names a setting scales: K's setting scales K_dyn's too.
 _SCALED_WITH = {"K": ("K", "K_dyn"), "kappa": ("kappa",)}
@@ -74,6 +106,20 @@ def scaled_prior(prior, factor):
     return Prior(prior.dist, args)
 
 
+def prior_sd(prior) -> float:
+    """The standard deviation of a prior (a TruncatedNormal's after truncation)."""
+    a = prior.args
+    if prior.dist == "TruncatedNormal":
+        from scipy.stats import truncnorm
+
+        lo = (a.get("lower", -math.inf) - a["mu"]) / a["sigma"]
+        hi = (a.get("upper", math.inf) - a["mu"]) / a["sigma"]
+        return float(truncnorm(lo, hi, loc=a["mu"], scale=a["sigma"]).std())
+    if prior.dist in ("Normal", "HalfNormal"):
+        return a["sigma"] * (1.0 if prior.dist == "Normal" else math.sqrt(1 - 2 / math.pi))
+    return prior.scale()
+
+
 def factor_text(factor) -> str:
     inverse = 1 / factor
     if factor < 1 and abs(inverse - round(inverse)) < 1e-9:
@@ -99,6 +145,10 @@ def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_fr
         fits, loo_cache, ci_prob, moment_match, static_from_data=static_from_data,
         compiled=compiled)
     km = differences["K_moves_vs_mu_differs"]
+    # The elpd difference's width is its standard error.
+    new = {"delta_b": db, "kappa": kappa, "K_moves_vs_mu_differs": {"sd": km["se"]}}
+    ref = {"delta_b": ref_db, "kappa": ref_kappa,
+           "K_moves_vs_mu_differs": {"sd": ref_km["se"]}}
     return {
         "refit": sorted(law for law, c in changed.items() if c[0] == "refit"),
         "reweighted": sorted(law for law, c in changed.items() if c[0] == "reweighted"),
@@ -108,6 +158,8 @@ def _entry(fits, changed, loo_cache, ci_prob, moment_match, reference, static_fr
         "shift_sd": {"delta_b": _shift(db, ref_db), "kappa": _shift(kappa, ref_kappa),
                      "K_moves_vs_mu_differs_se": ((km["elpd_diff"] - ref_km["elpd_diff"])
                                                   / ref_km["se"] if ref_km["se"] else 0.0)},
+        # The width beside the mean: a posterior sd that follows the prior's is the prior's.
+        "sd_ratio": {q: _ratio(new[q], ref[q]) for q in QUANTITIES},
         "models": {law: {k: infos[law][k] for k in ("elpd_loo", "se", "weight")}
                    for law in GAP_LAWS},
         "differences": differences, "findings": findings, "verdict": short_verdict(findings),
@@ -224,6 +276,69 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
                       "anchor moved",
             "base_verdict": ref_label, "settings": out, "changed": changed,
             "stable": not changed, "skipped": skipped}
+
+
+def width_dependence(settings, own_priors, base) -> dict:
+    """Which reported quantities have a prior-driven width.
+
+    Parameters
+    ----------
+    settings : dict
+        ``run_sensitivity(...)["settings"]``.
+    own_priors : dict
+        ``{quantity: Prior}`` of the quantities with a prior of their own (κ).
+    base : dict
+        ``{quantity: summary}`` of the base fits (``sd``).
+
+    Returns
+    -------
+    dict
+        Per quantity of :data:`POSTERIOR_QUANTITIES`: ``sd_ratio`` (``{setting: ratio}``
+        under the prior-width settings), ``prior_driven`` (a ratio beyond
+        :data:`PRIOR_DRIVEN_RATIO` either way), ``by`` (those settings), and
+        ``posterior_over_prior_sd`` where the quantity has a prior.
+    """
+    out = {}
+    for q in POSTERIOR_QUANTITIES:
+        ratios = {k: v["sd_ratio"][q] for k, v in settings.items()
+                  if v.get("kind") == "prior width" and v["sd_ratio"].get(q) is not None}
+        by = sorted(k for k, r in ratios.items()
+                    if r > PRIOR_DRIVEN_RATIO or r < 1 / PRIOR_DRIVEN_RATIO)
+        out[q] = {"sd_ratio": ratios, "prior_driven": bool(by), "by": by}
+        if q in own_priors and base.get(q, {}).get("sd"):
+            out[q]["posterior_over_prior_sd"] = base[q]["sd"] / prior_sd(own_priors[q])
+            out[q]["prior"] = str(own_priors[q])
+    return out
+
+
+def tie_sensitivity(fit, findings, ties, ci_prob) -> dict:
+    """The static-K check and the verdict with the tie moved ``ties`` decades below the
+    slowest column velocity (``fit``: the ``mu_differs`` fit; no refit).
+
+    Returns ``{"static_tie": [entry, ...], "tie_changes_verdict": bool}``, each entry
+    :func:`.wall.static_tie`'s with ``decades_below_slowest`` and, where evaluated, the
+    short ``verdict`` with that check.
+    """
+    wall = findings.get("one_wall_law")
+    if wall is None or not ties:
+        return {"static_tie": [], "tie_changes_verdict": False}
+    v0, base = wall["tie_velocity_um_s"], short_verdict(findings)
+    rows = []
+    for decades in ties:
+        entry = {"decades_below_slowest": float(decades),
+                 **static_tie(fit, velocity_um_s=v0 * 10.0 ** -decades, ci_prob=ci_prob)}
+        if entry["evaluated"]:
+            moved = {**findings, "one_wall_law": {
+                **wall, "static_K_consistent": entry["static_K_consistent"]}}
+            entry["verdict"] = short_verdict({**moved, "overall": overall_label(moved)})
+        rows.append(entry)
+    return {"static_tie": rows,
+            "tie_changes_verdict": any(r.get("verdict", base) != base for r in rows)}
+
+
+def _ratio(new, ref):
+    """Posterior sd under a setting over the base's (None where the base sd is 0)."""
+    return new["sd"] / ref["sd"] if ref["sd"] else None
 
 
 def _shift(new, ref) -> float:

@@ -4,15 +4,21 @@ The verdict separates two questions: *is there a gap* (delta_b's interval
 excludes 0 and the shared model loses the comparison), and *do the data say
 whether K or µ causes it*; when K_moves and mu_differs are within the
 separation rule of :mod:`.compare` it says "the data cannot separate these".
+A gap is read with K constant, the flowing column's K being the static K
+(:func:`gap_assumption`): with a static Janssen file that is the measured K,
+without one the paper's static value through K's prior, which then decides
+whether there is a gap. A failed static-K check refutes one wall law *with*
+K continuous from rest to the slowest flow, and leaves K or µ undecided.
 """
 
 from janssen.models.priors import k_prior_rule
 
 from .compare import SEPARATION_MIN_ELPD, SEPARATION_SE
 from .data import rh_values
-from .sensitivity import factor_text
+from .sensitivity import PRIOR_DRIVEN_RATIO, factor_text
 
-__all__ = ["mean_sd_text", "verdict_text", "wall_sentence", "humidity_note", "k_note",
+__all__ = ["mean_sd_text", "verdict_text", "wall_sentence", "gap_assumption",
+           "gap_assumption_sentence", "humidity_note", "rh_mismatch_note", "k_note",
            "loo_note", "sensitivity_sentence"]
 
 
@@ -36,10 +42,14 @@ def wall_sentence(wall, findings, ci_prob) -> str:
              f"K = {mean_sd_text(ks)} from {source} (difference {mean_sd_text(d)}, z = "
              f"{wall['z']:+.1f}).")
     if not wall["static_K_consistent"]:
-        second = ("The static-K check fails: the dynamic K at the slowest velocity does not "
-                  "meet the static K, so the one-wall-law reading is refuted (taking K "
-                  "continuous from rest to slow flow): the column's wall friction differs "
-                  "from the slider's, at least in level.")
+        v = kl["velocity_um_s"]
+        second = (f"The static-K check fails: the dynamic K at {v:g} µm/s does not meet the "
+                  f"static K. Refuted: one wall law with K continuous from rest to the "
+                  f"slowest flow ({v:g} µm/s). Not decided, K or µ: a column wall friction "
+                  f"level of its own, a K that moves and meets the static K below {v:g} "
+                  "µm/s, and a constant flowing K different from the static K give the same "
+                  "column forces; force data cannot separate them, a measurement of K in "
+                  "flow (a wall normal-stress sensor) would.")
     elif findings.get("status") == "gap":
         second = ("The static-K check passes: a K that moves with V and meets the static K "
                   "at slow flow explains the gap; so would a column friction that differs "
@@ -49,6 +59,47 @@ def wall_sentence(wall, findings, ci_prob) -> str:
     else:
         second = "The static-K check passes."
     return f"{first} {second}"
+
+
+def gap_assumption(fits, slopes, static_from_data) -> dict:
+    """What "is there a gap" assumes about K, for ``findings["gap_assumes"]``.
+
+    delta_b and the shared model's loss are read with K constant: the
+    flowing column's K is the static K, measured (static Janssen file) or
+    the paper's through K's prior. ``K_for_shared`` is the constant K with
+    which the shared law (the slider's b) would give the column's slope,
+    K·b_col/b_slider (posterior means of ``mu_differs``).
+    """
+    bs, bc = slopes
+    k = fits["mu_differs"].summary.get("K")
+    prior = fits["shared"].spec.priors.get("K")
+    fixed = getattr(fits["shared"].spec, "fixed", {}).get("K")
+    k_mean = k["mean"] if k is not None else fixed
+    k_for_shared = (k_mean * bc["mean"] / bs["mean"]
+                    if k_mean is not None and bs["mean"] else None)
+    return {"flowing_K": "the static K",
+            "static_K_source": ("fixed" if fixed is not None else
+                                "data" if static_from_data else "prior"),
+            "K_prior": (f"K fixed at {fixed:g}" if fixed is not None else
+                        None if prior is None else str(prior)),
+            "K_for_shared": k_for_shared}
+
+
+def gap_assumption_sentence(assumes) -> str:
+    """The gap's assumption about K in words (see :func:`gap_assumption`)."""
+    if assumes is None or assumes["K_prior"] is None:
+        return ""
+    alt = (f"; a flowing K near {assumes['K_for_shared']:.2f} would let the shared law fit "
+           "the column's slope" if assumes["K_for_shared"] else "")
+    if assumes["static_K_source"] == "fixed":
+        return (f"This reading assumes that the flowing column's K is the static K, here "
+                f"{assumes['K_prior']} (--set){alt}.")
+    if assumes["static_K_source"] == "data":
+        return (f"This reading assumes that the flowing column's K is the static K measured "
+                f"by the static Janssen data (K prior {assumes['K_prior']}){alt}.")
+    return (f"This reading assumes that the flowing column's K equals the paper's static "
+            f"K, given by K's prior {assumes['K_prior']} (no static Janssen file): that "
+            f"prior decides whether there is a gap{alt}.")
 
 
 def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=False,
@@ -61,9 +112,10 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
                    f"b_col = {mean_sd_text(bc)} with K constant)")
     shared_words = (f"the shared model's elpd is {s['elpd_diff']:+.1f} ± {s['se']:.1f} "
                     f"against {s['best']}")
+    assumes = gap_assumption_sentence(findings.get("gap_assumes"))
     if findings["status"] == "gap":
         first = (f"There is a gap: {gap_numbers}, and the shared model loses the LOO "
-                 f"comparison ({shared_words}).")
+                 f"comparison ({shared_words}). {assumes}").strip()
     elif findings["status"] == "no gap":
         first = (f"No gap: {gap_numbers}; the interval covers 0 and the shared model is not "
                  f"beaten ({shared_words}). The column strengthens like the slider, so "
@@ -73,7 +125,8 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
         which = ("delta_b's interval excludes 0 but the shared model is not clearly beaten"
                  if findings["delta_b_excludes_0"] else
                  "the shared model loses but delta_b's interval covers 0")
-        first = f"Inconclusive about the gap: {which} ({gap_numbers}; {shared_words})."
+        first = (f"Inconclusive about the gap: {which} ({gap_numbers}; {shared_words}). "
+                 f"{assumes}").strip()
     km_words = (f"elpd(K_moves) − elpd(mu_differs) = {km['elpd_diff']:+.1f} ± "
                 f"{km['se']:.1f}")
     kappa_words = (f"κ = {mean_sd_text(kap)} in K_moves, K(V) ∝ V^κ (free column level)")
@@ -127,6 +180,20 @@ def humidity_note(groups) -> str:
             "do not depend on RH.")
 
 
+def rh_mismatch_note(wall) -> str | None:
+    """A line when K(V) = p/µ_slider compares column and slider across an RH difference
+    that no humidity slope carries (:func:`.wall.evaluation_rh`)."""
+    d = (wall or {}).get("rh_mismatch_pct")
+    if not d:
+        return None
+    return (f"One wall law: the column and the slider were each measured at one RH, "
+            f"{abs(d):g} % RH apart (column − slider = {d:+g} %), and no file informs a "
+            f"humidity slope, so K(V) = p/µ_slider and the static-K check compare them "
+            f"across that difference; at the bundled data's c_rh (0.00266 per % RH) it "
+            f"would be about {wall['rh_mismatch_in_K_pct']:.1f} % in K(V). A file over "
+            "several RH (column or slider) would carry one to the other.")
+
+
 def k_note(groups, fits) -> str:
     k = fits["mu_differs"].summary.get("K")
     prior = fits["mu_differs"].spec.priors.get("K")
@@ -170,6 +237,14 @@ def loo_note(loo) -> str | None:
 
 
 def sensitivity_sentence(sens) -> str:
+    """The sensitivity report in words: the prior and anchor settings (mean shifts and the
+    verdict), which widths are the priors', and the static tie moved."""
+    parts = [p for p in (_settings_words(sens), _width_words(sens.get("prior_dependence")),
+                         _tie_words(sens)) if p]
+    return " ".join(parts)
+
+
+def _settings_words(sens) -> str:
     if not sens["settings"]:
         return ""
     names = ", ".join(f"{v['parameter']} prior sd ×{factor_text(v['factor'])}"
@@ -193,3 +268,51 @@ def sensitivity_sentence(sens) -> str:
         for k in sens["changed"])
     return (f"Sensitivity: the verdict changes ({changes}); {moves}. "
             "Read the verdict as resting on those choices there.")
+
+
+_QUANTITY_WORDS = {"delta_b": "delta_b", "kappa": "κ",
+                   "K_moves_vs_mu_differs": "elpd(K_moves) − elpd(mu_differs)"}
+
+
+def _width_words(dependence) -> str:
+    """Which posterior widths follow a prior's width (see :func:`.sensitivity.width_dependence`)."""
+    if not dependence or not any(d["sd_ratio"] for d in dependence.values()):
+        return ""
+    driven, steady = [], []
+    for q, d in dependence.items():
+        if not d["sd_ratio"]:
+            continue
+        ratios = ", ".join(f"×{r:.2f} under {k}" for k, r in d["sd_ratio"].items())
+        own = (f"; posterior sd / prior sd {d['posterior_over_prior_sd']:.2f}"
+               if "posterior_over_prior_sd" in d else "")
+        (driven if d["prior_driven"] else steady).append(
+            f"{_QUANTITY_WORDS[q]}'s sd {ratios}{own}")
+    words = []
+    if driven:
+        words.append("Prior-driven widths (a posterior sd that moves by more than "
+                     f"×{PRIOR_DRIVEN_RATIO:g} with a prior's width is the prior's, not the "
+                     "data's): " + "; ".join(driven) + ".")
+    if steady:
+        words.append(f"Widths set by the data (within ×{PRIOR_DRIVEN_RATIO:g}): "
+                     + "; ".join(steady) + ".")
+    return " ".join(words)
+
+
+def _tie_words(sens) -> str:
+    """The static-K check with the tie moved below the slowest column velocity."""
+    rows = sens.get("static_tie") or []
+    if not rows:
+        return ""
+    said = []
+    for r in rows:
+        v = f"{r['velocity_um_s']:g} µm/s ({r['decades_below_slowest']:g} decade(s) lower)"
+        if not r["evaluated"]:
+            said.append(f"at {v} not evaluated ({r['why']})")
+            continue
+        check = "passes" if r["static_K_consistent"] else "fails"
+        said.append(f"at {v} the check {check} (z {r['z']:+.1f}; verdict: {r['verdict']})")
+    head = ("Static tie moved (K(V) = p/µ_slider tied to the static K below the slowest "
+            "column velocity, extrapolated by the fitted laws): ")
+    tail = (" The verdict depends on where the dynamic and static K are tied, which force "
+            "data do not fix." if sens.get("tie_changes_verdict") else "")
+    return head + "; ".join(said) + "." + tail

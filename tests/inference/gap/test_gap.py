@@ -216,14 +216,19 @@ def test_one_wall_law_recovers_K_of_V_with_its_band(results):
 @_scenario("level")
 def test_static_K_check_fails_when_the_column_level_differs(results):
     """K constant, column friction level 25 % above the slider's: p/µ_slider at 10 µm/s is
-    ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails, the verdict
-    says µ differs."""
+    ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails. It refutes one
+    wall law with K continuous to 10 µm/s, not the wall law alone (a constant flowing K of
+    1.38 would give the same forces): the label names no cause."""
+    from janssen.inference.gap.compare import REFUTED
+
     r = results("level")
     w = r.findings["one_wall_law"]
-    assert not w["static_K_consistent"], w
+    assert not w["static_K_consistent"] and w["refuted"], w
     assert w["z"] > 5, f"z = {w['z']:.1f}, expected a far miss"
-    assert r.findings["overall"] == "mu_differs", r.findings
+    assert r.findings["overall"] == REFUTED, r.findings
+    assert "K or µ: cannot separate" in r.findings["undecided"], r.findings
     assert "The static-K check fails" in r.verdict, r.verdict
+    assert "Refuted: one wall law with K continuous" in r.verdict, r.verdict
 
 
 def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
@@ -293,29 +298,39 @@ def test_check_says_which_K_prior_applied(files, capsys):
 
 def test_small_confusion_matrix():
     """One dataset per case, a small budget: the cases the static-K check can tell apart
-    come out right; K_moves (which a slope-only µ difference mimics) is not called
-    mu_differs. The full study is the slow test below and the README's table."""
+    come out right; K_moves (which a slope-only µ difference mimics) is not refuted. A
+    column level of its own, a K that meets the static K a decade below the slowest
+    column velocity and a constant flowing K of 0.48 all fail the check and all get the
+    one label that names no cause. The full study is the slow test below and the
+    README's table."""
+    from janssen.inference.gap.compare import REFUTED
     from janssen.inference.gap.study import confusion_matrix
 
-    counts, runs = confusion_matrix(1, cases=("no_gap", "K_moves", "mu_differs"), seed=1,
-                                    draws=300, tune=300, chains=2)
+    cases = ("no_gap", "K_moves", "mu_differs", "K_meets_below", "K_flow_const")
+    counts, runs = confusion_matrix(1, cases=cases, seed=1, draws=300, tune=300, chains=2)
     assert counts.loc["no_gap", "no gap"] == 1, runs
-    assert counts.loc["mu_differs", "mu_differs"] == 1, runs
-    assert counts.loc["K_moves", "mu_differs"] == 0, runs
-    assert counts.to_numpy().sum() == 3 and counts["failed"].sum() == 0, runs
+    assert counts.loc["K_moves", REFUTED] == 0, runs
+    for case in ("mu_differs", "K_meets_below", "K_flow_const"):
+        assert counts.loc[case, REFUTED] == 1, runs
+    assert "mu_differs" not in set(counts.loc[["K_meets_below", "K_flow_const"]]
+                                   .idxmax(axis=1)), runs
+    assert counts.to_numpy().sum() == 5 and counts["failed"].sum() == 0, runs
 
 
 @pytest.mark.slow
 def test_confusion_matrix_full():
     """Ten datasets per case, the README's error rates (the laws compiled once, for the
-    first dataset: 40 datasets in 20 minutes on a two-core machine at load 6–9)."""
+    first dataset: 40 datasets of the first four cases took 20 minutes on a two-core
+    machine at load 6–9; six cases, 60 datasets, about half as long again)."""
+    from janssen.inference.gap.compare import REFUTED
     from janssen.inference.gap.study import confusion_matrix
 
     counts, runs = confusion_matrix(10, seed=100, draws=500, tune=300, chains=2)
     print(counts.to_string())
     assert counts.loc["no_gap", "no gap"] >= 8, counts
-    assert counts.loc["mu_differs", "mu_differs"] >= 9, counts
-    assert counts.loc["K_moves", "mu_differs"] <= 2, counts
+    for case in ("mu_differs", "K_meets_below", "K_flow_const"):
+        assert counts.loc[case, REFUTED] >= 9, counts
+    assert counts.loc["K_moves", REFUTED] <= 2, counts
 
 
 @_scenario("b_col")
@@ -339,6 +354,19 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
     assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
+    # Widths beside the means. K_sd_x3 widens K_dyn's prior too (sd 0.5 → 1.5): under
+    # K_moves the column fixes the product and its log-slope at the anchor only, so κ's
+    # width follows K_dyn's prior (the review: κ sd 0.027 → 0.040, ×1.5); delta_b's is
+    # the data's (K pinned by the static data).
+    from janssen.inference.gap.sensitivity import PRIOR_DRIVEN_RATIO
+
+    ratio = s["sd_ratio"]
+    assert set(ratio) == {"delta_b", "kappa", "K_moves_vs_mu_differs"}, ratio
+    assert ratio["kappa"] > PRIOR_DRIVEN_RATIO, f"κ's sd ×{ratio['kappa']:.2f} under K_sd_x3"
+    assert abs(math.log(ratio["delta_b"])) < math.log(PRIOR_DRIVEN_RATIO), ratio
+    dep = sens["prior_dependence"]
+    assert dep["kappa"]["prior_driven"] and not dep["delta_b"]["prior_driven"], dep
+    assert "Prior-driven widths" in r.verdict and "κ's sd" in r.verdict, r.verdict
     # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone changed,
     # the verdict kept.
     for key in ("anchor_slowest", "anchor_fastest"):
@@ -524,10 +552,30 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
                        "delta_b.png", "k_velocity.png"}, written
     wall = report["findings"]["one_wall_law"]
     assert {"K_moves_by", "static_K_consistent"} <= set(wall), wall
-    assert set(report["findings"]) >= {"status", "separable", "favoured", "one_wall_law"}
+    assert {"tested", "refuted", "tie_velocity_um_s", "rh_mismatch_pct"} <= set(wall), wall
+    assert set(report["findings"]) >= {"status", "separable", "favoured", "one_wall_law",
+                                       "k_or_mu", "refuted", "undecided", "gap_assumes"}
+    assert report["findings"]["gap_assumes"]["K_prior"] == "K fixed at 1.08"
+    assert [t["decades_below_slowest"] for t in sens["static_tie"]] == [1.0, 2.0], sens
+    assert "kappa" in sens["prior_dependence"], sens
     assert json.loads((out / "gap.json").read_text()) == report
     table = pd.read_csv(out / "comparison.csv", index_col="model")
     assert set(table.index) == set(gap.GAP_LAWS) and "elpd_loo" in table
+
+
+def test_command_line_refuses_a_v_ref_where_a_friction_level_meets_its_bound(files):
+    """V_ref = 10⁻⁵ µm/s: the slider's law 0.09216 + 0.027·log10 V reaches 0 near
+    3.9·10⁻⁴ µm/s, so its level at V_ref would be negative and the positivity bound cuts
+    the posterior (the verdict would move with V_ref): one line, exit 2."""
+    column, slider, tripod, static = map(str, files["b_col"])
+    proc = subprocess.run([*JANSSEN, "gap", column, slider, tripod, static, "--set",
+                           "v_ref_um_s=1e-5", "--draws", "100", "--tune", "100", "--seed", "3"],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("janssen: error")]
+    assert len(lines) == 1 and "--set v_ref_um_s=1e-05" in lines[0], proc.stderr[-2000:]
+    assert "reaches 0 near" in lines[0] and "Traceback" not in proc.stderr, lines
 
 
 @pytest.fixture(scope="module")
