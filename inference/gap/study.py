@@ -106,9 +106,13 @@ def column_truth(case, v, rh):
     raise ValueError(f"unknown case {case!r}; use one of {', '.join(CASES)}")
 
 
-def simulate_case(case, folder, *, seed) -> list:
-    """Write the four files of one simulated dataset of ``case``; return their paths."""
-    designs, folder = design_folder(), Path(folder)
+def simulate_case(case, folder, *, seed, designs=None) -> list:
+    """Write the four files of one simulated dataset of ``case``; return their paths.
+
+    ``designs``: a folder of the four design files (``column_velocity_rh.csv``,
+    ``slider_rh40.csv``, ``tripod.csv``, ``static_janssen.csv``), by default the
+    bundled ones; read by the reader of every CSV (any dialect it reads)."""
+    designs, folder = Path(designs) if designs is not None else design_folder(), Path(folder)
     column = read_design(designs / "column_velocity_rh.csv")
     p = column_truth(case, column["velocity_um_s"].to_numpy(float),
                         column["rh_pct"].to_numpy(float))

@@ -139,12 +139,15 @@ def test_study_cases_are_stated_in_the_models_kappa_and_meet_where_they_say():
 def test_width_dependence_marks_a_width_that_follows_the_prior():
     """κ's sd 0.027 at the base, 0.040 and 0.014 under K_dyn prior sd ×3 and ×1/3 (the
     review's numbers): prior-driven; delta_b's within 5 %: not."""
-    def setting(kappa_sd, db_sd):
+    def setting(kappa_sd, db_sd, widened):
         return {"kind": "prior width", "sd_ratio": {"delta_b": db_sd / 0.002,
                                                     "kappa": kappa_sd / 0.027,
-                                                    "K_moves_vs_mu_differs": 1.0}}
+                                                    "K_moves_vs_mu_differs": 1.0},
+                "sd_ratio_lower_bound": {"delta_b": False, "kappa": widened,
+                                         "K_moves_vs_mu_differs": widened}}
 
-    settings = {"K_sd_x3": setting(0.040, 0.0021), "K_sd_x1/3": setting(0.014, 0.0019),
+    settings = {"K_sd_x3": setting(0.040, 0.0021, True),
+                "K_sd_x1/3": setting(0.014, 0.0019, False),
                 "anchor_slowest": {"kind": "anchor", "sd_ratio": {"kappa": 3.0}}}
     kappa_prior = DEFAULT_PRIORS["kappa"]
     dep = sensitivity.width_dependence(settings, {"kappa": kappa_prior},
@@ -155,7 +158,9 @@ def test_width_dependence_marks_a_width_that_follows_the_prior():
     assert math.isclose(dep["kappa"]["posterior_over_prior_sd"],
                         0.027 / kappa_prior.args["sigma"])
     words = verdict.sensitivity_sentence({"settings": {}, "prior_dependence": dep})
-    assert "Prior-driven widths" in words and "κ's sd ×1.48 under K_sd_x3" in words, words
+    assert dep["kappa"]["lower_bound"] == ["K_sd_x3"] and dep["delta_b"]["lower_bound"] == []
+    assert "Prior-driven widths" in words and "κ's sd ×1.48 or more under K_sd_x3" in words, \
+        words
     assert "Widths set by the data" in words and "delta_b's sd" in words, words
 
 
@@ -247,3 +252,28 @@ def test_a_v_ref_where_the_slider_level_meets_its_bound_is_refused():
     assert "mu_ref_slider" in message and "reaches 0 near" in message, message
     fine = _posterior(mu_ref_slider=(SLIDER_REF, 0.0005), b_slider=(B_SLIDER, 0.0003))
     reference.check_reference({"K_moves": _fit(fine, priors=prior)})  # no error
+
+
+# ---------------------------------------------------------------------------
+# issue 33: the study reads its designs through the one reader
+# ---------------------------------------------------------------------------
+
+
+def test_study_designs_are_read_by_the_one_reader(tmp_path):
+    """The bundled designs rewritten as a European spreadsheet saves them (';', decimal
+    commas, a UTF-8 BOM): the shared reader gives the same simulated files, which
+    ``pandas.read_csv`` (one column named '\\ufeffheight_mm;velocity_um_s;rh_pct') could
+    not."""
+    designs = tmp_path / "designs"
+    designs.mkdir()
+    for path in study.design_folder().glob("*.csv"):
+        frame = pd.read_csv(path)
+        text = frame.to_csv(index=False, sep=";", decimal=",")
+        (designs / path.name).write_text("\ufeff" + text, encoding="utf-8")
+    (tmp_path / "european").mkdir()
+    (tmp_path / "bundled").mkdir()
+    ours = study.simulate_case("paper_like", tmp_path / "european", seed=3, designs=designs)
+    bundled = study.simulate_case("paper_like", tmp_path / "bundled", seed=3)
+    assert len(pd.read_csv(designs / "column_velocity_rh.csv").columns) == 1  # pandas misreads
+    for a, b in zip(ours, bundled, strict=True):
+        pd.testing.assert_frame_equal(pd.read_csv(a), pd.read_csv(b), check_dtype=False)
