@@ -146,8 +146,8 @@ def format_report(result: GapResult) -> str:
     return "\n".join(lines)
 
 
-def _ratio_text(x, lower_bound=False):
-    return "—" if x is None else f"{'≥' if lower_bound else ''}{x:.2f}"
+def _ratio_text(x):
+    return "—" if x is None else f"{x:.2f}"
 
 
 def _sensitivity_lines(s):
@@ -166,22 +166,16 @@ def _sensitivity_lines(s):
         for key, v in sens["settings"].items():
             how = "refit" if v.get("refit") else "reweight"
             sh, r = v["shift_sd"], v.get("sd_ratio", {})
-            lb = v.get("sd_ratio_lower_bound", {})
-            elpd = _ratio_text(r.get("K_moves_vs_mu_differs"), lb.get("K_moves_vs_mu_differs"))
             lines.append(f"  {key:<16}{v['prior']:<52}{mean_sd_text(v['delta_b']):>17}"
-                         f"{sh['delta_b']:>+7.2f}"
-                         f"{_ratio_text(r.get('delta_b'), lb.get('delta_b')):>6}"
+                         f"{sh['delta_b']:>+7.2f}{_ratio_text(r.get('delta_b')):>6}"
                          f"{mean_sd_text(v['kappa']):>17}{sh['kappa']:>+7.2f}"
-                         f"{_ratio_text(r.get('kappa'), lb.get('kappa')):>6}"
-                         f"{elpd:>10}  {how:<9}{v['verdict']}")
+                         f"{_ratio_text(r.get('kappa')):>6}"
+                         f"{_ratio_text(r.get('K_moves_vs_mu_differs')):>10}  {how:<9}"
+                         f"{v['verdict']}")
         driven = [q for q, d in sens.get("prior_dependence", {}).items() if d["prior_driven"]]
         if driven:
             lines.append(f"  prior-driven widths: {', '.join(driven)} (an sd× beyond "
                          "1.25 either way under a prior-width setting)")
-        if any(any(v.get("sd_ratio_lower_bound", {}).values())
-               for v in sens["settings"].values()):
-            lines.append("  ≥: reweighted to a wider prior, whose tails the base draws do "
-                         "not reach: a lower bound")
     ties = sens.get("static_tie") or []
     if ties:
         lines += ["", "static tie moved (the static-K check below the slowest column velocity):",

@@ -21,10 +21,7 @@ when a prior-width setting changes its posterior sd by more than
 :data:`PRIOR_DRIVEN_RATIO` either way, and gives posterior sd / prior sd for
 a quantity with a prior of its own (κ). Under K_moves the column fixes only
 the product and its log-slope at the anchor, so κ's width is K_dyn's prior's
-(its sd 0.014, 0.027, 0.040 for a K_dyn prior sd of 0.17, 0.5, 1.5). A
-ratio from draws reweighted to a *wider* prior is a lower bound
-(``sd_ratio_lower_bound``): the base draws do not reach the wider
-posterior's tails; to a narrower prior it is an estimate.
+(its sd 0.014, 0.027, 0.040 for a K_dyn prior sd of 0.17, 0.5, 1.5).
 
 A setting changes a prior only, so each law it touches is first evaluated by
 Pareto-smoothed importance reweighting of its base draws (:mod:`.reweight`;
@@ -252,11 +249,10 @@ def run_sensitivity(compiled, settings, anchors, base, held, kw, priors, fixed, 
                                         prior_scales={n: factor for n in names})
         prior = "; ".join(f"{n}: {scaled_prior(_used_prior(compiled, n, priors), factor)}"
                           for n in names)
-        entry = _entry(fits, changed, cache, ci_prob, moment_match, reference,
-                       static_from_data, compiled)
         out[key] = {"kind": "prior width", "parameter": name, "factor": factor,
-                    "prior": prior, **entry,
-                    "sd_ratio_lower_bound": _lower_bounds(entry["reweighted"], factor)}
+                    "prior": prior,
+                    **_entry(fits, changed, cache, ci_prob, moment_match, reference,
+                             static_from_data, compiled)}
     km = compiled.get("K_moves")
     for where in anchors:
         if km is None or km.anchor is None:
@@ -299,10 +295,8 @@ def width_dependence(settings, own_priors, base) -> dict:
     dict
         Per quantity of :data:`POSTERIOR_QUANTITIES`: ``sd_ratio`` (``{setting: ratio}``
         under the prior-width settings), ``prior_driven`` (a ratio beyond
-        :data:`PRIOR_DRIVEN_RATIO` either way), ``by`` (those settings),
-        ``lower_bound`` (the settings whose ratio is only a lower bound: the
-        law reweighted to a wider prior), and ``posterior_over_prior_sd``
-        where the quantity has a prior.
+        :data:`PRIOR_DRIVEN_RATIO` either way), ``by`` (those settings), and
+        ``posterior_over_prior_sd`` where the quantity has a prior.
     """
     out = {}
     for q in POSTERIOR_QUANTITIES:
@@ -310,10 +304,7 @@ def width_dependence(settings, own_priors, base) -> dict:
                   if v.get("kind") == "prior width" and v["sd_ratio"].get(q) is not None}
         by = sorted(k for k, r in ratios.items()
                     if r > PRIOR_DRIVEN_RATIO or r < 1 / PRIOR_DRIVEN_RATIO)
-        bounds = sorted(k for k in ratios
-                        if settings[k].get("sd_ratio_lower_bound", {}).get(q))
-        out[q] = {"sd_ratio": ratios, "prior_driven": bool(by), "by": by,
-                  "lower_bound": bounds}
+        out[q] = {"sd_ratio": ratios, "prior_driven": bool(by), "by": by}
         if q in own_priors and base.get(q, {}).get("sd"):
             out[q]["posterior_over_prior_sd"] = base[q]["sd"] / prior_sd(own_priors[q])
             out[q]["prior"] = str(own_priors[q])
@@ -343,22 +334,6 @@ def tie_sensitivity(fit, findings, ties, ci_prob) -> dict:
         rows.append(entry)
     return {"static_tie": rows,
             "tie_changes_verdict": any(r.get("verdict", base) != base for r in rows)}
-
-
-#: The law each reported quantity comes from (the elpd difference: both).
-_QUANTITY_LAWS = {"delta_b": ("mu_differs",), "kappa": ("K_moves",),
-                  "K_moves_vs_mu_differs": ("K_moves", "mu_differs")}
-
-
-def _lower_bounds(reweighted, factor):
-    """Which sd ratios are lower bounds: a quantity of a law reweighted to a *wider* prior.
-
-    The base draws do not reach the tails of the wider posterior, so reweighting them
-    underestimates its width; for a Gaussian the importance weights' variance is even
-    infinite once the target sd exceeds √2 times the draws'. (To a narrower prior the
-    target lies inside the draws and the ratio is an estimate.)"""
-    return {q: factor > 1 and any(law in reweighted for law in laws)
-            for q, laws in _QUANTITY_LAWS.items()}
 
 
 def _ratio(new, ref):

@@ -282,8 +282,7 @@ def _width_words(dependence) -> str:
     for q, d in dependence.items():
         if not d["sd_ratio"]:
             continue
-        ratios = ", ".join(f"×{r:.2f}{' or more' if k in d.get('lower_bound', ()) else ''} "
-                           f"under {k}" for k, r in d["sd_ratio"].items())
+        ratios = ", ".join(f"×{r:.2f} under {k}" for k, r in d["sd_ratio"].items())
         own = (f"; posterior sd / prior sd {d['posterior_over_prior_sd']:.2f}"
                if "posterior_over_prior_sd" in d else "")
         (driven if d["prior_driven"] else steady).append(
@@ -296,10 +295,6 @@ def _width_words(dependence) -> str:
     if steady:
         words.append(f"Widths set by the data (within ×{PRIOR_DRIVEN_RATIO:g}): "
                      + "; ".join(steady) + ".")
-    if any(d.get("lower_bound") for d in dependence.values()):
-        words.append("(\"or more\": the base draws reweighted to a wider prior do not reach "
-                     "its tails, so that ratio is a lower bound; the narrower setting's is "
-                     "an estimate.)")
     return " ".join(words)
 
 

@@ -133,12 +133,12 @@ def _scenario(name):
 
 @pytest.fixture(scope="module")
 def results(files):
-    """run_gap of each scenario (b_col with a one-setting sensitivity)."""
+    """run_gap of each scenario (b_col with the K prior-width settings, reweighted)."""
     cache = {}
 
     def get(name):
         if name not in cache:
-            sens = (("K", 3.0),) if name == "b_col" else ()
+            sens = (("K", 3.0), ("K", 1 / 3)) if name == "b_col" else ()
             cache[name] = gap.run_gap(load_datasets(files[name]), seed=7, sensitivity=sens,
                                       **BUDGET)
         return cache[name]
@@ -337,7 +337,8 @@ def test_confusion_matrix_full():
 def test_sensitivity_reports_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
-    assert set(sens["settings"]) == {"K_sd_x3", "anchor_slowest", "anchor_fastest"}, sens
+    assert set(sens["settings"]) == {"K_sd_x3", "K_sd_x1/3", "anchor_slowest",
+                                     "anchor_fastest"}, sens
     s = sens["settings"]["K_sd_x3"]
     # Every law holding K is evaluated under the wider prior, by reweighting where PSIS
     # allows, else a refit that says why. For a prior the static data dominate the
@@ -354,18 +355,22 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
     assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
-    # Widths beside the means. K_sd_x3 widens K_dyn's prior too (sd 0.5 → 1.5): under
-    # K_moves the column fixes the product and its log-slope at the anchor only, so κ's
-    # width follows K_dyn's prior (the review: κ sd 0.027 → 0.040, ×1.5); delta_b's is
-    # the data's (K pinned by the static data).
+    # Widths beside the means. The K settings scale K_dyn's prior too (sd 0.5 → 0.17):
+    # under K_moves the column fixes the product and its log-slope at the anchor only, so
+    # κ's width follows K_dyn's prior; delta_b's is the data's (K pinned by the static
+    # data). The same settings refitted (reweight=False) at this seed and budget: κ's sd
+    # ×0.58 under K sd ×1/3 (reweighted ×0.60), ×1.00 under ×3 (reweighted ×1.10);
+    # delta_b's ×1.01 and ×0.94 (reweighted ×1.00 and ×1.00).
     from janssen.inference.gap.sensitivity import PRIOR_DRIVEN_RATIO
 
-    ratio = s["sd_ratio"]
-    assert set(ratio) == {"delta_b", "kappa", "K_moves_vs_mu_differs"}, ratio
-    assert ratio["kappa"] > PRIOR_DRIVEN_RATIO, f"κ's sd ×{ratio['kappa']:.2f} under K_sd_x3"
-    assert abs(math.log(ratio["delta_b"])) < math.log(PRIOR_DRIVEN_RATIO), ratio
+    narrow = sens["settings"]["K_sd_x1/3"]["sd_ratio"]
+    assert set(narrow) == set(s["sd_ratio"]) == {"delta_b", "kappa", "K_moves_vs_mu_differs"}
+    assert narrow["kappa"] < 1 / PRIOR_DRIVEN_RATIO, f"κ's sd ×{narrow['kappa']:.2f} under ×1/3"
+    for ratio in (narrow, s["sd_ratio"]):
+        assert abs(math.log(ratio["delta_b"])) < math.log(PRIOR_DRIVEN_RATIO), ratio
     dep = sens["prior_dependence"]
-    assert dep["kappa"]["prior_driven"] and not dep["delta_b"]["prior_driven"], dep
+    assert dep["kappa"]["prior_driven"] and dep["kappa"]["by"] == ["K_sd_x1/3"], dep
+    assert not dep["delta_b"]["prior_driven"], dep
     assert "Prior-driven widths" in r.verdict and "κ's sd" in r.verdict, r.verdict
     # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone changed,
     # the verdict kept.
@@ -379,7 +384,7 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
 @pytest.mark.slow
 def test_reweighted_sensitivity_agrees_with_refits(results, files):
     """The same settings refitted (``reweight=False``, the compiled laws of the b_col run:
-    three K refits and two anchor refits, ~60 s): Δelpd(K_moves − mu_differs) within one
+    six K refits and two anchor refits, ~100 s): Δelpd(K_moves − mu_differs) within one
     se of the reweighted one, κ and delta_b within half a posterior sd, the same verdict.
     One se because a refit's Δelpd carries the LOO's Monte Carlo noise (three seeds at one
     anchor: −0.17, +1.25, −0.06 at se 0.6–1.7; here −0.30 refitted against −0.80
@@ -387,8 +392,9 @@ def test_reweighted_sensitivity_agrees_with_refits(results, files):
     bundled files: −0.78 against −0.80 refitted for K sd × 3, −1.52 against −1.62 for
     × 1/3 (README)."""
     r = results("b_col")
-    refit = gap.run_gap(load_datasets(files["b_col"]), seed=7, sensitivity=(("K", 3.0),),
-                        compiled=r.compiled, reweight=False, **BUDGET)
+    refit = gap.run_gap(load_datasets(files["b_col"]), seed=7,
+                        sensitivity=(("K", 3.0), ("K", 1 / 3)), compiled=r.compiled,
+                        reweight=False, **BUDGET)
     se = r.differences["K_moves_vs_mu_differs"]["se"]
     for key, a in r.sensitivity["settings"].items():
         b = refit.sensitivity["settings"][key]

@@ -139,15 +139,12 @@ def test_study_cases_are_stated_in_the_models_kappa_and_meet_where_they_say():
 def test_width_dependence_marks_a_width_that_follows_the_prior():
     """κ's sd 0.027 at the base, 0.040 and 0.014 under K_dyn prior sd ×3 and ×1/3 (the
     review's numbers): prior-driven; delta_b's within 5 %: not."""
-    def setting(kappa_sd, db_sd, widened):
+    def setting(kappa_sd, db_sd):
         return {"kind": "prior width", "sd_ratio": {"delta_b": db_sd / 0.002,
                                                     "kappa": kappa_sd / 0.027,
-                                                    "K_moves_vs_mu_differs": 1.0},
-                "sd_ratio_lower_bound": {"delta_b": False, "kappa": widened,
-                                         "K_moves_vs_mu_differs": widened}}
+                                                    "K_moves_vs_mu_differs": 1.0}}
 
-    settings = {"K_sd_x3": setting(0.040, 0.0021, True),
-                "K_sd_x1/3": setting(0.014, 0.0019, False),
+    settings = {"K_sd_x3": setting(0.040, 0.0021), "K_sd_x1/3": setting(0.014, 0.0019),
                 "anchor_slowest": {"kind": "anchor", "sd_ratio": {"kappa": 3.0}}}
     kappa_prior = DEFAULT_PRIORS["kappa"]
     dep = sensitivity.width_dependence(settings, {"kappa": kappa_prior},
@@ -158,9 +155,7 @@ def test_width_dependence_marks_a_width_that_follows_the_prior():
     assert math.isclose(dep["kappa"]["posterior_over_prior_sd"],
                         0.027 / kappa_prior.args["sigma"])
     words = verdict.sensitivity_sentence({"settings": {}, "prior_dependence": dep})
-    assert dep["kappa"]["lower_bound"] == ["K_sd_x3"] and dep["delta_b"]["lower_bound"] == []
-    assert "Prior-driven widths" in words and "κ's sd ×1.48 or more under K_sd_x3" in words, \
-        words
+    assert "Prior-driven widths" in words and "κ's sd ×1.48 under K_sd_x3" in words, words
     assert "Widths set by the data" in words and "delta_b's sd" in words, words
 
 
