@@ -247,12 +247,16 @@ def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
 
 @_scenario("K_of_V")
 def test_verdict_does_not_depend_on_v_ref(files, results):
-    """V_ref over five decades (1e-3 … 1e2 µm/s): the same verdict from refits, and the
-    formulation's Δelpd = elpd(K_moves) − elpd(mu_differs) moves by less than a quarter of
-    its se. The shift is measured on the same draws reweighted to the new V_ref
-    (:mod:`janssen.inference.gap.invariance`): a refit's Δelpd also carries the LOO's Monte
+    """V_ref over five decades (1e-3 … 1e2 µm/s): the formulation's Δelpd = elpd(K_moves) −
+    elpd(mu_differs) moves by less than a quarter of its se, measured on the same draws
+    reweighted to the new V_ref (:mod:`janssen.inference.gap.invariance`). Refits give the
+    same verdict at 1e-2 and 1e2 µm/s; at 1e-3 µm/s the refit is refused: the shared law's
+    column level (the slider's b carried from 10 µm/s) reaches 0 near 7·10⁻⁴ µm/s, its
+    level at V_ref was 0.004 ± 0.003, cut by its positivity bound (the verdict had come out
+    the same there, on a truncated posterior). A refit's Δelpd also carries the LOO's Monte
     Carlo noise (three seeds at one V_ref: −0.17, +1.25, −0.06 at se ≈ 0.6), which is
     printed, not asserted."""
+    from janssen.inference.errors import UsageError
     from janssen.inference.gap import invariance
 
     base = results("K_of_V")
@@ -263,7 +267,11 @@ def test_verdict_does_not_depend_on_v_ref(files, results):
             km, mu, w_k_moves=invariance.v_ref_log_weights(km, "K_moves", v_ref),
             w_mu_differs=invariance.v_ref_log_weights(mu, "mu_differs", v_ref), se=se)
         assert abs(s["shift_se"]) < 0.25, f"V_ref = {v_ref:g}: Δelpd moved by {s}"
-    for v_ref in (1e-3, 1e2):
+    with pytest.raises(UsageError, match=r"v_ref_um_s=0\.001: the column friction at V_ref "
+                                         r"\(mu_d_ref, shared\)"):
+        gap.run_gap(load_datasets(files["K_of_V"]), seed=7, sensitivity=(), anchors=(),
+                    constants=PAPER.with_values(v_ref_um_s=1e-3), **BUDGET)
+    for v_ref in (1e-2, 1e2):
         r = gap.run_gap(load_datasets(files["K_of_V"]), seed=7, sensitivity=(), anchors=(),
                         constants=PAPER.with_values(v_ref_um_s=v_ref), **BUDGET)
         assert r.findings["overall"] == base.findings["overall"], (v_ref, r.findings,
