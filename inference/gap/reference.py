@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import UsageError
 from .column import parameter_draws
 
-__all__ = ["LEVEL_CLEARANCE_SD", "LEVELS", "check_reference"]
+__all__ = ["LEVEL_CLEARANCE_SD", "REFERENCE_LEVELS", "check_reference"]
 
 
 #: A level whose posterior mean is fewer than this many posterior sds above its bound 0
@@ -32,7 +32,7 @@ LEVEL_CLEARANCE_SD = 3.0
 
 #: ``{law: ((level, slope, which law, observed variable), ...)}``: the levels at V_ref
 #: each gap law holds under a positive prior, with the slope that carries them.
-LEVELS = {
+REFERENCE_LEVELS = {
     "shared": (("mu_d_ref", "b_slider", "column", "obs_column"),
                ("mu_ref_slider", "b_slider", "slider", "obs_slider")),
     "K_moves": (("mu_ref_slider", "b_slider", "slider", "obs_slider"),),
@@ -55,7 +55,7 @@ def check_reference(fits) -> None:
         Naming ``--set v_ref_um_s``, the level, its posterior, the velocity
         at which the fitted law reaches 0, and the velocities measured.
     """
-    for law, levels in LEVELS.items():
+    for law, levels in REFERENCE_LEVELS.items():
         fit = fits.get(law)
         if fit is None:
             continue

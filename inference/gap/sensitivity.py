@@ -39,6 +39,7 @@ not see; the weights here are those Potentials' own terms.
 import math
 
 from janssen.models.priors import Prior, prior_for
+from scipy.stats import truncnorm
 
 from .compare import overall_label, short_verdict
 from .compiled import prior_scaling_terms
@@ -110,8 +111,6 @@ def prior_sd(prior) -> float:
     """The standard deviation of a prior (a TruncatedNormal's after truncation)."""
     a = prior.args
     if prior.dist == "TruncatedNormal":
-        from scipy.stats import truncnorm
-
         lo = (a.get("lower", -math.inf) - a["mu"]) / a["sigma"]
         hi = (a.get("upper", math.inf) - a["mu"]) / a["sigma"]
         return float(truncnorm(lo, hi, loc=a["mu"], scale=a["sigma"]).std())
