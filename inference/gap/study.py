@@ -158,7 +158,8 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
         Rows: cases; columns: :data:`.compare.VERDICT_LABELS`.
     runs : list of dict
         case, seed, label, status, what LOO says of K or µ with a free level
-        (``k_or_mu``), the static-K check (consistent, z), Δelpd
+        (``k_or_mu``), the static-K check (consistent, z), the decades below
+        the slowest column velocity at which the moved tie passes, Δelpd
         (K_moves − mu_differs) and its se, K_moves's divergences, the laws whose
         sampling diagnostics failed, LOO rows without a fittable Pareto tail
         (:func:`.loo.psis_log_weights`), wall time.
@@ -191,6 +192,12 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
                              "status": f["status"], "k_or_mu": f["k_or_mu"],
                              "static_K_consistent": f["one_wall_law"]["static_K_consistent"],
                              "z": f["one_wall_law"]["z"],
+                             # decades below the slowest column velocity at which the
+                             # moved static tie passes (the sensitivity report's rows)
+                             "tie_passes_at_decades": " ".join(
+                                 f"{t['decades_below_slowest']:g}"
+                                 for t in result.sensitivity["static_tie"]
+                                 if t["evaluated"] and t["static_K_consistent"]),
                              "delta_elpd": km["elpd_diff"], "delta_elpd_se": km["se"],
                              "divergences_K_moves":
                                  result.fits["K_moves"].diagnostics["divergences"],
