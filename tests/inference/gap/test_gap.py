@@ -133,12 +133,12 @@ def _scenario(name):
 
 @pytest.fixture(scope="module")
 def results(files):
-    """run_gap of each scenario (b_col with a one-setting sensitivity)."""
+    """run_gap of each scenario (b_col with the K prior-width settings, reweighted)."""
     cache = {}
 
     def get(name):
         if name not in cache:
-            sens = (("K", 3.0),) if name == "b_col" else ()
+            sens = (("K", 3.0), ("K", 1 / 3)) if name == "b_col" else ()
             cache[name] = gap.run_gap(load_datasets(files[name]), seed=7, sensitivity=sens,
                                       **BUDGET)
         return cache[name]
@@ -216,14 +216,19 @@ def test_one_wall_law_recovers_K_of_V_with_its_band(results):
 @_scenario("level")
 def test_static_K_check_fails_when_the_column_level_differs(results):
     """K constant, column friction level 25 % above the slider's: p/µ_slider at 10 µm/s is
-    ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails, the verdict
-    says µ differs."""
+    ≈ 1.08·0.152/0.119 ≈ 1.38, far from the static 1.08: the check fails. It refutes one
+    wall law with K continuous to 10 µm/s, not the wall law alone (a constant flowing K of
+    1.38 would give the same forces): the label names no cause."""
+    from janssen.inference.gap.compare import REFUTED
+
     r = results("level")
     w = r.findings["one_wall_law"]
-    assert not w["static_K_consistent"], w
+    assert not w["static_K_consistent"] and w["refuted"], w
     assert w["z"] > 5, f"z = {w['z']:.1f}, expected a far miss"
-    assert r.findings["overall"] == "mu_differs", r.findings
+    assert r.findings["overall"] == REFUTED, r.findings
+    assert "K or µ: cannot separate" in r.findings["undecided"], r.findings
     assert "The static-K check fails" in r.verdict, r.verdict
+    assert "Refuted: one wall law with K continuous" in r.verdict, r.verdict
 
 
 def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
@@ -242,12 +247,16 @@ def test_static_K_check_passes_when_K_meets_it_and_cannot_separate(tmp_path):
 
 @_scenario("K_of_V")
 def test_verdict_does_not_depend_on_v_ref(files, results):
-    """V_ref over five decades (1e-3 … 1e2 µm/s): the same verdict from refits, and the
-    formulation's Δelpd = elpd(K_moves) − elpd(mu_differs) moves by less than a quarter of
-    its se. The shift is measured on the same draws reweighted to the new V_ref
-    (:mod:`janssen.inference.gap.invariance`): a refit's Δelpd also carries the LOO's Monte
+    """V_ref over five decades (1e-3 … 1e2 µm/s): the formulation's Δelpd = elpd(K_moves) −
+    elpd(mu_differs) moves by less than a quarter of its se, measured on the same draws
+    reweighted to the new V_ref (:mod:`janssen.inference.gap.invariance`). Refits give the
+    same verdict at 1e-2 and 1e2 µm/s; at 1e-3 µm/s the refit is refused: the shared law's
+    column level (the slider's b carried from 10 µm/s) reaches 0 near 7·10⁻⁴ µm/s, its
+    level at V_ref was 0.004 ± 0.003, cut by its positivity bound (the verdict had come out
+    the same there, on a truncated posterior). A refit's Δelpd also carries the LOO's Monte
     Carlo noise (three seeds at one V_ref: −0.17, +1.25, −0.06 at se ≈ 0.6), which is
     printed, not asserted."""
+    from janssen.inference.errors import UsageError
     from janssen.inference.gap import invariance
 
     base = results("K_of_V")
@@ -258,7 +267,11 @@ def test_verdict_does_not_depend_on_v_ref(files, results):
             km, mu, w_k_moves=invariance.v_ref_log_weights(km, "K_moves", v_ref),
             w_mu_differs=invariance.v_ref_log_weights(mu, "mu_differs", v_ref), se=se)
         assert abs(s["shift_se"]) < 0.25, f"V_ref = {v_ref:g}: Δelpd moved by {s}"
-    for v_ref in (1e-3, 1e2):
+    with pytest.raises(UsageError, match=r"v_ref_um_s=0\.001: the column friction at V_ref "
+                                         r"\(mu_d_ref, shared\)"):
+        gap.run_gap(load_datasets(files["K_of_V"]), seed=7, sensitivity=(), anchors=(),
+                    constants=PAPER.with_values(v_ref_um_s=1e-3), **BUDGET)
+    for v_ref in (1e-2, 1e2):
         r = gap.run_gap(load_datasets(files["K_of_V"]), seed=7, sensitivity=(), anchors=(),
                         constants=PAPER.with_values(v_ref_um_s=v_ref), **BUDGET)
         assert r.findings["overall"] == base.findings["overall"], (v_ref, r.findings,
@@ -293,36 +306,47 @@ def test_check_says_which_K_prior_applied(files, capsys):
 
 def test_small_confusion_matrix():
     """One dataset per case, a small budget: the cases the static-K check can tell apart
-    come out right; K_moves (which a slope-only µ difference mimics) is not called
-    mu_differs. The full study is the slow test below and the README's table."""
+    come out right; K_moves (which a slope-only µ difference mimics) is not refuted. A
+    column level of its own, a K that meets the static K a decade below the slowest
+    column velocity and a constant flowing K of 0.48 all fail the check and all get the
+    one label that names no cause. The full study is the slow test below and the
+    README's table."""
+    from janssen.inference.gap.compare import REFUTED
     from janssen.inference.gap.study import confusion_matrix
 
-    counts, runs = confusion_matrix(1, cases=("no_gap", "K_moves", "mu_differs"), seed=1,
-                                    draws=300, tune=300, chains=2)
+    cases = ("no_gap", "K_moves", "mu_differs", "K_meets_below", "K_flow_const")
+    counts, runs = confusion_matrix(1, cases=cases, seed=1, draws=300, tune=300, chains=2)
     assert counts.loc["no_gap", "no gap"] == 1, runs
-    assert counts.loc["mu_differs", "mu_differs"] == 1, runs
-    assert counts.loc["K_moves", "mu_differs"] == 0, runs
-    assert counts.to_numpy().sum() == 3 and counts["failed"].sum() == 0, runs
+    assert counts.loc["K_moves", REFUTED] == 0, runs
+    for case in ("mu_differs", "K_meets_below", "K_flow_const"):
+        assert counts.loc[case, REFUTED] == 1, runs
+    assert "mu_differs" not in set(counts.loc[["K_meets_below", "K_flow_const"]]
+                                   .idxmax(axis=1)), runs
+    assert counts.to_numpy().sum() == 5 and counts["failed"].sum() == 0, runs
 
 
 @pytest.mark.slow
 def test_confusion_matrix_full():
     """Ten datasets per case, the README's error rates (the laws compiled once, for the
-    first dataset: 40 datasets in 20 minutes on a two-core machine at load 6–9)."""
+    first dataset: 40 datasets of the first four cases took 20 minutes on a two-core
+    machine at load 6–9; six cases, 60 datasets, about half as long again)."""
+    from janssen.inference.gap.compare import REFUTED
     from janssen.inference.gap.study import confusion_matrix
 
     counts, runs = confusion_matrix(10, seed=100, draws=500, tune=300, chains=2)
     print(counts.to_string())
     assert counts.loc["no_gap", "no gap"] >= 8, counts
-    assert counts.loc["mu_differs", "mu_differs"] >= 9, counts
-    assert counts.loc["K_moves", "mu_differs"] <= 2, counts
+    for case in ("mu_differs", "K_meets_below", "K_flow_const"):
+        assert counts.loc[case, REFUTED] >= 9, counts
+    assert counts.loc["K_moves", REFUTED] <= 2, counts
 
 
 @_scenario("b_col")
 def test_sensitivity_reports_the_shift_and_the_verdict(results):
     r = results("b_col")
     sens = r.sensitivity
-    assert set(sens["settings"]) == {"K_sd_x3", "anchor_slowest", "anchor_fastest"}, sens
+    assert set(sens["settings"]) == {"K_sd_x3", "K_sd_x1/3", "anchor_slowest",
+                                     "anchor_fastest"}, sens
     s = sens["settings"]["K_sd_x3"]
     # Every law holding K is evaluated under the wider prior, by reweighting where PSIS
     # allows, else a refit that says why. For a prior the static data dominate the
@@ -339,6 +363,23 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
     assert abs(s["shift_sd"]["delta_b"]) < 1 and abs(s["shift_sd"]["kappa"]) < 1, s["shift_sd"]
     assert s["verdict"] == sens["base_verdict"] and sens["stable"], sens
     assert "Sensitivity: the verdict is the same" in r.verdict, r.verdict
+    # Widths beside the means. The K settings scale K_dyn's prior too (sd 0.5 → 0.17):
+    # under K_moves the column fixes the product and its log-slope at the anchor only, so
+    # κ's width follows K_dyn's prior; delta_b's is the data's (K pinned by the static
+    # data). The same settings refitted (reweight=False) at this seed and budget: κ's sd
+    # ×0.58 under K sd ×1/3 (reweighted ×0.60), ×1.00 under ×3 (reweighted ×1.10);
+    # delta_b's ×1.01 and ×0.94 (reweighted ×1.00 and ×1.00).
+    from janssen.inference.gap.sensitivity import PRIOR_DRIVEN_RATIO
+
+    narrow = sens["settings"]["K_sd_x1/3"]["sd_ratio"]
+    assert set(narrow) == set(s["sd_ratio"]) == {"delta_b", "kappa", "K_moves_vs_mu_differs"}
+    assert narrow["kappa"] < 1 / PRIOR_DRIVEN_RATIO, f"κ's sd ×{narrow['kappa']:.2f} under ×1/3"
+    for ratio in (narrow, s["sd_ratio"]):
+        assert abs(math.log(ratio["delta_b"])) < math.log(PRIOR_DRIVEN_RATIO), ratio
+    dep = sens["prior_dependence"]
+    assert dep["kappa"]["prior_driven"] and dep["kappa"]["by"] == ["K_sd_x1/3"], dep
+    assert not dep["delta_b"]["prior_driven"], dep
+    assert "Prior-driven widths" in r.verdict and "κ's sd" in r.verdict, r.verdict
     # K(V)'s prior moved to the slowest / fastest column velocity: K_moves alone changed,
     # the verdict kept.
     for key in ("anchor_slowest", "anchor_fastest"):
@@ -351,7 +392,7 @@ def test_sensitivity_reports_the_shift_and_the_verdict(results):
 @pytest.mark.slow
 def test_reweighted_sensitivity_agrees_with_refits(results, files):
     """The same settings refitted (``reweight=False``, the compiled laws of the b_col run:
-    three K refits and two anchor refits, ~60 s): Δelpd(K_moves − mu_differs) within one
+    six K refits and two anchor refits, ~100 s): Δelpd(K_moves − mu_differs) within one
     se of the reweighted one, κ and delta_b within half a posterior sd, the same verdict.
     One se because a refit's Δelpd carries the LOO's Monte Carlo noise (three seeds at one
     anchor: −0.17, +1.25, −0.06 at se 0.6–1.7; here −0.30 refitted against −0.80
@@ -359,8 +400,9 @@ def test_reweighted_sensitivity_agrees_with_refits(results, files):
     bundled files: −0.78 against −0.80 refitted for K sd × 3, −1.52 against −1.62 for
     × 1/3 (README)."""
     r = results("b_col")
-    refit = gap.run_gap(load_datasets(files["b_col"]), seed=7, sensitivity=(("K", 3.0),),
-                        compiled=r.compiled, reweight=False, **BUDGET)
+    refit = gap.run_gap(load_datasets(files["b_col"]), seed=7,
+                        sensitivity=(("K", 3.0), ("K", 1 / 3)), compiled=r.compiled,
+                        reweight=False, **BUDGET)
     se = r.differences["K_moves_vs_mu_differs"]["se"]
     for key, a in r.sensitivity["settings"].items():
         b = refit.sensitivity["settings"][key]
@@ -524,10 +566,30 @@ def test_command_line_json_and_outputs_end_to_end(files, tmp_path):
                        "delta_b.png", "k_velocity.png"}, written
     wall = report["findings"]["one_wall_law"]
     assert {"K_moves_by", "static_K_consistent"} <= set(wall), wall
-    assert set(report["findings"]) >= {"status", "separable", "favoured", "one_wall_law"}
+    assert {"tested", "refuted", "tie_velocity_um_s", "rh_mismatch_pct"} <= set(wall), wall
+    assert set(report["findings"]) >= {"status", "separable", "favoured", "one_wall_law",
+                                       "k_or_mu", "refuted", "undecided", "gap_assumes"}
+    assert report["findings"]["gap_assumes"]["K_prior"] == "K fixed at 1.08"
+    assert [t["decades_below_slowest"] for t in sens["static_tie"]] == [1.0, 2.0], sens
+    assert "kappa" in sens["prior_dependence"], sens
     assert json.loads((out / "gap.json").read_text()) == report
     table = pd.read_csv(out / "comparison.csv", index_col="model")
     assert set(table.index) == set(gap.GAP_LAWS) and "elpd_loo" in table
+
+
+def test_command_line_refuses_a_v_ref_where_a_friction_level_meets_its_bound(files):
+    """V_ref = 10⁻⁵ µm/s: the slider's law 0.09216 + 0.027·log10 V reaches 0 near
+    3.9·10⁻⁴ µm/s, so its level at V_ref would be negative and the positivity bound cuts
+    the posterior (the verdict would move with V_ref): one line, exit 2."""
+    column, slider, tripod, static = map(str, files["b_col"])
+    proc = subprocess.run([*JANSSEN, "gap", column, slider, tripod, static, "--set",
+                           "v_ref_um_s=1e-5", "--draws", "100", "--tune", "100", "--seed", "3"],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("janssen: error")]
+    assert len(lines) == 1 and "--set v_ref_um_s=1e-05" in lines[0], proc.stderr[-2000:]
+    assert "reaches 0 near" in lines[0] and "Traceback" not in proc.stderr, lines
 
 
 @pytest.fixture(scope="module")
