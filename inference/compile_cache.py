@@ -1,52 +1,48 @@
-"""Rewritten PyTensor graphs kept on disk: a model compiled once is linked, not rewritten, again.
+"""Compiled PyTensor functions kept on disk: a function compiled once is loaded, not rewritten.
 
-PyTensor compiles a function in two steps. :class:`~pytensor.compile.maker.FunctionMaker`
-rewrites the graph (canonicalisation, specialisation, fusion, in-place): for
-the gap's three laws that is ~60 % of the 11 s of compiling, the same ~4 s a
-law in every process (cProfile of ``compile_laws``). Then the linker turns the
-rewritten graph into code; PyTensor's Numba backend already caches its
-kernels on disk. This module caches the first step.
+PyTensor compiles a function in two steps: it rewrites the graph
+(canonicalisation, specialisation, fusion, in-place), then the linker turns the
+rewritten graph into code (PyTensor's Numba backend caches its kernels on disk).
+A model's ``logp, ∇logp`` costs the first step anew in every process, and the
+same for every file of one design. :func:`compile_function` keeps the compiled
+function itself on disk, through what PyTensor supports for that: a compiled
+``Function`` pickles with its rewritten graph, and unpickling it links that
+graph again without rewriting it (PyTensor's ``reoptimize_unpickled_function``
+flag, off by default). No class or function of PyTensor or PyMC is replaced.
 
 Key
     SHA-256 of the graph *before* rewriting, serialised in a canonical order
     (:func:`graph_key`): the nodes in topological order, each as its Op's
-    class and pickle, the positions of its inputs and the types of its
-    outputs; constants by type, dtype, shape and bytes; inputs by type, flags
-    and, for shared variables, name (not value: a function reads its shared
-    variables when called, so one entry serves every dataset of a design);
-    the outputs and their borrow flags; the mode's linker and rewrite query;
-    the PyTensor flags that steer rewriting (:data:`CONFIG_FLAGS`). It also
-    holds :func:`environment_key`, which the cache directory is named
-    after: the versions of Python, NumPy, PyTensor, PyMC and Numba, and the
-    bytes of every module of janssen (its Ops and graph rewrites). Any code
-    change therefore compiles afresh: an entry is never read by other code.
+    class and ``__props__`` (else its pickle), the positions of its inputs and
+    the types of its outputs; constants by type, dtype, shape and bytes; inputs
+    by type and flags; shared variables (``pm.Data``) by name and type, not value
+    (a function reads its shared variables when called, so one entry serves
+    every dataset of a design); the outputs; the mode's linker and rewrite query;
+    the PyTensor flags that steer rewriting (:data:`CONFIG_FLAGS`). It also holds
+    :func:`environment_key`, which the cache directory is named after: the
+    versions of Python, NumPy, PyTensor, PyMC and Numba, and the bytes of every
+    module of janssen (its Ops and graph rewrites). Any code change therefore
+    compiles afresh: an entry is never read by other code.
 
 Entry
-    The rewritten graph's outputs, pickled with the function's inputs as
-    persistent references (:class:`_GraphPickler`), so that loading it plugs
-    in the live inputs, shared variables with their own storage. A hit makes
-    a ``FunctionGraph`` of those outputs and gives it to ``FunctionMaker`` with
-    ``no_fgraph_prep=True``, PyTensor's own path for a graph it has already
-    rewritten (``Function.copy``). The in-place nodes are checked again when
-    the graph is set up (the ``DestroyHandler`` and the protection of
-    immutable inputs): a graph that fails them is compiled afresh.
-
-The same store holds PyMC's rewrite of a model's log density before its
-gradient is taken (``rewrite_pregrad``, :func:`_cached_pregrad`), the one
-rewrite of a model's compile that does not go through ``FunctionMaker``.
+    The compiled ``Function``, pickled with the graph's shared variables (their
+    variable, container and storage) as persistent references
+    (:class:`_FunctionPickler`): loading it plugs in the live ones, so that the
+    function reads the model's data as a freshly compiled one does.
 
 Anything that cannot be keyed (an Op that does not pickle), loaded (a
 truncated or foreign file) or stored (a read-only directory) falls back to
 the ordinary compile; entries are written whole (temporary file, then
-rename) or not at all. Functions with updates (random draws), profiling, or
-rewriting cheaper than :data:`MIN_REWRITE_S` bypass the cache.
+rename) or not at all. Functions with updates (random draws) are compiled as
+usual, and so is everything while the cache is off.
 
-Scope: while :func:`enable` is on (the ``janssen`` commands that compile, ``fit``,
-``gap``, ``sbc`` and ``benchmark``, turn it on, and so do the SBC pool's workers
-and the test session; ``JANSSEN_COMPILE_CACHE=0`` keeps it off; a script that
-calls the library turns it on with :func:`enable`), functions compiled in this
-process go through it;
-:func:`disable` restores PyTensor's own ``FunctionMaker``. The directory is
+Scope: :func:`compile_function` is the compile of the functions janssen builds
+itself, the model's ``logp, ∇logp`` (:func:`.unconstrained.logp_dlogp`); PyMC's
+own compiles (posterior predictive, log likelihood) are PyMC's. The ``janssen``
+commands that compile (``fit``, ``gap``, ``sbc`` and ``benchmark``) turn the
+cache on, and so do the SBC pool's workers and the test session;
+``JANSSEN_COMPILE_CACHE=0`` keeps it off; a script that calls the library turns
+it on with :func:`enable`. The directory is
 ``<user cache>/janssen/graphs-<environment key>`` (``JANSSEN_CACHE_DIR``,
 ``XDG_CACHE_HOME`` or ``~/.cache``; never in the repository).
 """
@@ -67,26 +63,26 @@ from pathlib import Path
 
 import numpy as np
 import pytensor
+from pymc.pytensorf import collect_default_updates
+from pymc.pytensorf import compile as pm_compile
 from pytensor.compile.io import In, SymbolicOutput
-from pytensor.compile.maker import FunctionMaker
-from pytensor.compile.mode import Mode
+from pytensor.compile.mode import get_default_mode
 from pytensor.compile.sharedvalue import SharedVariable
-from pytensor.graph.basic import Constant, Variable
-from pytensor.graph.fg import FunctionGraph
+from pytensor.graph.basic import Constant
 from pytensor.graph.op import Op
 from pytensor.graph.traversal import graph_inputs, io_toposort
 
 __all__ = ["CONFIG_FLAGS", "MIN_REWRITE_S", "MAX_ENTRIES", "KEEP_ENVIRONMENTS", "environment_key",
-           "graph_key", "graphs_directory", "enable", "disable", "enabled", "is_enabled",
-           "current_directory", "statistics"]
+           "graph_key", "graphs_directory", "compile_function", "enable", "disable", "enabled",
+           "is_enabled", "current_directory", "statistics"]
 
 #: PyTensor flags that change what the rewriter makes of a graph.
 CONFIG_FLAGS = ("floatX", "cast_policy", "optimizer", "optimizer_excluding",
                 "optimizer_including", "optimizer_requiring", "optdb__position_cutoff",
                 "optdb__max_use_ratio", "on_opt_error", "compute_test_value", "linker", "mode")
 
-#: Rewriting cheaper than this (s) is not stored: loading an entry costs ~1–10 ms,
-#: and the many small functions (a transform, an initial point) would fill the folder.
+#: Compiles cheaper than this (s) are not stored: loading an entry costs its linking
+#: again, and the many small functions would fill the folder.
 MIN_REWRITE_S = 0.01
 
 #: Entries kept; beyond it the oldest half (by modification time) is removed at enable.
@@ -95,12 +91,10 @@ MAX_ENTRIES = 4000
 #: Environment folders (``graphs-<key>``) kept beside the one in use, newest first.
 KEEP_ENVIRONMENTS = 4
 
-_FORMAT = 2  # of the stored payload; part of the key
+_FORMAT = 3  # of the stored payload (3: a pickled Function); part of the key
 
 _STATE = {"directory": None, "environment": None}
 _STATS = Counter()
-_ORIGINAL_MAKER = Mode.function_maker  # the property PyTensor defines
-_ORIGINAL_PREGRAD = [None]  # PyMC's rewrite_pregrad, once the cache has been enabled
 
 
 def _sha(data: bytes) -> str:
@@ -219,16 +213,16 @@ def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="",
     Parameters
     ----------
     inputs : list of SymbolicInput
-        As ``FunctionMaker`` receives them (shared variables included).
+        The explicit inputs, then the graph's shared variables (``implicit``).
     outputs : list of SymbolicOutput
     mode : Mode or None
-        None for a rewrite that is not a compile (:func:`_cached_pregrad`): the
-        rewriting flags are keyed then, without a linker.
+        None keys only the rewriting flags, without a linker.
     accept_inplace : bool
     environment : str
         :func:`environment_key`.
     purpose : str
-        What the entry is the result of ("function": ``FunctionMaker``'s rewriting).
+        What the entry is the result of (:func:`compile_function`: the compile and
+        its options).
 
     Raises
     ------
@@ -277,44 +271,60 @@ def graph_key(inputs, outputs, mode, *, accept_inplace=False, environment="",
     return h.hexdigest()
 
 
-class _GraphPickler(pickle.Pickler):
-    """Pickles a graph with the function's inputs as references (their position)."""
+def _shared_refs(shared):
+    """``{id(object): (kind, position)}`` of each shared variable, its container, the
+    container's storage cell and the value in it: what a compiled function holds of
+    them (PyTensor's unpickling checks that each input's container holds the value
+    pickled with it: the value is a reference too, so the live one is checked)."""
+    refs = {}
+    for k, v in enumerate(shared):
+        refs[id(v)] = ("variable", k)
+        refs[id(v.container)] = ("container", k)
+        refs[id(v.container.storage)] = ("storage", k)
+        if v.container.storage[0] is not None:
+            refs[id(v.container.storage[0])] = ("value", k)
+    return refs
 
-    def __init__(self, file, inputs):
+
+class _FunctionPickler(pickle.Pickler):
+    """Pickles a compiled function with its shared variables as references (their
+    position among the graph's shared variables)."""
+
+    def __init__(self, file, shared):
         super().__init__(file, protocol=5)
-        self._positions = {id(v): k for k, v in enumerate(inputs)}
+        self._refs = _shared_refs(shared)
 
     def persistent_id(self, obj):
-        return self._positions.get(id(obj))
+        return self._refs.get(id(obj))
 
 
-class _GraphUnpickler(pickle.Unpickler):
-    """Loads a graph of :class:`_GraphPickler`, plugging in the live inputs."""
+class _FunctionUnpickler(pickle.Unpickler):
+    """Loads a function of :class:`_FunctionPickler`, plugging in the live shared
+    variables (so that it reads the values they hold when called)."""
 
-    def __init__(self, file, inputs):
+    def __init__(self, file, shared):
         super().__init__(file)
-        self._inputs = inputs
+        self._shared = shared
 
     def persistent_load(self, pid):
-        return self._inputs[pid]
+        kind, k = pid
+        v = self._shared[k]
+        return {"variable": v, "container": v.container, "storage": v.container.storage,
+                "value": v.container.storage[0]}[kind]
 
 
-def _load(path, variables):
+def _load(path, shared):
     with open(path, "rb") as f:
-        outputs = _GraphUnpickler(f, variables).load()
-    # every root of the loaded graph must be a live input or a constant
-    live = {id(v) for v in variables}
-    for node in io_toposort(variables, outputs):
-        for v in node.inputs:
-            if v.owner is None and id(v) not in live and not isinstance(v, Constant):
-                raise ValueError("a root of the stored graph is not an input")
-    return outputs
+        fn = _FunctionUnpickler(f, shared).load()
+    if fn is None or not callable(fn):  # PyTensor's unpickle_function flag off
+        raise ValueError("the entry did not load as a function")
+    return fn
 
 
-def _store(path, inputs, outputs):
+def _store(path, fn, shared):
     path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
-    _GraphPickler(buffer, inputs).dump(list(outputs))
+    _FunctionPickler(buffer, shared).dump(fn)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -326,116 +336,59 @@ def _store(path, inputs, outputs):
         raise
 
 
-class CachingFunctionMaker(FunctionMaker):
-    """``FunctionMaker`` that takes the rewritten graph from the cache when it is there."""
+def compile_function(inputs, outputs, **kwargs):
+    """``pymc.pytensorf.compile(inputs, outputs, **kwargs)``, from the cache when it is on.
 
-    def __init__(self, inputs, outputs, mode=None, accept_inplace=False, function_class=None,
-                 profile=None, on_unused_input=None, fgraph=None, name=None,
-                 no_fgraph_prep=False, trust_input=False):
-        kw = dict(mode=mode, accept_inplace=accept_inplace, profile=profile,
-                  on_unused_input=on_unused_input, name=name, trust_input=trust_input)
-        if function_class is not None:
-            kw["function_class"] = function_class
-        directory = _STATE["directory"]
-        single = not isinstance(outputs, list | tuple) and outputs is not None
-        specs_in = [self.wrap_in(i) for i in (inputs if isinstance(inputs, list | tuple)
-                                              else [inputs])]
-        specs_out = [self.wrap_out(o) for o in ([outputs] if single else (outputs or []))]
-        if (directory is None or fgraph is not None or no_fgraph_prep or profile
-                or not specs_out or any(s.update is not None for s in specs_in)
-                or any(s.variable.owner is not None for s in specs_in)):
-            _STATS["bypassed"] += 1
-            super().__init__(inputs, outputs, fgraph=fgraph, no_fgraph_prep=no_fgraph_prep,
-                             **kw)
-            return
-        resolved = pytensor.compile.mode.get_mode(mode)
-        try:
-            key = graph_key(specs_in, specs_out, resolved, accept_inplace=accept_inplace,
-                            environment=_STATE["environment"])
-        except Exception:  # an Op that does not pickle, a free variable: no key
-            _STATS["unkeyed"] += 1
-            super().__init__(inputs, outputs, **kw)
-            return
-        path = directory / f"{key}.pkl"
-        variables = [s.variable for s in specs_in]
-        if path.exists():
-            try:
-                stored = _load(path, variables)
-                graph = FunctionGraph(variables, stored, update_mapping={}, clone=False)
-                super().__init__(inputs, outputs, fgraph=graph, no_fgraph_prep=True,
-                                 **{**kw, "accept_inplace": True})
-                _STATS["hits"] += 1
-                return
-            except Exception:  # truncated, foreign or invalid: compile afresh
-                _STATS["bad_entries"] += 1
-        start = time.perf_counter()
-        super().__init__(inputs, outputs, **kw)
-        _keep(path, self.fgraph.inputs, self.fgraph.outputs, time.perf_counter() - start)
+    Parameters
+    ----------
+    inputs : list of Variable
+        The function's explicit inputs.
+    outputs : Variable or list of Variable
+    **kwargs
+        Passed to ``pymc.pytensorf.compile`` (part of the key).
 
-
-def _keep(path, inputs, outputs, seconds, kind=""):
-    """After a miss: count it, and store the rewritten graph if rewriting it took
-    :data:`MIN_REWRITE_S` or more. ``kind`` prefixes the statistics ("pregrad_")."""
-    _STATS[kind + "misses"] += 1
-    if seconds < MIN_REWRITE_S:
-        return
-    try:
-        _store(path, inputs, outputs)
-        _STATS[kind + "stores"] += 1
-    except Exception:  # read-only or full disk, an unpicklable node: not cached
-        _STATS[kind + "store_failures"] += 1
-
-
-def _caching_maker(self):
-    return CachingFunctionMaker
-
-
-def _cached_pregrad(cost):
-    """PyMC's ``rewrite_pregrad`` of a model's ``logp`` through the cache.
-
-    ``Model.logp_dlogp_function`` rewrites the log density (canonicalise,
-    stabilise) before it takes the gradient; that is ~0.5 s of each stick-slip
-    model's ~1.9 s compile, and the same in every process. The entry is keyed
-    like a function's (:func:`graph_key`, with the graph's free roots, the value
-    variables and shared data, as its inputs) and holds the rewritten graph,
-    which then goes on to ``pytensor.grad`` and the (cached) compile as before.
+    Returns
+    -------
+    pytensor.compile.function.types.Function
+        The compiled function, loaded from an entry (no rewriting) or compiled and
+        stored. Either computes the same, bit for bit (the same rewritten graph).
     """
     directory = _STATE["directory"]
-    original = _ORIGINAL_PREGRAD[0]
-    if directory is None or not isinstance(cost, Variable):
-        return original(cost)
-    roots = [v for v in graph_inputs([cost]) if not isinstance(v, Constant)]
+    single = not isinstance(outputs, list | tuple)
+    outs = [outputs] if single else list(outputs)
+    if directory is None:
+        _STATS["bypassed"] += 1
+        return pm_compile(inputs, outputs, **kwargs)
     try:
-        key = graph_key([In(v) for v in roots], [SymbolicOutput(cost)], None,
-                        environment=_STATE["environment"], purpose="pymc.rewrite_pregrad")
-    except Exception:  # as for functions: no key, the ordinary rewrite
-        _STATS["pregrad_unkeyed"] += 1
-        return original(cost)
-    path = directory / f"pregrad-{key}.pkl"
+        if collect_default_updates(inputs=list(inputs), outputs=outs):
+            raise ValueError("random draws: a compile seeds them")
+        shared = [v for v in graph_inputs(outs) if isinstance(v, SharedVariable)]
+        specs = [In(v) for v in inputs] + [In(v, value=v.container, implicit=True)
+                                           for v in shared]
+        key = graph_key(specs, [SymbolicOutput(o) for o in outs], get_default_mode(),
+                        environment=_STATE["environment"],
+                        purpose=f"pymc.compile single={single} {sorted(kwargs.items())!r}")
+    except Exception:  # an Op that does not pickle, a free variable, random draws
+        _STATS["unkeyed"] += 1
+        return pm_compile(inputs, outputs, **kwargs)
+    path = directory / f"{key}.pkl"
     if path.exists():
         try:
-            (stored,) = _load(path, roots)
-            if stored.type != cost.type:
-                raise TypeError("the stored graph has another type")
-            _STATS["pregrad_hits"] += 1
-            return stored
-        except Exception:  # truncated, foreign or invalid: rewrite afresh
-            _STATS["pregrad_bad_entries"] += 1
+            fn = _load(path, shared)
+            _STATS["hits"] += 1
+            return fn
+        except Exception:  # truncated, foreign or invalid: compile afresh
+            _STATS["bad_entries"] += 1
     start = time.perf_counter()
-    rewritten = original(cost)
-    _keep(path, roots, [rewritten], time.perf_counter() - start, kind="pregrad_")
-    return rewritten
-
-
-def _route_pregrad(on: bool):
-    """Point PyMC's model compiler at :func:`_cached_pregrad` (or back at its own)."""
-    # local: PyMC is imported by whatever compiles a model; the cache itself needs
-    # only PyTensor (its tests compile plain functions)
-    import pymc.model.core as core
-
-    if _ORIGINAL_PREGRAD[0] is None:
-        _ORIGINAL_PREGRAD[0] = core.rewrite_pregrad
-    core.rewrite_pregrad = _cached_pregrad if on else _ORIGINAL_PREGRAD[0]
+    fn = pm_compile(inputs, outputs, **kwargs)
+    _STATS["misses"] += 1
+    if time.perf_counter() - start >= MIN_REWRITE_S:
+        try:
+            _store(path, fn, shared)
+            _STATS["stores"] += 1
+        except Exception:  # read-only or full disk, an unpicklable node: not cached
+            _STATS["store_failures"] += 1
+    return fn
 
 
 def _prune(directory: Path):
@@ -458,7 +411,7 @@ def _prune(directory: Path):
 
 
 def enable(directory=None):
-    """Route this process's PyTensor compiles through the cache.
+    """Turn the cache on for :func:`compile_function` in this process.
 
     Parameters
     ----------
@@ -479,17 +432,12 @@ def enable(directory=None):
     _STATE["directory"] = Path(directory) if directory else \
         graphs_directory(_STATE["environment"])
     _prune(_STATE["directory"])
-    Mode.function_maker = property(_caching_maker)
-    _route_pregrad(True)
     return _STATE["directory"]
 
 
 def disable():
-    """PyTensor's own ``FunctionMaker`` again (entries stay on disk)."""
+    """Compile without the cache again (entries stay on disk)."""
     _STATE["directory"] = None
-    Mode.function_maker = _ORIGINAL_MAKER
-    if _ORIGINAL_PREGRAD[0] is not None:
-        _route_pregrad(False)
 
 
 def is_enabled() -> bool:
@@ -516,7 +464,6 @@ def enabled(directory=None):
 
 
 def statistics() -> dict:
-    """Counts since the process started: hits, misses, stores, bypassed, unkeyed,
-    bad_entries, store_failures of compiled functions, and the same with a
-    ``pregrad_`` prefix for PyMC's pre-gradient rewrites (:func:`_cached_pregrad`)."""
+    """Counts since the process started of :func:`compile_function`'s compiles: hits,
+    misses, stores, bypassed (cache off), unkeyed, bad_entries, store_failures."""
     return dict(_STATS)

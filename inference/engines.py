@@ -52,6 +52,7 @@ import pytensor.tensor as pt
 import xarray as xr
 from pymc.initial_point import make_initial_point_fn
 from pymc.pytensorf import join_nonshared_inputs
+from pytensor.compile.sharedvalue import SharedVariable
 from pytensor.graph.replace import vectorize_graph
 
 from .engine_names import ENGINES
@@ -238,8 +239,9 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
     model : pymc.Model
     initvals : dict, optional
         Start of the optimiser (constrained or transformed names).
-    fn : ValueGradFunction, optional
-        A compiled ``logp, dlogp`` (reused by the NUTS engine).
+    fn : pytensor Function, optional
+        A compiled ``x ↦ [logp, dlogp]`` (:func:`.unconstrained.logp_dlogp`; reused by
+        the NUTS engine).
     max_iter : int
         BFGS iterations at most.
     x0 : ndarray, optional
@@ -252,7 +254,7 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         Hessian is not positive definite (then ``cov`` has its negative
         eigenvalues clipped to the positive ones' scale).
     """
-    fn = fn or logp_dlogp(model)
+    fn = logp_dlogp(model) if fn is None else fn
     layout = value_layout(model)
     if x0 is None:
         x0 = _start_vectors(model, [initvals or {}], 1, layout)[0]
@@ -295,10 +297,15 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
 
 
 def _observed_data(model):
+    """``{observed variable: its values}``, copies (a reused model's ``pm.Data`` take the
+    next dataset's values later)."""
     out = {}
     for rv in model.observed_RVs:
         value = model.rvs_to_values[rv]
-        out[rv.name] = np.asarray(value.data if hasattr(value, "data") else value.eval())
+        if isinstance(value, SharedVariable):
+            out[rv.name] = np.array(value.get_value())
+        else:
+            out[rv.name] = np.array(value.data if hasattr(value, "data") else value.eval())
     return out
 
 
@@ -359,29 +366,17 @@ def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, att
 # ---------------------------------------------------------------------------
 
 
-def _compiled(fn):
-    """The PyTensor function inside PyMC's ``ValueGradFunction`` ``fn``, else ``fn``.
-
-    It is the wrapper's private ``_pytensor_function``; this is the one place that
-    reaches into it (:func:`_trusted` and the NUTS loop use it).
-    """
-    return getattr(fn, "_pytensor_function", fn)
-
-
 def _trusted(fn):
-    """``fn`` with its compiled function's input checks off (``trust_input``).
+    """``fn`` (a PyTensor ``Function``, :func:`.unconstrained.logp_dlogp`) with its input
+    checks off (its public ``trust_input``).
 
-    ``ValueGradFunction`` has no ``trust_input`` of its own (setting it on the
-    wrapper reaches nothing): the PyTensor function
-    inside it checks and copies every input, 5 µs of a 15–50 µs gradient here and
+    The checks and copies of every input cost 5 µs of a 15–50 µs gradient here and
     ~10 % of an SBC run's CPU (cProfile: ``_validate_inputs`` on 356 000 calls of 60
     column simulations). Every caller here passes a contiguous float64 vector of
-    the raveled layout (NUTS its ``RaveledVars.data``, the optimiser and the
-    warm start NumPy vectors).
+    the raveled layout (NUTS its draws, the optimiser and the warm start NumPy
+    vectors).
     """
-    inner = _compiled(fn)
-    if inner is not fn:
-        inner.trust_input = True
+    fn.trust_input = True
     return fn
 
 
@@ -425,9 +420,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
-    # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
-    # the argument's type and passes the raveled vector on (~1.5 µs of each call)
-    gradient = _compiled(fn)
+    gradient = fn
     X, stats = [], []
     for chain, x0 in enumerate(starts):
         # each chain its own generator: chain c's draws do not depend on how many run

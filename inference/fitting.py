@@ -38,7 +38,7 @@ from . import conditions
 from .adequacy import assess
 from .errors import InputError, UsageError
 from .output import atomic_directory
-from .reuse import compiled_spec, in_fits, observations_as_shared
+from .reuse import add_log_likelihood, compiled_spec, in_fits
 from .settings import RECORD_SETUP, split_settings
 from .summary import diagnostics, summarize
 
@@ -156,7 +156,7 @@ def _build(datasets, priors, fixed, constants, column_law="own"):
                              f"(it holds {', '.join(held)})")
     try:
         return build_model(datasets, priors=priors, fixed=fixed, constants=constants,
-                           column_law=column_law)
+                           column_law=column_law, observed_as_data=True)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
@@ -203,32 +203,32 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
 
         constants = constants or PAPER
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
-        options = {}
-        if in_fits() and engine in ("nuts", "laplace"):  # the tests: one compile a design
-            spec, options["fn"] = compiled_spec(spec)
-        elif engine in ("nuts", "laplace"):
-            # The observations as shared variables, not constants of the graph: the
-            # graph cache (keyed by shared variables' names, not values) and Numba's
-            # kernels then serve any file of this design, not only this one (cold
-            # caches, a column file with other forces after the bundled one: 4.8 s
-            # without, see the README's Speed)
-            observations_as_shared(spec.model)
+        # The spec keeps its own model and data (the FitResult's); the fit runs on the
+        # compiled model of its design, reused by every later fit of the design in this
+        # process (a notebook's, an SBC's): no graph rewritten, no predictive recompiled
+        # (see .reuse). The observations are pm.Data either way, so the on-disk caches
+        # (compiled functions, Numba's kernels) serve any file of the design.
+        fitted, options = spec, {}
+        if in_fits() and engine in ("nuts", "laplace"):
+            fitted, options["fn"] = compiled_spec(spec)
         try:
-            tree, timing = run_engine(spec.model, engine=engine, draws=draws, tune=tune,
+            tree, timing = run_engine(fitted.model, engine=engine, draws=draws, tune=tune,
                                       chains=chains, seed=seed,
                                       initvals=spec.chain_initvals(chains, seed), **options)
         except EngineUnavailable as err:
             raise UsageError(str(err)) from None
         if predictive:
-            pm.compute_log_likelihood(tree, model=spec.model, progressbar=False)
+            predictive_start = time.perf_counter()
+            add_log_likelihood(tree, fitted.model)
             with warnings.catch_warnings():
                 # The model's Potentials are prior terms (the K·µ reparameterisation)
                 # and the steady-row likelihood; predictive draws given posterior draws
                 # do not depend on them, so PyMC's warning about them does not apply.
                 warnings.filterwarnings("ignore", message="The effect of Potentials")
-                pm.sample_posterior_predictive(tree, model=spec.model,
+                pm.sample_posterior_predictive(tree, model=fitted.model,
                                                extend_inferencedata=True,
                                                random_seed=seed, progressbar=False)
+            timing["predictive_s"] = time.perf_counter() - predictive_start
         summary = summarize(tree, reported_names(spec, tree), ci_prob=ci_prob)
         diag = diagnostics(tree, summary)
         conditions_start = time.perf_counter()

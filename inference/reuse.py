@@ -1,54 +1,59 @@
-"""Compile once, fit many: one compiled model per model structure, the observations swapped in.
+"""Compile once, fit many: one compiled model per model structure, the data swapped in.
 
-Simulation-based calibration, the benchmark and the tests fit many datasets
-that share one design: the same rows, covariates and priors, other observed
-values. :func:`janssen.models.scenes.build_model` builds a fresh PyMC model
-for each, and compiling its ``logp, ∇logp`` costs far more than sampling it
-(measured on a loaded two-core machine, column scene: ~0.7 s of graph
-rewriting and ~1.7 s of Numba compilation a fit, against ~0.5 s of
-sampling; the Numba cache cannot help, because the observed values are
-constants of the graph and so enter its key).
+Simulation-based calibration, the benchmark, the tests and a notebook fit many
+datasets that share one design: the same rows, covariates and priors, other
+observed values. :func:`janssen.models.scenes.build_model` builds a fresh PyMC
+model for each (cheap: no compilation); compiling its ``logp, ∇logp`` and its
+posterior-predictive function costs far more than sampling it.
 
 :func:`compiled_spec` keeps, per thread, a few *compiled models*. The first
-model of a structure becomes the template: each observed variable's data (a
-constant of its graph) is replaced by a PyTensor shared variable of the same
-type in ``model.rvs_to_values``, and ``logp, ∇logp`` is compiled once. A
-later model of the same structure is not compiled: the template's shared
-variables take its observed values, and the spec returned is the new one
-(its data, start values and reports) with the template's model.
+model of a structure, built with its observations as ``pm.Data``
+(``build_model(..., observed_as_data=True)``), becomes the template: PyMC's
+``freeze_model`` copies it into a model whose compiled functions PyMC caches
+(the forward-sampling function of ``pm.sample_posterior_predictive``, the
+initial point, ``compile_fn``), and its ``logp, ∇logp`` is compiled once
+(:func:`.unconstrained.logp_dlogp`). A later model of the same structure is not
+compiled: its data (observations, covariates, values derived from them) go into
+the template through ``pm.set_data``, and the spec returned is the new one (its
+data, start values and reports) with the template's model. The new model itself
+is never changed, so a :class:`~.fitting.FitResult` that keeps it keeps its own
+data whatever is fitted next.
 
 "Same structure" is checked, never assumed: the new model's log density
 and its reported outputs (free variables and deterministics, in terms of
 the value variables) must be the same computation as the template's
-(:func:`pytensor.graph.basic.equal_computations`) once each model's observed
-values and its ``pm.Data`` variables (of the same names and types) are
-identified with the other's; those are swapped in. The data are values computed
-from the observations (the stick-slip rows' inverted ``K·µs``) and the outcomes
-a design does not fix: which rows stick, as index arrays of no fixed length
-(:func:`janssen.models.scene_stickslip.column_stickslip`), so that the lengths of
-the observations may differ too. The rows' covariates, the condition offsets
-log10(V/V_ref) and RH − RH_ref and a column's heights, directions and stated
-scatter, are data as well (:meth:`janssen.models.model_builder.Builder.covariate`):
-other velocities, humidities or heights, or another V_ref, are the same compiled
-model. Any difference in a prior hyperparameter or a fixed value compiles a
-model of its own, and so does one in
-the parameters held (a dataset whose rows all stick, or none). Models holding
-shared settings of their own (``spec.shared``: the gap's K(V) anchor) are
-never reused here (:mod:`.gap.compiled` handles those).
+(:func:`pytensor.graph.basic.equal_computations`) once each model's ``pm.Data``
+variables (of the same names and types) are identified with the other's. The
+data are the observations, values computed from them (the stick-slip rows'
+inverted ``K·µs``) and the outcomes a design does not fix: which rows stick, as
+index arrays of no fixed length (:func:`janssen.models.scene_stickslip.column_stickslip`),
+so that the lengths of the observations may differ too. The rows' covariates,
+the condition offsets log10(V/V_ref) and RH − RH_ref and a column's heights,
+directions and stated scatter, are data as well
+(:meth:`janssen.models.model_builder.Builder.covariate`): other velocities,
+humidities or heights, or another V_ref, are the same compiled model. Any
+difference in a prior hyperparameter or a fixed value compiles a model of its
+own, and so does one in the parameters held (a dataset whose rows all stick, or
+none). Data that ``freeze_model`` turns into constants (those a free variable
+depends on) must hold the same values. Models holding shared settings of their own
+(``spec.shared``: the gap's K(V) anchor), or an observation that is not data, are
+never reused here (:mod:`.gap.compiled` handles the gap's).
 
 A reused compiled model gives exactly the fresh build's result for the same
-data and seed (``tests/test_reuse.py``): the same graph, the same values.
+data and seed (``tests/inference/test_reuse.py``): the same graph, the same values.
 """
 
 import contextlib
 import dataclasses
 import threading
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
-           "clear", "across_fits", "in_fits", "observations_as_shared"]
+           "clear", "across_fits", "in_fits", "observations_as_shared", "reusable",
+           "add_log_likelihood"]
 
 #: Compiled models kept per thread (least recently used dropped first). Before the
 #: column's sticking rows were data, a stick-slip SBC of 100 simulations drew 14
@@ -57,33 +62,36 @@ MAX_MODELS = 16
 
 _LOCAL = threading.local()
 #: Whether :func:`janssen.inference.fitting.fit` reuses compiled models (:func:`across_fits`).
-_IN_FITS = [False]
+_IN_FITS = [True]
 
 
 @dataclass
 class CompiledModel:
-    """A template model with shared observations and its compiled ``logp, ∇logp``.
+    """A template model, frozen, with its compiled ``logp, ∇logp``.
 
     Attributes
     ----------
     spec : ModelSpec
-        The spec the template was built from (its ``model`` holds the shared
-        observations).
-    fn : ValueGradFunction
-        Compiled ``x ↦ (logp, ∇logp)`` (:func:`.unconstrained.logp_dlogp`).
-    observed : dict
-        Observed variable name → its shared variable.
+        The spec the template was built from (its own model, never changed).
+    model : pymc.model.core.FrozenModel
+        ``freeze_model`` of the spec's model: what every spec served is fitted on.
+    fn : pytensor Function
+        Compiled ``x ↦ [logp, ∇logp]`` of ``model`` (:func:`.unconstrained.logp_dlogp`).
     signature : tuple
-        ``(outputs, observed constants, inputs)`` of the template as built
-        (before the swap), for :func:`same_structure`.
+        ``(outputs, observed values, inputs)`` of the template as built, for
+        :func:`same_structure`.
+    frozen : dict
+        ``pm.Data`` name → value of the data ``freeze_model`` made constants (a
+        free variable depends on them): a spec served must hold the same.
     fits : int
         Specs served (the first included).
     """
 
     spec: object
+    model: object
     fn: object
-    observed: dict
     signature: tuple
+    frozen: dict = field(default_factory=dict)
     fits: int = 0
     names: tuple = field(default_factory=tuple)
 
@@ -120,8 +128,20 @@ def _names(spec):
             tuple(v.name for v in model.unobserved_value_vars), tuple(spec.parameters), data)
 
 
+def reusable(spec) -> bool:
+    """Whether ``spec``'s model can serve other datasets: every observation is ``pm.Data``
+    (``build_model(..., observed_as_data=True)``) and it holds no settings of its own."""
+    # local: PyTensor only once a fit compiles (fitting imports this module at its top,
+    # and janssen check imports fitting)
+    from pytensor.compile.sharedvalue import SharedVariable
+
+    model = spec.model
+    return not spec.shared and all(isinstance(model.rvs_to_values[rv], SharedVariable)
+                                   for rv in model.observed_RVs)
+
+
 def same_structure(cm: CompiledModel, spec, names=None) -> bool:
-    """Whether ``spec``'s model is ``cm``'s template up to the observed values.
+    """Whether ``spec``'s model is ``cm``'s template up to its data.
 
     ``names`` is ``_names(spec)`` when the caller has it: it costs ~25 ms (PyMC's
     ``unobserved_value_vars``), and :func:`compiled_spec` compares one spec with up to
@@ -131,12 +151,15 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
     # fitting imports this module at its top and janssen check imports fitting
     from pytensor.graph.basic import equal_computations
 
-    if spec.shared or (_names(spec) if names is None else names) != cm.names:
+    if not reusable(spec) or (_names(spec) if names is None else names) != cm.names:
+        return False
+    values = {d.name: d.get_value() for d in spec.model.data_vars}
+    if any(not np.array_equal(values[name], value) for name, value in cm.frozen.items()):
         return False
     outputs, observed, inputs = _signature(spec.model)
     ref_outputs, ref_observed, ref_inputs = cm.signature
-    # The observed values' lengths may differ (the template's are of no fixed length):
-    # where a length is part of the model it is in the graph that is compared
+    # The observed values' lengths may differ (pm.Data are of no fixed length): where a
+    # length is part of the model it is in the graph that is compared
     if len(outputs) != len(ref_outputs) or len(inputs) != len(ref_inputs) or any(
             (a.type.dtype, a.type.ndim) != (b.type.dtype, b.type.ndim)
             for a, b in zip(observed, ref_observed, strict=True)):
@@ -147,14 +170,17 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
 def observations_as_shared(model, *, any_length=False) -> dict:
     """Replace each observed variable's data by a shared variable; ``{obs name: shared}``.
 
+    Only for :mod:`.gap.compiled`, which builds its laws' models with constant
+    observations and swaps data into them itself (``tests/test_structure.py`` names
+    this the one write into a PyMC model left, until the gap builds its models with
+    ``observed_as_data=True`` and sets data with ``pm.set_data``). Everything else
+    builds its models with the observations as ``pm.Data`` (:func:`compiled_spec`).
+
     ``model.rvs_to_values`` maps an observed variable to its data, a
     ``TensorConstant`` of the graph; a shared variable of the same dtype and value in
-    its place gives the same log density (the same values enter the same operations)
-    and lets a caller change the data without a new graph. Its static shape is the
-    constant's, or of no fixed length with ``any_length`` (:func:`compile_model`: the
-    rows of a branch may differ in number). Observations given as ``pm.Data`` are
-    shared already: left as they are, and not in the result (they are the model's
-    data variables).
+    its place gives the same log density. Its static shape is the constant's, or of no
+    fixed length with ``any_length``. Observations given as ``pm.Data`` are left as
+    they are, and not in the result (they are the model's data variables).
     """
     # local: PyTensor only once a fit compiles (see same_structure)
     import pytensor
@@ -174,37 +200,42 @@ def observations_as_shared(model, *, any_length=False) -> dict:
 
 
 def compile_model(spec, names=None) -> CompiledModel:
-    """Make ``spec``'s model a template: shared observations, ``logp, ∇logp`` compiled.
+    """Make ``spec``'s model a template: frozen (``freeze_model``), ``logp, ∇logp``
+    compiled. ``spec`` itself is not changed. ``names`` is ``_names(spec)`` when the
+    caller has computed it.
 
-    The spec's model is changed in place (its observed data become shared
-    variables holding the same values), so it fits exactly as before. ``names``
-    is ``_names(spec)`` when the caller has computed it.
+    Raises
+    ------
+    ValueError
+        If the spec cannot serve other datasets (:func:`reusable`).
     """
-    # local: PyTensor (and PyMC, through .unconstrained) only once a fit compiles;
-    # fitting imports this module at its top and janssen check imports fitting
+    # local: PyMC (and PyTensor, .unconstrained) only once a fit compiles; fitting
+    # imports this module at its top and janssen check imports fitting
+    from pymc.model.transform.optimization import freeze_model
+
     from .unconstrained import logp_dlogp
 
-    model = spec.model
-    signature = _signature(model)
-    observed = observations_as_shared(model, any_length=True)
-    return CompiledModel(spec=spec, fn=logp_dlogp(model), observed=observed,
-                         signature=signature, names=_names(spec) if names is None else names)
+    if not reusable(spec):
+        raise ValueError("a model with constant observations or settings of its own "
+                         "cannot serve other datasets")
+    frozen = freeze_model(spec.model)
+    updatable = {d.name for d in frozen.data_vars}
+    constants = {d.name: np.array(d.get_value()) for d in spec.model.data_vars
+                 if d.name not in updatable}
+    return CompiledModel(spec=spec, model=frozen, fn=logp_dlogp(frozen),
+                         signature=_signature(spec.model), frozen=constants,
+                         names=_names(spec) if names is None else names)
 
 
 def _use(cm: CompiledModel, spec):
-    """``spec`` fitted through ``cm``: its observations in the template's shared variables."""
-    model, template = spec.model, cm.spec.model
-    for rv in model.observed_RVs:
-        if rv.name in cm.observed:  # a constant of the graph (pm.Data: swapped in below)
-            cm.observed[rv.name].set_value(np.array(model.rvs_to_values[rv].data))
-    # pm.Data: values derived from the data, the rows of a branch, observations as data
-    for data in model.data_vars:
-        template[data.name].set_value(np.array(data.get_value()))
-    # Start values not given by the spec's initvals come from the model's own (data-driven).
-    for rv in model.free_RVs:
-        template.rvs_to_initial_values[template[rv.name]] = model.rvs_to_initial_values.get(rv)
+    """``spec`` fitted through ``cm``: its data in the template (``pm.set_data``)."""
+    # pm.Data: observations, covariates, values derived from the data, the rows of a branch
+    updatable = {d.name for d in cm.model.data_vars}
+    for data in spec.model.data_vars:
+        if data.name in updatable:
+            cm.model.set_data(data.name, data.get_value())
     cm.fits += 1
-    return dataclasses.replace(spec, model=cm.spec.model)
+    return dataclasses.replace(spec, model=cm.model)
 
 
 def _cache() -> list:
@@ -219,38 +250,39 @@ def compiled_spec(spec):
     Parameters
     ----------
     spec : ModelSpec
-        A freshly built spec (:func:`janssen.models.scenes.build_model`).
+        A freshly built spec (:func:`janssen.models.scenes.build_model`, with
+        ``observed_as_data=True`` to be reusable).
 
     Returns
     -------
     spec : ModelSpec
-        ``spec`` itself (now a template) or ``spec`` with the model of a
-        template of the same structure, holding ``spec``'s observations.
-    fn : ValueGradFunction
+        ``spec`` with the model of a template of its structure (frozen), which now
+        holds ``spec``'s data; ``spec`` itself (its own model) when it cannot be
+        reused (:func:`reusable`).
+    fn : pytensor Function
         The compiled ``logp, ∇logp`` of that model (``fn=`` of the NUTS and
         Laplace engines).
 
     Notes
     -----
-    The template's shared observations hold the last spec served: fit one
-    spec before asking for the next (within a thread).
+    The template holds the data of the last spec served: fit one spec before asking
+    for the next (within a thread). The specs given are never changed.
     """
     models = _cache()
-    names = _names(spec) if models and not spec.shared else None
-    for i, cm in enumerate(models):
-        if same_structure(cm, spec, names):
-            models.append(models.pop(i))  # most recently used last
-            return _use(cm, spec), cm.fn
-    if spec.shared:  # settings of its own: compiled for this spec, not kept
+    if not reusable(spec):  # compiled for this spec, not kept
         # local: PyMC and PyTensor (.unconstrained) only once a fit compiles
         from .unconstrained import logp_dlogp
 
         return spec, logp_dlogp(spec.model)
+    names = _names(spec)
+    for i, cm in enumerate(models):
+        if same_structure(cm, spec, names):
+            models.append(models.pop(i))  # most recently used last
+            return _use(cm, spec), cm.fn
     cm = compile_model(spec, names)
-    cm.fits = 1
     models.append(cm)
     del models[:-MAX_MODELS]
-    return spec, cm.fn
+    return _use(cm, spec), cm.fn
 
 
 def clear():
@@ -259,17 +291,15 @@ def clear():
 
 
 @contextlib.contextmanager
-def across_fits():
-    """Within the block, :func:`janssen.inference.fitting.fit` reuses compiled models.
+def across_fits(on=True):
+    """Within the block, :func:`janssen.inference.fitting.fit` reuses compiled models
+    (``on``, the default outside it too) or compiles each fit's own (``on=False``).
 
-    Off by default: a reused model holds the observations of the *last* fit, so a
-    caller that keeps a :class:`~.fitting.FitResult` and evaluates its
-    ``spec.model`` after a later fit of the same structure would see the later
-    data. The tests (``tests/conftest.py``) turn it on: they read the trees
-    and summaries a fit returns, and fit the same designs many times.
+    A kept :class:`~.fitting.FitResult` is the same either way: its spec keeps its own
+    model and data, and its tree holds copies of what was fitted.
     """
     before = _IN_FITS[0]
-    _IN_FITS[0] = True
+    _IN_FITS[0] = on
     try:
         yield
     finally:
@@ -277,5 +307,45 @@ def across_fits():
 
 
 def in_fits() -> bool:
-    """Whether :func:`across_fits` is active."""
+    """Whether :func:`.fitting.fit` reuses compiled models (:func:`across_fits`)."""
     return _IN_FITS[0]
+
+
+_LOG_LIKELIHOOD = weakref.WeakKeyDictionary()
+
+
+def _log_likelihood_function(model):
+    """PyMC's ``compute_log_likelihood`` function of ``model``, compiled once a model:
+    the pointwise log density of the observed variables at the constrained values."""
+    # local: PyMC only once a fit runs (see compile_model)
+    from pymc.backends.arviz import coords_and_dims_for_inferencedata
+    from pymc.model.transform.conditioning import remove_value_transforms
+
+    if model not in _LOG_LIKELIHOOD:
+        umodel = remove_value_transforms(model)
+        observed = list(umodel.observed_RVs)
+        fn = umodel.compile_fn(inputs=umodel.value_vars,
+                               outs=umodel.logp(vars=observed, sum=False),
+                               on_unused_input="ignore")
+        dtypes = {umodel.rvs_to_values[rv].name: umodel.rvs_to_values[rv].type.dtype
+                  for rv in umodel.free_RVs}
+        _LOG_LIKELIHOOD[model] = (fn, [rv.name for rv in observed],
+                                  coords_and_dims_for_inferencedata(umodel),
+                                  [rv.name for rv in model.free_RVs], dtypes)
+    return _LOG_LIKELIHOOD[model]
+
+
+def add_log_likelihood(tree, model):
+    """``pm.compute_log_likelihood(tree, model=model)`` with its function compiled once
+    per model (PyMC compiles it at every call, ~0.2–0.4 s): the same values, from the
+    same public pieces (``remove_value_transforms``, ``compile_fn``,
+    ``apply_function_over_dataset``). ``tree`` gains its ``log_likelihood`` group."""
+    # local: PyMC only once a fit runs (see compile_model)
+    from pymc.backends.arviz import apply_function_over_dataset
+
+    fn, names, (coords, dims), free, dtypes = _log_likelihood_function(model)
+    inputs = tree["posterior"].to_dataset()[free].astype(dtypes, copy=False)
+    tree["log_likelihood"] = apply_function_over_dataset(
+        fn, inputs, output_var_names=names, sample_dims=("chain", "draw"), dims=dims,
+        coords=coords, progressbar=False)
+    return tree

@@ -15,9 +15,12 @@ import numpy as np
 import pytensor
 import pytensor.tensor as pt
 from pymc.pytensorf import compile as pm_compile
-from pymc.pytensorf import join_nonshared_inputs
+from pymc.pytensorf import join_nonshared_inputs, rewrite_pregrad
 
-__all__ = ["value_layout", "ravel_point", "unravel_point", "logp_dlogp", "raveled_function",
+from .compile_cache import compile_function
+
+__all__ = ["value_layout", "ravel_point", "unravel_point", "logp_dlogp", "logp_dlogp_graph",
+           "raveled_function",
            "forward_transforms", "to_unconstrained"]
 
 _LAYOUTS = weakref.WeakKeyDictionary()
@@ -46,13 +49,37 @@ def unravel_point(x, layout):
     return out
 
 
+def logp_dlogp_graph(model):
+    """``(x, [logp, ∇logp])``: the graph of :func:`logp_dlogp`, not compiled.
+
+    The one PyMC's ``Model.logp_dlogp_function(ravel_inputs=True)`` compiles (its
+    ``ValueGradFunction``), built from the same public parts: the log density
+    simplified before its gradient is taken (``pymc.pytensorf.rewrite_pregrad``),
+    ``pytensor.grad`` in every value variable, the gradients joined, and the value
+    variables replaced by slices of one raveled vector ``x``. Its own function object
+    is what callers need: a PyTensor ``Function``, whose input checks can be turned
+    off (``trust_input``) and which the on-disk cache (:mod:`.compile_cache`) stores.
+    """
+    cost = rewrite_pregrad(model.logp())
+    grads = pytensor.grad(cost, model.value_vars, disconnected_inputs="ignore")
+    for grad, var in zip(grads, model.value_vars, strict=True):
+        grad.name = f"{var.name}_grad"
+    joined = pt.join(0, *[pt.as_tensor(g).ravel() for g in grads])
+    outputs, x = join_nonshared_inputs(point=model.initial_point(), inputs=model.value_vars,
+                                       outputs=[cost, joined], make_inputs_shared=False)
+    return x, outputs
+
+
 def logp_dlogp(model):
-    """Compiled ``x ↦ (logp, ∇logp)`` on the raveled unconstrained vector."""
-    fn = model.logp_dlogp_function(ravel_inputs=True)
-    # (input checks stay on here; engines._trusted turns them off where every input
-    # is known to be a contiguous float64 vector of the layout)
-    fn.set_extra_values({})
-    return fn
+    """Compiled ``x ↦ [logp, ∇logp]`` on the raveled unconstrained vector (a PyTensor
+    ``Function``; :func:`logp_dlogp_graph`), through the on-disk cache of compiled
+    functions when it is on (:mod:`.compile_cache`).
+
+    Input checks stay on here; :func:`janssen.inference.engines.run_engine` turns them
+    off (``trust_input``) where every input is a contiguous float64 vector of the layout.
+    """
+    x, outputs = logp_dlogp_graph(model)
+    return compile_function([x], outputs)
 
 
 def raveled_function(model, outputs):

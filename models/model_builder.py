@@ -54,9 +54,10 @@ def varies(frame, column) -> bool:
 class Builder:
     """Declares the variables of one model (inside an active ``pm.Model``)."""
 
-    def __init__(self, *, priors, fixed, initial, constants):
+    def __init__(self, *, priors, fixed, initial, constants, observed_as_data=False):
         self.priors, self.fixed, self.initial = priors, fixed, initial
         self.constants = constants
+        self.observed_as_data = observed_as_data
         self.used_priors: dict[str, Prior] = {}
         self.initvals: dict[str, float] = {}
         self.init_scales: dict[str, float] = {}
@@ -104,6 +105,20 @@ class Builder:
             return float(values)
         values = np.asarray(values, float)
         return pm.Data(name, values) if np.isfinite(values).all() else pt.as_tensor(values)
+
+    def observation(self, name, values):
+        """The observed values of ``name`` as given to its likelihood: ``pm.Data``
+        (``<name>_observed``) when the model is built to be compiled once and fitted to
+        other datasets of its design (``pm.set_data``: :mod:`janssen.inference.reuse`),
+        else the array itself (a constant of the graph). Values holding a NaN, which
+        ``pm.Data`` refuses, stay an array."""
+        # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
+        import pymc as pm
+
+        values = np.asarray(values, float)
+        if self.observed_as_data and np.isfinite(values).all():
+            return pm.Data(f"{name}_observed", values)
+        return values
 
     def times_k(self, name):
         """``K × parameter`` sampled as the product (see the module docstring)."""

@@ -448,7 +448,8 @@ def slider_stickslip(builder, datasets, held, observed):
             # stationary scale instead put NUTS in a funnel as ρ → 1 (19 divergences,
             # ESS 40 on the k = 168 record).
             s = s * pt.switch(has, 1.0, 1.0 / pt.sqrt(1.0 - rho**2))
-        pm.Normal("obs_slider_stickslip", mu=m, sigma=s, observed=y)
+        pm.Normal("obs_slider_stickslip", mu=m, sigma=s,
+                  observed=builder.observation("obs_slider_stickslip", y))
         observed["obs_slider_stickslip"] = f[stick]
         first = f[stick].groupby("record").head(1).index.to_numpy()
         medians = f[stick].groupby("record")["force_min_N"].median().to_numpy()

@@ -438,7 +438,8 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
                               constants=constants)
     sigma = builder.covariate(f"{kind}_rel_sd", (f["force_sd_N"] / f["force_N"]).to_numpy()) \
         if "force_sd_N" in f else builder.plain(sigma_name)
-    pm.Normal(name, mu=log_f, sigma=sigma, observed=np.log(f["force_N"].to_numpy()))
+    pm.Normal(name, mu=log_f, sigma=sigma,
+              observed=builder.observation(name, np.log(f["force_N"].to_numpy())))
 
 
 def _slider_scene(builder, frames, held, observed, c) -> dict:
@@ -468,7 +469,7 @@ def _slider_scene(builder, frames, held, observed, c) -> dict:
                        mu_ref=slider["mu_ref"], b=slider["b"], c_rh=slider["c_rh"])
     mu = mu * pt.ones(len(f))
     pm.Normal("obs_slider", mu=mu, sigma=builder.plain("sigma_slider") * pt.abs(mu),
-              observed=f["mu"].to_numpy())
+              observed=builder.observation("obs_slider", f["mu"].to_numpy()))
     observed["obs_slider"] = f
     return slider
 
@@ -489,7 +490,7 @@ def _static_scene(builder, frames, observed, c):
         f = frames["tripod"]
         angle = pt.arctan(mu_static) * (180.0 / math.pi)
         pm.Normal("obs_tripod", mu=angle * pt.ones(len(f)), sigma=builder.plain("sigma_tilt"),
-                  observed=f["tilt_deg"].to_numpy())
+                  observed=builder.observation("obs_tripod", f["tilt_deg"].to_numpy()))
         observed["obs_tripod"] = f
     if "static_janssen" in frames:
         f = frames["static_janssen"]
@@ -499,7 +500,7 @@ def _static_scene(builder, frames, observed, c):
 
 
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
-                column_law: str = "own") -> ModelSpec:
+                column_law: str = "own", observed_as_data: bool = False) -> ModelSpec:
     """Build the PyMC model of the union of the datasets' scenes.
 
     Parameters
@@ -515,6 +516,10 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     column_law : str
         How the column's wall friction relates to the slider's
         (:data:`COLUMN_LAWS`); the gap analysis fits each.
+    observed_as_data : bool
+        The observations as ``pm.Data`` (:meth:`.model_builder.Builder.observation`),
+        so that the model, compiled once, fits any dataset of its design through
+        ``pm.set_data`` (:mod:`janssen.inference.reuse`); else constants of the graph.
 
     Returns
     -------
@@ -533,7 +538,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
     init = _initial_values(frames, constants)
-    builder = Builder(priors=priors, fixed=fixed, initial=init, constants=constants)
+    builder = Builder(priors=priors, fixed=fixed, initial=init, constants=constants,
+                      observed_as_data=observed_as_data)
     observed = {}
     c = constants
     with pm.Model() as model:

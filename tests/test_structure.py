@@ -38,6 +38,7 @@ from helpers.structure import (
     package_folders,
     private_imports,
     public_names_defined_twice,
+    third_party_internals,
     unexplained_local_imports,
 )
 
@@ -125,6 +126,46 @@ def test_checker_finds_a_name_defined_twice(tmp_path):
     assert public_names_defined_twice(modules) == {
         "TABLE": ["janssen.models.a", "janssen.models.b"],
         "Fit": ["janssen.models.c", "janssen.models.d"]}
+
+
+#: The uses of library internals left, each with why; the test fails on any other, and on
+#: an entry no longer found (remove it then). Nothing else may join this list.
+LIBRARY_INTERNALS_LEFT = {
+    # Numba's public cache (cache=True, NUMBA_CACHE_DIR) keys a closure on the pickle
+    # of its cells, here other dispatchers with a fresh id in every process, so it never
+    # hits for the loops build_loops makes; this cache saves their compile (stick-slip
+    # fit 19-37 s against 57-78 s without, loaded machine). Its public form needs the
+    # loops as module-level functions (a rewrite of stick_loops.build_loops).
+    "janssen.models.kernel_cache: imports numba.core.caching._CacheLocator":
+        "kernel cache",
+    "janssen.models.kernel_cache: class SourceKeyedImpl(CompileResultCacheImpl) overrides "
+    "the private _locator_classes": "kernel cache",
+    "janssen.models.kernel_cache: class SourceKeyedCache(FunctionCache) overrides the "
+    "private _impl_class": "kernel cache",
+    "janssen.models.kernel_cache: class SourceKeyedCache(FunctionCache) overrides the "
+    "private _index_key": "kernel cache",
+    # inference/gap/compiled.py builds its laws with constant observations and has
+    # reuse.observations_as_shared swap shared variables in; gone once the gap builds
+    # with build_model(..., observed_as_data=True) and sets data with pm.set_data.
+    "janssen.inference.reuse: writes into model.rvs_to_values": "the gap's laws",
+}
+
+
+def test_no_library_internals_are_read_or_patched():
+    """No private name of PyTensor, PyMC, Numba, ArviZ, xarray, SciPy... and no
+    assignment to their modules, classes or a model's graph maps: any minor release
+    may change a private name, and a patched class changes every caller's compile.
+    It found, at d7857ef, ``Mode.function_maker`` and ``pymc.model.core.rewrite_pregrad``
+    replaced (compile_cache), ``numba.core.caching._CacheLocator`` subclassed
+    (kernel_cache), ``ValueGradFunction._pytensor_function`` read (engines) and
+    ``model.rvs_to_values`` written (reuse)."""
+    found = {line.split(",")[0] + ": " + line.split(": ", 1)[1]
+             for line in third_party_internals(module_files(REPO, PACKAGES))}
+    new = sorted(found - set(LIBRARY_INTERNALS_LEFT))
+    assert not new, "library internals used (use their public API):\n  " + "\n  ".join(new)
+    gone = sorted(set(LIBRARY_INTERNALS_LEFT) - found)
+    assert not gone, ("no longer used, remove from LIBRARY_INTERNALS_LEFT:\n  "
+                      + "\n  ".join(gone))
 
 
 def test_version_is_exposed():
@@ -239,3 +280,54 @@ def test_checker_finds_unexplained_local_imports(tmp_path, source, unexplained):
     modules = _package(tmp_path, {"__init__.py": "", "a.py": source, "b.py": "g = 1\n"})
     found = unexplained_local_imports(modules).get("janssen.models.a", [])
     assert found == unexplained, f"{source!r}: {found}"
+
+
+def test_checker_finds_library_internals(tmp_path):
+    modules = _package(tmp_path, {
+        "__init__.py": "",
+        "a.py": ("import pymc.model.core as core\n"
+                 "from pytensor.compile.mode import Mode\n"
+                 "from numba.core.caching import _CacheLocator, FunctionCache\n"
+                 "Mode.function_maker = property(lambda self: None)\n"
+                 "core.rewrite_pregrad = print\n"
+                 "setattr(core, 'x', 1)\n"
+                 "def f(fn, model, rv):\n"
+                 "    model.rvs_to_values[rv] = 1\n"
+                 "    model.rvs_to_transforms.update({})\n"
+                 "    return getattr(fn, '_pytensor_function', fn), fn._vm\n"
+                 "class C(FunctionCache):\n"
+                 "    _impl_class = None\n"
+                 "    def _index_key(self):\n"
+                 "        pass\n"),
+        "b.py": ("import os\n"
+                 "from pytensor.graph.op import Op\n"
+                 "class Own:\n"
+                 "    def __init__(self):\n"
+                 "        self._cache = {}\n"
+                 "    def get(self):\n"
+                 "        return self._cache, self._helper()\n"
+                 "    def _helper(self):\n"
+                 "        return os._exit\n"
+                 "class MyOp(Op):\n"
+                 "    def _outputs(self):\n"
+                 "        return 1\n"
+                 "    def perform(self, node, inputs, out):\n"
+                 "        return self._outputs()\n"
+                 "def g(fn, model):\n"
+                 "    fn.trust_input = True\n"
+                 "    model.set_initval(1, 2)\n"
+                 "    return model.rvs_to_values[1]\n"),
+    })
+    found = [line.split(": ", 1)[1] for line in third_party_internals(modules)]
+    assert found == [
+        "imports numba.core.caching._CacheLocator",
+        "assigns Mode.function_maker (of pytensor.compile.mode.Mode)",
+        "assigns core.rewrite_pregrad (of pymc.model.core)",
+        "setattr on core",
+        "writes into model.rvs_to_values",
+        "writes into model.rvs_to_transforms",
+        "getattr(..., '_pytensor_function')",
+        "uses the private attribute ._vm",
+        "class C(FunctionCache) overrides the private _impl_class",
+        "class C(FunctionCache) overrides the private _index_key",
+    ], found

@@ -385,9 +385,11 @@ def _refit_thin(thin, ess, rank_draws) -> int:
 
 def _fit_draws(datasets, task, fit_seed, thin):
     """Posterior draws ``{name: 1-d array}`` of the reported parameters, and fit stats."""
-    spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER)
+    spec = build_model(datasets, priors=dict(task.priors), constants=task.constants or PAPER,
+                       observed_as_data=True)
     # Every simulation of a scene has the bundled design: one compiled model per process,
-    # the simulated observations swapped in (the same posterior as a fresh build).
+    # the simulated observations swapped in by pm.set_data (the same posterior as a fresh
+    # build, .reuse).
     spec, fn = compiled_spec(spec)
     tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * thin,
                               tune=task.tune, chains=1, seed=fit_seed,

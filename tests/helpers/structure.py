@@ -336,3 +336,166 @@ def public_names_defined_twice(modules: dict) -> dict:
                 if not name.startswith("_") and name not in ENTRY_POINTS:
                     defined.setdefault(name, []).append(module)
     return {name: where for name, where in defined.items() if len(where) > 1}
+
+
+# ---------------------------------------------------------------------------
+# third-party libraries: no private name, no assignment to them
+# ---------------------------------------------------------------------------
+
+#: Libraries whose internals the package must not patch nor read: a private name of
+#: theirs is free to change in any release, and an assignment to one of their modules
+#: or classes changes them for every caller in the process.
+THIRD_PARTY = ("pytensor", "pymc", "numba", "arviz", "arviz_base", "arviz_stats",
+               "arviz_plots", "xarray", "scipy", "numpy", "nutpie", "pandas")
+
+#: Private attributes of the standard library that the package reads (namedtuple's
+#: methods, ``sys._getframe``, ``os._exit``, ``multiprocessing.util._run_finalizers``
+#: and a ``ProcessPoolExecutor``'s ``_processes`` for an interrupted run's clean-up):
+#: not a third-party library's, outside this rule.
+STDLIB_PRIVATE = frozenset({"_replace", "_asdict", "_fields", "_make", "_field_defaults",
+                            "_getframe", "_exit", "_run_finalizers", "_processes"})
+
+#: PyMC ``Model`` maps that define its graph: writing into one changes the model under
+#: every function already built from it (``pm.set_data``, ``pm.Data`` and
+#: ``model.set_initval`` are the public ways to give a model other values).
+MODEL_GRAPH_MAPS = frozenset({"rvs_to_values", "values_to_rvs", "rvs_to_transforms",
+                              "named_vars", "named_vars_to_dims"})
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def _third_party(module: str | None) -> bool:
+    return bool(module) and module.split(".")[0] in THIRD_PARTY
+
+
+def _names_defined(trees) -> set:
+    """Every private name the package itself defines (functions, classes, attributes it
+    assigns, parameters, keywords of its own calls): reading those is not reading a
+    library's."""
+    names = set()
+    for tree in trees:
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                names.add(node.name)
+            elif isinstance(node, ast.arg):
+                names.add(node.arg)
+            elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+                names.add(node.id)
+            elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+                # ``self._x = ...`` of a janssen class (a third-party target is caught below)
+                names.add(node.attr)
+            elif isinstance(node, ast.alias):
+                names.add((node.asname or node.name).split(".")[0])
+    return {n for n in names if _is_private(n)}
+
+
+def _third_party_bindings(tree) -> dict:
+    """``{local name: module}`` of every name an import binds to a third-party module or
+    one of its members (``import pytensor.tensor as pt``, ``from pytensor.compile.mode
+    import Mode``)."""
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if _third_party(alias.name):
+                    local = alias.asname or alias.name.split(".")[0]
+                    out[local] = alias.name if alias.asname else alias.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and _third_party(node.module):
+            for alias in node.names:
+                out[alias.asname or alias.name] = f"{node.module}.{alias.name}"
+    return out
+
+
+def _root_name(node):
+    while isinstance(node, ast.Attribute | ast.Subscript | ast.Call):
+        node = node.func if isinstance(node, ast.Call) else node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def third_party_internals(modules: dict) -> list:
+    """``["module, line N: what"]`` for every use of a library's internals in ``modules``.
+
+    Found by :mod:`ast` (nothing is imported):
+
+    - a private name (``_x``) imported from, or a private module of, a library of
+      :data:`THIRD_PARTY`;
+    - a private attribute read or written (``obj._x``, ``getattr(obj, "_x")``) that the
+      package does not define itself (so, a library object's);
+    - a private name defined in the body of a class whose base is a library's class and
+      never read by the package itself (so, there for the library to call: an override
+      of its internals);
+    - an assignment (``=``, ``+=``, ``del``, ``setattr``) to an attribute of a name bound
+      to a library's module or class (``Mode.function_maker = ...``,
+      ``core.rewrite_pregrad = ...``);
+    - a write into a PyMC model's graph maps (:data:`MODEL_GRAPH_MAPS`):
+      ``model.rvs_to_values[rv] = ...``, ``.update``, ``.pop``, ``del``.
+    """
+    trees = {name: ast.parse(path.read_text(), filename=str(path))
+             for name, path in modules.items()}
+    ours = _names_defined(trees.values()) - {""}
+    read = {node.attr for tree in trees.values() for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Load)}
+    found = []
+
+    def report(module, node, what):
+        found.append(f"{module}, line {node.lineno}: {what}")
+
+    for module, tree in trees.items():
+        bound = _third_party_bindings(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    if _third_party(alias.name) and any(
+                            _is_private(p) for p in alias.name.split(".")):
+                        report(module, node, f"imports the private module {alias.name}")
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 \
+                    and _third_party(node.module):
+                parts = node.module.split(".")
+                for alias in node.names:
+                    if _is_private(alias.name) or any(_is_private(p) for p in parts):
+                        report(module, node, f"imports {node.module}.{alias.name}")
+            elif isinstance(node, ast.Attribute):
+                if _is_private(node.attr) and node.attr not in ours \
+                        and node.attr not in STDLIB_PRIVATE:
+                    report(module, node, f"uses the private attribute .{node.attr}")
+                root = _root_name(node)
+                if isinstance(node.ctx, ast.Store | ast.Del) and root in bound \
+                        and isinstance(node.value, ast.Name | ast.Attribute):
+                    report(module, node, f"assigns {ast.unparse(node)} (of {bound[root]})")
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
+                    and node.func.id in ("getattr", "setattr", "delattr", "hasattr") \
+                    and len(node.args) >= 2 and isinstance(node.args[1], ast.Constant) \
+                    and isinstance(node.args[1].value, str):
+                attr = node.args[1].value
+                if _is_private(attr) and attr not in ours and attr not in STDLIB_PRIVATE:
+                    report(module, node, f"{node.func.id}(..., {attr!r})")
+                if node.func.id in ("setattr", "delattr") and _root_name(node.args[0]) in bound:
+                    report(module, node, f"{node.func.id} on {ast.unparse(node.args[0])}")
+            elif isinstance(node, ast.ClassDef):
+                library_bases = [ast.unparse(b) for b in node.bases if _root_name(b) in bound]
+                if not library_bases:
+                    continue
+                for item in node.body:
+                    targets = ([item.name] if isinstance(item, ast.FunctionDef) else
+                               [t.id for t in getattr(item, "targets", [])
+                                if isinstance(t, ast.Name)])
+                    for name in targets:
+                        # a private name of its own the package reads is its helper; one
+                        # it never reads is there for the library to call: an override
+                        if _is_private(name) and name not in read:
+                            report(module, item, f"class {node.name}({', '.join(library_bases)}) "
+                                                 f"overrides the private {name}")
+            if isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Store | ast.Del) \
+                    and isinstance(node.value, ast.Attribute) \
+                    and node.value.attr in MODEL_GRAPH_MAPS:
+                report(module, node, f"writes into {ast.unparse(node.value)}")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                    and node.func.attr in ("update", "pop", "popitem", "clear", "setdefault",
+                                           "__setitem__") \
+                    and isinstance(node.func.value, ast.Attribute) \
+                    and node.func.value.attr in MODEL_GRAPH_MAPS:
+                report(module, node, f"writes into {ast.unparse(node.func.value)}")
+    return sorted(set(found), key=lambda s: (s.split(",")[0], int(s.split("line ")[1]
+                                                                    .split(":")[0]), s))

@@ -1,7 +1,7 @@
-"""The on-disk cache of rewritten graphs (inference/compile_cache.py) changes no result.
+"""The on-disk cache of compiled functions (inference/compile_cache.py) changes no result.
 
-A function compiled from a cache entry must compute what the freshly
-rewritten one computes, bit for bit (values and gradients of a model's
+A function loaded from a cache entry must compute what the freshly
+compiled one computes, bit for bit (values and gradients of a model's
 ``logp, ∇logp`` at several points, NUTS draws of a whole ``janssen fit``);
 the key must be the same in another process (other hash seed) and differ
 when a constant, an input's type or janssen's source changes, but not when
@@ -27,20 +27,22 @@ from janssen.inference.loading import load_dataset
 from janssen.inference.unconstrained import logp_dlogp, ravel_point, value_layout
 from janssen.models.scenes import build_model
 from pymc.initial_point import make_initial_point_fn
-from pytensor.compile.maker import FunctionMaker
-from pytensor.compile.mode import Mode
+
+
+def _compile(inputs, outputs):
+    return compile_cache.compile_function(inputs, outputs)
 
 
 @pytest.fixture(autouse=True)
 def _store_every_graph(monkeypatch):
-    """The small graphs here rewrite faster than the threshold for storing."""
+    """The small graphs here compile faster than the threshold for storing."""
     monkeypatch.setattr(compile_cache, "MIN_REWRITE_S", 0.0)
 
 
 @pytest.fixture
 def cache(tmp_path):
     """The cache on in an empty folder of its own; the session's state afterwards."""
-    before = compile_cache.is_enabled() and compile_cache._STATE["directory"]
+    before = compile_cache.current_directory()
     directory = tmp_path / "graphs"
     compile_cache.enable(directory)
     yield directory
@@ -82,23 +84,22 @@ def test_a_cached_logp_and_gradient_equal_the_rewritten_ones(tmp_path, cache):
             f"max |Δgrad| {np.max(np.abs(g_c - g_f))}")
 
 
-def test_the_logp_rewritten_before_its_gradient_is_served_from_the_cache(cache):
-    """PyMC's pre-gradient rewrite of the stick-slip model's logp (~0.5 s of its
-    compile) is stored, then served; logp and ∇logp then equal those of a compile
-    with the cache off, bit for bit."""
-    spec = build_model([load_dataset(DATA_DIR / "stickslip.csv")])
+def test_the_stick_slip_logp_from_the_cache_is_the_compiled_one(cache):
+    """The stick-slip model's logp and gradient (its rows' Ops, pm.Data of no fixed
+    length) loaded from an entry equal those of a compile with the cache off, bit for
+    bit, at the fits' start and near it; and PyMC's own ``logp_dlogp_function``'s."""
+    spec = build_model([load_dataset(DATA_DIR / "stickslip.csv")], observed_as_data=True)
     model = spec.model
     compile_cache.disable()
     reference = logp_dlogp(model)
+    pymc_own = model.logp_dlogp_function(ravel_inputs=True)
     compile_cache.enable(cache)
     before = _counts()
     logp_dlogp(model)
-    stored = sorted(p.name for p in cache.iterdir() if p.name.startswith("pregrad-"))
-    assert _delta(before, "pregrad_stores") == 1 and len(stored) == 1, (
-        f"pregrad entries {stored}, statistics {compile_cache.statistics()}")
+    assert _delta(before, "stores") == 1, compile_cache.statistics()
     before = _counts()
     cached = logp_dlogp(model)
-    assert _delta(before, "pregrad_hits") == 1 and _delta(before, "pregrad_misses") == 0, \
+    assert _delta(before, "hits") == 1 and _delta(before, "misses") == 0, \
         compile_cache.statistics()
     # the fits' start (the data's initial values, unconstrained) and points near it
     start = make_initial_point_fn(model=model, overrides=spec.initvals, jitter_rvs=set(),
@@ -106,11 +107,12 @@ def test_the_logp_rewritten_before_its_gradient_is_served_from_the_cache(cache):
     x0 = ravel_point(start, value_layout(model))
     for x in x0 + 0.05 * _points(5, x0.size):
         lp_r, g_r = reference(x)
-        lp_c, g_c = cached(x)
         assert np.isfinite(lp_r) and np.isfinite(g_r).all(), f"no finite logp at {x}: {lp_r}"
-        assert lp_c == lp_r and np.array_equal(g_c, g_r), (
-            f"logp/grad through the cached rewrite differ at {x}: logp {lp_c} vs {lp_r}, "
-            f"max |Δgrad| {np.max(np.abs(g_c - g_r))}")
+        for label, fn in (("the cached function", cached), ("PyMC's", pymc_own)):
+            lp_c, g_c = fn(x)
+            assert lp_c == lp_r and np.array_equal(g_c, g_r), (
+                f"logp/grad of {label} differ at {x}: logp {lp_c} vs {lp_r}, "
+                f"max |Δgrad| {np.max(np.abs(g_c - g_r))}")
 
 
 def test_one_entry_serves_new_shared_values_and_reads_them(cache):
@@ -118,11 +120,11 @@ def test_one_entry_serves_new_shared_values_and_reads_them(cache):
     x = pt.dvector("x")
     out = pt.sum(pt.exp(x) * data) + pt.log1p(pt.sum(x ** 2))
     before = _counts()
-    f1 = pytensor.function([x], out)
+    f1 = _compile([x], out)
     key_stores = _delta(before, "stores")
     data.set_value(np.array([4.0, -1.0, 0.5]))
     before = _counts()
-    f2 = pytensor.function([x], out)
+    f2 = _compile([x], out)
     hits = _delta(before, "hits")
     point = np.array([0.1, -0.2, 0.3])
     expected = np.sum(np.exp(point) * [4.0, -1.0, 0.5]) + np.log1p(np.sum(point ** 2))
@@ -145,7 +147,7 @@ def test_a_model_at_another_v_ref_is_served_from_the_cache(tmp_path, cache):
     other = build_model(files, column_law="shared",
                         constants=PAPER.with_values(v_ref_um_s=100.0)).model
     fn = logp_dlogp(other)
-    misses = {k: _delta(before, k) for k in ("misses", "pregrad_misses")}
+    misses = {k: _delta(before, k) for k in ("misses",)}
     assert _delta(before, "hits") >= 1 and not any(misses.values()), (
         f"misses {misses}, statistics {compile_cache.statistics()}")
     # b_slider ≠ 0 (PyMC's initial point has b = 0, where the offsets do not count)
@@ -156,8 +158,8 @@ def test_a_model_at_another_v_ref_is_served_from_the_cache(tmp_path, cache):
 def test_a_constant_of_another_value_is_another_entry(cache):
     x = pt.dvector("x")
     before = _counts()
-    f1 = pytensor.function([x], pt.sum(pt.exp(x) * np.array([1.0, 2.0])))
-    f2 = pytensor.function([x], pt.sum(pt.exp(x) * np.array([1.0, 2.5])))
+    f1 = _compile([x], pt.sum(pt.exp(x) * np.array([1.0, 2.0])))
+    f2 = _compile([x], pt.sum(pt.exp(x) * np.array([1.0, 2.5])))
     assert _delta(before, "hits") == 0, "a graph with other constants was served from cache"
     point = np.array([0.3, -0.1])
     assert f2(point) == pytest.approx(np.exp(0.3) + 2.5 * np.exp(-0.1), rel=1e-14)
@@ -170,20 +172,20 @@ _KEYS = """
 import sys
 import numpy as np, pytensor, pytensor.tensor as pt
 from pymc.initial_point import make_initial_point_fn
-from pytensor.compile.maker import FunctionMaker
+from pytensor.compile.io import In, SymbolicOutput
 from pytensor.compile.mode import get_mode
 from janssen.inference import compile_cache as cc
 from janssen.inference.loading import load_dataset
 from janssen.models.scenes import build_model
 model = build_model([load_dataset(sys.argv[1])]).model
-ins = [FunctionMaker.wrap_in(v) for v in model.value_vars]
+ins = [In(v) for v in model.value_vars]
 # the model's data (pm.Data: the rows' covariates) are shared inputs, as a compile has them
 ins += [pytensor.In(d, value=d.container, implicit=True) for d in model.data_vars]
-print(cc.graph_key(ins, [FunctionMaker.wrap_out(model.logp())], get_mode(None), environment="e"))
+print(cc.graph_key(ins, [SymbolicOutput(model.logp())], get_mode(None), environment="e"))
 x = pt.dvector("x")
 d = pytensor.shared(np.ones(3), name="d", shape=(3,))
-outs = [FunctionMaker.wrap_out(pt.sum(pt.exp(x) * d) + np.float64(2.0))]
-ins = [FunctionMaker.wrap_in(x), pytensor.In(d, value=d.container, implicit=True)]
+outs = [SymbolicOutput(pt.sum(pt.exp(x) * d) + np.float64(2.0))]
+ins = [In(x), pytensor.In(d, value=d.container, implicit=True)]
 print(cc.graph_key(ins, outs, get_mode(None), environment="e"))
 """
 
@@ -219,13 +221,13 @@ def test_janssens_source_is_part_of_the_key(tmp_path):
 def test_a_corrupt_entry_is_compiled_afresh(cache):
     x = pt.dvector("x")
     out = pt.sum(pt.sin(x) ** 2 + pt.cos(x) * pt.exp(-x))
-    pytensor.function([x], out)
+    _compile([x], out)
     entries = list(cache.glob("*.pkl"))
     assert entries, "nothing was stored"
     for entry in entries:
         entry.write_bytes(entry.read_bytes()[:40])  # a truncated write
     before = _counts()
-    f = pytensor.function([x], out)
+    f = _compile([x], out)
     point = np.array([0.2, 1.0])
     assert _delta(before, "bad_entries") >= 1, compile_cache.statistics()
     expected = np.sum(np.sin(point) ** 2 + np.cos(point) * np.exp(-point))
@@ -242,7 +244,7 @@ def test_an_unwritable_folder_leaves_compiles_as_they_were(tmp_path):
         with compile_cache.enabled(directory):
             x = pt.dvector("x")
             before = _counts()
-            f = pytensor.function([x], pt.sum(pt.tanh(x) * pt.exp(x)))
+            f = _compile([x], pt.sum(pt.tanh(x) * pt.exp(x)))
             assert _delta(before, "store_failures") == 1, compile_cache.statistics()
             assert f(np.array([0.5])) == pytest.approx(np.tanh(0.5) * np.exp(0.5), rel=1e-14)
     finally:
@@ -258,23 +260,33 @@ def test_a_failing_write_leaves_compiles_as_they_were(tmp_path, monkeypatch):
         monkeypatch.setattr(compile_cache, "_store", refuse)
         x = pt.dvector("x")
         before = _counts()
-        f = pytensor.function([x], pt.sum(pt.arctan(x) * pt.exp(x)))
+        f = _compile([x], pt.sum(pt.arctan(x) * pt.exp(x)))
         assert _delta(before, "store_failures") == 1, compile_cache.statistics()
         assert f(np.array([0.5])) == pytest.approx(np.arctan(0.5) * np.exp(0.5), rel=1e-14)
     assert not list((tmp_path / "full").glob("*.pkl"))
 
 
-def test_disable_restores_pytensors_maker_and_the_switch_keeps_it_off(tmp_path, monkeypatch):
+def test_the_switch_keeps_the_cache_off_and_pytensor_untouched(tmp_path, monkeypatch):
+    """Nothing of PyTensor's is replaced: ``pytensor.function`` compiles as PyTensor's own
+    whatever the cache's state; ``JANSSEN_COMPILE_CACHE=0`` keeps the cache off."""
+    from pytensor.compile.maker import FunctionMaker
+    from pytensor.compile.mode import Mode
+
     with compile_cache.enabled(tmp_path / "a"):
-        assert Mode().function_maker is compile_cache.CachingFunctionMaker
-    if not compile_cache.is_enabled():
         assert Mode().function_maker is FunctionMaker
+        x = pt.dvector("x")
+        before = _counts()
+        pytensor.function([x], pt.sum(pt.sinh(x) * pt.exp(x)))
+        assert not any(_delta(before, k) for k in ("hits", "misses", "stores")), \
+            "pytensor.function went through the cache"
     monkeypatch.setenv("JANSSEN_COMPILE_CACHE", "0")
-    state = compile_cache._STATE["directory"]
+    state = compile_cache.current_directory()
     compile_cache.disable()
     try:
         assert compile_cache.enable(tmp_path / "b") is None
-        assert Mode().function_maker is FunctionMaker
+        before = _counts()
+        _compile([x], pt.sum(pt.cosh(x)))
+        assert _delta(before, "bypassed") == 1, compile_cache.statistics()
     finally:
         if state:
             monkeypatch.delenv("JANSSEN_COMPILE_CACHE")
@@ -348,8 +360,8 @@ def test_an_op_holding_a_closure_is_never_served_from_the_cache(cache):
     compute with the first's closure. Such graphs get no key (compiled as usual)."""
     x = pt.dvector("x")
     before = _counts()
-    f2 = pytensor.function([x], pt.sum(pt.exp(_ScaleBy(_scaler(2.0))(x))))
-    f3 = pytensor.function([x], pt.sum(pt.exp(_ScaleBy(_scaler(3.0))(x))))
+    f2 = _compile([x], pt.sum(pt.exp(_ScaleBy(_scaler(2.0))(x))))
+    f3 = _compile([x], pt.sum(pt.exp(_ScaleBy(_scaler(3.0))(x))))
     assert _delta(before, "hits") == 0 and _delta(before, "unkeyed") == 2, \
         compile_cache.statistics()
     point = np.array([0.1, 0.2])

@@ -201,13 +201,12 @@ def test_benchmark_quick_runs_end_to_end(tmp_path):
 def test_the_compiled_gradient_is_a_fresh_array_at_every_call(tripod):
     # the NUTS loop keeps the gradient of each trajectory end while it evaluates others
     # (inference/sampler.py): an output buffer reused between calls would corrupt them
-    from janssen.inference.engines import _compiled, _trusted
+    from janssen.inference.engines import _trusted
     from janssen.inference.unconstrained import logp_dlogp
 
-    wrapper = _trusted(logp_dlogp(tripod.model))
-    # both the PyMC wrapper and the compiled function inside it, which the NUTS loop calls
-    assert _compiled(wrapper) is not wrapper, "no PyTensor function found in the wrapper"
-    for name, fn in (("wrapper", wrapper), ("compiled", _compiled(wrapper))):
+    # with its input checks on and off (the NUTS loop calls it trusted)
+    for name, fn in (("checked", logp_dlogp(tripod.model)),
+                     ("trusted", _trusted(logp_dlogp(tripod.model)))):
         x = np.zeros(len(fn(np.zeros(2))[1]))
         lp1, g1 = fn(x)
         kept_lp, kept_g = float(lp1), np.array(g1)

@@ -10,6 +10,8 @@ other velocities, heights or another V_ref are the same compiled model. A few
 seconds: NUTS at 200 draws.
 """
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -26,6 +28,23 @@ def _fresh_cache():
     reuse.clear()
     yield
     reuse.clear()
+
+
+def _spec(datasets, **options):
+    """A model as ``janssen.inference.fitting.fit`` builds it, to compile once and reuse:
+    its observations as pm.Data. (The same model with constant observations, as
+    ``build_model`` makes by default, differs in the last bit of some gradients: the
+    rewrites fold the constants.)"""
+    return build_model(datasets, observed_as_data=True, **options)
+
+
+def _fresh(spec):
+    """``spec`` as its first fit in a process fits it: on ``freeze_model`` of its model
+    (which orders the variables its own way, so a template's draws are a frozen fresh
+    build's, not the unfrozen model's)."""
+    from pymc.model.transform.optimization import freeze_model
+
+    return dataclasses.replace(spec, model=freeze_model(spec.model))
 
 
 def _scaled(path, tmp_path, column, factor, name):
@@ -48,12 +67,12 @@ def test_reused_model_gives_the_fresh_builds_draws(tmp_path, engine):
     path = datasets.column_heights(tmp_path)
     first = load_dataset(path)
     second = _scaled(path, tmp_path, "force_N", 1.04, "second.csv")
-    template, fn = reuse.compiled_spec(build_model([first]))
+    template, fn = reuse.compiled_spec(_spec([first]))
     _draws(template, fn, engine=engine)  # the template fits its own data first
-    reused, reused_fn = reuse.compiled_spec(build_model([second]))
+    reused, reused_fn = reuse.compiled_spec(_spec([second]))
     assert reused.model is template.model and reused_fn is fn, "not reused"
     got, tree = _draws(reused, reused_fn, engine=engine)
-    want, fresh_tree = _draws(build_model([second]), engine=engine)
+    want, fresh_tree = _draws(_fresh(_spec([second])), engine=engine)
     for name in want:
         assert np.array_equal(got[name], want[name]), (
             f"{name}: reused differs from fresh by up to "
@@ -65,8 +84,8 @@ def test_reused_model_gives_the_fresh_builds_draws(tmp_path, engine):
 
 def test_reuse_serves_the_new_datas_start_and_frames(tmp_path):
     path = datasets.tripod(tmp_path)
-    template, _ = reuse.compiled_spec(build_model([load_dataset(path)]))
-    second = build_model([_scaled(path, tmp_path, "tilt_deg", 1.1, "t2.csv")])
+    template, _ = reuse.compiled_spec(_spec([load_dataset(path)]))
+    second = _spec([_scaled(path, tmp_path, "tilt_deg", 1.1, "t2.csv")])
     reused, _ = reuse.compiled_spec(second)
     assert reused.model is template.model
     assert reused.initvals == second.initvals and reused.observed is second.observed
@@ -75,19 +94,19 @@ def test_reuse_serves_the_new_datas_start_and_frames(tmp_path):
 def test_only_the_observed_values_may_differ(tmp_path):
     path = datasets.column_heights(tmp_path)
     ds = load_dataset(path)
-    cm = reuse.compile_model(build_model([ds]))
-    assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "force_N", 1.1,
+    cm = reuse.compile_model(_spec([ds]))
+    assert reuse.same_structure(cm, _spec([_scaled(path, tmp_path, "force_N", 1.1,
                                                          "f.csv")]))
     # the heights are data too (Builder.covariate): other heights are the same structure
-    assert reuse.same_structure(cm, build_model([_scaled(path, tmp_path, "height_mm", 1.01,
+    assert reuse.same_structure(cm, _spec([_scaled(path, tmp_path, "height_mm", 1.01,
                                                          "h.csv")]))
     others = {
-        "a parameter more (the velocity varies: b)": build_model([load_dataset(
+        "a parameter more (the velocity varies: b)": _spec([load_dataset(
             datasets.column_velocity(tmp_path))]),
-        "a prior": build_model([ds], priors=dict([parse_prior(
+        "a prior": _spec([ds], priors=dict([parse_prior(
             "K=TruncatedNormal(mu=1.0, sigma=0.05, lower=0)")])),
-        "a fixed value": build_model([ds], fixed={"K": 1.0}),
-        "another scene": build_model([load_dataset(datasets.tripod(tmp_path))]),
+        "a fixed value": _spec([ds], fixed={"K": 1.0}),
+        "another scene": _spec([load_dataset(datasets.tripod(tmp_path))]),
     }
     for what, spec in others.items():
         assert not reuse.same_structure(cm, spec), f"reused across {what}"
@@ -101,19 +120,22 @@ def test_other_velocities_heights_or_v_ref_are_the_same_compiled_model(tmp_path)
 
     column, slider = datasets.column_velocity(tmp_path), datasets.slider(tmp_path)
     first = [load_dataset(column), load_dataset(slider)]
-    template, fn = reuse.compiled_spec(build_model(first, column_law="shared"))
+    template, fn = reuse.compiled_spec(_spec(first, column_law="shared"))
     _draws(template, fn)
     faster = [_scaled(column, tmp_path, "velocity_um_s", 3.0, "fast.csv"), first[1]]
     taller = [_scaled(column, tmp_path, "height_mm", 1.2, "tall.csv"), first[1]]
     other_ref = PAPER.with_values(v_ref_um_s=100.0)
-    for what, spec in {"other velocities": lambda: build_model(faster, column_law="shared"),
-                       "other heights": lambda: build_model(taller, column_law="shared"),
-                       "V_ref = 100": lambda: build_model(first, column_law="shared",
-                                                          constants=other_ref)}.items():
-        reused, reused_fn = reuse.compiled_spec(spec())
+    for what, spec in {"other velocities": lambda **k: build_model(faster, column_law="shared",
+                                                                   **k),
+                       "other heights": lambda **k: build_model(taller, column_law="shared",
+                                                                **k),
+                       "V_ref = 100": lambda **k: build_model(first, column_law="shared",
+                                                              constants=other_ref,
+                                                              **k)}.items():
+        reused, reused_fn = reuse.compiled_spec(spec(observed_as_data=True))
         assert reused.model is template.model and reused_fn is fn, f"{what}: not reused"
         got, _ = _draws(reused, reused_fn)
-        want, _ = _draws(spec())
+        want, _ = _draws(_fresh(spec(observed_as_data=True)))
         for name in want:
             assert np.array_equal(got[name], want[name]), (
                 f"{what}, {name}: reused differs from fresh by up to "
@@ -125,7 +147,7 @@ def test_cache_keeps_the_most_recent_models_only(tmp_path, monkeypatch):
     ds = load_dataset(datasets.tripod(tmp_path))  # the smallest model
 
     def spec(centre):  # another prior centre: a model of its own
-        return build_model([ds], priors=dict([parse_prior(
+        return _spec([ds], priors=dict([parse_prior(
             f"mu_s_static=TruncatedNormal(mu={centre}, sigma=0.05, lower=0)")]))
 
     old, recent = reuse.compiled_spec(spec(0.15))[0], reuse.compiled_spec(spec(0.16))[0]
@@ -154,15 +176,15 @@ def test_stick_slip_models_of_one_design_are_one_compiled_model(tmp_path):
     steady.loc[last_stick, ["force_max_N", "force_min_N", "t_stick_s"]] = np.nan
     steady.loc[last_stick, "regime"] = "steady"
     steady.to_csv(tmp_path / "third.csv", index=False)
-    template, fn = reuse.compiled_spec(build_model([first]))
+    template, fn = reuse.compiled_spec(_spec([first]))
     _draws(template, fn)
     for name, what in (("second.csv", "other observations"),
                        ("third.csv", "another row steady")):
         ds = load_dataset(tmp_path / name)
-        reused, reused_fn = reuse.compiled_spec(build_model([ds]))
+        reused, reused_fn = reuse.compiled_spec(_spec([ds]))
         assert reused.model is template.model and reused_fn is fn, f"not reused: {what}"
         got, tree = _draws(reused, reused_fn)
-        want, fresh_tree = _draws(build_model([ds]))
+        want, fresh_tree = _draws(_fresh(_spec([ds])))
         for p in want:
             assert np.array_equal(got[p], want[p]), (
                 f"{what}: {p} reused differs from fresh by up to "
@@ -170,3 +192,37 @@ def test_stick_slip_models_of_one_design_are_one_compiled_model(tmp_path):
         assert np.array_equal(np.asarray(tree["posterior"]["mu_s_inverted"]),
                               np.asarray(fresh_tree["posterior"]["mu_s_inverted"])), \
             f"{what}: the reused model kept the template's inverted K·µs"
+
+
+def test_a_kept_fit_result_does_not_change_when_a_later_fit_swaps_data(tmp_path):
+    """Fit A, keep its result, fit B of the same design through the reused compiled model:
+    A's result, its model's observed data, its tree's observed data and posterior
+    predictive, and its summary are what they were. Before, the reused model's observed
+    values were swapped in place (``model.rvs_to_values``), so a kept result's
+    ``spec.model`` read B's data."""
+    from janssen.inference.fitting import fit
+
+    path = datasets.column_heights(tmp_path)
+    first, second = load_dataset(path), _scaled(path, tmp_path, "force_N", 1.3, "b.csv")
+    a = fit([first], draws=100, tune=100, chains=1, seed=3)
+
+    def snapshot(result):
+        model = result.spec.model
+        obs = {rv.name: np.array(model.rvs_to_values[rv].eval()) for rv in model.observed_RVs}
+        return (obs, np.array(result.tree["observed_data"]["obs_column"]),
+                np.array(result.tree["posterior_predictive"]["obs_column"]),
+                {k: dict(v) for k, v in result.summary.items()})
+
+    before = snapshot(a)
+    b = fit([second], draws=100, tune=100, chains=1, seed=3)
+    after = snapshot(a)
+    assert np.array_equal(before[0]["obs_column"], after[0]["obs_column"]), (
+        "A's model now holds other observations: max change "
+        f"{np.max(np.abs(before[0]['obs_column'] - after[0]['obs_column'])):.3g}")
+    for k, what in ((1, "observed data"), (2, "posterior predictive")):
+        assert np.array_equal(before[k], after[k]), f"A's {what} changed after fitting B"
+    assert before[3] == after[3], "A's summary changed after fitting B"
+    # and B was fitted to B's data, through the compiled model of A's design
+    assert np.allclose(np.exp(np.asarray(b.tree["observed_data"]["obs_column"])),
+                       second.frame["force_N"].to_numpy(), rtol=1e-12), "B's data not fitted"
+    assert not np.array_equal(before[1], np.asarray(b.tree["observed_data"]["obs_column"]))
