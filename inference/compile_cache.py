@@ -33,8 +33,9 @@ Entry
 Anything that cannot be keyed (an Op that does not pickle), loaded (a
 truncated or foreign file) or stored (a read-only directory) falls back to
 the ordinary compile; entries are written whole (temporary file, then
-rename) or not at all. Functions with updates (random draws) are compiled as
-usual, and so is everything while the cache is off.
+rename) or not at all. A function with random draws keeps its generators'
+updates (the generators are shared variables, referenced like the data): its
+caller seeds them (``pymc.pytensorf.reseed_rngs``) before drawing.
 
 Scope: :func:`compile_function` is the compile of the functions janssen builds
 itself, the model's ``logp, ∇logp`` (:func:`.unconstrained.logp_dlogp`); PyMC's
@@ -63,7 +64,6 @@ from pathlib import Path
 
 import numpy as np
 import pytensor
-from pymc.pytensorf import collect_default_updates
 from pymc.pytensorf import compile as pm_compile
 from pytensor.compile.io import In, SymbolicOutput
 from pytensor.compile.mode import get_default_mode
@@ -360,8 +360,6 @@ def compile_function(inputs, outputs, **kwargs):
         _STATS["bypassed"] += 1
         return pm_compile(inputs, outputs, **kwargs)
     try:
-        if collect_default_updates(inputs=list(inputs), outputs=outs):
-            raise ValueError("random draws: a compile seeds them")
         shared = [v for v in graph_inputs(outs) if isinstance(v, SharedVariable)]
         specs = [In(v) for v in inputs] + [In(v, value=v.container, implicit=True)
                                            for v in shared]

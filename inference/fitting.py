@@ -16,7 +16,6 @@ numpy``, two loaded cores).
 
 import json
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +37,7 @@ from . import conditions
 from .adequacy import assess
 from .errors import InputError, UsageError
 from .output import atomic_directory
-from .reuse import add_log_likelihood, compiled_spec, in_fits
+from .reuse import add_log_likelihood, add_posterior_predictive, compiled_spec, in_fits
 from .settings import RECORD_SETUP, split_settings
 from .summary import diagnostics, summarize
 
@@ -185,8 +184,9 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         (:data:`janssen.models.scenes.COLUMN_LAWS`).
     predictive : bool
         Add the ``log_likelihood`` and ``posterior_predictive`` groups (for
-        ``--out``, figures and LOO). Each compiles a function of its own, so
-        a summary-only fit (``janssen fit --json`` without ``--out``) skips them.
+        ``--out``, figures and LOO). Each compiles a function of its own (once a
+        design: :func:`.reuse.add_log_likelihood`, :func:`.reuse.add_posterior_predictive`),
+        so a summary-only fit (``janssen fit --json`` without ``--out``) skips them.
     at : list of dict, optional
         Condition sets (:func:`.conditions.parse_at`) at which to report µd, p and
         µs(t); none: the data's median conditions.
@@ -196,10 +196,7 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     from .engines import paused_gc
 
     with paused_gc():  # ~15 % of a small fit is the cyclic GC; see engines.paused_gc
-        # as above
-        import pymc as pm
-
-        from .engines import EngineUnavailable, run_engine
+        from .engines import EngineUnavailable, run_engine  # as above
 
         constants = constants or PAPER
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
@@ -220,14 +217,10 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         if predictive:
             predictive_start = time.perf_counter()
             add_log_likelihood(tree, fitted.model)
-            with warnings.catch_warnings():
-                # The model's Potentials are prior terms (the K·µ reparameterisation)
-                # and the steady-row likelihood; predictive draws given posterior draws
-                # do not depend on them, so PyMC's warning about them does not apply.
-                warnings.filterwarnings("ignore", message="The effect of Potentials")
-                pm.sample_posterior_predictive(tree, model=fitted.model,
-                                               extend_inferencedata=True,
-                                               random_seed=seed, progressbar=False)
+            # pm.sample_posterior_predictive's draws, in one call compiled once a model
+            # (the model's Potentials, prior terms and the steady-row likelihood, do not
+            # enter predictive draws given posterior draws)
+            add_posterior_predictive(tree, fitted.model, seed)
             timing["predictive_s"] = time.perf_counter() - predictive_start
         summary = summarize(tree, reported_names(spec, tree), ci_prob=ci_prob)
         diag = diagnostics(tree, summary)

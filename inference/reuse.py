@@ -53,7 +53,7 @@ import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
            "clear", "across_fits", "in_fits", "observations_as_shared", "reusable",
-           "add_log_likelihood"]
+           "add_log_likelihood", "add_posterior_predictive"]
 
 #: Compiled models kept per thread (least recently used dropped first). Before the
 #: column's sticking rows were data, a stick-slip SBC of 100 simulations drew 14
@@ -320,13 +320,17 @@ def _log_likelihood_function(model):
     # local: PyMC only once a fit runs (see compile_model)
     from pymc.backends.arviz import coords_and_dims_for_inferencedata
     from pymc.model.transform.conditioning import remove_value_transforms
+    from pymc.pytensorf import PointFunc
+
+    from .compile_cache import compile_function
 
     if model not in _LOG_LIKELIHOOD:
         umodel = remove_value_transforms(model)
         observed = list(umodel.observed_RVs)
-        fn = umodel.compile_fn(inputs=umodel.value_vars,
-                               outs=umodel.logp(vars=observed, sum=False),
-                               on_unused_input="ignore")
+        # what umodel.compile_fn compiles, through the on-disk cache
+        fn = PointFunc(compile_function(umodel.value_vars,
+                                        umodel.logp(vars=observed, sum=False),
+                                        on_unused_input="ignore"))
         dtypes = {umodel.rvs_to_values[rv].name: umodel.rvs_to_values[rv].type.dtype
                   for rv in umodel.free_RVs}
         _LOG_LIKELIHOOD[model] = (fn, [rv.name for rv in observed],
@@ -348,4 +352,86 @@ def add_log_likelihood(tree, model):
     tree["log_likelihood"] = apply_function_over_dataset(
         fn, inputs, output_var_names=names, sample_dims=("chain", "draw"), dims=dims,
         coords=coords, progressbar=False)
+    return tree
+
+
+_PREDICTIVE = weakref.WeakKeyDictionary()
+
+
+def _predictive_function(model):
+    """``(fn, rngs, names, free)``: the observed variables drawn at many posterior draws
+    in one call, compiled once a model; None where the graph does not vectorise (an
+    observed variable with a size of its own).
+
+    The model's observed variables with each free variable replaced by a batch of its
+    posterior draws (``pytensor.graph.replace.vectorize_graph``): one call of a
+    compiled function draws the whole posterior predictive, where
+    ``pm.sample_posterior_predictive`` calls one per draw (~1 ms each on the Numba
+    backend, most of a reused column fit's time).
+    """
+    # local: PyTensor and PyMC only once a fit runs (see compile_model)
+    import pytensor.tensor as pt
+    from pymc.pytensorf import collect_default_updates
+    from pytensor.graph.replace import vectorize_graph
+
+    from .compile_cache import compile_function
+
+    if model not in _PREDICTIVE:
+        free = list(model.free_RVs)
+        batches = {rv: pt.tensor(f"{rv.name}_draws", dtype=rv.type.dtype,
+                                 shape=(None, *rv.type.shape)) for rv in free}
+        observed = list(model.observed_RVs)
+        try:
+            outputs = vectorize_graph(observed, replace=batches)
+        except ValueError:  # a size of its own (the stick-slip rows' shape): one per draw
+            _PREDICTIVE[model] = None
+            return None
+        rngs = list(collect_default_updates(inputs=list(batches.values()), outputs=outputs))
+        fn = compile_function(list(batches.values()), outputs, on_unused_input="ignore")
+        _PREDICTIVE[model] = (fn, rngs, [rv.name for rv in observed], [rv.name for rv in free])
+    return _PREDICTIVE[model]
+
+
+def add_posterior_predictive(tree, model, seed):
+    """``tree`` with a ``posterior_predictive`` group: each observed variable drawn once
+    at every posterior draw, from a function compiled once a model
+    (:func:`_predictive_function`), its generators seeded by ``seed``
+    (``pymc.pytensorf.reseed_rngs``): the same draws for the same posterior and seed.
+
+    The draws are ``pm.sample_posterior_predictive(tree, model=model, random_seed=seed)``'s,
+    bit for bit (the same generators, seeded alike, drawing in the same order;
+    ``tests/inference/test_reuse.py``), in ~0.05 s where PyMC's loop over 2000 draws
+    takes ~1 s.
+    """
+    # local: PyMC and xarray only once a fit runs (see compile_model)
+    import warnings
+
+    import pymc as pm
+    import xarray as xr
+    from pymc.pytensorf import reseed_rngs
+
+    function = _predictive_function(model)
+    if function is None:  # PyMC's loop over the draws (its function cached by the model)
+        with warnings.catch_warnings():
+            # The model's Potentials are prior terms (the K·µ reparameterisation) and the
+            # steady-row likelihood; predictive draws given posterior draws do not depend
+            # on them, so PyMC's warning about them does not apply.
+            warnings.filterwarnings("ignore", message="The effect of Potentials")
+            return pm.sample_posterior_predictive(tree, model=model, extend_inferencedata=True,
+                                                  random_seed=seed, progressbar=False)
+    fn, rngs, names, free = function
+    posterior = tree["posterior"]
+    chains, draws = posterior.sizes["chain"], posterior.sizes["draw"]
+    reseed_rngs(rngs, seed)
+    values = fn(*[np.asarray(posterior[name].values).reshape(chains * draws,
+                                                             *posterior[name].shape[2:])
+                  for name in free])
+    group = {}
+    for name, v in zip(names, values, strict=True):
+        v = np.reshape(v, (chains, draws, *np.shape(v)[1:]))
+        # ArviZ's layout, as PyMC writes it: chain, draw, then <name>_dim_<i>
+        dims = ["chain", "draw", *(f"{name}_dim_{i}" for i in range(v.ndim - 2))]
+        group[name] = xr.DataArray(v, dims=dims, coords={d: np.arange(n) for d, n in
+                                                          zip(dims, v.shape, strict=True)})
+    tree["posterior_predictive"] = xr.Dataset(group)
     return tree

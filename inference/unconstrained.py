@@ -14,7 +14,6 @@ import weakref
 import numpy as np
 import pytensor
 import pytensor.tensor as pt
-from pymc.pytensorf import compile as pm_compile
 from pymc.pytensorf import join_nonshared_inputs, rewrite_pregrad
 
 from .compile_cache import compile_function
@@ -83,10 +82,10 @@ def logp_dlogp(model):
 
 
 def raveled_function(model, outputs):
-    """Compile ``x ↦ outputs`` with ``x`` the raveled value variables."""
+    """Compile ``x ↦ outputs`` with ``x`` the raveled value variables (through the
+    on-disk cache, :func:`.compile_cache.compile_function`)."""
     outs, x = join_nonshared_inputs(model.initial_point(), outputs, model.value_vars)
-    return pm_compile([x], outs, on_unused_input="ignore",
-                      mode=pytensor.compile.mode.get_default_mode())
+    return compile_function([x], outs, on_unused_input="ignore")
 
 
 def forward_transforms(model, *, batch_ndim=0):

@@ -226,3 +226,25 @@ def test_a_kept_fit_result_does_not_change_when_a_later_fit_swaps_data(tmp_path)
     assert np.allclose(np.exp(np.asarray(b.tree["observed_data"]["obs_column"])),
                        second.frame["force_N"].to_numpy(), rtol=1e-12), "B's data not fitted"
     assert not np.array_equal(before[1], np.asarray(b.tree["observed_data"]["obs_column"]))
+
+
+def test_the_posterior_predictive_in_one_call_is_pymcs(tmp_path):
+    """The posterior predictive drawn in one call of a function compiled once a model
+    (reuse.add_posterior_predictive) is ``pm.sample_posterior_predictive``'s for the same
+    posterior and seed, bit for bit, layout included; and a second dataset through the
+    reused model draws the second's."""
+    import pymc as pm
+
+    path = datasets.column_heights(tmp_path)
+    template, fn = reuse.compiled_spec(_spec([load_dataset(path)]))
+    for spec in (template, reuse.compiled_spec(_spec([_scaled(path, tmp_path, "force_N", 1.2,
+                                                              "p.csv")]))[0]):
+        _, tree = _draws(spec, fn)
+        ours = reuse.add_posterior_predictive(tree, spec.model, 7)["posterior_predictive"]
+        theirs = pm.sample_posterior_predictive(tree, model=spec.model, random_seed=7,
+                                                progressbar=False)["posterior_predictive"]
+        for name in theirs.data_vars:
+            a, b = ours[name], theirs[name]
+            assert a.dims == b.dims and a.shape == b.shape, f"{name}: {a.dims} vs {b.dims}"
+            assert np.array_equal(a.values, b.values), (
+                f"{name}: differs from PyMC's by up to {np.max(np.abs(a.values - b.values))}")
