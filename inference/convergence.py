@@ -28,7 +28,7 @@ MCMC", Bayesian Analysis 16 (2021) 667, arXiv:1903.08008:
 import numpy as np
 
 __all__ = ["MIN_DRAWS", "split_chains", "average_ranks", "rank_normalise", "r_hat", "ess_bulk",
-           "ess_tail"]
+           "ess_tail", "e_bfmi"]
 
 #: Fewest draws per chain for which either estimator is defined (ArviZ's rule).
 MIN_DRAWS = 4
@@ -203,3 +203,25 @@ def ess_tail(draws, prob=0.05) -> float:
         return float("nan")
     low, high = np.quantile(a, sorted((prob, 1.0 - prob)))
     return min(_ess(split_chains((a <= q).astype(float))) for q in (low, high))
+
+
+def e_bfmi(energy):
+    """The energy Bayesian fraction of missing information of each chain.
+
+    ``E-BFMI = mean((E_n − E_{n−1})²) / var(E)`` (sample variance, ddof 1) of the
+    Hamiltonian energies ``E`` of a chain's transitions (Betancourt, "Diagnosing
+    suboptimal cotangent disintegrations in Hamiltonian Monte Carlo",
+    arXiv:1604.00695, eq. 9, as ``arviz_stats.bfmi`` computes it; checked against it
+    in ``tests/inference/test_convergence.py``). Below 0.3 the momentum resampling
+    moves the energy too little for the chain to explore its energy levels.
+
+    Parameters
+    ----------
+    energy : array_like (chains, draws)
+
+    Returns
+    -------
+    ndarray (chains,)
+    """
+    e = np.atleast_2d(np.asarray(energy, float))
+    return np.square(np.diff(e, axis=1)).mean(axis=1) / np.var(e, axis=1, ddof=1)

@@ -36,8 +36,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "STAN_REGULARISER", "STAT_NAMES",
-           "StepSizeAdaptation", "adaptation_windows", "Metric", "nuts_chain"]
+__all__ = ["MAX_ENERGY_ERROR", "MAX_TREE_DEPTH", "MAX_INITIAL_STEP", "STAN_REGULARISER",
+           "STAT_NAMES", "StepSizeAdaptation", "StepSizeSearchError", "adaptation_windows",
+           "Metric", "nuts_chain"]
 
 #: Energy error above which a trajectory is divergent (Stan's ``max_deltaH``).
 MAX_ENERGY_ERROR = 1000.0
@@ -89,11 +90,16 @@ class StepSizeAdaptation:
 def adaptation_windows(tune, *, init_buffer=75, term_buffer=50, base_window=25):
     """End iterations of the slow (metric) windows of a tuning of ``tune`` iterations.
 
-    Stan's schedule: a fast window of ``init_buffer`` iterations (step size
-    only), slow windows of doubling length from ``base_window`` (each ending
-    in a new metric), the last stretched to the fast end window of
-    ``term_buffer``; a tuning too short for that is split 15 % / 75 % / 10 %.
-    Fewer than 20 iterations adapt the step size only.
+    Stan's schedule (``stan/mcmc/windowed_adaptation.hpp``): a fast window of
+    ``init_buffer`` iterations (step size only), then slow windows of doubling
+    length from ``base_window`` (each ending in a new metric) up to a fast end
+    window of ``term_buffer``; a window after the first is stretched to the end
+    of the slow stretch when the window after it would not fit there (the first
+    is never stretched). A tuning too short for the three stages is split
+    15 % / 75 % / 10 % (truncated, as Stan's unsigned arithmetic does); fewer
+    than 20 iterations adapt the step size only.
+    ``tests/inference/test_sampler.py`` runs Stan's iteration-by-iteration rule
+    for every tune in 0–2999 and compares.
 
     Returns
     -------
@@ -105,14 +111,15 @@ def adaptation_windows(tune, *, init_buffer=75, term_buffer=50, base_window=25):
     if init_buffer + term_buffer + base_window > tune:
         init_buffer, term_buffer = int(0.15 * tune), int(0.1 * tune)
         base_window = tune - init_buffer - term_buffer
-    windows, start, size = [], init_buffer, base_window
     last = tune - term_buffer
-    while start < last:
+    windows, size = [(init_buffer, init_buffer + base_window)], base_window
+    while windows[-1][1] < last:
+        start = windows[-1][1]
+        size *= 2
         end = start + size
-        if end + 2 * size > last:  # the next window would not fit: stretch this one
+        if end + 2 * size > last:  # the window after this one would not fit: stretch
             end = last
         windows.append((start, end))
-        start, size = end, 2 * size
     return windows
 
 
@@ -272,8 +279,32 @@ def _transition(f, state, metric, eps, rng, max_depth):
     return sample, dict(zip(STAT_NAMES, stats, strict=True))
 
 
+class StepSizeSearchError(RuntimeError):
+    """The initial step-size search found no step whose acceptance crosses 0.8.
+
+    Stan's ``init_stepsize`` raises in the same two cases: the step grew past
+    :data:`MAX_INITIAL_STEP` with every leapfrog still accepted ("posterior is
+    improper"), or it shrank to 0 with none accepted (a density not continuous
+    at the start, or a non-finite gradient there). ``step_size`` is where it
+    stopped.
+    """
+
+    def __init__(self, step_size, message):
+        super().__init__(message)
+        self.step_size = step_size
+
+
+#: Step size past which the initial search gives up (Stan's 1e7).
+MAX_INITIAL_STEP = 1e7
+
+
 def _initial_step_size(f, state, metric, rng, eps=1.0):
-    """Stan's heuristic: double or halve ``eps`` until one leapfrog's acceptance crosses 0.8."""
+    """Stan's heuristic: double or halve ``eps`` until one leapfrog's acceptance crosses 0.8.
+
+    One momentum draw serves every trial (Stan draws a new one at each). Raises
+    :class:`StepSizeSearchError` where Stan raises: ``eps`` above
+    :data:`MAX_INITIAL_STEP` or down to 0 (about 1075 halvings) without crossing.
+    """
     x, _, _, lp, g = state
     p = metric.momentum(rng)
     v = metric.velocity(p)
@@ -286,11 +317,20 @@ def _initial_step_size(f, state, metric, rng, eps=1.0):
         return h0 - energy if math.isfinite(energy) else -math.inf
 
     up = log_accept(eps) > math.log(0.8)
-    for _ in range(50):
+    while True:
         eps = eps * 2.0 if up else eps / 2.0
+        if eps > MAX_INITIAL_STEP:
+            raise StepSizeSearchError(eps, (
+                f"no step size up to {MAX_INITIAL_STEP:g} makes a leapfrog step's "
+                "acceptance fall below 0.8 at the chain's start: the posterior looks "
+                "improper (flat in some direction); check the model's priors"))
+        if eps == 0.0:
+            raise StepSizeSearchError(eps, (
+                "no step size down to 0 gives a leapfrog step an acceptance of 0.8 at "
+                "the chain's start: the log density or its gradient is not finite or "
+                "not continuous there"))
         if (log_accept(eps) > math.log(0.8)) != up:
-            break
-    return eps
+            return eps
 
 
 def _shrunk_covariance(draws, prior_cov, prior_weight, dense):
@@ -344,6 +384,13 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         ``energy``, ``lp``, ``step_size``, ``reached_max_treedepth``.
     info : dict
         ``step_size`` (final), ``inverse_mass`` (final), ``tune_divergences``.
+
+    Raises
+    ------
+    ValueError
+        The start's log density is not finite.
+    StepSizeSearchError
+        The initial step-size search did not converge (see the class).
     """
     # a leapfrog step into a region of huge gradients overflows the kinetic energy:
     # that is a divergence (energy inf), not a warning

@@ -11,14 +11,17 @@ import math
 
 import numpy as np
 
-from .convergence import ess_bulk, r_hat
+from .convergence import e_bfmi, ess_bulk, r_hat
 
-__all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "format_table",
+__all__ = ["summarize", "diagnostics", "R_HAT_MAX", "ESS_BULK_MIN", "E_BFMI_MIN", "format_table",
            "format_footer", "draw_summary", "diagnostics_advice"]
 
 #: Diagnostics thresholds (Vehtari et al. 2021: R-hat < 1.01, ESS > 100 per chain).
 R_HAT_MAX = 1.01
 ESS_BULK_MIN = 400
+#: Smallest E-BFMI of a chain that passes (Betancourt 2016; Stan's and ``arviz_stats.diagnose``'s
+#: ``bfmi_threshold``).
+E_BFMI_MIN = 0.3
 
 
 def _finite(x):
@@ -67,18 +70,36 @@ def summarize(tree, names, *, ci_prob=0.94, mcmc=True) -> dict:
 
 
 def diagnostics(tree, summary: dict) -> dict:
-    """Divergences, worst R-hat and ESS, and the verdict ``ok``."""
-    divergences = 0
-    if "sample_stats" in tree.children and "diverging" in tree["sample_stats"]:
-        divergences = int(np.asarray(tree["sample_stats"]["diverging"]).sum())
+    """Divergences, worst R-hat and ESS, tree-depth saturation, E-BFMI and the verdict ``ok``.
+
+    The checks of ``arviz_stats.diagnose`` (CmdStan's ``diagnose``), with its
+    thresholds: no divergence, no transition at the tree-depth cap
+    (``tree_depth_saturated``, a count: those trajectories were cut short, so the
+    chain explores slowly), every chain's E-BFMI at least :data:`E_BFMI_MIN`
+    (``min_e_bfmi``), R-hat under :data:`R_HAT_MAX`; and a bulk ESS of at least
+    :data:`ESS_BULK_MIN` (stricter than diagnose's 100 per chain). An engine
+    without these statistics (the approximations) gives ``tree_depth_saturated``
+    0 and ``min_e_bfmi`` None, which do not fail it.
+    """
+    stats = tree["sample_stats"] if "sample_stats" in tree.children else {}
+    divergences = int(np.asarray(stats["diverging"]).sum()) if "diverging" in stats else 0
+    saturated = (int(np.asarray(stats["reached_max_treedepth"]).sum())
+                 if "reached_max_treedepth" in stats else 0)
+    min_bfmi = None
+    if "energy" in stats:
+        energy = np.asarray(stats["energy"], float)
+        if energy.ndim == 2 and energy.shape[1] > 2:
+            min_bfmi = _finite(np.min(e_bfmi(energy)))
     r_hats = [s["r_hat"] for s in summary.values() if s["r_hat"] is not None]
     esss = [s["ess_bulk"] for s in summary.values() if s["ess_bulk"] is not None]
     max_r_hat = max(r_hats) if r_hats else None
     min_ess = min(esss) if esss else None
-    ok = (divergences == 0 and max_r_hat is not None and max_r_hat < R_HAT_MAX
+    ok = (divergences == 0 and saturated == 0
+          and (min_bfmi is None or min_bfmi >= E_BFMI_MIN)
+          and max_r_hat is not None and max_r_hat < R_HAT_MAX
           and min_ess is not None and min_ess >= ESS_BULK_MIN)
     return {"divergences": divergences, "max_r_hat": max_r_hat, "min_ess_bulk": min_ess,
-            "ok": bool(ok)}
+            "tree_depth_saturated": saturated, "min_e_bfmi": min_bfmi, "ok": bool(ok)}
 
 
 def diagnostics_advice(summary: dict, diagnostics: dict, *, draws: int) -> list[str]:
@@ -98,6 +119,15 @@ def diagnostics_advice(summary: dict, diagnostics: dict, *, draws: int) -> list[
                      "it could not follow, and the draws may be biased; more draws do not "
                      "fix that (narrow a weakly identified parameter with --prior, or "
                      "check that the model suits these data)")
+    if d.get("tree_depth_saturated"):
+        lines.append(f"{d['tree_depth_saturated']} transitions reached the tree-depth cap: "
+                     "their trajectories were cut short and the chains explore slowly "
+                     "(a scale or a correlation the metric did not learn; a longer --tune "
+                     "may help)")
+    if d.get("min_e_bfmi") is not None and d["min_e_bfmi"] < E_BFMI_MIN:
+        lines.append(f"E-BFMI {d['min_e_bfmi']:.2f} (under {E_BFMI_MIN}): the momenta move the "
+                     "energy too little to explore the posterior's tails (heavy tails or a "
+                     "funnel; reparameterise)")
     rated = {n: s for n, s in summary.items() if s.get("ess_bulk") is not None}
     if rated:
         worst = min(rated, key=lambda n: rated[n]["ess_bulk"])
@@ -160,8 +190,13 @@ def format_footer(diagnostics: dict, adequacy: dict | None = None) -> str:
     word = "ok" if d["ok"] else "FAILED"
     r_hat = "—" if d["max_r_hat"] is None else f"{d['max_r_hat']:.3f}"
     ess = "—" if d["min_ess_bulk"] is None else f"{d['min_ess_bulk']:.0f}"
+    extra = ""
+    if d.get("tree_depth_saturated"):
+        extra += f", {d['tree_depth_saturated']} at the tree-depth cap"
+    if d.get("min_e_bfmi") is not None:
+        extra += f", min E-BFMI {d['min_e_bfmi']:.2f}"
     lines = [f"diagnostics {word} (sampler): {d['divergences']} divergences, max R-hat "
-             f"{r_hat}, min bulk ESS {ess}"]
+             f"{r_hat}, min bulk ESS {ess}{extra}"]
     if adequacy and "verdict" in adequacy:
         lines.append(adequacy["verdict"])
     return "\n".join(lines)

@@ -55,7 +55,10 @@ def test_json_is_the_only_stdout_and_has_the_contract(json_fit):
     for name, s in result["parameters"].items():
         assert set(s) == {"mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}, name
         assert s["ci_low"] < s["mean"] < s["ci_high"], (name, s)
-    assert set(result["diagnostics"]) == {"divergences", "max_r_hat", "min_ess_bulk", "ok"}
+    assert set(result["diagnostics"]) == {"divergences", "max_r_hat", "min_ess_bulk", "ok",
+                                          "tree_depth_saturated", "min_e_bfmi"}
+    assert result["diagnostics"]["tree_depth_saturated"] == 0
+    assert result["diagnostics"]["min_e_bfmi"] > 0.3
     assert result["constants"]["radius_m"] == 0.018
     assert result["timing"]["wall_s"] >= result["timing"]["sample_s"] > 0
 

@@ -145,3 +145,63 @@ def test_failed_diagnostics_say_which_parameter_and_how_many_draws():
                                {**failed, "divergences": 3, "min_ess_bulk": 900.0}, draws=500)
     assert len(lines) == 1 and "3 divergent" in lines[0] and "--draws" not in lines[0], lines
     assert diagnostics_advice(summary, {**failed, "ok": True}, draws=1000) == []
+
+
+def test_e_bfmi_equals_arviz_stats_bfmi():
+    from arviz_stats import bfmi
+    from janssen.inference.convergence import e_bfmi
+
+    rng = np.random.default_rng(5)
+    # an AR(1) energy of φ = 0.9 moves little between transitions (E-BFMI ≈ 2(1 − φ)),
+    # an independent one a lot (≈ 2)
+    white = rng.standard_normal((3, 500))
+    slow = np.zeros((3, 500))
+    for t in range(1, 500):
+        slow[:, t] = 0.9 * slow[:, t - 1] + white[:, t]
+    for energy in (white, slow):
+        tree = from_dict({"sample_stats": {"energy": energy}})
+        want = np.asarray(bfmi(tree)["energy"])
+        assert np.allclose(e_bfmi(energy), want, rtol=1e-12), (e_bfmi(energy), want)
+    assert np.all(e_bfmi(slow) < 0.3) and np.all(e_bfmi(white) > 1.5)
+
+
+def _tree_with_stats(**stats):
+    import xarray as xr
+
+    posterior = xr.Dataset({"x": (("chain", "draw"), np.zeros((2, 100)))})
+    data = xr.Dataset({k: (("chain", "draw"), np.asarray(v)) for k, v in stats.items()})
+    return xr.DataTree.from_dict({"posterior": posterior, "sample_stats": data})
+
+
+def test_tree_depth_saturation_and_low_e_bfmi_fail_the_diagnostics():
+    """arviz_stats.diagnose's checks beside R-hat and ESS: any transition at the tree-depth
+    cap, and a chain whose E-BFMI is under 0.3, fail ``ok`` and are reported in
+    ``tree_depth_saturated`` (a count) and ``min_e_bfmi``; each says what to do."""
+    from janssen.inference.summary import diagnostics, diagnostics_advice, format_footer
+
+    rng = np.random.default_rng(2)
+    good = {"x": _row(900.0, 1.001)}
+    white = rng.standard_normal((2, 100))
+    slow = np.cumsum(rng.standard_normal((2, 100)), axis=1)  # a random walk: E-BFMI ≈ 0
+    capped = np.zeros((2, 100), bool)
+    capped[1, 7] = True
+    plain = dict(diverging=np.zeros((2, 100), bool), energy=white,
+                 reached_max_treedepth=np.zeros((2, 100), bool))
+    d = diagnostics(_tree_with_stats(**plain), good)
+    assert d["ok"] and d["tree_depth_saturated"] == 0 and d["min_e_bfmi"] > 1.0, d
+    d = diagnostics(_tree_with_stats(**{**plain, "reached_max_treedepth": capped}), good)
+    assert not d["ok"] and d["tree_depth_saturated"] == 1, d
+    (line,) = diagnostics_advice(good, d, draws=100)
+    assert "1 transitions reached the tree-depth cap" in line, line
+    d = diagnostics(_tree_with_stats(**{**plain, "energy": slow}), good)
+    assert not d["ok"] and d["min_e_bfmi"] < 0.3, d
+    (line,) = diagnostics_advice(good, d, draws=100)
+    assert "E-BFMI" in line and "under 0.3" in line, line
+    assert "min E-BFMI" in format_footer(d)
+    # an approximation has no sample_stats: neither check applies
+    import xarray as xr
+
+    tree = xr.DataTree.from_dict({"posterior": xr.Dataset({"x": (("chain", "draw"),
+                                                                 np.zeros((2, 100)))})})
+    d = diagnostics(tree, good)
+    assert d["ok"] and d["tree_depth_saturated"] == 0 and d["min_e_bfmi"] is None, d

@@ -165,11 +165,53 @@ def test_the_metric_draws_momenta_of_the_inverse_covariance():
     (20, [(3, 18)]),  # 15 % / 75 % / 10 %
     (100, [(15, 90)]),
     (150, [(75, 100)]),  # exactly 75 + 25 + 50
+    (175, [(75, 100), (100, 125)]),  # the first window is never stretched
     (300, [(75, 100), (100, 150), (150, 250)]),  # the warm start's tuning
     (1000, [(75, 100), (100, 150), (150, 250), (250, 450), (450, 950)]),
 ])
 def test_adaptation_windows_follow_stans_schedule(tune, windows):
     assert adaptation_windows(tune) == windows
+
+
+def _stans_windows(num_warmup, init_buffer=75, term_buffer=50, base_window=25):
+    """Stan's ``windowed_adaptation`` run iteration by iteration (its ``set_window_params``,
+    ``restart``, ``adaptation_window``, ``end_adaptation_window`` and
+    ``compute_next_window``, as in ``stan/mcmc/windowed_adaptation.hpp``): the slow
+    windows as ``(first, end exclusive)``."""
+    if num_warmup < 20:
+        return []
+    if init_buffer + base_window + term_buffer > num_warmup:
+        init_buffer, term_buffer = int(0.15 * num_warmup), int(0.10 * num_warmup)
+        base_window = num_warmup - (init_buffer + term_buffer)
+    size, next_end = base_window, init_buffer + base_window - 1
+    windows, first = [], None
+    for counter in range(num_warmup):
+        in_window = (init_buffer <= counter < num_warmup - term_buffer
+                     and counter != num_warmup)
+        if in_window and first is None:
+            first = counter
+        if counter == next_end and counter != num_warmup:
+            windows.append((first, counter + 1))
+            first = None
+            # compute_next_window
+            if next_end == num_warmup - term_buffer - 1:
+                continue
+            size *= 2
+            next_end = counter + size
+            if next_end == num_warmup - term_buffer - 1:
+                continue
+            if next_end + 2 * size >= num_warmup - term_buffer:
+                next_end = num_warmup - term_buffer - 1
+    return windows
+
+
+def test_adaptation_windows_are_stans_for_every_tune_below_3000():
+    """Stan never stretches the first slow window: for 151 <= tune <= 199 the old rule
+    (stretch any window whose successor would not fit) gave one window where Stan has
+    two (tune 175: (75, 125) against (75, 100), (100, 125))."""
+    wrong = [(t, adaptation_windows(t), _stans_windows(t)) for t in range(3000)
+             if adaptation_windows(t) != _stans_windows(t)]
+    assert not wrong, f"{len(wrong)} values of tune differ from Stan's, first {wrong[:3]}"
 
 
 def test_dual_averaging_moves_the_step_against_the_acceptance_error():
@@ -221,3 +263,30 @@ def test_logaddexp_is_numpys_to_the_bit(a, b):
 
     got, want = _logaddexp(a, b), float(np.logaddexp(a, b))
     assert got == want or (math.isnan(got) and math.isnan(want)), (a, b, got, want)
+
+
+def test_a_flat_target_stops_the_step_size_search_with_stans_error():
+    """An improper (flat) log density accepts every leapfrog step: the initial search
+    doubles the step past 1e7 and raises, as Stan's ``init_stepsize`` does (the old
+    search stopped after 50 doublings and sampled on with ε = 2⁵⁰ silently)."""
+    from janssen.inference.sampler import StepSizeSearchError
+
+    with pytest.raises(StepSizeSearchError, match="improper") as err:
+        nuts_chain(lambda x: (0.0, np.zeros(2)), np.zeros(2), draws=10, tune=10,
+                   rng=np.random.default_rng(0), inverse_mass=np.ones(2))
+    assert err.value.step_size > 1e7
+
+
+def test_a_start_without_a_finite_gradient_stops_the_search_at_zero():
+    """A finite log density whose gradient is NaN at the start: no step, however small,
+    gives a finite energy; the search halves down to 0 and raises (the old one returned
+    2⁻⁵⁰ silently, and the chain sat there)."""
+    from janssen.inference.sampler import StepSizeSearchError
+
+    def f(x):
+        return (0.0 if np.all(np.isfinite(x)) else -np.inf), np.full(1, np.nan)
+
+    with pytest.raises(StepSizeSearchError, match="not finite or not continuous") as err:
+        nuts_chain(f, np.zeros(1), draws=10, tune=10, rng=np.random.default_rng(0),
+                   inverse_mass=np.ones(1))
+    assert err.value.step_size == 0.0
