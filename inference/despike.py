@@ -4,8 +4,13 @@
 median of the force (blind to spikes of up to ``half_width`` samples, yet
 keeping step edges where they are) and replaces by it the raw samples that
 stray from it (a Hampel filter). ``scipy.ndimage.median_filter`` computes the
-same values, but importing ``scipy.ndimage`` costs ~0.9 s, more than the
-whole ``janssen events`` of a 10⁶-sample record may take.
+same values (``tests/inference/test_despike.py::test_equals_scipy_median_filter_bit_for_bit``
+holds them equal), and in a fit process, where SciPy is loaded already, its
+import costs ~0.1 s. But ``janssen events`` loads no SciPy otherwise: there
+the import costs 1.2 s (measured after an events run), and ``janssen events
+data/traces/trace_1um_s.csv`` took 2.2–3.6 s with ``median_filter`` against
+1.2–2.9 s with this module (three interleaved rounds on the loaded two-core
+machine, the same events table written), so the network stays.
 
 The window of 7 (``half_width = 3``, the detector's default) is a selection
 network: Devillard's 13 compare-exchange steps for the median of 7 ("Fast

@@ -53,10 +53,10 @@ import xarray as xr
 from pymc.initial_point import make_initial_point_fn
 from pymc.pytensorf import join_nonshared_inputs
 from pytensor.graph.replace import vectorize_graph
+from scipy.optimize import minimize
 
 from .engine_names import ENGINES
 from .errors import UsageError
-from .optimize import minimize_bfgs
 from .sampler import STAN_REGULARISER, nuts_chain
 from .unconstrained import (
     logp_dlogp,
@@ -230,8 +230,12 @@ def _hessian(grad, x, scale):
 
 
 def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=None) -> Laplace:
-    """Mode of the posterior (BFGS on ``−logp``, :func:`.optimize.minimize_bfgs`) and the
-    inverse Hessian there.
+    """Mode of the posterior (SciPy's BFGS on ``−logp``) and the inverse Hessian there.
+
+    ``scipy.optimize`` costs 0.11–0.21 s of import in a fit process (measured after a
+    default fit's imports, loaded two-core machine); a NumPy BFGS written here to save
+    it needed more gradient evaluations (55/84/108 on Rosenbrock d = 2/5/10 against
+    SciPy's 39/60/83) and was replaced by SciPy's.
 
     Parameters
     ----------
@@ -266,7 +270,8 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         return -float(lp), -np.asarray(g, float)
 
     with np.errstate(all="ignore"):
-        res = minimize_bfgs(neg, x0, gtol=1e-6, max_iter=max_iter)
+        res = minimize(neg, x0, jac=True, method="BFGS",
+                       options={"maxiter": max_iter, "gtol": 1e-6})
         x = res.x
         # BFGS's inverse-Hessian estimate gives each variable's scale for the step.
         scale = np.sqrt(np.clip(np.diag(np.atleast_2d(res.hess_inv)), 1e-16, None))
@@ -319,10 +324,13 @@ def _dataset(values: dict, sample_dims: tuple):
     """An ``xarray.Dataset`` of ``values`` in ArviZ's layout: the sample dimensions first
     (``chain``, ``draw``), then ``<name>_dim_<i>``, each with integer coordinates.
 
-    ``arviz_base.from_dict`` builds the same (a test compares them); importing
-    ``arviz_base`` costs ~0.27 s a process (its NumPyro module asks ``lazy_loader``
-    for JAX, whose absence is looked up through ``inspect.stack``), more than a
-    column fit's sampling.
+    ``arviz_base.from_dict`` builds the same
+    (``tests/inference/test_engines.py::test_trees_are_laid_out_as_arviz_lays_them_out``
+    compares them), but importing ``arviz_base`` after a default fit's imports cost
+    0.23–1.0 s (four runs on the loaded two-core machine; ``scipy.optimize`` 0.11–0.21 s
+    in the same runs): its NumPyro module asks ``lazy_loader`` for JAX, whose absence
+    is looked up through ``inspect.stack``, and that walk's ``inspect.getmodule`` grows
+    with every module a fit has loaded (cProfile: all but 0.03 s of the import).
     """
     variables, coords = {}, {}
     for name, value in values.items():
