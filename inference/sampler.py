@@ -346,7 +346,7 @@ def _shrunk_covariance(draws, prior_cov, prior_weight, dense):
 
 def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
                target_accept=0.8, max_depth=MAX_TREE_DEPTH, adapt_metric=True,
-               shrink_target=None):
+               shrink_target=None, step_size=None):
     """One NUTS chain: tuning, then ``draws`` kept draws.
 
     Parameters
@@ -375,6 +375,9 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         ``1e-3·I`` (:data:`STAN_REGULARISER`, with a ``prior_weight`` of 5): shrunk
         towards the unit matrix, a variance of 1e-5 with 500 window draws and 10
         pseudo-draws was estimated at 0.02, and the step size fell 1000-fold.
+    step_size : float, optional
+        The first step size, in place of Stan's search from 1; with ``tune = 0`` the
+        step size of every draw.
 
     Returns
     -------
@@ -398,11 +401,11 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         return _chain(f, x0, draws=draws, tune=tune, rng=rng, inverse_mass=inverse_mass,
                       prior_weight=prior_weight, target_accept=target_accept,
                       max_depth=max_depth, adapt_metric=adapt_metric,
-                      shrink_target=shrink_target)
+                      shrink_target=shrink_target, step_size=step_size)
 
 
 def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept, max_depth,
-           adapt_metric, shrink_target):
+           adapt_metric, shrink_target, step_size):
     x0 = np.ascontiguousarray(x0, dtype=float)
     lp, g = f(x0)
     if not math.isfinite(float(lp)):
@@ -410,7 +413,9 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     metric = Metric(np.array(inverse_mass, float))
     prior_cov = np.asarray(inverse_mass if shrink_target is None else shrink_target, float)
     state = (x0, None, None, lp, np.asarray(g, float))
-    adapt = StepSizeAdaptation(_initial_step_size(f, state, metric, rng), target_accept)
+    if step_size is None:
+        step_size = _initial_step_size(f, state, metric, rng)
+    adapt = StepSizeAdaptation(step_size, target_accept)
     windows = adaptation_windows(tune) if adapt_metric else []
     ends = {end for _, end in windows}
     window, tune_divergences = [], 0

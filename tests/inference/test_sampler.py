@@ -290,3 +290,32 @@ def test_a_start_without_a_finite_gradient_stops_the_search_at_zero():
         nuts_chain(f, np.zeros(1), draws=10, tune=10, rng=np.random.default_rng(0),
                    inverse_mass=np.ones(1))
     assert err.value.step_size == 0.0
+
+
+def test_the_extra_subtree_checks_keep_a_100_dimensional_gaussian_efficient():
+    """The generalised no-U-turn criterion checked across merged subtrees too (Stan
+    PR 2800, "NUTS misses U-turns, runs in circles until max treedepth"). On 100 iid
+    unit normals at a step size of 0.2, with the checks: trees of depth 4–5, ~23
+    gradients a draw, ESS of x² 0.022 per gradient (seeds 1–4). With only the check
+    between the trajectory's ends (the extra checks deleted from ``build`` and the
+    transition): about a fifth of the trees run to the cap of 10, 220–285 gradients a
+    draw, ESS of x² 0.0017–0.0023 per gradient. E[x²] = 1 stays right either way (the
+    chain's target is unchanged); its Monte Carlo error per gradient is what fails."""
+    d, eps = 100, 0.2
+
+    def f(x):
+        return -0.5 * float(x @ x), -x
+
+    X, st, _ = nuts_chain(f, np.random.default_rng(11).standard_normal(d), draws=300,
+                          tune=0, rng=np.random.default_rng(1), inverse_mass=np.ones(d),
+                          step_size=eps)
+    x2 = X**2
+    ess = np.array([float(ess_bulk(x2[None, :, j])) for j in range(d)])
+    gradients = int(st["n_steps"].sum())
+    per_gradient = ess.mean() / gradients
+    assert st["reached_max_treedepth"].sum() == 0, \
+        f"{st['reached_max_treedepth'].sum()} of 300 trees ran to the depth cap"
+    assert per_gradient > 0.01, (f"ESS of x² {per_gradient:.4f} per gradient "
+                                 f"({gradients / 300:.0f} gradients a draw; 0.022 expected)")
+    z = (x2.mean() - 1.0) / math.sqrt(2.0 / ess.sum())
+    assert abs(z) < Z_FAIL, f"E[x²] = {x2.mean():.4f} against 1: {z:+.1f} MCSE"
