@@ -57,7 +57,7 @@ from scipy.optimize import minimize
 
 from .engine_names import ENGINES
 from .errors import UsageError
-from .sampler import STAN_REGULARISER, nuts_chain
+from .sampler import STAN_REGULARISER, StepSizeSearchError, nuts_chain
 from .unconstrained import (
     logp_dlogp,
     ravel_point,
@@ -69,7 +69,8 @@ from .unconstrained import (
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
            "GRID_HALF_WIDTH",
            "WARM_TUNE", "TARGET_ACCEPT", "Laplace", "laplace_approximation", "GridQuadrature",
-           "grid_quadrature", "weighted_moments", "quiet_pymc"]
+           "grid_quadrature", "weighted_moments", "quiet_pymc", "STUCK_FRACTION",
+           "stuck_fraction", "restarting_chain"]
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
 GRID_MAX_DIM = 3
@@ -105,6 +106,9 @@ WARM_PRIOR_WEIGHT = 10
 #: βs's mirror point) the step size fell to 2e-4, every other draw at the tree-depth cap,
 #: min ESS 70 in 220 s; PyMC's pm.sample stepped 0.28.
 COLD_PRIOR_WEIGHT = 5
+#: A chain whose kept draws repeat the draw before them more often than this does not
+#: move, and is restarted (:func:`restarting_chain`).
+STUCK_FRACTION = 0.5
 
 
 class EngineUnavailable(Exception):
@@ -393,6 +397,53 @@ def _trusted(fn):
     return fn
 
 
+def stuck_fraction(X) -> float:
+    """Fraction of a chain's draws ``X (draws, d)`` equal to the draw before them.
+
+    A NUTS transition returns its start only when no point of its trajectory is
+    drawn instead; with Stan's biased progressive sampling that is rare (a few per
+    cent of transitions on this project's posteriors), except where every
+    trajectory diverges at the first step: the chain then never moves.
+    """
+    X = np.asarray(X)
+    if len(X) < 2:
+        return 0.0
+    return float(np.mean(np.all(X[1:] == X[:-1], axis=1)))
+
+
+def restarting_chain(f, starts, *, seed, chain, **options):
+    """One NUTS chain (:func:`.sampler.nuts_chain`), restarted from the next of ``starts``
+    when it does not move.
+
+    A chain is restarted when more than :data:`STUCK_FRACTION` of its kept draws
+    repeat the draw before them, or when its initial step-size search fails
+    (:class:`.sampler.StepSizeSearchError`). Seeds 1160 and 1170 of the gap study's
+    K_moves case had a ``shared`` chain at one point for all 500 draws (641
+    divergences): a start, drawn from the Laplace approximation, from which every
+    trajectory diverged at the tuned step size. The first attempt's generator is
+    ``default_rng([seed, chain, 0x4E75])`` (a chain that moves gives the draws it
+    always gave); attempt ``a`` appends ``a``. The last attempt is kept as it is (its
+    divergences and R-hat then fail the diagnostics).
+
+    Returns
+    -------
+    X, stats, info
+        As :func:`.sampler.nuts_chain`'s; ``info["restarts"]`` counts the restarts.
+    """
+    for attempt, x0 in enumerate(starts):
+        rng = np.random.default_rng([seed, chain, 0x4E75] + ([attempt] if attempt else []))
+        last = attempt + 1 == len(starts)
+        try:
+            X, stats, info = nuts_chain(f, x0, rng=rng, **options)
+        except StepSizeSearchError:
+            if last:
+                raise
+            continue
+        if last or stuck_fraction(X) <= STUCK_FRACTION:
+            return X, stats, {**info, "restarts": attempt}
+    raise ValueError("restarting_chain needs at least one start")
+
+
 def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
     target_accept = TARGET_ACCEPT if target_accept is None else target_accept
     t0 = time.perf_counter()
@@ -436,23 +487,25 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     # The compiled PyTensor function itself: PyMC's ValueGradFunction.__call__ only checks
     # the argument's type and passes the raveled vector on (~1.5 µs of each call)
     gradient = _compiled(fn)
-    X, stats = [], []
+    X, stats, restarts = [], [], []
     for chain, x0 in enumerate(starts):
-        # each chain its own generator: chain c's draws do not depend on how many run
-        chain_rng = np.random.default_rng([seed, chain, 0x4E75])
-        draws_c, stats_c, _ = nuts_chain(gradient, x0, draws=draws, tune=tune, rng=chain_rng,
-                                         inverse_mass=inverse_mass, prior_weight=prior_weight,
-                                         target_accept=target_accept,
-                                         shrink_target=shrink_target)
+        # a restart from the centre: the Laplace mode, or the chain's own start when cold
+        fallback = lap.mode if lap is not None and lap.converged else x0
+        draws_c, stats_c, info_c = restarting_chain(
+            gradient, [x0, fallback], seed=seed, chain=chain, draws=draws, tune=tune,
+            inverse_mass=inverse_mass, prior_weight=prior_weight,
+            target_accept=target_accept, shrink_target=shrink_target)
         X.append(draws_c)
         stats.append(stats_c)
+        restarts.append(info_c["restarts"])
     sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}
     tree = _tree_from_unconstrained(model, np.concatenate(X), chains, engine="nuts",
                                     sample_stats=sample_stats,
                                     attrs={"tuning_steps": tune})
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
             "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
-            "warm_start": bool(lap is not None and lap.converged)}
+            "warm_start": bool(lap is not None and lap.converged),
+            "restarted_chains": sum(r > 0 for r in restarts)}
     return tree, info
 
 

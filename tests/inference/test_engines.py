@@ -237,3 +237,42 @@ def test_trees_are_laid_out_as_arviz_lays_them_out():
         for name in expected.data_vars:
             assert got[name].dims == expected[name].dims, (group, name, got[name].dims)
         xr.testing.assert_identical(got.drop_attrs(), expected.drop_attrs())
+
+
+def _isolated_start_target(x):
+    """A unit Gaussian on |x| < 10, and x = 20 a lone point of finite density: every
+    trajectory from there lands where the density is zero (a divergence), so a chain
+    started at 20 returns 20 at every transition, as the gap study's stuck chain did."""
+    if x[0] == 20.0 or abs(x[0]) < 10.0:
+        return -0.5 * float(x[0]) ** 2, -np.asarray(x, float)
+    return -np.inf, np.zeros(1)
+
+
+def test_a_chain_stuck_at_its_start_is_restarted_from_the_next():
+    from janssen.inference.engines import STUCK_FRACTION, restarting_chain, stuck_fraction
+    from janssen.inference.sampler import nuts_chain
+
+    kw = dict(draws=200, tune=100, inverse_mass=np.ones(1))
+    # the construction sticks: the plain chain never leaves x = 20
+    X, stats, _ = nuts_chain(_isolated_start_target, np.array([20.0]),
+                             rng=np.random.default_rng([0, 0, 0x4E75]), **kw)
+    assert stuck_fraction(X) > STUCK_FRACTION and np.all(X == 20.0), \
+        f"the constructed start did not stick (stuck fraction {stuck_fraction(X):.2f})"
+    X, stats, info = restarting_chain(_isolated_start_target,
+                                      [np.array([20.0]), np.array([0.0])], seed=0, chain=0, **kw)
+    assert info["restarts"] == 1, info
+    assert stuck_fraction(X) < 0.2 and np.all(np.abs(X) < 10), \
+        f"after the restart: stuck fraction {stuck_fraction(X):.2f}, draws {X.min()}–{X.max()}"
+    assert abs(X.mean()) < 0.4 and 0.7 < X.std() < 1.3, (X.mean(), X.std())
+
+
+def test_a_chain_that_moves_keeps_the_draws_it_always_gave():
+    from janssen.inference.engines import restarting_chain
+    from janssen.inference.sampler import nuts_chain
+
+    kw = dict(draws=100, tune=50, inverse_mass=np.ones(1))
+    X, _, info = restarting_chain(_isolated_start_target, [np.array([1.0]), np.array([0.0])],
+                                  seed=4, chain=1, **kw)
+    plain, _, _ = nuts_chain(_isolated_start_target, np.array([1.0]),
+                             rng=np.random.default_rng([4, 1, 0x4E75]), **kw)
+    assert info["restarts"] == 0 and np.array_equal(X, plain)
