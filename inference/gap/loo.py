@@ -21,11 +21,34 @@ from scipy.special import logsumexp
 from ..unconstrained import forward_transforms, to_unconstrained
 from .compiled import SAMPLE_DIMS, batched_logp, unconstrained_draws
 
-__all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo"]
+__all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo",
+           "MIN_TAIL_DRAWS", "tail_draws", "fittable_tails"]
 
 
-#: arviz's errors for a tail PSIS cannot fit: a constant tail, fewer than 5 tail draws.
-_UNFITTABLE_TAIL = ("All tail values are the same", "n_draws_tail must be at least 5")
+#: Fewest tail draws a generalised Pareto fit takes (arviz_stats raises below).
+MIN_TAIL_DRAWS = 5
+
+
+def tail_draws(n_draws, r_eff) -> int:
+    """The M largest importance ratios PSIS fits its Pareto tail to (Vehtari et al. 2024,
+    §3: M = 3·sqrt(S/r_eff), or S/5 where S·r_eff ≤ 225; arviz_stats' rule)."""
+    if n_draws * r_eff > 225:
+        return int(np.floor(3 * (n_draws / r_eff) ** 0.5))
+    return int(np.floor(n_draws / 5))
+
+
+def fittable_tails(ll, r_eff):
+    """Which observations' tails PSIS can fit: at least :data:`MIN_TAIL_DRAWS` tail
+    draws, not all equal. ``ll`` (draws, observations); the tail is the M largest of
+    ``−ll`` (the log ratios). arviz_stats raises a ``ValueError`` on the others ("All
+    tail values are the same", "n_draws_tail must be at least 5"); deciding from the
+    draws, rather than from its messages, keeps a changed message from being taken
+    for a broken fit (or the reverse)."""
+    n, m = ll.shape[0], tail_draws(ll.shape[0], r_eff)
+    if m < MIN_TAIL_DRAWS:
+        return np.zeros(ll.shape[1], bool)
+    tail = -np.sort(ll, axis=0)[:m]  # the m smallest log-likelihoods: the largest ratios
+    return np.ptp(tail, axis=0) >= np.finfo(float).tiny
 
 
 def relative_efficiency(tree) -> float:
@@ -106,12 +129,10 @@ def psis_log_weights(tree, var_name="joint", *, r_eff=None):
     """
     ll = tree["log_likelihood"][var_name].transpose(*SAMPLE_DIMS, "observation")
     r_eff = relative_efficiency(tree) if r_eff is None else r_eff
-    try:
-        log_weights, pareto_k = ll.azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
-    except ValueError as err:
-        if not any(m in str(err) for m in _UNFITTABLE_TAIL):
-            raise
+    values = np.asarray(ll.values, float)
+    if not fittable_tails(values.reshape(-1, values.shape[-1]), r_eff).all():
         return _per_observation(tree, ll, r_eff)
+    log_weights, pareto_k = ll.azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
     return (log_weights, *_unestimated_as_inf(pareto_k))
 
 
@@ -132,18 +153,16 @@ def _per_observation(tree, ll, r_eff):
     draws_distinct = any(np.ptp(np.asarray(post[v], float).reshape(-1)) > 0
                          for v in post.data_vars)
     values = np.asarray(ll.values, float)
+    fittable = fittable_tails(values.reshape(-1, values.shape[-1]), r_eff)
     lw, k, degenerate = np.empty(values.shape), np.empty(values.shape[-1]), 0
     for i in range(values.shape[-1]):
-        column = ll.isel(observation=[i])
-        try:
-            w, ki = column.azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
+        if fittable[i]:
+            w, ki = ll.isel(observation=[i]).azstats.psislw(r_eff=r_eff, dim=list(SAMPLE_DIMS))
             lw[..., i] = w.transpose(*SAMPLE_DIMS, "observation").values[..., 0]
             k[i] = float(ki.values[0])
             if np.isnan(k[i]):
                 k[i], degenerate = np.inf, degenerate + 1
-        except ValueError as err:
-            if not any(m in str(err) for m in _UNFITTABLE_TAIL):
-                raise
+        else:
             w, k[i] = _unsmoothed(values[..., i].reshape(-1), draws_distinct)
             lw[..., i] = w.reshape(values.shape[:-1])
             degenerate += 1

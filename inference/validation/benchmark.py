@@ -305,7 +305,8 @@ def plain_pymc_script(csv_path, seed=None) -> str:
     One ``pm.Model`` with the same priors and likelihood as ``janssen fit``
     (log F ~ Normal(log W·exprel(ε·2KµH/R), σ)), sampled with ``pm.sample()``
     at its defaults (2 chains, 1000 draws, 1000 tuning steps, one process per
-    chain), then ``az.summary``. No janssen import. ``seed`` (None: unseeded, as a
+    chain) with PyMC's own NUTS named (``nuts_sampler="pymc"``: PyMC 6.5 would
+    otherwise switch to nutpie where it is installed), then ``az.summary``. No janssen import. ``seed`` (None: unseeded, as a
     user would run it) makes a run reproducible; the benchmark varies it, since the
     (K, µ) ridge makes this script's run time depend strongly on the seed.
     """
@@ -328,7 +329,7 @@ with pm.Model():
     z = eps * 2 * K * mu * H / R
     pm.Normal("obs", mu=pt.log(W * pt.expm1(z) / z), sigma=sigma,
               observed=np.log(df["force_N"].to_numpy()))
-    idata = pm.sample(draws=1000, chains=2, random_seed={seed!r})
+    idata = pm.sample(draws=1000, chains=2, random_seed={seed!r}, nuts_sampler="pymc")
 print(az.summary(idata))
 '''
 

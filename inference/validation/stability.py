@@ -222,8 +222,10 @@ def run_case(name, *, draws=500, chains=2, seed=0, naive=False) -> dict:
         model, params = spec.model, spec.parameters
         initvals = spec.chain_initvals(chains, seed)
     if naive:  # what a user's plain pm.sample() gives on the (K, µ) ridge
+        # PyMC's own NUTS, named: PyMC 6.5 switches pm.sample to nutpie where installed
         tree = pm.sample(draws=draws, chains=chains, cores=1, random_seed=seed, model=model,
-                         progressbar=False, compute_convergence_checks=False)
+                         nuts_sampler="pymc", progressbar=False,
+                         compute_convergence_checks=False)
         timing = {"cores": 1}
     else:
         tree, timing = run_engine(model, engine="nuts", draws=draws, chains=chains,

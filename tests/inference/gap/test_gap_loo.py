@@ -162,3 +162,33 @@ def test_study_seed_that_crashed_now_runs():
                                     chains=2)
     assert counts["failed"].sum() == 0, runs
     assert runs[0]["label"] in VERDICT_LABELS, runs
+
+
+@pytest.mark.parametrize("case", ["smooth", "stuck", "constant_row", "twenty_draws",
+                                  "low_r_eff"])
+def test_fittable_tails_is_true_exactly_where_arviz_stats_fits_the_tail(case):
+    """psis_log_weights decides from the draws which tails arviz_stats cannot fit (no
+    matching of its error messages): the rule must say "fittable" exactly where
+    arviz_stats' psislw does not raise."""
+    from janssen.inference.gap.loo import fittable_tails
+
+    theta, r_eff = _normal_draws(), 1.0
+    if case == "stuck":
+        theta[1] = 5.0
+    elif case == "twenty_draws":
+        theta = _normal_draws(chains=1, draws=20)
+    elif case == "low_r_eff":
+        r_eff = 0.05
+    ll = _gaussian_log_lik(theta, [-1.0, 0.0, 0.5, 1.0])
+    if case == "constant_row":
+        ll[..., 2] = -1.0
+    flat = ll.reshape(-1, ll.shape[-1])
+    got = fittable_tails(flat, r_eff)
+    for i in range(flat.shape[1]):
+        column = xr.DataArray(ll[..., i:i + 1], dims=("chain", "draw", "observation"))
+        try:
+            column.azstats.psislw(r_eff=r_eff, dim=["chain", "draw"])
+            raised = False
+        except ValueError:
+            raised = True
+        assert got[i] == (not raised), f"{case}, row {i}: fittable {got[i]}, arviz raised {raised}"
