@@ -44,7 +44,7 @@ def fittable_tails(ll, r_eff):
     tail values are the same", "n_draws_tail must be at least 5"); deciding from the
     draws, rather than from its messages, keeps a changed message from being taken
     for a broken fit (or the reverse)."""
-    n, m = ll.shape[0], tail_draws(ll.shape[0], r_eff)
+    m = tail_draws(ll.shape[0], r_eff)
     if m < MIN_TAIL_DRAWS:
         return np.zeros(ll.shape[1], bool)
     tail = -np.sort(ll, axis=0)[:m]  # the m smallest log-likelihoods: the largest ratios

@@ -306,9 +306,10 @@ def plain_pymc_script(csv_path, seed=None) -> str:
     (log F ~ Normal(log W·exprel(ε·2KµH/R), σ)), sampled with ``pm.sample()``
     at its defaults (2 chains, 1000 draws, 1000 tuning steps, one process per
     chain) with PyMC's own NUTS named (``nuts_sampler="pymc"``: PyMC 6.5 would
-    otherwise switch to nutpie where it is installed), then ``az.summary``. No janssen import. ``seed`` (None: unseeded, as a
-    user would run it) makes a run reproducible; the benchmark varies it, since the
-    (K, µ) ridge makes this script's run time depend strongly on the seed.
+    otherwise switch to nutpie where it is installed), then ``az.summary``. No
+    janssen import. ``seed`` (None: unseeded, as a user would run it) makes a run
+    reproducible; the benchmark varies it, since the (K, µ) ridge makes this script's
+    run time depend strongly on the seed.
     """
     return f'''"""Plain PyMC fit of the Janssen column (what a user would write)."""
 import arviz as az

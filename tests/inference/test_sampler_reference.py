@@ -4,19 +4,19 @@ The sampler's own tests check it on targets whose moments are known exactly;
 these check it on a column model (data/column_height_16um.csv, the default
 file) and a stick-slip model (data/slider_stickslip.csv: the slider's cycles,
 the strength-scatter likelihood with its Jacobian), against ``pm.sample`` with
-PyMC's sampler named explicitly
-(PyMC 6.5 switches ``pm.sample`` to nutpie where it is installed). Each
-reference runs its own defaults (1000 tuning steps, target acceptance 0.8,
-jittered start); ours the same tuning length and target from its Laplace warm
-start, so that the efficiency compared is the sampler's, not the engine's
-defaults (:data:`.engines.TARGET_ACCEPT` 0.85 and 300 tuning steps cost about
-half the ESS per gradient on the column file: 0.20–0.22 against 0.34–0.41 at
-0.8 and 1000 steps, seeds 5 and 6; PyMC's 0.41). Means must agree within :data:`Z_FAIL` combined Monte
-Carlo errors (each side's ESS), sds within the same in units of the sd's
-error ≈ sd/√(2 ESS), and our bulk ESS per gradient evaluation of the kept
-draws (the sum of ``n_steps``) must be at least :data:`EFFICIENCY_FLOOR`
-times the reference's. Cost: ~10–20 s for the PyMC pair on the loaded two-core
-machine; nutpie (its Numba compile ~10 s a model) is ``slow``.
+PyMC's sampler named explicitly (PyMC 6.5 switches ``pm.sample`` to nutpie
+where it is installed). Each reference runs its own defaults (1000 tuning
+steps, target acceptance 0.8, jittered start); ours the same tuning length and
+target from its Laplace warm start, so that the efficiency compared is the
+sampler's, not the engine's defaults (:data:`.engines.TARGET_ACCEPT` 0.85 and
+300 tuning steps cost about half the ESS per gradient on the column file:
+0.20–0.22 against 0.34–0.41 at 0.8 and 1000 steps, seeds 5 and 6; PyMC's
+0.41). Means must agree within :data:`Z_FAIL` combined Monte Carlo errors
+(each side's ESS), sds within the same in units of the sd's error
+≈ sd/√(2 ESS), and our bulk ESS per gradient evaluation of the kept draws (the
+sum of ``n_steps``) must be at least :data:`EFFICIENCY_FLOOR` times the
+reference's. Cost: 17 s (column) and 26 s (slider) on the loaded two-core
+machine; nutpie (its Numba compile 10–17 s a model) is ``slow``.
 """
 
 import math
