@@ -16,7 +16,9 @@ all, so that summaries, figures and comparisons do not care which engine ran
            correlations exceed :data:`DENSE_ABOVE`). The chains run one after
            another in this process: with PyMC's per-step overhead gone a
            worker process's ~3 s start-up costs more than any chain here.
-``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra).
+``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra), started
+           about the Laplace mode; the compiled model is kept per PyMC model
+           and given its current data (``with_data``) at each fit.
 ``laplace`` Gaussian at the posterior mode in the unconstrained space,
            covariance the inverse Hessian (finite differences of the exact
            gradient); independent draws mapped back to the constrained space.
@@ -509,21 +511,60 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     return tree, info
 
 
-def _nutpie(model, *, draws, tune, chains, seed, initvals):
+_NUTPIE_COMPILED = weakref.WeakKeyDictionary()
+
+
+def _nutpie_model(nutpie, model):
+    """nutpie's compiled model of ``model``, compiled once per model and given the model's
+    current data: ``compile_pymc_model`` (~10–17 s of Numba) for the first fit, then
+    ``with_data`` with the values of its ``pm.Data`` variables, so that a model whose
+    data were swapped by ``pm.set_data`` refits without compiling again."""
+    if model not in _NUTPIE_COMPILED:
+        _NUTPIE_COMPILED[model] = nutpie.compile_pymc_model(model)
+    compiled = _NUTPIE_COMPILED[model]
+    data = {v.name: v.get_value() for v in model.data_vars if hasattr(v, "get_value")}
+    return compiled.with_data(**data) if data else compiled
+
+
+def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
+    """nutpie's NUTS, warm-started as ours is: the chains start jittered about the Laplace
+    mode (nutpie's ``init_mean``, in the unconstrained space); ``target_accept`` as for
+    ``nuts`` (default :data:`TARGET_ACCEPT`)."""
     try:
         # local: nutpie is an optional extra (pip install janssen[nutpie])
-        import nutpie  # noqa: F401
+        import nutpie
     except ImportError:
         raise EngineUnavailable("engine nutpie needs the optional package nutpie "
                                 "(pip install 'janssen[nutpie]')") from None
-    first = (initvals or [None])[0]
-    tree = pm.sample(draws=draws, tune=draws if tune is None else tune, chains=chains,
-                     random_seed=seed, nuts_sampler="nutpie", progressbar=False, model=model,
-                     initvals=first, compute_convergence_checks=False)
+    target_accept = TARGET_ACCEPT if target_accept is None else target_accept
+    t0 = time.perf_counter()
+    compiled = _nutpie_model(nutpie, model)
+    compile_s = time.perf_counter() - t0
+    layout = value_layout(model)
+    first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
+    try:
+        lap = laplace_approximation(model, x0=first, fn=fn)
+    except Exception:  # an optimiser failure only loses the warm start
+        lap = None
+    warm = lap is not None and lap.converged
+    # nutpie's unconstrained vector holds the value variables in the model's order, as
+    # value_layout does (checked by name: a mismatch would start nutpie elsewhere)
+    if warm and list(compiled.shapes)[:len(layout)] != [name for name, _, _ in layout]:
+        warm = False
+    tree = nutpie.sample(compiled, draws=draws, tune=draws if tune is None else tune,
+                         chains=chains, seed=seed, progress_bar=False, save_warmup=False,
+                         target_accept=target_accept,
+                         init_mean=lap.mode if warm else first)
+    stats = tree["sample_stats"].to_dataset()
+    if "maxdepth_reached" in stats and "reached_max_treedepth" not in stats:
+        # ArviZ's (and our) name of the statistic, so that the diagnostics read it
+        stats = stats.rename({"maxdepth_reached": "reached_max_treedepth"})
+        tree["sample_stats"] = xr.DataTree(stats)
     for name in ("warmup_posterior", "warmup_sample_stats"):
         if name in tree.children:
             del tree[name]
-    return tree, {}
+    return tree, {"compile_s": compile_s, "warm_start": warm,
+                  "laplace_s": time.perf_counter() - t0 - compile_s}
 
 
 def _laplace(model, *, draws, chains, seed, initvals, fn=None):
@@ -713,7 +754,8 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``target_accept`` (nuts; default :data:`TARGET_ACCEPT`), ``fn`` (nuts and laplace: a
+        ``target_accept`` (nuts and nutpie; default :data:`TARGET_ACCEPT`), ``fn`` (nuts,
+        nutpie's Laplace warm start and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
         :func:`.reuse.compiled_spec` gives; other engines ignore it).
 
@@ -741,7 +783,7 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                initvals=initvals, **options)
         elif engine == "nutpie":
             tree, info = _nutpie(model, draws=draws, tune=tune, chains=chains, seed=seed,
-                                 initvals=initvals)
+                                 initvals=initvals, **options)
         elif engine == "laplace":
             tree, info = _laplace(model, draws=draws, chains=chains, seed=seed,
                                   initvals=initvals, fn=options.get("fn"))

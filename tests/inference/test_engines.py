@@ -99,6 +99,35 @@ def test_nutpie_recovers_the_truth(tripod, reference):
         assert abs(mean - truth) < 3 * sd, f"nutpie: {name} truth {truth}, mean {mean} ± {sd}"
 
 
+@pytest.mark.slow
+def test_nutpie_takes_the_warm_start_the_target_and_reuses_its_compiled_model():
+    """One compile per model (~10–17 s of Numba): a refit after ``pm.set_data`` takes
+    the compiled model with the new data (``with_data``) and its posterior follows
+    them; the chains start about the Laplace mode, and ``target_accept`` reaches
+    nutpie (its mean acceptance rises with it)."""
+    pytest.importorskip("nutpie")
+    import pymc as pm
+
+    rng = np.random.default_rng(0)
+    with pm.Model() as model:
+        y = pm.Data("y", rng.normal(1.0, 1.0, 50))
+        mu = pm.Normal("mu", 0.0, 10.0)
+        pm.Normal("obs", mu, 1.0, observed=y, shape=y.shape)
+    first, info = run_engine(model, engine="nutpie", draws=500, chains=2, seed=1,
+                             target_accept=0.6)
+    assert info["warm_start"], info
+    with model:
+        pm.set_data({"y": rng.normal(-3.0, 1.0, 50)})
+    second, info2 = run_engine(model, engine="nutpie", draws=500, chains=2, seed=1,
+                               target_accept=0.95)
+    assert info2["compile_s"] < 0.2 * info["compile_s"], (info["compile_s"], info2["compile_s"])
+    m1, m2 = float(first["posterior"]["mu"].mean()), float(second["posterior"]["mu"].mean())
+    assert abs(m1 - 1.0) < 0.5 and abs(m2 + 3.0) < 0.5, (m1, m2)
+    acc = [float(t["sample_stats"]["mean_tree_accept"].mean()) for t in (first, second)]
+    assert acc[0] < 0.8 < acc[1], f"mean acceptance {acc} for targets 0.6 and 0.95"
+    assert "reached_max_treedepth" in second["sample_stats"]
+
+
 def test_nutpie_missing_is_a_one_line_usage_message(tripod, monkeypatch):
     monkeypatch.setitem(sys.modules, "nutpie", None)  # import nutpie -> ImportError
     with pytest.raises(EngineUnavailable, match=r"pip install 'janssen\[nutpie\]'"):
