@@ -31,6 +31,14 @@ row the base did not correct is above ``good_k`` the caller refits instead
 (:func:`.sensitivity.run_sensitivity`). On the bundled files the factors 3
 and 1/3 on K's and κ's prior sd and the two anchors give weights' k̂ from −1.6
 to 0.2 (median of the ten −0.07): no refit.
+
+``arviz_stats.loo_approximate_posterior(tree, log_p, log_q)`` computes the same
+reweighted PSIS-LOO (ratios ``exp(log_p − log_q) / p(y_i | θ_s)``, smoothed) but
+is not used: in arviz_stats 1.3 it smooths with r_eff = 1 whatever the chains'
+autocorrelation (the tail length 3·sqrt(S/r_eff) then differs from the base LOO's),
+and it raises on a tail it cannot fit, where :func:`.loo.psis_log_weights` gives
+raw weights and k̂ = +inf; nor does it carry the base's moment-matching
+corrections. Both smoothing steps here are arviz_stats' ``psislw``.
 """
 
 import dataclasses
