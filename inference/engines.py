@@ -522,8 +522,13 @@ def _nutpie_model(nutpie, model):
     if model not in _NUTPIE_COMPILED:
         _NUTPIE_COMPILED[model] = nutpie.compile_pymc_model(model)
     compiled = _NUTPIE_COMPILED[model]
-    data = {v.name: v.get_value() for v in model.data_vars if hasattr(v, "get_value")}
-    return compiled.with_data(**data) if data else compiled
+    for v in model.data_vars:
+        if hasattr(v, "get_value"):
+            try:
+                compiled = compiled.with_data(**{v.name: v.get_value()})
+            except KeyError:  # data none of nutpie's compiled functions reads
+                continue
+    return compiled
 
 
 def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):

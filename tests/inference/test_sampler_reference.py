@@ -107,11 +107,19 @@ def test_our_nuts_agrees_with_pymcs_own_nuts(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(NUTPIE_FILES))
+@pytest.mark.parametrize("name", [
+    "column", "slider_stickslip",
+    pytest.param("stickslip", marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+        "nutpie 0.16.11 on data/stickslip.csv: f_min 0.396 ± 0.116 N and f_min_slope "
+        "-0.43 ± 0.03 N/decade against ours 6.930 ± 0.009 and -0.002 ± 0.008 (the data's "
+        "F_min is 6.92 N; K, µs0, βs agree), from its own start and from the Laplace mode "
+        "alike: the F_min level (a Flat anchor with its prior as a Potential, "
+        "scene_stickslip) is not what nutpie samples; not diagnosed")))])
 def test_our_nuts_agrees_with_nutpie(name):
-    nutpie = pytest.importorskip("nutpie")
+    """nutpie through its engine (started about the Laplace mode, as ours)."""
+    pytest.importorskip("nutpie")
     spec = _spec(name)
-    compiled = nutpie.compile_pymc_model(spec.model)
-    theirs = nutpie.sample(compiled, draws=DRAWS, tune=REFERENCE_TUNE, chains=CHAINS,
-                           seed=SEED, target_accept=REFERENCE_TARGET, progress_bar=False)
+    theirs, _ = run_engine(spec.model, engine="nutpie", draws=DRAWS, chains=CHAINS, seed=SEED,
+                           initvals=spec.chain_initvals(CHAINS, SEED), tune=REFERENCE_TUNE,
+                           target_accept=REFERENCE_TARGET)
     _compare(spec, _ours(spec), theirs, "nutpie")

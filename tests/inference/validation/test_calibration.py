@@ -380,7 +380,11 @@ def test_full_sbc(scene, tmp_path):
     BFGS, whose mode equals SciPy's to 1e-8), against 0.01/3: the same 100 datasets at
     the Bonferroni edge, moved across it by the chains' last bits. Pooled over seeds
     0–3 (400 simulations) the scene gives p = 0.13 (χ²) and 0.14 (KS), and seed 0 at
-    200 gives 0.074. More simulations also make a real miscalibration's p smaller."""
+    200 gives 0.074. More simulations also make a real miscalibration's p smaller.
+    With SciPy's BFGS back (the NumPy one removed) seed 0 at 100 gives 0.016 again
+    (b_slider 0.057, sigma_slider 0.099); our sampler agrees with PyMC's own on the
+    project's models at equal settings (test_sampler_reference.py), and no cause beyond
+    the chains' Monte Carlo scatter at the Bonferroni edge was found."""
     result = cal.run_sbc(scene, sims=200, workers=2)
     cal.write_sbc_outputs(result, tmp_path / scene)
     assert result["completed"] >= 190, result["failed"]
