@@ -16,7 +16,9 @@ all, so that summaries, figures and comparisons do not care which engine ran
            correlations exceed :data:`DENSE_ABOVE`). The chains run one after
            another in this process: with PyMC's per-step overhead gone a
            worker process's ~3 s start-up costs more than any chain here.
-``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra).
+``nutpie`` nutpie's Rust NUTS on the Numba-compiled model (optional extra), started
+           about the Laplace mode; the compiled model is kept per PyMC model
+           and given its current data (``with_data``) at each fit.
 ``laplace`` Gaussian at the posterior mode in the unconstrained space,
            covariance the inverse Hessian (finite differences of the exact
            gradient); independent draws mapped back to the constrained space.
@@ -54,11 +56,11 @@ from pymc.initial_point import make_initial_point_fn
 from pymc.pytensorf import join_nonshared_inputs
 from pytensor.compile.sharedvalue import SharedVariable
 from pytensor.graph.replace import vectorize_graph
+from scipy.optimize import minimize
 
 from .engine_names import ENGINES
 from .errors import UsageError
-from .optimize import minimize_bfgs
-from .sampler import STAN_REGULARISER, nuts_chain
+from .sampler import STAN_REGULARISER, StepSizeSearchError, nuts_chain
 from .unconstrained import (
     logp_dlogp,
     ravel_point,
@@ -70,7 +72,8 @@ from .unconstrained import (
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
            "GRID_HALF_WIDTH",
            "WARM_TUNE", "TARGET_ACCEPT", "Laplace", "laplace_approximation", "GridQuadrature",
-           "grid_quadrature", "weighted_moments", "quiet_pymc"]
+           "grid_quadrature", "weighted_moments", "quiet_pymc", "STUCK_FRACTION",
+           "stuck_fraction", "restarting_chain"]
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
 GRID_MAX_DIM = 3
@@ -106,6 +109,9 @@ WARM_PRIOR_WEIGHT = 10
 #: βs's mirror point) the step size fell to 2e-4, every other draw at the tree-depth cap,
 #: min ESS 70 in 220 s; PyMC's pm.sample stepped 0.28.
 COLD_PRIOR_WEIGHT = 5
+#: A chain whose kept draws repeat the draw before them more often than this does not
+#: move, and is restarted (:func:`restarting_chain`).
+STUCK_FRACTION = 0.5
 
 
 class EngineUnavailable(Exception):
@@ -231,8 +237,12 @@ def _hessian(grad, x, scale):
 
 
 def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=None) -> Laplace:
-    """Mode of the posterior (BFGS on ``−logp``, :func:`.optimize.minimize_bfgs`) and the
-    inverse Hessian there.
+    """Mode of the posterior (SciPy's BFGS on ``−logp``) and the inverse Hessian there.
+
+    ``scipy.optimize`` costs 0.11–0.21 s of import in a fit process (measured after a
+    default fit's imports, loaded two-core machine); a NumPy BFGS written here to save
+    it needed more gradient evaluations (55/84/108 on Rosenbrock d = 2/5/10 against
+    SciPy's 39/60/83) and was replaced by SciPy's.
 
     Parameters
     ----------
@@ -268,7 +278,8 @@ def laplace_approximation(model, *, initvals=None, fn=None, max_iter=2000, x0=No
         return -float(lp), -np.asarray(g, float)
 
     with np.errstate(all="ignore"):
-        res = minimize_bfgs(neg, x0, gtol=1e-6, max_iter=max_iter)
+        res = minimize(neg, x0, jac=True, method="BFGS",
+                       options={"maxiter": max_iter, "gtol": 1e-6})
         x = res.x
         # BFGS's inverse-Hessian estimate gives each variable's scale for the step.
         scale = np.sqrt(np.clip(np.diag(np.atleast_2d(res.hess_inv)), 1e-16, None))
@@ -326,10 +337,13 @@ def _dataset(values: dict, sample_dims: tuple):
     """An ``xarray.Dataset`` of ``values`` in ArviZ's layout: the sample dimensions first
     (``chain``, ``draw``), then ``<name>_dim_<i>``, each with integer coordinates.
 
-    ``arviz_base.from_dict`` builds the same (a test compares them); importing
-    ``arviz_base`` costs ~0.27 s a process (its NumPyro module asks ``lazy_loader``
-    for JAX, whose absence is looked up through ``inspect.stack``), more than a
-    column fit's sampling.
+    ``arviz_base.from_dict`` builds the same
+    (``tests/inference/test_engines.py::test_trees_are_laid_out_as_arviz_lays_them_out``
+    compares them), but importing ``arviz_base`` after a default fit's imports cost
+    0.23–1.0 s (four runs on the loaded two-core machine; ``scipy.optimize`` 0.11–0.21 s
+    in the same runs): its NumPyro module asks ``lazy_loader`` for JAX, whose absence
+    is looked up through ``inspect.stack``, and that walk's ``inspect.getmodule`` grows
+    with every module a fit has loaded (cProfile: all but 0.03 s of the import).
     """
     variables, coords = {}, {}
     for name, value in values.items():
@@ -380,6 +394,53 @@ def _trusted(fn):
     return fn
 
 
+def stuck_fraction(X) -> float:
+    """Fraction of a chain's draws ``X (draws, d)`` equal to the draw before them.
+
+    A NUTS transition returns its start only when no point of its trajectory is
+    drawn instead; with Stan's biased progressive sampling that is rare (a few per
+    cent of transitions on this project's posteriors), except where every
+    trajectory diverges at the first step: the chain then never moves.
+    """
+    X = np.asarray(X)
+    if len(X) < 2:
+        return 0.0
+    return float(np.mean(np.all(X[1:] == X[:-1], axis=1)))
+
+
+def restarting_chain(f, starts, *, seed, chain, **options):
+    """One NUTS chain (:func:`.sampler.nuts_chain`), restarted from the next of ``starts``
+    when it does not move.
+
+    A chain is restarted when more than :data:`STUCK_FRACTION` of its kept draws
+    repeat the draw before them, or when its initial step-size search fails
+    (:class:`.sampler.StepSizeSearchError`). Seeds 1160 and 1170 of the gap study's
+    K_moves case had a ``shared`` chain at one point for all 500 draws (641
+    divergences): a start, drawn from the Laplace approximation, from which every
+    trajectory diverged at the tuned step size. The first attempt's generator is
+    ``default_rng([seed, chain, 0x4E75])`` (a chain that moves gives the draws it
+    always gave); attempt ``a`` appends ``a``. The last attempt is kept as it is (its
+    divergences and R-hat then fail the diagnostics).
+
+    Returns
+    -------
+    X, stats, info
+        As :func:`.sampler.nuts_chain`'s; ``info["restarts"]`` counts the restarts.
+    """
+    for attempt, x0 in enumerate(starts):
+        rng = np.random.default_rng([seed, chain, 0x4E75] + ([attempt] if attempt else []))
+        last = attempt + 1 == len(starts)
+        try:
+            X, stats, info = nuts_chain(f, x0, rng=rng, **options)
+        except StepSizeSearchError:
+            if last:
+                raise
+            continue
+        if last or stuck_fraction(X) <= STUCK_FRACTION:
+            return X, stats, {**info, "restarts": attempt}
+    raise ValueError("restarting_chain needs at least one start")
+
+
 def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
     target_accept = TARGET_ACCEPT if target_accept is None else target_accept
     t0 = time.perf_counter()
@@ -421,41 +482,87 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
     gradient = fn
-    X, stats = [], []
+    X, stats, restarts = [], [], []
     for chain, x0 in enumerate(starts):
-        # each chain its own generator: chain c's draws do not depend on how many run
-        chain_rng = np.random.default_rng([seed, chain, 0x4E75])
-        draws_c, stats_c, _ = nuts_chain(gradient, x0, draws=draws, tune=tune, rng=chain_rng,
-                                         inverse_mass=inverse_mass, prior_weight=prior_weight,
-                                         target_accept=target_accept,
-                                         shrink_target=shrink_target)
+        # a restart from the centre: the Laplace mode, or the chain's own start when cold
+        fallback = lap.mode if lap is not None and lap.converged else x0
+        draws_c, stats_c, info_c = restarting_chain(
+            gradient, [x0, fallback], seed=seed, chain=chain, draws=draws, tune=tune,
+            inverse_mass=inverse_mass, prior_weight=prior_weight,
+            target_accept=target_accept, shrink_target=shrink_target)
         X.append(draws_c)
         stats.append(stats_c)
+        restarts.append(info_c["restarts"])
     sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}
     tree = _tree_from_unconstrained(model, np.concatenate(X), chains, engine="nuts",
                                     sample_stats=sample_stats,
                                     attrs={"tuning_steps": tune})
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
             "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
-            "warm_start": bool(lap is not None and lap.converged)}
+            "warm_start": bool(lap is not None and lap.converged),
+            "restarted_chains": sum(r > 0 for r in restarts)}
     return tree, info
 
 
-def _nutpie(model, *, draws, tune, chains, seed, initvals):
+_NUTPIE_COMPILED = weakref.WeakKeyDictionary()
+
+
+def _nutpie_model(nutpie, model):
+    """nutpie's compiled model of ``model``, compiled once per model and given the model's
+    current data: ``compile_pymc_model`` (~10–17 s of Numba) for the first fit, then
+    ``with_data`` with the values of its ``pm.Data`` variables, so that a model whose
+    data were swapped by ``pm.set_data`` refits without compiling again."""
+    if model not in _NUTPIE_COMPILED:
+        _NUTPIE_COMPILED[model] = nutpie.compile_pymc_model(model)
+    compiled = _NUTPIE_COMPILED[model]
+    for v in model.data_vars:
+        if hasattr(v, "get_value"):
+            try:
+                compiled = compiled.with_data(**{v.name: v.get_value()})
+            except KeyError:  # data none of nutpie's compiled functions reads
+                continue
+    return compiled
+
+
+def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
+    """nutpie's NUTS, warm-started as ours is: the chains start jittered about the Laplace
+    mode (nutpie's ``init_mean``, in the unconstrained space); ``target_accept`` as for
+    ``nuts`` (default :data:`TARGET_ACCEPT`)."""
     try:
         # local: nutpie is an optional extra (pip install janssen[nutpie])
-        import nutpie  # noqa: F401
+        import nutpie
     except ImportError:
         raise EngineUnavailable("engine nutpie needs the optional package nutpie "
                                 "(pip install 'janssen[nutpie]')") from None
-    first = (initvals or [None])[0]
-    tree = pm.sample(draws=draws, tune=draws if tune is None else tune, chains=chains,
-                     random_seed=seed, nuts_sampler="nutpie", progressbar=False, model=model,
-                     initvals=first, compute_convergence_checks=False)
+    target_accept = TARGET_ACCEPT if target_accept is None else target_accept
+    t0 = time.perf_counter()
+    compiled = _nutpie_model(nutpie, model)
+    compile_s = time.perf_counter() - t0
+    layout = value_layout(model)
+    first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
+    try:
+        lap = laplace_approximation(model, x0=first, fn=fn)
+    except Exception:  # an optimiser failure only loses the warm start
+        lap = None
+    warm = lap is not None and lap.converged
+    # nutpie's unconstrained vector holds the value variables in the model's order, as
+    # value_layout does (checked by name: a mismatch would start nutpie elsewhere)
+    if warm and list(compiled.shapes)[:len(layout)] != [name for name, _, _ in layout]:
+        warm = False
+    tree = nutpie.sample(compiled, draws=draws, tune=draws if tune is None else tune,
+                         chains=chains, seed=seed, progress_bar=False, save_warmup=False,
+                         target_accept=target_accept,
+                         init_mean=lap.mode if warm else first)
+    stats = tree["sample_stats"].to_dataset()
+    if "maxdepth_reached" in stats and "reached_max_treedepth" not in stats:
+        # ArviZ's (and our) name of the statistic, so that the diagnostics read it
+        stats = stats.rename({"maxdepth_reached": "reached_max_treedepth"})
+        tree["sample_stats"] = xr.DataTree(stats)
     for name in ("warmup_posterior", "warmup_sample_stats"):
         if name in tree.children:
             del tree[name]
-    return tree, {}
+    return tree, {"compile_s": compile_s, "warm_start": warm,
+                  "laplace_s": time.perf_counter() - t0 - compile_s}
 
 
 def _laplace(model, *, draws, chains, seed, initvals, fn=None):
@@ -645,7 +752,8 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         space); the optimisers start from the first.
     **options
         Engine budgets: ``iterations`` and ``warm`` (advi), ``points_per_dim`` (grid),
-        ``target_accept`` (nuts; default :data:`TARGET_ACCEPT`), ``fn`` (nuts and laplace: a
+        ``target_accept`` (nuts and nutpie; default :data:`TARGET_ACCEPT`), ``fn`` (nuts,
+        nutpie's Laplace warm start and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
         :func:`.reuse.compiled_spec` gives; other engines ignore it).
 
@@ -673,7 +781,7 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                initvals=initvals, **options)
         elif engine == "nutpie":
             tree, info = _nutpie(model, draws=draws, tune=tune, chains=chains, seed=seed,
-                                 initvals=initvals)
+                                 initvals=initvals, **options)
         elif engine == "laplace":
             tree, info = _laplace(model, draws=draws, chains=chains, seed=seed,
                                   initvals=initvals, fn=options.get("fn"))

@@ -99,6 +99,35 @@ def test_nutpie_recovers_the_truth(tripod, reference):
         assert abs(mean - truth) < 3 * sd, f"nutpie: {name} truth {truth}, mean {mean} ± {sd}"
 
 
+@pytest.mark.slow
+def test_nutpie_takes_the_warm_start_the_target_and_reuses_its_compiled_model():
+    """One compile per model (~10–17 s of Numba): a refit after ``pm.set_data`` takes
+    the compiled model with the new data (``with_data``) and its posterior follows
+    them; the chains start about the Laplace mode, and ``target_accept`` reaches
+    nutpie (its mean acceptance rises with it)."""
+    pytest.importorskip("nutpie")
+    import pymc as pm
+
+    rng = np.random.default_rng(0)
+    with pm.Model() as model:
+        y = pm.Data("y", rng.normal(1.0, 1.0, 50))
+        mu = pm.Normal("mu", 0.0, 10.0)
+        pm.Normal("obs", mu, 1.0, observed=y, shape=y.shape)
+    first, info = run_engine(model, engine="nutpie", draws=500, chains=2, seed=1,
+                             target_accept=0.6)
+    assert info["warm_start"], info
+    with model:
+        pm.set_data({"y": rng.normal(-3.0, 1.0, 50)})
+    second, info2 = run_engine(model, engine="nutpie", draws=500, chains=2, seed=1,
+                               target_accept=0.95)
+    assert info2["compile_s"] < 0.2 * info["compile_s"], (info["compile_s"], info2["compile_s"])
+    m1, m2 = float(first["posterior"]["mu"].mean()), float(second["posterior"]["mu"].mean())
+    assert abs(m1 - 1.0) < 0.5 and abs(m2 + 3.0) < 0.5, (m1, m2)
+    acc = [float(t["sample_stats"]["mean_tree_accept"].mean()) for t in (first, second)]
+    assert acc[0] < 0.8 < acc[1], f"mean acceptance {acc} for targets 0.6 and 0.95"
+    assert "reached_max_treedepth" in second["sample_stats"]
+
+
 def test_nutpie_missing_is_a_one_line_usage_message(tripod, monkeypatch):
     monkeypatch.setitem(sys.modules, "nutpie", None)  # import nutpie -> ImportError
     with pytest.raises(EngineUnavailable, match=r"pip install 'janssen\[nutpie\]'"):
@@ -236,3 +265,42 @@ def test_trees_are_laid_out_as_arviz_lays_them_out():
         for name in expected.data_vars:
             assert got[name].dims == expected[name].dims, (group, name, got[name].dims)
         xr.testing.assert_identical(got.drop_attrs(), expected.drop_attrs())
+
+
+def _isolated_start_target(x):
+    """A unit Gaussian on |x| < 10, and x = 20 a lone point of finite density: every
+    trajectory from there lands where the density is zero (a divergence), so a chain
+    started at 20 returns 20 at every transition, as the gap study's stuck chain did."""
+    if x[0] == 20.0 or abs(x[0]) < 10.0:
+        return -0.5 * float(x[0]) ** 2, -np.asarray(x, float)
+    return -np.inf, np.zeros(1)
+
+
+def test_a_chain_stuck_at_its_start_is_restarted_from_the_next():
+    from janssen.inference.engines import STUCK_FRACTION, restarting_chain, stuck_fraction
+    from janssen.inference.sampler import nuts_chain
+
+    kw = dict(draws=200, tune=100, inverse_mass=np.ones(1))
+    # the construction sticks: the plain chain never leaves x = 20
+    X, stats, _ = nuts_chain(_isolated_start_target, np.array([20.0]),
+                             rng=np.random.default_rng([0, 0, 0x4E75]), **kw)
+    assert stuck_fraction(X) > STUCK_FRACTION and np.all(X == 20.0), \
+        f"the constructed start did not stick (stuck fraction {stuck_fraction(X):.2f})"
+    X, stats, info = restarting_chain(_isolated_start_target,
+                                      [np.array([20.0]), np.array([0.0])], seed=0, chain=0, **kw)
+    assert info["restarts"] == 1, info
+    assert stuck_fraction(X) < 0.2 and np.all(np.abs(X) < 10), \
+        f"after the restart: stuck fraction {stuck_fraction(X):.2f}, draws {X.min()}–{X.max()}"
+    assert abs(X.mean()) < 0.4 and 0.7 < X.std() < 1.3, (X.mean(), X.std())
+
+
+def test_a_chain_that_moves_keeps_the_draws_it_always_gave():
+    from janssen.inference.engines import restarting_chain
+    from janssen.inference.sampler import nuts_chain
+
+    kw = dict(draws=100, tune=50, inverse_mass=np.ones(1))
+    X, _, info = restarting_chain(_isolated_start_target, [np.array([1.0]), np.array([0.0])],
+                                  seed=4, chain=1, **kw)
+    plain, _, _ = nuts_chain(_isolated_start_target, np.array([1.0]),
+                             rng=np.random.default_rng([4, 1, 0x4E75]), **kw)
+    assert info["restarts"] == 0 and np.array_equal(X, plain)
