@@ -51,7 +51,7 @@ D=data/designs
 #      βs(RH) = 0.016 + 0.0004·(RH − 40) (0.012 to 0.024; an assumption, see data/README.md).
 "$JANSSEN" simulate stickslip --design $D/stickslip_humidity.csv \
     --set K=1.08 --set mu_s0=0.125 --set beta_s=0.016 --set c_rh_beta_s=0.0004 \
-    --set c_rh=0 --set f_min=6.92 --set f_min_slope=0 --set sigma_f_min=0.03 \
+    --set c_rh_s=0 --set f_min=6.92 --set f_min_slope=0 --set sigma_f_min=0.03 \
     --noise 0.01 --seed 10 -o "$OUT/stickslip_humidity.csv"
 
 # (d'') Stick-slip rows, rows within 1-3 % of the transition V_c = 4.39 µm/s on both

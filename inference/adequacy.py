@@ -72,7 +72,7 @@ import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic
 from janssen.models.model_builder import varies
 from janssen.models.scenes import previous_cycle, slider_stick_times
-from janssen.models.stick import continued_rows, slider_log_strength
+from janssen.models.stick import log_strength, slider_log_strength
 
 from .kolmogorov import ks_uniform
 
@@ -200,17 +200,18 @@ def _stickslip_block(f, value, constants):
     # the fitted F_min level (models.scene_stickslip), not the rows' observed F_min
     fmin = value("f_min")[:, None] + value("f_min_slope", 0.0)[:, None] * np.log10(
         v / constants.v_ref_um_s)
-    p_s0, q_s = np.broadcast_arrays(p_s0, q_s)
-    shape = (p_s0.shape[0], len(f))
-    # The likelihood's F_max (models.scene_stickslip): the stick time continued through
-    # the transition, so that a draw that puts a row past it predicts the row as the
-    # likelihood does, rather than not at all (which made every check but the PIT's
-    # inapplicable, "residuals not finite", and the verdict silent on those rows)
-    t, _, _ = continued_rows(np.broadcast_to(v, shape), np.broadcast_to(fmin, shape),
-                             np.broadcast_to(f["height_m"].to_numpy(), shape),
-                             np.broadcast_to(p_s0, shape),
-                             np.broadcast_to(np.maximum(q_s, 0.0), shape), constants)
-    loc = np.log(fmin + constants.stiffness_N_m * v * 1e-6 * t)
+    # The likelihood's centre (models.scene_stickslip.column_stickslip): the log strength
+    # at the stick time the observed F_max gives from the draw's level, t = (F_max −
+    # F_min(V))/(kV). y ↦ ε = y − loc is monotone on the slip branch, so the Normal CDF
+    # here is the model's CDF of log F_max up to the truncation at the threshold of
+    # sticking; a draw that puts the level at or above a row's F_max cannot predict it
+    # (NaN: zero weight). The weights 1/p(y | θ) leave out the Jacobian, as the slider's.
+    fmax = f["force_max_N"].to_numpy()
+    rise = fmax - fmin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(rise > 0, rise, np.nan) / (constants.stiffness_N_m * v * 1e-6)
+        loc = log_strength(t, height_m=f["height_m"].to_numpy(), p_s0=p_s0,
+                           q_s=np.maximum(q_s, 0.0), constants=constants)
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False

@@ -31,8 +31,9 @@ velocity and humidity terms vanish), ``height_mm`` = 77 mm for stick-slip
 A design column that makes a parameter matter requires that parameter:
 ``velocity_um_s`` needs ``b`` (column) and ``b_slider`` (slider),
 ``rh_pct`` needs ``c_rh`` (column) and ``c_rh_slider`` (slider). In the
-stick-slip scene a humidity slope is optional: when ``c_rh`` is given and the
-design has ``rh_pct``, it acts on ``µs0`` as ``µs0 + c_rh·(RH − RH_ref)``;
+stick-slip scene a humidity slope is optional: when ``c_rh_s`` (the model's
+name; ``c_rh`` is the dynamic law's slope and is refused here) is given and the
+design has ``rh_pct``, it acts on ``µs0`` as ``µs0 + c_rh_s·(RH − RH_ref)``;
 otherwise ``mu_s0`` is µs(1 s) at the design's humidity; ``c_rh_beta_s`` acts
 on βs the same way. F_min: ``--set f_min`` (and ``f_min_slope`` [N per decade],
 ``sigma_f_min`` [N]) gives the level ``F_min(V) = f_min + f_min_slope·log10(V/V_ref)``
@@ -44,24 +45,27 @@ row's F_min exactly and copies it.
 Noise (``noise_rel`` = REL, one standard normal draw ``z`` per row and
 observed column from ``numpy.random.default_rng(seed)``):
 
-- forces (``force_N``, ``force_max_N``): multiplicative log-normal,
-  ``x·exp(REL·z)``;
-- slider stick-slip: the strength, not ``F_max``: each row's ``F_N µs(t)`` is
-  multiplied by ``exp(REL·z)`` before its root is solved (the cycle-to-cycle
-  strength scatter of the slider's likelihood,
-  :func:`janssen.models.scene_stickslip.slider_stickslip`); ``force_max_N`` and
-  ``t_stick_s`` are that root's, so ``t = (F_max − F_min)/(kV)`` exactly, and a
-  row whose strength never catches its load is steady;
+- forces (``force_N``): multiplicative log-normal, ``x·exp(REL·z)``;
+- stick-slip, column and slider: the strength, not ``F_max``: each row's
+  strength (the column's ``S(t) = F₊₁(H; K µs(t))``, the slider's ``F_N µs(t)``)
+  is multiplied by ``exp(REL·z)`` before its root is solved (the cycle-to-cycle
+  strength scatter of the likelihoods,
+  :func:`janssen.models.scene_stickslip.column_stickslip` and ``slider_stickslip``);
+  ``force_max_N`` is that root's, and a row whose strength never catches its load
+  is steady (near the transition a row of either side can stick or slide: the
+  regime is drawn, not decided by the design);
 - ``mu`` and ``tilt_deg``: additive normal with sd ``REL·x`` (relative on µ, as
   the slider's likelihood is);
 - ``force_min_N`` of the F_min level: additive normal with sd ``sigma_f_min``
   [N] when it is set (even with ``--noise 0``: it is the model's own noise
   parameter), else ``REL·F_min``;
-- ``t_stick_s`` follows the noisy ``force_max_N`` through the loading law,
-  ``t = (F_max − F_min)/(k V)``, as a stick time read off a force record
-  would (with ``--noise 0`` it is the forward root of g). With a noise large
-  against ``F_max − F_min`` a row can get ``F_max ≤ F_min``; it is written as
-  drawn and the summary line on stderr counts such rows.
+- ``t_stick_s`` of the column is read off the written forces through the
+  loading law, ``t = (F_max − F_min)/(k V)``, as a stick time read off a force
+  record would (the root itself where F_min is not noised); the column's
+  ``z`` of the strength are drawn first, then those of ``force_min_N``, from
+  one stream. With an F_min noise large against ``F_max − F_min`` a row can
+  get ``F_max ≤ F_min``; it is written as drawn and the summary line on
+  stderr counts such rows.
 
 Stick-slip rows where the column slides steadily (no root of g, above the
 transition) get an empty ``force_max_N`` and ``t_stick_s`` and
@@ -106,7 +110,7 @@ __all__ = [
 SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
 
 #: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
-PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
+PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_s", "c_rh_beta_s",
               "f_min", "f_min_slope", "sigma_f_min",
               "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static", "mu_s0_slider",
               "beta_s_slider")
@@ -280,8 +284,14 @@ def _force_min_level(design, params, velocity, constants):
     return level, True
 
 
-def _stickslip(design, params, constants):
+def _stickslip(design, params, constants, log_strength_scatter=None):
+    """A column that sticks and slips: ``t_stick`` the root of ``S(t) e^ε − F_min − kVt``
+    (eqs. 2–3), ``ε`` the rows' ``log_strength_scatter`` (0 when None); a row whose
+    strength never catches its load is steady."""
     _require(params, ["K", "mu_s0", "beta_s"], "stickslip")
+    if "c_rh" in params:
+        raise UsageError("the stickslip scene's humidity slope of mu_s0 is c_rh_s (the "
+                         "model's name; c_rh is the dynamic law's): use --set c_rh_s=...")
     if params["beta_s"] < 0:
         raise UsageError(f"beta_s must be non-negative (aging strengthens), got {params['beta_s']}")
     velocity = _numbers(design, "velocity_um_s", rule="positive")
@@ -291,7 +301,8 @@ def _stickslip(design, params, constants):
     beta_s = np.full(len(design), params["beta_s"])
     if "rh_pct" in design.columns:
         rh = _numbers(design, "rh_pct", rule="rh")  # checked and copied even if not used
-        mu_s0 = humidity_law(rh, value=mu_s0, c_rh=params.get("c_rh", 0.0), constants=constants)
+        mu_s0 = humidity_law(rh, value=mu_s0, c_rh=params.get("c_rh_s", 0.0),
+                             constants=constants)
         beta_s = humidity_law(rh, value=beta_s, c_rh=params.get("c_rh_beta_s", 0.0),
                               constants=constants)
     _check_positive_mu(design, mu_s0, "mu_s0")
@@ -301,10 +312,15 @@ def _stickslip(design, params, constants):
         raise InputError(f"beta_s = {beta_s[bad[0]]:.4g} at this humidity is negative "
                          "(aging strengthens) with these parameters", file=file, row=row)
     K = params["K"]
-    sol = solve_stick_time(velocity_um_s=velocity, force_min_N=force_min, height_m=height_m,
-                           p_s0=K * mu_s0, q_s=K * beta_s, constants=constants)
+    # S(t) e^ε = F_min + kVt has the roots of S(t) = e^(−ε) F_min + k (e^(−ε) V) t: the
+    # scattered strength is the solver's column law with the load scaled by e^(−ε)
+    shrink = np.exp(-log_strength_scatter) if log_strength_scatter is not None else 1.0
+    sol = solve_stick_time(velocity_um_s=velocity * shrink, force_min_N=force_min * shrink,
+                           height_m=height_m, p_s0=K * mu_s0, q_s=K * beta_s,
+                           constants=constants)
+    force_max = force_min + constants.stiffness_N_m * velocity * 1e-6 * sol.t_stick_s
     regime = np.array([REGIME_NAMES[Regime(r)] for r in sol.regime], dtype=object)
-    observed = {"force_max_N": sol.force_max_N, "t_stick_s": sol.t_stick_s, "regime": regime}
+    observed = {"force_max_N": force_max, "t_stick_s": sol.t_stick_s, "regime": regime}
     if fitted_level:  # the level's observation, on the rows that slip (DESIGN.md §3)
         observed = {"force_min_N": np.where(sol.regime == Regime.STICK_SLIP, force_min,
                                             np.nan), **observed}
@@ -434,24 +450,30 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
             raise InputError(f"the design already has {name!r}, an output of the {scene} scene",
                              file=design.attrs.get("file"), column=name)
 
-    if scene == "slider_stickslip":
-        # its noise is the strength's, drawn before the root is solved (module docstring)
-        scatter = float(noise_rel) * np.random.default_rng(int(seed)).standard_normal(
-            len(design)) if noise_rel > 0 else None
-        observed = _slider_stickslip(design, params, constants, log_strength_scatter=scatter)
+    rng = np.random.default_rng(int(seed))
+    if scene in ("stickslip", "slider_stickslip"):
+        # their noise is the strength's, drawn before the root is solved (module docstring)
+        scatter = float(noise_rel) * rng.standard_normal(len(design)) if noise_rel > 0 \
+            else None
+        observed = _FORWARD[scene](design, params, constants, log_strength_scatter=scatter)
     else:
         observed = _FORWARD[scene](design, params, constants)
     absolute = {"force_min_N": params["sigma_f_min"]} if (
         "force_min_N" in observed and "sigma_f_min" in params) else {}
     if absolute and not params["sigma_f_min"] >= 0:
         raise UsageError(f"sigma_f_min must be >= 0, got {params['sigma_f_min']}")
-    if scene != "slider_stickslip" and (noise_rel > 0 or any(absolute.values())):
+    if scene == "stickslip" and "force_min_N" in observed and (noise_rel > 0
+                                                               or any(absolute.values())):
+        # the F_min level's observation, from the same stream after the scatter
+        level = observed["force_min_N"]
+        sd = absolute.get("force_min_N", float(noise_rel) * np.abs(level))
+        observed["force_min_N"] = level + sd * rng.standard_normal(len(level))
+        # the stick time read off the written forces (the root itself with sigma_f_min 0)
+        load_rate = constants.stiffness_N_m * _numbers(design, "velocity_um_s") * 1e-6
+        observed["t_stick_s"] = (observed["force_max_N"] - observed["force_min_N"]) / load_rate
+    elif scene not in ("stickslip", "slider_stickslip") and (noise_rel > 0
+                                                             or any(absolute.values())):
         _add_noise(observed, float(noise_rel), int(seed), absolute)
-        if scene == "stickslip":  # the stick times of the observed forces
-            load_rate = constants.stiffness_N_m * _numbers(design, "velocity_um_s") * 1e-6
-            start = observed["force_min_N"] if "force_min_N" in observed else \
-                _numbers(design, "force_min_N")
-            observed["t_stick_s"] = (observed["force_max_N"] - start) / load_rate
     result = design.reset_index(drop=True)
     for name, values in observed.items():
         result[name] = values
@@ -547,5 +569,5 @@ def _used_parameters(scene, design, params) -> set:
     if scene == "stickslip":
         level = set() if "force_min_N" in cols else {"f_min", "f_min_slope", "sigma_f_min"}
         return {"K", "mu_s0", "beta_s"} | level | (
-            {"c_rh", "c_rh_beta_s"} if "rh_pct" in cols else set())
+            {"c_rh_s", "c_rh_beta_s"} if "rh_pct" in cols else set())
     return {"mu_s_static"} | ({"K"} if "height_mm" in cols else set())

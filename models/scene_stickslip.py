@@ -32,24 +32,30 @@ rows do and ``βs`` is held (two velocities: at one velocity a change of βs wit
 RH cannot be told from one of µs0). Both enter as products with K (``q_rh_s``,
 ``q_rh_beta_s``), as ``µs0`` and ``βs`` do.
 
-Likelihood of the column rows:
+Likelihood of the column rows: one generative model, the one ``janssen simulate
+stickslip --noise σ`` draws. Each row's strength is scattered, ``S(t) e^ε`` with ``ε
+~ Normal(0, σ)`` (``sigma_stickslip``, or per row the stated relative sd
+``force_max_sd_N / F_max``); the loading ``F_min(V) + kVt`` from the level slips at
+the larger root of ``S(t) e^ε − F_min(V) − kVt``; a row whose strength never catches
+its load slides steadily. So:
 
-- stick-slip rows: ``log F_max ~ Normal(log(F_min(V) + kV t_stick), σ)`` with
-  ``t_stick`` from :func:`.stick_ops.continued_stick_time_tensor` at the level;
+- stick-slip rows: given the level, ``t = (F_max − F_min(V))/(kV)`` and ``ε = log
+  F_max − log S(t)`` are explicit: ``log F_max ~ Normal(log S(t), σ)`` times the
+  change of variables ``dε/d log F_max = 1 − α_D F_max/(F_max − F_min)``
+  (:func:`.stick.column_log_jacobian`; ``α_D = d ln S/d ln t``), and no root is solved;
 - their ``F_min``: ``Normal(F_min(V), sigma_f_min)``;
-- steady rows: ``log Φ(−max_t g / s)``, the probability that the strength never
-  catches the load, with the documented scale ``s = σ · F_min(V)``: the strength's
-  relative scatter ``σ`` (the one the ``F_max`` rows carry: ``sigma_stickslip`` or,
-  with ``force_max_sd_N``, the median relative sd of the stick-slip rows) on the
-  peak strength ``S* = S(t_peak)``, taken as ``F_min(V)`` (``S*`` exceeds it by
-  ``kV t_peak + max g``, a few per cent where the term matters, near the
-  transition; and the level's graph is far cheaper to differentiate than
-  ``t_peak``'s). The F_min noise ``sigma_f_min`` is left out of ``s`` on purpose:
-  the term is a smooth classifier of the row at the *level* (the model, like
-  ``janssen simulate``, decides a row's regime there, and the F_max of a stick-slip
-  row too), so the F_min scatter does not make a row stick or slide, and a scale
-  that grew with it would let the steady rows inform ``sigma_f_min`` through a
-  mechanism the data were not made by.
+- steady rows: ``log Φ(ε_min / σ)``, the probability that the scatter stays below the
+  threshold of sticking ``ε_min = min_t [log(F_min(V) + kVt) − log S(t)]``
+  (:func:`.stick_ops.strength_margin_tensor`).
+
+The stick-slip rows' density integrates to ``1 − Φ(ε_min/σ)``: the two parts are one
+distribution over (regime, F_max) (``tests/models/test_column_stickslip.py`` checks it
+against ``simulate``'s draws). The F_min noise ``sigma_f_min`` is the observation's, not
+the loading's: the loading starts from the level, in the model as in ``simulate``.
+(Before, the steady rows had ``Φ(−max g/(σ F_min))``, the ``F_max`` noise read as a
+strength scatter, while ``simulate`` decided each row's regime at ``ε = 0``: a term
+without a generative counterpart, ``log Φ ≈ −0.3`` to ``−0.6`` per steady row at the
+truth, that pulled V_c down.)
 
 Slider on a spring (strength ``F_N µs(t)``, each file's ``k`` and ``F_N``). Here
 each row keeps its own ``F_min`` as the start of its loading
@@ -82,7 +88,14 @@ from .friction import (
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
 from .priors import prior_for
-from .stick import slider_log_jacobian, slider_log_strength, slider_peak_gap
+from .stick import (
+    JACOBIAN_FLOOR,
+    column_log_jacobian,
+    log_strength,
+    slider_log_jacobian,
+    slider_log_strength,
+    slider_peak_gap,
+)
 
 __all__ = ["MIN_AR_CYCLES", "DEFAULT_HEIGHT_M", "stick_slip_mask", "known_force_min",
            "force_min_anchor_velocity", "stickslip_held", "slider_stickslip_held",
@@ -181,7 +194,33 @@ def stickslip_initial(frame, constants) -> dict:
     residual = fmin - level - slope * d
     init.update(f_min=level, f_min_slope=slope,
                 sigma_f_min=max(float(np.std(residual)), 1e-3 * abs(level)))
+    if "q_s" in init:
+        init["q_s"] = _on_the_slip_branch(init, f, h, level + slope * d, c)
     return init
+
+
+#: Smallest change of variables ``dε/d log F_max`` a start leaves any stick-slip row.
+START_MIN_JACOBIAN = 0.05
+
+
+def _on_the_slip_branch(init, f, h, start_level, constants):
+    """The start of ``K·βs``, halved until every row is on its slip branch at the
+    start level with ``dε/d log F_max ≥`` :data:`START_MIN_JACOBIAN`
+    (:func:`~.stick.column_log_jacobian`; rows near the transition, ``F_max`` a few
+    per cent above ``F_min``, are the ones a regression's slope can put off it)."""
+    fmax = f["force_max_N"].to_numpy(float)
+    rise = fmax - start_level
+    if not np.all(rise > 0):  # the level's start is moved by the fit; nothing to bound
+        return init["q_s"]
+    t = rise / (constants.stiffness_N_m * f["velocity_um_s"].to_numpy(float) * 1e-6)
+    q = init["q_s"]
+    for _ in range(40):
+        log_j = column_log_jacobian(t, fmax / rise, height_m=np.asarray(h, float),
+                                    p_s0=init["p_s0"], q_s=q, constants=constants)
+        if np.min(log_j) >= math.log(START_MIN_JACOBIAN):
+            break
+        q *= 0.5
+    return float(q)
 
 
 def slider_stickslip_initial(frame) -> dict:
@@ -275,13 +314,29 @@ def _aging_products(builder, frame, held, constants):
 
 
 def column_stickslip(builder, frame, held, constants, observed):
-    """Likelihood of the column stick-slip rows of ``frame`` (see the module docstring)."""
+    """Likelihood of the column stick-slip rows of ``frame`` (see the module docstring).
+
+    One generative model, the one ``janssen simulate stickslip --noise`` draws: each
+    row's strength is ``S(t) e^ε``, ``ε ~ Normal(0, σ)``, and the loading ``F_min(V) +
+    kVt`` from the fitted level slips where it reaches it (the larger root of ``g``,
+    eqs. 2–3); a row whose strength never catches its load (``ε < ε_min``) slides
+    steadily. Given the level, a stick-slip row's ``F_max`` fixes its stick time ``t =
+    (F_max − F_min(V))/(kV)`` and its ``ε = log F_max − log S(t)``, so ``log F_max ~
+    Normal(log S(t), σ)`` times the change of variables ``dε/d log F_max``
+    (:func:`~.stick.column_log_jacobian`, a ``pm.Potential`` ``stickslip_jacobian``):
+    no root is solved. A row whose ``F_max`` is not above the level has density 0
+    (−∞, never a NaN); at a row's tangency (``J → 0``) the log Jacobian is continued
+    below :data:`~.stick.JACOBIAN_FLOOR` (a smooth wall in place of a cliff). A steady
+    row adds ``log Φ(ε_min/σ)``, the
+    probability that ``ε`` stays below its threshold of sticking
+    (:func:`~.stick_ops.strength_margin_tensor`).
+    """
     # PyMC, PyTensor and the Ops (which import PyTensor) at model build only: janssen
     # check imports this module and builds none (pymc +1 s, pytensor.tensor +0.2 s)
     import pymc as pm
     import pytensor.tensor as pt
 
-    from .stick_ops import continued_stick_time_tensor, peak_gap_tensor
+    from .stick_ops import strength_margin_tensor
 
     c, f = constants, frame
     h = f["height_mm"].to_numpy() * 1e-3 if "height_mm" in f else np.full(len(f),
@@ -302,17 +357,23 @@ def column_stickslip(builder, frame, held, constants, observed):
     if stick.any():
         rows = pm.Data("rows_stickslip", np.flatnonzero(stick))
         level_rows = _take(level, rows)
-        t, _ = continued_stick_time_tensor(
-            velocity_um_s=_take(v, rows), force_min_N=level_rows, height_m=_take(h, rows),
-            p_s0=_take(p_s0, rows), q_s=_take(q_s, rows), constants=c)
-        fmax = level_rows + _take(load_rate, rows) * t
         obs = f["force_max_N"].to_numpy()[stick]
+        # The observations as data (of no fixed length, as the rows): a fresh build is
+        # then the compiled model's graph exactly, and samples what it samples
+        fmax = _data_or_constant("force_max_stickslip", obs)
+        rise = fmax - level_rows
+        loads = rise > 0
+        safe_rise = pt.switch(loads, rise, 1.0)  # no log of t ≤ 0 on the −∞ branch
+        t = safe_rise / _take(load_rate, rows)
+        strength_at = dict(height_m=_take(h, rows), p_s0=_take(p_s0, rows),
+                           q_s=_take(q_s, rows), constants=c)
         s = _data_or_constant("rel_sd_stickslip", f["force_max_sd_N"].to_numpy()[stick] / obs) \
             if sigma is None else sigma
-        # The observations as data too (of no fixed length, as the rows): a fresh build
-        # is then the compiled model's graph exactly, and samples what it samples
-        pm.Normal("obs_stickslip", mu=pt.log(fmax), sigma=s, shape=rows.shape,
-                  observed=_data_or_constant("log_force_max", np.log(obs)))
+        pm.Normal("obs_stickslip", mu=log_strength(t, **strength_at), sigma=s,
+                  shape=rows.shape, observed=_data_or_constant("log_force_max", np.log(obs)))
+        jacobian = column_log_jacobian(t, fmax / safe_rise, floor=JACOBIAN_FLOOR,
+                                       **strength_at)
+        pm.Potential("stickslip_jacobian", pt.switch(loads, jacobian, -np.inf).sum())
         # The paper's inversion of each row's F_max, data and not a constant of the graph
         # (pm.Data): models of one design with other observations are then one compiled
         # model (inference/reuse.py swaps the data in).
@@ -327,15 +388,16 @@ def column_stickslip(builder, frame, held, constants, observed):
             observed["obs_force_min"] = f[stick]
     if (~stick).any():
         rows = pm.Data("rows_steady", np.flatnonzero(~stick))
-        level_rows = _take(level, rows)
-        gap = peak_gap_tensor(velocity_um_s=_take(v, rows), force_min_N=level_rows,
-                              height_m=_take(h, rows), p_s0=_take(p_s0, rows),
-                              q_s=_take(q_s, rows), constants=c)
+        # ε_min ≤ the log of F_min(V)/S(t → 0): finite for a positive level; a draw
+        # with the level at or below 0 (outside its prior's support) gets the guard's
+        eps_min = strength_margin_tensor(
+            velocity_um_s=_take(v, rows), force_min_N=pt.maximum(_take(level, rows), 1e-12),
+            height_m=_take(h, rows), p_s0=_take(p_s0, rows),
+            q_s=pt.maximum(_take(q_s, rows), 0.0), constants=c)
         # The strength's relative scatter: σ, or the stick-slip rows' stated one.
         rel = sigma if sigma is not None else _data_or_constant("rel_sd_steady", float(
             np.median(f["force_max_sd_N"].to_numpy()[stick] / f["force_max_N"].to_numpy()[stick])))
-        scale = rel * level_rows
-        pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), -gap / scale).sum())
+        pm.Potential("steady_rows", pm.logcdf(pm.Normal.dist(0.0, 1.0), eps_min / rel).sum())
         observed["steady_rows"] = f[~stick].assign(height_m=h[~stick])
 
 

@@ -62,8 +62,9 @@ import numpy as np
 
 from .backend import namespace
 from .constants import PAPER, Constants
-from .friction import mu_static_aged
-from .janssen import log_janssen_force
+from .friction import aging_exponent_of_product, mu_static_aged
+from .janssen import janssen_argument, log_janssen_force
+from .special import dlog_exprel
 from .stick_loops import loops
 
 __all__ = [
@@ -100,6 +101,11 @@ __all__ = [
     "peak_gap_rows",
     "continued_by_regime",
     "slider_continued_rows",
+    "log_strength",
+    "column_log_jacobian",
+    "JACOBIAN_FLOOR",
+    "margin_rows",
+    "solve_strength_margin",
 ]
 
 #: Longest stick time the solver looks for [s] (~30 000 years).
@@ -130,6 +136,9 @@ PEAK_END_FACTOR = 10.0
 #: own continuation (``exp(−FAR_EXCESS²) ≈ 1.6e-28`` below rounding): the fused loop
 #: (:func:`continued_rows`) then skips the search for the peak.
 FAR_EXCESS = 8.0
+#: ``dε/d log F_max`` below which the column likelihood continues ``log J`` by its Taylor
+#: expansion (:func:`column_log_jacobian`): the wall at a cycle's tangency made smooth.
+JACOBIAN_FLOOR = 1e-2
 #: Use the compiled loops (:mod:`.stick_loops`); False runs the same loops interpreted.
 FAST_SOLVERS = True
 
@@ -357,6 +366,129 @@ def solve_peak_gap(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
         gap = stick_gap(t_peak, velocity_um_s=v, force_min_N=fmin, height_m=h,
                         p_s0=p0, q_s=q, constants=constants)
     return t_peak, gap
+
+
+# ---------------------------------------------------------------------------
+# the column's strength scatter: S(t) e^ε, ε ~ Normal(0, σ) per cycle
+# ---------------------------------------------------------------------------
+
+
+def log_strength(t_s, *, height_m, p_s0, q_s, constants: Constants = PAPER):
+    """``log S(t)``, the log strength of a column stuck ``t`` seconds (eq. 1 with
+    ``K µs(t) = p_s0 + q_s log10 t``): the centre of its strength scatter."""
+    xp = namespace(t_s, height_m, p_s0, q_s)
+    return log_janssen_force(height_m, p=p_s0 + q_s * xp.log10(t_s), direction=1,
+                             constants=constants)
+
+
+def column_log_jacobian(t_s, force_ratio, *, height_m, p_s0, q_s,
+                        constants: Constants = PAPER, floor=0.0):
+    """``log(dε / d log F_max)`` of a column's cycle: the strength scatter's change of variables.
+
+    A cycle's strength is ``S(t) e^ε`` and it slips where the load ``F_min + kVt``
+    reaches it (the larger root of ``g``, eqs. 2–3). Given ``F_max`` and the loading's
+    start ``F_min``, ``t = (F_max − F_min)/(kV)`` and ``ε = log F_max − log S(t)`` are
+    explicit, and the density of ``log F_max`` is that of ``ε`` times::
+
+        J = dε/dlog F_max = 1 − α_D(t) · F_max / (F_max − F_min),
+        α_D(t) = d ln S / d ln t = α · D(x),  α = 2 log10(e) H q_s / R,
+
+    ``D = d log exprel/dx`` at ``x = 2 H (p_s0 + q_s log10 t)/R`` (``α_D → α``, the
+    tall-column exponent, for ``x ≫ 1``). ``J > 0`` exactly where the load crosses the
+    strength from below at ``t`` (the slip root); elsewhere no cycle slips at that
+    ``F_max`` and the density is 0. (``J`` is 0.87, 0.72 and 0.17 at 5 nm/s, 1 µm/s and
+    4.3 µm/s for the bundled parameters; a cycle at its tangency has ``J → 0``.)
+
+    With ``floor = 0`` this is ``log J``, −∞ where ``J ≤ 0``. With ``floor = J₀ > 0``
+    (:data:`JACOBIAN_FLOOR` in the likelihood) ``log J`` is continued below ``J₀`` by
+    its second-order Taylor expansion at ``J₀``, ``log J₀ + u − u²/2`` with ``u = (J −
+    J₀)/J₀``: finite, C², and falling quadratically past the slip branch. The exact
+    density vanishes linearly at ``J = 0``, a wall in the parameters wherever an
+    observed ``F_max`` is near its tangency; a leapfrog step across it met ``−∞`` (68
+    divergences in 2000 draws, at target acceptance 0.95, on a simulated transition
+    file whose 4.25 µm/s row has
+    ``J ≈ 0.04``). The continuation moves probability only within ``J < J₀`` of some
+    row, where the exact density is below ``J₀`` times its value at ``J = 1``; on that
+    file ``J₀ = 10⁻³`` still left 33 divergences (a step far past the branch costs
+    ``u²/2``), ``10⁻²`` none, with the row's posterior median ``J`` unchanged (0.043).
+
+    Parameters
+    ----------
+    t_s : array_like or TensorVariable
+        Stick time ``(F_max − F_min)/(kV)`` [s], positive.
+    force_ratio : array_like or TensorVariable
+        ``F_max / (F_max − F_min)`` [-], above 1.
+    height_m, p_s0, q_s : array_like or TensorVariable
+        ``H`` [m], ``K µs0`` and ``K βs ≥ 0`` [-].
+    constants : Constants
+        The column radius.
+    floor : float
+        ``J₀`` of the continuation (0: none, the exact ``log J``).
+
+    Returns
+    -------
+    array or TensorVariable
+        The log Jacobian [-], ≤ 0.
+    """
+    xp = namespace(t_s, force_ratio, height_m, p_s0, q_s)
+    x = janssen_argument(height_m, p=p_s0 + q_s * xp.log10(t_s), constants=constants)
+    jac = 1.0 - aging_exponent_of_product(height_m, q_s, constants.radius_m) * \
+        dlog_exprel(x) * force_ratio
+    edge = max(float(floor), 0.0)
+    above = jac > edge if edge > 0 else jac > 0
+    # the log of a value clipped into its domain on the other branch, so that neither
+    # branch's value nor its gradient is NaN (a NaN gradient survives a where)
+    exact = xp.log(xp.where(above, jac, 1.0))
+    if edge == 0:
+        return xp.where(above, exact, -np.inf)
+    u = (jac - edge) / edge
+    return xp.where(above, exact, math.log(edge) + u - 0.5 * u * u)
+
+
+def margin_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=None):
+    """``ε_min = min_t [log(F_min + kVt) − log S(t)]`` of each row, and its gradient.
+
+    The threshold of sticking under the strength scatter: the strength ``S(t) e^ε``
+    catches the load ``F_min + kVt`` at some ``t`` exactly when ``ε ≥ ε_min`` (the
+    tangency), so a row slides steadily with probability ``Φ(ε_min / σ)`` for ``ε ~
+    Normal(0, σ)``. The minimiser solves ``kVt/(F_min + kVt) = α_D(t)`` (``α_D = d ln
+    S/d ln t``); its left side rises as ``r(1 − r)`` in ``ln t`` and ``α_D`` as at most
+    ``α²/12``, so for ``α < 12/13`` the root is unique; ``q = 0`` (no aging) puts the
+    minimum at :data:`PEAK_FLOOR_S`, and a strength that outgrows the load to the
+    horizon (``α ≥ 1``) at :data:`HORIZON_S`. Unchecked inputs (``F_min > 0``), the
+    loop of :mod:`.stick_loops`.
+
+    Returns
+    -------
+    eps_min, jac : ndarray
+        ``ε_min`` [-] and ``jac`` (shape ``(5,) + shape``), ``∂ε_min/∂`` each of ``(V,
+        F_min, H, p_s0, q_s)`` at the fixed minimiser (the envelope theorem).
+    """
+    shape, flat = _rows(v, fmin, h, p0, q)
+    c = constants
+    rows = loops(compiled=FAST_SOLVERS if compiled is None else compiled).margin
+    eps_min, jac = rows(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
+                        math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
+    return eps_min.reshape(shape), jac.reshape((5,) + shape)
+
+
+def solve_strength_margin(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                          constants: Constants = PAPER):
+    """``ε_min`` of each row (:func:`margin_rows`), with its inputs checked.
+
+    Raises
+    ------
+    ValueError
+        If an input is not finite, ``F_min ≤ 0`` or ``q_s < 0``.
+    """
+    v, fmin, h, p0, q = (np.asarray(a, dtype=float) for a in np.broadcast_arrays(
+        velocity_um_s, force_min_N, height_m, p_s0, q_s))
+    if not all(np.all(np.isfinite(a)) for a in (v, fmin, h, p0, q)):
+        raise ValueError("solve_strength_margin: inputs must be finite")
+    if np.any(fmin <= 0) or np.any(q < 0):
+        raise ValueError("solve_strength_margin: F_min must be positive and q_s = K·βs "
+                         "non-negative")
+    return margin_rows(v, fmin, h, p0, q, constants)[0]
 
 
 # ---------------------------------------------------------------------------

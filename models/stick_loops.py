@@ -10,6 +10,11 @@ eqs. 2–3; the physics and the regimes are described in :mod:`.stick`):
   ``F₊₁(H; K µs(t))`` or the slider's ``F_N µs(t)``;
 - :func:`build_loops` ``.peak``: the Illinois variant of regula falsi for the
   maximum of ``g`` (Dowell & Jarratt, BIT 11, 168 (1971));
+- :func:`build_loops` ``.margin``: the strength scatter's threshold of sticking,
+  ``ε_min = min_t [log(F_min + kVt) − log S(t)]`` (a row whose strength ``S(t) e^ε``
+  has ``ε < ε_min`` never catches its load), by Illinois on its slope in ``u = ln t``,
+  with the envelope theorem's gradient; the steady rows' likelihood
+  (:func:`.stick.margin_rows`);
 - :func:`build_loops` ``.continued`` and ``.peak_gap``: the two fused per-row
   quantities a column stick-slip likelihood needs (the stick time continued
   through the transition, :func:`.stick.continued_stick_time`, and ``max g``),
@@ -66,6 +71,7 @@ class Loops(NamedTuple):
     slider: object
     continued: object
     peak_gap: object
+    margin: object
 
 
 def _where(condition, a, b):
@@ -400,6 +406,58 @@ def build_loops(jit) -> Loops:
         return gap, jac
 
     @jit
+    def margin_slope(u, v, fmin, h, p0, q, radius, stiffness):
+        # ψ(u) = d/du [log(F_min + kVt) − log S(t)] = kVt/(F_min + kVt) − α D(x), t = e^u
+        rt = stiffness * v * 1e-6 * exp(u)
+        x = 2.0 * (p0 + q * u / LN10) * h / radius
+        return rt / (fmin + rt) - alpha_of(h, q, radius) * dlog_exprel(x)
+
+    @jit
+    def margin(v, fmin, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter,
+               utol):
+        # ε_min = min_t [log(F_min + kVt) − log S(t)] per row (the strength scatter's
+        # threshold of sticking) by Illinois on ψ(u), and its envelope-theorem gradient
+        # ∂/∂(V, F_min, H, p_s0, q_s) at the fixed minimiser
+        n = v.size
+        out = np.empty(n)
+        jac = np.empty((5, n))
+        for i in range(n):
+            lo, hi = u_floor, u_horizon
+            f_lo = margin_slope(lo, v[i], fmin[i], h[i], p0[i], q[i], radius, stiffness)
+            f_hi = margin_slope(hi, v[i], fmin[i], h[i], p0[i], q[i], radius, stiffness)
+            u = hi if f_hi <= 0 else lo  # ψ of one sign throughout: the minimum at an end
+            if f_lo < 0 and f_hi > 0:
+                kept = 0  # +1: hi moved last, −1: lo moved last
+                for _ in range(max_iter):
+                    trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
+                    f = margin_slope(trial, v[i], fmin[i], h[i], p0[i], q[i], radius,
+                                     stiffness)
+                    if f > 0:
+                        if kept == 1:
+                            f_lo *= 0.5
+                        hi, f_hi, kept = trial, f, 1
+                    else:
+                        if kept == -1:
+                            f_hi *= 0.5
+                        lo, f_lo, kept = trial, f, -1
+                    u = trial
+                    if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
+                        break
+            t = math.exp(u)
+            load = fmin[i] + stiffness * v[i] * 1e-6 * t
+            log_weight = log(weight * h[i])
+            x = 2.0 * (p0[i] + q[i] * u / LN10) * h[i] / radius
+            out[i] = log(load) - (log_weight + log_exprel(x))
+            # ∂ log S/∂(H, p_s0, q_s) at fixed t: (1 + D x)/H, D·2H/R, D·2H/R·log10 t
+            d = dlog_exprel(x)
+            jac[0, i] = stiffness * 1e-6 * t / load
+            jac[1, i] = 1.0 / load
+            jac[2, i] = -(1.0 + d * x) / h[i]
+            jac[3, i] = -d * 2.0 * h[i] / radius
+            jac[4, i] = -d * 2.0 * h[i] / radius * u / LN10
+        return out, jac
+
+    @jit
     def continued(v, fmin, h, p0, q, radius, stiffness, weight, horizon, max_iter, rtol,
                   u_floor, u_horizon, peak_max_iter, utol, end_factor, smooth_rel,
                   saturate_at, far_excess):
@@ -480,7 +538,7 @@ def build_loops(jit) -> Loops:
                 jac[j, i] = dtp[j] * (1.0 + em1) + t_peak * (1.0 + em1) * dx
         return t_out, regime, jac
 
-    return Loops(stick, peak, slider, continued, peak_gap)
+    return Loops(stick, peak, slider, continued, peak_gap, margin)
 
 
 _LOOPS: list = []
@@ -514,6 +572,7 @@ def loops(*, compiled=True) -> Loops:
                 rows(one, one, one, one, one, one, 1.0, 1.0, 1.0, 1, 1e-13)
             built.peak(one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
             built.peak_gap(one, one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
+            built.margin(one, one, one, one, one, 1.0, 1.0, 1.0, -1.0, 1.0, 1, 1e-12)
             built.continued(one, one, one, one, one, 1.0, 1.0, 1.0, 1.0, 1, 1e-13, -1.0, 1.0,
                             1, 1e-12, 10.0, 0.1, 40.0, 8.0)
         except Exception:  # no working Numba: the same loops, interpreted

@@ -50,6 +50,7 @@ from .stick import (
     SATURATE_AT,
     SMOOTH_REL,
     continued_rows,
+    margin_rows,
     peak_gap_rows,
     peak_slope_rows,
     slider_peak_curvature,
@@ -60,7 +61,7 @@ from .stick_loops import loops
 __all__ = ["StickTimeOp", "PeakTimeOp", "FusedRowsOp", "stick_time_tensor", "peak_gap_tensor",
            "peak_gap_graph", "continued_stick_time_graph",
            "slider_stick_time_tensor", "peak_tensor", "continued_stick_time_tensor",
-           "slider_continued_stick_time_tensor", "register_numba"]
+           "slider_continued_stick_time_tensor", "strength_margin_tensor", "register_numba"]
 
 
 class _RowsWithJacobianOp(Op):
@@ -184,7 +185,9 @@ class FusedRowsOp(_RowsWithJacobianOp):
     ``kind`` is ``"continued"``: the stick time continued through the transition
     (:func:`.stick.continued_rows`; outputs ``(t, regime, jac)``), or ``"peak_gap"``:
     ``max_t g(t)`` with the envelope theorem's gradient (:func:`.stick.peak_gap_rows`;
-    outputs ``(G, jac)``). Inputs ``(V, F_min, H, K·µs0, K·βs)``; ``jac[j]`` is the
+    outputs ``(G, jac)``), or ``"margin"``: the strength scatter's threshold of sticking
+    ``ε_min`` with the envelope theorem's gradient (:func:`.stick.margin_rows`; outputs
+    ``(ε_min, jac)``). Inputs ``(V, F_min, H, K·µs0, K·βs)``; ``jac[j]`` is the
     derivative of the first output in input ``j``, computed by the loop in closed
     form, so the graph holds neither ``g`` nor the continuation symbolically (they
     were ~900 of a stick-slip model's ~1070 nodes before rewriting, and most of its
@@ -201,7 +204,8 @@ class FusedRowsOp(_RowsWithJacobianOp):
         return Apply(self, *self._row_outputs(inputs, 5, regime=self.kind == "continued"))
 
     def perform(self, node, inputs, outputs):
-        rows = continued_rows if self.kind == "continued" else peak_gap_rows
+        rows = {"continued": continued_rows, "peak_gap": peak_gap_rows,
+                "margin": margin_rows}[self.kind]
         for storage, value in zip(outputs, rows(*inputs, self.constants), strict=True):
             storage[0] = value
 
@@ -270,6 +274,16 @@ def peak_gap_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
     """
     inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
     return _op(FusedRowsOp, constants, "peak_gap")(*inputs)[0]
+
+
+def strength_margin_tensor(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
+                           constants: Constants = PAPER):
+    """``ε_min = min_t [log(F_min + kVt) − log S(t)]`` as a differentiable PyTensor
+    expression [-]: a row whose strength scatter ``ε`` is below it slides steadily
+    (:func:`.stick.margin_rows`). One Op (:class:`FusedRowsOp`); its gradient is the
+    envelope theorem's, ``∂/∂θ`` at the fixed minimiser."""
+    inputs = _tensor_inputs(velocity_um_s, force_min_N, height_m, p_s0, q_s)
+    return _op(FusedRowsOp, constants, "margin")(*inputs)[0]
 
 
 def peak_gap_graph(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
@@ -432,6 +446,7 @@ def register_numba() -> bool:
         return peak_time, source_version()
 
     continued_loop, peak_gap_loop = compiled.continued, compiled.peak_gap
+    margin_loop = compiled.margin
 
     @register_funcify_default_op_cache_key(FusedRowsOp)
     def _funcify_fused(op, node=None, **kwargs):
@@ -451,6 +466,15 @@ def register_numba() -> bool:
                     max_iter, rtol, u_floor, u_horizon, peak_iter, utol, PEAK_END_FACTOR,
                     SMOOTH_REL, SATURATE_AT, FAR_EXCESS)
                 return t.reshape(shape), regime.reshape(shape), jac.reshape((5,) + shape)
+        elif op.kind == "margin":
+            @numba_njit
+            def fused(v, fmin, h, p0, q):
+                shape = v.shape
+                eps_min, jac = margin_loop(v.ravel().copy(), fmin.ravel().copy(),
+                                           h.ravel().copy(), p0.ravel().copy(),
+                                           q.ravel().copy(), radius, stiffness, weight,
+                                           u_floor, u_horizon, peak_iter, utol)
+                return eps_min.reshape(shape), jac.reshape((5,) + shape)
         else:
             @numba_njit
             def fused(v, fmin, h, p0, q):

@@ -19,10 +19,13 @@ model reports) this module gives
 The simulation. The design (controlled variables) of each bundled file
 ``data/designs/NAME.csv`` goes through :func:`~.simulation.simulate` without
 noise; the noise is then the model's own (:mod:`janssen.models.scenes`):
-log-normal with the prior-drawn ``sigma_*`` on forces (``force_N``,
-``force_max_N``), absolute normal on µ and on the tripod angle [deg].
-(``simulate``'s ``noise_rel`` is relative on µ and on the angle, which is not
-the model's likelihood.) The simulated table is written as the CSV a user
+log-normal with the prior-drawn ``sigma_*`` on forces (``force_N``),
+absolute normal on µ and on the tripod angle [deg]. (``simulate``'s
+``noise_rel`` is relative on µ and on the angle, which is not the model's
+likelihood.) Stick-slip scenes, column and slider, scatter the strength before
+the root is solved, which is ``simulate``'s ``noise_rel`` with the prior-drawn
+``sigma_*`` (a row may then stick or slide on either side of the transition).
+The simulated table is written as the CSV a user
 would bring and read back by :func:`~.loading.load_dataset`.
 
 Draws that give no usable data. Two kinds of draw are rejected and redrawn
@@ -124,6 +127,9 @@ SBC_SCENES = {
     "column": ("column_height_16um",),
     "slider": ("slider_rh40",),
     "stickslip": ("stickslip",),
+    # rows on both sides of V_c = 4.39 µm/s, within 1–3 % of it: the steady rows'
+    # probability and the near-tangent rows' Jacobian are what it calibrates
+    "stickslip_transition": ("stickslip_transition",),
     "tripod": ("tripod",),
     "static_janssen": ("static_janssen",),
     "static": ("tripod", "static_janssen"),
@@ -159,10 +165,10 @@ CHI2_BINS = 10
 _KIND = {
     "column": ("column", "force_N", "log", "sigma_column"),
     "slider": ("slider", "mu", "rel", "sigma_slider"),
-    "stickslip": ("stickslip", "force_max_N", "log", "sigma_stickslip"),
+    # the stick-slip scatter is the strength's, drawn by simulate before the root is solved
+    "stickslip": ("stickslip", "force_max_N", "strength", "sigma_stickslip"),
     "tripod": ("static", "tilt_deg", "abs", "sigma_tilt"),
     "static_janssen": ("static", "force_N", "log", "sigma_static"),
-    # the slider's scatter is its strength's, drawn by simulate before the root is solved
     "slider_stickslip": ("slider_stickslip", "force_max_N", "strength",
                          "sigma_slider_stickslip"),
 }
@@ -281,11 +287,11 @@ def _reason(err: InputError) -> str:
 def _simulate_table(design: _Design, truth: dict, rng, constants):
     """The file an experiment of ``design`` would give at ``truth``, with the model's noise."""
     params = {n: truth.get(n, 0.0) for n in PARAMETERS}
-    if design.kind == "stickslip":  # the humidity slope of µs0 is c_rh to simulate
-        params["c_rh"] = truth.get("c_rh_s", 0.0)
+    if design.kind == "stickslip":  # its humidity slope of µs0 is c_rh_s; c_rh is refused
+        del params["c_rh"]
     scene, column, kind, sigma_name = _KIND[design.kind]
-    # seed: the F_min level's noise (sigma_f_min, drawn inside simulate) and the slider's
-    # strength scatter must differ from one simulation to the next
+    # seed: the F_min level's noise (sigma_f_min, drawn inside simulate) and the
+    # stick-slip strength scatter must differ from one simulation to the next
     table = simulate(scene, design.frame, params=params,
                      noise_rel=truth[sigma_name] if kind == "strength" else 0.0,
                      seed=int(rng.integers(2**31)), constants=constants)
@@ -296,10 +302,6 @@ def _simulate_table(design: _Design, truth: dict, rng, constants):
     exact = table[column].to_numpy(dtype=float)
     table[column] = (exact * np.exp(sigma * z) if kind == "log"
                      else exact * (1.0 + sigma * z) if kind == "rel" else exact + sigma * z)
-    if design.kind == "stickslip":  # the stick time of the noisy F_max (as simulate does)
-        v = pd.to_numeric(table["velocity_um_s"]).to_numpy()
-        fmin = pd.to_numeric(table["force_min_N"]).to_numpy()
-        table["t_stick_s"] = (table["force_max_N"] - fmin) / (constants.stiffness_N_m * v * 1e-6)
     return table
 
 

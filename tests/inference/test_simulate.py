@@ -189,12 +189,20 @@ def test_stickslip_against_mpmath_root(tmp_path):
         assert float(row["t_stick_s"]) == pytest.approx(float(root), rel=1e-9)
 
 
-def test_stickslip_humidity_acts_on_mu_s0_when_c_rh_given(tmp_path):
+def test_stickslip_humidity_acts_on_mu_s0_when_c_rh_s_given(tmp_path):
+    """µs0's humidity slope is c_rh_s, the model's name (issue 29); the old spelling
+    c_rh (the dynamic law's slope) is a one-line usage error that names the new one."""
     design = write_csv(tmp_path / "d.csv", ["velocity_um_s", "force_min_N", "rh_pct"],
                        [[0.1, 6.229, 45]])
     sets = [f"{k}={v}" for k, v in STICK.items()]
     (plain,) = simulate_cli("stickslip", design, tmp_path / "a.csv", *sets)
-    (humid,) = simulate_cli("stickslip", design, tmp_path / "b.csv", *sets, "c_rh=0.002")
+    (humid,) = simulate_cli("stickslip", design, tmp_path / "b.csv", *sets, "c_rh_s=0.002")
+    proc = janssen_cli("simulate", "stickslip", "--design", design,
+                       *[x for s in (*sets, "c_rh=0.002") for x in ("--set", s)],
+                       "-o", tmp_path / "c.csv")
+    assert proc.returncode == 2 and "c_rh_s" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "c.csv").exists()
     for row, mu_s0 in ((plain, 0.125), (humid, 0.125 + 0.002 * 5)):
         t = float(row["t_stick_s"])
         g = stick_gap_ref(t, v=0.1, fmin=6.229, h=0.077, K=1.08, mu_s0=mu_s0, beta_s=0.018)
@@ -437,7 +445,8 @@ def test_python_api_errors_are_input_errors():
         simulate("static", design, params={})
     with pytest.raises(InputError, match="unknown parameter"):
         simulate("static", design, params={"mu_s": 0.17})
-    assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_beta_s",
+    assert set(PARAMETERS) == {"K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_s",
+                               "c_rh_beta_s",
                                "f_min", "f_min_slope", "sigma_f_min",
                                "mu_ref_slider", "b_slider", "c_rh_slider", "mu_s_static",
                                "mu_s0_slider", "beta_s_slider"}
