@@ -224,9 +224,10 @@ def test_bad_at_is_one_line_exit_2_and_nothing_written(tmp_path, at, needle):
 
 @pytest.mark.slow
 def test_stickslip_report_has_alpha_local_and_v_c():
-    """data/stickslip.csv, simulated at α = 0.072 with its transition at 4.24 µm/s (between
-    the 4 µm/s stick-slip and the 5 µm/s steady rows, data/README.md), F_min rising with V.
-    V_c uses the fitted F_min(V) level; ~2–3 min on a loaded two-core machine."""
+    """data/stickslip.csv, simulated at α = 0.072 with its transition at 4.39 µm/s (where a
+    cycle of the 1 % strength scatter sticks with probability 1/2; both rows at 4 µm/s
+    drew steady, data/README.md), F_min a constant level. V_c uses the fitted F_min(V)
+    level; ~2–3 min on a loaded two-core machine."""
     proc = janssen("fit", data_path("stickslip.csv"), "--json", "--at", "stick_time_s=3000")
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
@@ -236,9 +237,9 @@ def test_stickslip_report_has_alpha_local_and_v_c():
     v_c = derived["v_c_um_s"]
     assert v_c["label"] == "quasi-static extrapolation" and v_c["bracketed"] > 0.99, v_c
     assert "f_min" in result["parameters"] and "fitted level" in v_c["note"], v_c["note"]
-    assert v_c["ci_low"] <= 4.24 <= v_c["ci_high"], (
+    assert v_c["ci_low"] <= 4.39 <= v_c["ci_high"], (
         f"V_c = {v_c['mean']:.2f} ± {v_c['sd']:.2f} µm/s, 94 % [{v_c['ci_low']:.2f}, "
-        f"{v_c['ci_high']:.2f}]: the simulated 4.24 is {(4.24 - v_c['mean']) / v_c['sd']:+.1f} "
+        f"{v_c['ci_high']:.2f}]: the simulated 4.39 is {(4.39 - v_c['mean']) / v_c['sd']:+.1f} "
         "sd away")
     [at] = result["at"]
     assert set(at) >= {"mu_s", "p_s"} and at["conditions"]["stick_time_s"] == 3000.0
