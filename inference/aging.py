@@ -66,8 +66,12 @@ def transition_velocity(*, p_s0, q_s, height_m, force_min_N, lo_um_s, hi_um_s, c
     """Transition velocity ``V_c`` [µm/s] of the quasi-static stick-slip model, per draw.
 
     ``V_c`` is where the peak gap ``max_t g(t; V)`` (``g = S(t) − F_min − kVt``,
-    eqs. 2–3, :func:`~janssen.models.solve_peak_gap`) crosses 0: the column sticks
-    and slips below it and slides steadily above it. ``max g`` falls with ``V``
+    eqs. 2–3, :func:`~janssen.models.solve_peak_gap`) crosses 0: the column at the
+    median strength (``ε = 0``) sticks and slips below it and slides steadily above it.
+    Under the likelihood's strength scatter ``S(t) e^ε`` a cycle sticks with probability
+    ``1 − Φ(ε_min/σ)`` (:func:`~janssen.models.stick.margin_rows`), which is ½ exactly
+    here (``ε_min = 0``): ``V_c`` is the median transition, not a sharp one. ``max g``
+    falls with ``V``
     (the load ``kVt`` grows with ``V`` at every ``t``) as long as ``F_min`` does not
     fall with ``V``, so the root is unique and is found by bisection in ``log10 V``.
     An extrapolation of the model: the paper attributes the transition to an
@@ -188,7 +192,8 @@ def derived_quantities(values, rows, frame, constants, ci_prob) -> dict:
         out["v_c_um_s"] = {**summary, "label": VC_LABEL,
                            "bracketed": float(found.mean()),
                            "conditions": {"height_m": height, **({"rh_pct": rh} if rh else {})},
-                           "note": f"{VC_LABEL} of the model's tangency (max g = 0); "
+                           "note": f"{VC_LABEL} of the model's tangency (max g = 0: "
+                                   "a cycle sticks there with probability 1/2); "
                                    f"{f_min_text}; bracketed in {found.mean():.0%} of "
                                    "the draws"}
     return out
