@@ -17,7 +17,7 @@ for SCENE in tripod, column, slider, static_janssen, static, stickslip:
 1.5, 1.5, 2.5, 3.5, 4 and 6 min on two idle cores. ``stickslip_transition`` (the
 design with rows on both sides of V_c = 4.39 µm/s; each row's regime drawn from the
 strength scatter) at 200: 440 s on a loaded two-core machine (seed 0: smallest p
-0.169, f_min; 59 of 273 simulated datasets redrawn as unusable, 0 failed).
+0.169, f_min; 14 prior draws and 59 simulated datasets redrawn, 0 failed).
 """
 
 import json
