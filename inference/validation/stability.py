@@ -18,7 +18,7 @@ with the default engine and reports
 ``near_zero_friction`` K·µ = 10⁻⁴: ``x`` ~ 10⁻⁴, the closed form cancels
 ``saturation``         ε = −1 only, H up to 50 R: F ≈ ρgπR²λ, the data pin λ
 ``five_decades``       V from 10⁻³ to 10² µm/s with b
-``stick_0p1_to_1e5``   stick times from 0.2 s to 1.6·10⁵ s and steady rows
+``stick_0p1_to_1e5``   stick times from ~0.1 s to 1.6·10⁵ s and steady rows
 ``transition``         velocities within 0.3 %–30 % of V_c on both sides (the
                        two roots merge; steady rows enter through max g)
 ``ridge``              column data alone identify only p = K·µ: sampled as
@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pymc as pm
+from janssen.models.constants import PAPER
 from janssen.models.janssen import janssen_force, log_janssen_force
 from janssen.models.scenes import build_model
 from janssen.models.stick import Regime, solve_peak_gap, solve_stick_time, strength
@@ -86,10 +87,13 @@ def _column_frame(rng, *, heights_m, p, directions=(1, -1), velocity=16.0, rh=42
 
 
 def _stick_frame(rng, *, velocities, force_min, p_s0, q_s, height_m=0.077, noise=0.01):
-    sol = solve_stick_time(velocity_um_s=velocities, force_min_N=force_min,
+    # the model's scatter (models.scene_stickslip.column_stickslip): the strength S(t) e^ε,
+    # then the root; S(t) e^ε = F_min + kVt has the roots of S(t) = e^−ε (F_min + kVt)
+    shrink = np.exp(-noise * rng.standard_normal(len(velocities)))
+    sol = solve_stick_time(velocity_um_s=velocities * shrink, force_min_N=force_min * shrink,
                            height_m=height_m, p_s0=p_s0, q_s=q_s)
     stick = sol.regime == Regime.STICK_SLIP
-    fmax = np.where(stick, sol.force_max_N * np.exp(noise * rng.standard_normal(len(velocities))),
+    fmax = np.where(stick, force_min + PAPER.stiffness_N_m * velocities * 1e-6 * sol.t_stick_s,
                     np.nan)
     return pd.DataFrame({"velocity_um_s": velocities, "force_min_N": force_min,
                          "height_mm": height_m * 1e3, "rh_pct": 45.0, "force_max_N": fmax,
@@ -130,7 +134,9 @@ def make_case(name, seed=0):
     if name == "stick_0p1_to_1e5":
         p_s0, q_s = 0.135, 0.0194
         fmin = float(strength(0.01, height_m=0.077, p_s0=p_s0, q_s=q_s))
-        v = np.concatenate([np.logspace(-3, 2.3, 12), [1000.0, 2000.0]])
+        # the fastest stick-slip row at 158 µm/s sticks with probability 0.93 under the 1 %
+        # strength scatter (at 200 µm/s, 0.69: its regime is drawn, see column_stickslip)
+        v = np.concatenate([np.logspace(-3, 2.2, 12), [1000.0, 2000.0]])
         frame, sol = _stick_frame(rng, velocities=v, force_min=fmin, p_s0=p_s0, q_s=q_s)
         t = sol.t_stick_s[np.isfinite(sol.t_stick_s)]
         return (frame, {"p_s0": p_s0, "beta_s": q_s / _K},

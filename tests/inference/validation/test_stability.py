@@ -42,9 +42,12 @@ def test_case_samples_cleanly_and_recovers_the_truth(case):
 
 @pytest.mark.slow
 def test_stick_times_from_a_tenth_of_a_second_to_1e5_s():
-    row = run_case("stick_0p1_to_1e5", draws=DRAWS, seed=1)
-    assert "0.05" in row["what"] or "0.1" in row["what"] or "0.2" in row["what"], row["what"]
-    _assert_ok(row)
+    from janssen.inference.validation.stability import make_case
+
+    frame, _, what = make_case("stick_0p1_to_1e5", 1)
+    t = (frame["force_max_N"] - frame["force_min_N"]) / (4e4 * frame["velocity_um_s"] * 1e-6)
+    assert t.min() <= 0.3 and t.max() >= 1e5, what  # the regimes are drawn: read the rows
+    _assert_ok(run_case("stick_0p1_to_1e5", draws=DRAWS, seed=1))
 
 
 #: The bundled file that spans the transition (data/make_data.sh): its truth.
