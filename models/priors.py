@@ -184,7 +184,8 @@ RATIONALE = {
     "sigma_slider": "relative noise of µ (sd σ·µ, as simulate draws it; PSIS-LOO on the "
                     "bundled slider files: relative over absolute by Δelpd 3.0 ± 1.0 and "
                     "0.0 ± 1.0); sd 0.1, a 10 % scatter",
-    "sigma_stickslip": "relative noise of F_max (on log F_max)",
+    "sigma_stickslip": "relative scatter of the column's strength from cycle to cycle (S(t) e^ε, "
+                       "ε ~ N(0, σ)); F_max scatters by σ/J, J = dε/d log F_max",
     "sigma_static": "relative noise of static Janssen forces",
     "sigma_tilt": "tripod angle noise [deg]",
 }
