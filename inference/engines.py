@@ -446,7 +446,13 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
-    first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
+    # Every chain starts where the log density is finite: a jittered start can cross a
+    # bound of the support that a constraint of the data sets (a column stick-slip F_min
+    # level above a row's F_max), and a chain cannot leave it.
+    given = _start_vectors(model, initvals or [{}], max(chains, len(initvals or [{}])),
+                           layout)
+    finite = [x for x in given if np.isfinite(fn(x)[0])]
+    first = finite[0] if finite else given[0]
     compile_s = time.perf_counter() - t0
     lap = None
     try:
@@ -476,7 +482,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         shrink_target = None  # the Laplace covariance itself
         tune = WARM_TUNE if tune is None else tune
     else:
-        starts = _start_vectors(model, initvals or [{}], chains, layout)
+        starts = [x if np.isfinite(fn(x)[0]) else first for x in given[:chains]]
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
         shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
@@ -539,7 +545,13 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, f
     compiled = _nutpie_model(nutpie, model)
     compile_s = time.perf_counter() - t0
     layout = value_layout(model)
-    first = _start_vectors(model, (initvals or [{}])[:1], 1, layout)[0]
+    # Every chain starts where the log density is finite: a jittered start can cross a
+    # bound of the support that a constraint of the data sets (a column stick-slip F_min
+    # level above a row's F_max), and a chain cannot leave it.
+    given = _start_vectors(model, initvals or [{}], max(chains, len(initvals or [{}])),
+                           layout)
+    finite = [x for x in given if np.isfinite(fn(x)[0])]
+    first = finite[0] if finite else given[0]
     try:
         lap = laplace_approximation(model, x0=first, fn=fn)
     except Exception:  # an optimiser failure only loses the warm start

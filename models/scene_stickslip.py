@@ -192,6 +192,18 @@ def stickslip_initial(frame, constants) -> dict:
     line = least_squares(fmin, [np.ones(len(d)), d]) if np.ptp(d) > 0 else None
     level, slope = (float(line[0]), float(line[1])) if line is not None else \
         (float(np.mean(fmin)), 0.0)
+    # The likelihood reads each row's stick time from the level, t = (F_max − F_min(V))/(kV):
+    # a level at or above a row's F_max has no density. A least-squares level can sit
+    # there where F_min scatters as much as F_max does (a slider record read as a column:
+    # its cycles' F_min vary across its F_max), so the start is put below every F_max by
+    # half the rows' median rise.
+    fmax = f["force_max_N"].to_numpy(float)
+    clearance = fmax - (level + slope * d)
+    if clearance.min() <= 0:
+        rises = fmax - fmin
+        margin = 0.5 * float(np.median(rises[rises > 0])) if np.any(rises > 0) else \
+            0.05 * float(np.min(fmax))
+        level += clearance.min() - margin
     residual = fmin - level - slope * d
     init.update(f_min=level, f_min_slope=slope,
                 sigma_f_min=max(float(np.std(residual)), 1e-3 * abs(level)))
@@ -268,7 +280,14 @@ def _force_min_level(builder, frame, held, stick, constants):
         builder.fixed["f_min"] = known
         return known * np.ones(len(frame))
     if "f_min_slope" not in held:
-        return builder.plain("f_min") * np.ones(len(frame))
+        level = builder.plain("f_min")
+        if "f_min" in builder.initvals:
+            # the chains' starts jittered on the data's scale, not the prior's (5 N): a
+            # level above a row's F_max has no density (column_stickslip), and forces of
+            # 0.1 N (a spring slider) would be thrown past it
+            builder.init_scales["f_min"] = max(builder.initial.get("sigma_f_min", 0.0),
+                                               1e-3 * abs(builder.initvals["f_min"]))
+        return level * np.ones(len(frame))
     decades = builder.covariate("velocity_decades_stickslip", _decades(frame, constants))
     if "f_min" in builder.fixed or "f_min_slope" in builder.fixed:
         return force_min_at(decades, f_min=builder.plain("f_min"),
