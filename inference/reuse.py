@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
-           "clear", "across_fits", "in_fits", "observations_as_shared", "reusable",
+           "clear", "across_fits", "in_fits", "reusable",
            "add_log_likelihood", "add_posterior_predictive"]
 
 #: Compiled models kept per thread (least recently used dropped first). Before the
@@ -165,38 +165,6 @@ def same_structure(cm: CompiledModel, spec, names=None) -> bool:
             for a, b in zip(observed, ref_observed, strict=True)):
         return False
     return equal_computations(outputs, ref_outputs, in_xs=inputs, in_ys=ref_inputs)
-
-
-def observations_as_shared(model, *, any_length=False) -> dict:
-    """Replace each observed variable's data by a shared variable; ``{obs name: shared}``.
-
-    Only for :mod:`.gap.compiled`, which builds its laws' models with constant
-    observations and swaps data into them itself (``tests/test_structure.py`` names
-    this the one write into a PyMC model left, until the gap builds its models with
-    ``observed_as_data=True`` and sets data with ``pm.set_data``). Everything else
-    builds its models with the observations as ``pm.Data`` (:func:`compiled_spec`).
-
-    ``model.rvs_to_values`` maps an observed variable to its data, a
-    ``TensorConstant`` of the graph; a shared variable of the same dtype and value in
-    its place gives the same log density. Its static shape is the constant's, or of no
-    fixed length with ``any_length``. Observations given as ``pm.Data`` are left as
-    they are, and not in the result (they are the model's data variables).
-    """
-    # local: PyTensor only once a fit compiles (see same_structure)
-    import pytensor
-    from pytensor.compile.sharedvalue import SharedVariable
-
-    observed = {}
-    for rv in model.observed_RVs:
-        value = model.rvs_to_values[rv]
-        if isinstance(value, SharedVariable):
-            continue
-        shape = (None,) * value.type.ndim if any_length else value.type.shape
-        shared = pytensor.shared(np.array(value.data), name=f"{rv.name}_observed",
-                                 shape=shape)
-        model.rvs_to_values[rv] = shared
-        observed[rv.name] = shared
-    return observed
 
 
 def compile_model(spec, names=None) -> CompiledModel:

@@ -146,10 +146,6 @@ LIBRARY_INTERNALS_LEFT = {
     "private _impl_class": "kernel cache",
     "janssen.models.kernel_cache: class SourceKeyedCache(FunctionCache) overrides the "
     "private _index_key": "kernel cache",
-    # inference/gap/compiled.py builds its laws with constant observations and has
-    # reuse.observations_as_shared swap shared variables in; gone once the gap builds
-    # with build_model(..., observed_as_data=True) and sets data with pm.set_data.
-    "janssen.inference.reuse: writes into model.rvs_to_values": "the gap's laws",
 }
 
 

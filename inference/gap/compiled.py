@@ -12,14 +12,13 @@ PyTensor shared variables of that one graph:
   ``s = 1``, so that its log density is that of the prior scaled by ``s``;
 - the anchor of K(V) in ``K_moves``: ``k_anchor_decades`` =
   log10(V_anchor/V_ref) (:func:`janssen.models.scenes.k_anchor_velocity`);
-- the observed values: each observed variable's data, a constant of the
-  graph :func:`janssen.models.scenes.build_model` makes, is replaced by a
-  shared variable ``<obs name>_observed`` before anything is compiled
-  (:func:`janssen.inference.reuse.observations_as_shared`; the graph-level form of ``pm.Data``, so
-  that ``models/scenes.py`` stays as it is). :func:`use_datasets` puts
-  another dataset of the same design (the simulation study's) into them: a
+- the observed values: the model is built with its observations as ``pm.Data``
+  (``build_model(..., observed_as_data=True)``, ``<obs name>_observed``), beside
+  the rows' covariates, which are ``pm.Data`` already. :func:`use_datasets` puts
+  another dataset of the same design (the simulation study's) into them with
+  ``pm.Model.set_data`` and its start values with ``pm.Model.set_initval``: a
   new dataset costs sampling only, and the Numba kernels, whose cache key
-  held the observed constants, are the same for every dataset.
+  would hold constant observations, are the same for every dataset.
 
 Compiled only when needed: moment matching's batched ``logp`` (a LOO with a
 Pareto k above ``good_k``) on first use, then kept (:func:`batched_logp`).
@@ -42,12 +41,12 @@ import pytensor.tensor as pt
 import xarray as xr
 from janssen.models.priors import Prior
 from janssen.models.scenes import build_model
+from pytensor.compile.sharedvalue import SharedVariable
 from pytensor.graph.replace import vectorize_graph
 
 from ..engines import EngineUnavailable, paused_gc, run_engine
 from ..errors import UsageError
 from ..fitting import FitResult
-from ..reuse import observations_as_shared
 from ..summary import diagnostics, summarize
 from ..unconstrained import forward_transforms, logp_dlogp, to_unconstrained
 
@@ -75,7 +74,6 @@ class CompiledLaw:
     inputs: list = field(default_factory=list)
     compile_s: float = 0.0
     anchor_built: float | None = None
-    observed: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     logp_batched: object = None
     prior_scaling: object = None
@@ -135,10 +133,9 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
     with paused_gc():
         try:
             spec = build_model(datasets, priors=dict(priors), fixed=dict(fixed),
-                               constants=constants, column_law=law)
+                               constants=constants, column_law=law, observed_as_data=True)
         except ValueError as err:
             raise UsageError(str(err)) from None
-        observed = observations_as_shared(spec.model)
         scales = _prior_scale_terms(spec)
         fn = logp_dlogp(spec.model)
         names, loglik, scaling = _loglik_function(spec.model, scales)
@@ -150,21 +147,26 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
                        inputs=[str(ds.path) for ds in datasets],
                        compile_s=time.perf_counter() - start,
                        anchor_built=None if anchor is None else float(anchor.get_value()),
-                       observed=observed,
                        settings={"priors": dict(priors), "fixed": dict(fixed),
                                  "constants": constants})
 
 
 def _design(spec) -> dict:
     """What must not change for a compiled law to take other data: the variables,
-    the priors, the fixed values and every column of the observed rows but the
-    observation itself."""
+    the priors, the fixed values, the names of the model's data and every column of
+    the observed rows but the observation itself. An observation that is not
+    ``pm.Data`` (values holding a NaN stay a constant of the graph) is part of the
+    design too: :func:`use_datasets` cannot swap it."""
     model = spec.model
     rows = {name: frame.drop(columns=[c for c in _OBSERVED_COLUMNS if c in frame])
             for name, frame in spec.observed.items() if hasattr(frame, "drop")}
+    values = {rv.name: model.rvs_to_values[rv] for rv in model.observed_RVs}
     return {"values": [v.name for v in model.value_vars],
-            "observed": {rv.name: tuple(model.rvs_to_values[rv].type.shape)
-                         for rv in model.observed_RVs},
+            "observed": {name: tuple(v.type.shape) for name, v in values.items()},
+            "constant observations": {name: np.asarray(v.data).tolist()
+                                      for name, v in values.items()
+                                      if not isinstance(v, SharedVariable)},
+            "data": sorted(d.name for d in model.data_vars),
             "priors": {k: str(v) for k, v in spec.priors.items()},
             "fixed": dict(spec.fixed), "parameters": list(spec.parameters),
             "rows": {k: (list(f.columns), f.to_numpy().tolist()) for k, f in rows.items()}}
@@ -179,22 +181,22 @@ def use_datasets(cl: CompiledLaw, datasets) -> CompiledLaw:
 
     The datasets' model is built (cheap: no compilation) for its spec (data
     frames, data-driven start values); if its design (:func:`_design`)
-    differs from ``cl``'s, a :class:`ValueError` says so. Its observed values
-    go into ``cl``'s shared variables, its start values into ``cl``'s model.
-    ``cl`` itself is updated and returned (its earlier data are gone).
+    differs from ``cl``'s, a :class:`ValueError` says so. Its data (observations
+    and covariates, ``pm.Data``) go into ``cl``'s model through ``set_data``, its
+    start values through ``set_initval``. ``cl`` itself is updated and returned
+    (its earlier data are gone).
     """
     s = cl.settings
     spec = build_model(datasets, priors=dict(s["priors"]), fixed=dict(s["fixed"]),
-                       constants=s["constants"], column_law=cl.law)
+                       constants=s["constants"], column_law=cl.law, observed_as_data=True)
     if _design(spec) != _design(cl.spec):
         raise ValueError(f"{cl.law}: these files are not of the design the model was "
                          "compiled for (other rows, variables or priors)")
     template = cl.spec.model
-    for rv in spec.model.observed_RVs:
-        cl.observed[rv.name].set_value(np.array(spec.model.rvs_to_values[rv].data))
+    for data in spec.model.data_vars:
+        template.set_data(data.name, data.get_value())
     for rv in spec.model.free_RVs:
-        template.rvs_to_initial_values[template[rv.name]] = \
-            spec.model.rvs_to_initial_values.get(rv)
+        template.set_initval(template[rv.name], spec.model.rvs_to_initial_values.get(rv))
     cl.spec = dataclasses.replace(spec, model=template, shared=cl.spec.shared)
     cl.inputs = [str(ds.path) for ds in datasets]
     cl.datasets_used += 1

@@ -594,7 +594,7 @@ def test_command_line_refuses_a_v_ref_where_a_friction_level_meets_its_bound(fil
 
 @pytest.fixture(scope="module")
 def shared_law(files):
-    """The ``shared`` law compiled for the ``no_gap`` files (its observations shared)."""
+    """The ``shared`` law compiled for the ``no_gap`` files (its observations ``pm.Data``)."""
     from janssen.inference.gap.compiled import compile_law
 
     return compile_law(load_datasets(files["no_gap"]), "shared", priors={}, fixed={},
@@ -609,7 +609,7 @@ def _sample(cl, seed=4):
 
 def test_other_data_of_the_same_design_fit_as_a_fresh_compile(shared_law, files):
     """``use_datasets`` puts the b_col files (same design, other observations) into the
-    no_gap law's shared variables: the fit is bit for bit the fit of a model compiled
+    no_gap law's data (``pm.Model.set_data``): the fit is bit for bit the fit of a model compiled
     for the b_col files, and nothing is compiled for it."""
     from janssen.inference.gap.compiled import compile_law, use_datasets
 
@@ -624,8 +624,8 @@ def test_other_data_of_the_same_design_fit_as_a_fresh_compile(shared_law, files)
     for name in fresh.tree["log_likelihood"].data_vars:
         assert np.array_equal(fresh.tree["log_likelihood"][name].values,
                               reused.tree["log_likelihood"][name].values), name
-    # The shared variable holds the b_col forces, not the no_gap ones it was built with.
-    held = shared_law.observed["obs_column"].get_value()
+    # The model's data hold the b_col forces, not the no_gap ones it was built with.
+    held = shared_law.spec.model["obs_column_observed"].get_value()
     for name, same in (("b_col", True), ("no_gap", False)):
         log_f = np.log(pd.read_csv(files[name][0])["force_N"].to_numpy())
         assert np.array_equal(held, log_f) is same, name
