@@ -1,24 +1,28 @@
-"""An on-disk cache of the compiled stick-slip loops, keyed on the source they run.
+"""Where Numba's on-disk cache keeps the compiled stick-slip loops, and why there.
 
 Numba compiles the loops of :mod:`.stick_loops` in ~1–1.5 s per process (4–5 s
-of CPU on this shared machine). Numba's own ``cache=True`` cannot be used:
-the loops are closures built by ``build_loops(jit)``, whose cache key holds a
-pickle of the closure's cells (dispatchers with a fresh random id in every
-process, so it never hits), and its invalidation looks only at the timestamp
-of the file that defines the function, not at :mod:`.special` or
-:mod:`.friction`, whose formulas the loops compile in.
+of CPU on this shared machine). They are module-level functions compiled with
+Numba's public ``cache=True``, which stores their machine code in
+``NUMBA_CACHE_DIR`` when that is set (else beside the source, in a
+``__pycache__`` of the installed package: inside the repository for an
+editable install, which :func:`.stick_loops.loops` never uses).
 
-Here the key is the SHA-256 of the source of every module the loops execute
-(:data:`SOURCES`) and of the Numba and Python versions: it names the cache
-directory (``<user cache>/janssen/numba-<key>``, never inside the repository)
-and is the index key of every entry, so an edit of any of those files, or
-another Numba, compiles afresh and never loads stale machine code. The entry
-also carries the argument types and the CPU (Numba's ``magic_tuple``). A
-cache location that cannot be written leaves the loops compiled per process,
-as before.
+Numba's cache is invalidated by the timestamp and size of the file that
+defines a function, not of the files whose functions it calls: the loops
+compile in :mod:`.special` (``log exprel`` and its derivatives) and
+:mod:`.friction` (α). So the directory janssen chooses is named after the
+SHA-256 of the source of every module the loops execute (:data:`SOURCES`) and
+of the Python version: ``<user cache>/janssen/numba-<key>``, beside the compiled
+graphs of :mod:`janssen.inference.compile_cache`, never inside the repository.
+An edit of any of those files, or another Python, compiles afresh and never
+loads stale machine code; Numba's own index records its version and the CPU.
 
 ``JANSSEN_CACHE_DIR`` overrides the user cache directory (``XDG_CACHE_HOME``,
-else ``~/.cache``); ``JANSSEN_KERNEL_CACHE=0`` turns the cache off.
+else ``~/.cache``); ``JANSSEN_KERNEL_CACHE=0`` turns the cache off. A
+``NUMBA_CACHE_DIR`` set by the user is kept as it is (Numba's cache for every
+library in the process): there an edit of :mod:`.special` or :mod:`.friction`
+alone is not seen by Numba until :mod:`.stick_loops` changes too or the folder
+is emptied.
 """
 
 import hashlib
@@ -26,7 +30,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["SOURCES", "source_key", "cache_directory", "enable_source_keyed_cache"]
+__all__ = ["SOURCES", "source_key", "cache_directory", "use_cache_directory"]
 
 #: The modules whose code the compiled loops run (the loops, log exprel and its
 #: derivatives, α); their bytes are the cache key.
@@ -35,15 +39,12 @@ SOURCES = ("stick_loops.py", "special.py", "friction.py")
 
 def source_key(directory=None) -> str:
     """Hex SHA-256 (16 digits) of :data:`SOURCES` (in ``directory``, by default this
-    package's) and the Numba and Python versions."""
-    # local: Numba (+0.4–0.6 s) only when kernels are cached; janssen.models stays NumPy-only
-    import numba
-
+    package's) and the Python version (Numba's index carries Numba's own)."""
     here = Path(directory) if directory is not None else Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for name in SOURCES:
         digest.update(name.encode() + b"\0" + (here / name).read_bytes() + b"\0")
-    digest.update(f"numba {numba.__version__} python {sys.version}".encode())
+    digest.update(f"python {sys.version}".encode())
     return digest.hexdigest()[:16]
 
 
@@ -57,64 +58,25 @@ def cache_directory(key: str) -> Path:
     return base / f"numba-{key}"
 
 
-def _cache_class(directory: Path, key: str, name: str):
-    """A Numba cache class that stores in ``directory`` and keys every entry on ``key``
-    and ``name`` (closures built by one factory share a qualname, so the name keeps
-    them apart: the column's and the slider's row drivers have the same signature)."""
-    # local: Numba (+0.4–0.6 s) only when kernels are cached; janssen.models stays NumPy-only
-    from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
+def use_cache_directory() -> str | None:
+    """Set ``NUMBA_CACHE_DIR`` to :func:`cache_directory` unless the user has set it;
+    return the directory Numba's cache is to use.
 
-    class SourceKeyedLocator(_CacheLocator):
-        def __init__(self, py_func, py_file):
-            self._py_func, self._py_file = py_func, py_file
-
-        def ensure_cache_path(self):
-            directory.mkdir(parents=True, exist_ok=True)
-
-        def get_cache_path(self):
-            return str(directory)
-
-        def get_source_stamp(self):
-            return key
-
-        def get_disambiguator(self):
-            return f"{name}-{key[:8]}"
-
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            return cls(py_func, py_file)
-
-    class SourceKeyedImpl(CompileResultCacheImpl):
-        _locator_classes = [SourceKeyedLocator]
-
-    class SourceKeyedCache(FunctionCache):
-        _impl_class = SourceKeyedImpl
-
-        def _index_key(self, sig, codegen):
-            # Not the closure's pickled cells (new random ids in every process): the
-            # source key, which covers everything the closure's code can call.
-            return (sig, codegen.magic_tuple(), key, name)
-
-    return SourceKeyedCache
-
-
-def enable_source_keyed_cache(dispatchers: dict) -> Path | None:
-    """Give each Numba dispatcher of ``{name: dispatcher}`` the source-keyed on-disk
-    cache (entries named ``name``).
-
-    Returns the cache directory, or None (dispatchers left uncached) when the
-    cache is turned off or its directory cannot be created or written.
+    Returns None (the loops compiled in each process, nothing written) when the
+    cache is turned off (``JANSSEN_KERNEL_CACHE=0``) or janssen's directory cannot
+    be created or written. Call it before Numba is imported: Numba reads the
+    variable with the rest of its configuration.
     """
     if os.environ.get("JANSSEN_KERNEL_CACHE", "1") == "0":
         return None
-    key = source_key()
-    directory = cache_directory(key)
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    directory = cache_directory(source_key())
     try:
         directory.mkdir(parents=True, exist_ok=True)
         if not os.access(directory, os.W_OK):
             return None
     except OSError:
         return None
-    for name, dispatcher in dispatchers.items():
-        dispatcher._cache = _cache_class(directory, key, name)(dispatcher.py_func)
-    return directory
+    os.environ["NUMBA_CACHE_DIR"] = str(directory)
+    return str(directory)

@@ -32,7 +32,7 @@ slider, Heslot et al. 1994) with the Janssen strength replaced by
 :func:`solve_slider_stick_time`. Its ``g`` is concave for every ``βs ≥ 0``
 (``S`` grows as ``log t``), the spring stiffness ``k`` and the normal load
 ``F_N`` are per row (real records come from different springs), and the
-same Newton loop solves it (:mod:`.stick_loops` ``newton_of``). Its root
+same Newton loop solves it (:mod:`.stick_loops` ``_newton``). Its root
 also has a closed form, ``t = −(c/kV) W₋₁(−(kV/c) e^{−A/c})`` with ``c =
 F_N βs / ln 10`` and ``A = F_N µs0 − F_min`` (Lambert W, lower branch), which
 the tests use as an independent reference; the maximum of ``g`` is at
@@ -51,7 +51,8 @@ Layers, one module each:
   ``dt/dθ = −(∂g/∂θ)/(∂g/∂t)`` (in closed form from the loops) and the envelope
   theorem (on the symbolic :func:`stick_gap`), and their nopython implementation
   for PyTensor's Numba backend (``janssen.models`` exports the tensor functions);
-- :mod:`.kernel_cache`: the compiled loops kept on disk, keyed on their source.
+- :mod:`.kernel_cache`: where Numba's own cache keeps the compiled loops (a folder
+  named after their source, under the user cache).
 """
 
 import math

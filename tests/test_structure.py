@@ -132,21 +132,7 @@ def test_checker_finds_a_name_defined_twice(tmp_path):
 
 #: The uses of library internals left, each with why; the test fails on any other, and on
 #: an entry no longer found (remove it then). Nothing else may join this list.
-LIBRARY_INTERNALS_LEFT = {
-    # Numba's public cache (cache=True, NUMBA_CACHE_DIR) keys a closure on the pickle
-    # of its cells, here other dispatchers with a fresh id in every process, so it never
-    # hits for the loops build_loops makes; this cache saves their compile (stick-slip
-    # fit 19-37 s against 57-78 s without, loaded machine). Its public form needs the
-    # loops as module-level functions (a rewrite of stick_loops.build_loops).
-    "janssen.models.kernel_cache: imports numba.core.caching._CacheLocator":
-        "kernel cache",
-    "janssen.models.kernel_cache: class SourceKeyedImpl(CompileResultCacheImpl) overrides "
-    "the private _locator_classes": "kernel cache",
-    "janssen.models.kernel_cache: class SourceKeyedCache(FunctionCache) overrides the "
-    "private _impl_class": "kernel cache",
-    "janssen.models.kernel_cache: class SourceKeyedCache(FunctionCache) overrides the "
-    "private _index_key": "kernel cache",
-}
+LIBRARY_INTERNALS_LEFT: dict = {}
 
 
 def test_no_library_internals_are_read_or_patched():

@@ -8,7 +8,12 @@ proves. Cost: the mpmath references take ~5 s; the PyTensor gradient checks
 and the PyMC model compile in a few seconds more.
 """
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -688,32 +693,73 @@ def test_kernel_cache_key_changes_with_every_source_the_loops_run(tmp_path):
 
 
 _CACHE_PROBE = """
-import numpy as np, sys
+import json, os, sys
+import numpy as np
 from janssen.models.stick import peak_slope_rows, stick_rows
+from janssen.models.stick_loops import loops
 rng = np.random.default_rng(4)
 v, fmin, h = 10 ** rng.uniform(-3, 1, 500), rng.uniform(2, 9, 500), rng.uniform(0.02, 0.3, 500)
 p0, q = rng.uniform(0.1, 0.2, 500), 10 ** rng.uniform(-4, -1.5, 500)
 t, regime = stick_rows(v, fmin, h, p0, q, compiled=True)
 slopes = peak_slope_rows(v, h, p0, q, compiled=True)
 np.save(sys.argv[1], np.concatenate([t, regime.astype(float)] + [np.ravel(a) for a in slopes]))
+built = loops()
+print(json.dumps({"dir": os.environ.get("NUMBA_CACHE_DIR"), "stats": {
+    name: [sum(getattr(built, name).stats.cache_hits.values()),
+           sum(getattr(built, name).stats.cache_misses.values())] for name in built._fields}}))
 """
 
 
-def test_kernel_cache_cold_and_warm_give_the_same_bits(tmp_path):
-    """A process that compiles the loops and writes the cache, and one that loads them
-    from it (writing nothing new), give bit-identical stick times, regimes and peak
-    slopes on 500 rows."""
-    import os
-    import subprocess
-    import sys
+def _probe(tmp_path, name, env):
+    out = tmp_path / f"{name}.npy"
+    proc = subprocess.run([sys.executable, "-c", _CACHE_PROBE, str(out)], env=env, check=True,
+                          capture_output=True, text=True, timeout=600)
+    return np.load(out), json.loads(proc.stdout.splitlines()[-1])
 
-    env = {**os.environ, "JANSSEN_CACHE_DIR": str(tmp_path / "cache")}
-    runs = []
-    for name in ("cold", "warm"):
-        out = tmp_path / f"{name}.npy"
-        subprocess.run([sys.executable, "-c", _CACHE_PROBE, str(out)], env=env, check=True)
-        runs.append((np.load(out), sorted(p.name for p in (tmp_path / "cache").rglob("*"))))
-    (cold, cold_files), (warm, warm_files) = runs
+
+def _environment(**variables):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CACHE_DIR", "JANSSEN_KERNEL_CACHE")}
+    return {**env, **variables}
+
+
+def test_kernel_cache_second_process_loads_every_loop(tmp_path):
+    """Numba's public cache (``cache=True``) serves the loops across processes: the first
+    process compiles every entry point (a miss each) and writes the cache under
+    JANSSEN_CACHE_DIR (NUMBA_CACHE_DIR set by janssen, not inside the repository), the
+    second loads every one (a hit each, no miss, nothing new written), and both give
+    bit-identical stick times, regimes and peak slopes on 500 rows. (The closures of
+    the old build_loops never hit Numba's cache: their key held the pickle of cells
+    with a fresh id in every process.)"""
+    from janssen.models import kernel_cache, stick_loops
+
+    env = _environment(JANSSEN_CACHE_DIR=str(tmp_path / "cache"))
+    cold, cold_info = _probe(tmp_path, "cold", env)
+    cold_files = sorted(p.name for p in (tmp_path / "cache").rglob("*"))
+    warm, warm_info = _probe(tmp_path, "warm", env)
+    warm_files = sorted(p.name for p in (tmp_path / "cache").rglob("*"))
+    expected = tmp_path / "cache" / f"numba-{kernel_cache.source_key()}"
+    assert cold_info["dir"] == str(expected), cold_info
+    assert all(s == [0, 1] for s in cold_info["stats"].values()), cold_info["stats"]
+    assert all(s == [1, 0] for s in warm_info["stats"].values()), \
+        f"the second process compiled (hits, misses): {warm_info['stats']}"
     assert any(f.endswith(".nbc") for f in cold_files), f"nothing cached: {cold_files}"
     assert warm_files == cold_files, f"the warm run wrote {set(warm_files) - set(cold_files)}"
     assert np.array_equal(cold, warm), "cached loops differ from freshly compiled ones"
+    here = Path(stick_loops.__file__).parent
+    assert not list(here.rglob("*.nbi")), "Numba's cache was written inside the package"
+
+
+def test_kernel_cache_keeps_the_users_numba_cache_dir_and_can_be_off(tmp_path):
+    """A NUMBA_CACHE_DIR set by the user is Numba's cache for the loops too (janssen
+    does not replace it); JANSSEN_KERNEL_CACHE=0 caches nothing, and the loops give the
+    same bits."""
+    own = tmp_path / "users_numba"
+    first, info = _probe(tmp_path, "users", _environment(NUMBA_CACHE_DIR=str(own),
+                                                         JANSSEN_CACHE_DIR=str(tmp_path / "j")))
+    assert info["dir"] == str(own) and list(own.rglob("*.nbc")), info
+    assert not (tmp_path / "j").exists(), "janssen's directory made beside the user's"
+    off, info = _probe(tmp_path, "off", _environment(JANSSEN_KERNEL_CACHE="0",
+                                                     JANSSEN_CACHE_DIR=str(tmp_path / "k")))
+    assert all(s == [0, 1] for s in info["stats"].values()), info["stats"]
+    assert not (tmp_path / "k").exists() and np.array_equal(first, off)
