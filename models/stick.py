@@ -287,12 +287,19 @@ def peak_gap_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=N
     """``G = max_t g(t)`` [N] of each row and ``∂g/∂θ`` at the fixed ``t_peak`` (the
     envelope theorem's gradient), for ``θ = (V, F_min, H, p_s0, q_s)``: ``(G, jac)``,
     ``jac`` of shape ``(5,) + shape``. ``t_peak`` as :func:`peak_rows` finds it."""
+    return _envelope_rows("peak_gap", v, fmin, h, p0, q, constants, compiled)
+
+
+def _envelope_rows(kind, v, fmin, h, p0, q, constants, compiled):
+    """A per-row extremum over ``t`` of the column law and its envelope-theorem gradient
+    in ``(V, F_min, H, p_s0, q_s)``, from the loop ``kind`` (``peak_gap`` or ``margin``)
+    of :mod:`.stick_loops`: ``(value, jac)``, ``jac`` of shape ``(5,) + shape``."""
     shape, flat = _rows(v, fmin, h, p0, q)
     c = constants
-    fused = loops(compiled=FAST_SOLVERS if compiled is None else compiled).peak_gap
-    gap, jac = fused(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
-                     math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
-    return gap.reshape(shape), jac.reshape((5,) + shape)
+    rows = getattr(loops(compiled=FAST_SOLVERS if compiled is None else compiled), kind)
+    value, jac = rows(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
+                      math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
+    return value.reshape(shape), jac.reshape((5,) + shape)
 
 
 def solve_stick_time(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,
@@ -465,12 +472,7 @@ def margin_rows(v, fmin, h, p0, q, constants: Constants = PAPER, *, compiled=Non
         ``ε_min`` [-] and ``jac`` (shape ``(5,) + shape``), ``∂ε_min/∂`` each of ``(V,
         F_min, H, p_s0, q_s)`` at the fixed minimiser (the envelope theorem).
     """
-    shape, flat = _rows(v, fmin, h, p0, q)
-    c = constants
-    rows = loops(compiled=FAST_SOLVERS if compiled is None else compiled).margin
-    eps_min, jac = rows(*flat, c.radius_m, c.stiffness_N_m, c.weight_per_height_N_m,
-                        math.log(PEAK_FLOOR_S), math.log(HORIZON_S), PEAK_MAX_ITER, PEAK_UTOL)
-    return eps_min.reshape(shape), jac.reshape((5,) + shape)
+    return _envelope_rows("margin", v, fmin, h, p0, q, constants, compiled)
 
 
 def solve_strength_margin(*, velocity_um_s, force_min_N, height_m, p_s0, q_s,

@@ -337,6 +337,43 @@ def _slopes(t, v, h, p0, q, radius, weight, stiffness, jac, i):
     return psi / t, (psi_u - psi) / t2, (psi_uu - 3.0 * psi_u + 2.0 * psi) / (t2 * t)
 
 
+#: The functions :func:`_illinois` searches (an integer, as :data:`_COLUMN`): ``φ`` of
+#: the peak of ``g`` (:func:`_phi`) and ``−ψ`` of the strength margin (:func:`_margin_slope`).
+_PEAK, _MARGIN = 0, 1
+
+
+def _falling(kind, u, a, b, c, d, e, f, g):
+    """The function of ``u = ln t`` :func:`_illinois` brings to zero, falling through it."""
+    if kind == _PEAK:
+        return _phi(u, a, b, c, d, e, f, g)
+    return -_margin_slope(u, a, b, c, d, e, f, g)
+
+
+def _illinois(kind, lo, hi, f_lo, f_hi, a, b, c, d, e, f, g, max_iter, utol):
+    """The zero of :func:`_falling` between ``lo`` (value ``f_lo > 0``) and ``hi``
+    (``f_hi < 0``) by the Illinois variant of regula falsi (Dowell & Jarratt, BIT 11,
+    168 (1971)): an end kept twice in a row has its value halved, which restores
+    superlinear convergence where plain regula falsi stalls. Written once for the peak
+    of ``g`` and the strength margin."""
+    u = lo
+    kept = 0  # +1: hi moved last, −1: lo moved last
+    for _ in range(max_iter):
+        trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
+        value = _falling(kind, trial, a, b, c, d, e, f, g)
+        if value < 0:
+            if kept == 1:
+                f_lo *= 0.5
+            hi, f_hi, kept = trial, value, 1
+        else:
+            if kept == -1:
+                f_hi *= 0.5
+            lo, f_lo, kept = trial, value, -1
+        u = trial
+        if abs(value) <= utol or hi - lo <= utol * max(1.0, abs(u)):
+            break
+    return u
+
+
 def _peak_row(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_iter, utol,
              jac, i):
     # t_peak of one row by Illinois on φ(u), and g′, g″, g‴ there (slopes into jac[:, :, i])
@@ -348,23 +385,8 @@ def _peak_row(v, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max_it
     f_hi = _phi(hi, log_alpha, log_rate, h, p0, q_search, radius, weight)
     u = lo if f_lo <= 0 else hi  # φ of one sign throughout: the maximum is at an end
     if f_lo > 0 and f_hi < 0:
-        kept = 0  # +1: hi moved last, −1: lo moved last
-        for _ in range(max_iter):
-            trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
-            f = _phi(trial, log_alpha, log_rate, h, p0, q_search, radius, weight)
-            # Illinois: an end kept twice in a row has its φ halved, which
-            # restores superlinear convergence where plain regula falsi stalls.
-            if f < 0:
-                if kept == 1:
-                    f_lo *= 0.5
-                hi, f_hi, kept = trial, f, 1
-            else:
-                if kept == -1:
-                    f_hi *= 0.5
-                lo, f_lo, kept = trial, f, -1
-            u = trial
-            if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
-                break
+        u = _illinois(_PEAK, lo, hi, f_lo, f_hi, log_alpha, log_rate, h, p0, q_search, radius,
+                      weight, max_iter, utol)
     t = math.exp(u)
     d1, d2, d3 = _slopes(t, v, h, p0, q, radius, weight, stiffness, jac, i)
     return t, d1, d2, d3
@@ -438,21 +460,9 @@ def margin(v, fmin, h, p0, q, radius, stiffness, weight, u_floor, u_horizon, max
         f_hi = _margin_slope(hi, v[i], fmin[i], h[i], p0[i], q[i], radius, stiffness)
         u = hi if f_hi <= 0 else lo  # ψ of one sign throughout: the minimum at an end
         if f_lo < 0 and f_hi > 0:
-            kept = 0  # +1: hi moved last, −1: lo moved last
-            for _ in range(max_iter):
-                trial = min(max((lo * f_hi - hi * f_lo) / (f_hi - f_lo), lo), hi)
-                f = _margin_slope(trial, v[i], fmin[i], h[i], p0[i], q[i], radius, stiffness)
-                if f > 0:
-                    if kept == 1:
-                        f_lo *= 0.5
-                    hi, f_hi, kept = trial, f, 1
-                else:
-                    if kept == -1:
-                        f_hi *= 0.5
-                    lo, f_lo, kept = trial, f, -1
-                u = trial
-                if abs(f) <= utol or hi - lo <= utol * max(1.0, abs(u)):
-                    break
+            # −ψ falls through zero at the minimiser, as φ at the peak
+            u = _illinois(_MARGIN, lo, hi, -f_lo, -f_hi, v[i], fmin[i], h[i], p0[i], q[i],
+                          radius, stiffness, max_iter, utol)
         t = math.exp(u)
         load = fmin[i] + stiffness * v[i] * 1e-6 * t
         log_weight = _log(weight * h[i])
@@ -556,7 +566,8 @@ KERNELS = ("_where", "_absolute", "_maximum", "_minimum", "_log", "_exp", "_expm
            "_dlog_exprel", "_d2log_exprel", "_d3log_exprel", "_column_strength",
            "_column_partials", "_column_start", "_slider_strength", "_slider_partials",
            "_slider_start", "_strength_of", "_partials_of", "_start_of", "_newton", "_rows",
-           "stick", "slider", "_phi", "_slopes", "_peak_row", "peak", "_gap_partials",
+           "stick", "slider", "_phi", "_slopes", "_falling", "_illinois", "_peak_row", "peak",
+           "_gap_partials",
            "peak_gap", "_margin_slope", "margin", "continued")
 
 #: The formulas of other modules the loops call: compiled as they are, in their modules.
