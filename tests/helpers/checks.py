@@ -176,3 +176,20 @@ def check_grad(build, point, *, wrt=None, rtol=1e-6, atol=0.0, h_rel=1e-6, h_flo
 
 
 __all__ = ["INPUT_KINDS", "assert_rel", "check_grad", "rel_miss", "run"]
+
+
+def chi2_against_density(y, grid, density, edges):
+    """Pearson's χ² of the draws ``y`` binned at ``edges`` against the probabilities
+    the ``density`` (evaluated on ``grid``) gives each bin by the trapezoidal rule,
+    normalised over the bins: ``(χ², degrees of freedom, p)``. The likelihood tests
+    hold a simulator's draws to the density the model writes for them."""
+    from scipy import stats
+
+    mass = np.array([np.trapezoid(density[(grid >= a) & (grid <= b)],
+                                  grid[(grid >= a) & (grid <= b)])
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    expected = len(y) * mass / mass.sum()
+    observed = np.histogram(y, edges)[0]
+    chi2 = float(np.sum((observed - expected) ** 2 / expected))
+    dof = len(observed) - 1
+    return chi2, dof, float(stats.chi2.sf(chi2, dof))

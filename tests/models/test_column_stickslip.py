@@ -21,7 +21,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from helpers.checks import check_grad
+from helpers.checks import check_grad, chi2_against_density
 from janssen.inference.simulation import simulate
 from janssen.models.constants import PAPER
 from janssen.models.stick import (
@@ -82,19 +82,13 @@ def test_the_likelihood_is_the_density_of_what_simulate_draws(velocity):
     grid = np.linspace(edges[0], edges[-1], 60001)
     eps_grid, log_j_grid = _epsilon(grid, velocity)
     density = stats.norm.pdf(eps_grid, scale=sigma) * np.exp(log_j_grid)
-    mass = np.array([np.trapezoid(density[(grid >= a) & (grid <= b)],
-                                  grid[(grid >= a) & (grid <= b)])
-                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
     # the density integrates to P(stick) = 1 − Φ(ε_min/σ): the likelihood's two parts
     # are one distribution
     total = np.trapezoid(density, grid)
     assert total <= tail * (1 + 1e-3), (total, tail)
-    expected = len(y) * mass / mass.sum()
-    observed = np.histogram(y, edges)[0]
-    chi2 = float(np.sum((observed - expected) ** 2 / expected))
-    p = stats.chi2.sf(chi2, len(observed) - 1)
+    chi2, dof, p = chi2_against_density(y, grid, density, edges)
     assert p > 1e-3, (f"V = {velocity}: log F_max histogram off the likelihood's density, "
-                      f"χ² = {chi2:.1f} on {len(observed) - 1} dof (p = {p:.2g})")
+                      f"χ² = {chi2:.1f} on {dof} dof (p = {p:.2g})")
     if velocity > 4:
         assert np.exp(log_j).min() < 0.05, "the near-tangent rows should test the Jacobian"
 

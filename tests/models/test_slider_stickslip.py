@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import scipy.special
-from helpers.checks import check_grad
+from helpers.checks import check_grad, chi2_against_density
 from helpers.paths import REPO
 from janssen.inference import cli
 from janssen.models.constants import PAPER
@@ -414,15 +414,9 @@ def test_the_likelihood_is_the_density_of_what_simulate_draws(fmin):
     eps_grid = grid - slider_log_strength(t_grid, normal_load_N=0.3, mu_s0=mu0, beta_s=beta)
     density = stats.norm.pdf(eps_grid, scale=sigma) * np.exp(
         slider_log_jacobian(t_grid, f_grid / (f_grid - fmin), mu_s0=mu0, beta_s=beta))
-    mass = np.array([np.trapezoid(density[(grid >= a) & (grid <= b)],
-                                  grid[(grid >= a) & (grid <= b)])
-                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
-    expected = len(y) * mass / mass.sum()
-    observed = np.histogram(y, edges)[0]
-    chi2 = float(np.sum((observed - expected) ** 2 / expected))
-    p = stats.chi2.sf(chi2, len(observed) - 1)
+    chi2, dof, p = chi2_against_density(y, grid, density, edges)
     assert p > 1e-3, (f"F_min {fmin}: log F_max histogram off the likelihood's density, "
-                      f"χ² = {chi2:.1f} on {len(observed) - 1} dof (p = {p:.2g})")
+                      f"χ² = {chi2:.1f} on {dof} dof (p = {p:.2g})")
     if fmin > 0.1:
         J = np.exp(slider_log_jacobian(t, fmax / (fmax - fmin), mu_s0=mu0, beta_s=beta))
         assert J.min() < 0.5, f"the near-tangent row should test the Jacobian: min J {J.min()}"
