@@ -182,9 +182,9 @@ def stickslip_initial(frame, constants) -> dict:
         return init
     h = f["height_mm"] * 1e-3 if "height_mm" in f else DEFAULT_HEIGHT_M
     kmu = invert_janssen(f["force_max_N"], h, constants=c)
-    fmin = f["force_min_N"].to_numpy(float)
-    t = (f["force_max_N"].to_numpy(float) - fmin) / (c.stiffness_N_m * f["velocity_um_s"]
-                                                     .to_numpy(float) * 1e-6)
+    fmin, fmax = f["force_min_N"].to_numpy(float), f["force_max_N"].to_numpy(float)
+    rise = fmax - fmin
+    t = rise / (c.stiffness_N_m * f["velocity_um_s"].to_numpy(float) * 1e-6)
     coef = least_squares(kmu, [np.ones(len(t)), np.log10(np.where(t > 0, t, np.nan))])
     if coef is not None:
         init["p_s0"], init["q_s"] = float(coef[0]), float(max(coef[1], 1e-4))
@@ -197,11 +197,9 @@ def stickslip_initial(frame, constants) -> dict:
     # there where F_min scatters as much as F_max does (a slider record read as a column:
     # its cycles' F_min vary across its F_max), so the start is put below every F_max by
     # half the rows' median rise.
-    fmax = f["force_max_N"].to_numpy(float)
     clearance = fmax - (level + slope * d)
     if clearance.min() <= 0:
-        rises = fmax - fmin
-        margin = 0.5 * float(np.median(rises[rises > 0])) if np.any(rises > 0) else \
+        margin = 0.5 * float(np.median(rise[rise > 0])) if np.any(rise > 0) else \
             0.05 * float(np.min(fmax))
         level += clearance.min() - margin
     residual = fmin - level - slope * d
