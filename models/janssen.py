@@ -12,6 +12,12 @@ force grows exponentially with ``H``; ``ε = −1``: the piston moves down,
 friction acts upwards and the force saturates at ``ρ g π R² λ``. ``K`` and
 ``µ`` enter only through the product ``p = K·µ``, which is the argument here.
 
+The same balance read inside the column gives the vertical stress at a depth
+``h`` below the free surface, ``σ_zz(h) = ρ g h · exprel(ε·2K µ h/R)`` (at
+``h = H`` times ``πR²`` it is ``F_ε``), and a wall normal-stress sensor there
+reads ``σ_rr = K·σ_zz``: the one measurement that sees ``K`` apart from ``K·µ``
+(:func:`log_wall_stress`, DESIGN.md §7).
+
 All functions run on NumPy and PyTensor inputs and broadcast.
 """
 
@@ -28,6 +34,7 @@ __all__ = [
     "janssen_force",
     "saturation_force",
     "invert_janssen",
+    "log_wall_stress",
 ]
 
 
@@ -84,6 +91,47 @@ def janssen_force(height_m, *, p, direction=1, constants: Constants = PAPER):
 def saturation_force(*, p, constants: Constants = PAPER):
     """Limit of ``F₋₁`` for a tall column, ``ρ g π R² λ`` with ``λ = R/(2p)`` [N]."""
     return constants.weight_per_height_N_m * constants.radius_m / (2.0 * p)
+
+
+def log_wall_stress(height_m, sensor_height_m, *, K, p, direction=1,
+                    constants: Constants = PAPER):
+    """Natural log of the wall normal stress ``σ_rr = K·σ_zz`` at a sensor [Pa].
+
+    Janssen's balance on a slice at depth ``h`` below the free surface of a
+    column pushed in direction ``ε`` (DESIGN.md §2, the profile behind eq. (1)):
+    ``dσ_zz/dh = ρg + ε (2Kµ/R) σ_zz``, ``σ_zz(0) = 0``, so ::
+
+        σ_zz(h) = ρ g h · exprel(ε · 2 p h / R),      h = H − z_sensor
+        σ_rr    = K · σ_zz(h)
+
+    At ``h = H``, ``πR² σ_zz`` is the piston force ``F_ε`` of eq. (1).
+
+    Parameters
+    ----------
+    height_m : array_like or TensorVariable
+        Column height ``H`` [m].
+    sensor_height_m : array_like or TensorVariable
+        Height ``z`` of the sensor above the piston [m], ``0 ≤ z < H``.
+    K : array_like or TensorVariable
+        Stress redirection coefficient (Janssen's K) [-], positive.
+    p : array_like or TensorVariable
+        Product ``K·µ`` [-].
+    direction : array_like, +1 or -1
+        ``ε`` as in :func:`log_janssen_force`.
+    constants : Constants
+        Geometry and material constants (R, ρ, g).
+
+    Returns
+    -------
+    same type as the inputs
+        ``log σ_rr`` with ``σ_rr`` in Pa; finite with finite gradients wherever
+        :func:`log_janssen_force` is (``log exprel`` carries the exponential).
+    """
+    xp = namespace(height_m, sensor_height_m, K, p, direction)
+    depth = height_m - sensor_height_m
+    rho_g = constants.bulk_density_kg_m3 * constants.gravity_m_s2
+    x = janssen_argument(depth, p=p, constants=constants)
+    return xp.log(K) + xp.log(rho_g * depth) + log_exprel(direction * x)
 
 
 def invert_janssen(force_N, height_m, *, direction=1, constants: Constants = PAPER,
