@@ -73,7 +73,8 @@ __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLU
 SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
 # ``janssen simulate`` copies a design's columns into its output); kept as text.
-LABEL_COLUMNS = ("trial",)
+# ``run`` names the run a row belongs to (a day, a bead batch: ``--pool``).
+LABEL_COLUMNS = ("trial", "run")
 TEXT_COLUMNS = frozenset({"regime", "friction", *LABEL_COLUMNS})
 REGIMES = ("stick-slip", "steady")
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from .pooling import declare_plain, declare_product
 from .priors import Prior, prior_for
 
 __all__ = ["PRODUCTS", "Builder", "least_squares", "mirrored", "ar1_level", "frames_by_kind",
@@ -54,7 +55,8 @@ def varies(frame, column) -> bool:
 class Builder:
     """Declares the variables of one model (inside an active ``pm.Model``)."""
 
-    def __init__(self, *, priors, fixed, initial, constants, observed_as_data=False):
+    def __init__(self, *, priors, fixed, initial, constants, observed_as_data=False,
+                 pool=None):
         self.priors, self.fixed, self.initial = priors, fixed, initial
         self.constants = constants
         self.observed_as_data = observed_as_data
@@ -64,6 +66,14 @@ class Builder:
         self.reported: list[str] = []
         self.shared: dict = {}
         self.K = None
+        # --pool (.pooling): the runs, each pooled parameter's vector of run values and a pooled K's deviations log(K_r/K_pop)
+        self.pool = pool
+        self.run_values: dict = {}
+        self.k_deviation = None
+
+    def pooled(self, name) -> bool:
+        """Whether ``name`` has one value per run (``--pool``)."""
+        return self.pool is not None and name in self.pool.names and name not in self.fixed
 
     def plain(self, name):
         """A parameter sampled directly from its prior (or fixed)."""
@@ -72,6 +82,8 @@ class Builder:
 
         if name in self.fixed:
             return float(self.fixed[name])
+        if self.pooled(name):
+            return declare_plain(self, name)
         prior = prior_for(name, self.priors)
         self.used_priors[name] = prior
         self.reported.append(name)
@@ -146,6 +158,8 @@ class Builder:
                 self.reported.append(product)
                 return pm.Deterministic(product, value)
             return value
+        if self.pooled(name):
+            return declare_product(self, name, product)
         prior = prior_for(name, self.priors)
         self.used_priors[name] = prior
         k_center = self.initial.get("K", prior_for("K", self.priors).center())

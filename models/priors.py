@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 __all__ = ["Prior", "DEFAULT_PRIORS", "POSITIVE", "parse_prior", "prior_for", "RATIONALE",
            "K_WEAK_PRIOR", "K_PRIOR_NAMES", "k_prior_defaults",
-           "k_prior_rule"]
+           "k_prior_rule", "POP_SD_PRIORS", "POP_SD_RATIONALE", "pop_sd_prior"]
 
 # Distribution name -> (positional argument names, whether support is positive).
 _DISTRIBUTIONS = {
@@ -234,6 +234,55 @@ def k_prior_rule(kinds) -> str:
                 "(the static K comes from the data, counted once)")
     return (f"K prior: the paper's {DEFAULT_PRIORS['K']} (static Janssen + tripod) because "
             "no static Janssen file is fitted")
+
+
+#: Priors of the run-to-run spread ``NAME_pop_sd`` of a pooled parameter
+#: (:mod:`.pooling`): on ``log NAME`` for a positive parameter (a relative spread: 0.05 is
+#: about 5 % from run to run), on ``NAME`` itself [its units] for a signed one. Each is
+#: a half-normal whose scale is the spread a lab would find surprising: about half the
+#: prior mass lies below 0.67 × the scale, 95 % below 2 × the scale.
+POP_SD_PRIORS = {
+    "mu_d_ref": Prior("HalfNormal", {"sigma": 0.1}),
+    "mu_ref_slider": Prior("HalfNormal", {"sigma": 0.1}),
+    "mu_s0": Prior("HalfNormal", {"sigma": 0.1}),
+    "mu_s_static": Prior("HalfNormal", {"sigma": 0.1}),
+    "K": Prior("HalfNormal", {"sigma": 0.05}),
+    "b": Prior("HalfNormal", {"sigma": 0.01}),
+    "b_slider": Prior("HalfNormal", {"sigma": 0.01}),
+    "b_col": Prior("HalfNormal", {"sigma": 0.01}),
+    "c_rh": Prior("HalfNormal", {"sigma": 0.003}),
+    "c_rh_slider": Prior("HalfNormal", {"sigma": 0.003}),
+    "c_rh_s": Prior("HalfNormal", {"sigma": 0.003}),
+    "beta_s": Prior("HalfNormal", {"sigma": 0.3}),
+    "noise": Prior("HalfNormal", {"sigma": 0.3}),
+}
+
+#: Why each population spread prior is what it is (``janssen check --pool``).
+POP_SD_RATIONALE = {
+    "level": "sd of log µ from run to run; HalfNormal(0.1): a friction level that moves by "
+             "a few per cent between days or bead batches is ordinary, 20 % (twice the "
+             "scale) would be surprising (the paper's levels: 0.13-0.17 over its setups)",
+    "K": "sd of log K from run to run; HalfNormal(0.05): K follows the packing, which a "
+         "refilled column reproduces to a few per cent; 10 % would be surprising",
+    "slope": "sd of the slope from run to run [its units]; HalfNormal(0.01 per decade, "
+             "0.003 per % RH): the paper's b is 0.01-0.03, a run-to-run spread as large "
+             "as b itself would be surprising",
+    "beta_s": "sd of log βs from run to run; HalfNormal(0.3): aging rates are noisy, a "
+              "factor 1.8 (two sd) between runs would be surprising",
+    "noise": "sd of log σ from run to run; HalfNormal(0.3): a noise level that changes by "
+             "a factor 1.8 (two sd) between runs of one instrument would be surprising",
+}
+
+
+def pop_sd_prior(name: str) -> tuple[Prior, str]:
+    """The prior of ``NAME_pop_sd`` and why (:data:`POP_SD_PRIORS`)."""
+    if name.startswith("sigma_"):
+        return POP_SD_PRIORS["noise"], POP_SD_RATIONALE["noise"]
+    if name.startswith("mu_"):
+        return POP_SD_PRIORS[name], POP_SD_RATIONALE["level"]
+    if name in ("K", "beta_s"):
+        return POP_SD_PRIORS[name], POP_SD_RATIONALE[name]
+    return POP_SD_PRIORS[name], POP_SD_RATIONALE["slope"]
 
 
 _PRIOR_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([A-Za-z]+)\s*\((.*)\)\s*$")

@@ -66,6 +66,7 @@ from .constants import PAPER, Constants
 from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
+from .pooling import k_run_factor, plan_pooling, run_values_at
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
@@ -138,6 +139,9 @@ class ModelSpec:
     shared : dict
         PyTensor shared variables of the graph that may be changed without
         rebuilding it: ``k_anchor_decades`` = log10(V_anchor/V_ref) of K_moves.
+    pool : RunPlan, optional
+        The runs of the pooled parameters (``--pool``, :mod:`.pooling`): each is a
+        vector over its runs in the posterior, its population in ``parameters``.
     """
 
     model: object
@@ -150,6 +154,7 @@ class ModelSpec:
     initvals: dict = field(default_factory=dict)
     init_scales: dict = field(default_factory=dict)
     shared: dict = field(default_factory=dict)
+    pool: object = None
 
     def chain_initvals(self, chains: int, seed: int, *, spread: float = 0.1) -> list:
         """One starting point per chain: the data-driven one, jittered by
@@ -438,6 +443,8 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
                               constants=constants)
     sigma = builder.covariate(f"{kind}_rel_sd", (f["force_sd_N"] / f["force_N"]).to_numpy()) \
         if "force_sd_N" in f else builder.plain(sigma_name)
+    # a pooled K: each run's K_r/K_pop (the products are K_pop·µ)
+    p = p * k_run_factor(builder, kind)
     pm.Normal(name, mu=log_f, sigma=sigma,
               observed=builder.observation(name, np.log(f["force_N"].to_numpy())))
 
@@ -483,7 +490,9 @@ def _static_scene(builder, frames, observed, c):
     # K·µs only where static Janssen data involve K; a tripod alone sees µs.
     if "static_janssen" in frames:
         p_static = builder.times_k("mu_s_static")
-        mu_static = p_static / builder.K
+        mu_static = (run_values_at(builder, "mu_s_static", "tripod")
+                     if builder.pooled("mu_s_static") and "tripod" in frames
+                     else p_static / builder.K)
     else:
         mu_static = builder.plain("mu_s_static")
     if "tripod" in frames:
@@ -500,7 +509,8 @@ def _static_scene(builder, frames, observed, c):
 
 
 def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAPER,
-                column_law: str = "own", observed_as_data: bool = False) -> ModelSpec:
+                column_law: str = "own", observed_as_data: bool = False,
+                pool=(), pool_mode: str = "partial") -> ModelSpec:
     """Build the PyMC model of the union of the datasets' scenes.
 
     Parameters
@@ -520,6 +530,11 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
         The observations as ``pm.Data`` (:meth:`.model_builder.Builder.observation`),
         so that the model, compiled once, fits any dataset of its design through
         ``pm.set_data`` (:mod:`janssen.inference.reuse`); else constants of the graph.
+    pool : iterable of str
+        Parameters with one value per run (``--pool``, :mod:`.pooling`).
+    pool_mode : str
+        ``"partial"`` (a population over the runs) or ``"none"`` (each run on the
+        parameter's own prior; for ``--compare``).
 
     Returns
     -------
@@ -537,9 +552,11 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     if unknown:
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
+    plan = _pool_plan(datasets, pool, held, fixed, column_law)
     init = _initial_values(frames, constants)
     builder = Builder(priors=priors, fixed=fixed, initial=init, constants=constants,
-                      observed_as_data=observed_as_data)
+                      observed_as_data=observed_as_data,
+                      pool=plan.with_mode(pool_mode) if plan else None)
     observed = {}
     c = constants
     with pm.Model() as model:
@@ -563,7 +580,18 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                      priors=builder.used_priors,
                      scenes=sorted({ds.scene for ds in datasets}), observed=observed,
                      constants=constants, initvals=builder.initvals,
-                     init_scales=builder.init_scales, shared=builder.shared)
+                     init_scales=builder.init_scales, shared=builder.shared,
+                     pool=builder.pool)
+
+
+def _pool_plan(datasets, pool, held, fixed, column_law):
+    """The :class:`~.pooling.RunPlan` of ``pool`` (None if empty); ValueError: a refusal."""
+    if pool and column_law == "K_moves" and "K" in pool:
+        raise ValueError("--pool K: not under K_moves (the column's K is K_dyn)")
+    # a parameter whose product is fixed is fixed too
+    fixed_names = {*fixed, *(n for n, prod in PRODUCTS.items() if prod in fixed)}
+    return plan_pooling(datasets, tuple(pool or ()), held, fixed=fixed_names,
+                        products=tuple(PRODUCTS))
 
 
 def default_prior_table(names, kinds=()):
