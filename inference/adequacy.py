@@ -89,6 +89,7 @@ import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic
 from janssen.models.friction import aging_rate_at, humidity_law_at, humidity_offset
 from janssen.models.model_builder import varies
+from janssen.models.pooling import PARAMETER_KINDS
 from janssen.models.scenes import previous_cycle, slider_stick_times
 from janssen.models.stick import log_strength, slider_log_strength
 
@@ -179,6 +180,39 @@ def _values(posterior, fixed, max_draws):
     return value, S
 
 
+def _col(draws):
+    """Draws ``(S,)`` of a shared parameter as ``(S, 1)``; a pooled one's ``(S, n)`` (its
+    run's value at each row, :func:`_at_rows`) as they are."""
+    return draws[:, None] if np.ndim(draws) == 1 else draws
+
+
+#: The rows' kind of each observed variable (a pooled parameter's run index).
+_KIND = {"obs_column": "column", "obs_slider": "slider", "obs_stickslip": "stickslip",
+         "obs_static_janssen": "static_janssen", "obs_tripod": "tripod"}
+
+
+def _at_rows(value, pool, name, frame):
+    """``value`` with each pooled parameter's draws ``(S, runs)`` taken at the run of
+    each row of ``frame`` (a block's rows: its index is the row's place among the rows
+    of its kind), ``(S, n)``; shared parameters as ``value`` gives them."""
+    kind = _KIND.get(name)
+    if pool is None or kind not in pool.rows:
+        return value
+    rows = frame.index.to_numpy()
+
+    def at(param, default=None):
+        draws = value(param, default)
+        if param in pool.names and np.ndim(draws) == 2 and kind in _pooled_kinds(pool, param):
+            return draws[:, pool.index(param, kind)[rows]]
+        return draws
+
+    return at
+
+
+def _pooled_kinds(pool, name):
+    return [k for k in PARAMETER_KINDS[name] if k in pool.rows]
+
+
 def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
     K = value("K", 1.0)
     mu = value(mu_name)[:, None]
@@ -187,8 +221,8 @@ def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
         decades = (np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
                    if "velocity_um_s" in f else 0.0)
         d_rh = f["rh_pct"].to_numpy() - constants.rh_ref_pct if "rh_pct" in f else 0.0
-        mu = mu + value("b", 0.0)[:, None] * decades + value("c_rh", 0.0)[:, None] * d_rh
-    loc = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=K[:, None] * mu,
+        mu = mu + _col(value("b", 0.0)) * decades + _col(value("c_rh", 0.0)) * d_rh
+    loc = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=_col(K) * mu,
                             direction=f["direction"].to_numpy(), constants=constants)
     y = np.log(f["force_N"].to_numpy())
     if "force_sd_N" in f:
@@ -200,26 +234,26 @@ def _slider_block(f, value, constants):
     rh = f["rh_pct"].to_numpy() if "rh_pct" in f else None
     loc = mu_dynamic(f["velocity_um_s"].to_numpy()[None, :],
                      None if rh is None else rh[None, :],
-                     mu_ref=value("mu_ref_slider")[:, None],
-                     b=value("b_slider", 0.0)[:, None], c_rh=value("c_rh_slider", 0.0)[:, None],
+                     mu_ref=_col(value("mu_ref_slider")),
+                     b=_col(value("b_slider", 0.0)), c_rh=_col(value("c_rh_slider", 0.0)),
                      constants=constants)
     loc = np.broadcast_to(loc, (len(value("mu_ref_slider")), len(f)))
     # relative noise (models.scenes._slider_scene): sd σ·µ
-    return f["mu"].to_numpy(), loc, value("sigma_slider")[:, None] * np.abs(loc), True
+    return f["mu"].to_numpy(), loc, _col(value("sigma_slider")) * np.abs(loc), True
 
 
 def _stickslip_block(f, value, constants):
-    K = value("K", 1.0)[:, None]
+    K = _col(value("K", 1.0))
     # the scene's humidity laws (models.scene_stickslip), βs(RH) clipped at 0 as there
     d_rh = humidity_offset(f["rh_pct"].to_numpy() if "rh_pct" in f else None,
                            constants=constants)
-    p_s0 = humidity_law_at(d_rh, value=K * value("mu_s0")[:, None],
-                           c_rh=K * value("c_rh_s", 0.0)[:, None])
-    q_s = aging_rate_at(d_rh, value=K * value("beta_s", 0.0)[:, None],
-                        c_rh=K * value("c_rh_beta_s", 0.0)[:, None])
+    p_s0 = humidity_law_at(d_rh, value=K * _col(value("mu_s0")),
+                           c_rh=K * _col(value("c_rh_s", 0.0)))
+    q_s = aging_rate_at(d_rh, value=K * _col(value("beta_s", 0.0)),
+                        c_rh=K * _col(value("c_rh_beta_s", 0.0)))
     v = f["velocity_um_s"].to_numpy()
     # the fitted F_min level (models.scene_stickslip), not the rows' observed F_min
-    fmin = value("f_min")[:, None] + value("f_min_slope", 0.0)[:, None] * np.log10(
+    fmin = _col(value("f_min")) + _col(value("f_min_slope", 0.0)) * np.log10(
         v / constants.v_ref_um_s)
     # The likelihood's centre (models.scene_stickslip.column_stickslip): the log strength
     # at the stick time the observed F_max gives from the draw's level, t = (F_max −
@@ -236,12 +270,12 @@ def _stickslip_block(f, value, constants):
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
-    return y, loc, value("sigma_stickslip")[:, None], True
+    return y, loc, _col(value("sigma_stickslip")), True
 
 
 def _slider_stickslip_block(f, value):
-    mu0 = value("mu_s0_slider")[:, None]
-    beta = np.maximum(value("beta_s_slider", 0.0)[:, None], 0.0)
+    mu0 = _col(value("mu_s0_slider"))
+    beta = np.maximum(_col(value("beta_s_slider", 0.0)), 0.0)
     # The likelihood's centre (models.scene_stickslip.slider_stickslip): the log strength
     # at the observed stick time. y ↦ ε = y − loc is monotone on the slip branch, so the
     # Normal CDF here is the model's CDF of log F_max and the PIT is exact; the weights
@@ -252,8 +286,8 @@ def _slider_stickslip_block(f, value):
     y = np.log(f["force_max_N"].to_numpy())
     if "force_max_sd_N" in f:
         return y, loc, (f["force_max_sd_N"] / f["force_max_N"]).to_numpy()[None, :], False
-    sigma = value("sigma_slider_stickslip")[:, None] * np.ones(len(f))
-    rho = value("rho_slider_stickslip", 0.0)[:, None]
+    sigma = _col(value("sigma_slider_stickslip")) * np.ones(len(f))
+    rho = _col(value("rho_slider_stickslip", 0.0))
     # AR(1) scatter (models.scenes._slider_stickslip): the one-step-ahead conditional.
     prev = previous_cycle(f.reset_index(drop=True))
     has = prev >= 0
@@ -265,8 +299,8 @@ def _slider_stickslip_block(f, value):
 
 def _tripod_block(f, value):
     mu = value("mu_s_static")
-    loc = np.degrees(np.arctan(mu))[:, None] * np.ones(len(f))
-    return f["tilt_deg"].to_numpy(), loc, value("sigma_tilt")[:, None], True
+    loc = _col(np.degrees(np.arctan(mu))) * np.ones(len(f))
+    return f["tilt_deg"].to_numpy(), loc, _col(value("sigma_tilt")), True
 
 
 def block_predictions(spec, posterior, *, max_draws=MAX_DRAWS) -> dict:
@@ -289,12 +323,13 @@ def block_predictions(spec, posterior, *, max_draws=MAX_DRAWS) -> dict:
         (``log F``, ``µ``, degrees). Blocks the module cannot predict (a
         column under a gap law) are left out with ``{"error": reason}``.
     """
-    value, _ = _values(posterior, spec.fixed, max_draws)
+    shared_value, _ = _values(posterior, spec.fixed, max_draws)
     c = spec.constants
     out = {}
     for name, f in spec.observed.items():
         if name not in _LAYOUT:
             continue
+        value = _at_rows(shared_value, getattr(spec, "pool", None), name, f)
         try:
             if name == "obs_column":
                 if {"kappa", "b_col"} & set(posterior.data_vars) or (

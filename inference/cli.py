@@ -48,6 +48,14 @@ def _add_fit_options(p):
     p.add_argument("--strict", action="store_true", help="exit 3 if diagnostics fail")
 
 
+def _add_pool_option(p):
+    p.add_argument("--pool", action="append", default=[], metavar="NAME[,NAME...]",
+                   help="one value of NAME per file (or per value of a run column), drawn "
+                        "from a fitted population NAME_pop_mean, NAME_pop_sd; poolable: "
+                        "the levels mu_d_ref, mu_ref_slider, mu_s0, mu_s_static, K, the "
+                        "noise terms sigma_*, and slopes named one by one")
+
+
 class _Version(argparse.Action):
     """``--version``: the installed distribution's, read only when asked (importing
     importlib.metadata costs ~0.1 s that every command would pay at parser build)."""
@@ -82,10 +90,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "velocity_um_s, rh_pct, stick_time_s; a name not given takes the "
                         "data's median (default: one set at the data's median conditions)")
 
+    _add_pool_option(p)
+    p.add_argument("--compare", action="store_true",
+                   help="with --pool: PSIS-LOO of complete, partial and no pooling, and "
+                        "leave-one-run-out; which predicts a new run best")
+
     p = sub.add_parser("check", help="validate files, name their scenes, list parameters")
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--prior", action="append", default=[], metavar="NAME=DIST(ARGS)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    _add_pool_option(p)
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("gap", help="K or µ: why the column strengthens less than the slider")

@@ -108,6 +108,8 @@ def command_fit(args) -> int:
         result_json,
         write_outputs,
     )
+    from .pooling.compare import format_compare
+    from .pooling.report import format_runs
     from .settings import RECORD_SETUP
     from .summary import diagnostics_advice, format_footer, format_table
 
@@ -117,10 +119,22 @@ def command_fit(args) -> int:
     requested = parse_at(args.at)
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
-    result = fit(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
-                 chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
-                 constants=constants, ci_prob=args.ci_prob, predictive=bool(args.out),
-                 at=requested)
+    pool = _pool_names(args, datasets, fixed)  # refusals before sampling: exit 2
+
+    def fit_run(files, *, pool=pool, mode="partial"):
+        return fit(files, engine=args.engine, draws=args.draws, tune=args.tune,
+                   chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
+                   constants=constants, ci_prob=args.ci_prob,
+                   predictive=bool(args.out) or args.compare, at=requested, pool=pool,
+                   pool_mode="none" if mode == "none" else "partial")
+
+    result = fit_run(datasets)
+    compared = None
+    if args.compare:
+        # only --compare runs it (arviz's LOO: +2.9 s)
+        from .pooling.compare import compare_pooling
+
+        compared = compare_pooling(datasets, pool, result, fit_run, constants)
     _note(datasets)
     for line in result.conditions.get("notes", []):
         print(f"janssen: note: {line}", file=sys.stderr)
@@ -136,6 +150,9 @@ def command_fit(args) -> int:
         lines += [extra] if extra else []
         lines += [f"assumed for {path}: {'; '.join(what)}"
                   for path, what in result.assumed.items()]
+        lines += [format_runs(result.spec, result.summary, result.runs, result.ci_prob)] \
+            if result.runs else []
+        lines += [format_compare(compared)] if compared else []
         lines.append(format_footer(result.diagnostics, result.adequacy))
         lines += [f"note: {line}" for line in diagnostics_advice(
             result.summary, result.diagnostics, draws=args.draws)]
@@ -143,7 +160,8 @@ def command_fit(args) -> int:
         return "\n".join(lines)
 
     _finish(args, write=lambda out: write_outputs(result, out),
-            payload=lambda: result_json(result), text=text)
+            payload=lambda: {**result_json(result),
+                             **({"compare": compared} if compared else {})}, text=text)
     _strict(args, {} if result.diagnostics["ok"] else {"": result.diagnostics})
     if args.strict and not result.adequacy["ok"]:
         # A model that does not describe the data is as unusable as a failed sampler.
@@ -151,13 +169,31 @@ def command_fit(args) -> int:
     return 0
 
 
+def _pool_names(args, datasets, fixed) -> tuple:
+    """``--pool`` names, checked against the data before any sampling (exit 2)."""
+    # when the command runs (NumPy and the model's run plan only)
+    from janssen.models.pooling import parse_pool
+
+    from .pooling.report import pool_plan
+
+    names = parse_pool(getattr(args, "pool", ()))
+    if getattr(args, "compare", False) and not names:
+        raise InputError("--compare compares pooling: give --pool NAME")
+    pool_plan(datasets, names, fixed)
+    return names
+
+
 def command_check(args) -> int:
     """``janssen check FILE... [--json]``: validate, name the scenes, list parameters."""
     # when the command runs: each loads only its own library (see the module docstring)
     from .fitting import check_report, declared_setup, load_inputs
 
+    from .pooling.report import format_pool_check, pool_check
+
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     report = check_report(datasets, settings=args.set, prior_texts=args.prior)
+    pooled = pool_check(datasets, _pool_names(args, datasets, ()), ())
+    report.update({"pool": pooled} if pooled else {})
     _note(datasets)
     if args.json:
         print(json.dumps(report))
@@ -180,6 +216,8 @@ def command_check(args) -> int:
         else:
             extra = f"  [sampled as {r['sampled_as']}]" if "sampled_as" in r else ""
             print(f"  {r['name']:<{width}} {r['prior']:<45} {r['why']}{extra}")
+    if pooled:
+        print(format_pool_check(pooled))
     sys.stdout.flush()
     return 0
 

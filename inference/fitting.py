@@ -88,6 +88,9 @@ class FitResult:
         What :func:`.conditions.report` adds: the conditions each level refers
         to (``parameter_conditions``), the quantities at ``--at`` (``at``), α with
         its local exponent and V_c (``derived``), and ``notes`` for stderr.
+    runs : dict
+        ``{run: {NAME: summary}}`` of the pooled parameters (``--pool``,
+        :func:`.pooling.report.run_summaries`); empty without pooling.
     """
 
     spec: object
@@ -103,6 +106,7 @@ class FitResult:
     ignored: dict = field(default_factory=dict)
     assumed: dict = field(default_factory=dict)
     conditions: dict = field(default_factory=dict)
+    runs: dict = field(default_factory=dict)
 
     def plot(self, out_dir) -> list:
         """Write the fit's figures into ``out_dir`` (created if absent): the PNGs of
@@ -168,7 +172,7 @@ def parse_priors(texts) -> dict:
     return priors
 
 
-def _build(datasets, priors, fixed, constants, column_law="own"):
+def _build(datasets, priors, fixed, constants, column_law="own", pool=(), pool_mode="partial"):
     try:
         held = held_parameters(datasets, column_law=column_law)
     except ValueError as err:
@@ -179,14 +183,16 @@ def _build(datasets, priors, fixed, constants, column_law="own"):
                              f"(it holds {', '.join(held)})")
     try:
         return build_model(datasets, priors=priors, fixed=fixed, constants=constants,
-                           column_law=column_law, observed_as_data=True)
+                           column_law=column_law, observed_as_data=True, pool=pool,
+                           pool_mode=pool_mode)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
 
 def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         priors=None, fixed=None, constants=None, ci_prob=0.94,
-        column_law="own", predictive=True, at=None) -> FitResult:
+        column_law="own", predictive=True, at=None, pool=(),
+        pool_mode="partial") -> FitResult:
     """Fit the union model of ``datasets`` and summarise it.
 
     Parameters
@@ -214,6 +220,11 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     at : list of dict, optional
         Condition sets (:func:`.conditions.parse_at`) at which to report µd, p and
         µs(t); none: the data's median conditions.
+    pool : iterable of str
+        Parameters with one value per run, drawn from a population (``--pool``,
+        :mod:`janssen.models.pooling`); every other parameter is shared.
+    pool_mode : str
+        ``"partial"``, or ``"none"`` (each run of a ``pool`` parameter on its own prior).
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
     # PyMC (.engines imports it) only when a fit runs (module docstring)
@@ -223,7 +234,8 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         from .engines import EngineUnavailable, run_engine  # as above
 
         constants = constants or PAPER
-        spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
+        spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law,
+                      tuple(pool or ()), pool_mode)
         # The spec keeps its own model and data (the FitResult's); the fit runs on the
         # compiled model of its design, reused by every later fit of the design in this
         # process (a notebook's, an SBC's): no graph rewritten, no predictive recompiled
@@ -252,6 +264,8 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         reporting = report_conditions(spec, tree, datasets, at, ci_prob)
         adequacy_start = time.perf_counter()
         adequacy, residuals = assess(spec, tree["posterior"])
+        # pandas-free, but only a pooled fit needs it
+        from .pooling.report import run_summaries
         timing = {"wall_s": time.perf_counter() - start, **timing,
                   "conditions_s": adequacy_start - conditions_start,
                   "adequacy_s": time.perf_counter() - adequacy_start}
@@ -259,7 +273,8 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                          ci_prob=ci_prob, timing=timing,
                          inputs=[str(ds.path) for ds in datasets], adequacy=adequacy,
                          residuals=residuals, ignored=ignored_columns(datasets),
-                         assumed=assumed_columns(datasets), conditions=reporting)
+                         assumed=assumed_columns(datasets), conditions=reporting,
+                         runs=run_summaries(spec, tree, ci_prob))
 
 
 def reported_names(spec, tree) -> list:
@@ -341,7 +356,11 @@ def json_parameters(result: FitResult) -> dict:
 
 
 def result_json(result: FitResult) -> dict:
-    """The JSON object of DESIGN.md §6 for a fit."""
+    """The JSON object of DESIGN.md §6 for a fit (with ``runs`` and ``pooling``, §8,
+    for a pooled one)."""
+    # only a pooled fit reports it (models.scenes is imported already)
+    from .pooling.report import pooled_json
+
     reporting = result.conditions
     return {
         "scene": result.spec.scenes,
@@ -363,6 +382,7 @@ def result_json(result: FitResult) -> dict:
         **({"assumed": result.assumed} if result.assumed else {}),
         **({"ignored_columns": result.ignored} if result.ignored else {}),
         **({"notes": notes} if (notes := beta_s_notes(result)) else {}),
+        **({"runs": result.runs, "pooling": pooled_json(result.spec)} if result.runs else {}),
     }
 
 
