@@ -146,12 +146,12 @@ def command_fit(args) -> int:
                  f"{len(result.inputs)} file(s), engine {result.engine}, "
                  f"{result.timing['wall_s']:.1f} s",
                  format_table(result.summary, result.ci_prob, labels=labels, notes=notes)]
+        lines += [format_runs(result.spec, result.summary, result.runs, result.ci_prob)] \
+            if result.runs else []
         extra = format_conditions(result.conditions, result.ci_prob)
         lines += [extra] if extra else []
         lines += [f"assumed for {path}: {'; '.join(what)}"
                   for path, what in result.assumed.items()]
-        lines += [format_runs(result.spec, result.summary, result.runs, result.ci_prob)] \
-            if result.runs else []
         lines += [format_compare(compared)] if compared else []
         lines.append(format_footer(result.diagnostics, result.adequacy))
         lines += [f"note: {line}" for line in diagnostics_advice(

@@ -12,6 +12,8 @@ One figure per observed variable, on the paper's axes with units:
   observed stick time with the fitted µs0 + βs·log10 t;
 - tripod: sliding angles [deg]; static Janssen: force against height;
 - a pair plot of the parameters;
+- ``runs_NAME.png`` for each pooled parameter (``--pool``): the runs' values with their
+  intervals beside the population band (:func:`.pooling.figures.forest_figure`);
 - ``adequacy.png``: standardized residuals against the covariate of each
   observed variable, and the LOO-PIT histogram, titled with the adequacy
   verdict (:mod:`.adequacy`). When the model misfits, every figure carries a
@@ -34,6 +36,7 @@ from janssen.models.scene_stickslip import slider_stick_times
 from .events import reduce_trace
 from .loading import sniff_kind
 from .plotting import group_labels, pyplot
+from .pooling.figures import forest_figure
 
 __all__ = ["fit_figures", "trace_figure", "PPC_GROUP"]
 
@@ -384,6 +387,9 @@ def fit_figures(result, out_dir) -> list:
                                       result.ci_prob), "slider_stickslip")
     if len(spec.parameters) >= 2:
         save(_pair_figure(plt, tree, spec.parameters), "pairs")
+    for name in (spec.pool.names if getattr(spec, "pool", None) else ()):
+        if name in tree["posterior"]:
+            save(forest_figure(plt, spec, tree, name, result.ci_prob), f"runs_{name}")
     if result.residuals:
         save(_adequacy_figure(plt, result.residuals, result.adequacy), "adequacy")
     for path in map(Path, getattr(result, "inputs", [])):

@@ -259,13 +259,17 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             add_posterior_predictive(tree, fitted.model, seed)
             timing["predictive_s"] = time.perf_counter() - predictive_start
         summary = summarize(tree, reported_names(spec, tree), ci_prob=ci_prob)
-        diag = diagnostics(tree, summary)
+        # pandas-free, but only a pooled fit needs it
+        from .pooling.report import run_summaries
+
+        runs = run_summaries(spec, tree, ci_prob)
+        # the runs' values count in the verdict (their ESS and R-hat) as every parameter's
+        diag = diagnostics(tree, {**summary, **{f"{name}[{run}]": s for run, by_name in
+                                                runs.items() for name, s in by_name.items()}})
         conditions_start = time.perf_counter()
         reporting = report_conditions(spec, tree, datasets, at, ci_prob)
         adequacy_start = time.perf_counter()
         adequacy, residuals = assess(spec, tree["posterior"])
-        # pandas-free, but only a pooled fit needs it
-        from .pooling.report import run_summaries
         timing = {"wall_s": time.perf_counter() - start, **timing,
                   "conditions_s": adequacy_start - conditions_start,
                   "adequacy_s": time.perf_counter() - adequacy_start}
@@ -274,7 +278,7 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                          inputs=[str(ds.path) for ds in datasets], adequacy=adequacy,
                          residuals=residuals, ignored=ignored_columns(datasets),
                          assumed=assumed_columns(datasets), conditions=reporting,
-                         runs=run_summaries(spec, tree, ci_prob))
+                         runs=runs)
 
 
 def reported_names(spec, tree) -> list:
