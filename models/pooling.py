@@ -272,8 +272,9 @@ def declare_plain(builder, name):
         start = max(start, 1e-3 * prior.scale())
     if builder.pool.mode == "none":
         builder.used_priors[name] = prior
-        values = getattr(pm, prior.dist)(name, **prior.args, shape=n_runs,
-                                         initval=np.full(n_runs, start))
+        builder.initvals[name] = np.full(n_runs, start)
+        builder.init_scales[name] = prior.scale()
+        values = getattr(pm, prior.dist)(name, **prior.args, shape=n_runs)
         builder.run_values[name] = values
         return _at_rows(builder, name, values)
     _record(builder, f"{name}_pop_mean", prior, start, prior.scale())
@@ -313,7 +314,9 @@ def declare_product(builder, name, product):
     flat = pm.HalfFlat if prior.positive else pm.Flat
     builder.used_priors[name] = prior
     if builder.pool.mode == "none":
-        z = flat(f"{product}_runs", shape=n_runs, initval=np.full(n_runs, start))
+        builder.initvals[f"{product}_runs"] = np.full(n_runs, start)
+        builder.init_scales[f"{product}_runs"] = k_center * prior.scale()
+        z = flat(f"{product}_runs", shape=n_runs)
         pm.Potential(f"prior_{name}", (pm.logp(prior.pymc_dist(), z / K) - pt.log(K)).sum())
     else:
         pop = f"{product}_pop_mean"

@@ -165,6 +165,12 @@ class ModelSpec:
         for _ in range(chains):
             point = {}
             for name, value in self.initvals.items():
+                if np.ndim(value):  # one value per run (--pool): each jittered alike
+                    value = np.asarray(value, float)
+                    trial = value + spread * self.init_scales[name] * rng.uniform(
+                        -1, 1, size=value.shape)
+                    point[name] = np.where((value <= 0) | (trial > 0), trial, value)
+                    continue
                 trial = value + spread * self.init_scales[name] * rng.uniform(-1, 1)
                 point[name] = trial if (value <= 0 or trial > 0) else value
             points.append(point)
