@@ -113,6 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     p.add_argument("--noise", type=float, default=0.0, metavar="REL",
                    help="relative noise level (0: exact forward values)")
+    p.add_argument("--pool", action="append", default=[], metavar="NAME=SD",
+                   help="one value of NAME per value of the design's run column, drawn "
+                        "about its --set value: V*exp(SD*z) for a positive parameter (SD "
+                        "a relative spread, as NAME_pop_sd), V + SD*z for a slope")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
 

@@ -253,7 +253,7 @@ def command_simulate(args) -> int:
     from .simulation import write_simulation
 
     print(write_simulation(args.scene, args.design, args.output, settings=args.set,
-                           noise=args.noise, seed=args.seed), file=sys.stderr)
+                           noise=args.noise, seed=args.seed, pool=args.pool), file=sys.stderr)
     return 0
 
 

@@ -546,7 +546,8 @@ def _format(values) -> list:
     return ["" if not np.isfinite(v) else f"{v:.{DIGITS}g}" for v in values]
 
 
-def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed=0) -> str:
+def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed=0,
+                     pool=()) -> str:
     """Simulate ``scene`` on a design and write OUT.csv (``janssen simulate``).
 
     Writes the design's cells verbatim followed by the observed columns; the
@@ -565,12 +566,18 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
         Relative noise level (``--noise``).
     seed : int
         Seed of the noise.
+    pool : iterable of str
+        ``NAME=SD`` texts (``--pool``): one value of ``NAME`` per value of the design's
+        ``run`` column, drawn about its ``--set`` value (:mod:`.pooling.simulate`).
 
     Returns
     -------
     str
         The summary line.
     """
+    # the run-by-run simulation (pandas-bearing, as this module)
+    from .pooling.simulate import parse_pool_settings, simulate_runs
+
     if scene not in SIMULATED_SCENES:
         raise UsageError(f"unknown scene {scene!r}; "
                          f"valid scenes: {', '.join(SIMULATED_SCENES)}")
@@ -580,8 +587,13 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
     except ValueError as err:
         raise UsageError(str(err)) from None
     design = read_design(design_path)
-    result = simulate(scene, design, params=params, noise_rel=noise, seed=seed,
-                      constants=constants)
+    pooled = parse_pool_settings(pool)
+    if pooled:
+        result, levels = simulate_runs(simulate, scene, design, params=params, pool=pooled,
+                                       noise_rel=noise, seed=seed, constants=constants)
+    else:
+        result = simulate(scene, design, params=params, noise_rel=noise, seed=seed,
+                          constants=constants)
 
     table = design.reset_index(drop=True).copy()
     table.attrs = {}
@@ -593,6 +605,10 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
     unused = sorted(set(params) - _used_parameters(scene, design, params))
     note = "".join(f"; {text}" for text in design.attrs.get("notes", ()))
     note += f"; unused parameters: {', '.join(unused)}" if unused else ""
+    if pooled:
+        note += "; runs: " + ", ".join(
+            f"{run} " + " ".join(f"{n}={v:.6g}" for n, v in drawn.items())
+            for run, drawn in levels.items())
     if scene in ("stickslip", "slider_stickslip"):
         start = result["force_min_N"].to_numpy(float) if "force_min_N" in result else \
             _numbers(design, "force_min_N")
