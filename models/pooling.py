@@ -15,14 +15,14 @@ with ``s`` half-normal (:data:`.priors.POP_SD_PRIORS`). Every other parameter st
 shared.
 
 Parameterisation, run by run (a partially non-centred model, Papaspiliopoulos, Roberts &
-Sköld 2007). A run with few rows is non-centred, ``log θ_r = log m + s·η_r``, ``η_r ~
-Normal(0, 1)``: its likelihood is weak, so ``θ_r`` and ``s`` would otherwise form the
-funnel that gives divergences as ``s → 0``. A run with :data:`CENTRED_MIN_ROWS` rows or
-more is centred, ``log θ_r ~ Normal(log m, s)`` sampled directly: its likelihood fixes
-``θ_r``, and non-centred its ``η_r = (log θ_r − log m)/s`` would be tied to ``s`` along a
-curved ridge (the inverted funnel). Measured on six simulated slider runs (levels
-Normal(0.140, 0.008), 2 × 1000 draws; ``tests/models/test_pooling.py`` and the
-report of the branch): see :data:`CENTRED_MIN_ROWS`.
+Sköld 2007). A run whose data pin its value weakly is non-centred, ``log θ_r = log m +
+s·η_r``, ``η_r ~ Normal(0, 1)``: centred, ``θ_r`` and ``s`` would form the funnel that
+gives divergences as ``s → 0``. A run whose data pin it more tightly than the runs spread
+is centred, ``log θ_r ~ Normal(log m, s)`` sampled directly: non-centred, its ``η_r =
+(log θ_r − log m)/s`` would be tied to ``s`` along a curved ridge. For the levels the
+two precisions are estimated from the rows before sampling (:mod:`.pool_centring`, with
+the measurements behind the rule); for the other parameters a run of
+:data:`CENTRED_MIN_ROWS` rows or more is centred.
 
 Friction levels that enter a force only as ``K × µ`` are sampled as products
 (:mod:`.model_builder`): with ``K`` shared, ``log µ_r − log µ_pop = log z_r − log P``
@@ -35,14 +35,15 @@ No pooling (``mode="none"``, for ``--compare``): one value per run, each with ``
 own prior, no population.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .pool_centring import centred_by_precision
 from .priors import pop_sd_prior, prior_for
 
 __all__ = ["POOLABLE", "PARAMETER_KINDS", "CENTRED_MIN_ROWS", "RunPlan", "run_labels",
-           "plan_pooling", "declare_plain", "declare_product", "k_run_factor", "run_values_at",
+           "plan_pooling", "centred_where_pinned", "declare_plain", "declare_product", "k_run_factor", "run_values_at",
            "parse_pool"]
 
 #: The kinds of rows each poolable parameter enters (its runs are the runs with such rows).
@@ -62,11 +63,9 @@ PARAMETER_KINDS = {
 #: ``K``, the noise terms and, when named, the slopes.
 POOLABLE = tuple(PARAMETER_KINDS)
 
-#: Rows from which a run is centred rather than non-centred (module docstring). Measured
-#: on six simulated slider runs of 24 rows at 1 % noise (2 × 1000 draws, seed 1): all
-#: centred, min bulk ESS of the levels and ``s`` 1030, 0 divergences; all non-centred,
-#: min ESS 386, 0 divergences. One run of 3 rows beside them: non-centred for it, 0
-#: divergences; centred for it, 9 divergences.
+#: Rows from which a run of a parameter without a level inversion (a slope, a noise term,
+#: a stick-slip level) is centred (module docstring): a guess, not a measurement; the
+#: levels use :mod:`.pool_centring`.
 CENTRED_MIN_ROWS = 10
 
 
@@ -187,6 +186,24 @@ def plan_pooling(datasets, names, held, *, fixed=(), products=(),
         runs_of[name] = tuple(runs)
         centred[name] = counts[runs] >= centred_min_rows
     return RunPlan(names, labels, rows, runs_of, centred)
+
+
+#: The levels whose centring :mod:`.pool_centring` decides from the data.
+LEVELS = ("mu_d_ref", "mu_ref_slider", "mu_s_static", "K")
+
+
+def centred_where_pinned(plan, frames, constants):
+    """``plan`` with each level's runs centred where the data pin them more tightly than
+    the runs spread (:func:`.pool_centring.centred_by_precision`; the first kind of the
+    level with rows); the rows rule elsewhere."""
+    centred = dict(plan.centred)
+    for name in plan.names:
+        kind = next((k for k in PARAMETER_KINDS[name] if k in plan.rows), None)
+        if name in LEVELS and kind is not None:
+            decided = centred_by_precision(kind, frames[kind], plan.rows[kind],
+                                           plan.runs_of[name], constants)
+            centred[name] = centred[name] if decided is None else decided
+    return replace(plan, centred=centred)
 
 
 def _check_poolable(name, held, fixed, rows, pooled_products):

@@ -66,7 +66,7 @@ from .constants import PAPER, Constants
 from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
-from .pooling import k_run_factor, plan_pooling, run_values_at
+from .pooling import centred_where_pinned, k_run_factor, plan_pooling, run_values_at
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
@@ -558,7 +558,7 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
     if unknown:
         raise ValueError(f"--set {', '.join(sorted(unknown))}: not a parameter of this "
                          f"model (it holds {', '.join(held)})")
-    plan = _pool_plan(datasets, pool, held, fixed, column_law)
+    plan = _pool_plan(datasets, pool, held, fixed, column_law, frames, constants)
     init = _initial_values(frames, constants)
     builder = Builder(priors=priors, fixed=fixed, initial=init, constants=constants,
                       observed_as_data=observed_as_data,
@@ -590,14 +590,16 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
                      pool=builder.pool)
 
 
-def _pool_plan(datasets, pool, held, fixed, column_law):
-    """The :class:`~.pooling.RunPlan` of ``pool`` (None if empty); ValueError: a refusal."""
+def _pool_plan(datasets, pool, held, fixed, column_law, frames, constants):
+    """The :class:`~.pooling.RunPlan` of ``pool`` (None if empty), its levels centred
+    where the data pin them (:mod:`.pool_centring`); ValueError: a refusal."""
     if pool and column_law == "K_moves" and "K" in pool:
         raise ValueError("--pool K: not under K_moves (the column's K is K_dyn)")
     # a parameter whose product is fixed is fixed too
     fixed_names = {*fixed, *(n for n, prod in PRODUCTS.items() if prod in fixed)}
-    return plan_pooling(datasets, tuple(pool or ()), held, fixed=fixed_names,
+    plan = plan_pooling(datasets, tuple(pool or ()), held, fixed=fixed_names,
                         products=tuple(PRODUCTS))
+    return plan and centred_where_pinned(plan, frames, constants)
 
 
 def default_prior_table(names, kinds=()):

@@ -9,7 +9,15 @@ population is ``NAME_pop_mean`` (the population median for a positive parameter)
 """
 
 import numpy as np
-from janssen.models.pooling import CENTRED_MIN_ROWS, PARAMETER_KINDS, plan_pooling
+from janssen.models.constants import PAPER
+from janssen.models.model_builder import frames_by_kind
+from janssen.models.pooling import (
+    CENTRED_MIN_ROWS,
+    LEVELS,
+    PARAMETER_KINDS,
+    centred_where_pinned,
+    plan_pooling,
+)
 from janssen.models.priors import pop_sd_prior, prior_for
 from janssen.models.scenes import PRODUCTS, held_parameters
 
@@ -82,20 +90,23 @@ def format_runs(spec, summary, runs, ci_prob) -> str:
     return "\n".join(blocks)
 
 
-def pool_plan(datasets, names, fixed=()):
-    """:func:`.models.pooling.plan_pooling` for the CLI: a refusal as a one-line
-    :class:`UsageError` (exit 2)."""
+def pool_plan(datasets, names, fixed=(), constants=PAPER):
+    """The run plan a fit of ``datasets`` pooling ``names`` would use
+    (:func:`janssen.models.pooling.plan_pooling`, the levels centred as
+    :func:`~janssen.models.pooling.centred_where_pinned` decides); a refusal as a
+    one-line :class:`UsageError` (exit 2)."""
     try:
         held = held_parameters(datasets)
-        return plan_pooling(datasets, names, held, fixed=fixed, products=tuple(PRODUCTS))
+        plan = plan_pooling(datasets, names, held, fixed=fixed, products=tuple(PRODUCTS))
     except ValueError as err:
         raise UsageError(str(err)) from None
+    return plan and centred_where_pinned(plan, frames_by_kind(datasets), constants)
 
 
-def pool_check(datasets, names, fixed=()) -> list:
+def pool_check(datasets, names, fixed=(), constants=PAPER) -> list:
     """What ``janssen check --pool`` lists: per name, its runs, their rows, centred or
     not, and the population-sd prior with why."""
-    plan = pool_plan(datasets, names, fixed)
+    plan = pool_plan(datasets, names, fixed, constants)
     if plan is None:
         return []
     out = []
@@ -122,6 +133,8 @@ def format_pool_check(entries) -> str:
         lines.append(f"pooled: {e['name']} over {e['n_runs']} runs ({e['scale']} scale), "
                      f"{e['name']}_pop_sd ~ {e['pop_sd_prior']}: {e['why']}")
         for r in e["runs"]:
-            how = "centred" if r["centred"] else f"non-centred (< {CENTRED_MIN_ROWS} rows)"
+            why = ("its rows pin it less tightly than the runs spread" if e["name"] in LEVELS
+                   else f"under {CENTRED_MIN_ROWS} rows")
+            how = "centred" if r["centred"] else f"non-centred ({why})"
             lines.append(f"  {r['run']}: {r['rows']} rows, {how}")
     return "\n".join(lines)

@@ -1,0 +1,131 @@
+"""Partial pooling fitted: recovery, shrinkage and its limits (``janssen fit --pool``).
+
+Each fit is NUTS on simulated slider runs (2 chains, 500 draws after 500 tuning steps,
+about 3-6 s each on two cores; the module about 30 s). The truth is stated in each test:
+six runs whose levels are drawn from Normal(0.140, 0.008) with one shared b_slider =
+0.02; a poor run of three rows beside five rich ones; six runs of one level.
+"""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from helpers.datasets import write
+from janssen.inference import cli
+from janssen.inference.fitting import fit, result_json
+from janssen.inference.loading import load_datasets
+from janssen.inference.simulation import simulate
+
+DRAWS = dict(draws=500, tune=500, chains=2, seed=3)
+
+#: The population of the recovery test: levels Normal(0.140, 0.008), one b.
+LEVEL_MEAN, LEVEL_SD, B = 0.140, 0.008, 0.02
+
+#: Largest miss of a run's posterior mean from its truth, in posterior sds (the
+#: project's rule, tests/inference/test_fit_recovery.py: six runs at a 94 % interval
+#: each would miss one in three fits by chance).
+MAX_MISS_SD = 3.0
+
+
+def _runs(tmp_path, levels, *, noise=0.01, velocities=np.logspace(-1, 2.5, 8), repeat=3,
+          seed=0, prefix="run"):
+    design = pd.DataFrame({"velocity_um_s": np.repeat(velocities, repeat)})
+    return [write(tmp_path, f"{prefix}{i}.csv",
+                  simulate("slider", design, params={"mu_ref_slider": level, "b_slider": B},
+                           noise_rel=noise, seed=seed + i))
+            for i, level in enumerate(levels)]
+
+
+@pytest.fixture(scope="module")
+def six_runs(tmp_path_factory):
+    levels = np.random.default_rng(31).normal(LEVEL_MEAN, LEVEL_SD, 6)
+    paths = _runs(tmp_path_factory.mktemp("six"), levels)
+    return paths, levels, fit(load_datasets(paths), pool=["mu_ref_slider"], **DRAWS)
+
+
+def test_population_and_runs_are_recovered(six_runs):
+    paths, levels, result = six_runs
+    s = result.summary
+    # the population on the pooled (log) scale: median ≈ the mean for a 6 % spread, and
+    # the sd of log µ ≈ 0.008/0.140
+    truth = {"mu_ref_slider_pop_mean": LEVEL_MEAN, "mu_ref_slider_pop_sd": LEVEL_SD / LEVEL_MEAN}
+    for name, value in truth.items():
+        assert s[name]["ci_low"] <= value <= s[name]["ci_high"], (
+            f"{name} = {value:.4g} not in its 94% interval [{s[name]['ci_low']:.4g}, "
+            f"{s[name]['ci_high']:.4g}] (mean {s[name]['mean']:.4g})")
+    misses = []
+    for path, level in zip(paths, levels, strict=True):
+        run = result.runs[path]["mu_ref_slider"]
+        miss = (run["mean"] - level) / run["sd"]
+        if abs(miss) > MAX_MISS_SD:
+            misses.append(f"{path}: truth {level:.5f}, posterior {run['mean']:.5f} ± "
+                          f"{run['sd']:.2g} (off by {miss:+.1f} sd)")
+    assert not misses, "; ".join(misses)
+    b = s["b_slider"]
+    assert abs(b["mean"] - B) < MAX_MISS_SD * b["sd"], f"b_slider {b} against {B}"
+    assert np.asarray(result.tree["posterior"]["b_slider"]).ndim == 2, "b_slider is shared"
+    assert result.diagnostics["divergences"] == 0, result.diagnostics
+
+
+def test_json_holds_the_population_and_each_run(six_runs):
+    paths, _, result = six_runs
+    out = json.loads(json.dumps(result_json(result)))
+    assert {"mu_ref_slider_pop_mean", "mu_ref_slider_pop_sd", "b_slider"} <= set(
+        out["parameters"])
+    assert list(out["runs"]) == paths
+    assert set(out["runs"][paths[0]]["mu_ref_slider"]) == {
+        "mean", "sd", "ci_low", "ci_high", "ess_bulk", "r_hat"}
+    assert out["pooling"]["mu_ref_slider"]["scale"] == "log"
+
+
+def test_a_poor_run_is_shrunk_towards_the_population(tmp_path):
+    """Five rich runs (24 rows) at 0.130-0.150 and one of three rows at V_ref, its truth
+    0.158 (two population sds above the mean): its pooled level lies nearer the
+    population mean than its own fit's, with a narrower interval (b and σ shared)."""
+    rich = _runs(tmp_path, [0.130, 0.135, 0.140, 0.145, 0.150], noise=0.03)
+    (poor,) = _runs(tmp_path, [0.158], noise=0.03, velocities=np.array([1.0]), seed=9,
+                    prefix="poor")
+    pooled = fit(load_datasets([*rich, poor]), pool=["mu_ref_slider"], **DRAWS)
+    alone = fit(load_datasets([poor]), **DRAWS)
+    centre = pooled.summary["mu_ref_slider_pop_mean"]["mean"]
+    mine, own = pooled.runs[poor]["mu_ref_slider"], alone.summary["mu_ref_slider"]
+    assert abs(mine["mean"] - centre) < abs(own["mean"] - centre), (
+        f"pooled {mine['mean']:.4f}, own {own['mean']:.4f}, population {centre:.4f}: "
+        f"moved by {abs(own['mean'] - centre) - abs(mine['mean'] - centre):+.4f} towards it")
+    width = {w: s["ci_high"] - s["ci_low"] for w, s in (("pooled", mine), ("own", own))}
+    assert width["pooled"] < width["own"], width
+    assert pooled.diagnostics["divergences"] == 0, pooled.diagnostics
+
+
+def test_identical_levels_give_the_shared_fit(tmp_path):
+    """Six runs of one level 0.140: the pooled population median and the shared fit's
+    level agree within their Monte Carlo errors (4 combined MCSE, sd/√ESS each), as do
+    b and σ; the spread's posterior sits at its lower end (mean under 1 %)."""
+    paths = _runs(tmp_path, [LEVEL_MEAN] * 6)
+    datasets = load_datasets(paths)
+    pooled = fit(datasets, pool=["mu_ref_slider"], **DRAWS)
+    shared = fit(datasets, **DRAWS)
+    for a, b in (("mu_ref_slider_pop_mean", "mu_ref_slider"), ("b_slider", "b_slider"),
+                 ("sigma_slider", "sigma_slider")):
+        p, q = pooled.summary[a], shared.summary[b]
+        mcse = math.hypot(p["sd"] / math.sqrt(p["ess_bulk"]), q["sd"] / math.sqrt(q["ess_bulk"]))
+        assert abs(p["mean"] - q["mean"]) < 4 * mcse + 0.1 * q["sd"], (
+            f"{a} {p['mean']:.6g} against {b} {q['mean']:.6g}: differ by "
+            f"{abs(p['mean'] - q['mean']) / mcse:.1f} MCSE")
+    assert pooled.summary["mu_ref_slider_pop_sd"]["mean"] < 0.01, pooled.summary
+
+
+def test_command_line_refusals_and_check(tmp_path, capsys):
+    paths = _runs(tmp_path, [0.14, 0.15], velocities=np.array([1.0, 10.0]), repeat=2)
+    assert cli.main(["fit", paths[0], "--pool", "mu_ref_slider"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "one run holds it" in err, err
+    assert cli.main(["fit", *paths, "--compare"]) == 2
+    assert "give --pool NAME" in capsys.readouterr().err
+    assert cli.main(["fit", *paths, "--pool", "mu_d_ref"]) == 2
+    assert "not a parameter of this model" in capsys.readouterr().err
+    assert cli.main(["check", *paths, "--pool", "mu_ref_slider"]) == 0
+    out = capsys.readouterr().out
+    assert "pooled: mu_ref_slider over 2 runs" in out and "4 rows, centred" in out, out
