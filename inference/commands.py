@@ -187,7 +187,6 @@ def command_check(args) -> int:
     """``janssen check FILE... [--json]``: validate, name the scenes, list parameters."""
     # when the command runs: each loads only its own library (see the module docstring)
     from .fitting import check_report, declared_setup, load_inputs
-
     from .pooling.report import format_pool_check, pool_check
 
     datasets = load_inputs(args.files, setup=declared_setup(args.set))

@@ -66,7 +66,8 @@ class Builder:
         self.reported: list[str] = []
         self.shared: dict = {}
         self.K = None
-        # --pool (.pooling): the runs, each pooled parameter's vector of run values and a pooled K's deviations log(K_r/K_pop)
+        # --pool (.pooling): the runs, each pooled parameter's vector of run values and a
+        # pooled K's deviations log(K_r/K_pop)
         self.pool = pool
         self.run_values: dict = {}
         self.k_deviation = None

@@ -42,9 +42,9 @@ import numpy as np
 from .pool_centring import centred_by_precision
 from .priors import pop_sd_prior, prior_for
 
-__all__ = ["POOLABLE", "PARAMETER_KINDS", "CENTRED_MIN_ROWS", "RunPlan", "run_labels",
-           "plan_pooling", "centred_where_pinned", "declare_plain", "declare_product", "k_run_factor", "run_values_at",
-           "parse_pool"]
+__all__ = ["POOLABLE", "PARAMETER_KINDS", "CENTRED_MIN_ROWS", "CENTRING_BY_DATA", "RunPlan",
+           "run_labels", "plan_pooling", "centred_where_pinned", "declare_plain",
+           "declare_product", "k_run_factor", "run_values_at", "parse_pool"]
 
 #: The kinds of rows each poolable parameter enters (its runs are the runs with such rows).
 PARAMETER_KINDS = {
@@ -189,7 +189,7 @@ def plan_pooling(datasets, names, held, *, fixed=(), products=(),
 
 
 #: The levels whose centring :mod:`.pool_centring` decides from the data.
-LEVELS = ("mu_d_ref", "mu_ref_slider", "mu_s_static", "K")
+CENTRING_BY_DATA = ("mu_d_ref", "mu_ref_slider", "mu_s_static", "K")
 
 
 def centred_where_pinned(plan, frames, constants):
@@ -199,7 +199,7 @@ def centred_where_pinned(plan, frames, constants):
     centred = dict(plan.centred)
     for name in plan.names:
         kind = next((k for k in PARAMETER_KINDS[name] if k in plan.rows), None)
-        if name in LEVELS and kind is not None:
+        if name in CENTRING_BY_DATA and kind is not None:
             decided = centred_by_precision(kind, frames[kind], plan.rows[kind],
                                            plan.runs_of[name], constants)
             centred[name] = centred[name] if decided is None else decided

@@ -13,7 +13,7 @@ from janssen.models.constants import PAPER
 from janssen.models.model_builder import frames_by_kind
 from janssen.models.pooling import (
     CENTRED_MIN_ROWS,
-    LEVELS,
+    CENTRING_BY_DATA,
     PARAMETER_KINDS,
     centred_where_pinned,
     plan_pooling,
@@ -75,9 +75,9 @@ def format_runs(spec, summary, runs, ci_prob) -> str:
         mean, sd = summary.get(f"{name}_pop_mean"), summary.get(f"{name}_pop_sd")
         pct = f"{100 * ci_prob:g}%"
         if mean and sd:
-            spread = ("sd of log, a relative spread" if _scale(spec, name) == "log"
-                      else "sd, in its units")
-            head = (f"{name} by run: population {'median' if _scale(spec, name) == 'log' else 'mean'} "
+            log = _scale(spec, name) == "log"
+            spread = "sd of log, a relative spread" if log else "sd, in its units"
+            head = (f"{name} by run: population {'median' if log else 'mean'} "
                     f"{mean['mean']:.4g} [{mean['ci_low']:.4g}, {mean['ci_high']:.4g}], "
                     f"run-to-run spread {sd['mean']:.3g} [{sd['ci_low']:.3g}, "
                     f"{sd['ci_high']:.3g}] ({spread}; {pct} intervals)")
@@ -133,8 +133,8 @@ def format_pool_check(entries) -> str:
         lines.append(f"pooled: {e['name']} over {e['n_runs']} runs ({e['scale']} scale), "
                      f"{e['name']}_pop_sd ~ {e['pop_sd_prior']}: {e['why']}")
         for r in e["runs"]:
-            why = ("its rows pin it less tightly than the runs spread" if e["name"] in LEVELS
-                   else f"under {CENTRED_MIN_ROWS} rows")
+            why = ("its rows pin it less tightly than the runs spread"
+                   if e["name"] in CENTRING_BY_DATA else f"under {CENTRED_MIN_ROWS} rows")
             how = "centred" if r["centred"] else f"non-centred ({why})"
             lines.append(f"  {r['run']}: {r['rows']} rows, {how}")
     return "\n".join(lines)

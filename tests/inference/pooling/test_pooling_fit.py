@@ -29,8 +29,12 @@ LEVEL_MEAN, LEVEL_SD, B = 0.140, 0.008, 0.02
 MAX_MISS_SD = 3.0
 
 
-def _runs(tmp_path, levels, *, noise=0.01, velocities=np.logspace(-1, 2.5, 8), repeat=3,
-          seed=0, prefix="run"):
+#: The rich runs' velocities [µm/s], each three times: 24 rows.
+VELOCITIES = np.logspace(-1, 2.5, 8)
+
+
+def _runs(tmp_path, levels, *, noise=0.01, velocities=VELOCITIES, repeat=3, seed=0,
+          prefix="run"):
     design = pd.DataFrame({"velocity_um_s": np.repeat(velocities, repeat)})
     return [write(tmp_path, f"{prefix}{i}.csv",
                   simulate("slider", design, params={"mu_ref_slider": level, "b_slider": B},
