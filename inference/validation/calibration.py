@@ -101,7 +101,7 @@ import numpy as np
 import pandas as pd
 from janssen.data import DATA_DIR
 from janssen.models.constants import PAPER
-from janssen.models.priors import prior_for
+from janssen.models.priors import pop_sd_prior, prior_for
 from janssen.models.scenes import PRODUCTS, build_model, held_parameters
 from pymc.pytensorf import compile as pm_compile
 from pymc.pytensorf import reseed_rngs
@@ -116,6 +116,7 @@ from ..loading import load_dataset
 from ..output import atomic_directory
 from ..reuse import compiled_spec
 from ..simulation import PARAMETERS, read_design, simulate
+from .pooled_sbc import POOLED_SBC_SCENES, pooled_names, simulate_pooled_once
 
 __all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "AUTO_THIN", "REFIT_MARGIN", "MAX_ATTEMPTS", "Task",
            "scene_designs", "simulate_once", "auto_workers", "run_sbc", "rank_tests", "sbc_json",
@@ -134,6 +135,8 @@ SBC_SCENES = {
     "static_janssen": ("static_janssen",),
     "static": ("tripod", "static_janssen"),
     "slider_stickslip": ("slider_stickslip",),
+    # four slider runs of slider_dry's design, mu_ref_slider pooled (.pooled_sbc)
+    "slider_pooled": (POOLED_SBC_SCENES["slider_pooled"][0],),
 }
 #: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
 RANK_DRAWS = 99
@@ -187,6 +190,7 @@ class Task:
     tune: int | None = None
     priors: tuple = ()
     constants: object = None
+    pooled: str | None = None  # a pooled scene (.pooled_sbc)
 
 
 @dataclass
@@ -660,8 +664,14 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
         raise UsageError(f"--seed must be a non-negative integer, got {seed}")
     names = scene_designs(scene)
     _, bundled = _bundled(names)
+    pooled = POOLED_SBC_SCENES.get(scene)
+    if pooled and scheduler is not None:
+        raise UsageError(f"sbc {scene}: a pooled scene runs on local workers, not --scheduler")
     bundled_spec = build_model(bundled, priors=dict(priors or {}), constants=constants or PAPER)
-    reported = _ranked(bundled_spec.parameters)
+    reported = (pooled_names(scene, held_parameters(bundled)) if pooled
+                else _ranked(bundled_spec.parameters))
+    if pooled:  # the population spreads' priors, drawn from and fitted with
+        bundled_spec.priors.update({f"{n}_pop_sd": pop_sd_prior(n)[0] for n in pooled[1]})
     # Truths are drawn from the priors the fits use: the model's own rules (with a static
     # Janssen file K is counted once, under the weak prior) and the user's overrides.
     # Drawn from the default narrow K prior and fitted under the weak one, static_janssen
@@ -669,7 +679,7 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     priors = {**bundled_spec.priors, **dict(priors or {})}
     tasks = [Task(designs=names, index=i, seed=int(seed), engine=engine, rank_draws=rank_draws,
                   thin=thin, tune=tune, priors=tuple(sorted(priors.items())),
-                  constants=constants) for i in range(sims)]
+                  constants=constants, pooled=scene if pooled else None) for i in range(sims)]
     start, done = time.perf_counter(), [0]
 
     def tick():
@@ -680,7 +690,8 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     if scheduler is not None or workers > 1:  # this process mostly waits: import now
         threading.Thread(target=_import_rank_tests, daemon=True).start()
     results = (_map_dask(tasks, scheduler, tick) if scheduler is not None
-               else _map_local(tasks, workers, tick))
+               else _map_local(tasks, workers, tick,
+                               simulate=simulate_pooled_once if pooled else simulate_once))
     records = sorted(results, key=lambda r: r["index"])
     ok = [r for r in records if "error" not in r]
     result = {
