@@ -215,7 +215,7 @@ def _pooled_kinds(pool, name):
 
 def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
     K = value("K", 1.0)
-    mu = value(mu_name)[:, None]
+    mu = _col(value(mu_name))
     if slopes:
         # a file without velocities has one (no b is held): its term is 0, like RH's
         decades = (np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
@@ -227,7 +227,7 @@ def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
     y = np.log(f["force_N"].to_numpy())
     if "force_sd_N" in f:
         return y, loc, (f["force_sd_N"] / f["force_N"]).to_numpy()[None, :], False
-    return y, loc, value(sigma_name)[:, None], True
+    return y, loc, _col(value(sigma_name)), True
 
 
 def _slider_block(f, value, constants):

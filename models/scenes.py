@@ -442,6 +442,8 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
     # The rows' heights, directions and stated scatter as data (Builder.covariate): files
     # of one shape then share one compiled graph, whatever their numbers.
     kind = name.removeprefix("obs_")
+    # a pooled K: each run's K_r/K_pop (the products are K_pop·µ)
+    p = p * k_run_factor(builder, kind)
     log_f = log_janssen_force(builder.covariate(f"{kind}_height_m",
                                                 f["height_mm"].to_numpy() * 1e-3), p=p,
                               direction=builder.covariate(f"{kind}_direction",
@@ -449,8 +451,6 @@ def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
                               constants=constants)
     sigma = builder.covariate(f"{kind}_rel_sd", (f["force_sd_N"] / f["force_N"]).to_numpy()) \
         if "force_sd_N" in f else builder.plain(sigma_name)
-    # a pooled K: each run's K_r/K_pop (the products are K_pop·µ)
-    p = p * k_run_factor(builder, kind)
     pm.Normal(name, mu=log_f, sigma=sigma,
               observed=builder.observation(name, np.log(f["force_N"].to_numpy())))
 

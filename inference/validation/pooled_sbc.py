@@ -20,6 +20,7 @@ design velocity (``simulate`` refuses it: a condition on θ) and data the loader
 scene SBC's ESS-driven one.
 """
 
+import re
 import tempfile
 import time
 import zlib
@@ -115,7 +116,9 @@ def _read_back(tables, folder):
 
 
 def _count(rejected, kind, err):
-    key = f"{err.column}: {err.rule}" if getattr(err, "column", None) else str(err)
+    """Count a rejection by its rule without the numbers (so that reasons add up)."""
+    rule = re.sub(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?", "#", err.rule, flags=re.I)
+    key = f"{err.column}: {rule}" if err.column else rule
     rejected[kind][key] = rejected[kind].get(key, 0) + 1
 
 
