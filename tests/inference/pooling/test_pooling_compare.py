@@ -7,8 +7,8 @@ predict a new run best and complete pooling (one level for all) must lose by man
 
 ``test_pooled_sbc_is_calibrated``: ``janssen sbc slider_pooled`` with 40 simulations
 (about 1-2 min on two cores): every ranked parameter's ECDF p-value above 0.01 / 8 (the
-project's slow SBC threshold, tests/inference/validation/test_calibration.py: 1 % Bonferroni over the eight ranked
-parameters).
+project's slow SBC threshold, tests/inference/validation/test_calibration.py: 1 %
+Bonferroni over the eight ranked parameters).
 """
 
 import numpy as np

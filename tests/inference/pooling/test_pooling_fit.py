@@ -133,3 +133,55 @@ def test_command_line_refusals_and_check(tmp_path, capsys):
     assert cli.main(["check", *paths, "--pool", "mu_ref_slider"]) == 0
     out = capsys.readouterr().out
     assert "pooled: mu_ref_slider over 2 runs" in out and "4 rows, centred" in out, out
+
+
+@pytest.mark.parametrize("pooled", ["mu_d_ref", "K"])
+def test_column_runs_recover_each_runs_product(tmp_path, pooled):
+    """Four column runs (30 rows, K = 1.08, µ = 0.100, 0.110, 0.120, 0.105): the forces
+    see K·µ only, so pooling µ or K must recover each run's product K·µ_r (within 3
+    posterior sds), whichever carries the run-to-run variation."""
+    design = pd.DataFrame({"height_mm": np.tile(np.linspace(10, 150, 15), 2),
+                           "direction": np.repeat([1, -1], 15)})
+    levels = [0.100, 0.110, 0.120, 0.105]
+    paths = [write(tmp_path, f"col{i}.csv",
+                   simulate("column", design, params={"K": 1.08, "mu_d_ref": m},
+                            noise_rel=0.005, seed=i)) for i, m in enumerate(levels)]
+    result = fit(load_datasets(paths), pool=[pooled], **DRAWS)
+    post = result.tree["posterior"]
+    runs = np.asarray(post[pooled], float).reshape(-1, 4)
+    other = np.asarray(post["mu_d_ref" if pooled == "K" else "K"], float).reshape(-1, 1)
+    products = runs * other
+    misses = [f"run {i}: K·µ {1.08 * m:.4f} against {p.mean():.4f} ± {p.std():.2g}"
+              for i, (m, p) in enumerate(zip(levels, products.T, strict=True))
+              if abs(p.mean() - 1.08 * m) > MAX_MISS_SD * p.std()]
+    assert not misses, "; ".join(misses)
+    assert result.diagnostics["divergences"] == 0, result.diagnostics
+
+
+@pytest.mark.slow
+def test_stickslip_runs_pool_mu_s0(tmp_path):
+    """Three column stick-slip runs of the bundled design (32 rows; K = 1.08, βs = 0.018,
+    F_min level 6.5 N shared; µs0 = 0.120, 0.125, 0.132): each run's K·µs0 within 3
+    posterior sds, βs shared, 0 divergences (about 25 s: the stick-slip model compiles)."""
+    # the bundled design (data/designs), read as janssen simulate reads it
+    from janssen.data import DATA_DIR
+    from janssen.inference.simulation import read_design
+
+    design = read_design(DATA_DIR / "designs" / "stickslip.csv")
+    levels = [0.120, 0.125, 0.132]
+    paths = []
+    for i, m in enumerate(levels):
+        table = simulate("stickslip", design, params={"K": 1.08, "mu_s0": m, "beta_s": 0.018,
+                                                      "f_min": 6.5, "sigma_f_min": 0.2},
+                         noise_rel=0.005, seed=i + 1)
+        paths.append(write(tmp_path, f"ss{i}.csv", table))
+    result = fit(load_datasets(paths), pool=["mu_s0"], **DRAWS)
+    post = result.tree["posterior"]
+    products = np.asarray(post["mu_s0"], float).reshape(-1, 3) * np.asarray(
+        post["K"], float).reshape(-1, 1)
+    misses = [f"run {i}: K·µs0 {1.08 * m:.4f} against {p.mean():.4f} ± {p.std():.2g}"
+              for i, (m, p) in enumerate(zip(levels, products.T, strict=True))
+              if abs(p.mean() - 1.08 * m) > MAX_MISS_SD * p.std()]
+    assert not misses, "; ".join(misses)
+    assert np.asarray(post["beta_s"]).ndim == 2, "beta_s is shared"
+    assert result.diagnostics["divergences"] == 0, result.diagnostics
