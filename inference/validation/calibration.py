@@ -117,6 +117,7 @@ from ..output import atomic_directory
 from ..reuse import compiled_spec
 from ..simulation import PARAMETERS, read_design, simulate
 from .pooled_sbc import POOLED_SBC_SCENES, pooled_names, simulate_pooled_once
+from .ranks import rank_record
 
 __all__ = ["SBC_SCENES", "RANK_DRAWS", "THIN", "AUTO_THIN", "REFIT_MARGIN", "MAX_ATTEMPTS", "Task",
            "scene_designs", "simulate_once", "auto_workers", "run_sbc", "rank_tests", "sbc_json",
@@ -159,8 +160,6 @@ AUTO_THIN = (3, 10)
 REFIT_MARGIN = 1.3
 #: Rejected prior draws or datasets after which a simulation counts as failed.
 MAX_ATTEMPTS = 50
-#: Central interval masses whose coverage is reported.
-COVERAGE_LEVELS = (0.5, 0.94)
 #: Bins of the χ² test on the fractional ranks.
 CHI2_BINS = 10
 
@@ -444,17 +443,8 @@ def simulate_once(task: Task) -> dict:
         return record
     truth = _with_products(truth)
     names = _ranked(names)
-    record["truth"] = {n: truth[n] for n in names}
-    record["rank"] = {n: int(np.sum(draws[n][::thin][:task.rank_draws] < truth[n]))
-                      for n in names}
+    record.update(rank_record(draws, truth, names, thin=thin, rank_draws=task.rank_draws))
     record["thin"], record["rank_ess"] = thin, stats["rank_ess"]
-    for level in COVERAGE_LEVELS:
-        q = [(1 - level) / 2, (1 + level) / 2]
-        record[f"in_{round(100 * level)}"] = {
-            n: bool(np.quantile(draws[n], q[0]) <= truth[n] <= np.quantile(draws[n], q[1]))
-            for n in names}
-    record["mean"] = {n: float(np.mean(draws[n])) for n in names}
-    record["sd"] = {n: float(np.std(draws[n])) for n in names}
     if "divergences" in stats:
         record["divergences"] = stats["divergences"]
     record["timing"] = {"wall_s": time.perf_counter() - start, "sample_s": stats["sample_s"]}
@@ -690,8 +680,8 @@ def run_sbc(scene, *, sims=100, engine="nuts", rank_draws=RANK_DRAWS, thin=THIN,
     if scheduler is not None or workers > 1:  # this process mostly waits: import now
         threading.Thread(target=_import_rank_tests, daemon=True).start()
     results = (_map_dask(tasks, scheduler, tick) if scheduler is not None
-               else _map_local(tasks, workers, tick,
-                               simulate=simulate_pooled_once if pooled else simulate_once))
+               else _map_local(tasks, workers, tick, simulate=simulate_pooled_once) if pooled
+               else _map_local(tasks, workers, tick))
     records = sorted(results, key=lambda r: r["index"])
     ok = [r for r in records if "error" not in r]
     result = {

@@ -16,8 +16,8 @@ each run's level (``mu_ref_slider[run1]``...), tested by the rank statistics of
 Rejected draws, as in :mod:`.calibration`: a prior draw that makes µ non-positive at a
 design velocity (``simulate`` refuses it: a condition on θ) and data the loader refuses
 (µ ≥ 2: a condition on the data) are redrawn and counted. Fixed thinning
-(:data:`THIN`: each fit draws L·THIN in one chain, every THIN-th ranked), not the
-scene SBC's ESS-driven one.
+(:data:`POOLED_THIN`: each fit draws L·POOLED_THIN in one chain, every POOLED_THIN-th
+ranked), not the scene SBC's ESS-driven one.
 """
 
 import re
@@ -37,8 +37,9 @@ from ..errors import InputError
 from ..loading import load_dataset
 from ..reuse import compiled_spec
 from ..simulation import PARAMETERS, read_design, simulate
+from .ranks import rank_record
 
-__all__ = ["POOLED_SBC_SCENES", "RUNS", "THIN", "MAX_ATTEMPTS", "pooled_names",
+__all__ = ["POOLED_SBC_SCENES", "RUNS", "POOLED_THIN", "POOLED_MAX_ATTEMPTS", "pooled_names",
            "simulate_pooled_once"]
 
 #: Pooled scene → (bundled design, pooled parameters).
@@ -46,9 +47,9 @@ POOLED_SBC_SCENES = {"slider_pooled": ("slider_dry", ("mu_ref_slider",))}
 #: Runs per simulation.
 RUNS = 4
 #: Draws per ranked draw (NUTS draws are autocorrelated; Talts et al. §5.1).
-THIN = 3
+POOLED_THIN = 3
 #: Rejected prior draws or datasets after which a simulation counts as failed.
-MAX_ATTEMPTS = 50
+POOLED_MAX_ATTEMPTS = 50
 
 
 def _run_labels():
@@ -66,7 +67,7 @@ def pooled_names(scene, held) -> list:
 
 def _prior_draws(held, pool, priors, rng):
     """Generator of prior draws ``{name: value}`` of the held names and the population
-    spreads: :data:`MAX_ATTEMPTS` of each in one call of PyMC's sampler (``pm.draw``
+    spreads: :data:`POOLED_MAX_ATTEMPTS` of each in one call of PyMC's sampler (``pm.draw``
     compiles on every call, ~0.4 s)."""
     # PyMC's draws of the priors (a worker has imported it with the engines)
     import pymc as pm
@@ -74,8 +75,8 @@ def _prior_draws(held, pool, priors, rng):
     dists = {n: prior_for(n, priors).pymc_dist() for n in held}
     dists.update({f"{n}_pop_sd": priors.get(f"{n}_pop_sd", pop_sd_prior(n)[0]).pymc_dist()
                   for n in pool})
-    values = pm.draw(list(dists.values()), draws=MAX_ATTEMPTS, random_seed=rng)
-    for i in range(MAX_ATTEMPTS):
+    values = pm.draw(list(dists.values()), draws=POOLED_MAX_ATTEMPTS, random_seed=rng)
+    for i in range(POOLED_MAX_ATTEMPTS):
         yield {n: float(v[i]) for n, v in zip(dists, values, strict=True)}
 
 
@@ -127,7 +128,7 @@ def _draw_data(task, held, pool, design, rejected, folder):
     entropy = [task.seed, zlib.crc32(task.pooled.encode())]
     rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(task.index, 0)))
     draws = _prior_draws(held, pool, dict(task.priors), rng)
-    for attempt in range(1, MAX_ATTEMPTS + 1):
+    for attempt in range(1, POOLED_MAX_ATTEMPTS + 1):
         truth = _with_runs(next(draws), pool, rng)
         try:
             tables = _run_tables(design, truth, pool, rng)
@@ -143,7 +144,7 @@ def _draw_data(task, held, pool, design, rejected, folder):
             rejected["data"]["another model"] = rejected["data"].get("another model", 0) + 1
             continue
         return truth, datasets, attempt
-    return None, None, MAX_ATTEMPTS
+    return None, None, POOLED_MAX_ATTEMPTS
 
 
 def _fit(datasets, pool, task):
@@ -153,7 +154,7 @@ def _fit(datasets, pool, task):
     spec, fn = compiled_spec(spec)
     fit_seed = int(np.random.SeedSequence([task.seed, 0x9001], spawn_key=(task.index,))
                    .generate_state(1)[0])
-    tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * THIN,
+    tree, timing = run_engine(spec.model, engine=task.engine, draws=task.rank_draws * POOLED_THIN,
                               tune=task.tune, chains=1, seed=fit_seed,
                               initvals=spec.chain_initvals(1, fit_seed), fn=fn)
     post = tree["posterior"]
@@ -179,7 +180,7 @@ def simulate_pooled_once(task) -> dict:
         truth, datasets, record["attempts"] = _draw_data(task, held, pool, design,
                                                          record["rejected"], folder)
         if truth is None:
-            record["error"] = f"no usable dataset in {MAX_ATTEMPTS} prior draws"
+            record["error"] = f"no usable dataset in {POOLED_MAX_ATTEMPTS} prior draws"
             record["timing"] = {"wall_s": time.perf_counter() - start}
             return record
         try:
@@ -189,16 +190,7 @@ def simulate_pooled_once(task) -> dict:
             record["timing"] = {"wall_s": time.perf_counter() - start}
             return record
     names = pooled_names(task.pooled, held)
-    record["truth"] = {n: truth[n] for n in names}
-    record["rank"] = {n: int(np.sum(draws[n][::THIN][:task.rank_draws] < truth[n]))
-                      for n in names}
-    record["thin"], record["divergences"] = THIN, divergences
-    for level in (0.5, 0.94):
-        q = [(1 - level) / 2, (1 + level) / 2]
-        record[f"in_{round(100 * level)}"] = {
-            n: bool(np.quantile(draws[n], q[0]) <= truth[n] <= np.quantile(draws[n], q[1]))
-            for n in names}
-    record["mean"] = {n: float(np.mean(draws[n])) for n in names}
-    record["sd"] = {n: float(np.std(draws[n])) for n in names}
+    record.update(rank_record(draws, truth, names, thin=POOLED_THIN, rank_draws=task.rank_draws))
+    record["thin"], record["divergences"] = POOLED_THIN, divergences
     record["timing"] = {"wall_s": time.perf_counter() - start, "sample_s": sample_s}
     return record
