@@ -24,6 +24,7 @@ from pathlib import Path
 from janssen.inference import fitting
 from janssen.inference.cli import build_parser
 from janssen.inference.errors import UsageError
+from janssen.inference.pooling.report import pool_plan
 from janssen.models.constants import PAPER
 
 __all__ = ["load", "fit", "gap", "events", "simulate", "check"]
@@ -104,7 +105,7 @@ def load(paths=None, *, velocity_um_s=None, stiffness_N_m=None, normal_load_N=No
 
 def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAULT_SEED,
         priors=None, fixed=None, constants=None, at=None, ci_prob=0.94,
-        predictive=True) -> "fitting.FitResult":
+        predictive=True, pool=()) -> "fitting.FitResult":
     """Fit the model of a set of files: ``janssen fit FILE...`` as a function.
 
     The model is the union of the files' scenes and holds only the parameters
@@ -143,11 +144,16 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
     predictive : bool
         Compute the log-likelihood and posterior-predictive groups, which the
         figures (:meth:`~janssen.inference.fitting.FitResult.plot`) and LOO need.
+    pool : iterable of str
+        Parameters with one value per file (or per value of a ``run`` column), drawn
+        from a fitted population ``NAME_pop_mean``, ``NAME_pop_sd`` (``--pool``,
+        DESIGN.md §8); each run's summary is in ``.runs``.
 
     Returns
     -------
     janssen.inference.fitting.FitResult
         ``.summary`` (per parameter: mean, sd, ci_low, ci_high, ess_bulk, r_hat),
+        ``.runs`` (a pooled fit's runs),
         ``.diagnostics``, ``.adequacy`` (does the model describe the data),
         ``.tree`` (the posterior DataTree) and ``.plot(out_dir)``.
 
@@ -163,9 +169,12 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
     parsed = fitting.parse_priors(_prior_texts(priors))
     requested = [dict(conditions) for conditions in at or ()]
     fitting.check_conditions(datasets, requested, fixed, constants)
+    pool = tuple(pool or ())
+    pool_plan(datasets, pool, fixed, constants)  # a refusal before sampling
     return fitting.fit(datasets, engine=engine, draws=draws, tune=tune, chains=chains,
                        seed=seed, priors=parsed, fixed=fixed, constants=constants,
-                       ci_prob=ci_prob, predictive=predictive, at=requested or None)
+                       ci_prob=ci_prob, predictive=predictive, at=requested or None,
+                       pool=pool)
 
 
 def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAULT_SEED,

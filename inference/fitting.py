@@ -417,7 +417,8 @@ def input_note(datasets) -> str | None:
 
 
 def write_outputs(result: FitResult, out_dir) -> None:
-    """Posterior (netCDF), summary CSV, JSON and figures, all or nothing."""
+    """Posterior (netCDF), summary CSV (and ``runs.csv`` of a pooled fit), JSON and
+    figures, all or nothing."""
     # pandas-bearing: imported here, not at the top (module docstring)
     import pandas as pd
 
@@ -426,6 +427,10 @@ def write_outputs(result: FitResult, out_dir) -> None:
     with atomic_directory(out_dir) as tmp:
         result.tree.to_netcdf(tmp / "posterior.nc")
         pd.DataFrame(result.summary).T.rename_axis("parameter").to_csv(tmp / "summary.csv")
+        if result.runs:  # a pooled fit: one row per run and pooled parameter
+            pd.DataFrame([{"run": run, "parameter": name, **s}
+                          for run, by_name in result.runs.items()
+                          for name, s in by_name.items()]).to_csv(tmp / "runs.csv", index=False)
         (tmp / "fit.json").write_text(json.dumps(result_json(result), indent=2) + "\n")
         fit_figures(result, tmp)
 
