@@ -201,14 +201,16 @@ def compare_pooling(datasets, names, partial, fit_run, constants) -> dict:
                "none": fit_run(datasets, pool=names, mode="none")}
     elpds, infos = _loo(results)
     best_loo = max(infos, key=lambda m: infos[m]["elpd_loo"])
-    for model, diff in _differences({m: e.elpd_i for m, e in elpds.items()},
-                                    best_loo).items():
+    loo_diffs = _differences({m: e.elpd_i for m, e in elpds.items()}, best_loo)
+    for model, diff in loo_diffs.items():
         infos[model].update(elpd_diff=diff["elpd_diff"], dse=diff["se"])
+    loo_close = [m for m in MODELS if m != best_loo and not loo_diffs[m]["distinct"]]
+    seen = (f"a new row of a seen run: {best_loo} pooling (PSIS-LOO)"
+            + (f", not told apart from {' and '.join(loo_close)}" if loo_close else ""))
     labels = partial.spec.pool.run_labels(names[0])
     loro = leave_run_out(datasets, names, labels, fit_run, constants)
     if isinstance(loro, str):
-        verdict = (f"a new row: {best_loo} pooling predicts best (PSIS-LOO); a new run: "
-                   f"not estimated (leave-one-run-out skipped: {loro})")
+        verdict = f"{seen}; a new run: not estimated (leave-one-run-out skipped: {loro})"
         return {"loo": infos, "leave_one_run_out": {"skipped": loro},
                 "new_run_best": None, "verdict": verdict}
     best = max(loro, key=lambda m: sum(loro[m]))
@@ -220,7 +222,7 @@ def compare_pooling(datasets, names, partial, fit_run, constants) -> dict:
     close = [m for m in MODELS if m != best and not diffs[m]["distinct"]]
     verdict = (f"a new run: {best} pooling predicts best (leave-one-run-out)"
                + (f", not told apart from {' and '.join(close)}" if close else "")
-               + f"; a new row of a seen run: {best_loo} pooling (PSIS-LOO)")
+               + f"; {seen}")
     return {"loo": infos, "leave_one_run_out": table, "new_run_best": best,
             "verdict": verdict}
 
