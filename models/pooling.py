@@ -264,6 +264,35 @@ def _deviations(builder, name, centre, s):
     return out
 
 
+def _centre_from_runs(builder, name, s, start, log_prior_of_centre):
+    """``(c, ℓ)``: every run centred, the population's log centre ``c`` sampled relative
+    to the runs, ``c = mean(ℓ) + (s/√R)·ξ``.
+
+    Why: where the rows pin every run's ``ℓ_r = log θ_r``, ``c`` given the runs is
+    ``Normal(mean ℓ, s/√R)``, and with few runs ``s`` is barely identified, so ``(c, s)``
+    is itself a funnel (two slider runs, 2 × 1000 draws: 62 and 4 divergences with ``c``
+    sampled directly). In ``ξ`` the conditional is ``Normal(0, 1)`` whatever ``s``. The
+    joint density is the same: ``π(c) · Π Normal(ℓ_r | c, s)`` times the Jacobian
+    ``∂c/∂ξ = s/√R``. ``log_prior_of_centre(c)`` is the population centre's prior on
+    ``c`` (with its own Jacobian).
+    """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    n_runs = len(builder.pool.runs_of[name])
+    ell = pm.Flat(f"{name}_run_log", shape=n_runs)
+    xi = pm.Flat(f"{name}_pop_offset")
+    builder.initvals[f"{name}_run_log"] = np.full(n_runs, np.log(start))
+    builder.init_scales[f"{name}_run_log"] = 0.05
+    builder.initvals[f"{name}_pop_offset"], builder.init_scales[f"{name}_pop_offset"] = 0.0, 1.0
+    c = ell.mean() + s / np.sqrt(n_runs) * xi
+    pm.Potential(f"{name}_runs_given_population",
+                 pm.logp(pm.Normal.dist(c, s), ell).sum() + pt.log(s) - 0.5 * np.log(n_runs))
+    pm.Potential(f"prior_{name}_pop_mean", log_prior_of_centre(c))
+    return c, ell
+
+
 def _at_rows(builder, name, values, kind=None):
     """Run values at the rows of ``kind`` (the parameter's first kind in the data)."""
     kind = kind or next(k for k in PARAMETER_KINDS[name] if k in builder.pool.rows)
@@ -294,12 +323,27 @@ def declare_plain(builder, name):
         values = getattr(pm, prior.dist)(name, **prior.args, shape=n_runs)
         builder.run_values[name] = values
         return _at_rows(builder, name, values)
-    _record(builder, f"{name}_pop_mean", prior, start, prior.scale())
-    m = getattr(pm, prior.dist)(f"{name}_pop_mean", **prior.args)
-    s = _population_sd(builder, name)
-    if prior.positive:
+    # (not K: its population median also scales every product K·µ, and sampled relative
+    # to the runs it slid along them with the products, 29 divergences on four column
+    # runs against 0)
+    if prior.positive and builder.pool.centred[name].all() and name != "K":
+        s = _population_sd(builder, name)
+        # m = exp(c): the prior of m on c, with the Jacobian dm/dc = m
+        c, ell = _centre_from_runs(builder, name, s, start,
+                                   lambda c: pm.logp(prior.pymc_dist(), pt.exp(c)) + c)
+        builder.used_priors[f"{name}_pop_mean"] = prior
+        builder.reported.insert(len(builder.reported) - 1, f"{name}_pop_mean")
+        m = pm.Deterministic(f"{name}_pop_mean", pt.exp(c))
+        values = pt.exp(ell)
+    elif prior.positive:
+        _record(builder, f"{name}_pop_mean", prior, start, prior.scale())
+        m = getattr(pm, prior.dist)(f"{name}_pop_mean", **prior.args)
+        s = _population_sd(builder, name)
         values = pt.exp(pt.log(m) + _deviations(builder, name, pt.log(m), s))
     else:
+        _record(builder, f"{name}_pop_mean", prior, start, prior.scale())
+        m = getattr(pm, prior.dist)(f"{name}_pop_mean", **prior.args)
+        s = _population_sd(builder, name)
         values = m + _deviations(builder, name, m, s)
     pm.Deterministic(name, values)
     builder.run_values[name] = values
@@ -335,6 +379,15 @@ def declare_product(builder, name, product):
         builder.init_scales[f"{product}_runs"] = k_center * prior.scale()
         z = flat(f"{product}_runs", shape=n_runs)
         pm.Potential(f"prior_{name}", (pm.logp(prior.pymc_dist(), z / K) - pt.log(K)).sum())
+    elif prior.positive and builder.pool.centred[name].all():
+        s = _population_sd(builder, name)
+        # P = exp(c): the joint prior of (K, µ_pop) in (K, P), with dP/dc = P
+        c, ell = _centre_from_runs(
+            builder, name, s, start,
+            lambda c: pm.logp(prior.pymc_dist(), pt.exp(c) / K) - pt.log(K) + c)
+        pm.Deterministic(f"{name}_pop_mean", pt.exp(c) / K)
+        builder.reported.insert(len(builder.reported) - 1, f"{name}_pop_mean")
+        z = pt.exp(ell)
     else:
         pop = f"{product}_pop_mean"
         builder.initvals[pop] = start
