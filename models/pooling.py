@@ -22,7 +22,9 @@ is centred, ``log θ_r ~ Normal(log m, s)`` sampled directly: non-centred, its `
 (log θ_r − log m)/s`` would be tied to ``s`` along a curved ridge. For the levels the
 two precisions are estimated from the rows before sampling (:mod:`.pool_centring`, with
 the measurements behind the rule); for the other parameters a run of
-:data:`CENTRED_MIN_ROWS` rows or more is centred.
+:data:`CENTRED_MIN_ROWS` rows or more is centred. Where every run of a positive level
+(not ``K``) is centred, the population's centre is sampled relative to the runs
+(:func:`_centre_from_runs`: with few runs ``(log m, s)`` is itself a funnel).
 
 Friction levels that enter a force only as ``K × µ`` are sampled as products
 (:mod:`.model_builder`): with ``K`` shared, ``log µ_r − log µ_pop = log z_r − log P``
