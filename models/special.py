@@ -15,8 +15,14 @@ Guards (each named, each tested at the edge it protects):
     closed form is fed ``z = 1`` where the series is used: no 0/0 and no NaN
     leaking into a gradient through the unused branch.
 ``EXPM1_CAP``
-    ``1/expm1(z)`` is evaluated at ``min(z, 700)``: the value is already
-    ≈ 1e-304 there, and the cap keeps ``expm1`` from overflowing.
+    ``1/expm1(z)`` is evaluated at ``min(z, 300)``: the value is 5e-131 there,
+    invisible beside ``1 − 1/z``, and the cap keeps ``expm1`` and its square from
+    overflowing. The square matters: the gradient of ``1/expm1(y)`` is
+    ``−eʸ/expm1(y)²``, whose denominator overflows beyond ``y ≈ 355``; a finite
+    over an infinite value is 0, but PyTensor's rewrites (``local_mul_switch_sink``)
+    rearranged it into ``inf·0`` = NaN inside the column stick-slip Jacobian at
+    ``K·βs = 19`` (a NaN gradient of the model's log density under FAST_RUN, finite
+    without rewrites). A cap of 700 only kept ``expm1`` itself finite.
 ``CURVATURE_SERIES_BELOW``
     The second and third derivatives (:func:`d2log_exprel`, :func:`d3log_exprel`,
     which the stick-slip solver's gradients need) cancel far worse near 0 (``2/z³``
@@ -36,7 +42,7 @@ __all__ = ["log_exprel", "exprel", "dlog_exprel", "log_exprel_prime", "log_expre
 #: |z| below which Taylor series are used (truncation error < 1e-15 there).
 SERIES_BELOW = 0.05
 #: Argument cap for ``1/expm1(z)``, which is below 1e-304 (≈ 0) beyond it.
-EXPM1_CAP = 700.0
+EXPM1_CAP = 300.0
 
 
 def log_exprel_formula(z, where, absolute, maximum, log, expm1):
@@ -89,7 +95,7 @@ def dlog_exprel_formula(z, where, absolute, minimum, expm1):
     z2 = z * z
     series = 0.5 + z / 12 * (1 - z2 / 60 * (1 - z2 / 42))
     zc = where(small, 1.0, z)
-    # Guard: 1/expm1(z) < 1e-304 beyond EXPM1_CAP; capping avoids overflow.
+    # Guard: 1/expm1(z) < 5e-131 beyond EXPM1_CAP; capping keeps expm1(z)² finite.
     closed = 1 + 1 / expm1(minimum(zc, EXPM1_CAP)) - 1 / zc
     return where(small, series, closed)
 

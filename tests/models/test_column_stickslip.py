@@ -184,6 +184,28 @@ def test_the_log_jacobian_continuation_and_its_edges():
     assert np.all(np.isfinite(g_r)) and np.isfinite(g_q), (g_r, g_q)
 
 
+def test_the_log_jacobian_gradient_is_finite_far_from_the_data():
+    """The compiled (rewritten) gradient of the continued log J is finite on a grid far
+    past any data: stick times 10⁻² … 10⁶ s, F_max/(F_max − F_min) 1 … 10⁸, K·µs0 0.1 … 3,
+    K·βs 0 … 100, where a leapfrog step of an early tuning phase may go. (With the
+    1/expm1 cap at 700 the gradient was NaN at K·βs = 19, t = 10⁴ s, ratio 10⁸: the
+    overflow of expm1² that EXPM1_CAP now prevents, models/special.py.)"""
+    import pytensor
+    import pytensor.tensor as pt
+
+    t, r, p0, q = pt.dvector("t"), pt.dvector("r"), pt.dscalar("p0"), pt.dscalar("q")
+    out = column_log_jacobian(t, r, height_m=H, p_s0=p0, q_s=q, floor=JACOBIAN_FLOOR).sum()
+    f = pytensor.function([t, r, p0, q], [out, *pt.grad(out, [t, r, p0, q])])
+    times, ratios = np.meshgrid(np.logspace(-2, 6, 9), np.logspace(0, 8, 9))
+    bad = []
+    for p_s0 in (0.1, 1.0, 3.0):
+        for q_s in (0.0, 0.02, 1.0, 5.0, 10.0, 19.0, 30.0, 100.0):
+            values = f(times.ravel(), ratios.ravel(), p_s0, q_s)
+            if not all(np.all(np.isfinite(v)) for v in values):
+                bad.append((p_s0, q_s))
+    assert not bad, f"non-finite log J or gradient at (K·µs0, K·βs) = {bad}"
+
+
 def test_a_simulated_transition_file_fits_without_divergences(tmp_path):
     """The bundled transition design simulated at the paper-like truth (seed 11): the
     default NUTS fit has no divergence (the exact log J's wall gave 33–68) and its 94 %

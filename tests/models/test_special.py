@@ -109,10 +109,13 @@ def test_no_floating_point_warning_anywhere(fn):
 
 
 def test_expm1_cap_is_needed_and_holds():
-    """Beyond EXPM1_CAP expm1 itself overflows (the guard's reason); dlog_exprel does not,
-    and is continuous across the cap to 1e-15."""
+    """Beyond 355 the square of expm1, which the gradient of 1/expm1 holds, overflows
+    (the guard's reason, below EXPM1_CAP it does not); dlog_exprel is finite and
+    continuous across the cap to 1e-15."""
     with np.errstate(over="raise"), pytest.raises(FloatingPointError):
-        np.expm1(710.0)
+        np.expm1(356.0) ** 2
+    with np.errstate(over="raise"):
+        assert np.isfinite(np.expm1(EXPM1_CAP) ** 2)
     below, at, above = np.nextafter(EXPM1_CAP, 0), EXPM1_CAP, np.nextafter(EXPM1_CAP, np.inf)
     with np.errstate(all="raise"):
         values = dlog_exprel(np.array([below, at, above, 710.0, 1e4]))
