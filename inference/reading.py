@@ -70,7 +70,8 @@ __all__ = ["SceneSpec", "KINDS", "MEASUREMENT_KINDS", "SCENE_NAMES", "LABEL_COLU
            "CELL_RULES", "REGIMES", "PLAUSIBLE", "Plausible", "Table", "read_table", "check_cells",
            "plausibility_error", "parse_numbers"]
 
-SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "trace")
+SCENE_NAMES = ("column", "slider", "stickslip", "slider_stickslip", "static", "wall_stress",
+               "trace")
 # A free label any file may carry (the tripod design numbers its trials, and
 # ``janssen simulate`` copies a design's columns into its output); kept as text.
 LABEL_COLUMNS = ("trial",)
@@ -186,6 +187,13 @@ KINDS = {
         optional=("rh_pct", "t_stick_s", "regime", "force_max_sd_N", "cycle",
                   *LOADING_START_COLUMNS),
         defaults=(("regime", "stick-slip"),), detect="normal_load_N"),
+    # A wall normal-stress sensor in a moving column (DESIGN.md §7): σ_rr = K σ_zz at
+    # the sensor, the measurement that reads K apart from K·µ.
+    "wall_stress": SceneSpec(
+        kind="wall_stress", scene="wall_stress",
+        required=(("height_mm", "sensor_height_mm", "wall_stress_Pa"),),
+        optional=("velocity_um_s", "direction", "rh_pct", "wall_stress_sd_Pa"),
+        defaults=(("direction", 1.0),), detect="wall_stress_Pa"),
 }
 """File kinds by name; :attr:`SceneSpec.scene` maps each kind to its scene."""
 
@@ -213,6 +221,7 @@ UNIT_FACTORS = {
     "um_s": {"nm_s": 1e-3, "mm_s": 1e3, "m_s": 1e6},
     "s": {"ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
     "N_m": {"N_mm": 1e3, "mN_mm": 1.0, "kN_m": 1e3},
+    "Pa": {"mPa": 1e-3, "hPa": 1e2, "kPa": 1e3, "MPa": 1e6},
 }
 # A header that writes its unit in brackets: "Height (mm)", "force [mN]", "RH (%)".
 _BRACKETED = re.compile(r"^\s*([^\(\[]*?)\s*[\(\[]\s*([^\)\]]+?)\s*[\)\]]\s*$")
@@ -288,6 +297,10 @@ CELL_RULES = {
         (lambda v: v <= 0, "spring stiffness {v:g} N/m is not positive"),
         (lambda v: v > 1e9, "spring stiffness {v:g} N/m is implausibly large (over 1 GN/m)")],
     "normal_load_N": _force_rules("normal load"),
+    "sensor_height_mm": [(lambda v: v < 0, "sensor height {v:g} mm is below the piston "
+                                           "(negative)")],
+    "wall_stress_Pa": [(lambda v: v <= 0, "wall stress {v:g} Pa is not positive")],
+    "wall_stress_sd_Pa": [(lambda v: v <= 0, "standard deviation {v:g} Pa is not positive")],
 }
 
 
@@ -330,11 +343,20 @@ _FORCE = Plausible("force", 0.0, 1e4, large="implausibly large (over 10 kN, beyo
 #: quasi-static friction these models describe). Forces: up to 10 kN, beyond the
 #: force probes of the column, the slider and the tripod (the paper's are ~1–20 N),
 #: so that millinewtons written as newtons are caught down to 10 N.
+_HEIGHT = Plausible("height", 1.0, 5e4,
+                    small="implausibly small (under 1 mm, less than a bead: not a column)",
+                    large="implausibly large (over 50 m, taller than a silo)")
+#: Wall normal stresses: 1 Pa to 1 MPa. The paper's 77 mm column pushed up presses its
+#: wall with K·σ_zz ≈ 0.3 kPa (a sensor 7 mm below the free surface) to 7.7 kPa (at the
+#: piston; ρ g = 47.8 kPa/m, exprel(2pH/R) ≈ 1.9); 1 Pa is ρ g h of a 0.02 mm layer,
+#: far less than a bead, and 1 MPa ρ g h of a 20 m column: a kPa reading written as Pa
+#: (or a MPa one as kPa) is caught.
+_WALL_STRESS = Plausible("wall stress", 1.0, 1e6,
+                         small="implausibly small (under 1 Pa, less than one bead's weight "
+                               "over its cross-section)",
+                         large="implausibly large (over 1 MPa, beyond a tall silo's wall)")
 PLAUSIBLE = {
-    "height_mm": Plausible("height", 1.0, 5e4,
-                           small="implausibly small (under 1 mm, less than a bead: not a "
-                                 "column)",
-                           large="implausibly large (over 50 m, taller than a silo)"),
+    "height_mm": _HEIGHT,
     "velocity_um_s": Plausible("velocity", 1e-4, 1e5,
                                small="implausibly slow (below 0.1 nm/s)",
                                large="implausibly fast (over 10 cm/s)"),
@@ -342,6 +364,11 @@ PLAUSIBLE = {
                      "friction_force_N", "normal_force_N", "force_sd_N", "force_max_sd_N"),
                     _FORCE),
     "normal_load_N": dataclasses.replace(_FORCE, quantity="normal load"),
+    # The sensor's height: at most the column's (its own rule, _check_columns), so only
+    # the column's 50 m bound; 0 (at the piston) is allowed.
+    "sensor_height_mm": dataclasses.replace(_HEIGHT, quantity="sensor height", low=0.0),
+    "wall_stress_Pa": _WALL_STRESS,
+    "wall_stress_sd_Pa": dataclasses.replace(_WALL_STRESS, low=0.0),
 }
 
 #: The units of each family: ``(symbol, factor to the family's own unit, name in
@@ -355,6 +382,9 @@ _UNITS = {
           ("mN", 1e-3, "millinewtons", True), ("µN", 1e-6, "micronewtons", True)),
     "um_s": (("m/s", 1e6, "metres per second", True), ("mm/s", 1e3, "mm/s", True),
              ("µm/s", 1.0, "µm/s", True), ("nm/s", 1e-3, "nm/s", True)),
+    "Pa": (("MPa", 1e6, "megapascals", True), ("kPa", 1e3, "kilopascals", True),
+           ("hPa", 1e2, "hectopascals", False), ("Pa", 1.0, "pascals", True),
+           ("mPa", 1e-3, "millipascals", True)),
 }
 
 
@@ -1149,6 +1179,14 @@ def _check_columns(frame, steady, fail, percent):
             fail(0, "rh_pct", "every relative humidity is within [0, 1]: a fraction? "
                               "multiply by 100; if these are percent (a dry run, RH <= 1 %), "
                               "name the column rh_pct_dry")
+    if "sensor_height_mm" in frame:
+        sensor, height = frame["sensor_height_mm"].to_numpy(), frame["height_mm"].to_numpy()
+        bad = np.flatnonzero(~(sensor < height))
+        if bad.size:
+            i = bad[0]
+            fail(i, "sensor_height_mm", f"sensor height {sensor[i]:g} mm is not below the "
+                                        f"column height {height[i]:g} mm (the sensor must be "
+                                        "under the free surface, 0 ≤ z < H)")
     if "tilt_deg" in frame:
         tilt = frame["tilt_deg"].to_numpy()
         if tilt.max() < math.pi / 2:

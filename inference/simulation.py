@@ -21,6 +21,8 @@ static     tripod: any columns (e.g. ``trial``),     tilt_deg = atan(µs)
            no height_mm
 static     static Janssen: height_mm [direction      force_N = F_ε(H; K·µs),
            friction]                                 ε = −1 by default
+wall_      height_mm sensor_height_mm [direction     wall_stress_Pa = K·σ_zz(H − z;
+stress     velocity_um_s rh_pct]                     K·µd(V, RH)) (DESIGN.md §7)
 ========== ========================================= ==============================
 
 Defaults for a missing optional column: ``direction`` +1 (column) or −1
@@ -45,7 +47,8 @@ row's F_min exactly and copies it.
 Noise (``noise_rel`` = REL, one standard normal draw ``z`` per row and
 observed column from ``numpy.random.default_rng(seed)``):
 
-- forces (``force_N``): multiplicative log-normal, ``x·exp(REL·z)``;
+- forces (``force_N``) and wall stresses (``wall_stress_Pa``): multiplicative
+  log-normal, ``x·exp(REL·z)``;
 - stick-slip, column and slider: the strength, not ``F_max``: each row's
   strength (the column's ``S(t) = F₊₁(H; K µs(t))``, the slider's ``F_N µs(t)``)
   is multiplied by ``exp(REL·z)`` before its root is solved (the cycle-to-cycle
@@ -95,6 +98,7 @@ from ..models import (
     solve_stick_time,
 )
 from ..models.friction import force_min_level, humidity_law
+from ..models.janssen import log_wall_stress
 from ..models.model_builder import PRODUCTS
 from .errors import InputError, UsageError
 from .output import atomic_file
@@ -113,7 +117,8 @@ __all__ = [
     "write_simulation",
 ]
 
-SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static")
+SIMULATED_SCENES = ("column", "slider", "stickslip", "slider_stickslip", "static",
+                    "wall_stress")
 
 #: Model parameters that ``--set`` accepts (DESIGN.md §6 names).
 PARAMETERS = ("K", "mu_d_ref", "b", "c_rh", "mu_s0", "beta_s", "c_rh_s", "c_rh_beta_s",
@@ -138,6 +143,7 @@ OUTPUT_COLUMNS = {
     "stickslip": ("force_max_N", "t_stick_s", "regime"),
     "slider_stickslip": ("force_max_N", "t_stick_s", "regime"),
     "static": ("tilt_deg", "force_N"),
+    "wall_stress": ("wall_stress_Pa",),
 }
 
 #: Column height of the stick-slip experiments when the design gives none [mm].
@@ -410,12 +416,40 @@ def _static(design, params, constants):
                                        constants)}
 
 
+def _wall_stress(design, params, constants):
+    """``σ_rr = K·σ_zz(H − z)`` at each row's sensor, with the column's friction law."""
+    _require(params, ["K"], "wall_stress")
+    height_mm = _numbers(design, "height_mm", rule="positive")
+    sensor_mm = _numbers(design, "sensor_height_mm")
+    bad = np.flatnonzero(~(sensor_mm < height_mm))
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        raise InputError(f"sensor height {sensor_mm[bad[0]]:g} mm is not below the column "
+                         f"height {height_mm[bad[0]]:g} mm", file=file, row=row,
+                         column="sensor_height_mm")
+    direction = _numbers(design, "direction", default=1, rule="direction")
+    mu = _friction_law(design, params, "wall_stress", mu_ref="mu_d_ref", b="b", c_rh="c_rh",
+                       constants=constants)
+    _check_positive_mu(design, mu, "mu_d")
+    with np.errstate(over="ignore"):
+        stress = np.exp(log_wall_stress(height_mm * 1e-3, sensor_mm * 1e-3, K=params["K"],
+                                        p=params["K"] * mu, direction=direction,
+                                        constants=constants))
+    bad = np.flatnonzero(~np.isfinite(stress))
+    if bad.size:
+        file, row = _where(design, int(bad[0]))
+        raise InputError("the wall stress overflows (> 1e308 Pa): a column this tall pushed "
+                         "up jams (use direction -1, or a shorter column)", file=file, row=row)
+    return {"wall_stress_Pa": stress}
+
+
 _FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,
-            "slider_stickslip": _slider_stickslip, "static": _static}
+            "slider_stickslip": _slider_stickslip, "static": _static,
+            "wall_stress": _wall_stress}
 
 # How each observed column is noised: "log" multiplicative log-normal, "abs"
 # additive normal with sd REL·value; absent: written noise-free.
-_NOISE = {"force_N": "log", "force_max_N": "log", "force_min_N": "abs", "mu": "abs",
+_NOISE = {"force_N": "log", "wall_stress_Pa": "log", "force_max_N": "log", "force_min_N": "abs", "mu": "abs",
           "tilt_deg": "abs"}
 
 
@@ -446,7 +480,7 @@ def simulate(scene, design: pd.DataFrame, *, params: dict, noise_rel=0.0, seed=0
 
     Parameters
     ----------
-    scene : {"column", "slider", "stickslip", "slider_stickslip", "static"}
+    scene : {"column", "slider", "stickslip", "slider_stickslip", "static", "wall_stress"}
         Kind of experiment (see the module docstring for the columns).
     design : DataFrame
         Controlled variables, one row per measurement; numbers or numeric
@@ -606,7 +640,7 @@ def write_simulation(scene, design_path, output, *, settings=(), noise=0.0, seed
 def _used_parameters(scene, design, params) -> set:
     """Names of the parameters the scene read for this design (for the summary line)."""
     cols = set(design.columns)
-    if scene == "column":
+    if scene in ("column", "wall_stress"):
         return {"K", "mu_d_ref"} | ({"b"} if "velocity_um_s" in cols else set()) | (
             {"c_rh"} if "rh_pct" in cols else set())
     if scene == "slider":

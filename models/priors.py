@@ -136,6 +136,7 @@ DEFAULT_PRIORS = {
     "sigma_stickslip": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_static": Prior("HalfNormal", {"sigma": 0.05}),
     "sigma_tilt": Prior("HalfNormal", {"sigma": 1.0}),
+    "sigma_wall_stress": Prior("HalfNormal", {"sigma": 0.1}),
 }
 
 #: Why each default is what it is (printed by ``janssen check``).
@@ -191,6 +192,10 @@ RATIONALE = {
                        "ε ~ N(0, σ)); F_max scatters by σ/J, J = dε/d log F_max",
     "sigma_static": "relative noise of static Janssen forces",
     "sigma_tilt": "tripod angle noise [deg]",
+    "sigma_wall_stress": "relative noise of the wall normal stress (on log σ_rr); sd 0.1: a "
+                         "wall sensor under a granular packing reads the local, fluctuating "
+                         "contact forces of a few beads, a scatter of several per cent, wider "
+                         "than the piston's force (sigma_column, sd 0.05)",
 }
 
 #: The weak K prior used when a static Janssen file is fitted: the data then carry

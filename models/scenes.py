@@ -20,10 +20,13 @@ slider_stickslip  a slider on a spring (strength ``F_N µs(t)``, per-file ``k`` 
                   times vary), ``sigma_slider_stickslip``; no ``K``
 static            tripod: ``mu_s_static``, ``sigma_tilt``; static Janssen:
                   ``K·µs_static``, ``sigma_static``
+wall_stress       the column's law (``K``, ``µd_ref``, ``b``, ``c_rh``: its rows and
+                  the column's are one law) and ``sigma_wall_stress``
+                  (:mod:`.scene_wall_stress`): ``σ_rr = K·σ_zz`` sees ``K`` apart
 ================  ==========================================================
 
 ``K`` is held by every scene whose force involves it (column, stickslip,
-static Janssen); it is one parameter in a joint fit.
+static Janssen, wall stress); it is one parameter in a joint fit.
 
 Parameterisation. The column and stick-slip forces depend on ``K`` and a
 friction coefficient ``µ`` only through the product ``z = K·µ``. Sampling
@@ -67,6 +70,7 @@ from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
+from .scene_wall_stress import wall_stress_held, wall_stress_initial, wall_stress_likelihood
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
     MIN_AR_CYCLES,
@@ -195,7 +199,7 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
     names = []
     # Under K_moves the column has its own K(V) (K_dyn, kappa); K is then the static one.
     k_scenes = {"stickslip", "static_janssen"} | (set() if column_law == "K_moves"
-                                                 else {"column"})
+                                                 else {"column", "wall_stress"})
     if k_scenes & frames.keys():
         names.append("K")
     slider_names = []
@@ -211,8 +215,9 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
                 or not varies(frames["column"], "velocity_um_s"):
             raise ValueError(f"column law {column_law!r} needs column and slider data, "
                              "each over several velocities")
-    if "column" in frames:
-        f = frames["column"]
+    if {"column", "wall_stress"} & frames.keys():
+        # column and wall-stress rows see one friction law (and one K)
+        f = _law_rows(frames)
         names.append("mu_d_ref")
         if varies(f, "velocity_um_s"):
             names += {"own": ["b"], "shared": [], "K_moves": ["K_dyn", "kappa"],
@@ -221,7 +226,9 @@ def held_parameters(datasets, *, column_law="own") -> list[str]:
         if varies(f, "rh_pct") and not (column_law != "own"
                                          and "c_rh_slider" in slider_names):
             names.append("c_rh")
-        names += [] if "force_sd_N" in f else ["sigma_column"]
+        if "column" in frames and "force_sd_N" not in frames["column"]:
+            names.append("sigma_column")
+        names += wall_stress_held(frames["wall_stress"]) if "wall_stress" in frames else []
     names += slider_names
     if "stickslip" in frames:
         names += stickslip_held(frames["stickslip"])
@@ -260,6 +267,8 @@ def _initial_values(frames, constants):
         law = _law_start(f, p, ("p", "q_b", "q_rh"), c)
         init.update(law)
         init["q_bcol"] = law.get("q_b", 0.0)
+    if "wall_stress" in frames:
+        init.update(wall_stress_initial(frames["wall_stress"], c, init))
     if "slider" in frames:
         f = frames["slider"]
         init.update(_law_start(f, f["mu"].to_numpy(),
@@ -317,8 +326,9 @@ def k_anchor_velocity(frame) -> float:
 _K_MOVES_DIRECT = ("K_dyn", "kappa", "mu_d_ref", "p")
 
 
-def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
-    """``K(V)·µ(V, RH)`` of the column under K_moves, sampled in what the data identify.
+def _k_moves_product(builder, anchor_rows, held, slider, decades, d_rh, c):
+    """``(K(V), K(V)·µ(V, RH))`` of the column under K_moves, sampled in what the data
+    identify (``anchor_rows``: the column's, whose velocities set V_a).
 
     The law: K(V) = K_dyn·(V/V_a)^κ times the slider's friction law with the
     column's own level, µ(V) = µ_a + b_slider·log10(V/V_a) + c·ΔRH (µ_a the
@@ -348,7 +358,8 @@ def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
     import pytensor
     import pytensor.tensor as pt
 
-    v_anchor = k_anchor_velocity(f) if "velocity_um_s" in f else c.v_ref_um_s
+    v_anchor = k_anchor_velocity(anchor_rows) if "velocity_um_s" in anchor_rows \
+        else c.v_ref_um_s
     anchor = pytensor.shared(float(velocity_decades(v_anchor, constants=c)),
                              name="k_anchor_decades")
     builder.shared["k_anchor_decades"] = anchor
@@ -367,8 +378,9 @@ def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
         mu_ref = builder.times_k("mu_d_ref") / K
         kappa = builder.plain("kappa")
         builder.K = k_static
-        return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
-                              c_rh=c_rh, kappa=kappa, k_decades=d_a)
+        return K * 10.0 ** (kappa * d_a), column_product(
+            K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope, c_rh=c_rh, kappa=kappa,
+            k_decades=d_a)
     prior_mu = prior_for("mu_d_ref", builder.priors)
     prior_kappa = prior_for("kappa", builder.priors)
     builder.used_priors.update(mu_d_ref=prior_mu, kappa=prior_kappa)
@@ -389,12 +401,14 @@ def _k_moves_product(builder, f, held, slider, decades, d_rh, c):
     pm.Deterministic("kappa", kappa)
     builder.reported += ["mu_d_ref", "kappa", "p_anchor", "slope_anchor"]
     builder.K = k_static
-    return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
-                          c_rh=c_rh, kappa=kappa, k_decades=d_a)
+    return K * 10.0 ** (kappa * d_a), column_product(
+        K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope, c_rh=c_rh, kappa=kappa,
+        k_decades=d_a)
 
 
-def _column_product(builder, f, held, slider, column_law, c):
-    """``K(V)·µ(V, RH)`` of the column rows under ``column_law`` (declares the variables)."""
+def _column_product(builder, f, held, slider, column_law, c, anchor_rows=None):
+    """``(K(V), K(V)·µ(V, RH))`` of the rows ``f`` under ``column_law`` (declares the
+    variables); ``anchor_rows`` (default ``f``) set K_moves' anchor velocity."""
     # A file without velocity (or RH) is at one velocity: the law's terms in it
     # vanish and mu_d_ref is the friction at that velocity (DESIGN.md §3).
     velocity = f["velocity_um_s"].fillna(c.v_ref_um_s).to_numpy() if "velocity_um_s" in f \
@@ -404,7 +418,8 @@ def _column_product(builder, f, held, slider, column_law, c):
     d_rh = builder.covariate("rh_offset_column", humidity_offset(rh, constants=c))
     if "K_dyn" in held:
         # K_moves: the column's own K(V); the static K (if any data hold it) apart.
-        return _k_moves_product(builder, f, held, slider, decades, d_rh, c)
+        return _k_moves_product(builder, f if anchor_rows is None else anchor_rows, held,
+                                slider, decades, d_rh, c)
     K = builder.K
     mu_ref = builder.times_k("mu_d_ref") / K
     slope, c_rh = 0.0, 0.0
@@ -418,8 +433,40 @@ def _column_product(builder, f, held, slider, column_law, c):
         c_rh = builder.times_k("c_rh") / K
     elif column_law != "own" and "c_rh_slider" in held:
         c_rh = slider["c_rh"]
-    return column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
-                          c_rh=c_rh)
+    return K, column_product(K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope,
+                             c_rh=c_rh)
+
+
+def _law_rows(frames):
+    """The rows that see the column's friction law: the column's, then the wall
+    stresses' (one frame; a column absent from one kind is NaN there)."""
+    # pandas (+0.3–0.7 s): the frames exist only once a CSV is read (frames_by_kind)
+    import pandas as pd
+
+    return pd.concat([frames[k] for k in ("column", "wall_stress") if k in frames],
+                     ignore_index=True)
+
+
+def _rows(x, part):
+    """``x[part]`` of a per-row tensor, ``x`` itself where one value serves every row."""
+    return x if np.ndim(x) == 0 else x[part]
+
+
+def _column_and_wall_stress(builder, frames, held, slider, column_law, c, observed):
+    """The column's forces and the wall stresses, under one law ``K(V)``, ``p(V, RH)``."""
+    rows = _law_rows(frames)
+    n = len(frames["column"]) if "column" in frames else 0
+    k_rows, p = _column_product(builder, rows, held, slider, column_law, c,
+                                anchor_rows=frames.get("column", rows))
+    if "column" in frames:
+        f = frames["column"]
+        _janssen_forces(builder, "obs_column", f, p=_rows(p, slice(0, n)),
+                        sigma_name="sigma_column", constants=c)
+        observed["obs_column"] = f
+    if "wall_stress" in frames:
+        wall_stress_likelihood(builder, frames["wall_stress"], K=_rows(k_rows, slice(n, None)),
+                               p=_rows(p, slice(n, None)), constants=c)
+        observed["obs_wall_stress"] = frames["wall_stress"]
 
 
 def _janssen_forces(builder, name, f, *, p, sigma_name, constants):
@@ -547,11 +594,8 @@ def build_model(datasets, *, priors=None, fixed=None, constants: Constants = PAP
             builder.K = builder.plain("K")
         slider = _slider_scene(builder, frames, held, observed, c) if "slider" in frames \
             else {}
-        if "column" in frames:
-            f = frames["column"]
-            p = _column_product(builder, f, held, slider, column_law, c)
-            _janssen_forces(builder, "obs_column", f, p=p, sigma_name="sigma_column", constants=c)
-            observed["obs_column"] = f
+        if {"column", "wall_stress"} & frames.keys():
+            _column_and_wall_stress(builder, frames, held, slider, column_law, c, observed)
         if "stickslip" in frames:
             column_stickslip(builder, frames["stickslip"], held, c, observed)
         if "slider_stickslip" in frames:
