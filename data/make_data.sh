@@ -77,9 +77,9 @@ D=data/designs
     --set mu_s0_slider=0.40 --set beta_s_slider=0.03 \
     --noise 0.01 --seed 9 -o "$OUT/slider_stickslip.csv"
 
-# (h) A wall normal-stress sensor (DESIGN.md §7) in the column of (b): H = 77 mm, sensors
-#     10, 30, 50 and 70 mm above the piston, pushed up at 10-100 µm/s (above the stick-slip
-#     transition, as the column files), RH 42 %; the column's own law, 2 % sensor noise.
+# (h) A wall normal-stress sensor (DESIGN.md §7) in the column of (a): H = 77 mm, sensors
+#     10, 30, 50 and 70 mm above the piston, pushed up at 0.1, 1, 10, 16 and 100 µm/s,
+#     RH 42 %; the column's own law (K = 1.08, as (a)), 2 % sensor noise.
 "$JANSSEN" simulate wall_stress --design $D/wall_stress.csv \
     --set K=1.08 --set mu_d_ref=0.11023 --set b=0.012 --set c_rh=0.002663 \
     --noise 0.02 --seed 12 -o "$OUT/wall_stress.csv"

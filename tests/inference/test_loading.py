@@ -105,7 +105,8 @@ def test_bundled_datasets_load():
     if not paths:
         pytest.skip("no bundled datasets")
     scenes = {d.scene for d in load_datasets(paths)}
-    assert scenes <= {"column", "slider", "stickslip", "slider_stickslip", "static"}, scenes
+    assert scenes <= {"column", "slider", "stickslip", "slider_stickslip", "static",
+                      "wall_stress"}, scenes
 
 
 def test_defaults_are_filled(tmp_path):
