@@ -88,6 +88,7 @@ import math
 import numpy as np
 from janssen.models import log_janssen_force, mu_dynamic
 from janssen.models.friction import aging_rate_at, humidity_law_at, humidity_offset
+from janssen.models.janssen import log_wall_stress
 from janssen.models.model_builder import varies
 from janssen.models.scenes import previous_cycle, slider_stick_times
 from janssen.models.stick import log_strength, slider_log_strength
@@ -138,10 +139,15 @@ _LAYOUT = {
     "obs_tripod": (None, "trial (row order)", (), (), "a single µs"),
     "obs_static_janssen": ("height_mm", "height H [mm]", ("direction",),
                            ("height_mm", "direction"), "the static Janssen model"),
+    "obs_wall_stress": ("sensor_height_mm", "sensor height z [mm]",
+                        ("direction", "velocity_um_s", "height_mm", "rh_pct"),
+                        ("sensor_height_mm", "height_mm", "direction", "velocity_um_s",
+                         "rh_pct"), "the wall-stress profile K·σ_zz(H − z)"),
 }
 _SCALE_UNIT = {"obs_column": "log F", "obs_slider": "µ", "obs_stickslip": "log F_max",
                "obs_slider_stickslip": "log F_max",
-               "obs_tripod": "deg", "obs_static_janssen": "log F"}
+               "obs_tripod": "deg", "obs_static_janssen": "log F",
+               "obs_wall_stress": "log σ_rr"}
 
 
 # --------------------------------------------------------------------------
@@ -179,15 +185,32 @@ def _values(posterior, fixed, max_draws):
     return value, S
 
 
+def _column_mu(f, value, constants):
+    """µd(V, RH) of the column's own law at the rows of ``f``, per draw (S, n)."""
+    # a file without velocities has one (no b is held): its term is 0, like RH's
+    decades = (np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
+               if "velocity_um_s" in f else 0.0)
+    d_rh = f["rh_pct"].to_numpy() - constants.rh_ref_pct if "rh_pct" in f else 0.0
+    return value("mu_d_ref")[:, None] + value("b", 0.0)[:, None] * decades \
+        + value("c_rh", 0.0)[:, None] * d_rh
+
+
+def _wall_stress_block(f, value, constants):
+    """``log σ_rr`` of the wall-stress rows (:mod:`janssen.models.scene_wall_stress`)."""
+    K = value("K")[:, None]
+    loc = log_wall_stress(f["height_mm"].to_numpy() * 1e-3,
+                          f["sensor_height_mm"].to_numpy() * 1e-3, K=K,
+                          p=K * _column_mu(f, value, constants),
+                          direction=f["direction"].to_numpy(), constants=constants)
+    y = np.log(f["wall_stress_Pa"].to_numpy())
+    if "wall_stress_sd_Pa" in f:
+        return y, loc, (f["wall_stress_sd_Pa"] / f["wall_stress_Pa"]).to_numpy()[None, :], False
+    return y, loc, value("sigma_wall_stress")[:, None], True
+
+
 def _janssen_block(f, value, constants, *, mu_name, sigma_name, slopes=False):
     K = value("K", 1.0)
-    mu = value(mu_name)[:, None]
-    if slopes:
-        # a file without velocities has one (no b is held): its term is 0, like RH's
-        decades = (np.log10(f["velocity_um_s"].to_numpy() / constants.v_ref_um_s)
-                   if "velocity_um_s" in f else 0.0)
-        d_rh = f["rh_pct"].to_numpy() - constants.rh_ref_pct if "rh_pct" in f else 0.0
-        mu = mu + value("b", 0.0)[:, None] * decades + value("c_rh", 0.0)[:, None] * d_rh
+    mu = _column_mu(f, value, constants) if slopes else value(mu_name)[:, None]
     loc = log_janssen_force(f["height_mm"].to_numpy() * 1e-3, p=K[:, None] * mu,
                             direction=f["direction"].to_numpy(), constants=constants)
     y = np.log(f["force_N"].to_numpy())
@@ -296,13 +319,14 @@ def block_predictions(spec, posterior, *, max_draws=MAX_DRAWS) -> dict:
         if name not in _LAYOUT:
             continue
         try:
-            if name == "obs_column":
+            if name in ("obs_column", "obs_wall_stress"):
                 if {"kappa", "b_col"} & set(posterior.data_vars) or (
                         "b" not in spec.parameters and "b" not in spec.fixed
                         and varies(f, "velocity_um_s")):
                     raise KeyError("gap laws")  # the slider's b enters: not predicted here
-                y, loc, scale, free = _janssen_block(f, value, c, mu_name="mu_d_ref",
-                                                     sigma_name="sigma_column", slopes=True)
+                y, loc, scale, free = _wall_stress_block(f, value, c) \
+                    if name == "obs_wall_stress" else _janssen_block(
+                        f, value, c, mu_name="mu_d_ref", sigma_name="sigma_column", slopes=True)
             elif name == "obs_static_janssen":
                 y, loc, scale, free = _janssen_block(f, value, c, mu_name="mu_s_static",
                                                      sigma_name="sigma_static")

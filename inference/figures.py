@@ -49,6 +49,9 @@ _AXES = {
                       "force at slip F_max [N]", ("rh_pct",)),
     "obs_static_janssen": ("height_mm", "height H [mm]", False, np.exp, "force F [N]",
                            ("direction",)),
+    "obs_wall_stress": ("sensor_height_mm", "sensor height z above the piston [mm]", False,
+                        lambda log_pa: np.exp(log_pa) * 1e-3, "wall normal stress σ_rr [kPa]",
+                        ("velocity_um_s", "direction", "height_mm", "rh_pct")),
 }
 
 
@@ -126,12 +129,24 @@ def _observed_figure(plt, tree, name, frame, ci_prob, constants, x_col=None, ste
         grid = np.linspace(0, x.max(), 50)
         ax.plot(grid, constants.weight_per_height_N_m * grid * 1e-3, "k--", lw=0.8,
                 label="hydrostatic W(H)")
+    if name == "obs_wall_stress":
+        _wall_reference(ax, frame, constants)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(f"{name[4:]}: data and {100 * ci_prob:g}% posterior predictive")
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def _wall_reference(ax, frame, constants):
+    """ρ g (H − z) [kPa], the vertical stress at rest without wall friction: the stress a
+    wall with K = 1 and µ = 0 would read; the data's gap to it is K and the friction."""
+    height = frame["height_mm"].max()
+    grid = np.linspace(0, height, 50)
+    rho_g = constants.bulk_density_kg_m3 * constants.gravity_m_s2
+    ax.plot(grid, rho_g * (height - grid) * 1e-6, "k--", lw=0.8,
+            label=f"ρg(H − z), H = {height:g} mm")
 
 
 def _tripod_figure(plt, tree, frame, ci_prob):
