@@ -90,11 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("gap", help="K or µ: why the column strengthens less than the slider")
     p.add_argument("files", nargs="+", metavar="FILE",
-                   help="COLUMN.csv SLIDER.csv [STATIC.csv]")
+                   help="COLUMN.csv SLIDER.csv [STATIC.csv] [WALL_STRESS.csv]")
     _add_fit_options(p)
 
     p = sub.add_parser("simulate", help="simulate a dataset from a design and parameters")
-    p.add_argument("scene", help="column, slider, stickslip or static (tripod / static Janssen)")
+    p.add_argument("scene", help="column, slider, stickslip, slider_stickslip, static (tripod "
+                   "/ static Janssen) or wall_stress")
     p.add_argument("--design", required=True, metavar="DESIGN.csv")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     p.add_argument("--noise", type=float, default=0.0, metavar="REL",

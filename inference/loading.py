@@ -48,6 +48,10 @@ ASSUMED = {
                                   "rests on the steady rows and its prior",
     ("slider_stickslip", "rh_pct"): "one humidity",
     ("static_janssen", "direction"): "direction -1 (friction mobilised upwards) on every row",
+    ("wall_stress", "velocity_um_s"): "one velocity (no b); mu_d_ref is the friction at the "
+                                      "file's velocity",
+    ("wall_stress", "rh_pct"): "one humidity (no c_rh)",
+    ("wall_stress", "direction"): "direction +1 (piston pushed up) on every row",
 }
 
 

@@ -1,8 +1,8 @@
 """Inputs of the gap analysis: the competing laws, the files they take, the result type.
 
-:func:`classify` sorts loaded datasets into column, slider and static (K)
-files; :func:`load_in_order` loads ``COLUMN.csv SLIDER.csv [STATIC.csv ...]``
-for the command line; :class:`GapResult` holds everything :func:`.run.run_gap`
+:func:`classify` sorts loaded datasets into column, slider, static (K) and
+wall-stress files; :func:`load_in_order` loads ``COLUMN.csv SLIDER.csv
+[STATIC.csv | WALL_STRESS.csv ...]`` for the command line; :class:`GapResult` holds everything :func:`.run.run_gap`
 found.
 """
 
@@ -82,7 +82,12 @@ class GapResult:
 
 
 def classify(datasets) -> dict:
-    """Sort datasets into ``column``, ``slider`` and ``static`` lists.
+    """Sort datasets into ``column``, ``slider``, ``static`` and ``wall_stress`` lists.
+
+    A wall-stress file (:mod:`janssen.models.scene_wall_stress`) reads the flowing
+    column's K(V) on the column's own law, in every gap law: K constant in shared
+    and mu_differs, K_dyn·(V/V_a)^κ in K_moves, so it can tell them apart where the
+    forces cannot.
 
     Raises
     ------
@@ -90,19 +95,20 @@ def classify(datasets) -> dict:
         No column or no slider file, a file of another kind (stick-slip,
         trace, static only), or a column or slider at a single velocity.
     """
-    groups = {"column": [], "slider": [], "static": []}
+    groups = {"column": [], "slider": [], "static": [], "wall_stress": []}
     for ds in datasets:
-        if ds.kind in ("column", "slider"):
+        if ds.kind in ("column", "slider", "wall_stress"):
             groups[ds.kind].append(ds)
         elif ds.kind in STATIC_KINDS:
             groups["static"].append(ds)
         else:
             raise UsageError(f"{ds.path}: a {ds.kind} file; janssen gap takes a column file, "
-                             "a slider file and optionally tripod / static Janssen files")
+                             "a slider file and optionally tripod / static Janssen / "
+                             "wall-stress files")
     for kind in ("column", "slider"):
         if not groups[kind]:
             raise UsageError(f"janssen gap needs a {kind} file (COLUMN.csv SLIDER.csv "
-                             "[STATIC.csv ...])")
+                             "[STATIC.csv | WALL_STRESS.csv ...])")
         for ds in groups[kind]:
             if not ds.varies("velocity_um_s"):
                 raise InputError(f"the {kind} data are at one velocity; the gap compares "
@@ -120,7 +126,8 @@ def rh_values(datasets):
 
 
 def load_in_order(files):
-    """Load ``COLUMN.csv SLIDER.csv [STATIC.csv ...]`` and check the order."""
+    """Load ``COLUMN.csv SLIDER.csv [STATIC.csv | WALL_STRESS.csv ...]`` and check the
+    order."""
     if len(files) < 2:
         raise UsageError("janssen gap needs COLUMN.csv SLIDER.csv [STATIC.csv ...]")
     datasets = load_datasets(files)

@@ -26,10 +26,13 @@ def mean_sd_text(s) -> str:
     return f"{s['mean']:.4f} ± {s['sd']:.4f}"
 
 
-def wall_sentence(wall, findings, ci_prob) -> str:
-    """The one-wall-law answer in words: K(V), how it moves, the static-K check."""
+def wall_sentence(wall, findings, ci_prob, *, k_in_flow=False) -> str:
+    """The one-wall-law answer in words: K(V), how it moves, the static-K check
+    (``k_in_flow``: wall-stress data among the inputs measure K in flow)."""
     if not wall:
         return ""
+    sensor = (" (the wall-stress data here are that measurement: the K-or-µ comparison "
+              "above rests on them)" if k_in_flow else "")
     pct = f"{100 * ci_prob:g}%"
     m, d, ks, kl = wall["K_moves_by"], wall["difference"], wall["K_static"], wall["K_slowest"]
     source = ("tripod + static Janssen data" if ks["source"] == "data" else
@@ -49,13 +52,13 @@ def wall_sentence(wall, findings, ci_prob) -> str:
                   f"level of its own, a K that moves and meets the static K below {v:g} "
                   "µm/s, and a constant flowing K different from the static K give the same "
                   "column forces; force data cannot separate them, a measurement of K in "
-                  "flow (a wall normal-stress sensor) would.")
+                  f"flow (a wall normal-stress sensor) would{sensor}.")
     elif findings.get("status") == "gap":
         second = ("The static-K check passes: a K that moves with V and meets the static K "
                   "at slow flow explains the gap; so would a column friction that differs "
                   "from the slider's in slope only and meets it at the slowest velocity. "
                   "Force data cannot split those (K·µ is one product); a measurement of K "
-                  "in flow (a wall normal-stress sensor) would.")
+                  f"in flow (a wall normal-stress sensor) would{sensor}.")
     else:
         second = "The static-K check passes."
     return f"{first} {second}"
@@ -103,7 +106,7 @@ def gap_assumption_sentence(assumes) -> str:
 
 
 def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=False,
-                 wall="") -> str:
+                 wall="", k_in_flow=False) -> str:
     db, bs, bc, kap, diffs, ci = result_parts
     pct = f"{100 * ci:g}%"
     s, km = diffs["shared_vs_best"], diffs["K_moves_vs_mu_differs"]
@@ -133,7 +136,16 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
     structure = ("the curvature of K(V)·µ(V) over the velocities measured"
                  + (" and the change of the column's velocity slope with RH" if rh_signal
                     else ""))
-    if findings["separable"]:
+    if findings["separable"] and k_in_flow:
+        other = "mu_differs" if findings["favoured"] == "K_moves" else "K_moves"
+        second = (f"K or µ: the data favour {findings['favoured']} over {other} ({km_words}, "
+                  f"more than {SEPARATION_SE:g} standard errors of the difference; "
+                  f"{kappa_words}). The wall stresses read the flowing K (σ_rr = K·σ_zz) "
+                  "apart from K·µ: a K that moves with V and a constant K with a column "
+                  "friction of its own predict them differently, so this rests on a "
+                  "measurement, not on the shape of K·µ; it holds as far as the Janssen "
+                  "profile of the wall stress does.")
+    elif findings["separable"]:
         other = "mu_differs" if findings["favoured"] == "K_moves" else "K_moves"
         second = (f"K or µ, with a free column friction level: the data favour "
                   f"{findings['favoured']} over {other} "
@@ -206,9 +218,14 @@ def k_note(groups, fits) -> str:
            f"quantity of its own (K_dyn {kd}, at the geometric mean of the column's "
            "velocities), not tied to the static K: whether they meet at slow flow is the "
            "one-wall-law check." if kd is not None else "")
+    if groups.get("wall_stress"):
+        dyn += (" A wall-stress file reads the flowing K (σ_rr = K·σ_zz): K in shared and "
+                "mu_differs, K(V) in K_moves, on the column's own law.")
     if "static_janssen" not in kinds:
+        measures = ("the column's forces measure only K·µ, the wall stresses K"
+                    if groups.get("wall_stress") else "the column measures only K·µ")
         return (f"{rule} No static Janssen file: the static K rests on its prior ({prior}); "
-                f"the column measures only K·µ (K = {mean_sd_text(k)} in mu_differs).{dyn}")
+                f"{measures} (K = {mean_sd_text(k)} in mu_differs).{dyn}")
     return (f"{rule} K is informed by the {' and '.join(kinds)} data: K = {mean_sd_text(k)} "
             f"in mu_differs.{dyn}")
 

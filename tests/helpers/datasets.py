@@ -74,3 +74,14 @@ def static_janssen(tmp_path, *, noise=0.005, seed=8, name="static_janssen.csv"):
     design = pd.DataFrame({"height_mm": np.linspace(20, 300, 15), "friction": "static"})
     return write(tmp_path, name, simulate("static", design, params={
         "K": TRUTH["K"], "mu_s_static": TRUTH["mu_s_static"]}, noise_rel=noise, seed=seed))
+
+
+def wall_stress(tmp_path, *, noise=0.02, seed=12, name="wall_stress.csv",
+                velocities=(0.1, 1.0, 10.0, 16.0, 100.0)):
+    """Wall normal stress at four sensor heights of a 77 mm column pushed up, RH 42 %."""
+    design = pd.DataFrame([(77.0, z, v, 1, 42.0) for v in velocities for z in (10, 30, 50, 70)],
+                          columns=["height_mm", "sensor_height_mm", "velocity_um_s",
+                                   "direction", "rh_pct"])
+    params = {k: TRUTH[k] for k in ("K", "mu_d_ref", "b", "c_rh")}
+    return write(tmp_path, name, simulate("wall_stress", design, params=params,
+                                          noise_rel=noise, seed=seed))

@@ -54,6 +54,9 @@ def _base(kind) -> pd.DataFrame:
                              "force_max_N": [0.121, 0.123, 0.117, 0.116],
                              "stiffness_N_m": 168.0, "normal_load_N": 0.3, "rh_pct": 40.0,
                              "t_stick_s": [24.0, 24.0, 7.0, 7.0]})
+    if kind == "wall_stress":
+        f = pd.read_csv(DATA / "wall_stress.csv")
+        return f.assign(wall_stress_sd_Pa=0.02 * f["wall_stress_Pa"])
     if kind == "trace":
         f = pd.read_csv(DATA / "traces" / "trace_1um_s.csv")
         return f.assign(rh_pct=42.0)
@@ -71,6 +74,7 @@ OPTIONAL = {
     "static_janssen": ["direction", "force_sd_N"],
     "trace": ["rh_pct", "height_mm"],
     "slider_stickslip": ["rh_pct", "t_stick_s"],
+    "wall_stress": ["velocity_um_s", "direction", "rh_pct", "wall_stress_sd_Pa"],
 }
 REQUIRED = {"column": ["height_mm", "force_N"], "slider": ["velocity_um_s", "mu"],
             "slider_forces": ["velocity_um_s", "friction_force_N", "normal_force_N"],
@@ -78,7 +82,8 @@ REQUIRED = {"column": ["height_mm", "force_N"], "slider": ["velocity_um_s", "mu"
             "tripod": ["tilt_deg"], "static_janssen": ["height_mm", "force_N", "friction"],
             "trace": ["time_s", "force_N", "velocity_um_s"],
             "slider_stickslip": ["velocity_um_s", "force_max_N", "force_min_N", "stiffness_N_m",
-                                 "normal_load_N"]}
+                                 "normal_load_N"],
+            "wall_stress": ["height_mm", "sensor_height_mm", "wall_stress_Pa"]}
 COMBINATIONS = [(kind, combo) for kind in OPTIONAL
                 for n in range(len(OPTIONAL[kind]) + 1)
                 for combo in itertools.combinations(OPTIONAL[kind], n)]
