@@ -249,8 +249,9 @@ def simulate(scene, design, *, params, noise=0.0, seed=0, constants=None):
     Parameters
     ----------
     scene : str
-        ``"column"``, ``"slider"``, ``"stickslip"``, ``"slider_stickslip"`` or
-        ``"static"`` (tripod or static Janssen, by the design's columns).
+        ``"column"``, ``"slider"``, ``"stickslip"``, ``"slider_stickslip"``,
+        ``"static"`` (tripod or static Janssen, by the design's columns) or
+        ``"wall_stress"`` (a wall normal-stress sensor: ``wall_stress_Pa``).
     design : str, Path or pandas.DataFrame
         The controlled variables, one row per measurement (a design CSV such as
         ``data/designs/column_height_16um.csv``, or a table).

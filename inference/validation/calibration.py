@@ -134,6 +134,7 @@ SBC_SCENES = {
     "static_janssen": ("static_janssen",),
     "static": ("tripod", "static_janssen"),
     "slider_stickslip": ("slider_stickslip",),
+    "wall_stress": ("wall_stress",),
 }
 #: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
 RANK_DRAWS = 99
@@ -171,6 +172,7 @@ _KIND = {
     "static_janssen": ("static", "force_N", "log", "sigma_static"),
     "slider_stickslip": ("slider_stickslip", "force_max_N", "strength",
                          "sigma_slider_stickslip"),
+    "wall_stress": ("wall_stress", "wall_stress_Pa", "log", "sigma_wall_stress"),
 }
 
 
