@@ -449,8 +449,8 @@ _FORWARD = {"column": _column, "slider": _slider, "stickslip": _stickslip,
 
 # How each observed column is noised: "log" multiplicative log-normal, "abs"
 # additive normal with sd REL·value; absent: written noise-free.
-_NOISE = {"force_N": "log", "wall_stress_Pa": "log", "force_max_N": "log", "force_min_N": "abs", "mu": "abs",
-          "tilt_deg": "abs"}
+_NOISE = {"force_N": "log", "wall_stress_Pa": "log", "force_max_N": "log",
+          "force_min_N": "abs", "mu": "abs", "tilt_deg": "abs"}
 
 
 def _add_noise(observed, noise_rel, seed, absolute_sd=None):

@@ -121,7 +121,8 @@ def wall_stress_likelihood(builder, frame, *, K, p, constants: Constants):
     direction = builder.covariate("wall_stress_direction", frame["direction"].to_numpy(float))
     mu = log_wall_stress(height, sensor, K=K, p=p, direction=direction, constants=constants)
     stress = frame["wall_stress_Pa"].to_numpy(float)
-    sigma = builder.covariate("wall_stress_rel_sd", frame["wall_stress_sd_Pa"].to_numpy() / stress) \
+    sigma = builder.covariate("wall_stress_rel_sd",
+                              frame["wall_stress_sd_Pa"].to_numpy() / stress) \
         if "wall_stress_sd_Pa" in frame else builder.plain("sigma_wall_stress")
     pm.Normal("obs_wall_stress", mu=mu, sigma=sigma,
               observed=builder.observation("obs_wall_stress", np.log(stress)))

@@ -22,7 +22,8 @@ static            tripod: ``mu_s_static``, ``sigma_tilt``; static Janssen:
                   ``K·µs_static``, ``sigma_static``
 wall_stress       the column's law (``K``, ``µd_ref``, ``b``, ``c_rh``: its rows and
                   the column's are one law) and ``sigma_wall_stress``
-                  (:mod:`.scene_wall_stress`): ``σ_rr = K·σ_zz`` sees ``K`` apart
+                  (:mod:`.scene_wall_stress`); ``σ_rr = K·σ_zz`` sees ``K`` apart
+                  from ``K·µ``
 ================  ==========================================================
 
 ``K`` is held by every scene whose force involves it (column, stickslip,
@@ -70,7 +71,6 @@ from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
-from .scene_wall_stress import wall_stress_held, wall_stress_initial, wall_stress_likelihood
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
     MIN_AR_CYCLES,
@@ -85,6 +85,7 @@ from .scene_stickslip import (
     stickslip_held,
     stickslip_initial,
 )
+from .scene_wall_stress import wall_stress_held, wall_stress_initial, wall_stress_likelihood
 
 __all__ = [
     "DEFAULT_HEIGHT_M",
@@ -447,9 +448,10 @@ def _law_rows(frames):
                      ignore_index=True)
 
 
-def _rows(x, part):
-    """``x[part]`` of a per-row tensor, ``x`` itself where one value serves every row."""
-    return x if np.ndim(x) == 0 else x[part]
+def _rows(x, part, whole):
+    """``x[part]`` of a per-row tensor; ``x`` itself where one value serves every row or
+    the part is ``whole`` (a file of one kind: no slice in its graph)."""
+    return x if np.ndim(x) == 0 or whole else x[part]
 
 
 def _column_and_wall_stress(builder, frames, held, slider, column_law, c, observed):
@@ -460,12 +462,13 @@ def _column_and_wall_stress(builder, frames, held, slider, column_law, c, observ
                                 anchor_rows=frames.get("column", rows))
     if "column" in frames:
         f = frames["column"]
-        _janssen_forces(builder, "obs_column", f, p=_rows(p, slice(0, n)),
+        _janssen_forces(builder, "obs_column", f, p=_rows(p, slice(0, n), n == len(rows)),
                         sigma_name="sigma_column", constants=c)
         observed["obs_column"] = f
     if "wall_stress" in frames:
-        wall_stress_likelihood(builder, frames["wall_stress"], K=_rows(k_rows, slice(n, None)),
-                               p=_rows(p, slice(n, None)), constants=c)
+        wall = slice(n, None)
+        wall_stress_likelihood(builder, frames["wall_stress"], K=_rows(k_rows, wall, n == 0),
+                               p=_rows(p, wall, n == 0), constants=c)
         observed["obs_wall_stress"] = frames["wall_stress"]
 
 

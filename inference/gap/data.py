@@ -2,8 +2,8 @@
 
 :func:`classify` sorts loaded datasets into column, slider, static (K) and
 wall-stress files; :func:`load_in_order` loads ``COLUMN.csv SLIDER.csv
-[STATIC.csv | WALL_STRESS.csv ...]`` for the command line; :class:`GapResult` holds everything :func:`.run.run_gap`
-found.
+[STATIC.csv | WALL_STRESS.csv ...]`` for the command line; :class:`GapResult`
+holds everything :func:`.run.run_gap` found.
 """
 
 from dataclasses import dataclass, field
