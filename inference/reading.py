@@ -221,7 +221,7 @@ UNIT_FACTORS = {
     "um_s": {"nm_s": 1e-3, "mm_s": 1e3, "m_s": 1e6},
     "s": {"ms": 1e-3, "us": 1e-6, "min": 60.0, "h": 3600.0},
     "N_m": {"N_mm": 1e3, "mN_mm": 1.0, "kN_m": 1e3},
-    "Pa": {"mPa": 1e-3, "hPa": 1e2, "kPa": 1e3, "MPa": 1e6},
+    "Pa": {"kPa": 1e3, "MPa": 1e6},
 }
 # A header that writes its unit in brackets: "Height (mm)", "force [mN]", "RH (%)".
 _BRACKETED = re.compile(r"^\s*([^\(\[]*?)\s*[\(\[]\s*([^\)\]]+?)\s*[\)\]]\s*$")
@@ -352,9 +352,10 @@ _HEIGHT = Plausible("height", 1.0, 5e4,
 #: far less than a bead, and 1 MPa ρ g h of a 20 m column: a kPa reading written as Pa
 #: (or a MPa one as kPa) is caught.
 _WALL_STRESS = Plausible("wall stress", 1.0, 1e6,
-                         small="implausibly small (under 1 Pa, less than one bead's weight "
-                               "over its cross-section)",
-                         large="implausibly large (over 1 MPa, beyond a tall silo's wall)")
+                         small="implausibly small (under 1 Pa, the weight of a layer of "
+                               "beads 0.02 mm deep)",
+                         large="implausibly large (over 1 MPa, the weight of a 20 m column "
+                               "of beads)")
 PLAUSIBLE = {
     "height_mm": _HEIGHT,
     "velocity_um_s": Plausible("velocity", 1e-4, 1e5,
@@ -383,8 +384,7 @@ _UNITS = {
     "um_s": (("m/s", 1e6, "metres per second", True), ("mm/s", 1e3, "mm/s", True),
              ("µm/s", 1.0, "µm/s", True), ("nm/s", 1e-3, "nm/s", True)),
     "Pa": (("MPa", 1e6, "megapascals", True), ("kPa", 1e3, "kilopascals", True),
-           ("hPa", 1e2, "hectopascals", False), ("Pa", 1.0, "pascals", True),
-           ("mPa", 1e-3, "millipascals", True)),
+           ("Pa", 1.0, "pascals", True)),
 }
 
 

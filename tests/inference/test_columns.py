@@ -74,7 +74,9 @@ OPTIONAL = {
     "static_janssen": ["direction", "force_sd_N"],
     "trace": ["rh_pct", "height_mm"],
     "slider_stickslip": ["rh_pct", "t_stick_s"],
-    "wall_stress": ["velocity_um_s", "direction", "rh_pct", "wall_stress_sd_Pa"],
+    # rh_pct left out: one RH adds no parameter, only a covariate (8 more compiled
+    # structures, ~40 s); the bundled wall_stress.csv, which holds it, fits in test_scenes
+    "wall_stress": ["velocity_um_s", "direction", "wall_stress_sd_Pa"],
 }
 REQUIRED = {"column": ["height_mm", "force_N"], "slider": ["velocity_um_s", "mu"],
             "slider_forces": ["velocity_um_s", "friction_force_N", "normal_force_N"],
