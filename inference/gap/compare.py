@@ -68,7 +68,8 @@ def compare_models(elpds, infos):
             "K_moves_vs_mu_differs": elpd_difference(elpds["K_moves"], elpds["mu_differs"])}
 
 
-def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -> dict:
+def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None, *,
+           k_in_flow: bool = False) -> dict:
     """The decisions behind the verdict.
 
     Parameters
@@ -79,6 +80,10 @@ def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -
         As :attr:`GapResult.differences`.
     one_wall_law : dict, optional
         The summary of :func:`.wall.one_wall_law`.
+    k_in_flow : bool
+        Wall-stress data are among the inputs: they measure the flowing K, so the
+        free-level comparison rests on a measurement and, where it separates, decides
+        K or µ even where the static-K check fails (:func:`overall_label`).
 
     Returns
     -------
@@ -92,7 +97,8 @@ def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -
         "z", "K_slowest", "K_static", "tie_velocity_um_s", "tested", "refuted",
         "rh_mismatch_pct"}`` (``tested``: the hypothesis the static-K check
         tests, :func:`tested_hypothesis`; ``refuted``: the check failed);
-        ``k_or_mu``: what the free-level comparison says about the cause
+        ``k_in_flow``: as given; ``k_or_mu``: what the free-level comparison says
+        about the cause
         (``cannot separate`` or the favoured law); ``refuted``: the
         hypothesis the data refute (None when none is); ``undecided``: what
         stays open, in words (None when there is no gap); ``overall``: one
@@ -108,7 +114,8 @@ def decide(delta_b: dict, differences: dict, one_wall_law: dict | None = None) -
     favoured = ("K_moves" if km["elpd_diff"] > 0 else "mu_differs") if separable else None
     out = {"delta_b_excludes_0": bool(excludes), "shared_loses": bool(loses),
            "status": status, "separable": bool(separable), "favoured": favoured,
-           "k_or_mu": favoured or "cannot separate", "refuted": None, "undecided": None}
+           "k_or_mu": favoured or "cannot separate", "refuted": None, "undecided": None,
+           "k_in_flow": bool(k_in_flow)}
     if one_wall_law is not None:
         tie = one_wall_law["K_slowest"]["velocity_um_s"]
         out["one_wall_law"] = {
@@ -136,6 +143,9 @@ def _refuted_and_undecided(findings):
     free = (f"K or µ with a free column level: LOO favours {findings['favoured']}"
             if findings["separable"] else
             "K or µ: cannot separate from force data (K·µ is one product)")
+    if findings.get("k_in_flow") and findings["separable"]:
+        # the wall stresses measured K in flow: nothing the forces left open stays open
+        return (wall["tested"] if wall is not None and wall["refuted"] else None), None
     if wall is None:
         return None, free
     tie = wall["tie_velocity_um_s"]
@@ -164,10 +174,15 @@ def overall_label(findings) -> str:
     - with the test passed: the LOO comparison's favourite when it separates
       the two (free column level), else ``cannot separate``: a K that moves
       and meets the static K, and a column friction that differs from the
-      slider's in slope only, give the same forces.
+      slider's in slope only, give the same forces;
+    - with wall-stress data (``k_in_flow``), which measure the flowing K: the LOO
+      favourite wherever it separates, before the static-K check (the check
+      refutes one reading; the wall stresses tell the remaining ones apart).
     """
     if findings["status"] != "gap":
         return findings["status"]
+    if findings.get("k_in_flow") and findings["favoured"]:
+        return findings["favoured"]
     wall = findings.get("one_wall_law")
     if wall is not None and not wall["static_K_consistent"]:
         return REFUTED

@@ -121,5 +121,7 @@ def evaluate_laws(fits, loo_cache, ci_prob, moment_match, *, static_from_data=Tr
     delta_b, b_slider, b_col, kappa = gap_quantities(fits, ci_prob)
     wall, _ = one_wall_law(fits["mu_differs"], ci_prob=ci_prob,
                            static_from_data=static_from_data)
+    # wall-stress data measure the flowing K (models.scene_wall_stress)
+    k_in_flow = "obs_wall_stress" in fits["mu_differs"].spec.observed
     return (infos, differences, (delta_b, b_slider, b_col, kappa),
-            decide(delta_b, differences, wall))
+            decide(delta_b, differences, wall, k_in_flow=k_in_flow))

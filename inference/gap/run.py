@@ -128,11 +128,9 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         notes.append(f"Sampling diagnostics failed for {', '.join(bad)}; rerun with more "
                      "--draws/--tune before trusting those numbers.")
     rh_signal = len(rh_values(groups["column"])) > 1
-    k_in_flow = bool(groups["wall_stress"])
     verdict = verdict_text((db, bs, bc, kappa, differences, ci_prob), findings,
                            sensitivity_sentence(sens), rh_signal=rh_signal,
-                           wall=wall_sentence(wall, findings, ci_prob, k_in_flow=k_in_flow),
-                           k_in_flow=k_in_flow)
+                           wall=wall_sentence(wall, findings, ci_prob))
     return GapResult(fits=fits, loo=infos, differences=differences, delta_b=db, b_slider=bs,
                      b_col=bc, kappa=kappa, findings=findings, sensitivity=sens,
                      verdict=verdict, notes=notes, ci_prob=ci_prob,

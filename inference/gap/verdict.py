@@ -26,13 +26,12 @@ def mean_sd_text(s) -> str:
     return f"{s['mean']:.4f} ± {s['sd']:.4f}"
 
 
-def wall_sentence(wall, findings, ci_prob, *, k_in_flow=False) -> str:
+def wall_sentence(wall, findings, ci_prob) -> str:
     """The one-wall-law answer in words: K(V), how it moves, the static-K check
-    (``k_in_flow``: wall-stress data among the inputs measure K in flow)."""
+    (``findings["k_in_flow"]``: wall-stress data measured K in flow)."""
     if not wall:
         return ""
-    sensor = (" (the wall-stress data here are that measurement: the K-or-µ comparison "
-              "above rests on them)" if k_in_flow else "")
+    measured = findings.get("k_in_flow") and findings.get("favoured")
     pct = f"{100 * ci_prob:g}%"
     m, d, ks, kl = wall["K_moves_by"], wall["difference"], wall["K_static"], wall["K_slowest"]
     source = ("tripod + static Janssen data" if ks["source"] == "data" else
@@ -48,17 +47,27 @@ def wall_sentence(wall, findings, ci_prob, *, k_in_flow=False) -> str:
         v = kl["velocity_um_s"]
         second = (f"The static-K check fails: the dynamic K at {v:g} µm/s does not meet the "
                   f"static K. Refuted: one wall law with K continuous from rest to the "
-                  f"slowest flow ({v:g} µm/s). Not decided, K or µ: a column wall friction "
-                  f"level of its own, a K that moves and meets the static K below {v:g} "
-                  "µm/s, and a constant flowing K different from the static K give the same "
-                  "column forces; force data cannot separate them, a measurement of K in "
-                  f"flow (a wall normal-stress sensor) would{sensor}.")
+                  f"slowest flow ({v:g} µm/s).")
+        second += (f" Of the readings left (a column friction level of its own, a K that "
+                   f"moves and meets the static K below {v:g} µm/s, a constant flowing K "
+                   f"different from the static K), which the column forces cannot tell "
+                   f"apart, the wall stresses decide: {findings['favoured']} (above)."
+                   if measured else
+                   f" Not decided, K or µ: a column wall friction level of its own, a K that "
+                   f"moves and meets the static K below {v:g} µm/s, and a constant flowing K "
+                   "different from the static K give the same column forces; force data "
+                   "cannot separate them, a measurement of K in flow (a wall normal-stress "
+                   "sensor) would.")
+    elif findings.get("status") == "gap" and measured:
+        second = (f"The static-K check passes; of a K that moves with V and meets the static "
+                  f"K at slow flow and a column friction that differs from the slider's in "
+                  f"slope only, the wall stresses decide: {findings['favoured']} (above).")
     elif findings.get("status") == "gap":
         second = ("The static-K check passes: a K that moves with V and meets the static K "
                   "at slow flow explains the gap; so would a column friction that differs "
                   "from the slider's in slope only and meets it at the slowest velocity. "
                   "Force data cannot split those (K·µ is one product); a measurement of K "
-                  f"in flow (a wall normal-stress sensor) would{sensor}.")
+                  "in flow (a wall normal-stress sensor) would.")
     else:
         second = "The static-K check passes."
     return f"{first} {second}"
@@ -106,7 +115,7 @@ def gap_assumption_sentence(assumes) -> str:
 
 
 def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=False,
-                 wall="", k_in_flow=False) -> str:
+                 wall="") -> str:
     db, bs, bc, kap, diffs, ci = result_parts
     pct = f"{100 * ci:g}%"
     s, km = diffs["shared_vs_best"], diffs["K_moves_vs_mu_differs"]
@@ -136,7 +145,7 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
     structure = ("the curvature of K(V)·µ(V) over the velocities measured"
                  + (" and the change of the column's velocity slope with RH" if rh_signal
                     else ""))
-    if findings["separable"] and k_in_flow:
+    if findings["separable"] and findings.get("k_in_flow"):
         other = "mu_differs" if findings["favoured"] == "K_moves" else "K_moves"
         second = (f"K or µ: the data favour {findings['favoured']} over {other} ({km_words}, "
                   f"more than {SEPARATION_SE:g} standard errors of the difference; "

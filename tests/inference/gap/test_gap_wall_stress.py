@@ -12,12 +12,13 @@ On the forces alone the study's honest answer is "cannot separate" (a column fri
 differing from the slider's in slope gives the same forces); with the wall stresses the
 verdict must favour K_moves by more than 2 standard errors of the elpd difference and
 recover κ. Cost: two run_gap calls (three NUTS fits each, 500 draws, no sensitivity),
-about 2 minutes on two shared cores: slow.
+about 2 minutes on two shared cores: slow. The labels the findings give with and without
+wall stresses are checked without sampling (well under a second).
 """
 
 import numpy as np
 import pytest
-from janssen.inference.gap import study
+from janssen.inference.gap import compare, study, verdict
 from janssen.inference.gap.run import run_gap
 from janssen.inference.loading import load_datasets
 from janssen.inference.simulation import read_design
@@ -43,6 +44,34 @@ def _wall_stress_file(folder, *, seed):
     return path
 
 
+#: A gap whose static-K check failed (the summary :func:`.wall.one_wall_law` gives, the
+#: keys the findings read) and a free-level comparison that separates (Δelpd 45 ± 8).
+FAILED_CHECK = {"K_moves_by": {"mean": -0.12}, "moves": True, "static_K_consistent": False,
+                "z": 5.0, "K_slowest": {"velocity_um_s": 10.0}, "K_static": {"mean": 1.08},
+                "rh_mismatch_pct": None}
+SEPARATED = {"shared_vs_best": {"elpd_diff": -40.0, "se": 6.0, "best": "K_moves"},
+             "K_moves_vs_mu_differs": {"elpd_diff": 45.0, "se": 8.0}}
+DELTA_B = {"mean": 0.015, "sd": 0.001, "ci_low": 0.013, "ci_high": 0.017}
+
+
+def test_with_wall_stresses_the_separating_comparison_decides_K_or_mu():
+    """On forces alone a failed static-K check leaves K or µ undecided whatever LOO says
+    (a level of its own, a K meeting the static K lower down and a constant flowing K give
+    the same forces); with wall stresses, which measure K in flow, the comparison decides."""
+    forces = compare.decide(DELTA_B, SEPARATED, FAILED_CHECK)
+    measured = compare.decide(DELTA_B, SEPARATED, FAILED_CHECK, k_in_flow=True)
+    assert forces["overall"] == compare.REFUTED and forces["undecided"], forces
+    assert measured["overall"] == "K_moves" and measured["undecided"] is None, measured
+    assert "K continuous from rest" in measured["refuted"], measured["refuted"]
+    assert compare.short_verdict(measured) == "gap; favours K_moves"
+    words = verdict.wall_sentence({**FAILED_CHECK, "difference": {"mean": 0.1, "sd": 0.02},
+                                   "K_slowest": {"velocity_um_s": 10.0, "mean": 1.2, "sd": 0.01},
+                                   "K_static": {"mean": 1.08, "sd": 0.05, "source": "prior"},
+                                   "K_moves_by": {"mean": -0.12, "ci_low": -0.13,
+                                                  "ci_high": -0.11}}, measured, 0.94)
+    assert "the wall stresses decide: K_moves" in words and "Not decided" not in words, words
+
+
 @pytest.mark.slow
 def test_wall_stresses_let_the_gap_name_K_moves(tmp_path):
     column, slider, _, _ = study.simulate_case("K_moves", tmp_path, seed=5)
@@ -56,6 +85,7 @@ def test_wall_stresses_let_the_gap_name_K_moves(tmp_path):
     assert not forces.findings["separable"], (
         f"forces alone should not separate K from µ here: {before}")
     assert measured.findings["status"] == "gap", measured.findings
+    assert measured.findings["overall"] == "K_moves", measured.findings
     assert measured.findings["separable"] and measured.findings["favoured"] == "K_moves", (
         f"with wall stresses the verdict should favour K_moves: {after}, "
         f"{measured.findings}")
