@@ -27,9 +27,11 @@ def mean_sd_text(s) -> str:
 
 
 def wall_sentence(wall, findings, ci_prob) -> str:
-    """The one-wall-law answer in words: K(V), how it moves, the static-K check."""
+    """The one-wall-law answer in words: K(V), how it moves, the static-K check
+    (``findings["k_in_flow"]``: wall-stress data measured K in flow)."""
     if not wall:
         return ""
+    measured = findings.get("k_in_flow") and findings.get("favoured")
     pct = f"{100 * ci_prob:g}%"
     m, d, ks, kl = wall["K_moves_by"], wall["difference"], wall["K_static"], wall["K_slowest"]
     source = ("tripod + static Janssen data" if ks["source"] == "data" else
@@ -45,11 +47,21 @@ def wall_sentence(wall, findings, ci_prob) -> str:
         v = kl["velocity_um_s"]
         second = (f"The static-K check fails: the dynamic K at {v:g} µm/s does not meet the "
                   f"static K. Refuted: one wall law with K continuous from rest to the "
-                  f"slowest flow ({v:g} µm/s). Not decided, K or µ: a column wall friction "
-                  f"level of its own, a K that moves and meets the static K below {v:g} "
-                  "µm/s, and a constant flowing K different from the static K give the same "
-                  "column forces; force data cannot separate them, a measurement of K in "
-                  "flow (a wall normal-stress sensor) would.")
+                  f"slowest flow ({v:g} µm/s).")
+        second += (f" Of the readings left (a column friction level of its own, a K that "
+                   f"moves and meets the static K below {v:g} µm/s, a constant flowing K "
+                   f"different from the static K), which the column forces cannot tell "
+                   f"apart, the wall stresses decide: {findings['favoured']} (above)."
+                   if measured else
+                   f" Not decided, K or µ: a column wall friction level of its own, a K that "
+                   f"moves and meets the static K below {v:g} µm/s, and a constant flowing K "
+                   "different from the static K give the same column forces; force data "
+                   "cannot separate them, a measurement of K in flow (a wall normal-stress "
+                   "sensor) would.")
+    elif findings.get("status") == "gap" and measured:
+        second = (f"The static-K check passes; of a K that moves with V and meets the static "
+                  f"K at slow flow and a column friction that differs from the slider's in "
+                  f"slope only, the wall stresses decide: {findings['favoured']} (above).")
     elif findings.get("status") == "gap":
         second = ("The static-K check passes: a K that moves with V and meets the static K "
                   "at slow flow explains the gap; so would a column friction that differs "
@@ -133,7 +145,16 @@ def verdict_text(result_parts, findings, sensitivity_sentence, *, rh_signal=Fals
     structure = ("the curvature of K(V)·µ(V) over the velocities measured"
                  + (" and the change of the column's velocity slope with RH" if rh_signal
                     else ""))
-    if findings["separable"]:
+    if findings["separable"] and findings.get("k_in_flow"):
+        other = "mu_differs" if findings["favoured"] == "K_moves" else "K_moves"
+        second = (f"K or µ: the data favour {findings['favoured']} over {other} ({km_words}, "
+                  f"more than {SEPARATION_SE:g} standard errors of the difference; "
+                  f"{kappa_words}). The wall stresses read the flowing K (σ_rr = K·σ_zz) "
+                  "apart from K·µ: a K that moves with V and a constant K with a column "
+                  "friction of its own predict them differently, so this rests on a "
+                  "measurement, not on the shape of K·µ; it holds as far as the Janssen "
+                  "profile of the wall stress does.")
+    elif findings["separable"]:
         other = "mu_differs" if findings["favoured"] == "K_moves" else "K_moves"
         second = (f"K or µ, with a free column friction level: the data favour "
                   f"{findings['favoured']} over {other} "
@@ -206,9 +227,14 @@ def k_note(groups, fits) -> str:
            f"quantity of its own (K_dyn {kd}, at the geometric mean of the column's "
            "velocities), not tied to the static K: whether they meet at slow flow is the "
            "one-wall-law check." if kd is not None else "")
+    if groups.get("wall_stress"):
+        dyn += (" A wall-stress file reads the flowing K (σ_rr = K·σ_zz): K in shared and "
+                "mu_differs, K(V) in K_moves, on the column's own law.")
     if "static_janssen" not in kinds:
+        measures = ("the column's forces measure only K·µ, the wall stresses K"
+                    if groups.get("wall_stress") else "the column measures only K·µ")
         return (f"{rule} No static Janssen file: the static K rests on its prior ({prior}); "
-                f"the column measures only K·µ (K = {mean_sd_text(k)} in mu_differs).{dyn}")
+                f"{measures} (K = {mean_sd_text(k)} in mu_differs).{dyn}")
     return (f"{rule} K is informed by the {' and '.join(kinds)} data: K = {mean_sd_text(k)} "
             f"in mu_differs.{dyn}")
 
