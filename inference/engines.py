@@ -488,7 +488,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         tune = draws if tune is None else tune
     sample_start = time.perf_counter()
     gradient = fn
-    X, stats, restarts = [], [], []
+    X, stats, restarts, infos = [], [], [], []
     for chain, x0 in enumerate(starts):
         # a restart from the centre: the Laplace mode, or the chain's own start when cold
         fallback = lap.mode if lap is not None and lap.converged else x0
@@ -499,41 +499,89 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         X.append(draws_c)
         stats.append(stats_c)
         restarts.append(info_c["restarts"])
+        infos.append(info_c)
     sample_stats = {k: np.concatenate([s[k] for s in stats]) for k in stats[0]}
+    tree_start = time.perf_counter()
     tree = _tree_from_unconstrained(model, np.concatenate(X), chains, engine="nuts",
                                     sample_stats=sample_stats,
                                     attrs={"tuning_steps": tune})
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
             "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
             "warm_start": bool(lap is not None and lap.converged),
-            "restarted_chains": sum(r > 0 for r in restarts)}
+            "restarted_chains": sum(r > 0 for r in restarts),
+            # where a fit's sampling time goes (inference/validation/bench_refit.py): the
+            # last attempt of each chain (a restarted chain's first is not counted)
+            "tree_s": time.perf_counter() - tree_start,
+            "tune_s": sum(i["tune_s"] for i in infos),
+            "draws_s": sum(i["draws_s"] for i in infos),
+            "tune_gradients": sum(i["tune_gradients"] for i in infos),
+            "draws_gradients": int(np.sum(sample_stats["n_steps"])),
+            "laplace_evaluations": lap.evaluations if lap is not None else 0}
     return tree, info
 
 
 _NUTPIE_COMPILED = weakref.WeakKeyDictionary()
 
 
+@dataclass
+class _NutpieStart:
+    """Where nutpie's chains start: ``centre + scale·z`` per value variable (the
+    unconstrained space), ``z`` standard normal from a generator that PyMC's initial
+    point function reseeds at each chain's seed; ``centre`` and ``scale`` are shared
+    variables set at each fit (the Laplace mode and sds)."""
+
+    centre: dict
+    scale: dict
+
+    def set(self, layout, centre, scale):
+        for (name, _, _), c, s in zip(layout, unravel_point(centre, layout).values(),
+                                      unravel_point(scale, layout).values(), strict=True):
+            self.centre[name].set_value(np.asarray(c, float))
+            self.scale[name].set_value(np.asarray(s, float))
+
+
 def _nutpie_model(nutpie, model):
-    """nutpie's compiled model of ``model``, compiled once per model and given the model's
-    current data: ``compile_pymc_model`` (~10–17 s of Numba) for the first fit, then
-    ``with_data`` with the values of its ``pm.Data`` variables, so that a model whose
-    data were swapped by ``pm.set_data`` refits without compiling again."""
+    """nutpie's compiled model of ``model`` and its :class:`_NutpieStart`, compiled once
+    per model and given the model's current data: ``compile_pymc_model`` (~10–40 s of
+    Numba) for the first fit, then ``with_data`` with the values of its ``pm.Data``
+    variables, so that a model whose data were swapped by ``pm.set_data`` refits
+    without compiling again.
+
+    The start is given as ``compile_pymc_model``'s ``initial_points`` (expressions of
+    shared variables, no jitter of PyMC's): nutpie 0.16's ``sample`` ignores
+    ``init_mean`` for a PyMC model, whose chains start at PyMC's support point with a
+    ±1 jitter in the unconstrained space. On data/stickslip.csv that is an F_min level
+    of 0 N (its Flat anchor's support point) against the data's 6.92 N, a log density
+    of about −2·10⁷: nutpie's chains stayed there through 1000 tuning steps (657
+    divergences, f_min 0.0008 ± 0.001 N), the xfail its reference test carried."""
     if model not in _NUTPIE_COMPILED:
-        _NUTPIE_COMPILED[model] = nutpie.compile_pymc_model(model)
-    compiled = _NUTPIE_COMPILED[model]
+        layout = value_layout(model)
+        start = _NutpieStart(
+            centre={n: pytensor.shared(np.zeros(shape), name=f"{n}_start")
+                    for n, shape, _ in layout},
+            scale={n: pytensor.shared(np.zeros(shape), name=f"{n}_start_sd")
+                   for n, shape, _ in layout})
+        rng = pytensor.shared(np.random.default_rng(0), name="nutpie_start_rng")
+        points = {n: start.centre[n] + start.scale[n] * pt.random.normal(0, 1, size=shape,
+                                                                          rng=rng)
+                  for n, shape, _ in layout}
+        _NUTPIE_COMPILED[model] = (nutpie.compile_pymc_model(
+            model, initial_points=points, jitter_rvs=set()), start)
+    compiled, start = _NUTPIE_COMPILED[model]
     for v in model.data_vars:
         if hasattr(v, "get_value"):
             try:
                 compiled = compiled.with_data(**{v.name: v.get_value()})
             except KeyError:  # data none of nutpie's compiled functions reads
                 continue
-    return compiled
+    return compiled, start
 
 
 def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
-    """nutpie's NUTS, warm-started as ours is: the chains start jittered about the Laplace
-    mode (nutpie's ``init_mean``, in the unconstrained space); ``target_accept`` as for
-    ``nuts`` (default :data:`TARGET_ACCEPT`)."""
+    """nutpie's NUTS, warm-started as ours is: the chains start at independent normal
+    draws about the Laplace mode with its sds (:func:`_nutpie_model`), or all at the
+    first finite start when the Laplace approximation failed; ``target_accept`` as
+    for ``nuts`` (default :data:`TARGET_ACCEPT`)."""
     try:
         # local: nutpie is an optional extra (pip install janssen[nutpie])
         import nutpie
@@ -542,7 +590,10 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, f
                                 "(pip install 'janssen[nutpie]')") from None
     target_accept = TARGET_ACCEPT if target_accept is None else target_accept
     t0 = time.perf_counter()
-    compiled = _nutpie_model(nutpie, model)
+    compiled, start = _nutpie_model(nutpie, model)
+    # our compiled logp, ∇logp for the finite-start check and the Laplace warm start
+    # (None when run_engine is called without one: it crashed here before)
+    fn = _trusted(logp_dlogp(model) if fn is None else fn)
     compile_s = time.perf_counter() - t0
     layout = value_layout(model)
     # Every chain starts where the log density is finite: a jittered start can cross a
@@ -557,14 +608,13 @@ def _nutpie(model, *, draws, tune, chains, seed, initvals, target_accept=None, f
     except Exception:  # an optimiser failure only loses the warm start
         lap = None
     warm = lap is not None and lap.converged
-    # nutpie's unconstrained vector holds the value variables in the model's order, as
-    # value_layout does (checked by name: a mismatch would start nutpie elsewhere)
-    if warm and list(compiled.shapes)[:len(layout)] != [name for name, _, _ in layout]:
-        warm = False
+    if warm:
+        start.set(layout, lap.mode, lap.sd)
+    else:
+        start.set(layout, first, np.zeros_like(first))
     tree = nutpie.sample(compiled, draws=draws, tune=draws if tune is None else tune,
                          chains=chains, seed=seed, progress_bar=False, save_warmup=False,
-                         target_accept=target_accept,
-                         init_mean=lap.mode if warm else first)
+                         target_accept=target_accept)
     stats = tree["sample_stats"].to_dataset()
     if "maxdepth_reached" in stats and "reached_max_treedepth" not in stats:
         # ArviZ's (and our) name of the statistic, so that the diagnostics read it

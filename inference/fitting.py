@@ -72,7 +72,10 @@ class FitResult:
     engine : str
     ci_prob : float
     timing : dict
-        wall_s (whole fit, compile included) and sample_s.
+        wall_s (whole fit, compile included), sample_s (the engine's) and the
+        phases: build_s, reuse_s (finding and filling the compiled model),
+        log_likelihood_s, predictive_s (log likelihood included), summary_s,
+        conditions_s, adequacy_s, and the engine's (:func:`.engines.run_engine`).
     inputs : list of str
         Files fitted.
     adequacy : dict
@@ -223,15 +226,21 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         from .engines import EngineUnavailable, run_engine  # as above
 
         constants = constants or PAPER
+        build_start = time.perf_counter()
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law)
+        phases = {"build_s": time.perf_counter() - build_start}
         # The spec keeps its own model and data (the FitResult's); the fit runs on the
         # compiled model of its design, reused by every later fit of the design in this
         # process (a notebook's, an SBC's): no graph rewritten, no predictive recompiled
         # (see .reuse). The observations are pm.Data either way, so the on-disk caches
         # (compiled functions, Numba's kernels) serve any file of the design.
         fitted, options = spec, {}
-        if in_fits() and engine in ("nuts", "laplace"):
+        # nutpie too: its compiled model is kept per PyMC model (engines._nutpie_model),
+        # so only the template's is compiled once and given each fit's data (with_data)
+        if in_fits() and engine in ("nuts", "laplace", "nutpie"):
+            reuse_start = time.perf_counter()
             fitted, options["fn"] = compiled_spec(spec)
+            phases["reuse_s"] = time.perf_counter() - reuse_start
         try:
             tree, timing = run_engine(fitted.model, engine=engine, draws=draws, tune=tune,
                                       chains=chains, seed=seed,
@@ -241,18 +250,21 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         if predictive:
             predictive_start = time.perf_counter()
             add_log_likelihood(tree, fitted.model)
+            phases["log_likelihood_s"] = time.perf_counter() - predictive_start
             # pm.sample_posterior_predictive's draws, in one call compiled once a model
             # (the model's Potentials, prior terms and the steady-row likelihood, do not
             # enter predictive draws given posterior draws)
             add_posterior_predictive(tree, fitted.model, seed)
             timing["predictive_s"] = time.perf_counter() - predictive_start
+        summary_start = time.perf_counter()
         summary = summarize(tree, reported_names(spec, tree), ci_prob=ci_prob)
         diag = diagnostics(tree, summary)
+        phases["summary_s"] = time.perf_counter() - summary_start
         conditions_start = time.perf_counter()
         reporting = report_conditions(spec, tree, datasets, at, ci_prob)
         adequacy_start = time.perf_counter()
         adequacy, residuals = assess(spec, tree["posterior"])
-        timing = {"wall_s": time.perf_counter() - start, **timing,
+        timing = {"wall_s": time.perf_counter() - start, **timing, **phases,
                   "conditions_s": adequacy_start - conditions_start,
                   "adequacy_s": time.perf_counter() - adequacy_start}
         return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,

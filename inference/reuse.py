@@ -53,7 +53,7 @@ import numpy as np
 
 __all__ = ["CompiledModel", "compile_model", "same_structure", "compiled_spec", "MAX_MODELS",
            "clear", "across_fits", "in_fits", "reusable",
-           "add_log_likelihood", "add_posterior_predictive"]
+           "add_log_likelihood", "add_posterior_predictive", "predictive_in_one_call"]
 
 #: Compiled models kept per thread (least recently used dropped first). Before the
 #: column's sticking rows were data, a stick-slip SBC of 100 simulations drew 14
@@ -303,8 +303,30 @@ def _log_likelihood_function(model):
                   for rv in umodel.free_RVs}
         _LOG_LIKELIHOOD[model] = (fn, [rv.name for rv in observed],
                                   coords_and_dims_for_inferencedata(umodel),
-                                  [rv.name for rv in model.free_RVs], dtypes)
+                                  [rv.name for rv in model.free_RVs], dtypes,
+                                  _batched_log_likelihood(umodel, observed))
     return _LOG_LIKELIHOOD[model]
+
+
+def _batched_log_likelihood(umodel, observed):
+    """``(fn, value names)``: the pointwise log likelihood at a batch of draws in one
+    call (``vectorize_graph`` over the value variables, as :func:`_predictive_function`
+    does for the draws); None where the graph does not vectorise."""
+    # local: PyTensor and PyMC only once a fit runs (see compile_model)
+    import pytensor.tensor as pt
+    from pytensor.graph.replace import vectorize_graph
+
+    from .compile_cache import compile_function
+
+    values = list(umodel.value_vars)
+    batches = {v: pt.tensor(f"{v.name}_draws", dtype=v.type.dtype, shape=(None, *v.type.shape))
+               for v in values}
+    try:
+        outputs = vectorize_graph(umodel.logp(vars=observed, sum=False), replace=batches)
+    except (ValueError, NotImplementedError, TypeError):
+        return None
+    fn = compile_function([batches[v] for v in values], outputs, on_unused_input="ignore")
+    return fn, [v.name for v in values]
 
 
 def add_log_likelihood(tree, model):
@@ -315,15 +337,81 @@ def add_log_likelihood(tree, model):
     # local: PyMC only once a fit runs (see compile_model)
     from pymc.backends.arviz import apply_function_over_dataset
 
-    fn, names, (coords, dims), free, dtypes = _log_likelihood_function(model)
+    fn, names, (coords, dims), free, dtypes, batched = _log_likelihood_function(model)
     inputs = tree["posterior"].to_dataset()[free].astype(dtypes, copy=False)
+    if batched is not None:
+        tree["log_likelihood"] = _log_likelihood_in_one_call(batched, inputs, names, coords,
+                                                             dims)
+        return tree
     tree["log_likelihood"] = apply_function_over_dataset(
         fn, inputs, output_var_names=names, sample_dims=("chain", "draw"), dims=dims,
         coords=coords, progressbar=False)
     return tree
 
 
+def _log_likelihood_in_one_call(batched, inputs, names, coords, dims):
+    """What ``apply_function_over_dataset`` returns for the log likelihood, from one
+    call of the batched function: the same values (``tests/inference/test_reuse.py``),
+    laid out by the same ``dict_to_dataset``, without its loop over the draws
+    (~15 µs a draw; 0.03–0.2 s of a fit's 2000)."""
+    # local: PyMC only once a fit runs (see compile_model)
+    import pymc
+    from pymc.backends.arviz import dict_to_dataset
+
+    fn, value_names = batched
+    sample = {d: inputs[d].values for d in ("chain", "draw")}
+    shape = tuple(len(v) for v in sample.values())
+    n = int(np.prod(shape))
+    arrays = [np.asarray(inputs[name].values).reshape(n, *inputs[name].shape[2:])
+              for name in value_names]
+    out = {name: np.reshape(v, (*shape, *np.shape(v)[1:]))
+           for name, v in zip(names, fn(*arrays), strict=True)}
+    return dict_to_dataset(out, inference_library=pymc, dims=dims,
+                           coords={**coords, **sample}, sample_dims=list(sample),
+                           skip_event_dims=True)
+
+
 _PREDICTIVE = weakref.WeakKeyDictionary()
+
+
+def _without_size(observed):
+    """The observed variables, each with its ``size`` dropped where it is redundant.
+
+    An observation given as ``pm.Data`` of no fixed length gets the size of its data
+    (``size = data.shape``, the stick-slip rows'), which a batch of draws does not
+    broadcast with (``vectorize_graph`` refuses it). Where the parameters' own
+    broadcast shape has as many dimensions and equals that size at the model's
+    current data, the size says nothing more: the variable is rebuilt without it, on
+    the same generator, drawing the same values in the same order. Variables of
+    which another observed variable is a function are left as they are.
+    """
+    # local: PyTensor only once a fit runs (see compile_model)
+    from pytensor.graph.traversal import ancestors
+    from pytensor.tensor.random.op import RandomVariable
+    from pytensor.tensor.type_other import NoneTypeT
+
+    upstream = {v for rv in observed for v in ancestors(rv.owner.inputs)}
+    out = []
+    for rv in observed:
+        node = rv.owner
+        op = node.op
+        if not isinstance(op, RandomVariable) or rv in upstream:
+            out.append(rv)
+            continue
+        rng, size, *params = node.inputs
+        if isinstance(size.type, NoneTypeT):  # no size: nothing to drop
+            out.append(rv)
+            continue
+        plain = op.make_node(rng, None, *params).outputs[1]
+        same = plain.type.ndim == rv.type.ndim and _shape_of(plain) == _shape_of(rv)
+        out.append(plain if same else rv)
+    return out
+
+
+def _shape_of(variable):
+    """The shape of ``variable`` at the model's current data (its shape graph only:
+    no draw is made)."""
+    return tuple(int(n) for n in variable.shape.eval())
 
 
 def _predictive_function(model):
@@ -350,14 +438,20 @@ def _predictive_function(model):
                                  shape=(None, *rv.type.shape)) for rv in free}
         observed = list(model.observed_RVs)
         try:
-            outputs = vectorize_graph(observed, replace=batches)
-        except ValueError:  # a size of its own (the stick-slip rows' shape): one per draw
+            outputs = vectorize_graph(_without_size(observed), replace=batches)
+        except ValueError:  # a size that does not broadcast with the draws: one per draw
             _PREDICTIVE[model] = None
             return None
         rngs = list(collect_default_updates(inputs=list(batches.values()), outputs=outputs))
         fn = compile_function(list(batches.values()), outputs, on_unused_input="ignore")
         _PREDICTIVE[model] = (fn, rngs, [rv.name for rv in observed], [rv.name for rv in free])
     return _PREDICTIVE[model]
+
+
+def predictive_in_one_call(model) -> bool:
+    """Whether :func:`add_posterior_predictive` draws ``model``'s posterior predictive in
+    one call (else through PyMC's loop over the draws, ~1–2.5 ms a draw)."""
+    return _predictive_function(model) is not None
 
 
 def add_posterior_predictive(tree, model, seed):

@@ -32,6 +32,7 @@ not depend on how many chains run.
 """
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -386,7 +387,9 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
         ``diverging``, ``tree_depth``, ``n_steps``, ``acceptance_rate``,
         ``energy``, ``lp``, ``step_size``, ``reached_max_treedepth``.
     info : dict
-        ``step_size`` (final), ``inverse_mass`` (final), ``tune_divergences``.
+        ``step_size`` (final), ``inverse_mass`` (final), ``tune_divergences``,
+        ``tune_gradients`` (gradient evaluations of the tuning, the initial step-size
+        search's not counted), ``tune_s`` and ``draws_s`` (seconds of the two phases).
 
     Raises
     ------
@@ -418,10 +421,12 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     adapt = StepSizeAdaptation(step_size, target_accept)
     windows = adaptation_windows(tune) if adapt_metric else []
     ends = {end for _, end in windows}
-    window, tune_divergences = [], 0
+    window, tune_divergences, tune_gradients = [], 0, 0
+    tune_start = time.perf_counter()
     for i in range(tune):
         state, st = _transition(f, state, metric, adapt.step_size, rng, max_depth)
         tune_divergences += st["diverging"]
+        tune_gradients += st["n_steps"]
         adapt.update(st["acceptance_rate"])
         if windows and windows[0][0] <= i < windows[-1][1]:
             window.append(state[0])
@@ -435,6 +440,7 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
                 # on gave ε = 1.04, 3.0 gradients a draw (acceptance 0.85).
                 window = []
     eps = adapt.final() if tune else adapt.step_size
+    draws_start = time.perf_counter()
     d = len(x0)
     X = np.empty((draws, d))
     columns = {k: [] for k in STAT_NAMES}
@@ -445,5 +451,8 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
             columns[k].append(st[k])
     stats = {k: np.asarray(v) for k, v in columns.items()}
     return X, stats, {"step_size": eps, "inverse_mass": metric.inverse_mass,
-                      "tune_divergences": int(tune_divergences)}
+                      "tune_divergences": int(tune_divergences),
+                      "tune_gradients": int(tune_gradients),
+                      "tune_s": draws_start - tune_start,
+                      "draws_s": time.perf_counter() - draws_start}
 

@@ -248,3 +248,41 @@ def test_the_posterior_predictive_in_one_call_is_pymcs(tmp_path):
             assert a.dims == b.dims and a.shape == b.shape, f"{name}: {a.dims} vs {b.dims}"
             assert np.array_equal(a.values, b.values), (
                 f"{name}: differs from PyMC's by up to {np.max(np.abs(a.values - b.values))}")
+
+
+def _sampled(name, seed=5):
+    """A short chain of the bundled file ``name`` through its compiled model."""
+    from janssen.data import path
+    from janssen.inference.loading import load_datasets
+
+    spec, fn = reuse.compiled_spec(_spec(load_datasets([path(name)])))
+    tree, _ = run_engine(spec.model, engine="nuts", draws=100, tune=100, chains=2, seed=seed,
+                         initvals=spec.chain_initvals(2, seed), fn=fn)
+    return spec, tree
+
+
+@pytest.mark.parametrize("name", ["column_height_16um.csv", "stickslip.csv"])
+def test_predictive_and_log_likelihood_in_one_call_are_pymcs(name):
+    """The posterior predictive and the pointwise log likelihood, each from one call of a
+    function compiled once a model, are PyMC's (``pm.sample_posterior_predictive``,
+    ``pm.compute_log_likelihood``) bit for bit, layout included, on the column file and
+    on the column stick-slip file, whose observations have the size of their data
+    (their size is dropped where redundant; PyMC's loop over the draws took 3–5 s of a refit there)."""
+    import pymc as pm
+
+    spec, tree = _sampled(name)
+    assert reuse.predictive_in_one_call(spec.model), "the predictive is not drawn in one call"
+    ours = reuse.add_posterior_predictive(tree.copy(), spec.model, 7)["posterior_predictive"]
+    theirs = pm.sample_posterior_predictive(tree, model=spec.model, random_seed=7,
+                                            progressbar=False)["posterior_predictive"]
+    ours_ll = reuse.add_log_likelihood(tree.copy(), spec.model)["log_likelihood"]
+    theirs_ll = pm.compute_log_likelihood(tree.copy(), model=spec.model, progressbar=False,
+                                          extend_inferencedata=False)
+    for group, a_set, b_set in (("predictive", ours, theirs), ("log likelihood", ours_ll,
+                                                                theirs_ll)):
+        assert set(a_set.data_vars) == set(b_set.data_vars), group
+        for v in b_set.data_vars:
+            a, b = a_set[v], b_set[v]
+            assert a.dims == b.dims and a.shape == b.shape, f"{group} {v}: {a.dims} vs {b.dims}"
+            assert np.array_equal(a.values, b.values), (
+                f"{group} {v}: differs from PyMC's by up to {np.max(np.abs(a.values - b.values))}")

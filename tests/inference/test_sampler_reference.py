@@ -107,16 +107,14 @@ def test_our_nuts_agrees_with_pymcs_own_nuts(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [
-    "column", "slider_stickslip",
-    pytest.param("stickslip", marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-        "nutpie 0.16.11 on data/stickslip.csv: f_min 0.396 ± 0.116 N and f_min_slope "
-        "-0.43 ± 0.03 N/decade against ours 6.930 ± 0.009 and -0.002 ± 0.008 (the data's "
-        "F_min is 6.92 N; K, µs0, βs agree), from its own start and from the Laplace mode "
-        "alike: the F_min level (a Flat anchor with its prior as a Potential, "
-        "scene_stickslip) is not what nutpie samples; not diagnosed")))])
+@pytest.mark.parametrize("name", list(NUTPIE_FILES))
 def test_our_nuts_agrees_with_nutpie(name):
-    """nutpie through its engine (started about the Laplace mode, as ours)."""
+    """nutpie through its engine (started about the Laplace mode, as ours).
+
+    On data/stickslip.csv this failed (an xfail) while nutpie ignored the engine's
+    ``init_mean``: its chains started at PyMC's support point, an F_min level of 0 N
+    against the data's 6.92 N, and stayed there (f_min 0.0008 ± 0.001 N, 657
+    divergences); started through ``initial_points`` it agrees with ours."""
     pytest.importorskip("nutpie")
     spec = _spec(name)
     theirs, _ = run_engine(spec.model, engine="nutpie", draws=DRAWS, chains=CHAINS, seed=SEED,

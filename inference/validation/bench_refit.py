@@ -1,0 +1,362 @@
+"""Where a second fit's time goes: compile once, fit many, in one process.
+
+    python -m janssen.inference.validation.bench_refit [FILE ...] [--repeats N]
+        [--references pymc,nutpie] [--reference-draws N] [--warm-tune N] [--out FILE]
+
+For each bundled file (default: the default column file and ``stickslip.csv``),
+in one process: a first :func:`janssen.inference.fitting.fit` (it compiles),
+then ``--repeats`` second fits of the same file read again, as a notebook
+would, at the default budget (2 chains × 1000 draws, the ``nuts`` engine).
+Printed per file, the minimum over the second fits (the figure a loaded
+machine distorts least) and their median, of
+
+- the phases of :attr:`.fitting.FitResult.timing` (:data:`PHASES`): reading the
+  file, building the model, finding and filling the compiled model, the chains'
+  starts, the Laplace mode, tuning, draws, log likelihood, posterior
+  predictive, summaries and diagnostics, conditions, adequacy checks, and the
+  JSON output (:func:`.fitting.result_json`, dumped);
+- the compiles of a second fit, counted in one more fit run under cProfile:
+  calls of ``pytensor.function`` (PyMC's and ours) and of
+  :func:`..compile_cache.compile_function` (ours, cache hits included);
+- gradient evaluations of the Laplace mode, the tuning and the draws, and the
+  cost of one evaluation of the compiled ``logp, ∇logp`` alone
+  (:func:`gradient_cost`: the minimum over many timed loops, at the posterior
+  mean), so that tuning and draws split into gradients × cost and the
+  sampler's own work per gradient;
+- the floor: gradient evaluations per unit of the smallest bulk ESS, times
+  :data:`..summary.ESS_BULK_MIN`, times the cost of one gradient.
+
+``--references`` samples the same frozen model (the one the fits ran on) with
+PyMC's own NUTS (``pm.sample(nuts_sampler="pymc")``, its defaults: 1000
+tuning steps, target 0.8, jittered start; one core) and nutpie (compiled once,
+sampled twice, the second timed; its defaults, one core), each at 2 ×
+``--reference-draws`` (1000) draws, and prints their seconds, gradients per ESS
+and seconds per gradient beside ours. PyMC's own NUTS took 558 s on the column
+stick-slip file once (its jittered start and diagonal metric on the
+K·µs0–K·βs ridge): give it fewer ``--reference-draws`` there.
+
+``--warm-tune N`` measures the warm start a refit of the same file could use
+(:func:`warm_refit`): each chain of our NUTS started at the previous fit's last
+draw with that chain's adapted step size and inverse mass matrix, ``N`` tuning
+steps of the step size alone, then the default draws. The target is the same
+posterior (same model, same data); only the adaptation is shortened, so its
+bulk ESS, R-hat and divergences are printed beside the cold refit's. Nothing
+is asserted: the figures depend on the machine and its load.
+"""
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import statistics
+import time
+import warnings
+
+import numpy as np
+import pytensor
+from janssen.data import path as data_path
+
+from .. import compile_cache
+from ..convergence import ess_bulk, r_hat
+from ..engines import laplace_approximation, quiet_pymc
+from ..fitting import DEFAULT_DATASETS, fit, result_json
+from ..loading import load_datasets
+from ..reuse import compiled_spec
+from ..sampler import nuts_chain
+from ..summary import ESS_BULK_MIN
+from ..unconstrained import ravel_point, to_unconstrained, forward_transforms, value_layout
+
+__all__ = ["PHASES", "DEFAULT_FILES", "refit_phases", "compiles_of_a_fit", "gradient_cost",
+           "reference_samplers", "warm_refit", "format_refit", "main"]
+
+#: Files measured when none is given.
+DEFAULT_FILES = (*DEFAULT_DATASETS, "stickslip.csv")
+
+#: Phases of a fit, in the order they run: (label, key of the timing dict).
+PHASES = (("read file", "read_s"), ("build model", "build_s"),
+          ("reuse compiled model", "reuse_s"), ("starts", "compile_s"),
+          ("Laplace mode", "laplace_s"), ("tuning", "tune_s"), ("draws", "draws_s"),
+          ("posterior tree", "tree_s"),
+          ("log likelihood", "log_likelihood_s"), ("posterior predictive", "ppc_s"),
+          ("summary, diagnostics", "summary_s"), ("conditions", "conditions_s"),
+          ("adequacy", "adequacy_s"), ("JSON output", "output_s"), ("whole fit", "total_s"),
+          ("whole fit, CPU", "fit_cpu_s"))
+
+
+def _one_fit(name, seed):
+    """One fit of the bundled ``name`` read afresh: its FitResult and its timing with
+    the file's reading and the JSON output added."""
+    start = time.perf_counter()
+    datasets = load_datasets([data_path(name)])
+    read_s = time.perf_counter() - start
+    cpu_start = time.process_time()
+    result = fit(datasets, seed=seed)
+    cpu_s = time.process_time() - cpu_start
+    output_start = time.perf_counter()
+    json.dumps(result_json(result))
+    t = dict(result.timing)
+    t.update(read_s=read_s, fit_cpu_s=cpu_s, output_s=time.perf_counter() - output_start,
+             total_s=time.perf_counter() - start,
+             ppc_s=t.get("predictive_s", 0.0) - t.get("log_likelihood_s", 0.0))
+    return result, t
+
+
+def refit_phases(name, *, repeats=3, seed=0):
+    """``(first fit's timing, [second fits' timings], last FitResult)`` of ``name``."""
+    _, first = _one_fit(name, seed)
+    seconds, result = [], None
+    for _ in range(repeats):
+        result, t = _one_fit(name, seed)
+        seconds.append(t)
+    return first, seconds, result
+
+
+def compiles_of_a_fit(name, seed=0) -> dict:
+    """Compiles in one more fit of ``name`` (after :func:`refit_phases`), under cProfile:
+    ``pytensor_function`` calls and their seconds, ``compile_function`` calls (ours,
+    through the on-disk cache: hits included)."""
+    before = sum(compile_cache.statistics().values())
+    profile = cProfile.Profile()
+    profile.enable()
+    _one_fit(name, seed)
+    profile.disable()
+    code = pytensor.function.__code__
+    stats = pstats.Stats(profile).stats
+    key = (code.co_filename, code.co_firstlineno, code.co_name)
+    calls, _, _, cumulative, _ = stats.get(key, (0, 0, 0, 0.0, None))
+    return {"pytensor_function": calls, "pytensor_function_s": cumulative,
+            "compile_function": sum(compile_cache.statistics().values()) - before}
+
+
+def gradient_cost(fn, x, *, loops=200, repeats=30) -> float:
+    """Seconds of one call of ``fn(x)``: the minimum over ``repeats`` timed loops of
+    ``loops`` calls (the minimum, so that other jobs on the machine matter less)."""
+    fn(x)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(loops):
+            fn(x)
+        best = min(best, (time.perf_counter() - start) / loops)
+    return best
+
+
+def _posterior_mean_vector(model, tree):
+    """The posterior mean of the free variables as the raveled unconstrained vector."""
+    post = tree["posterior"]
+    forward = forward_transforms(model)
+    means = {name: np.asarray(post[name]).mean(axis=(0, 1)) for name in forward}
+    return np.ascontiguousarray(ravel_point(to_unconstrained(forward, means),
+                                            value_layout(model)))
+
+
+def _min_ess(tree, names):
+    post = tree["posterior"]
+    return min(float(ess_bulk(np.asarray(post[n], float))) for n in names if n in post)
+
+
+def _sampler_row(label, seconds, gradients, min_ess, cost=None):
+    return {"sampler": label, "seconds": seconds, "gradients": gradients, "min_ess": min_ess,
+            "gradients_per_ess": gradients / min_ess if min_ess else float("nan"),
+            "s_per_gradient": seconds / gradients if gradients else float("nan"),
+            "gradient_cost_s": cost}
+
+
+def reference_samplers(model, names, *, which=("pymc", "nutpie"), draws=1000, seed=0) -> list:
+    """PyMC's own NUTS and nutpie on ``model``: seconds of sampling (compile excluded),
+    gradient evaluations (tuning included), smallest bulk ESS over ``names``."""
+    import pymc as pm
+
+    quiet_pymc()
+    rows = []
+    if "pymc" in which:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tree = pm.sample(draws=draws, chains=2, cores=1, random_seed=seed, model=model,
+                             nuts_sampler="pymc", progressbar=False, discard_tuned_samples=False,
+                             compute_convergence_checks=False)
+        stats = tree["sample_stats"]
+        gradients = float(np.sum(stats["n_steps"]))
+        if "warmup_sample_stats" in tree.children:
+            gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
+        rows.append(_sampler_row("PyMC pm.sample (tune 1000, target 0.8)",
+                                 float(tree["posterior"].attrs.get("sampling_time", np.nan)),
+                                 gradients, _min_ess(tree, names)))
+    if "nutpie" in which:
+        try:
+            # local: nutpie is an optional extra (pip install janssen[nutpie])
+            import nutpie
+        except ImportError:
+            return rows
+        compiled = nutpie.compile_pymc_model(model)
+        for attempt in range(2):  # the first call pays nutpie's own start-up
+            start = time.perf_counter()
+            tree = nutpie.sample(compiled, draws=draws, chains=2, cores=1, seed=seed,
+                                 progress_bar=False, save_warmup=True)
+            seconds = time.perf_counter() - start
+        gradients = float(np.sum(tree["sample_stats"]["n_steps"]))
+        if "warmup_sample_stats" in tree.children:
+            gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
+        rows.append(_sampler_row("nutpie (its defaults: tune 300, target 0.8)", seconds,
+                                 gradients, _min_ess(tree, names)))
+    return rows
+
+
+def warm_refit(spec, fn, tree, *, warm_tune, seed=0, draws=1000) -> dict:
+    """A refit of ``spec`` warm-started from a previous fit of the same posterior.
+
+    The previous fit is rerun here chain by chain as the engine runs it (Laplace
+    start, 300 tuning steps) to get each chain's adapted step size and inverse mass
+    matrix and its last draw; the refit starts each chain there with ``warm_tune``
+    steps adapting the step size alone, then ``draws`` draws. Returns the refit's
+    seconds, gradients (tuning included), smallest bulk ESS, largest R-hat and
+    divergences, beside the cold refit's (``tree``).
+    """
+    from ..engines import WARM_TUNE
+
+    model = spec.model
+    lap = laplace_approximation(model, fn=fn, x0=_posterior_mean_vector(model, tree))
+    chains = []
+    for chain in range(2):
+        rng = np.random.default_rng([seed, chain, 0xC01D])
+        X, _, info = nuts_chain(fn, lap.mode, draws=draws, tune=WARM_TUNE, rng=rng,
+                                inverse_mass=lap.cov, target_accept=0.85)
+        chains.append((X[-1], info))
+    start = time.perf_counter()
+    draws_out, gradients, divergences = [], 0, 0
+    for chain, (x0, info) in enumerate(chains):
+        rng = np.random.default_rng([seed, chain, 0x3A7])
+        X, stats, new = nuts_chain(fn, x0, draws=draws, tune=warm_tune, rng=rng,
+                                   inverse_mass=info["inverse_mass"], adapt_metric=False,
+                                   step_size=info["step_size"], target_accept=0.85)
+        draws_out.append(X)
+        gradients += int(np.sum(stats["n_steps"])) + new["tune_gradients"]
+        divergences += int(np.sum(stats["diverging"]))
+    seconds = time.perf_counter() - start
+    X = np.stack(draws_out)  # (chain, draw, d), unconstrained
+    ess = min(float(ess_bulk(X[:, :, j])) for j in range(X.shape[2]))
+    rhat = max(float(r_hat(X[:, :, j])) for j in range(X.shape[2]))
+    return {"warm_tune": warm_tune, "seconds": seconds, "gradients": gradients,
+            "min_ess_unconstrained": ess, "max_r_hat": rhat, "divergences": divergences}
+
+
+def _cold_unconstrained(tree, model):
+    """Smallest bulk ESS and largest R-hat of ``tree``'s draws in the unconstrained
+    space (what :func:`warm_refit` reports, on the same footing)."""
+    post = tree["posterior"]
+    forward = forward_transforms(model, batch_ndim=2)
+    values = to_unconstrained(forward, {n: np.asarray(post[n]) for n in forward})
+    arrays = [v.reshape(v.shape[0], v.shape[1], -1) for v in values.values()]
+    X = np.concatenate(arrays, axis=2)
+    return (min(float(ess_bulk(X[:, :, j])) for j in range(X.shape[2])),
+            max(float(r_hat(X[:, :, j])) for j in range(X.shape[2])))
+
+
+def _stat(values):
+    values = [v for v in values if v is not None]
+    return (min(values), statistics.median(values)) if values else (float("nan"),) * 2
+
+
+def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=None,
+            seed=0) -> dict:
+    """Everything :func:`format_refit` prints for the bundled file ``name``."""
+    first, seconds, result = refit_phases(name, repeats=repeats, seed=seed)
+    compiles = compiles_of_a_fit(name, seed)
+    spec, fn = compiled_spec(result.spec)  # the compiled model the fits ran on
+    fn.trust_input = True  # as the engine calls it (engines._trusted)
+    x = _posterior_mean_vector(spec.model, result.tree)
+    cost = gradient_cost(fn, x)
+    t = seconds[-1]
+    gradients = t["tune_gradients"] + t["draws_gradients"]
+    min_ess = result.diagnostics["min_ess_bulk"]
+    ours = _sampler_row("ours (engine nuts: Laplace start, tune 300, target 0.85)",
+                        t["tune_s"] + t["draws_s"], gradients, min_ess, cost)
+    out = {"file": name, "first": first, "second": seconds, "compiles": compiles,
+           "gradient_cost_s": cost, "laplace_evaluations": t["laplace_evaluations"],
+           "tune_gradients": t["tune_gradients"], "draws_gradients": t["draws_gradients"],
+           "min_ess_bulk": min_ess, "samplers": [ours],
+           "floor_s": ours["gradients_per_ess"] * ESS_BULK_MIN * cost,
+           "load": os.getloadavg()[0]}
+    if references:
+        out["samplers"] += reference_samplers(spec.model, list(result.summary), which=references,
+                                              draws=reference_draws, seed=seed)
+    if warm_tune is not None:
+        cold_ess, cold_rhat = _cold_unconstrained(result.tree, spec.model)
+        out["warm"] = {**warm_refit(spec, fn, result.tree, warm_tune=warm_tune, seed=seed),
+                       "cold": {"seconds": ours["seconds"], "gradients": gradients,
+                                "min_ess_unconstrained": cold_ess, "max_r_hat": cold_rhat,
+                                "divergences": result.diagnostics["divergences"]}}
+    return out
+
+
+def format_refit(m) -> str:
+    """The report of :func:`measure` as text."""
+    lines = [f"{m['file']}: first fit {m['first']['total_s']:.2f} s; second fits "
+             f"(n = {len(m['second'])}), min / median, load {m['load']:.1f}"]
+    for label, key in PHASES:
+        lo, med = _stat([t.get(key) for t in m["second"]])
+        lines.append(f"  {label:<24}{lo:8.3f} s {med:8.3f} s")
+    c = m["compiles"]
+    lines.append(f"  compiles in a second fit: pytensor.function {c['pytensor_function']} "
+                 f"({c['pytensor_function_s']:.3f} s under cProfile), compile_function "
+                 f"{c['compile_function']}")
+    cost = m["gradient_cost_s"]
+    lines.append(f"  gradients: Laplace {m['laplace_evaluations']}, tuning "
+                 f"{m['tune_gradients']}, draws {m['draws_gradients']}; one logp+dlogp "
+                 f"{cost * 1e6:.1f} µs (min of 30 × 200 calls)")
+    lo_t, _ = _stat([t["tune_s"] for t in m["second"]])
+    lo_d, _ = _stat([t["draws_s"] for t in m["second"]])
+    g = m["tune_gradients"] + m["draws_gradients"]
+    lines.append(f"  sampling {lo_t + lo_d:.3f} s = gradients {g} × {cost * 1e6:.1f} µs = "
+                 f"{g * cost:.3f} s + the sampler's own {(lo_t + lo_d - g * cost):.3f} s "
+                 f"({(lo_t + lo_d) / g * 1e6 - cost * 1e6:.1f} µs a gradient)")
+    lines.append(f"  floor: {m['samplers'][0]['gradients_per_ess']:.2f} gradients per ESS × "
+                 f"{ESS_BULK_MIN} ESS × {cost * 1e6:.1f} µs = {m['floor_s']:.3f} s "
+                 f"(min bulk ESS of the default budget {m['min_ess_bulk']:.0f})")
+    lines.append(f"  {'sampler':<58}{'s':>7}{'grads':>8}{'min ESS':>9}{'grad/ESS':>9}"
+                 f"{'µs/grad':>9}")
+    for row in m["samplers"]:
+        lines.append(f"  {row['sampler']:<58}{row['seconds']:7.2f}{row['gradients']:8.0f}"
+                     f"{row['min_ess']:9.0f}{row['gradients_per_ess']:9.2f}"
+                     f"{row['s_per_gradient'] * 1e6:9.1f}")
+    if "warm" in m:
+        w, c0 = m["warm"], m["warm"]["cold"]
+        lines.append(f"  warm refit (previous fit's step size, metric and last draw; "
+                     f"{w['warm_tune']} step-size tuning steps), against the cold refit:")
+        for label, row in (("cold", c0), ("warm", w)):
+            lines.append(f"    {label}: {row['seconds']:.3f} s, {row['gradients']} gradients, "
+                         f"min bulk ESS (unconstrained) {row['min_ess_unconstrained']:.0f}, "
+                         f"max R-hat {row['max_r_hat']:.4f}, divergences {row['divergences']}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """The command line (module docstring)."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("files", nargs="*", default=list(DEFAULT_FILES),
+                        help="bundled files (data/), fitted one at a time")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--references", default="",
+                        help="comma-separated: pymc, nutpie")
+    parser.add_argument("--reference-draws", type=int, default=1000)
+    parser.add_argument("--warm-tune", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", help="write the measurements as JSON here")
+    args = parser.parse_args(argv)
+    references = tuple(r for r in args.references.split(",") if r)
+    results = []
+    for name in args.files:
+        m = measure(name, repeats=args.repeats, references=references,
+                    reference_draws=args.reference_draws, warm_tune=args.warm_tune,
+                    seed=args.seed)
+        print(format_refit(m), flush=True)
+        results.append(m)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
