@@ -514,6 +514,7 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
             "tree_s": time.perf_counter() - tree_start,
             "tune_s": sum(i["tune_s"] for i in infos),
             "draws_s": sum(i["draws_s"] for i in infos),
+            "sampling_cpu_s": sum(i["tune_cpu_s"] + i["draws_cpu_s"] for i in infos),
             "tune_gradients": sum(i["tune_gradients"] for i in infos),
             "draws_gradients": int(np.sum(sample_stats["n_steps"])),
             "laplace_evaluations": lap.evaluations if lap is not None else 0}

@@ -389,7 +389,9 @@ def nuts_chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight=10,
     info : dict
         ``step_size`` (final), ``inverse_mass`` (final), ``tune_divergences``,
         ``tune_gradients`` (gradient evaluations of the tuning, the initial step-size
-        search's not counted), ``tune_s`` and ``draws_s`` (seconds of the two phases).
+        search's not counted), ``tune_s`` and ``draws_s`` (seconds of the two phases),
+        ``tune_cpu_s`` and ``draws_cpu_s`` (the process's CPU seconds in them: the figure
+        other jobs on the machine distort least).
 
     Raises
     ------
@@ -422,7 +424,7 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     windows = adaptation_windows(tune) if adapt_metric else []
     ends = {end for _, end in windows}
     window, tune_divergences, tune_gradients = [], 0, 0
-    tune_start = time.perf_counter()
+    tune_start, tune_cpu = time.perf_counter(), time.process_time()
     for i in range(tune):
         state, st = _transition(f, state, metric, adapt.step_size, rng, max_depth)
         tune_divergences += st["diverging"]
@@ -440,7 +442,7 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
                 # on gave ε = 1.04, 3.0 gradients a draw (acceptance 0.85).
                 window = []
     eps = adapt.final() if tune else adapt.step_size
-    draws_start = time.perf_counter()
+    draws_start, draws_cpu = time.perf_counter(), time.process_time()
     d = len(x0)
     X = np.empty((draws, d))
     columns = {k: [] for k in STAT_NAMES}
@@ -454,5 +456,7 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
                       "tune_divergences": int(tune_divergences),
                       "tune_gradients": int(tune_gradients),
                       "tune_s": draws_start - tune_start,
-                      "draws_s": time.perf_counter() - draws_start}
+                      "draws_s": time.perf_counter() - draws_start,
+                      "tune_cpu_s": draws_cpu - tune_cpu,
+                      "draws_cpu_s": time.process_time() - draws_cpu}
 

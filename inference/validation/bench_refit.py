@@ -10,7 +10,7 @@ would, at the default budget (2 chains × 1000 draws, the ``nuts`` engine).
 Printed per file, the minimum over the second fits (the figure a loaded
 machine distorts least) and their median, of
 
-- the phases of :attr:`.fitting.FitResult.timing` (:data:`PHASES`): reading the
+- the phases of :attr:`.fitting.FitResult.timing` (:data:`FIT_PHASES`): reading the
   file, building the model, finding and filling the compiled model, the chains'
   starts, the Laplace mode, tuning, draws, log likelihood, posterior
   predictive, summaries and diagnostics, conditions, adequacy checks, and the
@@ -27,12 +27,12 @@ machine distorts least) and their median, of
   :data:`..summary.ESS_BULK_MIN`, times the cost of one gradient.
 
 ``--references`` samples the same frozen model (the one the fits ran on) with
-PyMC's own NUTS (``pm.sample(nuts_sampler="pymc")``, its defaults: 1000
-tuning steps, target 0.8, jittered start; one core) and nutpie (compiled once,
-sampled twice, the second timed; its defaults, one core), each at 2 ×
-``--reference-draws`` (1000) draws, and prints their seconds, gradients per ESS
-and seconds per gradient beside ours. PyMC's own NUTS took 558 s on the column
-stick-slip file once (its jittered start and diagonal metric on the
+PyMC's own NUTS (``pm.sample(nuts_sampler="pymc")``: 1000 tuning steps, or as
+many as the draws when fewer; target 0.8, jittered start; one core) and nutpie
+(compiled once, sampled twice, the second timed; its defaults, one core), each
+at 2 × ``--reference-draws`` (1000) draws, and prints their seconds, gradients
+per ESS and seconds per gradient beside ours. PyMC's own NUTS took 558 s on the
+column stick-slip file once (its jittered start and diagonal metric on the
 K·µs0–K·βs ridge): give it fewer ``--reference-draws`` there.
 
 ``--warm-tune N`` measures the warm start a refit of the same file could use
@@ -54,29 +54,31 @@ import time
 import warnings
 
 import numpy as np
+import pymc as pm
 import pytensor
 from janssen.data import path as data_path
 
 from .. import compile_cache
 from ..convergence import ess_bulk, r_hat
-from ..engines import laplace_approximation, quiet_pymc
+from ..engines import WARM_TUNE, laplace_approximation, quiet_pymc
 from ..fitting import DEFAULT_DATASETS, fit, result_json
 from ..loading import load_datasets
 from ..reuse import compiled_spec
 from ..sampler import nuts_chain
 from ..summary import ESS_BULK_MIN
-from ..unconstrained import ravel_point, to_unconstrained, forward_transforms, value_layout
+from ..unconstrained import forward_transforms, ravel_point, to_unconstrained, value_layout
 
-__all__ = ["PHASES", "DEFAULT_FILES", "refit_phases", "compiles_of_a_fit", "gradient_cost",
+__all__ = ["FIT_PHASES", "DEFAULT_FILES", "refit_phases", "compiles_of_a_fit", "gradient_cost",
            "reference_samplers", "warm_refit", "format_refit", "main"]
 
 #: Files measured when none is given.
 DEFAULT_FILES = (*DEFAULT_DATASETS, "stickslip.csv")
 
 #: Phases of a fit, in the order they run: (label, key of the timing dict).
-PHASES = (("read file", "read_s"), ("build model", "build_s"),
+FIT_PHASES = (("read file", "read_s"), ("build model", "build_s"),
           ("reuse compiled model", "reuse_s"), ("starts", "compile_s"),
           ("Laplace mode", "laplace_s"), ("tuning", "tune_s"), ("draws", "draws_s"),
+          ("tuning + draws, CPU", "sampling_cpu_s"),
           ("posterior tree", "tree_s"),
           ("log likelihood", "log_likelihood_s"), ("posterior predictive", "ppc_s"),
           ("summary, diagnostics", "summary_s"), ("conditions", "conditions_s"),
@@ -156,33 +158,37 @@ def _min_ess(tree, names):
     return min(float(ess_bulk(np.asarray(post[n], float))) for n in names if n in post)
 
 
-def _sampler_row(label, seconds, gradients, min_ess, cost=None):
-    return {"sampler": label, "seconds": seconds, "gradients": gradients, "min_ess": min_ess,
+def _sampler_row(label, seconds, cpu_s, gradients, min_ess):
+    return {"sampler": label, "seconds": seconds, "cpu_s": cpu_s, "gradients": gradients,
+            "min_ess": min_ess,
             "gradients_per_ess": gradients / min_ess if min_ess else float("nan"),
-            "s_per_gradient": seconds / gradients if gradients else float("nan"),
-            "gradient_cost_s": cost}
+            "cpu_s_per_gradient": cpu_s / gradients if gradients else float("nan")}
 
 
 def reference_samplers(model, names, *, which=("pymc", "nutpie"), draws=1000, seed=0) -> list:
-    """PyMC's own NUTS and nutpie on ``model``: seconds of sampling (compile excluded),
-    gradient evaluations (tuning included), smallest bulk ESS over ``names``."""
-    import pymc as pm
-
+    """PyMC's own NUTS and nutpie on ``model``: wall seconds of sampling (compile
+    excluded), CPU seconds (PyMC's with its compile, which every ``pm.sample`` call
+    repeats), gradient evaluations (tuning included), smallest bulk ESS over ``names``."""
     quiet_pymc()
     rows = []
     if "pymc" in which:
+        tune = min(draws, 1000)  # PyMC's default, shortened with the draws
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            tree = pm.sample(draws=draws, chains=2, cores=1, random_seed=seed, model=model,
+            cpu = time.process_time()
+            tree = pm.sample(draws=draws, tune=tune, chains=2, cores=1, random_seed=seed,
+                             model=model,
                              nuts_sampler="pymc", progressbar=False, discard_tuned_samples=False,
                              compute_convergence_checks=False)
+            # its compile included: PyMC's sampling_time alone is wall time
+            cpu = time.process_time() - cpu
         stats = tree["sample_stats"]
         gradients = float(np.sum(stats["n_steps"]))
         if "warmup_sample_stats" in tree.children:
             gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
-        rows.append(_sampler_row("PyMC pm.sample (tune 1000, target 0.8)",
+        rows.append(_sampler_row(f"PyMC pm.sample (tune {tune}, target 0.8; CPU: compile too)",
                                  float(tree["posterior"].attrs.get("sampling_time", np.nan)),
-                                 gradients, _min_ess(tree, names)))
+                                 cpu, gradients, _min_ess(tree, names)))
     if "nutpie" in which:
         try:
             # local: nutpie is an optional extra (pip install janssen[nutpie])
@@ -190,16 +196,16 @@ def reference_samplers(model, names, *, which=("pymc", "nutpie"), draws=1000, se
         except ImportError:
             return rows
         compiled = nutpie.compile_pymc_model(model)
-        for attempt in range(2):  # the first call pays nutpie's own start-up
-            start = time.perf_counter()
+        for _ in range(2):  # the first call pays nutpie's own start-up
+            start, cpu = time.perf_counter(), time.process_time()
             tree = nutpie.sample(compiled, draws=draws, chains=2, cores=1, seed=seed,
                                  progress_bar=False, save_warmup=True)
-            seconds = time.perf_counter() - start
+            seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
         gradients = float(np.sum(tree["sample_stats"]["n_steps"]))
         if "warmup_sample_stats" in tree.children:
             gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
         rows.append(_sampler_row("nutpie (its defaults: tune 300, target 0.8)", seconds,
-                                 gradients, _min_ess(tree, names)))
+                                 cpu, gradients, _min_ess(tree, names)))
     return rows
 
 
@@ -213,8 +219,6 @@ def warm_refit(spec, fn, tree, *, warm_tune, seed=0, draws=1000) -> dict:
     seconds, gradients (tuning included), smallest bulk ESS, largest R-hat and
     divergences, beside the cold refit's (``tree``).
     """
-    from ..engines import WARM_TUNE
-
     model = spec.model
     lap = laplace_approximation(model, fn=fn, x0=_posterior_mean_vector(model, tree))
     chains = []
@@ -223,7 +227,7 @@ def warm_refit(spec, fn, tree, *, warm_tune, seed=0, draws=1000) -> dict:
         X, _, info = nuts_chain(fn, lap.mode, draws=draws, tune=WARM_TUNE, rng=rng,
                                 inverse_mass=lap.cov, target_accept=0.85)
         chains.append((X[-1], info))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     draws_out, gradients, divergences = [], 0, 0
     for chain, (x0, info) in enumerate(chains):
         rng = np.random.default_rng([seed, chain, 0x3A7])
@@ -233,11 +237,11 @@ def warm_refit(spec, fn, tree, *, warm_tune, seed=0, draws=1000) -> dict:
         draws_out.append(X)
         gradients += int(np.sum(stats["n_steps"])) + new["tune_gradients"]
         divergences += int(np.sum(stats["diverging"]))
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     X = np.stack(draws_out)  # (chain, draw, d), unconstrained
     ess = min(float(ess_bulk(X[:, :, j])) for j in range(X.shape[2]))
     rhat = max(float(r_hat(X[:, :, j])) for j in range(X.shape[2]))
-    return {"warm_tune": warm_tune, "seconds": seconds, "gradients": gradients,
+    return {"warm_tune": warm_tune, "seconds": seconds, "cpu_s": cpu, "gradients": gradients,
             "min_ess_unconstrained": ess, "max_r_hat": rhat, "divergences": divergences}
 
 
@@ -271,7 +275,7 @@ def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=N
     gradients = t["tune_gradients"] + t["draws_gradients"]
     min_ess = result.diagnostics["min_ess_bulk"]
     ours = _sampler_row("ours (engine nuts: Laplace start, tune 300, target 0.85)",
-                        t["tune_s"] + t["draws_s"], gradients, min_ess, cost)
+                        t["tune_s"] + t["draws_s"], t["sampling_cpu_s"], gradients, min_ess)
     out = {"file": name, "first": first, "second": seconds, "compiles": compiles,
            "gradient_cost_s": cost, "laplace_evaluations": t["laplace_evaluations"],
            "tune_gradients": t["tune_gradients"], "draws_gradients": t["draws_gradients"],
@@ -284,7 +288,8 @@ def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=N
     if warm_tune is not None:
         cold_ess, cold_rhat = _cold_unconstrained(result.tree, spec.model)
         out["warm"] = {**warm_refit(spec, fn, result.tree, warm_tune=warm_tune, seed=seed),
-                       "cold": {"seconds": ours["seconds"], "gradients": gradients,
+                       "cold": {"seconds": ours["seconds"], "cpu_s": ours["cpu_s"],
+                                "gradients": gradients,
                                 "min_ess_unconstrained": cold_ess, "max_r_hat": cold_rhat,
                                 "divergences": result.diagnostics["divergences"]}}
     return out
@@ -294,7 +299,7 @@ def format_refit(m) -> str:
     """The report of :func:`measure` as text."""
     lines = [f"{m['file']}: first fit {m['first']['total_s']:.2f} s; second fits "
              f"(n = {len(m['second'])}), min / median, load {m['load']:.1f}"]
-    for label, key in PHASES:
+    for label, key in FIT_PHASES:
         lo, med = _stat([t.get(key) for t in m["second"]])
         lines.append(f"  {label:<24}{lo:8.3f} s {med:8.3f} s")
     c = m["compiles"]
@@ -311,21 +316,27 @@ def format_refit(m) -> str:
     lines.append(f"  sampling {lo_t + lo_d:.3f} s = gradients {g} × {cost * 1e6:.1f} µs = "
                  f"{g * cost:.3f} s + the sampler's own {(lo_t + lo_d - g * cost):.3f} s "
                  f"({(lo_t + lo_d) / g * 1e6 - cost * 1e6:.1f} µs a gradient)")
+    lo_c, _ = _stat([t["sampling_cpu_s"] for t in m["second"]])
+    lines.append(f"  sampling CPU {lo_c:.3f} s = gradients {g * cost:.3f} s + the sampler's own "
+                 f"{lo_c - g * cost:.3f} s ({lo_c / g * 1e6 - cost * 1e6:.1f} µs a gradient)")
     lines.append(f"  floor: {m['samplers'][0]['gradients_per_ess']:.2f} gradients per ESS × "
                  f"{ESS_BULK_MIN} ESS × {cost * 1e6:.1f} µs = {m['floor_s']:.3f} s "
                  f"(min bulk ESS of the default budget {m['min_ess_bulk']:.0f})")
-    lines.append(f"  {'sampler':<58}{'s':>7}{'grads':>8}{'min ESS':>9}{'grad/ESS':>9}"
-                 f"{'µs/grad':>9}")
+    lines.append(f"  {'sampler':<58}{'wall s':>7}{'CPU s':>7}{'grads':>7}{'min ESS':>8}"
+                 f"{'grad/ESS':>9}{'CPU µs/grad':>12}{'CPU s/400 ESS':>14}")
     for row in m["samplers"]:
-        lines.append(f"  {row['sampler']:<58}{row['seconds']:7.2f}{row['gradients']:8.0f}"
-                     f"{row['min_ess']:9.0f}{row['gradients_per_ess']:9.2f}"
-                     f"{row['s_per_gradient'] * 1e6:9.1f}")
+        per_ess = row["cpu_s_per_gradient"] * row["gradients_per_ess"] * ESS_BULK_MIN
+        lines.append(f"  {row['sampler']:<58}{row['seconds']:7.2f}{row['cpu_s']:7.2f}"
+                     f"{row['gradients']:7.0f}{row['min_ess']:8.0f}"
+                     f"{row['gradients_per_ess']:9.2f}{row['cpu_s_per_gradient'] * 1e6:12.1f}"
+                     f"{per_ess:14.3f}")
     if "warm" in m:
         w, c0 = m["warm"], m["warm"]["cold"]
         lines.append(f"  warm refit (previous fit's step size, metric and last draw; "
                      f"{w['warm_tune']} step-size tuning steps), against the cold refit:")
         for label, row in (("cold", c0), ("warm", w)):
-            lines.append(f"    {label}: {row['seconds']:.3f} s, {row['gradients']} gradients, "
+            lines.append(f"    {label}: {row['seconds']:.3f} s ({row['cpu_s']:.3f} s CPU), "
+                         f"{row['gradients']} gradients, "
                          f"min bulk ESS (unconstrained) {row['min_ess_unconstrained']:.0f}, "
                          f"max R-hat {row['max_r_hat']:.4f}, divergences {row['divergences']}")
     return "\n".join(lines)

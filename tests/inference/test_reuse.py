@@ -267,7 +267,7 @@ def test_predictive_and_log_likelihood_in_one_call_are_pymcs(name):
     function compiled once a model, are PyMC's (``pm.sample_posterior_predictive``,
     ``pm.compute_log_likelihood``) bit for bit, layout included, on the column file and
     on the column stick-slip file, whose observations have the size of their data
-    (their size is dropped where redundant; PyMC's loop over the draws took 3–5 s of a refit there)."""
+    (dropped where redundant; PyMC's loop over the draws took 3–5 s of a refit there)."""
     import pymc as pm
 
     spec, tree = _sampled(name)
