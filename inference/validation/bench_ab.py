@@ -1,7 +1,7 @@
 """The speed rows of ``janssen benchmark``, two source trees against each other, interleaved.
 
     python -m janssen.inference.validation.bench_ab BEFORE AFTER [--rounds N] [--out FILE]
-                                                    [--rows fit,fit_stickslip,gap,sbc]
+                             [--rows fit,fit_stickslip,gap,sbc] [--cache-root DIR]
 
 ``BEFORE`` and ``AFTER`` are two checkouts of janssen, each with its own
 ``.venv`` (``make .venv/.stamp-dev``): ``git worktree add --detach DIR COMMIT``.
@@ -13,7 +13,8 @@ on both alike. The rows are those of :func:`.benchmark.speed_table` and
 files (``--json``), ``janssen sbc column --sims 60 --json`` and, with
 ``sbc_stickslip`` among the rows, ``janssen sbc stickslip --sims 100 --workers 2
 --json``. A first round fills both trees' on-disk caches (compiled functions,
-Numba's kernels) and is not counted.
+Numba's kernels) and is not counted; give ``--cache-root`` on a machine with more
+worktrees than the user cache keeps environments (:func:`run_ab`).
 
 Printed per row: the minimum and median wall and CPU seconds (user + system of
 the process and its children) of each tree, the median of the paired differences
@@ -44,13 +45,15 @@ AB_ROWS = {
 }
 
 
-def _run(tree: Path, args) -> dict:
-    """One run of ``janssen ARGS`` in ``tree``'s venv: wall, CPU, load before, exit code."""
+def _run(tree: Path, args, cache=None) -> dict:
+    """One run of ``janssen ARGS`` in ``tree``'s venv: wall, CPU, load before, exit code.
+    ``cache``: the tree's own ``JANSSEN_CACHE_DIR``."""
     cmd = [str(tree / ".venv" / "bin" / "python"), "-m", "janssen.inference.cli", *args]
+    env = {**os.environ, **({"JANSSEN_CACHE_DIR": str(cache)} if cache else {})}
     load = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -58,15 +61,24 @@ def _run(tree: Path, args) -> dict:
             "error": proc.stderr.strip().splitlines()[-1:] if proc.returncode else []}
 
 
-def run_ab(before, after, *, rounds=3, rows=tuple(AB_ROWS), echo=print) -> dict:
-    """``{row: {"before": [runs], "after": [runs]}}`` over ``rounds`` counted rounds."""
+def run_ab(before, after, *, rounds=3, rows=tuple(AB_ROWS), cache_root=None,
+           echo=print) -> dict:
+    """``{row: {"before": [runs], "after": [runs]}}`` over ``rounds`` counted rounds.
+
+    ``cache_root``: each tree gets its own on-disk caches under it
+    (``JANSSEN_CACHE_DIR=cache_root/before``, ``.../after``). The user cache keeps the
+    compiled graphs of :data:`..compile_cache.KEEP_ENVIRONMENTS` source trees only: on
+    a machine where more worktrees fit, one tree's entries are pruned by another's
+    runs, and its fits compile again (a stick-slip fit +4–5 s CPU)."""
     trees = {"before": Path(before), "after": Path(after)}
+    caches = ({side: Path(cache_root) / side for side in trees} if cache_root
+              else dict.fromkeys(trees))
     out = {row: {"before": [], "after": []} for row in rows}
     for r in range(rounds + 1):  # round 0 warms the caches
         for row in rows:
             order = ("before", "after") if r % 2 else ("after", "before")
             for side in order:
-                run = _run(trees[side], AB_ROWS[row])
+                run = _run(trees[side], AB_ROWS[row], caches[side])
                 if r:
                     out[row][side].append(run)
                 if echo:
@@ -113,12 +125,15 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--rows", default="fit,fit_stickslip,gap,sbc")
     parser.add_argument("--out", help="write the runs as JSON here")
+    parser.add_argument("--cache-root", help="each tree's own on-disk caches under this "
+                        "folder (JANSSEN_CACHE_DIR), warmed by the first round")
     args = parser.parse_args(argv)
     rows = [r for r in args.rows.split(",") if r]
     unknown = [r for r in rows if r not in AB_ROWS]
     if unknown:
         parser.error(f"unknown rows {unknown}; known: {', '.join(AB_ROWS)}")
-    result = run_ab(args.before, args.after, rounds=args.rounds, rows=rows)
+    result = run_ab(args.before, args.after, rounds=args.rounds, rows=rows,
+                    cache_root=args.cache_root)
     print(format_ab(result))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")

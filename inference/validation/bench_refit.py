@@ -60,7 +60,7 @@ from janssen.data import path as data_path
 
 from .. import compile_cache
 from ..convergence import ess_bulk, r_hat
-from ..engines import WARM_TUNE, laplace_approximation, quiet_pymc
+from ..engines import TARGET_ACCEPT, WARM_TUNE, laplace_approximation, quiet_pymc, run_engine
 from ..fitting import DEFAULT_DATASETS, fit, result_json
 from ..loading import load_datasets
 from ..reuse import compiled_spec
@@ -132,15 +132,16 @@ def compiles_of_a_fit(name, seed=0) -> dict:
 
 
 def gradient_cost(fn, x, *, loops=200, repeats=30) -> float:
-    """Seconds of one call of ``fn(x)``: the minimum over ``repeats`` timed loops of
-    ``loops`` calls (the minimum, so that other jobs on the machine matter less)."""
+    """CPU seconds of one call of ``fn(x)``: the minimum over ``repeats`` timed loops
+    of ``loops`` calls (CPU time and the minimum, so that other jobs on the machine
+    matter less)."""
     fn(x)
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(loops):
             fn(x)
-        best = min(best, (time.perf_counter() - start) / loops)
+        best = min(best, (time.process_time() - start) / loops)
     return best
 
 
@@ -165,47 +166,58 @@ def _sampler_row(label, seconds, cpu_s, gradients, min_ess):
             "cpu_s_per_gradient": cpu_s / gradients if gradients else float("nan")}
 
 
-def reference_samplers(model, names, *, which=("pymc", "nutpie"), draws=1000, seed=0) -> list:
-    """PyMC's own NUTS and nutpie on ``model``: wall seconds of sampling (compile
-    excluded), CPU seconds (PyMC's with its compile, which every ``pm.sample`` call
-    repeats), gradient evaluations (tuning included), smallest bulk ESS over ``names``."""
+def _gradients(tree):
+    """Gradient evaluations of a tree's draws and, where kept, its tuning."""
+    total = float(np.sum(tree["sample_stats"]["n_steps"]))
+    if "warmup_sample_stats" in tree.children:
+        total += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
+    return total
+
+
+def reference_samplers(spec, fn, names, *, which=("pymc", "nutpie"), draws=1000,
+                       seed=0) -> list:
+    """PyMC's own NUTS and nutpie on ``spec.model``, each started where ours starts.
+
+    PyMC: ``pm.sample`` from the spec's chain starts (``initvals``, no jitter of its
+    own: ``init="adapt_diag"``), its 1000 tuning steps (as many as the draws when
+    fewer), target 0.8, one core. nutpie: its engine (:func:`..engines.run_engine`,
+    started about the Laplace mode; nutpie's own start, the support point, leaves
+    the column stick-slip chains at F_min = 0 N), our tuning length and target (300,
+    0.85), run twice and the second timed (the first compiles). Each row: wall seconds
+    of sampling (PyMC's ``sampling_time``), CPU seconds (PyMC's with its compile,
+    which every ``pm.sample`` call repeats; nutpie's with our Laplace mode, ~0.05 s),
+    gradient evaluations (tuning included), smallest bulk ESS over ``names``."""
     quiet_pymc()
-    rows = []
+    model, rows = spec.model, []
+    initvals = spec.chain_initvals(2, seed)
     if "pymc" in which:
         tune = min(draws, 1000)  # PyMC's default, shortened with the draws
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             cpu = time.process_time()
             tree = pm.sample(draws=draws, tune=tune, chains=2, cores=1, random_seed=seed,
-                             model=model,
+                             model=model, initvals=initvals, init="adapt_diag",
                              nuts_sampler="pymc", progressbar=False, discard_tuned_samples=False,
                              compute_convergence_checks=False)
-            # its compile included: PyMC's sampling_time alone is wall time
             cpu = time.process_time() - cpu
-        stats = tree["sample_stats"]
-        gradients = float(np.sum(stats["n_steps"]))
-        if "warmup_sample_stats" in tree.children:
-            gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
         rows.append(_sampler_row(f"PyMC pm.sample (tune {tune}, target 0.8; CPU: compile too)",
                                  float(tree["posterior"].attrs.get("sampling_time", np.nan)),
-                                 cpu, gradients, _min_ess(tree, names)))
+                                 cpu, _gradients(tree), _min_ess(tree, names)))
     if "nutpie" in which:
         try:
             # local: nutpie is an optional extra (pip install janssen[nutpie])
-            import nutpie
+            import nutpie  # noqa: F401  (its absence is the answer)
         except ImportError:
             return rows
-        compiled = nutpie.compile_pymc_model(model)
-        for _ in range(2):  # the first call pays nutpie's own start-up
+        for _ in range(2):  # the first compiles
             start, cpu = time.perf_counter(), time.process_time()
-            tree = nutpie.sample(compiled, draws=draws, chains=2, cores=1, seed=seed,
-                                 progress_bar=False, save_warmup=True)
+            tree, _ = run_engine(model, engine="nutpie", draws=draws, tune=WARM_TUNE,
+                                 chains=2, seed=seed, initvals=initvals, fn=fn,
+                                 target_accept=TARGET_ACCEPT)
             seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
-        gradients = float(np.sum(tree["sample_stats"]["n_steps"]))
-        if "warmup_sample_stats" in tree.children:
-            gradients += float(np.sum(tree["warmup_sample_stats"]["n_steps"]))
-        rows.append(_sampler_row("nutpie (its defaults: tune 300, target 0.8)", seconds,
-                                 cpu, gradients, _min_ess(tree, names)))
+        rows.append(_sampler_row(f"nutpie, engine nutpie (tune {WARM_TUNE}, target "
+                                 f"{TARGET_ACCEPT})", seconds, cpu, _gradients(tree),
+                                 _min_ess(tree, names)))
     return rows
 
 
@@ -274,8 +286,10 @@ def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=N
     t = seconds[-1]
     gradients = t["tune_gradients"] + t["draws_gradients"]
     min_ess = result.diagnostics["min_ess_bulk"]
+    # the minima over the second fits (the same gradients each: same seed, same draws)
     ours = _sampler_row("ours (engine nuts: Laplace start, tune 300, target 0.85)",
-                        t["tune_s"] + t["draws_s"], t["sampling_cpu_s"], gradients, min_ess)
+                        min(x["tune_s"] + x["draws_s"] for x in seconds),
+                        min(x["sampling_cpu_s"] for x in seconds), gradients, min_ess)
     out = {"file": name, "first": first, "second": seconds, "compiles": compiles,
            "gradient_cost_s": cost, "laplace_evaluations": t["laplace_evaluations"],
            "tune_gradients": t["tune_gradients"], "draws_gradients": t["draws_gradients"],
@@ -283,7 +297,7 @@ def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=N
            "floor_s": ours["gradients_per_ess"] * ESS_BULK_MIN * cost,
            "load": os.getloadavg()[0]}
     if references:
-        out["samplers"] += reference_samplers(spec.model, list(result.summary), which=references,
+        out["samplers"] += reference_samplers(spec, fn, list(result.summary), which=references,
                                               draws=reference_draws, seed=seed)
     if warm_tune is not None:
         cold_ess, cold_rhat = _cold_unconstrained(result.tree, spec.model)
@@ -309,13 +323,8 @@ def format_refit(m) -> str:
     cost = m["gradient_cost_s"]
     lines.append(f"  gradients: Laplace {m['laplace_evaluations']}, tuning "
                  f"{m['tune_gradients']}, draws {m['draws_gradients']}; one logp+dlogp "
-                 f"{cost * 1e6:.1f} µs (min of 30 × 200 calls)")
-    lo_t, _ = _stat([t["tune_s"] for t in m["second"]])
-    lo_d, _ = _stat([t["draws_s"] for t in m["second"]])
+                 f"{cost * 1e6:.1f} µs CPU (min of 30 × 200 calls)")
     g = m["tune_gradients"] + m["draws_gradients"]
-    lines.append(f"  sampling {lo_t + lo_d:.3f} s = gradients {g} × {cost * 1e6:.1f} µs = "
-                 f"{g * cost:.3f} s + the sampler's own {(lo_t + lo_d - g * cost):.3f} s "
-                 f"({(lo_t + lo_d) / g * 1e6 - cost * 1e6:.1f} µs a gradient)")
     lo_c, _ = _stat([t["sampling_cpu_s"] for t in m["second"]])
     lines.append(f"  sampling CPU {lo_c:.3f} s = gradients {g * cost:.3f} s + the sampler's own "
                  f"{lo_c - g * cost:.3f} s ({lo_c / g * 1e6 - cost * 1e6:.1f} µs a gradient)")
