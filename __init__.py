@@ -8,6 +8,7 @@ The public Python API (:mod:`janssen.api`), imported on first use::
     janssen.check(datasets)                                   # scenes, parameters, priors
     result = janssen.fit(datasets)                            # the posterior and its summary
     janssen.gap(["column.csv", "slider.csv", "tripod.csv"])   # K or µ?
+    janssen.design(datasets, target="p")                      # which measurement next?
     janssen.events("record.csv")                              # slip events of a force record
     janssen.simulate("column", "design.csv", params={...})    # data from the forward models
 
@@ -23,7 +24,7 @@ PyMC either, and the first ``janssen.fit`` does.
 """
 
 #: The public API, each a function of :mod:`janssen.api`.
-__all__ = ["load", "fit", "gap", "events", "simulate", "check", "__version__"]
+__all__ = ["load", "fit", "gap", "design", "events", "simulate", "check", "__version__"]
 
 _API = frozenset(__all__) - {"__version__"}
 

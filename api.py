@@ -1,4 +1,5 @@
-"""The public Python API: ``janssen.load``, ``fit``, ``gap``, ``events``, ``simulate``, ``check``.
+"""The public Python API: ``janssen.load``, ``fit``, ``gap``, ``design``, ``events``,
+``simulate``, ``check``.
 
 Each function is a thin layer over the library that the command line runs
 (:mod:`janssen.inference`), with plain Python arguments in place of the
@@ -16,7 +17,7 @@ compute, number for number::
 
 The package imports these lazily (``janssen/__init__.py``, PEP 562), so that
 ``import janssen`` and ``janssen --help`` load neither NumPy nor PyMC; PyMC is
-imported by the first fit. ``janssen.design`` (DESIGN.md §7) is not built yet.
+imported by the first fit. ``janssen.design`` is ``janssen design`` (DESIGN.md §7).
 """
 
 from pathlib import Path
@@ -26,7 +27,7 @@ from janssen.inference.cli import build_parser
 from janssen.inference.errors import UsageError
 from janssen.models.constants import PAPER
 
-__all__ = ["load", "fit", "gap", "events", "simulate", "check"]
+__all__ = ["load", "fit", "gap", "design", "events", "simulate", "check"]
 
 #: The default of the command line's ``--seed`` (read from its parser, the one place it
 #: is written): ``janssen.fit(files)`` and ``janssen fit FILE...`` draw the same numbers.
@@ -204,6 +205,54 @@ def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAUL
     return run_gap(items, engine=engine, draws=draws, tune=tune, chains=chains, seed=seed,
                    priors=fitting.parse_priors(_prior_texts(priors)), fixed=dict(fixed or {}),
                    constants=_constants(constants), ci_prob=ci_prob)
+
+
+def design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2,
+           seed=DEFAULT_SEED, outer=400, priors=None, fixed=None, constants=None):
+    """Which measurement to make next: ``janssen design FILE... --target NAME`` as a function.
+
+    Parameters
+    ----------
+    datasets : list of Dataset, or list of paths
+        The fitted files (for ``target="gap"``: a column file, a slider file and
+        optionally tripod and static Janssen files, in that order).
+    target : str
+        A parameter or product of the fit (``beta_s``, ``b_slider``, ``p``, ``K``...),
+        or ``"gap"`` (which law holds: shared, K_moves, mu_differs).
+    menu : path or list of dict, optional
+        A menu CSV or its candidates (``{"scene": ..., "velocity_um_s": ...,
+        "repeats": ...}``); None: the default menu (:func:`janssen.inference.design.menu.default_menu`).
+    budget_h : float, optional
+        Lab hours of a greedy batch; None: the one best candidate per hour.
+    draws, chains, seed : int
+        The fit's sampling budget (each law's for the gap) and the seed.
+    outer : int
+        Simulated experiments per candidate (per law for the gap).
+    priors, fixed, constants
+        As for :func:`fit`.
+
+    Returns
+    -------
+    janssen.inference.design.DesignResult
+        ``.candidates`` (menu order: ``eig``, ``eig_se``, ``cost_h``, ``rank``...),
+        ``.recommended``; :func:`janssen.inference.design.report.format_report` and
+        ``design_json`` give the command's text and JSON.
+    """
+    # PyMC when the fit runs; the design package is NumPy until then
+    from janssen.inference.design import run_design
+    from janssen.inference.design.menu import read_menu
+    from janssen.inference.gap import load_in_order
+
+    items = _paths(datasets)
+    if items and all(isinstance(item, (str, Path)) for item in items):
+        items = load_in_order(items) if target == "gap" else load(items)
+    fitting.check_budget(draws=draws, tune=None, chains=chains, ci_prob=0.94)
+    if isinstance(menu, (str, Path)):
+        menu = read_menu(menu)
+    return run_design(items, target=target, menu=menu, budget_h=budget_h, draws=draws,
+                      chains=chains, seed=seed, outer=outer,
+                      priors=fitting.parse_priors(_prior_texts(priors)),
+                      fixed=dict(fixed or {}), constants=_constants(constants))
 
 
 def events(trace, *, velocity_um_s=None, stiffness_N_m=None, output=None):

@@ -125,6 +125,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--json", action="store_true")
 
+    p = sub.add_parser("design", help="which measurement to make next, by expected "
+                                      "information gain (DESIGN.md §7)")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help="the fitted files (for --target gap: COLUMN.csv SLIDER.csv [STATIC...])")
+    p.add_argument("--target", required=True, metavar="NAME",
+                   help="a parameter or product of the fit (beta_s, b_slider, p, K, ...) or "
+                        "'gap' (which law holds: shared, K_moves, mu_differs)")
+    p.add_argument("--menu", metavar="MENU.csv", default=None,
+                   help="candidate measurements, one per row (default: the apparatus' ranges)")
+    p.add_argument("--budget-h", type=float, default=None, metavar="H",
+                   help="lab hours of a greedy batch (default: the one best per hour)")
+    p.add_argument("--draws", type=int, default=500, help="posterior draws per chain")
+    p.add_argument("--chains", type=int, default=2, help="number of chains")
+    p.add_argument("--outer", type=int, default=400,
+                   help="simulated experiments per candidate (per law for gap)")
+    p.add_argument("--seed", type=int, default=20261214, help="random seed")
+    p.add_argument("--out", metavar="DIR", help="write design.csv, design.json, design.png")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
     p = sub.add_parser("benchmark", help="error against run time of the engines")
     p.add_argument("--out", metavar="DIR", default="benchmark-output")
     p.add_argument("--quick", action="store_true", help="tiny budgets (for CI)")

@@ -27,7 +27,7 @@ from .errors import DiagnosticsFailed, InputError
 from .output import check_output_location
 
 __all__ = ["COMMANDS", "command_fit", "command_check", "command_gap", "command_simulate",
-           "command_events", "command_sbc", "command_benchmark"]
+           "command_events", "command_sbc", "command_benchmark", "command_design"]
 
 
 def _out_folder(out) -> None:
@@ -271,7 +271,37 @@ def command_benchmark(args) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------- design
+
+def command_design(args) -> int:
+    """``janssen design FILE... --target NAME [--menu MENU.csv] [--budget-h H] [--json]
+    [--out DIR]``."""
+    # when the command runs: each loads only its own library (see the module docstring)
+    from .design.menu import read_menu
+    from .design.report import design_json, format_report, write_design_outputs
+    from .design.run import GAP_TARGET, run_design
+    from .fitting import check_budget, load_inputs
+    from .gap import load_in_order
+
+    _cache_compiles()
+
+    check_budget(draws=args.draws, tune=None, chains=args.chains, ci_prob=0.94)
+    if args.outer < 2:
+        raise InputError("--outer must be at least 2")
+    _out_folder(args.out)
+    menu = read_menu(args.menu) if args.menu else None  # a bad menu: exit 2 before fitting
+    datasets = load_in_order(args.files) if args.target == GAP_TARGET \
+        else load_inputs(args.files)
+    result = run_design(datasets, target=args.target, menu=menu, budget_h=args.budget_h,
+                        draws=args.draws, chains=args.chains, seed=args.seed,
+                        outer=args.outer)
+    _note(datasets)
+    _finish(args, write=lambda out: write_design_outputs(result, out),
+            payload=lambda: design_json(result), text=lambda: format_report(result))
+    return 0
+
+
 #: ``janssen SUBCOMMAND`` → its body (:mod:`.cli` dispatches on it).
 COMMANDS = {"fit": command_fit, "check": command_check, "gap": command_gap,
             "simulate": command_simulate, "events": command_events, "sbc": command_sbc,
-            "benchmark": command_benchmark}
+            "benchmark": command_benchmark, "design": command_design}

@@ -49,13 +49,13 @@ def test_load_and_check_load_no_pymc():
 
 
 def test_every_public_name_is_listed_and_resolves():
-    assert sorted(janssen.__all__) == sorted(["load", "fit", "gap", "events", "simulate",
-                                              "check", "__version__"])
+    assert sorted(janssen.__all__) == sorted(["load", "fit", "gap", "design", "events",
+                                              "simulate", "check", "__version__"])
     for name in janssen.__all__:
         assert getattr(janssen, name) is not None, name
         assert name in dir(janssen), name
-    with pytest.raises(AttributeError, match="design"):
-        janssen.design  # noqa: B018 -- DESIGN.md §7, not built yet
+    with pytest.raises(AttributeError, match="not_a_name"):
+        janssen.not_a_name  # noqa: B018 -- an unknown name is an AttributeError
 
 
 def test_load_one_path_many_and_the_default():
