@@ -69,7 +69,7 @@ class DesignResult:
     recommended : list of dict
         The pick (or the greedy batch): ``index`` (into the menu), ``conditions``,
         ``cost_h``, ``gain`` (its marginal EIG given the earlier picks), ``eig_total``
-        (the batch's joint EIG so far).
+        and ``eig_total_se`` (the batch's joint EIG so far and its se).
     timing : dict
     notes : list of str
     from_prior : list of str
@@ -210,18 +210,20 @@ def _greedy(scorer, matrices, rows, menu, budget_h):
                 continue
             joint = ll if state is None else state + ll
             cands = [menu[p["index"]] for p in picks] + [menu[i]]
-            gain = scorer.score(joint.astype(float), cands)["eig"] - total
+            score = scorer.score(joint.astype(float), cands)
+            gain = score["eig"] - total
             value = gain / cost if cost > 0 else math.inf
             if best is None or value > best[0]:
-                best = (value, i, gain)
+                best = (value, i, gain, score["eig_se"])
         if best is None or best[2] <= 0:
             return picks
-        _, i, gain = best
+        _, i, gain, se = best
         state = matrices[i] if state is None else state + matrices[i]
         total += gain
         spent += rows[i]["cost_h"]
         picks.append({"index": i, "conditions": rows[i]["conditions"],
-                      "cost_h": rows[i]["cost_h"], "gain": gain, "eig_total": total})
+                      "cost_h": rows[i]["cost_h"], "gain": gain, "eig_total": total,
+                      "eig_total_se": se})
 
 
 def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
@@ -280,7 +282,7 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
         best = order[0]
         recommended = [{"index": best, "conditions": rows[best]["conditions"],
                         "cost_h": rows[best]["cost_h"], "gain": rows[best]["eig"],
-                        "eig_total": rows[best]["eig"]}]
+                        "eig_total": rows[best]["eig"], "eig_total_se": rows[best]["eig_se"]}]
     else:
         recommended = _greedy(scorer, matrices, rows, menu, budget_h)
     from_prior = sorted({n for b in blocks for n in b.from_prior})
