@@ -278,18 +278,19 @@ def command_design(args) -> int:
     [--out DIR]``."""
     # when the command runs: each loads only its own library (see the module docstring)
     from .design.menu import read_menu
-    from .design.report import design_json, format_report, write_design_outputs
-    from .design.run import GAP_TARGET, run_design
     from .fitting import check_budget, load_inputs
-    from .gap import load_in_order
-
-    _cache_compiles()
 
     check_budget(draws=args.draws, tune=None, chains=args.chains, ci_prob=0.94)
     if args.outer < 2:
         raise InputError("--outer must be at least 2")
     _out_folder(args.out)
     menu = read_menu(args.menu) if args.menu else None  # a bad menu: exit 2 before fitting
+    # the design package (Numba's solvers) and the gap's (PyMC) once the menu is read
+    from .design.report import design_json, format_design_report, write_design_outputs
+    from .design.run import GAP_TARGET, run_design
+    from .gap import load_in_order
+
+    _cache_compiles()
     datasets = load_in_order(args.files) if args.target == GAP_TARGET \
         else load_inputs(args.files)
     result = run_design(datasets, target=args.target, menu=menu, budget_h=args.budget_h,
@@ -297,7 +298,7 @@ def command_design(args) -> int:
                         outer=args.outer)
     _note(datasets)
     _finish(args, write=lambda out: write_design_outputs(result, out),
-            payload=lambda: design_json(result), text=lambda: format_report(result))
+            payload=lambda: design_json(result), text=lambda: format_design_report(result))
     return 0
 
 

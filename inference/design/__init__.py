@@ -19,8 +19,19 @@ Modules, in the order a run uses them:
 :mod:`.run`    the run: fit, score, rank, recommend (a greedy batch)
 :mod:`.report` text, JSON, design.csv and the figure
 ============== ===============================================================
+
+The names below resolve lazily (PEP 562), so that reading a menu
+(:mod:`.menu`, what ``janssen design`` checks before any fit) loads neither Numba's
+stick-time solvers nor PyMC.
 """
 
-from .run import GAP_TARGET, DesignResult, design_from_blocks, run_design
-
 __all__ = ["GAP_TARGET", "DesignResult", "design_from_blocks", "run_design"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        # local: .run imports the candidates' solvers (Numba), see the docstring above
+        from . import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -56,15 +56,10 @@ from janssen.models.stick import (
 )
 from scipy.special import log_ndtr
 
-__all__ = ["SCENES", "needed_parameters", "gaussian_prediction", "simulate",
+from .menu import DEFAULT_STICK_HEIGHT_MM, SCENES
+
+__all__ = ["SCENES", "needed_parameters", "gaussian_prediction", "simulate_rows",
            "log_likelihood", "stick_inputs", "DEFAULT_STICK_HEIGHT_MM"]
-
-#: Scenes a menu row may name.
-SCENES = ("column", "slider", "wall_stress", "static_janssen", "tripod", "stickslip")
-
-#: Column height of a stick-slip or wall-stress candidate without ``height_mm``
-#: (the paper's 380 g column) [mm].
-DEFAULT_STICK_HEIGHT_MM = 77.0
 
 _LAW_SLOPE = {"own": "b", "shared": "b_slider", "K_moves": "b_slider", "mu_differs": "b_col"}
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -218,7 +213,7 @@ def _stick_log_likelihood(inputs, y, constants):
     return total
 
 
-def simulate(cand, block, draws, rng, constants) -> np.ndarray:
+def simulate_rows(cand, block, draws, rng, constants) -> np.ndarray:
     """Observations ``(len(draws), repeats)`` of a candidate at the block's ``draws``."""
     repeats = int(cand.get("repeats", 1))
     if cand["scene"] == "stickslip":

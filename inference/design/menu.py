@@ -17,10 +17,15 @@ scenes, plus a slider and a wall normal-stress sensor.
 import numpy as np
 
 from ..errors import InputError
-from .candidates import DEFAULT_STICK_HEIGHT_MM, SCENES
 
-__all__ = ["SCENE_COLUMNS", "REQUIRED", "read_menu", "default_menu", "DEFAULT_VELOCITIES_UM_S",
+__all__ = ["SCENES", "DEFAULT_STICK_HEIGHT_MM", "SCENE_COLUMNS", "REQUIRED_CELLS", "read_menu", "default_menu", "DEFAULT_VELOCITIES_UM_S",
            "DEFAULT_RH_PCT", "label"]
+
+#: Scenes a menu row may name (:mod:`.candidates` simulates each).
+SCENES = ("column", "slider", "wall_stress", "static_janssen", "tripod", "stickslip")
+
+#: Column height of a candidate without ``height_mm`` (the paper's 380 g column) [mm].
+DEFAULT_STICK_HEIGHT_MM = 77.0
 
 #: Design columns each scene reads (its other cells must be empty).
 SCENE_COLUMNS = {
@@ -32,7 +37,7 @@ SCENE_COLUMNS = {
     "stickslip": ("velocity_um_s", "rh_pct", "height_mm"),
 }
 #: Columns a row of each scene must fill.
-REQUIRED = {"column": ("velocity_um_s",), "slider": ("velocity_um_s",),
+REQUIRED_CELLS = {"column": ("velocity_um_s",), "slider": ("velocity_um_s",),
             "wall_stress": ("velocity_um_s", "sensor_height_mm"),
             "static_janssen": ("height_mm",), "tripod": (), "stickslip": ("velocity_um_s",)}
 _EVERY = ("scene", "repeats", "cost_h")
@@ -95,7 +100,7 @@ def read_menu(path) -> list:
                                  file=file, row=int(row), column=name)
             if used and np.isfinite(x):
                 cand[name] = float(x)
-        for name in REQUIRED[scene]:
+        for name in REQUIRED_CELLS[scene]:
             if name not in cand:
                 raise InputError(f"a {scene} row needs {name}", file=file, row=int(row),
                                  column=name)

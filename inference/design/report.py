@@ -16,7 +16,7 @@ import math
 from ..output import atomic_directory
 from .menu import label
 
-__all__ = ["design_json", "format_report", "design_rows", "write_design_outputs",
+__all__ = ["design_json", "format_design_report", "design_rows", "write_design_outputs",
            "design_figure"]
 
 
@@ -49,7 +49,7 @@ def _g(x, spec=".3g"):
         else format(x, spec)
 
 
-def format_report(result) -> str:
+def format_design_report(result) -> str:
     """The text report: today's state, the table in menu order, the recommendation."""
     gap = bool(result.law_prior)
     lines = [f"janssen design: target {result.target}, {len(result.candidates)} candidates, "

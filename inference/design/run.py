@@ -19,9 +19,18 @@ from janssen.models.constants import PAPER
 
 from ..errors import UsageError
 from . import estimators
-from .candidates import gaussian_prediction, log_likelihood, needed_parameters, simulate
+from janssen.models.stick import solve_stick_time
+
+from .candidates import (
+    gaussian_prediction,
+    log_likelihood,
+    needed_parameters,
+    simulate_rows,
+    stick_inputs,
+)
 from .cost import cost_hours, median_block
-from .draws import complete_block
+from .draws import block_from_fit, complete_block
+from .menu import default_menu
 
 __all__ = ["DesignResult", "design_from_blocks", "run_design", "GAP_TARGET", "OUTER_DRAWS",
            "law_weights", "METHOD", "MIN_LAW_WEIGHT"]
@@ -130,7 +139,7 @@ def _candidate_matrix(cand, blocks, labels, starts, outer, rng, constants):
     for k, block in enumerate(blocks):
         here = labels[outer] == k
         if here.any():
-            ys[here] = simulate(cand, block, outer[here] - starts[k], rng, constants)
+            ys[here] = simulate_rows(cand, block, outer[here] - starts[k], rng, constants)
     for block in blocks:
         lls.append(log_likelihood(cand, block, ys, constants))
     return ys, np.concatenate(lls, axis=1)
@@ -140,10 +149,6 @@ def _predictions(cands, block, constants):
     """Per-draw predictions ``(M, J)`` and noise variances ``(J,)`` of candidates (the
     mean of each candidate's repeats), for the Gaussian update; stick-slip on log F_max
     at ε = 0 (NaN where the draw predicts steady sliding) with noise σ²."""
-    from janssen.models.stick import solve_stick_time
-
-    from .candidates import stick_inputs
-
     columns, noise = [], []
     for cand in cands:
         r = int(cand.get("repeats", 1))
@@ -317,9 +322,7 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
     (each law's for the gap). Returns a :class:`DesignResult` whose ``extra`` holds
     today's ``summary`` (parameter target) or ``verdict`` and ``loo`` (gap).
     """
-    from ..fitting import fit  # PyMC when a fit runs
-    from .draws import block_from_fit
-    from .menu import default_menu
+    from ..fitting import fit  # PyMC when a fit runs (fitting's module docstring)
 
     start = time.perf_counter()
     constants = constants or PAPER
@@ -327,6 +330,7 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
     if budget_h is not None and not budget_h > 0:
         raise UsageError(f"--budget-h must be positive, got {budget_h:g}")
     if target == GAP_TARGET:
+        # PyMC and ArviZ at the gap package's top: only for the gap target
         from ..gap import run_gap
 
         gap = run_gap(datasets, draws=draws, chains=chains, seed=seed, priors=priors,
