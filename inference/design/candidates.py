@@ -58,8 +58,20 @@ from scipy.special import log_ndtr
 
 from .menu import DEFAULT_STICK_HEIGHT_MM, SCENES
 
-__all__ = ["SCENES", "needed_parameters", "gaussian_prediction", "simulate_rows",
+__all__ = ["SCENES", "OBSERVED", "observation_scale", "needed_parameters", "gaussian_prediction", "simulate_rows",
            "log_likelihood", "stick_inputs", "DEFAULT_STICK_HEIGHT_MM"]
+
+#: The observed column of each scene, in the units of its files (DESIGN.md §3, §7).
+OBSERVED = {"column": "force_N", "static_janssen": "force_N", "wall_stress": "wall_stress_Pa",
+            "slider": "mu", "tripod": "tilt_deg", "stickslip": "force_max_N"}
+
+
+def observation_scale(scene, values):
+    """Observations in the units of :data:`OBSERVED` on the scale the likelihoods here
+    take: the log of a force or stress, µ, degrees, F_max [N] (NaN: a steady cycle)."""
+    values = np.asarray(values, float)
+    return np.log(values) if scene in ("column", "static_janssen", "wall_stress") else values
+
 
 _LAW_SLOPE = {"own": "b", "shared": "b_slider", "K_moves": "b_slider", "mu_differs": "b_col"}
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)

@@ -153,7 +153,6 @@ def gap_eig(log_lik, labels, log_w0, outer, prior) -> dict:
             var += pi * pi * (g.var(ddof=1) / g.size if g.size > 1 else 0.0)
     return {"eig": float(eig), "eig_se": float(math.sqrt(var)),
             "ess_median": float(np.median(ess)), "degenerate": float(np.mean(ess < ESS_MIN)),
-            "posterior_laws": [float(sum(prior[j] * post[outer_law == j, k].mean()
-                                         for j in range(len(prior))
-                                         if prior[j] > 0 and np.any(outer_law == j)))
-                               for k in range(len(prior))]}
+            "p_true_law": float(sum(prior[j] * post[outer_law == j, j].mean()
+                                    for j in range(len(prior))
+                                    if prior[j] > 0 and np.any(outer_law == j)))}

@@ -44,6 +44,10 @@ def design_json(result) -> dict:
     return out
 
 
+def _entropy(p):
+    return -sum(x * math.log(x) for x in p if x > 0)
+
+
 def _g(x, spec=".3g"):
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) \
         else format(x, spec)
@@ -57,7 +61,8 @@ def format_design_report(result) -> str:
     if gap:
         lines.append("today: " + ", ".join(f"P({law}) = {w:.3f}"
                                            for law, w in result.law_prior.items())
-                     + " (pseudo-BMA weights of janssen gap's LOO)")
+                     + " (pseudo-BMA weights of janssen gap's LOO); the most a measurement "
+                     f"can tell: H = {_entropy(result.law_prior.values()):.3f} nats")
         if "verdict" in result.extra:
             lines.append("today's verdict: " + result.extra["verdict"].split(". ")[0] + ".")
     elif "summary" in result.extra and result.target in result.extra["summary"]:
@@ -65,12 +70,12 @@ def format_design_report(result) -> str:
         lines.append(f"today: {result.target} = {s['mean']:.4g} ± {s['sd']:.2g} "
                      f"(94% interval {s['ci_low']:.4g} to {s['ci_high']:.4g})")
     width = max(len(label(c["conditions"])) for c in result.candidates)
-    after = "P(K_moves) after" if gap else "sd after"
+    after = "P(true law) after" if gap else "sd now → after"
     lines.append(f"{'rank':>4}  {'candidate':<{width}}  {'cost_h':>7}  {'EIG [nats]':>15}  "
                  f"{'EIG/h':>8}  {after:>16}  estimator")
     for c in result.candidates:
         eig = f"{c['eig']:.3f} ± {c['eig_se']:.3f}"
-        tail = _g(c["laws_expected"][1]) if gap else \
+        tail = _g(c["p_true_law"]) if gap else \
             f"{_g(c['sd_now'])} → {_g(c['sd_expected'])}"
         lines.append(f"{c['rank']:>4}  {label(c['conditions']):<{width}}  "
                      f"{c['cost_h']:>7.2f}  {eig:>15}  {_g(c['eig_per_h']):>8}  "
@@ -99,9 +104,8 @@ def design_rows(result) -> list:
         row.update({k: c.get(k) for k in ("eig", "eig_se", "cost_h", "eig_per_h", "rank",
                                           "sd_now", "sd_expected", "estimator",
                                           "ess_median") if k in c})
-        if "laws_expected" in c:
-            row.update({f"p_{law}_after": p for law, p in zip(
-                ("shared", "K_moves", "mu_differs"), c["laws_expected"], strict=True)})
+        if "p_true_law" in c:
+            row["p_true_law"] = c["p_true_law"]
         row["recommended"] = picked.get(i, "")
         rows.append(row)
     return rows
@@ -135,9 +139,9 @@ def design_figure(result):
         if groups:
             panels.append((x, xlabel, groups))
     fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(6.8 * max(len(panels), 1), 5.6),
-                             squeeze=False)
+                             squeeze=False, sharey=True)
     picked = {r["index"] for r in result.recommended}
-    unit = "law indicator" if result.law_prior else result.target
+    unit = "which law holds" if result.law_prior else result.target
     for ax, (x, xlabel, groups) in zip(axes[0], panels, strict=False):
         cost_ax = ax.twinx()
         for k, (name, idx) in enumerate(sorted(groups.items())):
@@ -148,7 +152,7 @@ def design_figure(result):
             color = f"C{k}"
             ax.errorbar(xs, eig, yerr=se, marker="o", color=color, capsize=3, label=name)
             cost_ax.plot(xs, [result.candidates[i]["cost_h"] for i in idx], ls="--",
-                         color=color, alpha=0.6)
+                         marker="x", color=color, alpha=0.6)
             for i, xv, e in zip(idx, xs, eig, strict=True):
                 if i in picked:
                     ax.plot(xv, e, marker="o", ms=16, mfc="none", mec="k", mew=1.5)
@@ -157,10 +161,11 @@ def design_figure(result):
         cost_ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"expected information gain about {unit} [nats]")
+        ax.yaxis.set_tick_params(labelleft=True)
         cost_ax.set_ylabel("cost [lab hours] (dashed)")
         ax.axhline(0, color="0.7", lw=0.8)
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
-                  title="solid: EIG ± se (left axis); dashed: cost (right axis); "
+                  title="solid: EIG ± se (left axis); dashed ×: cost (right axis); "
                         "circled: recommended", title_fontsize=8, frameon=False)
     axes[0][0].set_title(f"janssen design: target {result.target}", loc="left")
     fig.tight_layout()

@@ -25,6 +25,7 @@ from .candidates import (
     gaussian_prediction,
     log_likelihood,
     needed_parameters,
+    observation_scale,
     simulate_rows,
     stick_inputs,
 )
@@ -32,7 +33,7 @@ from .cost import cost_hours, median_block
 from .draws import block_from_fit, complete_block
 from .menu import default_menu
 
-__all__ = ["DesignResult", "design_from_blocks", "run_design", "GAP_TARGET", "OUTER_DRAWS",
+__all__ = ["DesignResult", "design_from_blocks", "run_design", "posterior_after", "GAP_TARGET", "OUTER_DRAWS",
            "law_weights", "METHOD", "MIN_LAW_WEIGHT"]
 
 #: The target name of the law question (shared, K_moves, mu_differs).
@@ -73,8 +74,8 @@ class DesignResult:
     candidates : list of dict
         In the menu's order: ``conditions``, ``eig``, ``eig_se``, ``cost_h``,
         ``eig_per_h``, ``rank``, ``estimator``, ``ess_median`` and, for a parameter
-        target, ``sd_now`` and ``sd_expected``; for the gap ``laws_expected`` (the mean
-        law probabilities after it).
+        target, ``sd_now`` and ``sd_expected``; for the gap ``p_true_law`` (the expected
+        posterior probability of the law that made the data).
     recommended : list of dict
         The pick (or the greedy batch): ``index`` (into the menu), ``conditions``,
         ``cost_h``, ``gain`` (its marginal EIG given the earlier picks), ``eig_total``
@@ -87,6 +88,9 @@ class DesignResult:
         The gap target's π (``{law: weight}``), else empty.
     extra : dict
         What the caller adds (today's verdict, the fit's summary).
+    menu, blocks, constants
+        The candidates scored, today's draws (completed from the priors) and the
+        constants: what :func:`posterior_after` reweights.
     """
 
     target: str
@@ -100,6 +104,7 @@ class DesignResult:
     extra: dict = field(default_factory=dict)
     menu: list = field(default_factory=list, repr=False)
     blocks: list = field(default_factory=list, repr=False)
+    constants: object = PAPER
 
 
 def law_weights(loo) -> dict:
@@ -197,7 +202,7 @@ def _summarise(cand, score, cost, target):
            "estimator": score["estimator"], "ess_median": score.get("ess_median")}
     row["conditions"].pop("cost_h", None)
     if target == GAP_TARGET:
-        row["laws_expected"] = score["posterior_laws"]
+        row["p_true_law"] = score["p_true_law"]
     else:
         row["sd_now"] = math.sqrt(score["var_now"])
         row["sd_expected"] = math.sqrt(score["var_after"])
@@ -311,7 +316,7 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
                         law_prior={} if law_prior is None else dict(zip(
                             ("shared", "K_moves", "mu_differs"), map(float, law_prior),
                             strict=True)),
-                        menu=list(menu), blocks=blocks)
+                        menu=list(menu), blocks=blocks, constants=constants)
 
 
 def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2, seed=0,
@@ -358,4 +363,44 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
                              kinds=kinds, priors=priors)
     out.extra.update(extra, inputs=[str(ds.path) for ds in datasets])
     out.timing = {"wall_s": time.perf_counter() - start, "fit_s": fit_s, **out.timing}
+    return out
+
+
+def posterior_after(result: DesignResult, cand, observed) -> dict:
+    """Today's draws reweighted by measured (or simulated) rows of a candidate.
+
+    Parameters
+    ----------
+    result : DesignResult
+        A design (its blocks are today's draws, completed from the priors).
+    cand : dict
+        The candidate measured (a menu row; its ``repeats`` are ignored).
+    observed : array_like
+        The rows' observations in the units of
+        :data:`~.candidates.OBSERVED` (``wall_stress_Pa``, ``force_N``, ``mu``...).
+
+    Returns
+    -------
+    dict
+        ``ess`` of the weights and, for the gap, ``laws`` (``{law: probability}``);
+        for a parameter target, ``mean`` and ``sd`` of the target after the rows.
+        Importance reweighting: it says what the rows teach as far as today's draws
+        can resolve it (a small ``ess`` means: refit).
+    """
+    y = observation_scale(cand["scene"], observed).reshape(1, -1)
+    law_prior = list(result.law_prior.values()) if result.law_prior else [1.0]
+    labels, log_w0, _, _ = _pool(result.blocks, law_prior, 1, np.random.default_rng(0))
+    ll = np.concatenate([log_likelihood(cand, b, y, result.constants) for b in result.blocks],
+                        axis=1)
+    log_w = ll[0] + log_w0
+    w = np.exp(log_w - log_w.max())
+    w /= w.sum()
+    out = {"ess": float(1.0 / np.sum(w * w))}
+    if result.law_prior:
+        out["laws"] = {law: float(w[labels == k].sum())
+                       for k, law in enumerate(result.law_prior)}
+    else:
+        t = np.asarray(result.blocks[0].values[result.target], float)
+        mean = float(w @ t)
+        out.update(mean=mean, sd=float(math.sqrt(max(w @ (t * t) - mean * mean, 0.0))))
     return out

@@ -71,11 +71,11 @@ def executed(tmp_path_factory):
     return {run.path.name: run for run in runs}
 
 
-def test_the_six_notebooks_are_there():
+def test_the_seven_notebooks_are_there():
     names = [p.name for p in NOTEBOOKS]
     assert names == ["01_janssen_screening.ipynb", "02_velocity_humidity.ipynb",
                      "03_stickslip_aging.ipynb", "04_gap.ipynb", "05_engines.ipynb",
-                     "06_slider_stickslip.ipynb"], names
+                     "06_slider_stickslip.ipynb", "07_design.ipynb"], names
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)

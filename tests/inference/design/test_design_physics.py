@@ -14,12 +14,15 @@ Default tests: two small fits (2 × 300 draws), ~25 s with compiled models; the 
 one ~1 min (three laws).
 """
 
+import numpy as np
 import pandas as pd
 import pytest
 from helpers.paths import REPO
 from janssen.inference.design import design_from_blocks, run_design
 from janssen.inference.design.draws import block_from_fit
+from janssen.inference.design.candidates import gaussian_prediction
 from janssen.inference.fitting import fit, load_inputs
+from janssen.models.constants import PAPER
 
 DATA = REPO / "data"
 
@@ -28,6 +31,30 @@ def _fitted_block(paths, **kw):
     datasets = load_inputs(paths)
     result = fit(datasets, draws=300, chains=2, seed=11, predictive=False, **kw)
     return block_from_fit(result.spec, result.tree, datasets)
+
+
+def _standardised_residuals(block, frame, scene, observed):
+    """(observation − the candidates' mean prediction) / its noise, at the fitted rows,
+    with the draws' median mean and noise: the candidates read the fit's law right
+    when these look like unit normal noise."""
+    out = []
+    for _, row in frame.iterrows():
+        cand = {"scene": scene, **{k: float(row[k]) for k in (
+            "velocity_um_s", "rh_pct", "height_mm", "direction") if k in row}}
+        mean, sd = gaussian_prediction(cand, block, PAPER)
+        out.append((observed(row) - np.median(mean)) / np.median(sd))
+    return np.asarray(out)
+
+
+def _log_force(row):
+    return np.log(row["force_N"])
+
+
+def test_the_column_candidate_reads_the_fitted_law():
+    path = DATA / "column_velocity_rh.csv"
+    z = _standardised_residuals(_fitted_block([path]), pd.read_csv(path), "column",
+                                _log_force)
+    assert np.sqrt(np.mean(z * z)) < 2.0, f"rms standardised residual {np.sqrt(np.mean(z * z)):.2f}"
 
 
 def test_slower_stick_slip_carries_more_information_on_beta_s(tmp_path):
@@ -73,6 +100,13 @@ def test_wall_stress_beats_every_force_only_candidate_on_the_gap():
     from janssen.inference.gap import load_in_order
 
     result = run_design(load_in_order(files), target="gap", draws=300, seed=5, outer=200)
+    # each law's candidates read that law: its own column and slider rows fit it
+    for block in result.blocks:
+        for name, scene, observed in (("column_velocity_rh.csv", "column", _log_force),
+                                      ("slider_rh40.csv", "slider", lambda r: r["mu"])):
+            z = _standardised_residuals(block, pd.read_csv(DATA / name), scene, observed)
+            rms = np.sqrt(np.mean(z * z))
+            assert rms < 2.0, f"{block.law}: {name} rms standardised residual {rms:.2f}"
     wall = [c for c in result.candidates if c["conditions"]["scene"] == "wall_stress"]
     force = [c for c in result.candidates if c["conditions"]["scene"] != "wall_stress"]
     best_wall, best_force = max(wall, key=lambda c: c["eig"]), max(force, key=lambda c: c["eig"])
