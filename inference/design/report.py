@@ -35,7 +35,7 @@ def design_json(result) -> dict:
            "notes": result.notes, "from_prior": result.from_prior}
     if result.law_prior:
         out["law_prior"] = result.law_prior
-    for key in ("verdict", "loo", "inputs"):
+    for key in ("verdict", "verdict_short", "loo", "inputs"):
         if key in result.extra:
             out[key] = result.extra[key]
     if "summary" in result.extra and result.target in result.extra["summary"]:
@@ -63,8 +63,9 @@ def format_design_report(result) -> str:
                                            for law, w in result.law_prior.items())
                      + " (pseudo-BMA weights of janssen gap's LOO); the most a measurement "
                      f"can tell: H = {_entropy(result.law_prior.values()):.3f} nats")
-        if "verdict" in result.extra:
-            lines.append("today's verdict: " + result.extra["verdict"].split(". ")[0] + ".")
+        if "verdict_short" in result.extra:
+            lines.append(f"today's verdict: {result.extra['verdict_short']} (janssen gap "
+                         "has the whole of it)")
     elif "summary" in result.extra and result.target in result.extra["summary"]:
         s = result.extra["summary"][result.target]
         lines.append(f"today: {result.target} = {s['mean']:.4g} ± {s['sd']:.2g} "

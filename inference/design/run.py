@@ -53,13 +53,17 @@ METHOD = {
                   "eig_se from the spread over outer draws; where the reweighted draws "
                   "degenerate (ESS < {ess:g} for > {frac:.0%} of outer draws) the linearised "
                   "Gaussian (ensemble-Kalman) update of the draws' covariances, se by "
-                  "bootstrap; each candidate's estimator is named"),
+                  "bootstrap; each candidate's estimator is named. Measured error: within "
+                  "2 % of the closed-form EIG of a linear-Gaussian slider (single candidates "
+                  "and a batch), and over 20 simulated replicates the realised entropy "
+                  "reduction of a refit matches the predicted EIG within its se"),
     "gap": ("nested Monte Carlo mutual information between the law (shared, K_moves, "
             "mu_differs) and the new data: {outer} simulated experiments per law, "
             "p(y | law) the mean of p(y | θ) over that law's {inner} draws (importance "
             "weights, inner draws reused, the outer draw left out), MI = H(π) − "
             "E[H(P(law | y))] with π today's pseudo-BMA weights exp(elpd_loo) of janssen "
-            "gap's fits; eig_se from the spread over outer draws"),
+            "gap's fits; eig_se from the spread over outer draws; parameters no law holds "
+            "share one set of prior draws across the laws (so they separate nothing)"),
 }
 
 
@@ -112,8 +116,9 @@ def law_weights(loo) -> dict:
 
     Not the stacking weights (``loo[law]["weight"]``): stacking optimises a predictive
     mixture and gives all the weight to one of two laws that predict alike, which is
-    not a probability that a law holds (on the bundled files: stacking 0 / 0.03 /
-    0.97, pseudo-BMA 0 / 0.37 / 0.63 for an elpd difference of 0.5 ± 1.1).
+    not a probability that a law holds (on the bundled files of ``janssen gap``: stacking
+    0 / 0.03 / 0.97, pseudo-BMA 0 / 0.42 / 0.58 for an elpd difference of 0.3 ± 1.1,
+    which the draws' Monte Carlo error moves between 0.2 and 0.6 from seed to seed).
     """
     elpd = {law: v["elpd_loo"] for law, v in loo.items()}
     top = max(elpd.values())
@@ -185,6 +190,10 @@ class _Scorer:
         if self.target == GAP_TARGET:
             out = estimators.gap_eig(log_lik, self.labels, self.log_w0, self.outer,
                                      self.law_prior)
+            if out["degenerate"] > estimators.DEGENERATE_FRACTION:
+                # no Gaussian stand-in for a discrete law: say so, the EIG is biased up
+                return {**out, "estimator": "nested Monte Carlo (weights degenerate: EIG "
+                                            "unreliable, biased up; more --draws)"}
             return {**out, "estimator": "nested Monte Carlo"}
         out = estimators.parameter_eig(log_lik, self.t, self.log_w0, self.outer)
         if out["degenerate"] > estimators.DEGENERATE_FRACTION:
@@ -306,8 +315,8 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
     if budget_h is not None and not recommended:
         notes.append(f"no candidate fits within --budget-h {budget_h:g}")
     kind = "gap" if target == GAP_TARGET else "parameter"
-    method = METHOD[kind].format(outer=len(scorer.outer), inner=sum(b.size for b in blocks)
-                                 if kind == "parameter" else blocks[0].size,
+    method = METHOD[kind].format(outer=min(outer, blocks[0].size),
+                                 inner=blocks[0].size,
                                  ess=estimators.ESS_MIN, frac=estimators.DEGENERATE_FRACTION)
     return DesignResult(target=target, method=method, candidates=rows,
                         recommended=recommended,
@@ -337,6 +346,7 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
     if target == GAP_TARGET:
         # PyMC and ArviZ at the gap package's top: only for the gap target
         from ..gap import run_gap
+        from ..gap.compare import short_verdict
 
         gap = run_gap(datasets, draws=draws, chains=chains, seed=seed, priors=priors,
                       fixed=fixed, constants=constants, sensitivity=(), anchors=(), ties=(),
@@ -347,7 +357,7 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
                                      "k_anchor_decades") or 0.0) for law in laws]
         pi = law_weights(gap.loo)
         law_prior = [pi[law] for law in laws]
-        extra = {"verdict": gap.verdict, "loo": {law: {k: gap.loo[law][k] for k in
+        extra = {"verdict": gap.verdict, "verdict_short": short_verdict(gap.findings), "loo": {law: {k: gap.loo[law][k] for k in
                                                        ("elpd_loo", "se", "weight")}
                                                  for law in laws}}
     else:

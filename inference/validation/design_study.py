@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from janssen.data import path as data_path
 
 from ..fitting import fit, load_inputs
 from ..reuse import across_fits
@@ -141,8 +142,6 @@ def format_design_study(summary) -> str:
 
 def design_benchmark(*, draws=500, log=print) -> dict:
     """Wall times of ``janssen design`` (module docstring); returns them [s]."""
-    from janssen.data import path as data_path
-
     from ..design import run_design  # Numba's solvers with the design package
     from ..gap import load_in_order  # PyMC with the gap package
 
