@@ -273,6 +273,8 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
     """
     start = time.perf_counter()
     rng = np.random.default_rng([seed, 0xDE5])
+    if not menu:
+        raise UsageError("the menu has no candidates")
     if target != GAP_TARGET and target not in blocks[0].values:
         held = sorted(k for k, v in blocks[0].values.items() if np.ndim(v) == 1)
         raise UsageError(f"--target {target}: not a parameter of the fitted model (it holds "

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from janssen.inference.design import design_from_blocks
 from janssen.inference.design.draws import Block
+from janssen.inference.design.run import posterior_after
 
 MEAN = np.array([0.092, 0.027, 0.0004])          # mu_ref_slider, b_slider, c_rh_slider
 SD = np.array([0.002, 0.002, 0.0002])
@@ -121,3 +122,26 @@ def test_a_target_the_fit_does_not_hold_is_refused():
 
     with pytest.raises(UsageError, match="not a parameter"):
         design_from_blocks([gaussian_block()], CANDIDATES[:1], target="beta_s")
+
+
+def test_measured_rows_reweight_the_draws_as_the_gaussian_update_does():
+    block = gaussian_block(m=20000, seed=8)
+    cand = {"scene": "slider", "velocity_um_s": 0.1, "rh_pct": 40.0, "repeats": 1}
+    result = design_from_blocks([block], [cand], target="b_slider", seed=9, outer=50)
+    x = np.array([1.0, -1.0, 0.0])
+    mu = 0.066                    # measured µ: 0.3 sd of the prediction above its mean
+    s2 = (SIGMA * (MEAN @ x)) ** 2
+    gain = COV @ x / (x @ COV @ x + s2)
+    want_mean = MEAN[1] + gain[1] * (mu - MEAN @ x)
+    want_sd = math.sqrt(COV[1, 1] - gain[1] * (COV @ x)[1])
+    got = posterior_after(result, cand, [mu])
+    assert got["ess"] > 1000, got
+    assert got["mean"] == pytest.approx(want_mean, abs=0.05 * want_sd), (got, want_mean)
+    assert got["sd"] == pytest.approx(want_sd, rel=0.05), (got, want_sd)
+
+
+def test_an_empty_menu_is_refused():
+    from janssen.inference.errors import UsageError
+
+    with pytest.raises(UsageError, match="no candidates"):
+        design_from_blocks([gaussian_block()], [], target="b_slider")
