@@ -1,5 +1,5 @@
-"""The public Python API (``janssen.load``, ``fit``, ``gap``, ``events``, ``simulate``,
-``check``): the command line's numbers from plain arguments, and a light ``import janssen``.
+"""The public Python API (``janssen.load``, ``fit``, ``gap``, ``design``, ``events``,
+``simulate``, ``check``): the command line's numbers from plain arguments, and a light ``import janssen``.
 
 Each function is held to the subcommand it wraps, run in a subprocess with the
 same options: the same JSON numbers, the same rows. The fits are small (one
@@ -189,3 +189,19 @@ def test_gap_runs_with_a_small_budget():
         sizes = fitted.tree["posterior"].sizes
         assert (sizes["chain"], sizes["draw"]) == (1, 150), (law, dict(sizes))
     assert result.verdict and np.isfinite(result.delta_b["mean"]), result.verdict
+
+
+def test_design_is_janssen_design(tmp_path):
+    menu = tmp_path / "menu.csv"
+    menu.write_text("scene,velocity_um_s,repeats\nslider,0.01,2\nslider,100,2\n")
+    slider = DATA / "slider_rh40.csv"
+    options = dict(draws=100, outer=50, seed=4)
+    proc = cli("design", slider, "--target", "b_slider", "--menu", menu, "--json",
+               *[f"--{k}={v}" for k, v in options.items()])
+    want = json.loads(proc.stdout)
+    got = janssen.design(slider, target="b_slider", menu=menu, **options)
+    assert [c["eig"] for c in got.candidates] == pytest.approx(
+        [c["eig"] for c in want["candidates"]], rel=1e-9)
+    assert got.recommended[0]["index"] == want["recommended"][0]["index"]
+    with pytest.raises(InputError, match="not a parameter"):
+        janssen.design(slider, target="beta_s", menu=menu, draws=20)
