@@ -221,7 +221,8 @@ def design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2,
         or ``"gap"`` (which law holds: shared, K_moves, mu_differs).
     menu : path or list of dict, optional
         A menu CSV or its candidates (``{"scene": ..., "velocity_um_s": ...,
-        "repeats": ...}``); None: the default menu (:func:`janssen.inference.design.menu.default_menu`).
+        "repeats": ...}``); None: the default menu
+        (:func:`janssen.inference.design.menu.default_menu`).
     budget_h : float, optional
         Lab hours of a greedy batch; None: the one best candidate per hour.
     draws, chains, seed : int

@@ -1,5 +1,6 @@
 """The public Python API (``janssen.load``, ``fit``, ``gap``, ``design``, ``events``,
-``simulate``, ``check``): the command line's numbers from plain arguments, and a light ``import janssen``.
+``simulate``, ``check``): the command line's numbers from plain arguments, and a light
+``import janssen``.
 
 Each function is held to the subcommand it wraps, run in a subprocess with the
 same options: the same JSON numbers, the same rows. The fits are small (one

@@ -56,9 +56,10 @@ from janssen.models.stick import (
 )
 from scipy.special import log_ndtr
 
-from .menu import DEFAULT_STICK_HEIGHT_MM, SCENES
+from .menu import DEFAULT_STICK_HEIGHT_MM
 
-__all__ = ["SCENES", "OBSERVED", "observation_scale", "needed_parameters", "gaussian_prediction", "simulate_rows",
+__all__ = ["OBSERVED", "observation_scale", "needed_parameters", "gaussian_prediction",
+           "simulate_rows",
            "log_likelihood", "stick_inputs", "DEFAULT_STICK_HEIGHT_MM"]
 
 #: The observed column of each scene, in the units of its files (DESIGN.md §3, §7).

@@ -18,7 +18,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["SCENES", "DEFAULT_STICK_HEIGHT_MM", "SCENE_COLUMNS", "REQUIRED_CELLS", "read_menu", "default_menu", "DEFAULT_VELOCITIES_UM_S",
+__all__ = ["SCENES", "DEFAULT_STICK_HEIGHT_MM", "SCENE_COLUMNS", "REQUIRED_CELLS", "read_menu",
+           "default_menu", "DEFAULT_VELOCITIES_UM_S",
            "DEFAULT_RH_PCT", "label"]
 
 #: Scenes a menu row may name (:mod:`.candidates` simulates each).

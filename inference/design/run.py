@@ -16,11 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from janssen.models.constants import PAPER
+from janssen.models.priors import DEFAULT_PRIORS
+from janssen.models.scenes import PRODUCTS, fixable_products, held_parameters
+from janssen.models.stick import solve_stick_time
 
 from ..errors import UsageError
 from . import estimators
-from janssen.models.stick import solve_stick_time
-
 from .candidates import (
     gaussian_prediction,
     log_likelihood,
@@ -33,7 +34,8 @@ from .cost import cost_hours, median_block
 from .draws import block_from_fit, complete_block
 from .menu import default_menu
 
-__all__ = ["DesignResult", "design_from_blocks", "run_design", "posterior_after", "GAP_TARGET", "OUTER_DRAWS",
+__all__ = ["DesignResult", "design_from_blocks", "run_design", "posterior_after", "GAP_TARGET",
+           "OUTER_DRAWS", "TARGET_LAWS",
            "law_weights", "METHOD", "MIN_LAW_WEIGHT"]
 
 #: The target name of the law question (shared, K_moves, mu_differs).
@@ -316,6 +318,9 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
                      "it; draws.WALL_STRESS_REL_SD)")
     if budget_h is not None and not recommended:
         notes.append(f"no candidate fits within --budget-h {budget_h:g}")
+    if not any(r["eig"] > 2.0 * r["eig_se"] for r in rows):
+        notes.append("no candidate's EIG exceeds twice its Monte Carlo error: on this menu "
+                     "no measurement is expected to teach anything about the target")
     kind = "gap" if target == GAP_TARGET else "parameter"
     method = METHOD[kind].format(outer=min(outer, blocks[0].size),
                                  inner=blocks[0].size,
@@ -328,6 +333,24 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
                             ("shared", "K_moves", "mu_differs"), map(float, law_prior),
                             strict=True)),
                         menu=list(menu), blocks=blocks, constants=constants)
+
+
+#: Targets held only by one of the gap's column laws: the fit is under that law.
+TARGET_LAWS = {"kappa": "K_moves", "K_dyn": "K_moves", "b_col": "mu_differs"}
+
+
+def _check_target_before_fitting(datasets, target, column_law):
+    """Refuse (exit 2, before sampling) a parameter or product name this model does not
+    hold; other names (derived quantities of the posterior) are checked after the fit."""
+    try:
+        held = held_parameters(datasets, column_law=column_law)
+    except ValueError as err:
+        raise UsageError(f"--target {target}: {err}") from None
+    known = {*DEFAULT_PRIORS, *PRODUCTS.values()}
+    if target in known and target not in held and target not in fixable_products(datasets,
+                                                                                   held):
+        raise UsageError(f"--target {target}: not a parameter of this model (it holds "
+                         f"{', '.join(held)}), nor 'gap'")
 
 
 def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2, seed=0,
@@ -359,13 +382,19 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
                                      "k_anchor_decades") or 0.0) for law in laws]
         pi = law_weights(gap.loo)
         law_prior = [pi[law] for law in laws]
-        extra = {"verdict": gap.verdict, "verdict_short": short_verdict(gap.findings), "loo": {law: {k: gap.loo[law][k] for k in
-                                                       ("elpd_loo", "se", "weight")}
-                                                 for law in laws}}
+        extra = {"verdict": gap.verdict, "verdict_short": short_verdict(gap.findings),
+                 "loo": {law: {k: gap.loo[law][k] for k in ("elpd_loo", "se", "weight")}
+                         for law in laws}}
     else:
+        # κ, K_dyn and b_col exist under one of the gap's column laws: fit under it
+        law = TARGET_LAWS.get(target, "own")
+        _check_target_before_fitting(datasets, target, law)
         result = fit(datasets, draws=draws, chains=chains, seed=seed, priors=priors,
-                     fixed=fixed, constants=constants, predictive=False)
-        blocks = [block_from_fit(result.spec, result.tree, datasets)]
+                     fixed=fixed, constants=constants, predictive=False, column_law=law)
+        anchor = result.spec.shared.get("k_anchor_decades")
+        blocks = [block_from_fit(result.spec, result.tree, datasets, law=law,
+                                 anchor_decades=0.0 if anchor is None
+                                 else float(anchor.get_value()))]
         law_prior = None
         extra = {"summary": result.summary, "diagnostics": result.diagnostics}
     fit_s = time.perf_counter() - start

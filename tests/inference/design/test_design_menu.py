@@ -118,3 +118,13 @@ def test_a_bad_menu_exits_2_before_fitting(tmp_path):
                    "--menu", menu)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "menu.csv" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("target, says", [("beta_s", "not a parameter of this model"),
+                                          ("kappa", "needs column and slider data")])
+def test_a_target_the_model_cannot_hold_is_refused_before_fitting(target, says):
+    from janssen.inference.design import run_design
+    from janssen.inference.fitting import load_inputs
+
+    with pytest.raises(InputError, match=says):
+        run_design(load_inputs([REPO / "data" / "column_velocity_rh.csv"]), target=target)

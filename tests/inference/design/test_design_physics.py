@@ -19,8 +19,8 @@ import pandas as pd
 import pytest
 from helpers.paths import REPO
 from janssen.inference.design import design_from_blocks, run_design
-from janssen.inference.design.draws import block_from_fit
 from janssen.inference.design.candidates import gaussian_prediction
+from janssen.inference.design.draws import block_from_fit
 from janssen.inference.fitting import fit, load_inputs
 from janssen.models.constants import PAPER
 
