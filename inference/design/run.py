@@ -35,7 +35,7 @@ from .draws import block_from_fit, complete_block
 from .menu import default_menu
 
 __all__ = ["DesignResult", "design_from_blocks", "run_design", "posterior_after", "GAP_TARGET",
-           "OUTER_DRAWS", "TARGET_LAWS",
+           "OUTER_DRAWS", "TARGET_LAWS", "MIN_GAIN_SE", "MIN_GAIN_NATS",
            "law_weights", "METHOD", "MIN_LAW_WEIGHT"]
 
 #: The target name of the law question (shared, K_moves, mu_differs).
@@ -220,8 +220,15 @@ def _summarise(cand, score, cost, target):
     return row
 
 
+#: The greedy batch stops when the best pick adds no more than this many standard errors
+#: of the batch's EIG, or :data:`MIN_GAIN_NATS`: past that, lab hours buy noise.
+MIN_GAIN_SE = 2.0
+MIN_GAIN_NATS = 1e-3
+
+
 def _greedy(scorer, matrices, rows, menu, budget_h):
-    """Greedy batch within ``budget_h``: best marginal gain per hour, given the picks."""
+    """Greedy batch within ``budget_h``: best marginal gain per hour, given the picks;
+    it stops early when no candidate adds more than its Monte Carlo error."""
     picks, state, total, spent = [], None, 0.0, 0.0
     while True:
         best = None
@@ -236,8 +243,8 @@ def _greedy(scorer, matrices, rows, menu, budget_h):
             value = gain / cost if cost > 0 else math.inf
             if best is None or value > best[0]:
                 best = (value, i, gain, score["eig_se"])
-        if best is None or best[2] <= 0:
-            return picks
+        if best is None or best[2] <= max(MIN_GAIN_SE * best[3], MIN_GAIN_NATS):
+            return picks  # nothing left that adds more than its Monte Carlo error
         _, i, gain, se = best
         state = matrices[i] if state is None else state + matrices[i]
         total += gain

@@ -145,3 +145,12 @@ def test_an_empty_menu_is_refused():
 
     with pytest.raises(UsageError, match="no candidates"):
         design_from_blocks([gaussian_block()], [], target="b_slider")
+
+
+def test_the_batch_stops_when_nothing_adds_more_than_its_error():
+    block = gaussian_block()
+    block.values.update(mu_s_static=0.17, sigma_tilt=0.3)
+    menu = [dict(CANDIDATES[0], cost_h=1.0), {"scene": "tripod", "repeats": 5, "cost_h": 0.1},
+            {"scene": "tripod", "repeats": 3, "cost_h": 0.1}]
+    result = design_from_blocks([block], menu, target="b_slider", budget_h=100.0, seed=10)
+    assert [r["index"] for r in result.recommended] == [0], result.recommended
