@@ -52,7 +52,8 @@ class Block:
     from_prior : list of str
         Names drawn from their priors (not held by the fit).
     data_conditions : dict
-        ``{scene: {column: [min, max]}}`` of the fitted rows (for the default menu).
+        ``{scene: {column: [min, max]}}`` of the fitted rows, and ``rh_pct_median``
+        (for the default menu).
     """
 
     values: dict
@@ -151,6 +152,8 @@ def _conditions(frames) -> dict:
         out[kind] = {c: [float(frame[c].min()), float(frame[c].max())]
                      for c in ("velocity_um_s", "rh_pct", "height_mm") if c in frame
                      and frame[c].notna().any()}
+        if "rh_pct" in out[kind]:
+            out[kind]["rh_pct_median"] = float(frame["rh_pct"].median())
     return out
 
 

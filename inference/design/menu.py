@@ -154,8 +154,9 @@ def default_menu(block, kinds) -> list:
     """
     kinds = set(kinds)
     height = _column_height(block)
-    rh = {scene: block.reference.get(scene, {}).get("rh_pct", 40.0)
-          for scene in ("column", "slider", "stickslip")}
+    rh = {scene: block.data_conditions.get(scene, {}).get(
+        "rh_pct_median", block.reference.get(scene, {}).get("rh_pct", 40.0))
+        for scene in ("column", "slider", "stickslip")}
     menu = []
     if "stickslip" in kinds:
         menu += [{"scene": "stickslip", "velocity_um_s": v, "rh_pct": rh["stickslip"],
