@@ -30,6 +30,13 @@ the Gaussian fallback 0.366 against 0.366, a two-candidate batch 1.039 ± 0.01 a
 1.025; over 20 replicates simulated from known truths the realised reduction of a refit
 is the predicted one within its se (``inference/validation/design_study.py``).
 
+Where the weights are borderline the two estimators differ: after ``data/stickslip.csv``
+(target βs, µd from its prior) wall-stress candidates at 1, 5 and 20 µm/s give 0.048,
+0.041, 0.034 nats by the Gaussian update at 2 × 500 draws (median ESS 72–79), and 0.072,
+0.053, 0.047 by importance sampling at 2 × 3000 draws (ESS 440–470): the Gaussian
+update is low by about a third there but keeps the order; importance sampling at ESS
+≈ 75 had given 0.092 for the first (biased up), which is why :data:`ESS_MIN` is 50.
+
 Gap target (:func:`gap_eig`): the mutual information between the law indicator l and
 y, nested Monte Carlo: ``p(y | l) ≈ mean over law l's draws of p(y | θ)`` (the same
 reweighting, summed within each law), ``MI = H(π) − E_n[H(P(l | y_n))]``, the outer
@@ -45,7 +52,7 @@ __all__ = ["ESS_MIN", "DEGENERATE_FRACTION", "BOOTSTRAP", "normalised_weights",
            "parameter_eig", "linear_gaussian_eig", "gap_eig", "law_entropy"]
 
 #: Effective sample size of the reweighted draws below which an outer draw is degenerate.
-ESS_MIN = 30.0
+ESS_MIN = 50.0
 #: Share of degenerate outer draws above which the Gaussian update replaces importance
 #: sampling for a candidate.
 DEGENERATE_FRACTION = 0.1

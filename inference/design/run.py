@@ -325,6 +325,12 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
                      "it; draws.WALL_STRESS_REL_SD)")
     if budget_h is not None and not recommended:
         notes.append(f"no candidate fits within --budget-h {budget_h:g}")
+    fallback = sum(r["estimator"] != "importance" and r["estimator"] != "nested Monte Carlo"
+                   for r in rows)
+    if fallback:
+        notes.append(f"{fallback} candidate(s) with degenerate importance weights (ESS < "
+                     f"{estimators.ESS_MIN:g}): their EIG is the Gaussian update's, or flagged; "
+                     "more --draws lets importance sampling resolve them")
     if not any(r["eig"] > 2.0 * r["eig_se"] for r in rows):
         notes.append("no candidate's EIG exceeds twice its Monte Carlo error: on this menu "
                      "no measurement is expected to teach anything about the target")
