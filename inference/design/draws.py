@@ -15,9 +15,10 @@ velocity has no ``b``) refers to the data's conditions, not to ``V_ref`` / ``RH_
 (:func:`reference_conditions`): the prior slope then moves it away from where it was
 measured, not away from a reference the data never saw.
 
-The wall normal-stress sensor's noise ``sigma_wall_stress`` is held by no fitted file
-here: it is the documented :data:`WALL_STRESS_REL_SD` (a relative sd of 3 % on σ_rr,
-a strain-gauge membrane's calibration scatter; state another with ``fixed``).
+The wall normal-stress sensor's noise ``sigma_wall_stress`` comes from the fit's draws
+when a fitted wall-stress file holds it; otherwise it is the documented
+:data:`WALL_STRESS_REL_SD` (a relative sd of 3 % on σ_rr, a strain-gauge membrane's
+calibration scatter; state another with ``fixed``).
 """
 
 import zlib
@@ -94,7 +95,8 @@ def complete_block(block: Block, names, *, kinds=(), priors=None, seed=0) -> Blo
     """``block`` with every name of ``names`` it lacks drawn from its prior.
 
     ``kinds``: the fitted files' kinds (the K prior rule); ``priors``: the user's
-    overrides. ``sigma_wall_stress`` is :data:`WALL_STRESS_REL_SD` (module docstring).
+    overrides. ``sigma_wall_stress``, if the fit lacks it, is :data:`WALL_STRESS_REL_SD`
+    (module docstring).
     Each name draws from its own stream (``seed`` and the name), so that blocks of
     one size (the gap's laws) get the same draws of it: a parameter no law holds then
     tells the laws apart by nothing, not by the chance of independent draws.

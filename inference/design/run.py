@@ -320,7 +320,9 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
     if from_prior:
         notes.append("drawn from their priors (the fit does not hold them): "
                      + ", ".join(from_prior))
-    if any(c["scene"] == "wall_stress" for c in menu):
+    if any(c["scene"] == "wall_stress" for c in menu) \
+            and not any("sigma_wall_stress" in b.values and not isinstance(
+                b.values["sigma_wall_stress"], float) for b in blocks):
         notes.append("wall stress noise: sigma_wall_stress = 3 % relative (no file holds "
                      "it; draws.WALL_STRESS_REL_SD)")
     if budget_h is not None and not recommended:
