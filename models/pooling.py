@@ -217,6 +217,11 @@ def _check_poolable(name, held, fixed, rows, pooled_products):
                          f"terms and the slopes: {', '.join(POOLABLE)})")
     if name in fixed:
         raise ValueError(f"--pool {name} and --set {name}: a fixed parameter has no runs")
+    if "wall_stress" in rows and name in ("K", "mu_d_ref", "b", "b_col", "c_rh"):
+        # wall-stress rows share the column's K(V) and friction law (scene_wall_stress),
+        # and the run plan indexes the column's rows only
+        raise ValueError(f"--pool {name}: not with wall-stress files yet (their rows share "
+                         "the column's K and friction law); fit them unpooled")
     if name == "K":
         if "stickslip" in rows:
             raise ValueError("--pool K: not with stick-slip rows (K enters their strength "

@@ -138,6 +138,7 @@ SBC_SCENES = {
     "slider_stickslip": ("slider_stickslip",),
     # four slider runs of slider_dry's design, mu_ref_slider pooled (.pooled_sbc)
     "slider_pooled": (POOLED_SBC_SCENES["slider_pooled"][0],),
+    "wall_stress": ("wall_stress",),
 }
 #: Posterior draws the truth is ranked among (L): ranks take L + 1 = 100 values.
 RANK_DRAWS = 99
@@ -173,6 +174,7 @@ _KIND = {
     "static_janssen": ("static", "force_N", "log", "sigma_static"),
     "slider_stickslip": ("slider_stickslip", "force_max_N", "strength",
                          "sigma_slider_stickslip"),
+    "wall_stress": ("wall_stress", "wall_stress_Pa", "log", "sigma_wall_stress"),
 }
 
 
