@@ -231,7 +231,7 @@ def design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2,
     menu : path or list of dict, optional
         A menu CSV or its candidates (``{"scene": ..., "velocity_um_s": ...,
         "repeats": ...}``); None: the default menu
-        (:func:`janssen.inference.design.menu.default_menu`).
+        (``janssen.inference.design.menu.default_menu``).
     budget_h : float, optional
         Lab hours of a greedy batch; None: the one best candidate per hour.
     draws, chains, seed : int
@@ -245,7 +245,7 @@ def design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2,
     -------
     janssen.inference.design.DesignResult
         ``.candidates`` (menu order: ``eig``, ``eig_se``, ``cost_h``, ``rank``...),
-        ``.recommended``; :func:`janssen.inference.design.report.format_report` and
+        ``.recommended``; ``janssen.inference.design.report.format_report`` and
         ``design_json`` give the command's text and JSON.
     """
     # PyMC when the fit runs; the design package is NumPy until then
