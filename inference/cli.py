@@ -149,8 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE",
                    help="the fitted files (for --target gap: COLUMN.csv SLIDER.csv [STATIC...])")
     p.add_argument("--target", required=True, metavar="NAME",
-                   help="a parameter or product of the fit (beta_s, b_slider, p, K, ...) or "
-                        "'gap' (which law holds: shared, K_moves, mu_differs)")
+                   help="a parameter or product of the fit (beta_s, b_slider, p, K, ...), "
+                        "'gap' (which law holds: shared, K_moves, mu_differs) or "
+                        "'one_wall_law' (the gap's static-K check, K(V_slowest) - K_static)")
     p.add_argument("--menu", metavar="MENU.csv", default=None,
                    help="candidate measurements, one per row (default: the apparatus' ranges)")
     p.add_argument("--budget-h", type=float, default=None, metavar="H",

@@ -41,6 +41,9 @@ def design_json(result) -> dict:
     if "summary" in result.extra and result.target in result.extra["summary"]:
         out["today"] = {k: result.extra["summary"][result.target][k]
                         for k in ("mean", "sd", "ci_low", "ci_high")}
+    if "one_wall_law" in result.extra:
+        out["one_wall_law"] = result.extra["one_wall_law"]
+        out["today"] = result.extra["one_wall_law"]["difference"]
     return out
 
 
@@ -66,6 +69,14 @@ def format_design_report(result) -> str:
         if "verdict_short" in result.extra:
             lines.append(f"today's verdict: {result.extra['verdict_short']} (janssen gap "
                          "has the whole of it)")
+    elif "one_wall_law" in result.extra:
+        check = result.extra["one_wall_law"]
+        d = check["difference"]
+        lines.append(f"today: the one-wall-law check K(V_slowest) − K_static = {d['mean']:.4g} "
+                     f"± {d['sd']:.2g} (94% interval {d['ci_low']:.4g} to {d['ci_high']:.4g}): "
+                     + ("consistent" if check["static_K_consistent"] else "inconsistent")
+                     + " with one wall law (janssen gap's check; the EIG is about this "
+                       "difference)")
     elif "summary" in result.extra and result.target in result.extra["summary"]:
         s = result.extra["summary"][result.target]
         lines.append(f"today: {result.target} = {s['mean']:.4g} ± {s['sd']:.2g} "

@@ -35,6 +35,7 @@ from .draws import block_from_fit, complete_block
 from .menu import default_menu
 
 __all__ = ["DesignResult", "design_from_blocks", "run_design", "posterior_after", "GAP_TARGET",
+           "ONE_WALL_LAW_TARGET",
            "OUTER_DRAWS", "TARGET_LAWS", "MIN_GAIN_SE", "MIN_GAIN_NATS",
            "law_weights", "METHOD", "MIN_LAW_WEIGHT"]
 
@@ -351,7 +352,14 @@ def design_from_blocks(blocks, menu, *, target, law_prior=None, budget_h=None,
 
 
 #: Targets held only by one of the gap's column laws: the fit is under that law.
-TARGET_LAWS = {"kappa": "K_moves", "K_dyn": "K_moves", "b_col": "mu_differs"}
+TARGET_LAWS = {"kappa": "K_moves", "K_dyn": "K_moves", "b_col": "mu_differs",
+               "one_wall_law": "mu_differs"}
+
+#: The target of the gap's one-wall-law check (:func:`janssen.inference.gap.wall.one_wall_law`):
+#: the draws of K(V_slowest) − K_static, K(V) = p(V)/µ_slider(V) from the ``mu_differs``
+#: fit, the difference whose interval decides the check (DESIGN.md §4). Its EIG is the
+#: expected information about the check: how much a measurement narrows that difference.
+ONE_WALL_LAW_TARGET = "one_wall_law"
 
 
 def _check_target_before_fitting(datasets, target, column_law):
@@ -404,6 +412,9 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
         # κ, K_dyn and b_col exist under one of the gap's column laws: fit under it
         law = TARGET_LAWS.get(target, "own")
         _check_target_before_fitting(datasets, target, law)
+        if target == ONE_WALL_LAW_TARGET and not {"tripod", "static_janssen"} & set(kinds):
+            raise UsageError("--target one_wall_law: the data hold no static-K check (give "
+                             "tripod or static Janssen files beside the column and slider)")
         result = fit(datasets, draws=draws, chains=chains, seed=seed, priors=priors,
                      fixed=fixed, constants=constants, predictive=False, column_law=law)
         anchor = result.spec.shared.get("k_anchor_decades")
@@ -412,6 +423,9 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
                                  else float(anchor.get_value()))]
         law_prior = None
         extra = {"summary": result.summary, "diagnostics": result.diagnostics}
+        if target == ONE_WALL_LAW_TARGET:
+            blocks[0].values[target], extra["one_wall_law"] = _one_wall_law_draws(
+                result, kinds)
     fit_s = time.perf_counter() - start
     menu = menu if menu is not None else default_menu(blocks[0], kinds)
     out = design_from_blocks(blocks, menu, target=target, law_prior=law_prior,
@@ -420,6 +434,19 @@ def run_design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=
     out.extra.update(extra, inputs=[str(ds.path) for ds in datasets])
     out.timing = {"wall_s": time.perf_counter() - start, "fit_s": fit_s, **out.timing}
     return out
+
+
+def _one_wall_law_draws(result, kinds):
+    """Draws of the check's difference K(V_slowest) − K_static (in the posterior's draw
+    order, that of :func:`~.draws.block_from_fit`) and the check's summary."""
+    # the gap package imports PyMC and ArviZ at its top: only for this target
+    from ..gap.wall import one_wall_law
+
+    summary, draws = one_wall_law(result, ci_prob=0.94,
+                                  static_from_data="static_janssen" in kinds)
+    difference = np.asarray(draws["K"][:, 0] - draws["K_static"], float)
+    return difference, {k: summary[k] for k in ("K_slowest", "K_static", "difference", "z",
+                                                "static_K_consistent", "rh_pct")}
 
 
 def posterior_after(result: DesignResult, cand, observed) -> dict:
