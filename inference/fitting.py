@@ -363,7 +363,7 @@ def json_parameters(result: FitResult) -> dict:
     """The summary under the model's names and, for a level whose name claims a
     reference its data never saw, also under the plain name it is reported as
     (``mu_d`` beside ``mu_d_ref`` for a column at one velocity; the old key is kept
-    for one version, see README "What `janssen fit` reports")."""
+    for one version, see docs/formats.md)."""
     out = dict(result.summary)
     for name, what in result.conditions.get("parameter_conditions", {}).items():
         if what["reads_as"] != name and name in out:

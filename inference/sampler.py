@@ -6,7 +6,7 @@ the model, its transforms and its compiled log density and gradient are
 PyMC's; the trajectory is built here. PyMC's own ``pm.sample`` spends
 110–150 µs of Python per gradient evaluation around a 17–85 µs gradient
 (measured on this project's column and stick-slip files, ``python
-inference/sampler.py``-style timing in the Speed section of the README), so
+inference/sampler.py``-style timing in docs/speed.md), so
 that its sampler, not the model, was most of a fit and of an SBC run.
 
 The algorithm is Stan's (Betancourt, "A Conceptual Introduction to

@@ -9,7 +9,7 @@ loaded from PyTensor's on-disk Numba cache. NUTS amplifies the ulp along
 its trajectories, so a fit with a cold cache and the same fit with a warm one
 (another process, a pool worker) differed at 1e-11 to 2e-8 relative in their
 summaries (issue 15). With fastmath off both paths give the same bits; the
-experiments are in the README's "Reproducibility" paragraph.
+experiments are in docs/validation.md, "Reproducibility".
 
 Fastmath is also unsafe for this code on its own terms: ``reassoc`` and
 ``afn`` may rewrite the compensated forms of :mod:`.special` (``log_exprel``

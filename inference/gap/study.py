@@ -216,7 +216,7 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
 
 
 def table(runs) -> "pd.DataFrame":
-    """Counts per truth × verdict, with the static-K check's pass count (README, notebook 04)."""
+    """Counts per truth × verdict, with the static-K check's pass count (docs/gap.md, notebook 04)."""
     frame = pd.DataFrame(runs)
     cases = list(dict.fromkeys(frame["case"]))
     counts = (pd.crosstab(frame["case"], frame["label"])
@@ -232,7 +232,7 @@ def main(argv=None) -> int:
 
     Runs :func:`confusion_matrix` with ``N`` datasets per case and prints the
     table; ``--out`` writes one row per simulated dataset (the notebook's and
-    the README's table are made from it with :func:`table`).
+    docs/gap.md's table are made from it with :func:`table`).
     """
     parser = argparse.ArgumentParser(prog="python -m janssen.inference.gap.study")
     parser.add_argument("n_per_case", type=int)

@@ -8,7 +8,7 @@ the CPU time of the process (user + system, ``RUSAGE_CHILDREN``), the
 machine's load average, and the phases ``run_gap`` records in ``timing``,
 wall and CPU (compilation of the three laws, the three fits, their LOO and
 findings, the sensitivity settings); what is left of the wall time is the
-process start-up, imports and the report. The README's gap timing and
+process start-up, imports and the report. docs/speed.md's gap timing and
 ``janssen benchmark``'s gap section come from it
 (``python -m janssen.inference.gap.timing [REPEATS]``).
 
@@ -18,7 +18,7 @@ first compiled afresh, the others took the rewritten graphs from
 :mod:`janssen.inference.compile_cache`); CPU by phase of a run from the cache:
 compile 4.8 (11.1 afresh), three fits 8.1, their LOO 0.5, ten sensitivity
 settings (all reweighted) 1.7, start-up, imports and report ≈ 2.7. The 20 s
-target is met from the second run on a machine (README, "The gap").
+target is met from the second run on a machine (docs/speed.md).
 
 The figure depends on the machine's load (on a shared two-core machine the
 wall time is the CPU time times up to the load average divided by 2), so
@@ -39,7 +39,7 @@ from janssen.data import path
 __all__ = ["GAP_FILES", "PHASES", "CPU_PHASES", "time_gap", "main"]
 
 
-#: The bundled files of the README's ``janssen gap`` command.
+#: The bundled files of the ``janssen gap`` command in docs/gap.md.
 GAP_FILES = ("column_velocity_rh.csv", "slider_rh40.csv", "tripod.csv", "static_janssen.csv")
 
 #: Phases of ``run_gap``'s ``timing`` (seconds), in the order they run.

@@ -479,7 +479,7 @@ def _stop_pool(pool):
 
 #: Simulations per worker below which a process pool does not pay: a spawned worker
 #: costs ~3 s to start (imports, the compile from the graph cache), about ten column
-#: simulations (measured, README "Speed").
+#: simulations (measured, docs/speed.md).
 SIMS_PER_WORKER = 10
 
 
