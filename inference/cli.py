@@ -158,6 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lab hours of a greedy batch (default: the one best per hour)")
     p.add_argument("--draws", type=int, default=500, help="posterior draws per chain")
     p.add_argument("--chains", type=int, default=2, help="number of chains")
+    p.add_argument("--prior", action="append", default=[], metavar="NAME=DIST(ARGS)",
+                   help="override a prior of today's fit, as for janssen fit")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="fix a parameter or constant, or give a record's set-up "
+                        "(stiffness_N_m, normal_load_N, velocity_um_s), as for janssen fit")
     p.add_argument("--outer", type=int, default=400,
                    help="simulated experiments per candidate (per law for gap)")
     p.add_argument("--seed", type=int, default=20261214, help="random seed")

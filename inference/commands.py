@@ -314,13 +314,19 @@ def command_design(args) -> int:
     """``janssen design FILE... --target NAME [--menu MENU.csv] [--budget-h H] [--json]
     [--out DIR]``."""
     # when the command runs: each loads only its own library (see the module docstring)
+    from janssen.models.constants import PAPER
+
     from .design.menu import read_menu
-    from .fitting import check_budget, load_inputs
+    from .fitting import check_budget, declared_setup, load_inputs, parse_priors, parse_settings
+    from .settings import RECORD_SETUP
 
     check_budget(draws=args.draws, tune=None, chains=args.chains, ci_prob=0.94)
     if args.outer < 2:
         raise InputError("--outer must be at least 2")
     _out_folder(args.out)
+    # as for fit: a record's set-up (a slider on a spring) and today's priors and fixed values
+    fixed, constants = parse_settings(args.set, PAPER, setup=RECORD_SETUP)
+    priors = parse_priors(args.prior)
     menu = read_menu(args.menu) if args.menu else None  # a bad menu: exit 2 before fitting
     # the design package (Numba's solvers) and the gap's (PyMC) once the menu is read
     from .design.report import design_json, format_design_report, write_design_outputs
@@ -329,10 +335,10 @@ def command_design(args) -> int:
 
     _cache_compiles()
     datasets = load_in_order(args.files) if args.target == GAP_TARGET \
-        else load_inputs(args.files)
+        else load_inputs(args.files, setup=declared_setup(args.set))
     result = run_design(datasets, target=args.target, menu=menu, budget_h=args.budget_h,
                         draws=args.draws, chains=args.chains, seed=args.seed,
-                        outer=args.outer)
+                        outer=args.outer, priors=priors, fixed=fixed, constants=constants)
     _note(datasets)
     _finish(args, write=lambda out: write_design_outputs(result, out),
             payload=lambda: design_json(result), text=lambda: format_design_report(result))

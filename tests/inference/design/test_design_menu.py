@@ -128,3 +128,29 @@ def test_a_target_the_model_cannot_hold_is_refused_before_fitting(target, says):
 
     with pytest.raises(InputError, match=says):
         run_design(load_inputs([REPO / "data" / "column_velocity_rh.csv"]), target=target)
+
+
+def test_design_reads_a_record_with_the_set_up_and_priors_fit_takes(tmp_path):
+    """``--set`` declares a stick-slip table without its spring's columns a slider on a
+    spring (as for ``janssen fit``), so its ``mu_s0_slider`` is a target; ``--prior``
+    reaches today's fit. Without the set-up the table is a column's and the target is
+    refused before fitting."""
+    import pandas as pd
+
+    frame = pd.read_csv(REPO / "data" / "slider_stickslip.csv")
+    table = tmp_path / "cycles.csv"
+    frame.drop(columns=["stiffness_N_m", "normal_load_N"]).to_csv(table, index=False)
+    menu = _menu(tmp_path, "scene,velocity_um_s,rh_pct,repeats\nslider,1,40,2\n")
+    refused = janssen("design", table, "--target", "mu_s0_slider", "--menu", menu)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert "not a parameter of this model" in refused.stderr
+    # a prior ten times narrower than the fit's posterior sd of ~0.004 (0.3 truth)
+    proc = janssen("design", table, "--target", "mu_s0_slider", "--menu", menu,
+                   "--set", "stiffness_N_m=168", "--set", "normal_load_N=0.3",
+                   "--prior", "mu_s0_slider=TruncatedNormal(0.31, 0.0004, lower=0)", "--draws", 200,
+                   "--outer", 50, "--json")
+    assert proc.returncode == 0, proc.stderr
+    payload = json.loads(proc.stdout)
+    assert payload["target"] == "mu_s0_slider"
+    today = payload["today"]
+    assert abs(today["mean"] - 0.31) < 0.002 and today["sd"] < 0.0006, today
