@@ -195,7 +195,7 @@ def _col(draws):
 #: The rows' kind of each observed variable (a pooled parameter's run index).
 _KIND = {"obs_column": "column", "obs_slider": "slider", "obs_stickslip": "stickslip",
          "obs_static_janssen": "static_janssen", "obs_tripod": "tripod",
-         "obs_wall_stress": "wall_stress"}
+         "obs_wall_stress": "wall_stress", "obs_slider_stickslip": "slider_stickslip"}
 
 
 def _at_rows(value, pool, name, frame):

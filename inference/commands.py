@@ -102,6 +102,7 @@ def command_fit(args) -> int:
     from .fitting import (
         beta_s_notes,
         check_conditions,
+        check_pop_sd_priors,
         declared_setup,
         fit,
         load_inputs,
@@ -120,6 +121,7 @@ def command_fit(args) -> int:
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
     pool = _pool_names(args, datasets, fixed)  # refusals before sampling: exit 2
+    check_pop_sd_priors(priors, pool)
 
     def fit_run(files, *, pool=pool, mode="partial"):
         return fit(files, engine=args.engine, draws=args.draws, tune=args.tune,
@@ -186,12 +188,20 @@ def _pool_names(args, datasets, fixed) -> tuple:
 def command_check(args) -> int:
     """``janssen check FILE... [--json]``: validate, name the scenes, list parameters."""
     # when the command runs: each loads only its own library (see the module docstring)
-    from .fitting import check_report, declared_setup, load_inputs
+    from .fitting import (
+        check_pop_sd_priors,
+        check_report,
+        declared_setup,
+        load_inputs,
+        parse_priors,
+    )
     from .pooling.report import format_pool_check, pool_check
 
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     report = check_report(datasets, settings=args.set, prior_texts=args.prior)
-    pooled = pool_check(datasets, _pool_names(args, datasets, ()), ())
+    names, priors = _pool_names(args, datasets, ()), parse_priors(args.prior)
+    check_pop_sd_priors(priors, names)
+    pooled = pool_check(datasets, names, (), priors=priors)
     report.update({"pool": pooled} if pooled else {})
     _note(datasets)
     if args.json:

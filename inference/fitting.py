@@ -23,6 +23,7 @@ import numpy as np
 from janssen.data import path as data_path
 from janssen.models.constants import PAPER
 from janssen.models.model_builder import frames_by_kind
+from janssen.models.pooling import POOLABLE
 from janssen.models.priors import (
     DEFAULT_PRIORS,
     RATIONALE,
@@ -45,7 +46,7 @@ __all__ = ["FitResult", "fit", "parse_settings", "parse_priors", "result_json",
            "DEFAULT_DATASETS", "default_paths", "check_budget", "check_conditions",
            "load_inputs", "ignored_columns", "assumed_columns", "input_note",
            "declared_setup", "slider_dataset", "SLIDER_SETUP", "write_outputs",
-           "beta_s_notes", "check_report"]
+           "beta_s_notes", "check_report", "check_pop_sd_priors"]
 
 #: Bundled files fitted by ``janssen fit`` with no file (see data/README.md).
 DEFAULT_DATASETS = ("column_height_16um.csv",)
@@ -168,11 +169,26 @@ def parse_priors(texts) -> dict:
             name, prior = parse_prior(text)
         except ValueError as err:
             raise UsageError(str(err)) from None
-        if name not in DEFAULT_PRIORS:
+        spread = name.removesuffix("_pop_sd") if name.endswith("_pop_sd") else None
+        if spread is not None and spread in POOLABLE:
+            # a pooled parameter's run-to-run spread (--pool; models.pooling): with few
+            # runs the data barely fix it, and its prior is the user's to set
+            if not prior.positive:
+                raise UsageError(f"--prior {text!r}: {name} is a spread; use a prior with "
+                                 "positive support (HalfNormal, HalfCauchy, LogNormal, ...)")
+        elif name not in DEFAULT_PRIORS:
             raise UsageError(f"--prior {text!r}: unknown parameter {name!r}; known: "
-                             f"{', '.join(DEFAULT_PRIORS)}")
+                             f"{', '.join(DEFAULT_PRIORS)}, and NAME_pop_sd of a pooled NAME")
         priors[name] = prior
     return priors
+
+
+def check_pop_sd_priors(priors, pool) -> None:
+    """``--prior NAME_pop_sd`` only with ``--pool NAME`` (one line, exit 2)."""
+    for name in priors:
+        if name.endswith("_pop_sd") and name.removesuffix("_pop_sd") not in pool:
+            raise UsageError(f"--prior {name}: {name.removesuffix('_pop_sd')} is not pooled "
+                             f"(give --pool {name.removesuffix('_pop_sd')})")
 
 
 def _build(datasets, priors, fixed, constants, column_law="own", pool=(), pool_mode="partial"):
@@ -180,8 +196,9 @@ def _build(datasets, priors, fixed, constants, column_law="own", pool=(), pool_m
         held = held_parameters(datasets, column_law=column_law)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    check_pop_sd_priors(priors, pool)  # the API's check too (the CLI's runs first)
     for name in priors:
-        if name not in held:
+        if name not in held and not name.endswith("_pop_sd"):
             raise UsageError(f"--prior {name}: not a parameter of this model "
                              f"(it holds {', '.join(held)})")
     try:

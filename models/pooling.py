@@ -46,7 +46,7 @@ from .priors import pop_sd_prior, prior_for
 
 __all__ = ["POOLABLE", "PARAMETER_KINDS", "CENTRED_MIN_ROWS", "CENTRING_BY_DATA", "RunPlan",
            "run_labels", "plan_pooling", "centred_where_pinned", "declare_plain",
-           "declare_product", "k_run_factor", "run_values_at", "parse_pool"]
+           "declare_ar1_level", "declare_product", "k_run_factor", "run_values_at", "parse_pool"]
 
 #: The kinds of rows each poolable parameter enters (its runs are the runs with such rows).
 PARAMETER_KINDS = {
@@ -56,6 +56,7 @@ PARAMETER_KINDS = {
     "sigma_slider": ("slider",),
     "mu_s0": ("stickslip",), "beta_s": ("stickslip",), "c_rh_s": ("stickslip",),
     "sigma_stickslip": ("stickslip",), "sigma_f_min": ("stickslip",),
+    "mu_s0_slider": ("slider_stickslip",),
     "mu_s_static": ("static_janssen", "tripod"), "sigma_tilt": ("tripod",),
     "sigma_static": ("static_janssen",),
     "K": ("column", "static_janssen"),
@@ -271,7 +272,7 @@ def _deviations(builder, name, centre, s):
     return out
 
 
-def _centre_from_runs(builder, name, s, start, log_prior_of_centre):
+def _centre_from_runs(builder, name, s, start, log_prior_of_centre, ell=None):
     """``(c, ℓ)``: every run centred, the population's log centre ``c`` sampled relative
     to the runs, ``c = mean(ℓ) + (s/√R)·ξ``.
 
@@ -281,17 +282,19 @@ def _centre_from_runs(builder, name, s, start, log_prior_of_centre):
     sampled directly). In ``ξ`` the conditional is ``Normal(0, 1)`` whatever ``s``. The
     joint density is the same: ``π(c) · Π Normal(ℓ_r | c, s)`` times the Jacobian
     ``∂c/∂ξ = s/√R``. ``log_prior_of_centre(c)`` is the population centre's prior on
-    ``c`` (with its own Jacobian).
+    ``c`` (with its own Jacobian). ``ell``: the runs' ``log θ_r`` declared by the caller
+    (:func:`declare_ar1_level`), else flat variables ``NAME_run_log``.
     """
     # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
     import pytensor.tensor as pt
 
     n_runs = len(builder.pool.runs_of[name])
-    ell = pm.Flat(f"{name}_run_log", shape=n_runs)
+    if ell is None:
+        ell = pm.Flat(f"{name}_run_log", shape=n_runs)
+        builder.initvals[f"{name}_run_log"] = np.full(n_runs, np.log(start))
+        builder.init_scales[f"{name}_run_log"] = 0.05
     xi = pm.Flat(f"{name}_pop_offset")
-    builder.initvals[f"{name}_run_log"] = np.full(n_runs, np.log(start))
-    builder.init_scales[f"{name}_run_log"] = 0.05
     builder.initvals[f"{name}_pop_offset"], builder.init_scales[f"{name}_pop_offset"] = 0.0, 1.0
     c = ell.mean() + s / np.sqrt(n_runs) * xi
     pm.Potential(f"{name}_runs_given_population",
@@ -357,6 +360,48 @@ def declare_plain(builder, name):
     if name == "K":
         builder.k_deviation = pt.log(values) - pt.log(m)
         return m
+    return _at_rows(builder, name, values)
+
+
+def declare_ar1_level(builder, name, rho):
+    """A pooled positive level of AR(1) records (``mu_s0_slider`` beside
+    ``rho_slider_stickslip``): the run values at the rows it enters.
+
+    Each run's ``log θ_r = c₀ + w_r / (1 − ρ)`` with ``w_r`` free (``NAME_run_ar1_level``),
+    as :func:`.model_builder.ar1_level` samples one record's level and for its reason: the
+    innovations pin ``(1 − ρ)·log θ_r``, so ``log θ_r`` itself spreads like ``1/(1 − ρ)``
+    along a curved ridge in ``ρ``. The Jacobian ``∂ log θ_r / ∂ w_r = 1/(1 − ρ)`` enters
+    per run. The population is then that of a centred run set (:func:`_centre_from_runs`:
+    ``c`` relative to the runs, the records each holding tens of cycles); under
+    ``mode="none"`` each run has ``NAME``'s own prior.
+    """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    prior = prior_for(name, builder.priors)
+    n_runs = len(builder.pool.runs_of[name])
+    start = max(builder.initial.get(name, prior.center()), 1e-3 * prior.scale())
+    free = f"{name}_run_ar1_level"
+    w = pm.Flat(free, shape=n_runs)
+    builder.initvals[free] = np.zeros(n_runs)
+    builder.init_scales[free] = 0.01  # (1 − ρ) times a level's relative spread: ~1 %
+    ell = np.log(start) + w / (1.0 - rho)
+    pm.Potential(f"{name}_run_ar1_jacobian", -n_runs * pt.log(1.0 - rho))
+    builder.used_priors[name] = prior
+    if builder.pool.mode == "none":
+        # each run on NAME's prior, on log θ_r (Jacobian dθ/dℓ = θ)
+        pm.Potential(f"prior_{name}",
+                     (pm.logp(prior.pymc_dist(), pt.exp(ell)) + ell).sum())
+    else:
+        s = _population_sd(builder, name)
+        c, _ = _centre_from_runs(builder, name, s, start,
+                                 lambda c: pm.logp(prior.pymc_dist(), pt.exp(c)) + c, ell=ell)
+        builder.used_priors[f"{name}_pop_mean"] = prior
+        builder.reported.insert(len(builder.reported) - 1, f"{name}_pop_mean")
+        pm.Deterministic(f"{name}_pop_mean", pt.exp(c))
+    values = pm.Deterministic(name, pt.exp(ell))
+    builder.run_values[name] = values
     return _at_rows(builder, name, values)
 
 

@@ -251,6 +251,7 @@ POP_SD_PRIORS = {
     "mu_ref_slider": Prior("HalfNormal", {"sigma": 0.1}),
     "mu_s0": Prior("HalfNormal", {"sigma": 0.1}),
     "mu_s_static": Prior("HalfNormal", {"sigma": 0.1}),
+    "mu_s0_slider": Prior("HalfNormal", {"sigma": 0.1}),
     "K": Prior("HalfNormal", {"sigma": 0.05}),
     "b": Prior("HalfNormal", {"sigma": 0.01}),
     "b_slider": Prior("HalfNormal", {"sigma": 0.01}),

@@ -88,6 +88,7 @@ from .friction import (
 )
 from .janssen import invert_janssen
 from .model_builder import ar1_level, least_squares, mirrored, varies
+from .pooling import declare_ar1_level
 from .priors import prior_for
 from .stick import (
     JACOBIAN_FLOOR,
@@ -481,8 +482,17 @@ def slider_stickslip(builder, datasets, held, observed):
     f = pd.concat([ds.frame.assign(record=i) for i, ds in enumerate(files)],
                   ignore_index=True)
     rho = builder.plain("rho_slider_stickslip") if "rho_slider_stickslip" in held else None
-    mu0 = (ar1_level(builder, "mu_s0_slider", rho) if rho is not None
-           else builder.plain("mu_s0_slider"))
+    if builder.pooled("mu_s0_slider"):
+        # one level per run (--pool): a vector over the rows of f, files in order
+        mu0 = (declare_ar1_level(builder, "mu_s0_slider", rho) if rho is not None
+               else builder.plain("mu_s0_slider"))
+    else:
+        mu0 = (ar1_level(builder, "mu_s0_slider", rho) if rho is not None
+               else builder.plain("mu_s0_slider"))
+
+    def mu0_at(rows):
+        """µs0 at ``rows`` (a boolean mask of f): the shared scalar, or the runs'."""
+        return mu0[rows] if getattr(mu0, "ndim", 0) else mu0 * pt.ones(int(rows.sum()))
     beta = mirrored(builder, "beta_s_slider") if "beta_s_slider" in held else 0.0
     sigma = builder.plain("sigma_slider_stickslip") if "sigma_slider_stickslip" in held else None
     stick = stick_slip_mask(f)
@@ -498,7 +508,7 @@ def slider_stickslip(builder, datasets, held, observed):
         ones = pt.ones(int(rows.sum()))
         t, _ = slider_continued_stick_time_tensor(
             velocity_um_s=v[rows], force_min_N=start, stiffness_N_m=k[rows],
-            normal_load_N=fn[rows], mu_s0=mu0 * ones, beta_s=beta * ones)
+            normal_load_N=fn[rows], mu_s0=mu0_at(rows), beta_s=beta * ones)
         return start + k[rows] * v[rows] * 1e-6 * t
 
     if stick.any():
@@ -514,11 +524,13 @@ def slider_stickslip(builder, datasets, held, observed):
         # (inference/reuse.py) swaps them in with the observations.
         t_obs = _data_or_constant("slider_stick_time_s", slider_stick_times(f[stick]))
         ratio = _data_or_constant("slider_force_ratio", obs / rise)
-        m = slider_log_strength(t_obs, normal_load_N=fn[stick], mu_s0=mu0, beta_s=beta)
+        m = slider_log_strength(t_obs, normal_load_N=fn[stick], mu_s0=mu0_at(stick),
+                                beta_s=beta)
         y = np.log(obs)
         if "beta_s_slider" in held:
             pm.Potential("slider_stickslip_jacobian",
-                         slider_log_jacobian(t_obs, ratio, mu_s0=mu0, beta_s=beta).sum())
+                         slider_log_jacobian(t_obs, ratio, mu_s0=mu0_at(stick),
+                                             beta_s=beta).sum())
         if rho is not None:
             prev = previous_cycle(f[stick].reset_index(drop=True))
             has = prev >= 0
@@ -553,7 +565,7 @@ def slider_stickslip(builder, datasets, held, observed):
             rel = rel / pt.sqrt(1.0 - rho**2)
         t_peak, gap = slider_peak_gap(velocity_um_s=v[~stick], force_min_N=fmin[~stick],
                                       stiffness_N_m=k[~stick], normal_load_N=fn[~stick],
-                                      mu_s0=mu0, beta_s=beta)
+                                      mu_s0=mu0_at(~stick), beta_s=beta)
         scale = rel * (fmin[~stick] + k[~stick] * v[~stick] * 1e-6 * t_peak + gap)
         pm.Potential("steady_rows_slider", pm.logcdf(pm.Normal.dist(0.0, 1.0),
                                                      -gap / scale).sum())

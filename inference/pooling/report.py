@@ -103,9 +103,10 @@ def pool_plan(datasets, names, fixed=(), constants=PAPER):
     return plan and centred_where_pinned(plan, frames_by_kind(datasets), constants)
 
 
-def pool_check(datasets, names, fixed=(), constants=PAPER) -> list:
+def pool_check(datasets, names, fixed=(), constants=PAPER, priors=None) -> list:
     """What ``janssen check --pool`` lists: per name, its runs, their rows, centred or
-    not, and the population-sd prior with why."""
+    not, and the population-sd prior with why (``priors``: ``--prior NAME_pop_sd``
+    overrides)."""
     plan = pool_plan(datasets, names, fixed, constants)
     if plan is None:
         return []
@@ -116,6 +117,8 @@ def pool_check(datasets, names, fixed=(), constants=PAPER) -> list:
         for k in kinds:
             counts += np.bincount(plan.rows[k], minlength=len(plan.labels))
         prior, why = pop_sd_prior(name)
+        if f"{name}_pop_sd" in (priors or {}):
+            prior, why = priors[f"{name}_pop_sd"], "set by --prior"
         out.append({"name": name, "n_runs": len(plan.runs_of[name]),
                     "runs": [{"run": plan.labels[r], "rows": int(counts[r]),
                               "centred": bool(c)}

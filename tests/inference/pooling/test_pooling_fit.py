@@ -185,3 +185,53 @@ def test_stickslip_runs_pool_mu_s0(tmp_path):
     assert not misses, "; ".join(misses)
     assert np.asarray(post["beta_s"]).ndim == 2, "beta_s is shared"
     assert result.diagnostics["divergences"] == 0, result.diagnostics
+
+
+@pytest.mark.slow
+def test_spring_slider_runs_pool_mu_s0_slider(tmp_path):
+    """Three runs of the bundled slider-on-a-spring design (24 cycles each, k = 168 N/m,
+    F_N = 0.3 N; βs 0.03 shared; µs0 = 0.400, 0.386, 0.386, 1 % scatter): each run's µs0
+    within 3 posterior sds of its truth, the population median within its interval, βs
+    shared (about 25 s: the slider's stick-time Ops compile; in CI's slow list)."""
+    from janssen.data import DATA_DIR
+    from janssen.inference.simulation import read_design
+
+    design = read_design(DATA_DIR / "designs" / "slider_stickslip.csv")
+    levels = [0.400, 0.386, 0.386]
+    paths = [write(tmp_path, f"spring{i}.csv",
+                   simulate("slider_stickslip", design,
+                            params={"mu_s0_slider": m, "beta_s_slider": 0.03},
+                            noise_rel=0.01, seed=20 + i)) for i, m in enumerate(levels)]
+    result = fit(load_datasets(paths), pool=["mu_s0_slider"], **DRAWS)
+    post = result.tree["posterior"]
+    runs = np.asarray(post["mu_s0_slider"], float).reshape(-1, 3)
+    misses = [f"run {i}: µs0 {m:.4f} against {r.mean():.4f} ± {r.std():.2g}"
+              for i, (m, r) in enumerate(zip(levels, runs.T, strict=True))
+              if abs(r.mean() - m) > MAX_MISS_SD * r.std()]
+    assert not misses, "; ".join(misses)
+    s = result.summary["mu_s0_slider_pop_mean"]
+    assert s["ci_low"] <= np.exp(np.mean(np.log(levels))) <= s["ci_high"], s
+    assert np.asarray(post["beta_s_slider"]).ndim == 2, "beta_s_slider is shared"
+    assert set(result.runs) == {str(p) for p in paths}, result.runs
+
+
+def test_the_population_spread_prior_is_the_users_to_set(tmp_path, capsys):
+    """``--prior NAME_pop_sd=...`` reaches the model (and ``check`` says so); refused in
+    one line without ``--pool NAME`` or with a prior of negative support."""
+    paths = _runs(tmp_path, [0.14, 0.15], velocities=np.array([1.0, 10.0]), repeat=2)
+    narrow = "mu_ref_slider_pop_sd=HalfNormal(0.02)"
+    assert cli.main(["check", *paths, "--pool", "mu_ref_slider", "--prior", narrow]) == 0
+    assert "mu_ref_slider_pop_sd ~ HalfNormal(sigma=0.02): set by --prior" in \
+        capsys.readouterr().out
+    for args, says in ((["--prior", narrow], "is not pooled (give --pool mu_ref_slider)"),
+                       (["--pool", "mu_ref_slider", "--prior",
+                         "mu_ref_slider_pop_sd=Normal(0, 1)"], "positive support")):
+        assert cli.main(["fit", *paths, *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and says in err, err
+    from janssen.inference.fitting import parse_priors
+    from janssen.models.scenes import build_model
+
+    spec = build_model(load_datasets(paths), priors=parse_priors([narrow]),
+                       pool=["mu_ref_slider"])
+    assert str(spec.priors["mu_ref_slider_pop_sd"]) == "HalfNormal(sigma=0.02)", spec.priors
