@@ -179,7 +179,7 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
 
 
 def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAULT_SEED,
-        priors=None, fixed=None, constants=None, ci_prob=0.94):
+        priors=None, fixed=None, constants=None, ci_prob=0.94, pool=()):
     """Does the column's weaker velocity strengthening come from K or from µ?
 
     ``janssen gap COLUMN.csv SLIDER.csv [TRIPOD.csv STATIC_JANSSEN.csv]`` as a
@@ -195,6 +195,10 @@ def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAUL
         optionally tripod and static Janssen files (the information on K).
     engine, draws, tune, chains, seed, priors, fixed, constants, ci_prob
         As for :func:`fit`, used for every law's fit.
+    pool : iterable of str
+        Levels (``mu_d_ref``, ``mu_ref_slider``, ``mu_s_static``) or noise terms with
+        one value per file (or ``run`` value) in every law, drawn from a population
+        (``--pool``); the slopes the gap compares stay shared.
 
     Returns
     -------
@@ -213,7 +217,7 @@ def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAUL
     fitting.check_budget(draws=draws, tune=tune, chains=chains, ci_prob=ci_prob)
     return run_gap(items, engine=engine, draws=draws, tune=tune, chains=chains, seed=seed,
                    priors=fitting.parse_priors(_prior_texts(priors)), fixed=dict(fixed or {}),
-                   constants=_constants(constants), ci_prob=ci_prob)
+                   constants=_constants(constants), ci_prob=ci_prob, pool=tuple(pool or ()))
 
 
 def design(datasets, *, target, menu=None, budget_h=None, draws=500, chains=2,

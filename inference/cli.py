@@ -104,8 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("gap", help="K or µ: why the column strengthens less than the slider")
     p.add_argument("files", nargs="+", metavar="FILE",
-                   help="COLUMN.csv SLIDER.csv [STATIC.csv] [WALL_STRESS.csv]")
+                   help="COLUMN.csv [COLUMN2.csv...] SLIDER.csv [SLIDER2.csv...] [STATIC.csv] "
+                        "[WALL_STRESS.csv]")
     _add_fit_options(p)
+    p.add_argument("--pool", action="append", default=[], metavar="NAME[,NAME...]",
+                   help="one value of NAME per file (or per value of a run column) in every "
+                        "law, drawn from a fitted population; poolable here: the levels "
+                        "mu_d_ref, mu_ref_slider, mu_s_static and the noise terms sigma_* "
+                        "(the slopes the gap compares stay shared)")
 
     p = sub.add_parser("simulate", help="simulate a dataset from a design and parameters")
     p.add_argument("scene", help="column, slider, stickslip, slider_stickslip, static (tripod "

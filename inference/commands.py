@@ -224,17 +224,21 @@ def command_check(args) -> int:
 # ----------------------------------------------------------------------------- gap
 
 def command_gap(args) -> int:
-    """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv ...] [--out DIR] [--json]``."""
+    """``janssen gap COLUMN.csv SLIDER.csv [STATIC.csv ...] [--pool NAME] [--out DIR]
+    [--json]``."""
     # when the command runs: each loads only its own library (see the module docstring)
     from .gap import format_report, gap_json, load_in_order, run_gap, write_gap_outputs
 
     _cache_compiles()
 
+    # NumPy only: the --pool names (run_gap refuses what no law pools before compiling)
+    from janssen.models.pooling import parse_pool
+
     fixed, constants, priors = _fit_options(args)
     datasets = load_in_order(args.files)
     result = run_gap(datasets, engine=args.engine, draws=args.draws, tune=args.tune,
                      chains=args.chains, seed=args.seed, priors=priors, fixed=fixed,
-                     constants=constants, ci_prob=args.ci_prob)
+                     constants=constants, ci_prob=args.ci_prob, pool=parse_pool(args.pool))
     _note(datasets)
     _finish(args, write=lambda out: write_gap_outputs(result, out),
             payload=lambda: gap_json(result), text=lambda: format_report(result))

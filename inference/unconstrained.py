@@ -18,8 +18,8 @@ from pymc.pytensorf import join_nonshared_inputs, rewrite_pregrad
 
 from .compile_cache import compile_function
 
-__all__ = ["value_layout", "ravel_point", "unravel_point", "logp_dlogp", "logp_dlogp_graph",
-           "raveled_function",
+__all__ = ["value_layout", "ravel_point", "unravel_point", "ravel_draws", "raveled_labels",
+           "raveled_columns", "logp_dlogp", "logp_dlogp_graph", "raveled_function",
            "forward_transforms", "to_unconstrained"]
 
 _LAYOUTS = weakref.WeakKeyDictionary()
@@ -44,6 +44,30 @@ def unravel_point(x, layout):
     out, i = {}, 0
     for name, shape, size in layout:
         out[name] = np.reshape(x[i:i + size], shape)
+        i += size
+    return out
+
+
+def ravel_draws(draws, layout, batch_shape):
+    """``{value var: array (*batch_shape, *shape)}`` → ``(*batch_shape, d)``, the draws
+    raveled as :func:`ravel_point` ravels one point (a pooled parameter's vector over its
+    runs takes ``size`` columns)."""
+    return np.concatenate([np.asarray(draws[name], float).reshape(*batch_shape, size)
+                           for name, _, size in layout], axis=-1)
+
+
+def raveled_labels(layout):
+    """One label per entry of the raveled vector: ``name``, or ``name[i]`` in a vector."""
+    return [name if shape == () else f"{name}[{i}]"
+            for name, shape, size in layout for i in range(size)]
+
+
+def raveled_columns(model, q):
+    """``{value var: its columns of q}``, ``q`` a symbolic (n, d) matrix of raveled points:
+    the replacements that batch a model's graph over n points (``vectorize_graph``)."""
+    out, i = {}, 0
+    for var, (_, shape, size) in zip(model.value_vars, value_layout(model), strict=True):
+        out[var] = q[:, i] if shape == () else q[:, i:i + size].reshape((q.shape[0], *shape))
         i += size
     return out
 

@@ -360,14 +360,19 @@ def declare_plain(builder, name):
     return _at_rows(builder, name, values)
 
 
-def declare_product(builder, name, product):
+def declare_product(builder, name, product, *, offset=0.0):
     """A pooled friction parameter that enters a force as ``K × NAME``: the run products
-    ``z_r`` at the rows it enters (module docstring), ``NAME = z_r/K`` reported per run.
+    ``z_r`` at the rows it enters (module docstring), ``NAME = z_r/K − offset`` reported
+    per run.
 
     The population's product ``P = K·NAME_pop_mean`` is sampled with the joint prior of
     ``(K, NAME_pop_mean)`` written in ``(K, P)`` (Jacobian ``1/K``), as
     :meth:`.model_builder.Builder.times_k` samples an unpooled one; ``product`` is the
-    product's name (``p`` for ``mu_d_ref``).
+    product's name (``p`` for ``mu_d_ref``). ``offset`` moves the *reported* level only:
+    under K_moves the column's level is sampled (prior and population) at K(V)'s anchor,
+    ``µ_a = z/K_dyn``, and reported at V_ref, ``µ_ref = µ_a − b_slider·log10(V_a/V_ref)``
+    (:func:`.scenes._k_moves_product`); the population median is moved alike (a shift
+    keeps a median, not the log-scale spread, which stays the one of ``µ_a``).
     """
     # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
     import pymc as pm
@@ -392,7 +397,7 @@ def declare_product(builder, name, product):
         c, ell = _centre_from_runs(
             builder, name, s, start,
             lambda c: pm.logp(prior.pymc_dist(), pt.exp(c) / K) - pt.log(K) + c)
-        pm.Deterministic(f"{name}_pop_mean", pt.exp(c) / K)
+        pm.Deterministic(f"{name}_pop_mean", pt.exp(c) / K - offset)
         builder.reported.insert(len(builder.reported) - 1, f"{name}_pop_mean")
         z = pt.exp(ell)
     else:
@@ -401,7 +406,7 @@ def declare_product(builder, name, product):
         builder.init_scales[pop] = k_center * prior.scale()
         P = flat(pop)
         pm.Potential(f"prior_{name}_pop_mean", pm.logp(prior.pymc_dist(), P / K) - pt.log(K))
-        pm.Deterministic(f"{name}_pop_mean", P / K)
+        pm.Deterministic(f"{name}_pop_mean", P / K - offset)
         builder.reported.append(f"{name}_pop_mean")
         s = _population_sd(builder, name)
         if prior.positive:
@@ -409,7 +414,7 @@ def declare_product(builder, name, product):
             z = pt.exp(pt.log(P) + _deviations(builder, name, pt.log(P), s))
         else:
             z = P + K * _deviations(builder, name, P / K, s)
-    builder.run_values[name] = pm.Deterministic(name, z / K)
+    builder.run_values[name] = pm.Deterministic(name, z / K - offset)
     return _at_rows(builder, name, z)
 
 

@@ -70,7 +70,13 @@ from .constants import PAPER, Constants
 from .friction import humidity_offset, mu_dynamic_at, velocity_decades
 from .janssen import invert_janssen, log_janssen_force
 from .model_builder import PRODUCTS, Builder, frames_by_kind, least_squares, varies
-from .pooling import centred_where_pinned, k_run_factor, plan_pooling, run_values_at
+from .pooling import (
+    centred_where_pinned,
+    declare_product,
+    k_run_factor,
+    plan_pooling,
+    run_values_at,
+)
 from .priors import DEFAULT_PRIORS, RATIONALE, k_prior_defaults, prior_for
 from .scene_stickslip import (
     DEFAULT_HEIGHT_M,
@@ -399,23 +405,53 @@ def _k_moves_product(builder, anchor_rows, held, slider, decades, d_rh, c):
     p0, q0 = builder.initial.get("p", 0.1), builder.initial.get("q_b", 0.0)
     a0 = float(anchor.get_value())
     start_p = max(p0 + q0 * a0, 1e-6)
-    builder.initvals.update(p_anchor=start_p,
-                      slope_anchor=q0 / (start_p * math.log(10.0)))
-    builder.init_scales.update(p_anchor=prior_mu.scale(), slope_anchor=0.05)
-    p_a = pm.HalfFlat("p_anchor")
+    builder.initvals["slope_anchor"] = q0 / (start_p * math.log(10.0))
+    builder.init_scales["slope_anchor"] = 0.05
+    if builder.pooled("mu_d_ref"):
+        mu_ref, mu_a = _k_moves_pooled_level(builder, start_p, slope * anchor)
+    else:
+        builder.initvals["p_anchor"] = start_p
+        builder.init_scales["p_anchor"] = prior_mu.scale()
+        p_a = pm.HalfFlat("p_anchor")
+        mu_a = p_a / K
+        # Joint prior of (K_dyn, µ_a, κ) in (K_dyn, P_a, s): π_µ(P_a/K_dyn)·π_κ(κ)/K_dyn.
+        pm.Potential("prior_mu_d_ref", pm.logp(prior_mu.pymc_dist(), mu_a) - pt.log(K))
+        mu_ref = pm.Deterministic("mu_d_ref", mu_a - slope * anchor)
+        builder.reported += ["mu_d_ref", "p_anchor"]
     s = pm.Flat("slope_anchor")
-    mu_a = p_a / K
     kappa = s - slope / (mu_a * math.log(10.0))
-    # Joint prior of (K_dyn, µ_a, κ) in (K_dyn, P_a, s): π_µ(P_a/K_dyn)·π_κ(κ)/K_dyn.
-    pm.Potential("prior_mu_d_ref", pm.logp(prior_mu.pymc_dist(), mu_a) - pt.log(K))
     pm.Potential("prior_kappa", pm.logp(prior_kappa.pymc_dist(), kappa))
-    mu_ref = pm.Deterministic("mu_d_ref", mu_a - slope * anchor)
     pm.Deterministic("kappa", kappa)
-    builder.reported += ["mu_d_ref", "kappa", "p_anchor", "slope_anchor"]
+    builder.reported += ["kappa", "slope_anchor"]
     builder.K = k_static
     return K * 10.0 ** (kappa * d_a), column_product(
         K=K, mu_ref=mu_ref, decades=decades, d_rh=d_rh, b=slope, c_rh=c_rh, kappa=kappa,
         k_decades=d_a)
+
+
+def _k_moves_pooled_level(builder, start, offset):
+    """``(µ_ref at the column rows, µ_a of the population)`` of K_moves with a pooled
+    column level (``--pool mu_d_ref``).
+
+    Each run r has its level at the anchor, µ_a,r = z_r/K_dyn, drawn from the population
+    (:func:`.pooling.declare_product` with K_dyn as the K: the population's product
+    ``p_anchor_pop_mean`` = K_dyn·µ_a,pop, or every run centred, relative to the runs),
+    and is reported at V_ref, µ_ref,r = µ_a,r − b_slider·log10(V_a/V_ref) (``offset``).
+    ``slope_anchor`` is then the log-slope of the *population's* p(V) at the anchor,
+    s = κ + b_slider/(µ_a,pop ln 10): the map (K_dyn, P_pop, s) → (K_dyn, µ_a,pop, κ) is
+    the unpooled one (Jacobian 1/K_dyn, in the population prior), so κ's prior and the
+    straightened ridge are those of one level. Sampling the runs with the unpooled
+    scalar ``p_anchor`` instead, as this law did before, left the level unpooled.
+    """
+    # PyMC at model build only: janssen check imports this module, builds none (pymc +1 s)
+    import pymc as pm
+
+    if builder.pool.mode != "partial":
+        raise ValueError("K_moves: a pooled column level needs a population "
+                         "(no --compare under the gap laws)")
+    builder.initial.setdefault("p_anchor", start)
+    z = declare_product(builder, "mu_d_ref", "p_anchor", offset=offset)
+    return z / builder.K - offset, pm.modelcontext(None)["mu_d_ref_pop_mean"] + offset
 
 
 def _column_product(builder, f, held, slider, column_law, c, anchor_rows=None):

@@ -70,7 +70,13 @@ def _holds(posterior, fixed, name) -> bool:
 
 
 def parameter_draws(posterior, fixed, name, *, column=False):
-    """Draws of ``name`` (as a (draws, 1) column if asked), its fixed value, or 0."""
+    """Draws of ``name`` (as a (draws, 1) column if asked), its fixed value, or 0.
+
+    A pooled parameter (``--pool``: one value per run) gives its population's
+    ``NAME_pop_mean``, the population median of a positive level: the gap's curves,
+    delta_b's slopes and K(V) = p/µ_slider are the population's (:mod:`.pooling`)."""
+    if name in posterior and posterior[name].ndim > 2 and f"{name}_pop_mean" in posterior:
+        name = f"{name}_pop_mean"
     if name in posterior:
         da = posterior[name]
         return np.asarray(da, float).reshape(-1, 1) if column else da

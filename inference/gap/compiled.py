@@ -47,8 +47,16 @@ from pytensor.graph.replace import vectorize_graph
 from ..engines import EngineUnavailable, paused_gc, run_engine
 from ..errors import UsageError
 from ..fitting import FitResult
+from ..pooling.report import run_summaries
 from ..summary import diagnostics, summarize
-from ..unconstrained import forward_transforms, logp_dlogp, to_unconstrained
+from ..unconstrained import (
+    forward_transforms,
+    logp_dlogp,
+    ravel_draws,
+    raveled_columns,
+    to_unconstrained,
+    value_layout,
+)
 
 __all__ = ["SCALABLE", "CompiledLaw", "compile_law", "use_datasets",
            "batched_logp", "prior_scaling_terms", "sample_law", "unconstrained_draws"]
@@ -114,9 +122,8 @@ def _loglik_function(model, scales):
     (:func:`prior_scaling_terms`). One function for both: a second compile of
     the few Potential nodes cost ~0.3 s a law.
     """
-    value_vars = list(model.value_vars)
     q = pt.dmatrix("q")
-    replace = {v: q[:, i] for i, v in enumerate(value_vars)}
+    replace = raveled_columns(model, q)
     names = sorted(rv.name for rv in model.observed_RVs)
     terms = model.logp(vars=[model[n] for n in names], sum=False)
     terms = [vectorize_graph(t, replace).reshape((q.shape[0], -1)) for t in terms]
@@ -127,13 +134,15 @@ def _loglik_function(model, scales):
     return names, (lambda x: f(x)[:n]), (lambda x: f(x)[n:])
 
 
-def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
-    """Build the model of ``law`` once and compile what its fits need."""
+def compile_law(datasets, law, *, priors, fixed, constants, pool=()) -> CompiledLaw:
+    """Build the model of ``law`` once and compile what its fits need (``pool``: the
+    parameters with one value per run, :func:`janssen.models.scenes.build_model`)."""
     start = time.perf_counter()
     with paused_gc():
         try:
             spec = build_model(datasets, priors=dict(priors), fixed=dict(fixed),
-                               constants=constants, column_law=law, observed_as_data=True)
+                               constants=constants, column_law=law, observed_as_data=True,
+                               pool=tuple(pool))
         except ValueError as err:
             raise UsageError(str(err)) from None
         scales = _prior_scale_terms(spec)
@@ -148,7 +157,7 @@ def compile_law(datasets, law, *, priors, fixed, constants) -> CompiledLaw:
                        compile_s=time.perf_counter() - start,
                        anchor_built=None if anchor is None else float(anchor.get_value()),
                        settings={"priors": dict(priors), "fixed": dict(fixed),
-                                 "constants": constants})
+                                 "constants": constants, "pool": tuple(pool)})
 
 
 def _design(spec) -> dict:
@@ -169,6 +178,9 @@ def _design(spec) -> dict:
             "data": sorted(d.name for d in model.data_vars),
             "priors": {k: str(v) for k, v in spec.priors.items()},
             "fixed": dict(spec.fixed), "parameters": list(spec.parameters),
+            # a pooled parameter's runs and which of them are centred shape its variables
+            "pool": None if spec.pool is None else {
+                n: [bool(c) for c in spec.pool.centred[n]] for n in spec.pool.names},
             "rows": {k: (list(f.columns), f.to_numpy().tolist()) for k, f in rows.items()}}
 
 
@@ -188,7 +200,8 @@ def use_datasets(cl: CompiledLaw, datasets) -> CompiledLaw:
     """
     s = cl.settings
     spec = build_model(datasets, priors=dict(s["priors"]), fixed=dict(s["fixed"]),
-                       constants=s["constants"], column_law=cl.law, observed_as_data=True)
+                       constants=s["constants"], column_law=cl.law, observed_as_data=True,
+                       pool=s.get("pool", ()))
     if _design(spec) != _design(cl.spec):
         raise ValueError(f"{cl.law}: these files are not of the design the model was "
                          "compiled for (other rows, variables or priors)")
@@ -210,7 +223,7 @@ def batched_logp(cl: CompiledLaw):
     if cl.logp_batched is None:
         model = cl.spec.model
         q = pt.dmatrix("q")
-        replace = {v: q[:, i] for i, v in enumerate(model.value_vars)}
+        replace = raveled_columns(model, q)
         cl.logp_batched = pytensor.function(
             [q], vectorize_graph(model.logp(jacobian=True, sum=True), replace))
     return cl.logp_batched
@@ -239,11 +252,13 @@ def prior_scaling_terms(cl: CompiledLaw, posterior, factors) -> np.ndarray:
 
 
 def unconstrained_draws(cl: CompiledLaw, posterior) -> np.ndarray:
-    """The posterior's draws in the unconstrained space, shape (chain, draw, d)."""
+    """The posterior's draws in the unconstrained space, shape (chain, draw, d) (raveled as
+    :func:`janssen.inference.unconstrained.value_layout` lays them out)."""
     post = posterior.to_dataset() if hasattr(posterior, "to_dataset") else posterior
     post = post.transpose(*SAMPLE_DIMS, ...)
     draws = to_unconstrained(cl.forward, {rv: post[rv].values for rv in cl.forward})
-    return np.stack([np.asarray(draws[n], float) for n in cl.value_names], axis=-1)
+    return ravel_draws(draws, value_layout(cl.spec.model),
+                       (post.sizes["chain"], post.sizes["draw"]))
 
 
 def _log_likelihood_group(cl, tree):
@@ -313,9 +328,12 @@ def sample_law(cl: CompiledLaw, *, engine="nuts", draws=1000, tune=None, chains=
             raise UsageError(str(err)) from None
         tree["log_likelihood"] = xr.DataTree(_log_likelihood_group(cl, tree))
         summary = summarize(tree, spec.parameters, ci_prob=ci_prob)
-        diag = diagnostics(tree, summary)
+        runs = run_summaries(spec, tree, ci_prob)
+        # each run's pooled value counts in the diagnostics, as in janssen fit --pool
+        diag = diagnostics(tree, {**summary, **{f"{name}[{run}]": s for run, by_name in
+                                                runs.items() for name, s in by_name.items()}})
     settings = {"prior_scales": {n: float(s.get_value()) for n, s in cl.scales.items()},
                 "k_anchor_decades": None if cl.anchor is None else float(cl.anchor.get_value())}
     timing = {"wall_s": time.perf_counter() - start, **timing, "settings": settings}
     return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
-                     ci_prob=ci_prob, timing=timing, inputs=list(cl.inputs))
+                     ci_prob=ci_prob, timing=timing, inputs=list(cl.inputs), runs=runs)

@@ -59,6 +59,9 @@ class GapResult:
         the same design is fitted through them (``run_gap(..., compiled=)``).
     ignored_columns : dict
         ``{FILE: [column, ...]}`` of the input columns the models do not use.
+    pooling : dict
+        With ``--pool``: the pooled names, their runs and centring, each law's
+        population and run values (:func:`.pooling.pooling_summary`); else empty.
     """
 
     fits: dict
@@ -79,6 +82,7 @@ class GapResult:
     wall_draws: dict = field(default_factory=dict, repr=False)
     compiled: dict = field(default_factory=dict, repr=False)
     ignored_columns: dict = field(default_factory=dict)
+    pooling: dict = field(default_factory=dict)
 
 
 def classify(datasets) -> dict:

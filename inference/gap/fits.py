@@ -24,14 +24,18 @@ __all__ = ["check_names", "compile_laws", "fit_laws", "evaluate_laws", "gap_quan
 
 
 def _for_law(values, held, products=()):
-    return {k: v for k, v in values.items() if k in held or k in products}
+    return {k: v for k, v in values.items() if k in held or k in products
+            or k.removesuffix("_pop_sd").removesuffix("_pop_mean") in held}
 
 
-def check_names(datasets, priors, fixed):
+def check_names(datasets, priors, fixed, pool=()):
+    """``{law: held parameters}``; a one-line UsageError for a ``--prior`` or ``--set`` of a
+    name no law holds (``NAME_pop_mean`` / ``NAME_pop_sd`` of a ``pool`` name is held)."""
     held = {law: held_parameters(datasets, column_law=law) for law in GAP_LAWS}
     every = set().union(*held.values())
+    population = {f"{n}_{part}" for n in pool for part in ("pop_mean", "pop_sd")}
     for name in priors:
-        if name not in every:
+        if name not in every and name not in population:
             raise UsageError(f"--prior {name}: not a parameter of the gap models (they hold "
                              f"{', '.join(sorted(every))})")
     for name in fixed:
@@ -69,21 +73,23 @@ def gap_quantities(fits, ci_prob):
             _quantity(fits["K_moves"], "kappa", ci_prob))
 
 
-def compile_laws(datasets, laws, held, priors, fixed, constants, *, compiled=None):
+def compile_laws(datasets, laws, held, priors, fixed, constants, *, compiled=None, pool=()):
     """``{law: CompiledLaw}``: each law's model built and compiled once.
 
     ``compiled``, laws compiled for another dataset of the same design (the
     simulation study's), takes these datasets' observations instead
     (:func:`.compiled.use_datasets`: no compilation); their priors, fixed
-    values and constants must be these."""
+    values, constants and pooled names must be these. ``pool``: the parameters with
+    one value per run (:mod:`.pooling`), in each law that holds them."""
     kw = {law: {"priors": _for_law(priors, held[law]),
-                "fixed": _for_law(fixed, held[law], _product_names()), "constants": constants}
+                "fixed": _for_law(fixed, held[law], _product_names()), "constants": constants,
+                "pool": tuple(n for n in pool if n in held[law])}
           for law in laws}
     if compiled is not None:
         for law in laws:
-            if compiled[law].settings != kw[law]:
-                raise ValueError(f"{law}: compiled with other priors, fixed values or "
-                                 "constants")
+            if {"pool": (), **compiled[law].settings} != kw[law]:
+                raise ValueError(f"{law}: compiled with other priors, fixed values, "
+                                 "constants or pooled names")
         return {law: use_datasets(compiled[law], datasets) for law in laws}
     return {law: compile_law(datasets, law, **kw[law]) for law in laws}
 

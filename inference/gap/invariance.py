@@ -54,16 +54,38 @@ def anchor_log_weights(fit, anchor_decades) -> np.ndarray:
     ``anchor_decades`` is log10(V_a'/V_ref); the fit's own anchor is in
     ``fit.timing["settings"]["k_anchor_decades"]``. The map (K_dyn, µ_a, κ) →
     (K_dyn·10^(κΔ), µ_a + b·Δ, κ) has Jacobian 10^(κΔ).
+
+    A pooled column level (``--pool mu_d_ref``): the prior of µ_a is on the
+    population's median µ_a,pop and each run's µ_a,r is log-normal about it
+    (:mod:`janssen.models.scenes`, K_moves); the map moves every one by
+    b·Δ (Jacobian 1 each, the spread unchanged), so the weight adds, per run, the
+    ratio of ``Normal(log µ_a,r | log µ_a,pop, s)/µ_a,r`` at the moved and the old
+    values.
     """
     post, priors = fit.tree["posterior"], fit.spec.priors
-    delta = float(anchor_decades) - float(fit.timing["settings"]["k_anchor_decades"])
+    a = float(fit.timing["settings"]["k_anchor_decades"])
+    delta = float(anchor_decades) - a
     k, kappa = _draws(post, "K_dyn"), _draws(post, "kappa")
     b = _draws(post, "b_slider")
-    mu_a = _draws(post, "mu_d_ref") + b * float(fit.timing["settings"]["k_anchor_decades"])
+    pooled = post["mu_d_ref"].ndim > 2
+    mu_a = _draws(post, "mu_d_ref_pop_mean" if pooled else "mu_d_ref") + b * a
     k_new = k * 10.0 ** (kappa * delta)
-    return (_logp(priors["K_dyn"], k_new) - _logp(priors["K_dyn"], k)
-            + _logp(priors["mu_d_ref"], mu_a + b * delta) - _logp(priors["mu_d_ref"], mu_a)
-            + kappa * delta * math.log(10.0))
+    w = (_logp(priors["K_dyn"], k_new) - _logp(priors["K_dyn"], k)
+         + _logp(priors["mu_d_ref"], mu_a + b * delta) - _logp(priors["mu_d_ref"], mu_a)
+         + kappa * delta * math.log(10.0))
+    if pooled:
+        runs = np.asarray(post["mu_d_ref"].transpose("chain", "draw", ...), float)
+        runs = runs.reshape(-1, runs.shape[-1]) + (b * a)[:, None]
+        s = _draws(post, "mu_d_ref_pop_sd")[:, None]
+        w += (_log_normal(runs + (b * delta)[:, None], (mu_a + b * delta)[:, None], s)
+              - _log_normal(runs, mu_a[:, None], s)).sum(axis=1)
+    return w
+
+
+def _log_normal(x, median, s):
+    """log density of a log-normal of ``median`` and log-scale sd ``s`` at ``x``."""
+    z = (np.log(x) - np.log(median)) / s
+    return -0.5 * z ** 2 - np.log(s * x) - 0.5 * math.log(2 * math.pi)
 
 
 #: The level whose prior sits at V_ref in each law, with the slope that moves it.

@@ -18,7 +18,14 @@ import xarray as xr
 from pytensor.graph.replace import vectorize_graph
 from scipy.special import logsumexp
 
-from ..unconstrained import forward_transforms, to_unconstrained
+from ..unconstrained import (
+    forward_transforms,
+    ravel_draws,
+    raveled_columns,
+    raveled_labels,
+    to_unconstrained,
+    value_layout,
+)
 from .compiled import SAMPLE_DIMS, batched_logp, unconstrained_draws
 
 __all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo",
@@ -204,13 +211,12 @@ def _built_functions(spec, tree, names):
     ``model.logp()`` includes.
     """
     model = spec.model
-    value_vars = list(model.value_vars)
     post = tree["posterior"].to_dataset().transpose(*SAMPLE_DIMS, ...)
     forward = forward_transforms(model, batch_ndim=len(SAMPLE_DIMS))
     draws = to_unconstrained(forward, {rv: post[rv].values for rv in forward})
-    u = np.stack([np.asarray(draws[v.name], dtype=float) for v in value_vars], axis=-1)
+    u = ravel_draws(draws, value_layout(model), (post.sizes["chain"], post.sizes["draw"]))
     q = pt.dmatrix("q")
-    replace = {v: q[:, i] for i, v in enumerate(value_vars)}
+    replace = raveled_columns(model, q)
     logp = vectorize_graph(model.logp(jacobian=True, sum=True), replace)
     terms = vectorize_graph(model.logp(vars=[model[n] for n in names], sum=False), replace)
     loglik = pt.concatenate([t.reshape((q.shape[0], -1)) for t in terms], axis=1)
@@ -287,7 +293,7 @@ def joint_loo(result, *, moment_match=True, compiled=None):
                 functions = (_built_functions(result.spec, result.tree, names)
                              if compiled is None else _compiled_functions(compiled, result.tree))
                 upars, log_prob, log_lik_i = _moment_match_functions(
-                    *functions, [v.name for v in result.spec.model.value_vars])
+                    *functions, raveled_labels(value_layout(result.spec.model)))
                 elpd = az.loo_moment_match(tree, elpd, log_prob_upars_fn=log_prob,
                                            log_lik_i_upars_fn=log_lik_i, upars=upars,
                                            var_name="joint", pointwise=True)

@@ -64,7 +64,8 @@ def check_reference(fits) -> None:
         for level, slope, which, observed in levels:
             if level not in post or level not in prior or not prior[level].positive:
                 continue
-            mu = np.asarray(post[level], float).ravel()
+            # a pooled level: its population median (.column.parameter_draws)
+            mu = np.asarray(parameter_draws(post, fixed, level), float).ravel()
             mean, sd = float(mu.mean()), float(mu.std())
             if mean >= LEVEL_CLEARANCE_SD * sd:
                 continue

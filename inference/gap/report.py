@@ -11,6 +11,7 @@ from ..output import atomic_directory
 from .compare import SEPARATION_MIN_ELPD, SEPARATION_SE
 from .data import GAP_LAWS, GapResult
 from .figures import gap_figures
+from .pooling import format_pooling
 from .verdict import mean_sd_text
 
 __all__ = ["MODEL_KEYS", "WEIGHTS_NOTE", "finite_json", "gap_json", "format_report",
@@ -80,6 +81,7 @@ def _gap_payload(result: GapResult) -> dict:
         "inputs": result.inputs,
         "timing": {k: round(v, 3) for k, v in result.timing.items()},
         **({"ignored_columns": result.ignored_columns} if result.ignored_columns else {}),
+        **({"pooling": result.pooling} if result.pooling else {}),
     }
 
 
@@ -136,6 +138,8 @@ def format_report(result: GapResult) -> str:
         if w.get("rh_mismatch_pct"):
             lines.append(f"  column and slider {abs(w['rh_mismatch_pct']):g} % RH apart, no "
                          "humidity slope held: K(V) compares them across it")
+    pooled = format_pooling(s.fits, s.ci_prob)
+    lines += ["", pooled] if pooled else []
     lines += _sensitivity_lines(s)
     lines += ["", "verdict:"] + textwrap.wrap(s.verdict, 92, initial_indent="  ",
                                               subsequent_indent="  ")

@@ -8,6 +8,7 @@ from ..fitting import ignored_columns
 from .compare import short_verdict
 from .data import GAP_LAWS, GapResult, classify, rh_values
 from .fits import check_names, compile_laws, evaluate_laws, fit_laws
+from .pooling import check_pool, pooling_note, pooling_summary
 from .reference import check_reference
 from .sensitivity import (
     DEFAULT_ANCHORS,
@@ -35,7 +36,7 @@ __all__ = ["run_gap"]
 def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
             priors=None, fixed=None, constants=None, ci_prob=0.94,
             sensitivity=DEFAULT_SENSITIVITY, anchors=DEFAULT_ANCHORS, ties=DEFAULT_TIES,
-            moment_match=True, compiled=None, reweight=True) -> GapResult:
+            moment_match=True, compiled=None, reweight=True, pool=()) -> GapResult:
     """Fit shared, K_moves and mu_differs to the same data and compare them.
 
     Parameters
@@ -70,6 +71,11 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         design (``result.compiled``): its compiled models take these data,
         so the run costs sampling only (the simulation study,
         :mod:`.study`).
+    pool : iterable of str
+        Parameters with one value per run (a file, or a ``run`` value), drawn from a
+        population, in every law (``--pool``, :mod:`.pooling`): the levels
+        ``mu_d_ref``, ``mu_ref_slider``, ``mu_s_static`` and the noise terms; the slopes
+        stay shared.
 
     Returns
     -------
@@ -79,16 +85,19 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     ------
     UsageError
         A V_ref (``constants.v_ref_um_s``) at which a fitted friction level
-        touches its positivity bound (:func:`.reference.check_reference`).
+        touches its positivity bound (:func:`.reference.check_reference`); a
+        ``pool`` name refused (:func:`.pooling.check_pool`, before any compile).
     """
     start, cpu = time.perf_counter(), [time.process_time()]
     groups = classify(datasets)
     priors, fixed = dict(priors or {}), dict(fixed or {})
-    held = check_names(datasets, priors, fixed)
+    pool = tuple(pool or ())
+    held = check_names(datasets, priors, fixed, pool)
+    pool = check_pool(datasets, pool, held, fixed)
     constants = constants or PAPER
     kw = dict(engine=engine, draws=draws, tune=tune, chains=chains, seed=seed, ci_prob=ci_prob)
     compiled = compile_laws(datasets, GAP_LAWS, held, priors, fixed, constants,
-                            compiled=compiled)
+                            compiled=compiled, pool=pool)
     compile_s = time.perf_counter() - start
     cpu.append(time.process_time())
     fits = fit_laws(compiled, GAP_LAWS, kw)
@@ -131,6 +140,8 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
     verdict = verdict_text((db, bs, bc, kappa, differences, ci_prob), findings,
                            sensitivity_sentence(sens), rh_signal=rh_signal,
                            wall=wall_sentence(wall, findings, ci_prob))
+    pooled = pooling_note(fits)
+    verdict = f"{verdict} {pooled}" if pooled else verdict
     return GapResult(fits=fits, loo=infos, differences=differences, delta_b=db, b_slider=bs,
                      b_col=bc, kappa=kappa, findings=findings, sensitivity=sens,
                      verdict=verdict, notes=notes, ci_prob=ci_prob,
@@ -148,4 +159,5 @@ def run_gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                  ("compile", "base_fits", "base_loo", "sensitivity"),
                                  cpu[:-1], cpu[1:], strict=True)}},
                      one_wall_law=wall, wall_draws=wall_draws, compiled=compiled,
-                     ignored_columns=ignored_columns(datasets))
+                     ignored_columns=ignored_columns(datasets),
+                     pooling=pooling_summary(fits, ci_prob))
