@@ -5,6 +5,9 @@
   µ = p(V)/K per posterior draw (:func:`.column.column_friction`), with the
   column data inverted by the Janssen law (eq. 1) into p and divided by the
   model's posterior mean K. Bands are the ``ci_prob`` equal-tailed intervals.
+  With ``--pool`` the curves are the population's (its median levels,
+  :func:`.column.parameter_draws`) and each run's points have their own marker,
+  labelled with the run.
 - ``k_velocity.png``: K(V) = p(V)/µ_slider(V) under one wall law, its band
   at the column's velocities, and the static K (mean and band) marked.
 - ``delta_b.png``: posterior of delta_b = b_slider − b_col (mu_differs) and
@@ -51,7 +54,28 @@ def _grid(values, pad=0.1):
 
 
 
-def _slider_panel(ax, post, fixed, frame, ci_prob, constants):
+#: Markers of the runs of a pooled fit (the slider's and the column's points).
+_RUN_MARKERS = ("s", "o", "^", "v", "D", "P", "X", "<", ">")
+
+
+def _runs(pool, kind, n):
+    """``[(row mask, marker, label suffix)]`` of the runs of ``kind``'s ``n`` rows under
+    the run plan ``pool`` (one group, no label, without pooling)."""
+    if pool is None or kind not in pool.rows:
+        return [(np.ones(n, bool), None, "")]
+    rows = pool.rows[kind]
+    return [(rows == r, _RUN_MARKERS[i % len(_RUN_MARKERS)], f" [{pool.labels[r]}]")
+            for i, r in enumerate(dict.fromkeys(rows.tolist()))]
+
+
+def _points(ax, x, y, groups, *, marker, color, label, mfc=None):
+    """The data points, one marker per run (``groups`` of :func:`_runs`)."""
+    for mask, run_marker, suffix in groups:
+        ax.plot(x[mask], y[mask], run_marker or marker, ms=3, color=color, mfc=mfc,
+                label=f"{label}{suffix}")
+
+
+def _slider_panel(ax, post, fixed, frame, ci_prob, constants, pool=None):
     v = frame["velocity_um_s"].to_numpy(float)
     grid = _grid(v)
     for mask, label in group_labels(frame, ("rh_pct",)):
@@ -63,11 +87,13 @@ def _slider_panel(ax, post, fixed, frame, ci_prob, constants):
                          constants=constants)
         tag = f"slider{_pretty(label)}"
         _band(ax, grid, law, ci_prob, "0.35", f"{tag}: posterior", ls="--")
-        ax.plot(v[mask], frame["mu"].to_numpy(float)[mask], "s", ms=3, color="0.35",
-                mfc="none", label=f"{tag}: data")
+        _points(ax, v, frame["mu"].to_numpy(float),
+                [(mask & m, mk, sx) for m, mk, sx in _runs(pool, "slider", len(frame))],
+                marker="s", color="0.35", mfc="none", label=f"{tag}: data")
 
 
-def _column_panel(ax, post, fixed, law, frame, ci_prob, constants, colors, fit_settings=None):
+def _column_panel(ax, post, fixed, law, frame, ci_prob, constants, colors, fit_settings=None,
+                  pool=None):
     v = frame["velocity_um_s"].to_numpy(float)
     grid = _grid(v, pad=0.05)
     p_data = invert_janssen(frame["force_N"].to_numpy(float),
@@ -84,8 +110,9 @@ def _column_panel(ax, post, fixed, law, frame, ci_prob, constants, colors, fit_s
         color = colors[i % len(colors)]
         tag = f"column{_pretty(label)}"
         _band(ax, grid, mu, ci_prob, color, f"{tag}: p(V)/K")
-        ax.plot(v[mask], p_data[mask] / k_mean, "o", ms=3, color=color,
-                label=f"{tag}: data / K̄")
+        _points(ax, v, p_data / k_mean,
+                [(mask & m, mk, sx) for m, mk, sx in _runs(pool, "column", len(frame))],
+                marker="o", color=color, label=f"{tag}: data / K̄")
 
 
 def mu_velocity_figure(result):
@@ -98,9 +125,9 @@ def mu_velocity_figure(result):
         fit = result.fits[law]
         post, spec = fit.tree["posterior"], fit.spec
         _slider_panel(ax, post, spec.fixed, spec.observed["obs_slider"], result.ci_prob,
-                      spec.constants)
+                      spec.constants, spec.pool)
         _column_panel(ax, post, spec.fixed, law, spec.observed["obs_column"], result.ci_prob,
-                      spec.constants, colors, fit.timing.get("settings"))
+                      spec.constants, colors, fit.timing.get("settings"), spec.pool)
         info = result.loo[law]
         ax.set_title(f"{_TITLES[law]}\nelpd_loo {info['elpd_loo']:.1f} ± {info['se']:.1f}",
                      fontsize=9)

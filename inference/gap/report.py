@@ -226,7 +226,8 @@ def _sensitivity_frame(result):
 
 
 def write_gap_outputs(result: GapResult, out_dir) -> list:
-    """Posteriors (netCDF, one per model), tables, JSON and figures, all or nothing.
+    """Posteriors (netCDF, one per model), tables (``runs.csv`` with ``--pool``), JSON and
+    figures, all or nothing.
 
     Returns the names of the files written.
     """
@@ -234,6 +235,11 @@ def write_gap_outputs(result: GapResult, out_dir) -> list:
         for law, f in result.fits.items():
             f.tree.to_netcdf(tmp / f"posterior_{law}.nc")
             pd.DataFrame(f.summary).T.rename_axis("parameter").to_csv(tmp / f"summary_{law}.csv")
+        if result.pooling:  # --pool: one row per law, run and pooled parameter
+            pd.DataFrame([{"law": law, "run": run, "parameter": name, **s}
+                          for law, block in result.pooling["laws"].items()
+                          for run, by_name in block["runs"].items()
+                          for name, s in by_name.items()]).to_csv(tmp / "runs.csv", index=False)
         _comparison_frame(result).to_csv(tmp / "comparison.csv")
         _sensitivity_frame(result).to_csv(tmp / "sensitivity.csv")
         (tmp / "gap.json").write_text(json.dumps(gap_json(result), indent=2) + "\n")
