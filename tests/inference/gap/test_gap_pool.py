@@ -6,7 +6,7 @@ and whose velocity ranges differ (day a slow, day b fast), truth b_col = b_slide
 a false gap; pooled, delta_b recovers 0.
 
 Cost: the default tests build models without sampling (about 10 s) and run the command
-line once end to end (150 draws: about 60 s on two shared cores). The slow tests
+line once end to end (150 draws, K fixed so that the K-prior sensitivity is skipped: about 40 s). The slow tests
 (``-m slow``) run the gap pooled and unpooled on the motivating case and on runs of one
 level: about four minutes.
 """
@@ -162,7 +162,7 @@ JANSSEN = [sys.executable, "-m", "janssen.inference.cli"]
 def test_command_line_json_holds_the_pooling_block(paths, tmp_path):
     out = tmp_path / "gap-out"
     proc = subprocess.run([*JANSSEN, "gap", *paths, "--pool", POOL, "--json", "--draws", "150",
-                           "--tune", "150", "--seed", "3", "--out", str(out)],
+                           "--tune", "150", "--seed", "3", "--set", "K=1.08", "--out", str(out)],
                           capture_output=True, text=True, timeout=900,
                           env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert proc.returncode == 0, proc.stderr[-2000:]
