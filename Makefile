@@ -52,6 +52,8 @@ CI_SLOW := \
 	tests/models/test_slider_stickslip.py::test_recovery_of_mu_s0_and_beta_s_at_two_stiffnesses \
 	tests/inference/validation/test_stability.py::test_stick_times_from_a_tenth_of_a_second_to_1e5_s \
 	tests/inference/pooling/test_pooling_fit.py::test_spring_slider_runs_pool_mu_s0_slider \
+	tests/inference/gap/test_gap_pool.py::test_command_line_json_holds_the_pooling_block \
+	tests/inference/gap/test_gap_pool.py::test_pooled_levels_remove_a_false_gap \
 	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[tripod]" \
 	"tests/inference/test_adequacy.py::test_misfit_is_rare_on_data_simulated_from_each_scene[stickslip]"
 

@@ -38,7 +38,9 @@ updates (the generators are shared variables, referenced like the data): its
 caller seeds them (``pymc.pytensorf.reseed_rngs``) before drawing.
 
 Scope: :func:`compile_function` is the compile of the functions janssen builds
-itself, the model's ``logp, ∇logp`` (:func:`.unconstrained.logp_dlogp`); PyMC's
+itself, the model's ``logp, ∇logp`` (:func:`.unconstrained.logp_dlogp`, through
+:func:`compile_derived`: keyed by the log density before its gradient is built, so
+that a hit skips building it); PyMC's
 own compiles (posterior predictive, log likelihood) are PyMC's. The ``janssen``
 commands that compile (``fit``, ``gap``, ``sbc`` and ``benchmark``) turn the
 cache on, and so do the SBC pool's workers and the test session;
@@ -73,8 +75,8 @@ from pytensor.graph.op import Op
 from pytensor.graph.traversal import graph_inputs, io_toposort
 
 __all__ = ["CONFIG_FLAGS", "MIN_REWRITE_S", "MAX_ENTRIES", "KEEP_ENVIRONMENTS", "environment_key",
-           "graph_key", "graphs_directory", "compile_function", "enable", "disable", "enabled",
-           "is_enabled", "current_directory", "statistics"]
+           "graph_key", "graphs_directory", "compile_function", "compile_derived", "enable",
+           "disable", "enabled", "is_enabled", "current_directory", "statistics"]
 
 #: PyTensor flags that change what the rewriter makes of a graph.
 CONFIG_FLAGS = ("floatX", "cast_policy", "optimizer", "optimizer_excluding",
@@ -353,22 +355,61 @@ def compile_function(inputs, outputs, **kwargs):
         The compiled function, loaded from an entry (no rewriting) or compiled and
         stored. Either computes the same, bit for bit (the same rewritten graph).
     """
-    directory = _STATE["directory"]
     single = not isinstance(outputs, list | tuple)
-    outs = [outputs] if single else list(outputs)
+    return _cached(inputs, [outputs] if single else list(outputs), lambda: (inputs, outputs),
+                   f"pymc.compile single={single} {sorted(kwargs.items())!r}", kwargs)
+
+
+def compile_derived(key_inputs, key_outputs, build, *, purpose, **kwargs):
+    """The compiled function of the graph ``build()`` returns, keyed by the smaller graph
+    it is derived from: on a hit ``build`` is not called.
+
+    Why: the model's ``logp, ∇logp`` (:func:`.unconstrained.logp_dlogp`) is built from
+    its log density by PyMC's ``rewrite_pregrad``, ``pytensor.grad`` and the raveling of
+    the value variables, which cost 0.5–1 s of CPU a process (measured on the default
+    file and ``stickslip.csv``, loaded machine) before a key of the whole graph could even
+    be taken. The derivation is deterministic given the log density's graph, the code
+    (:func:`environment_key`) and ``purpose`` (which must name everything else it reads,
+    such as the value variables' layout), so the log density's graph keys it.
+
+    Parameters
+    ----------
+    key_inputs : list of Variable
+        The explicit inputs of the graph that keys the entry.
+    key_outputs : list of Variable
+        Its outputs. Every shared variable of the built graph must be one of theirs (an
+        entry is not stored otherwise: it could not be plugged into the live data).
+    build : callable
+        ``() -> (inputs, outputs)`` of the function to compile.
+    purpose : str
+        What ``build`` does with the keyed graph, and any value it reads besides.
+    **kwargs
+        Passed to ``pymc.pytensorf.compile`` (part of the key).
+    """
+    return _cached(list(key_inputs), list(key_outputs), build,
+                   f"derived {purpose} {sorted(kwargs.items())!r}", kwargs)
+
+
+def _shared_of(outputs):
+    return [v for v in graph_inputs(outputs) if isinstance(v, SharedVariable)]
+
+
+def _cached(key_inputs, key_outputs, build, purpose, kwargs):
+    """``pymc.pytensorf.compile(*build(), **kwargs)`` through the cache (keyed by the graph
+    ``key_inputs → key_outputs``)."""
+    directory = _STATE["directory"]
     if directory is None:
         _STATS["bypassed"] += 1
-        return pm_compile(inputs, outputs, **kwargs)
+        return pm_compile(*build(), **kwargs)
     try:
-        shared = [v for v in graph_inputs(outs) if isinstance(v, SharedVariable)]
-        specs = [In(v) for v in inputs] + [In(v, value=v.container, implicit=True)
-                                           for v in shared]
-        key = graph_key(specs, [SymbolicOutput(o) for o in outs], get_default_mode(),
-                        environment=_STATE["environment"],
-                        purpose=f"pymc.compile single={single} {sorted(kwargs.items())!r}")
+        shared = _shared_of(key_outputs)
+        specs = [In(v) for v in key_inputs] + [In(v, value=v.container, implicit=True)
+                                               for v in shared]
+        key = graph_key(specs, [SymbolicOutput(o) for o in key_outputs], get_default_mode(),
+                        environment=_STATE["environment"], purpose=purpose)
     except Exception:  # an Op that does not pickle, a free variable, random draws
         _STATS["unkeyed"] += 1
-        return pm_compile(inputs, outputs, **kwargs)
+        return pm_compile(*build(), **kwargs)
     path = directory / f"{key}.pkl"
     if path.exists():
         try:
@@ -378,9 +419,13 @@ def compile_function(inputs, outputs, **kwargs):
         except Exception:  # truncated, foreign or invalid: compile afresh
             _STATS["bad_entries"] += 1
     start = time.perf_counter()
+    inputs, outputs = build()
     fn = pm_compile(inputs, outputs, **kwargs)
     _STATS["misses"] += 1
-    if time.perf_counter() - start >= MIN_REWRITE_S:
+    built = outputs if isinstance(outputs, list | tuple) else [outputs]
+    # a shared variable the key does not hold would be pickled by value: not stored
+    if time.perf_counter() - start >= MIN_REWRITE_S and \
+            {id(v) for v in _shared_of(built)} <= {id(v) for v in shared}:
         try:
             _store(path, fn, shared)
             _STATS["stores"] += 1

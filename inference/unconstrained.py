@@ -16,7 +16,7 @@ import pytensor
 import pytensor.tensor as pt
 from pymc.pytensorf import join_nonshared_inputs, rewrite_pregrad
 
-from .compile_cache import compile_function
+from .compile_cache import compile_derived, compile_function
 
 __all__ = ["value_layout", "ravel_point", "unravel_point", "ravel_draws", "raveled_labels",
            "raveled_columns", "logp_dlogp", "logp_dlogp_graph", "raveled_function",
@@ -72,7 +72,7 @@ def raveled_columns(model, q):
     return out
 
 
-def logp_dlogp_graph(model):
+def logp_dlogp_graph(model, logp=None):
     """``(x, [logp, ∇logp])``: the graph of :func:`logp_dlogp`, not compiled.
 
     The one PyMC's ``Model.logp_dlogp_function(ravel_inputs=True)`` compiles (its
@@ -82,8 +82,9 @@ def logp_dlogp_graph(model):
     variables replaced by slices of one raveled vector ``x``. Its own function object
     is what callers need: a PyTensor ``Function``, whose input checks can be turned
     off (``trust_input``) and which the on-disk cache (:mod:`.compile_cache`) stores.
+    ``logp``: ``model.logp()`` if already built.
     """
-    cost = rewrite_pregrad(model.logp())
+    cost = rewrite_pregrad(model.logp() if logp is None else logp)
     grads = pytensor.grad(cost, model.value_vars, disconnected_inputs="ignore")
     for grad, var in zip(grads, model.value_vars, strict=True):
         grad.name = f"{var.name}_grad"
@@ -101,8 +102,16 @@ def logp_dlogp(model):
     Input checks stay on here; :func:`janssen.inference.engines.run_engine` turns them
     off (``trust_input``) where every input is a contiguous float64 vector of the layout.
     """
-    x, outputs = logp_dlogp_graph(model)
-    return compile_function([x], outputs)
+    # Keyed by the log density's graph (compile_derived): a cached model skips the
+    # gradient's construction, 0.5-1 s of CPU a process. The raveling reads the layout.
+    logp = model.logp()
+
+    def build():
+        x, outputs = logp_dlogp_graph(model, logp)
+        return [x], outputs
+
+    return compile_derived(list(model.value_vars), [logp], build,
+                           purpose=f"logp_dlogp ravel_inputs layout={value_layout(model)!r}")
 
 
 def raveled_function(model, outputs):

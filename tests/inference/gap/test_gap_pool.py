@@ -159,6 +159,7 @@ def test_check_lists_the_runs_of_a_gap_shaped_set(paths, capsys):
 JANSSEN = [sys.executable, "-m", "janssen.inference.cli"]
 
 
+@pytest.mark.slow
 def test_command_line_json_holds_the_pooling_block(paths, tmp_path):
     out = tmp_path / "gap-out"
     proc = subprocess.run([*JANSSEN, "gap", *paths, "--pool", POOL, "--json", "--draws", "150",
