@@ -87,8 +87,8 @@ def test_v_c_equals_brentq_per_draw_on_the_bundled_files(name):
     ref = np.array([brentq_v_c(lo, hi, height_m=height,
                                **{k: float(x[i]) for k, x in draws.items()})
                     for i in range(got.size)])
-    assert np.array_equal(np.isnan(got), np.isnan(ref)), (
-        f"{name}: NaN where brentq finds a root at draws {np.flatnonzero(np.isnan(got) != np.isnan(ref))}")
+    differ = np.flatnonzero(np.isnan(got) != np.isnan(ref))
+    assert not differ.size, f"{name}: NaN here or in brentq, not both, at draws {differ}"
     found = np.isfinite(ref)
     # the grid holds both kinds: transitions inside the interval and draws without one
     assert 0.2 < found.mean() < 0.9, f"{name}: {found.mean():.0%} of the grid bracketed"
