@@ -169,35 +169,69 @@ _LOG2 = math.log(2.0)
 
 
 def _criterion(v_minus, v_plus, rho):
-    """The generalised no-U-turn criterion holds: both ends still move along ``rho``."""
+    """The generalised no-U-turn criterion holds: both ends still move along ``rho``.
+
+    Stan's extra checks across two merged halves (each half's summed momenta plus the
+    other's nearest momentum, against the velocities at its ends) repeat this check
+    exactly where both halves are single points ``(p₁, v₁)`` and ``(p₂, v₂)``: each
+    is ``ρ = p₁ + p₂`` (IEEE addition commutes) against ``v₁`` and ``v₂``. The tree
+    skips them there, on half of its merges, with the same outcome to the bit.
+    """
     # ndarray.dot, not @: half the dispatch cost on these short vectors (~1.2 against
     # ~2.2 µs a product), the same BLAS call
     return v_plus.dot(rho) > 0.0 and v_minus.dot(rho) > 0.0
 
 
 class _Trajectory:
-    """One NUTS transition's tree building, for a fixed step size and metric."""
+    """One NUTS transition's tree building, for a fixed step size and metric.
 
-    __slots__ = ("f", "metric", "eps", "rng", "h0", "n_leapfrog", "sum_accept", "divergent")
+    The hot loop of a fit (one :meth:`_leaf` per gradient) is written for the
+    interpreter: the metric's product is a bound method, the step and half step of
+    each direction are 0-d arrays made once (a Python float times an array costs
+    ~0.3 µs more: NumPy converts it at each product, to the same float64), and
+    :func:`_criterion` is written out in :meth:`build`. Every product and sum is the
+    one the textbook form computes, in the same order: the trajectories are the
+    same to the bit.
+    """
 
-    def __init__(self, f, metric, eps, rng, h0):
-        self.f, self.metric, self.eps, self.rng, self.h0 = f, metric, eps, rng, h0
+    __slots__ = ("f", "velocity", "rng", "h0", "n_leapfrog", "sum_accept", "divergent")
+
+    def __init__(self, f, metric, rng, h0):
+        self.f, self.rng, self.h0 = f, rng, h0
+        self.velocity = metric.inverse_mass.dot if metric.dense \
+            else metric.inverse_mass.__mul__
         self.n_leapfrog, self.sum_accept, self.divergent = 0, 0.0, False
 
-    def leapfrog(self, state, direction):
-        """One leapfrog step from ``state = (x, p, v, logp, grad)``; the new state and energy."""
-        x, p, v, _, g = state
-        eps = direction * self.eps
-        p_half = p + (0.5 * eps) * g
-        x_new = x + eps * self.metric.velocity(p_half)
+    def leapfrog(self, state, step):
+        """One leapfrog step from ``state = (x, p, v, logp, grad)`` with ``step`` (an item of
+        :func:`_leapfrog_steps`); the new state and energy."""
+        x, p, _, _, g = state
+        eps, half = step
+        p_half = p + half * g
+        x_new = x + eps * self.velocity(p_half)
         lp, g_new = self.f(x_new)
-        p_new = p_half + (0.5 * eps) * g_new
-        v_new = self.metric.velocity(p_new)
+        p_new = p_half + half * g_new
+        v_new = self.velocity(p_new)
         energy = 0.5 * float(p_new.dot(v_new)) - float(lp)
         return (x_new, p_new, v_new, lp, g_new), energy
 
-    def build(self, state, depth, direction):
-        """A subtree of ``2**depth`` steps from ``state``.
+    def _leaf(self, state, step):
+        """A subtree of one leapfrog step (:meth:`build` at depth 0)."""
+        new, energy = self.leapfrog(state, step)
+        self.n_leapfrog += 1
+        if not math.isfinite(energy):
+            energy = math.inf
+        log_w = self.h0 - energy
+        self.sum_accept += 1.0 if log_w > 0 else math.exp(log_w)
+        p, v = new[1], new[2]
+        if -log_w > MAX_ENERGY_ERROR:
+            self.divergent = True
+            return (False, new, new, -math.inf, p, p, v, p, v)
+        return (True, new, new, log_w, p, p, v, p, v)
+
+    def build(self, state, depth, step):
+        """A subtree of ``2**depth`` steps from ``state`` (``step``: the direction's item of
+        :func:`_leapfrog_steps`).
 
         Returns ``(valid, end, proposal, log_weight, rho, p_begin, v_begin, p_end,
         v_end)``: whether no divergence or U-turn ended it, its far end state, the
@@ -205,21 +239,12 @@ class _Trajectory:
         momenta, and the momenta and velocities at its near and far ends.
         """
         if depth == 0:
-            new, energy = self.leapfrog(state, direction)
-            self.n_leapfrog += 1
-            if not math.isfinite(energy):
-                energy = math.inf
-            log_w = self.h0 - energy
-            self.sum_accept += 1.0 if log_w > 0 else math.exp(log_w)
-            if -log_w > MAX_ENERGY_ERROR:
-                self.divergent = True
-                return (False, new, new, -math.inf, new[1], new[1], new[2], new[1], new[2])
-            return (True, new, new, log_w, new[1], new[1], new[2], new[1], new[2])
-        first = self.build(state, depth - 1, direction)
+            return self._leaf(state, step)
+        first = self._leaf(state, step) if depth == 1 else self.build(state, depth - 1, step)
         if not first[0]:
             return first
         _, mid, prop_first, lw_first, rho_first, p_beg, v_beg, p_first_end, v_first_end = first
-        second = self.build(mid, depth - 1, direction)
+        second = self._leaf(mid, step) if depth == 1 else self.build(mid, depth - 1, step)
         if not second[0]:
             return second
         _, end, prop_second, lw_second, rho_second, p_second_beg, v_second_beg, p_end, v_end = \
@@ -230,20 +255,36 @@ class _Trajectory:
         proposal = prop_second if math.log(self.rng.random()) < lw_second - log_w \
             else prop_first
         rho = rho_first + rho_second
-        valid = (_criterion(v_beg, v_end, rho)
-                 and _criterion(v_beg, v_second_beg, rho_first + p_second_beg)
-                 and _criterion(v_first_end, v_end, rho_second + p_first_end))
+        # the generalised criterion (_criterion) across the whole subtree and, Stan's
+        # extra checks, across each half joined to the other's nearest point
+        if not (v_end.dot(rho) > 0.0 and v_beg.dot(rho) > 0.0):
+            return (False, end, proposal, log_w, rho, p_beg, v_beg, p_end, v_end)
+        if depth == 1:  # two points: the extra checks are this one (_criterion)
+            return (True, end, proposal, log_w, rho, p_beg, v_beg, p_end, v_end)
+        rho_extra = rho_first + p_second_beg
+        valid = v_second_beg.dot(rho_extra) > 0.0 and v_beg.dot(rho_extra) > 0.0
+        if valid:
+            rho_extra = rho_second + p_first_end
+            valid = v_end.dot(rho_extra) > 0.0 and v_first_end.dot(rho_extra) > 0.0
         return (valid, end, proposal, log_w, rho, p_beg, v_beg, p_end, v_end)
 
 
-def _transition(f, state, metric, eps, rng, max_depth):
-    """One NUTS transition from ``state``: the new state and its statistics."""
+def _leapfrog_steps(eps):
+    """``(forward, backward)``: each ``(ε·direction, ε·direction/2)`` as 0-d arrays."""
+    return tuple((np.array(d * eps), np.array(0.5 * (d * eps))) for d in (1.0, -1.0))
+
+
+def _transition(f, state, metric, eps, rng, max_depth, steps=None):
+    """One NUTS transition from ``state``: the new state and its statistics (a tuple in
+    the order of :data:`STAT_NAMES`). ``steps``: :func:`_leapfrog_steps` of ``eps``, where
+    the caller keeps it."""
     x, _, _, lp, g = state
     p = metric.momentum(rng)
     v = metric.velocity(p)
     start = (x, p, v, lp, g)
     h0 = 0.5 * float(p.dot(v)) - float(lp)
-    tr = _Trajectory(f, metric, eps, rng, h0)
+    tr = _Trajectory(f, metric, rng, h0)
+    step_forward, step_backward = _leapfrog_steps(eps) if steps is None else steps
     forward = backward = start
     sample = start
     rho = p.copy()
@@ -256,11 +297,11 @@ def _transition(f, state, metric, eps, rng, max_depth):
         if rng.random() > 0.5:  # extend forward: the old trajectory is the backward part
             p_bf, v_bf, rho_b = p_ff, v_ff, rho
             valid, forward, proposal, lw_sub, rho_f, p_fb, v_fb, p_ff, v_ff = \
-                tr.build(forward, depth, 1.0)
+                tr.build(forward, depth, step_forward)
         else:  # extend backward: the old trajectory is the forward part
             p_fb, v_fb, rho_f = p_bb, v_bb, rho
             valid, backward, proposal, lw_sub, rho_b, p_bf, v_bf, p_bb, v_bb = \
-                tr.build(backward, depth, -1.0)
+                tr.build(backward, depth, step_backward)
         if not valid:
             break
         depth += 1
@@ -271,13 +312,14 @@ def _transition(f, state, metric, eps, rng, max_depth):
         log_w = _logaddexp(log_w, lw_sub)
         rho = rho_b + rho_f
         if not (_criterion(v_bb, v_ff, rho)
-                and _criterion(v_bb, v_fb, rho_b + p_fb)
-                and _criterion(v_bf, v_ff, rho_f + p_bf)):
+                and (depth == 1  # a point and a point: the extra checks are this one
+                     or (_criterion(v_bb, v_fb, rho_b + p_fb)
+                         and _criterion(v_bf, v_ff, rho_f + p_bf)))):
             break
     x_s, p_s, v_s, lp_s, _ = sample
-    stats = (tr.divergent, depth, tr.n_leapfrog, tr.sum_accept / max(tr.n_leapfrog, 1),
-             0.5 * float(p_s.dot(v_s)) - float(lp_s), float(lp_s), eps, depth >= max_depth)
-    return sample, dict(zip(STAT_NAMES, stats, strict=True))
+    return sample, (tr.divergent, depth, tr.n_leapfrog, tr.sum_accept / max(tr.n_leapfrog, 1),
+                    0.5 * float(p_s.dot(v_s)) - float(lp_s), float(lp_s), eps,
+                    depth >= max_depth)
 
 
 class StepSizeSearchError(RuntimeError):
@@ -310,11 +352,10 @@ def _initial_step_size(f, state, metric, rng, eps=1.0):
     p = metric.momentum(rng)
     v = metric.velocity(p)
     h0 = 0.5 * float(p.dot(v)) - float(lp)
-    tr = _Trajectory(f, metric, eps, rng, h0)
+    tr = _Trajectory(f, metric, rng, h0)
 
     def log_accept(e):
-        tr.eps = e
-        _, energy = tr.leapfrog((x, p, v, lp, g), 1.0)
+        _, energy = tr.leapfrog((x, p, v, lp, g), _leapfrog_steps(e)[0])
         return h0 - energy if math.isfinite(energy) else -math.inf
 
     up = log_accept(eps) > math.log(0.8)
@@ -427,9 +468,10 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     tune_start, tune_cpu = time.perf_counter(), time.process_time()
     for i in range(tune):
         state, st = _transition(f, state, metric, adapt.step_size, rng, max_depth)
-        tune_divergences += st["diverging"]
-        tune_gradients += st["n_steps"]
-        adapt.update(st["acceptance_rate"])
+        diverging, _, n_steps, acceptance_rate = st[:4]  # STAT_NAMES' first four
+        tune_divergences += diverging
+        tune_gradients += n_steps
+        adapt.update(acceptance_rate)
         if windows and windows[0][0] <= i < windows[-1][1]:
             window.append(state[0])
             if i + 1 in ends:
@@ -445,13 +487,14 @@ def _chain(f, x0, *, draws, tune, rng, inverse_mass, prior_weight, target_accept
     draws_start, draws_cpu = time.perf_counter(), time.process_time()
     d = len(x0)
     X = np.empty((draws, d))
-    columns = {k: [] for k in STAT_NAMES}
+    rows = []
+    steps = _leapfrog_steps(eps)  # one step size for every draw
     for i in range(draws):
-        state, st = _transition(f, state, metric, eps, rng, max_depth)
+        state, st = _transition(f, state, metric, eps, rng, max_depth, steps)
         X[i] = state[0]
-        for k in STAT_NAMES:
-            columns[k].append(st[k])
-    stats = {k: np.asarray(v) for k, v in columns.items()}
+        rows.append(st)
+    columns = list(zip(*rows, strict=True)) or [()] * len(STAT_NAMES)
+    stats = {k: np.asarray(v) for k, v in zip(STAT_NAMES, columns, strict=True)}
     return X, stats, {"step_size": eps, "inverse_mass": metric.inverse_mass,
                       "tune_divergences": int(tune_divergences),
                       "tune_gradients": int(tune_gradients),
