@@ -106,7 +106,7 @@ def load(paths=None, *, velocity_um_s=None, stiffness_N_m=None, normal_load_N=No
 
 def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAULT_SEED,
         priors=None, fixed=None, constants=None, at=None, ci_prob=0.94,
-        predictive=True, pool=()) -> "fitting.FitResult":
+        predictive=True, pool=(), warm_start=None) -> "fitting.FitResult":
     """Fit the model of a set of files: ``janssen fit FILE...`` as a function.
 
     The model is the union of the files' scenes and holds only the parameters
@@ -149,6 +149,14 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
         Parameters with one value per file (or per value of a ``run`` column), drawn
         from a fitted population ``NAME_pop_mean``, ``NAME_pop_sd`` (``--pool``,
         DESIGN.md §8); each run's summary is in ``.runs``.
+    warm_start : FitResult, optional
+        An earlier fit (engine ``"nuts"``) of the same design, the same files or others
+        of the same columns: each chain starts from that fit's adapted step size and
+        metric and tunes its step size alone for a short phase
+        (:data:`janssen.inference.engines.WARM_START_TUNE` steps unless ``tune`` is
+        given), from these data's own starts; about 0.2 s less for a stick-slip
+        refit. Never implicit: without it a fit's draws do not depend on what the process
+        fitted before. ``timing["warm_started_from_fit"]`` records it.
 
     Returns
     -------
@@ -161,7 +169,8 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
     Raises
     ------
     janssen.inference.errors.InputError
-        A file, a prior, a setting or a condition the model cannot take.
+        A file, a prior, a setting or a condition the model cannot take; a
+        ``warm_start`` from another engine or design.
     """
     datasets = _datasets(datasets)
     constants = _constants(constants)
@@ -175,7 +184,7 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
     return fitting.fit(datasets, engine=engine, draws=draws, tune=tune, chains=chains,
                        seed=seed, priors=parsed, fixed=fixed, constants=constants,
                        ci_prob=ci_prob, predictive=predictive, at=requested or None,
-                       pool=pool)
+                       pool=pool, warm_start=warm_start)
 
 
 def gap(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=DEFAULT_SEED,

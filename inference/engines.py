@@ -70,8 +70,9 @@ from .unconstrained import (
 )
 
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
-           "GRID_HALF_WIDTH",
-           "WARM_TUNE", "TARGET_ACCEPT", "Laplace", "laplace_approximation", "GridQuadrature",
+           "GRID_HALF_WIDTH", "WARM_TUNE", "WARM_START_TUNE", "adaptation_of",
+           "check_warm_start", "TARGET_ACCEPT", "Laplace", "laplace_approximation",
+           "GridQuadrature",
            "grid_quadrature", "weighted_moments", "quiet_pymc", "STUCK_FRACTION",
            "stuck_fraction", "restarting_chain"]
 
@@ -112,6 +113,15 @@ COLD_PRIOR_WEIGHT = 5
 #: A chain whose kept draws repeat the draw before them more often than this does not
 #: move, and is restarted (:func:`restarting_chain`).
 STUCK_FRACTION = 0.5
+#: Tuning steps of a fit warm-started from an earlier one (``fit(..., warm_start=...)``):
+#: the step size alone is adapted (Stan's dual averaging, from the earlier chain's step),
+#: the metric kept. Measured on refits of stickslip.csv and of the default file (seeds
+#: 1–3, 2 × 1000 draws): 25 or 50 steps left the step 10–35 % smaller than the cold fit's
+#: (up to 16 500 gradients of draws against 12 900, and once a bulk ESS of 1465 against
+#: 2015); from 100 steps on the step sizes, bulk ESS (1922–2371 against the cold fits'
+#: 1818–2015), R-hat (≤ 1.006) and divergences (none) were the cold fit's, at 1600
+#: gradients of tuning against 4400.
+WARM_START_TUNE = 100
 
 
 class EngineUnavailable(Exception):
@@ -441,8 +451,44 @@ def restarting_chain(f, starts, *, seed, chain, **options):
     raise ValueError("restarting_chain needs at least one start")
 
 
-def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
+def adaptation_of(model, infos) -> dict:
+    """What a warm start needs of a NUTS fit: each chain's adapted step size and inverse
+    mass matrix (:func:`.sampler.nuts_chain`'s ``info``), and the layout of the
+    unconstrained vector they refer to (:func:`.unconstrained.value_layout`)."""
+    return {"engine": "nuts", "layout": [(name, shape) for name, shape, _ in value_layout(model)],
+            "chains": [{"step_size": float(i["step_size"]),
+                        "inverse_mass": np.array(i["inverse_mass"])} for i in infos]}
+
+
+def check_warm_start(adaptation, model, engine) -> None:
+    """Refuse a warm start that does not fit ``model`` sampled by ``engine``.
+
+    Raises
+    ------
+    ValueError
+        One line: the engine is not ``nuts`` (the earlier fit's or this one's: only our
+        NUTS keeps and takes an adaptation), or the earlier fit's parameters differ
+        (names, shapes: another design), so its metric would mean nothing here.
+    """
+    if engine != "nuts":
+        raise ValueError(f"warm_start: a fit with engine {engine!r} takes no warm start "
+                         "(only engine 'nuts' does)")
+    if not adaptation or adaptation.get("engine") != "nuts":
+        raise ValueError("warm_start: the earlier fit was not sampled by engine 'nuts', "
+                         "so it holds no adapted step size and metric to start from")
+    here = [(name, shape) for name, shape, _ in value_layout(model)]
+    if [(n, tuple(s)) for n, s in adaptation["layout"]] != here:
+        def names(layout):
+            return ", ".join(f"{n}{list(s) if s else ''}" for n, s in layout)
+
+        raise ValueError(f"warm_start: the earlier fit is of another design (parameters "
+                         f"{names(adaptation['layout'])}; this model: {names(here)})")
+
+
+def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None,
+          warm_start=None):
     target_accept = TARGET_ACCEPT if target_accept is None else target_accept
+    tune_asked = tune
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
@@ -486,6 +532,16 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
         shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
+    per_chain = [{"inverse_mass": inverse_mass}] * len(starts)
+    if warm_start is not None:
+        # an earlier fit's adaptation (check_warm_start): chain c takes that fit's chain
+        # c (modulo its number of chains), its metric kept and its step size tuned
+        # alone, from these data's own starts
+        earlier = warm_start["chains"]
+        per_chain = [{"inverse_mass": earlier[c % len(earlier)]["inverse_mass"],
+                      "step_size": earlier[c % len(earlier)]["step_size"],
+                      "adapt_metric": False} for c in range(len(starts))]
+        tune = WARM_START_TUNE if tune_asked is None else tune_asked
     sample_start = time.perf_counter()
     gradient = fn
     X, stats, restarts, infos = [], [], [], []
@@ -494,8 +550,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         fallback = lap.mode if lap is not None and lap.converged else x0
         draws_c, stats_c, info_c = restarting_chain(
             gradient, [x0, fallback], seed=seed, chain=chain, draws=draws, tune=tune,
-            inverse_mass=inverse_mass, prior_weight=prior_weight,
-            target_accept=target_accept, shrink_target=shrink_target)
+            prior_weight=prior_weight, target_accept=target_accept,
+            shrink_target=shrink_target, **per_chain[chain])
         X.append(draws_c)
         stats.append(stats_c)
         restarts.append(info_c["restarts"])
@@ -508,6 +564,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
             "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
             "warm_start": bool(lap is not None and lap.converged),
+            # started from an earlier fit's step sizes and metrics (fit(warm_start=...))
+            "warm_started_from_fit": warm_start is not None,
             "restarted_chains": sum(r > 0 for r in restarts),
             # where a fit's sampling time goes (inference/validation/bench_refit.py): the
             # last attempt of each chain (a restarted chain's first is not counted)
@@ -517,7 +575,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
             "sampling_cpu_s": sum(i["tune_cpu_s"] + i["draws_cpu_s"] for i in infos),
             "tune_gradients": sum(i["tune_gradients"] for i in infos),
             "draws_gradients": int(np.sum(sample_stats["n_steps"])),
-            "laplace_evaluations": lap.evaluations if lap is not None else 0}
+            "laplace_evaluations": lap.evaluations if lap is not None else 0,
+            "adaptation": adaptation_of(model, infos)}
     return tree, info
 
 
@@ -818,7 +877,11 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         ``target_accept`` (nuts and nutpie; default :data:`TARGET_ACCEPT`), ``fn`` (nuts,
         nutpie's Laplace warm start and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
-        :func:`.reuse.compiled_spec` gives; other engines ignore it).
+        :func:`.reuse.compiled_spec` gives; other engines ignore it), ``warm_start``
+        (nuts: an earlier fit's ``timing["adaptation"]``, checked by
+        :func:`check_warm_start`; each chain then keeps that fit's metric and tunes its
+        step size alone for ``tune`` steps, :data:`WARM_START_TUNE` by default, from
+        this fit's own Laplace starts).
 
     Returns
     -------
@@ -826,7 +889,9 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         ``posterior`` and ``observed_data`` (and ``sample_stats`` for MCMC).
     timing : dict
         ``sample_s``: seconds spent in the engine (compilation included), and
-        engine details (``compile_s``, ``cores``, ``tune``...).
+        engine details (``compile_s``, ``cores``, ``tune``...); nuts adds
+        ``adaptation`` (:func:`adaptation_of`: what a later fit's ``warm_start`` takes)
+        and ``warm_started_from_fit``.
 
     Raises
     ------

@@ -94,6 +94,10 @@ class FitResult:
     runs : dict
         ``{run: {NAME: summary}}`` of the pooled parameters (``--pool``,
         :func:`.pooling.report.run_summaries`); empty without pooling.
+    adaptation : dict
+        A ``nuts`` fit's adapted step size and inverse mass matrix per chain
+        (:func:`.engines.adaptation_of`), what a later fit's ``warm_start`` reuses;
+        empty for the other engines.
     """
 
     spec: object
@@ -110,6 +114,7 @@ class FitResult:
     assumed: dict = field(default_factory=dict)
     conditions: dict = field(default_factory=dict)
     runs: dict = field(default_factory=dict)
+    adaptation: dict = field(default_factory=dict, repr=False)
 
     def plot(self, out_dir) -> list:
         """Write the fit's figures into ``out_dir`` (created if absent): the PNGs of
@@ -195,7 +200,7 @@ def _build(datasets, priors, fixed, constants, column_law="own", pool=(), pool_m
 def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         priors=None, fixed=None, constants=None, ci_prob=0.94,
         column_law="own", predictive=True, at=None, pool=(),
-        pool_mode="partial") -> FitResult:
+        pool_mode="partial", warm_start=None) -> FitResult:
     """Fit the union model of ``datasets`` and summarise it.
 
     Parameters
@@ -228,25 +233,44 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         :mod:`janssen.models.pooling`); every other parameter is shared.
     pool_mode : str
         ``"partial"``, or ``"none"`` (each run of a ``pool`` parameter on its own prior).
+    warm_start : FitResult, optional
+        An earlier ``nuts`` fit of the same design (same parameters: the same files,
+        or other files of the same columns): each chain keeps that fit's adapted metric
+        and step size and tunes the step size alone, :data:`.engines.WARM_START_TUNE`
+        steps unless ``tune`` is given, from these data's own Laplace starts. Only on
+        request: a fit's draws never depend on what the process fitted before.
+        ``timing["warm_started_from_fit"]`` records it.
+
+    Raises
+    ------
+    UsageError
+        Among the refusals: a ``warm_start`` of another engine or design (one line).
     """
     start = time.perf_counter()  # wall_s includes importing PyMC
     # PyMC (.engines imports it) only when a fit runs (module docstring)
     from .engines import paused_gc
 
     with paused_gc():  # ~15 % of a small fit is the cyclic GC; see engines.paused_gc
-        from .engines import EngineUnavailable, run_engine  # as above
+        from .engines import EngineUnavailable, check_warm_start, run_engine  # as above
 
         constants = constants or PAPER
         build_start = time.perf_counter()
         spec = _build(datasets, dict(priors or {}), dict(fixed or {}), constants, column_law,
                       tuple(pool or ()), pool_mode)
         phases = {"build_s": time.perf_counter() - build_start}
+        options = {}
+        if warm_start is not None:  # refused before anything is compiled
+            try:
+                check_warm_start(_adaptation(warm_start), spec.model, engine)
+            except ValueError as err:
+                raise UsageError(str(err)) from None
+            options["warm_start"] = warm_start.adaptation
         # The spec keeps its own model and data (the FitResult's); the fit runs on the
         # compiled model of its design, reused by every later fit of the design in this
         # process (a notebook's, an SBC's): no graph rewritten, no predictive recompiled
         # (see .reuse). The observations are pm.Data either way, so the on-disk caches
         # (compiled functions, Numba's kernels) serve any file of the design.
-        fitted, options = spec, {}
+        fitted = spec
         # nutpie too: its compiled model is kept per PyMC model (engines._nutpie_model),
         # so only the template's is compiled once and given each fit's data (with_data)
         if in_fits() and engine in ("nuts", "laplace", "nutpie"):
@@ -259,6 +283,7 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                                       initvals=spec.chain_initvals(chains, seed), **options)
         except EngineUnavailable as err:
             raise UsageError(str(err)) from None
+        adaptation = timing.pop("adaptation", {})  # arrays: kept apart from the timing
         if predictive:
             predictive_start = time.perf_counter()
             add_log_likelihood(tree, fitted.model)
@@ -290,7 +315,15 @@ def fit(datasets, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
                          inputs=[str(ds.path) for ds in datasets], adequacy=adequacy,
                          residuals=residuals, ignored=ignored_columns(datasets),
                          assumed=assumed_columns(datasets), conditions=reporting,
-                         runs=runs)
+                         runs=runs, adaptation=adaptation)
+
+
+def _adaptation(result) -> dict:
+    """The adaptation a ``warm_start`` offers (empty where it holds none)."""
+    if not isinstance(result, FitResult):
+        raise ValueError(f"warm_start: expected an earlier fit's FitResult, got "
+                         f"{type(result).__name__}")
+    return result.adaptation
 
 
 def reported_names(spec, tree) -> list:

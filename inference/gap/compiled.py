@@ -316,6 +316,8 @@ def sample_law(cl: CompiledLaw, *, engine="nuts", draws=1000, tune=None, chains=
         diag = diagnostics(tree, summary)
     settings = {"prior_scales": {n: float(s.get_value()) for n, s in cl.scales.items()},
                 "k_anchor_decades": None if cl.anchor is None else float(cl.anchor.get_value())}
+    adaptation = timing.pop("adaptation", {})  # arrays: the FitResult's, not its timing's
     timing = {"wall_s": time.perf_counter() - start, **timing, "settings": settings}
     return FitResult(spec=spec, tree=tree, summary=summary, diagnostics=diag, engine=engine,
-                     ci_prob=ci_prob, timing=timing, inputs=list(cl.inputs))
+                     ci_prob=ci_prob, timing=timing, inputs=list(cl.inputs),
+                     adaptation=adaptation)

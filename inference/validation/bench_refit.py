@@ -1,7 +1,8 @@
 """Where a second fit's time goes: compile once, fit many, in one process.
 
     python -m janssen.inference.validation.bench_refit [FILE ...] [--repeats N]
-        [--references pymc,nutpie] [--reference-draws N] [--warm-tune N] [--out FILE]
+        [--references pymc,nutpie] [--reference-draws N] [--no-warm] [--warm-tune N]
+        [--out FILE]
 
 For each bundled file (default: the default column file and ``stickslip.csv``),
 in one process: a first :func:`janssen.inference.fitting.fit` (it compiles),
@@ -35,13 +36,13 @@ per ESS and seconds per gradient beside ours. PyMC's own NUTS took 558 s on the
 column stick-slip file once (its jittered start and diagonal metric on the
 K·µs0–K·βs ridge): give it fewer ``--reference-draws`` there.
 
-``--warm-tune N`` measures the warm start a refit of the same file could use
-(:func:`warm_refit`): each chain of our NUTS started at the previous fit's last
-draw with that chain's adapted step size and inverse mass matrix, ``N`` tuning
-steps of the step size alone, then the default draws. The target is the same
-posterior (same model, same data); only the adaptation is shortened, so its
-bulk ESS, R-hat and divergences are printed beside the cold refit's. Nothing
-is asserted: the figures depend on the machine and its load.
+Then (unless ``--no-warm``) as many warm second fits (:func:`warm_refits`):
+``fit(..., warm_start=earlier)`` with the last cold second fit as the earlier one,
+each chain keeping its adapted metric and step size and tuning the step size alone
+for :data:`..engines.WARM_START_TUNE` steps (``--warm-tune N``: N), from the fit's own
+Laplace starts. Their phases are printed beside the cold ones, with the bulk ESS,
+R-hat and divergences of both (the same posterior: only the adaptation is
+shortened). Nothing is asserted: the figures depend on the machine and its load.
 """
 
 import argparse
@@ -59,17 +60,16 @@ import pytensor
 from janssen.data import path as data_path
 
 from .. import compile_cache
-from ..convergence import ess_bulk, r_hat
-from ..engines import TARGET_ACCEPT, WARM_TUNE, laplace_approximation, quiet_pymc, run_engine
+from ..convergence import ess_bulk
+from ..engines import TARGET_ACCEPT, WARM_TUNE, quiet_pymc, run_engine
 from ..fitting import DEFAULT_DATASETS, fit, result_json
 from ..loading import load_datasets
 from ..reuse import compiled_spec
-from ..sampler import nuts_chain
 from ..summary import ESS_BULK_MIN
 from ..unconstrained import forward_transforms, ravel_point, to_unconstrained, value_layout
 
-__all__ = ["FIT_PHASES", "DEFAULT_FILES", "refit_phases", "compiles_of_a_fit", "gradient_cost",
-           "reference_samplers", "warm_refit", "format_refit", "main"]
+__all__ = ["FIT_PHASES", "DEFAULT_FILES", "refit_phases", "warm_refits", "compiles_of_a_fit",
+           "gradient_cost", "reference_samplers", "format_refit", "main"]
 
 #: Files measured when none is given.
 DEFAULT_FILES = (*DEFAULT_DATASETS, "stickslip.csv")
@@ -86,14 +86,14 @@ FIT_PHASES = (("read file", "read_s"), ("build model", "build_s"),
           ("whole fit, CPU", "fit_cpu_s"))
 
 
-def _one_fit(name, seed):
-    """One fit of the bundled ``name`` read afresh: its FitResult and its timing with
-    the file's reading and the JSON output added."""
+def _one_fit(name, seed, **options):
+    """One fit of the bundled ``name`` read afresh (``options``: :func:`.fitting.fit`'s):
+    its FitResult and its timing with the file's reading and the JSON output added."""
     start = time.perf_counter()
     datasets = load_datasets([data_path(name)])
     read_s = time.perf_counter() - start
     cpu_start = time.process_time()
-    result = fit(datasets, seed=seed)
+    result = fit(datasets, seed=seed, **options)
     cpu_s = time.process_time() - cpu_start
     output_start = time.perf_counter()
     json.dumps(result_json(result))
@@ -112,6 +112,12 @@ def refit_phases(name, *, repeats=3, seed=0):
         result, t = _one_fit(name, seed)
         seconds.append(t)
     return first, seconds, result
+
+
+def warm_refits(name, earlier, *, repeats=3, seed=0, tune=None) -> list:
+    """Timings (as :func:`refit_phases`'s) and FitResults of ``repeats`` fits of ``name``
+    warm-started from ``earlier`` (``fit(..., warm_start=earlier, tune=tune)``)."""
+    return [_one_fit(name, seed, warm_start=earlier, tune=tune)[::-1] for _ in range(repeats)]
 
 
 def compiles_of_a_fit(name, seed=0) -> dict:
@@ -221,64 +227,18 @@ def reference_samplers(spec, fn, names, *, which=("pymc", "nutpie"), draws=1000,
     return rows
 
 
-def warm_refit(spec, fn, tree, *, warm_tune, seed=0, draws=1000) -> dict:
-    """A refit of ``spec`` warm-started from a previous fit of the same posterior.
-
-    The previous fit is rerun here chain by chain as the engine runs it (Laplace
-    start, 300 tuning steps) to get each chain's adapted step size and inverse mass
-    matrix and its last draw; the refit starts each chain there with ``warm_tune``
-    steps adapting the step size alone, then ``draws`` draws. Returns the refit's
-    seconds, gradients (tuning included), smallest bulk ESS, largest R-hat and
-    divergences, beside the cold refit's (``tree``).
-    """
-    model = spec.model
-    lap = laplace_approximation(model, fn=fn, x0=_posterior_mean_vector(model, tree))
-    chains = []
-    for chain in range(2):
-        rng = np.random.default_rng([seed, chain, 0xC01D])
-        X, _, info = nuts_chain(fn, lap.mode, draws=draws, tune=WARM_TUNE, rng=rng,
-                                inverse_mass=lap.cov, target_accept=0.85)
-        chains.append((X[-1], info))
-    start, cpu = time.perf_counter(), time.process_time()
-    draws_out, gradients, divergences = [], 0, 0
-    for chain, (x0, info) in enumerate(chains):
-        rng = np.random.default_rng([seed, chain, 0x3A7])
-        X, stats, new = nuts_chain(fn, x0, draws=draws, tune=warm_tune, rng=rng,
-                                   inverse_mass=info["inverse_mass"], adapt_metric=False,
-                                   step_size=info["step_size"], target_accept=0.85)
-        draws_out.append(X)
-        gradients += int(np.sum(stats["n_steps"])) + new["tune_gradients"]
-        divergences += int(np.sum(stats["diverging"]))
-    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
-    X = np.stack(draws_out)  # (chain, draw, d), unconstrained
-    ess = min(float(ess_bulk(X[:, :, j])) for j in range(X.shape[2]))
-    rhat = max(float(r_hat(X[:, :, j])) for j in range(X.shape[2]))
-    return {"warm_tune": warm_tune, "seconds": seconds, "cpu_s": cpu, "gradients": gradients,
-            "min_ess_unconstrained": ess, "max_r_hat": rhat, "divergences": divergences}
-
-
-def _cold_unconstrained(tree, model):
-    """Smallest bulk ESS and largest R-hat of ``tree``'s draws in the unconstrained
-    space (what :func:`warm_refit` reports, on the same footing)."""
-    post = tree["posterior"]
-    forward = forward_transforms(model, batch_ndim=2)
-    values = to_unconstrained(forward, {n: np.asarray(post[n]) for n in forward})
-    arrays = [v.reshape(v.shape[0], v.shape[1], -1) for v in values.values()]
-    X = np.concatenate(arrays, axis=2)
-    return (min(float(ess_bulk(X[:, :, j])) for j in range(X.shape[2])),
-            max(float(r_hat(X[:, :, j])) for j in range(X.shape[2])))
-
-
 def _stat(values):
     values = [v for v in values if v is not None]
     return (min(values), statistics.median(values)) if values else (float("nan"),) * 2
 
 
-def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=None,
-            seed=0) -> dict:
+def measure(name, *, repeats=3, references=(), reference_draws=1000, warm=True,
+            warm_tune=None, seed=0) -> dict:
     """Everything :func:`format_refit` prints for the bundled file ``name``."""
     first, seconds, result = refit_phases(name, repeats=repeats, seed=seed)
     compiles = compiles_of_a_fit(name, seed)
+    warm_fits = warm_refits(name, result, repeats=repeats, seed=seed, tune=warm_tune) \
+        if warm else []
     spec, fn = compiled_spec(result.spec)  # the compiled model the fits ran on
     fn.trust_input = True  # as the engine calls it (engines._trusted)
     x = _posterior_mean_vector(spec.model, result.tree)
@@ -295,27 +255,43 @@ def measure(name, *, repeats=3, references=(), reference_draws=1000, warm_tune=N
            "tune_gradients": t["tune_gradients"], "draws_gradients": t["draws_gradients"],
            "min_ess_bulk": min_ess, "samplers": [ours],
            "floor_s": ours["gradients_per_ess"] * ESS_BULK_MIN * cost,
-           "load": os.getloadavg()[0]}
+           "load": os.getloadavg()[0],
+           "diagnostics": {"cold": _quality(result), }}
+    if warm_fits:
+        out["warm"] = [w for w, _ in warm_fits]
+        out["diagnostics"]["warm"] = _quality(warm_fits[-1][1])
     if references:
         out["samplers"] += reference_samplers(spec, fn, list(result.summary), which=references,
                                               draws=reference_draws, seed=seed)
-    if warm_tune is not None:
-        cold_ess, cold_rhat = _cold_unconstrained(result.tree, spec.model)
-        out["warm"] = {**warm_refit(spec, fn, result.tree, warm_tune=warm_tune, seed=seed),
-                       "cold": {"seconds": ours["seconds"], "cpu_s": ours["cpu_s"],
-                                "gradients": gradients,
-                                "min_ess_unconstrained": cold_ess, "max_r_hat": cold_rhat,
-                                "divergences": result.diagnostics["divergences"]}}
     return out
+
+
+def _quality(result) -> dict:
+    """Tuning steps, gradients, smallest bulk ESS, largest R-hat and divergences of a fit."""
+    d, t = result.diagnostics, result.timing
+    return {"tune": t["tune"], "gradients": t["tune_gradients"] + t["draws_gradients"],
+            "min_ess_bulk": d["min_ess_bulk"], "max_r_hat": d["max_r_hat"],
+            "divergences": d["divergences"]}
 
 
 def format_refit(m) -> str:
     """The report of :func:`measure` as text."""
+    warm = m.get("warm", [])
     lines = [f"{m['file']}: first fit {m['first']['total_s']:.2f} s; second fits "
-             f"(n = {len(m['second'])}), min / median, load {m['load']:.1f}"]
+             f"(n = {len(m['second'])}), min / median, load {m['load']:.1f}",
+             f"  {'':<24}{'cold min':>10}{'median':>10}"
+             + (f"{'warm min':>10}{'median':>10}" if warm else "")]
     for label, key in FIT_PHASES:
         lo, med = _stat([t.get(key) for t in m["second"]])
-        lines.append(f"  {label:<24}{lo:8.3f} s {med:8.3f} s")
+        line = f"  {label:<24}{lo:8.3f} s{med:8.3f} s"
+        if warm:
+            w_lo, w_med = _stat([t.get(key) for t in warm])
+            line += f"{w_lo:8.3f} s{w_med:8.3f} s"
+        lines.append(line)
+    for label, q in m["diagnostics"].items():
+        lines.append(f"  {label}: tune {q['tune']}, {q['gradients']} gradients, min bulk ESS "
+                     f"{q['min_ess_bulk']:.0f}, max R-hat {q['max_r_hat']:.4f}, "
+                     f"divergences {q['divergences']}")
     c = m["compiles"]
     lines.append(f"  compiles in a second fit: pytensor.function {c['pytensor_function']} "
                  f"({c['pytensor_function_s']:.3f} s under cProfile), compile_function "
@@ -339,15 +315,6 @@ def format_refit(m) -> str:
                      f"{row['gradients']:7.0f}{row['min_ess']:8.0f}"
                      f"{row['gradients_per_ess']:9.2f}{row['cpu_s_per_gradient'] * 1e6:12.1f}"
                      f"{per_ess:14.3f}")
-    if "warm" in m:
-        w, c0 = m["warm"], m["warm"]["cold"]
-        lines.append(f"  warm refit (previous fit's step size, metric and last draw; "
-                     f"{w['warm_tune']} step-size tuning steps), against the cold refit:")
-        for label, row in (("cold", c0), ("warm", w)):
-            lines.append(f"    {label}: {row['seconds']:.3f} s ({row['cpu_s']:.3f} s CPU), "
-                         f"{row['gradients']} gradients, "
-                         f"min bulk ESS (unconstrained) {row['min_ess_unconstrained']:.0f}, "
-                         f"max R-hat {row['max_r_hat']:.4f}, divergences {row['divergences']}")
     return "\n".join(lines)
 
 
@@ -360,7 +327,10 @@ def main(argv=None) -> int:
     parser.add_argument("--references", default="",
                         help="comma-separated: pymc, nutpie")
     parser.add_argument("--reference-draws", type=int, default=1000)
-    parser.add_argument("--warm-tune", type=int, default=None)
+    parser.add_argument("--no-warm", action="store_true",
+                        help="no warm second fits (fit(..., warm_start=...))")
+    parser.add_argument("--warm-tune", type=int, default=None,
+                        help="tuning steps of the warm fits (default WARM_START_TUNE)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="write the measurements as JSON here")
     args = parser.parse_args(argv)
@@ -368,7 +338,8 @@ def main(argv=None) -> int:
     results = []
     for name in args.files:
         m = measure(name, repeats=args.repeats, references=references,
-                    reference_draws=args.reference_draws, warm_tune=args.warm_tune,
+                    reference_draws=args.reference_draws, warm=not args.no_warm,
+                    warm_tune=args.warm_tune,
                     seed=args.seed)
         print(format_refit(m), flush=True)
         results.append(m)
