@@ -71,10 +71,9 @@ from .unconstrained import (
 
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
            "GRID_HALF_WIDTH", "WARM_TUNE", "WARM_START_TUNE", "adaptation_of",
-           "check_warm_start", "TARGET_ACCEPT", "Laplace", "laplace_approximation",
-           "GridQuadrature",
-           "grid_quadrature", "weighted_moments", "quiet_pymc", "STUCK_FRACTION",
-           "stuck_fraction", "restarting_chain"]
+           "check_warm_start", "adaptation_in_layout", "TARGET_ACCEPT", "Laplace",
+           "laplace_approximation", "GridQuadrature", "grid_quadrature", "weighted_moments",
+           "quiet_pymc", "STUCK_FRACTION", "stuck_fraction", "restarting_chain"]
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
 GRID_MAX_DIM = 3
@@ -476,13 +475,36 @@ def check_warm_start(adaptation, model, engine) -> None:
     if not adaptation or adaptation.get("engine") != "nuts":
         raise ValueError("warm_start: the earlier fit was not sampled by engine 'nuts', "
                          "so it holds no adapted step size and metric to start from")
-    here = [(name, shape) for name, shape, _ in value_layout(model)]
-    if [(n, tuple(s)) for n, s in adaptation["layout"]] != here:
+    here = sorted((name, shape) for name, shape, _ in value_layout(model))
+    earlier = sorted((n, tuple(s)) for n, s in adaptation["layout"])
+    if earlier != here:
         def names(layout):
             return ", ".join(f"{n}{list(s) if s else ''}" for n, s in layout)
 
         raise ValueError(f"warm_start: the earlier fit is of another design (parameters "
-                         f"{names(adaptation['layout'])}; this model: {names(here)})")
+                         f"{names(earlier)}; this model: {names(here)})")
+
+
+def adaptation_in_layout(adaptation, layout) -> list:
+    """Each chain's ``{"step_size", "inverse_mass"}`` of ``adaptation`` with the inverse
+    mass matrix's rows and columns in the order of ``layout`` (:func:`value_layout`).
+
+    Two models of one design can order their value variables differently (a fresh
+    model and the frozen template of :mod:`.reuse`); the metric follows the names.
+    ``adaptation`` has passed :func:`check_warm_start`.
+    """
+    offsets, i = {}, 0
+    for name, shape in adaptation["layout"]:
+        size = int(np.prod(shape, dtype=int))
+        offsets[name] = np.arange(i, i + size)
+        i += size
+    order = np.concatenate([offsets[name] for name, _, _ in layout])
+    out = []
+    for chain in adaptation["chains"]:
+        m = np.asarray(chain["inverse_mass"])
+        out.append({"step_size": chain["step_size"],
+                    "inverse_mass": m[np.ix_(order, order)] if m.ndim == 2 else m[order]})
+    return out
 
 
 def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None,
@@ -537,10 +559,9 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         # an earlier fit's adaptation (check_warm_start): chain c takes that fit's chain
         # c (modulo its number of chains), its metric kept and its step size tuned
         # alone, from these data's own starts
-        earlier = warm_start["chains"]
-        per_chain = [{"inverse_mass": earlier[c % len(earlier)]["inverse_mass"],
-                      "step_size": earlier[c % len(earlier)]["step_size"],
-                      "adapt_metric": False} for c in range(len(starts))]
+        earlier = adaptation_in_layout(warm_start, layout)
+        per_chain = [{**earlier[c % len(earlier)], "adapt_metric": False}
+                     for c in range(len(starts))]
         tune = WARM_START_TUNE if tune_asked is None else tune_asked
     sample_start = time.perf_counter()
     gradient = fn
@@ -878,10 +899,10 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         nutpie's Laplace warm start and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
         :func:`.reuse.compiled_spec` gives; other engines ignore it), ``warm_start``
-        (nuts: an earlier fit's ``timing["adaptation"]``, checked by
-        :func:`check_warm_start`; each chain then keeps that fit's metric and tunes its
-        step size alone for ``tune`` steps, :data:`WARM_START_TUNE` by default, from
-        this fit's own Laplace starts).
+        (nuts: an earlier run's ``adaptation``, :func:`adaptation_of`, as a
+        ``FitResult.adaptation`` keeps it, checked by :func:`check_warm_start`; each
+        chain then keeps that run's metric and tunes its step size alone for ``tune``
+        steps, :data:`WARM_START_TUNE` by default, from this fit's own Laplace starts).
 
     Returns
     -------

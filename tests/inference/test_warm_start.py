@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from helpers.paths import REPO
-from janssen.inference.engines import WARM_START_TUNE
+from janssen.inference.engines import WARM_START_TUNE, adaptation_in_layout
 from janssen.inference.errors import InputError
 from janssen.inference.fitting import result_json
 
@@ -85,3 +85,19 @@ def test_a_warm_start_of_another_design_or_engine_is_refused_in_one_line(cold):
             janssen.fit(**kwargs)
         message = str(err.value)
         assert why in message and "\n" not in message, message
+
+
+def test_the_earlier_metric_follows_the_names_where_the_order_differs():
+    """A fresh model and the frozen template of one design can order their value
+    variables differently (the stick-slip file's do): the metric is permuted by name."""
+    # earlier order: a (2,), b (); this model's: b, a; dense and diagonal metrics
+    dense = np.array([[1.0, 0.1, 0.2], [0.1, 2.0, 0.3], [0.2, 0.3, 3.0]])
+    adaptation = {"engine": "nuts", "layout": [("a", (2,)), ("b", ())],
+                  "chains": [{"step_size": 0.5, "inverse_mass": dense},
+                             {"step_size": 0.7, "inverse_mass": np.array([1.0, 2.0, 3.0])}]}
+    got = adaptation_in_layout(adaptation, [("b", (), 1), ("a", (2,), 2)])
+    # b's variance 3 first, then a's block; the covariances move with them
+    want = np.array([[3.0, 0.2, 0.3], [0.2, 1.0, 0.1], [0.3, 0.1, 2.0]])
+    assert np.array_equal(got[0]["inverse_mass"], want), got[0]["inverse_mass"]
+    assert np.array_equal(got[1]["inverse_mass"], [3.0, 1.0, 2.0]), got[1]["inverse_mass"]
+    assert [c["step_size"] for c in got] == [0.5, 0.7]
