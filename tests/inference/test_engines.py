@@ -19,12 +19,15 @@ from janssen.data import path
 from janssen.inference.engines import (
     ENGINES,
     EngineUnavailable,
+    _reported_function,
+    _reported_outputs,
     grid_quadrature,
     laplace_approximation,
     run_engine,
 )
 from janssen.inference.errors import UsageError
 from janssen.inference.loading import load_datasets
+from janssen.inference.unconstrained import ravel_point, raveled_function, value_layout
 from janssen.models.scenes import build_model
 
 TRUTH = {"mu_s_static": 0.17, "sigma_tilt": 0.03 * 9.648}
@@ -304,3 +307,18 @@ def test_a_chain_that_moves_keeps_the_draws_it_always_gave():
     plain, _, _ = nuts_chain(_isolated_start_target, np.array([1.0]),
                              rng=np.random.default_rng([4, 1, 0x4E75]), **kw)
     assert info["restarts"] == 0 and np.array_equal(X, plain)
+
+
+@pytest.mark.parametrize("name", ["column_height_16um.csv", "tripod.csv"])
+def test_the_reported_values_of_all_draws_at_once_are_row_by_rows_to_the_bit(name):
+    """The posterior tree's values come from one call over all draws (a vectorised
+    graph, engines._rows_function): the same numbers as the function of one draw."""
+    model = build_model(load_datasets([path(name)])).model
+    x0 = ravel_point(model.initial_point(), value_layout(model))
+    X = x0 + 0.1 * np.random.default_rng(0).standard_normal((50, len(x0)))
+    names, rows = _reported_function(model)
+    single = raveled_function(model, _reported_outputs(model)[1])
+    got = rows(X)
+    for k, name_k in enumerate(names):
+        want = np.stack([np.asarray(single(x)[k]) for x in X])
+        assert got[k].shape == want.shape and np.array_equal(got[k], want), name_k
