@@ -42,6 +42,7 @@ JMLR 15 (2014).
 import contextlib
 import gc
 import logging
+import re
 import time
 import warnings
 import weakref
@@ -507,7 +508,9 @@ def check_warm_start(adaptation, model, engine) -> None:
     earlier = sorted((n, tuple(s)) for n, s in adaptation["layout"])
     if earlier != here:
         def names(layout):
-            return ", ".join(f"{n}{list(s) if s else ''}" for n, s in layout)
+            # the parameters' own names: PyMC calls a transformed value "<name>_<transform>__"
+            return ", ".join(f"{re.sub(r'_[a-z]+__$', '', n)}{list(s) if s else ''}"
+                             for n, s in layout)
 
         raise ValueError(f"warm_start: the earlier fit is of another design (parameters "
                          f"{names(earlier)}; this model: {names(here)})")
