@@ -42,6 +42,7 @@ JMLR 15 (2014).
 import contextlib
 import gc
 import logging
+import re
 import time
 import warnings
 import weakref
@@ -58,6 +59,7 @@ from pytensor.compile.sharedvalue import SharedVariable
 from pytensor.graph.replace import vectorize_graph
 from scipy.optimize import minimize
 
+from .compile_cache import compile_function
 from .engine_names import ENGINES
 from .errors import UsageError
 from .sampler import STAN_REGULARISER, StepSizeSearchError, nuts_chain
@@ -70,10 +72,10 @@ from .unconstrained import (
 )
 
 __all__ = ["run_engine", "paused_gc", "ENGINES", "EngineUnavailable", "GRID_MAX_DIM",
-           "GRID_HALF_WIDTH",
-           "WARM_TUNE", "TARGET_ACCEPT", "Laplace", "laplace_approximation", "GridQuadrature",
-           "grid_quadrature", "weighted_moments", "quiet_pymc", "STUCK_FRACTION",
-           "stuck_fraction", "restarting_chain"]
+           "GRID_HALF_WIDTH", "WARM_TUNE", "WARM_START_TUNE", "adaptation_of",
+           "check_warm_start", "adaptation_in_layout", "TARGET_ACCEPT", "Laplace",
+           "laplace_approximation", "GridQuadrature", "grid_quadrature", "weighted_moments",
+           "quiet_pymc", "STUCK_FRACTION", "stuck_fraction", "restarting_chain"]
 
 #: Most free unconstrained dimensions the grid engine accepts (n³ points).
 GRID_MAX_DIM = 3
@@ -112,6 +114,15 @@ COLD_PRIOR_WEIGHT = 5
 #: A chain whose kept draws repeat the draw before them more often than this does not
 #: move, and is restarted (:func:`restarting_chain`).
 STUCK_FRACTION = 0.5
+#: Tuning steps of a fit warm-started from an earlier one (``fit(..., warm_start=...)``):
+#: the step size alone is adapted (Stan's dual averaging, from the earlier chain's step),
+#: the metric kept. Measured on refits of stickslip.csv and of the default file (seeds
+#: 1–3, 2 × 1000 draws): 25 or 50 steps left the step 10–35 % smaller than the cold fit's
+#: (up to 16 500 gradients of draws against 12 900, and once a bulk ESS of 1465 against
+#: 2015); from 100 steps on the step sizes, bulk ESS (1922–2371 against the cold fits'
+#: 1818–2015), R-hat (≤ 1.006) and divergences (none) were the cold fit's, at 1600
+#: gradients of tuning against 4400.
+WARM_START_TUNE = 100
 
 
 class EngineUnavailable(Exception):
@@ -324,13 +335,40 @@ _REPORTED = weakref.WeakKeyDictionary()
 
 
 def _reported_function(model):
-    """``(names, x ↦ reported values)`` compiled once per model: a template of
-    :mod:`.reuse` is fitted many times, with its data in shared variables that the
-    function reads at each call."""
+    """``(names, X ↦ reported values of its rows)`` compiled once per model
+    (:func:`_rows_function`): a template of :mod:`.reuse` is fitted many times, with its
+    data in shared variables that the function reads at each call."""
     if model not in _REPORTED:
         names, outputs = _reported_outputs(model)
-        _REPORTED[model] = (names, raveled_function(model, outputs))
+        _REPORTED[model] = (names, _rows_function(model, outputs))
     return _REPORTED[model]
+
+
+def _rows_function(model, outputs):
+    """``X (n, d) ↦ [each output's values at the n rows, (n, ...)]``, vectorised over the
+    rows where the graph allows (``vectorize_graph``), else row by row (:func:`_evaluate`).
+
+    One call for all the draws of a fit: 0.1 ms against 45 ms row by row for the 2000
+    draws of ``stickslip.csv`` (~23 µs a call), the same values to the bit (compared on
+    that file's and the default file's draws). An output that does not depend on ``x``
+    comes back unbatched and is repeated over the rows.
+    """
+    outs, x = join_nonshared_inputs(model.initial_point(), outputs, model.value_vars)
+    X = pt.matrix("X")
+    try:
+        batched = compile_function([X], vectorize_graph(outs, replace={x: X}),
+                                   on_unused_input="ignore")
+    except Exception:  # an Op without a vectorised form: evaluate row by row
+        single = raveled_function(model, outputs)
+        return lambda A: _evaluate(single, A)
+    core = [o.type.ndim for o in outs]
+
+    def evaluate(A):
+        A = np.asarray(A, float)
+        return [np.asarray(v) if np.ndim(v) > c else np.repeat(np.asarray(v)[None], len(A), 0)
+                for v, c in zip(batched(A), core, strict=True)]
+
+    return evaluate
 
 
 def _dataset(values: dict, sample_dims: tuple):
@@ -359,7 +397,7 @@ def _dataset(values: dict, sample_dims: tuple):
 def _tree_from_unconstrained(model, X, chains, *, engine, sample_stats=None, attrs=None):
     """DataTree (posterior, observed_data[, sample_stats]) from draws ``X (chains·draws, d)``."""
     names, fn = _reported_function(model)
-    values = _evaluate(fn, X)
+    values = fn(X)
     draws = len(X) // chains
     posterior = {n: v.reshape((chains, draws) + v.shape[1:]) for n, v in zip(names, values,
                                                                               strict=True)}
@@ -441,8 +479,69 @@ def restarting_chain(f, starts, *, seed, chain, **options):
     raise ValueError("restarting_chain needs at least one start")
 
 
-def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None):
+def adaptation_of(model, infos) -> dict:
+    """What a warm start needs of a NUTS fit: each chain's adapted step size and inverse
+    mass matrix (:func:`.sampler.nuts_chain`'s ``info``), and the layout of the
+    unconstrained vector they refer to (:func:`.unconstrained.value_layout`)."""
+    return {"engine": "nuts", "layout": [(name, shape) for name, shape, _ in value_layout(model)],
+            "chains": [{"step_size": float(i["step_size"]),
+                        "inverse_mass": np.array(i["inverse_mass"])} for i in infos]}
+
+
+def check_warm_start(adaptation, model, engine) -> None:
+    """Refuse a warm start that does not fit ``model`` sampled by ``engine``.
+
+    Raises
+    ------
+    ValueError
+        One line: the engine is not ``nuts`` (the earlier fit's or this one's: only our
+        NUTS keeps and takes an adaptation), or the earlier fit's parameters differ
+        (names, shapes: another design), so its metric would mean nothing here.
+    """
+    if engine != "nuts":
+        raise ValueError(f"warm_start: a fit with engine {engine!r} takes no warm start "
+                         "(only engine 'nuts' does)")
+    if not adaptation or adaptation.get("engine") != "nuts":
+        raise ValueError("warm_start: the earlier fit was not sampled by engine 'nuts', "
+                         "so it holds no adapted step size and metric to start from")
+    here = sorted((name, shape) for name, shape, _ in value_layout(model))
+    earlier = sorted((n, tuple(s)) for n, s in adaptation["layout"])
+    if earlier != here:
+        def names(layout):
+            # the parameters' own names: PyMC calls a transformed value "<name>_<transform>__"
+            return ", ".join(f"{re.sub(r'_[a-z]+__$', '', n)}{list(s) if s else ''}"
+                             for n, s in layout)
+
+        raise ValueError(f"warm_start: the earlier fit is of another design (parameters "
+                         f"{names(earlier)}; this model: {names(here)})")
+
+
+def adaptation_in_layout(adaptation, layout) -> list:
+    """Each chain's ``{"step_size", "inverse_mass"}`` of ``adaptation`` with the inverse
+    mass matrix's rows and columns in the order of ``layout`` (:func:`value_layout`).
+
+    Two models of one design can order their value variables differently (a fresh
+    model and the frozen template of :mod:`.reuse`); the metric follows the names.
+    ``adaptation`` has passed :func:`check_warm_start`.
+    """
+    offsets, i = {}, 0
+    for name, shape in adaptation["layout"]:
+        size = int(np.prod(shape, dtype=int))
+        offsets[name] = np.arange(i, i + size)
+        i += size
+    order = np.concatenate([offsets[name] for name, _, _ in layout])
+    out = []
+    for chain in adaptation["chains"]:
+        m = np.asarray(chain["inverse_mass"])
+        out.append({"step_size": chain["step_size"],
+                    "inverse_mass": m[np.ix_(order, order)] if m.ndim == 2 else m[order]})
+    return out
+
+
+def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=None,
+          warm_start=None):
     target_accept = TARGET_ACCEPT if target_accept is None else target_accept
+    tune_asked = tune
     t0 = time.perf_counter()
     fn = _trusted(logp_dlogp(model) if fn is None else fn)  # a refit reuses a compiled fn
     layout = value_layout(model)
@@ -486,6 +585,15 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         inverse_mass, prior_weight = np.ones(n), COLD_PRIOR_WEIGHT
         shrink_target = STAN_REGULARISER * np.ones(n)
         tune = draws if tune is None else tune
+    per_chain = [{"inverse_mass": inverse_mass}] * len(starts)
+    if warm_start is not None:
+        # an earlier fit's adaptation (check_warm_start): chain c takes that fit's chain
+        # c (modulo its number of chains), its metric kept and its step size tuned
+        # alone, from these data's own starts
+        earlier = adaptation_in_layout(warm_start, layout)
+        per_chain = [{**earlier[c % len(earlier)], "adapt_metric": False}
+                     for c in range(len(starts))]
+        tune = WARM_START_TUNE if tune_asked is None else tune_asked
     sample_start = time.perf_counter()
     gradient = fn
     X, stats, restarts, infos = [], [], [], []
@@ -494,8 +602,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
         fallback = lap.mode if lap is not None and lap.converged else x0
         draws_c, stats_c, info_c = restarting_chain(
             gradient, [x0, fallback], seed=seed, chain=chain, draws=draws, tune=tune,
-            inverse_mass=inverse_mass, prior_weight=prior_weight,
-            target_accept=target_accept, shrink_target=shrink_target)
+            prior_weight=prior_weight, target_accept=target_accept,
+            shrink_target=shrink_target, **per_chain[chain])
         X.append(draws_c)
         stats.append(stats_c)
         restarts.append(info_c["restarts"])
@@ -508,6 +616,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
     info = {"compile_s": compile_s, "laplace_s": sample_start - t0 - compile_s,
             "sampling_s": time.perf_counter() - sample_start, "cores": 1, "tune": tune,
             "warm_start": bool(lap is not None and lap.converged),
+            # started from an earlier fit's step sizes and metrics (fit(warm_start=...))
+            "warm_started_from_fit": warm_start is not None,
             "restarted_chains": sum(r > 0 for r in restarts),
             # where a fit's sampling time goes (inference/validation/bench_refit.py): the
             # last attempt of each chain (a restarted chain's first is not counted)
@@ -517,7 +627,8 @@ def _nuts(model, *, draws, tune, chains, seed, initvals, target_accept=None, fn=
             "sampling_cpu_s": sum(i["tune_cpu_s"] + i["draws_cpu_s"] for i in infos),
             "tune_gradients": sum(i["tune_gradients"] for i in infos),
             "draws_gradients": int(np.sum(sample_stats["n_steps"])),
-            "laplace_evaluations": lap.evaluations if lap is not None else 0}
+            "laplace_evaluations": lap.evaluations if lap is not None else 0,
+            "adaptation": adaptation_of(model, infos)}
     return tree, info
 
 
@@ -768,9 +879,8 @@ def grid_quadrature(model, *, points_per_dim=None, initvals=None, half_width=GRI
     values = {}
     if with_values:
         keep = w > 1e-14 * w.max()  # negligible points add nothing to any moment
-        names, outputs = _reported_outputs(model)
-        fn = raveled_function(model, outputs)
-        evaluated = _evaluate(fn, X[keep])
+        names, fn = _reported_function(model)
+        evaluated = fn(X[keep])
         for name, v in zip(names, evaluated, strict=True):
             full = np.zeros((len(X),) + v.shape[1:])
             full[keep] = v
@@ -818,7 +928,11 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         ``target_accept`` (nuts and nutpie; default :data:`TARGET_ACCEPT`), ``fn`` (nuts,
         nutpie's Laplace warm start and laplace: a
         compiled :func:`.unconstrained.logp_dlogp` of ``model`` to reuse, as
-        :func:`.reuse.compiled_spec` gives; other engines ignore it).
+        :func:`.reuse.compiled_spec` gives; other engines ignore it), ``warm_start``
+        (nuts: an earlier run's ``adaptation``, :func:`adaptation_of`, as a
+        ``FitResult.adaptation`` keeps it, checked by :func:`check_warm_start`; each
+        chain then keeps that run's metric and tunes its step size alone for ``tune``
+        steps, :data:`WARM_START_TUNE` by default, from this fit's own Laplace starts).
 
     Returns
     -------
@@ -826,7 +940,9 @@ def run_engine(model, *, engine="nuts", draws=1000, tune=None, chains=2, seed=0,
         ``posterior`` and ``observed_data`` (and ``sample_stats`` for MCMC).
     timing : dict
         ``sample_s``: seconds spent in the engine (compilation included), and
-        engine details (``compile_s``, ``cores``, ``tune``...).
+        engine details (``compile_s``, ``cores``, ``tune``...); nuts adds
+        ``adaptation`` (:func:`adaptation_of`: what a later fit's ``warm_start`` takes)
+        and ``warm_started_from_fit``.
 
     Raises
     ------
