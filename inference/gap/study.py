@@ -216,7 +216,8 @@ def confusion_matrix(n_per_case, *, cases=CASES, seed=0, progress=None, **fit_kw
 
 
 def table(runs) -> "pd.DataFrame":
-    """Counts per truth × verdict, with the static-K check's pass count (docs/gap.md, notebook 04)."""
+    """Counts per truth × verdict, with the static-K check's pass count (docs/gap.md,
+    notebook 04)."""
     frame = pd.DataFrame(runs)
     cases = list(dict.fromkeys(frame["case"]))
     counts = (pd.crosstab(frame["case"], frame["label"])

@@ -18,12 +18,12 @@ its prior centre where only ``K·µ`` is identified) is the non-Bayesian
 baseline: its point estimate ± ``sqrt(diag(pcov))`` is scored like a
 posterior mean ± sd.
 
-Its speed section (:func:`speed_table`, ``speed.json``, docs/speed.md) reproduces issue 16's table in one run: the default ``janssen fit
---json`` against the plain PyMC script a user would write for the same
-model and data (:func:`plain_pymc_script`), pair by pair, then the
-stick-slip fit and the SBC runs, every one a subprocess timed in wall and
-CPU seconds, interleaved round by round, each with the load average before
-it. It also writes the stability report (:mod:`.stability`).
+Its speed section (:func:`speed_table`, ``speed.json``, docs/speed.md) reproduces issue
+16's table in one run: the default ``janssen fit --json`` against the plain PyMC script
+a user would write for the same model and data (:func:`plain_pymc_script`), pair by
+pair, then the stick-slip fit and the SBC runs, every one a subprocess timed in wall and
+CPU seconds, interleaved round by round, each with the load average before it.
+It also writes the stability report (:mod:`.stability`).
 
 Outputs in ``--out``: ``benchmark.csv`` (one row per scene, engine and
 budget), ``benchmark_parameters.csv`` (per parameter), ``error_vs_time.png``,

@@ -6,7 +6,8 @@ and whose velocity ranges differ (day a slow, day b fast), truth b_col = b_slide
 a false gap; pooled, delta_b recovers 0.
 
 Cost: the default tests build models without sampling (about 10 s) and run the command
-line once end to end (150 draws, K fixed so that the K-prior sensitivity is skipped: about 40 s). The slow tests
+line once end to end (150 draws, K fixed so that the K-prior sensitivity is skipped:
+about 40 s). The slow tests
 (``-m slow``) run the gap pooled and unpooled on the motivating case and on runs of one
 level: about four minutes.
 """
@@ -97,7 +98,8 @@ def test_k_moves_pooled_column_reproduces_its_likelihood(paths):
     model = spec.model
     point = model.initial_point()
     point["mu_d_ref_run_log"] = np.log([0.09, 0.13])  # the runs far apart
-    values = {n: _value(model, model[n], point) for n in ("K_dyn", "kappa", "b_slider", "mu_d_ref", "sigma_column")}
+    values = {n: _value(model, model[n], point)
+              for n in ("K_dyn", "kappa", "b_slider", "mu_d_ref", "sigma_column")}
     frame = spec.observed["obs_column"]
     v = frame["velocity_um_s"].to_numpy(float)
     a = float(spec.shared["k_anchor_decades"].get_value())
