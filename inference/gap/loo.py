@@ -8,6 +8,7 @@ arviz's ``good_k`` are corrected by moment matching (Paananen et al. 2021,
 :func:`arviz.loo_moment_match`) with the model's own log density.
 """
 
+import contextlib
 import warnings
 
 import arviz as az
@@ -29,7 +30,7 @@ from ..unconstrained import (
 from .compiled import SAMPLE_DIMS, batched_logp, unconstrained_draws
 
 __all__ = ["joint_log_likelihood", "relative_efficiency", "psis_log_weights", "joint_loo",
-           "MIN_TAIL_DRAWS", "tail_draws", "fittable_tails"]
+           "quiet_psis", "MIN_TAIL_DRAWS", "tail_draws", "fittable_tails"]
 
 
 #: Fewest tail draws a generalised Pareto fit takes (arviz_stats raises below).
@@ -253,6 +254,17 @@ def _moment_match_functions(u, f_logp, f_loglik, value_names):
     return upars, log_prob, log_lik_i
 
 
+@contextlib.contextmanager
+def quiet_psis():
+    """ArviZ's warnings about high Pareto k (and moment matching's about what it could not
+    fix) kept off stderr: the counts, the largest k and the refits they lead to are
+    reported with the results (the LOO table, the sensitivity table's ``how``)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        warnings.filterwarnings("ignore", message="overflow encountered in exp")
+        yield
+
+
 def joint_loo(result, *, moment_match=True, compiled=None):
     """PSIS-LOO of a fit on its joint pointwise log-likelihood.
 
@@ -275,11 +287,7 @@ def joint_loo(result, *, moment_match=True, compiled=None):
         good_k, moment_matched, and ``moment_match_error`` if it failed.
     """
     tree = joint_log_likelihood(result.tree)
-    with warnings.catch_warnings():
-        # arviz warns about high k (and moment matching about what it could not fix)
-        # on stderr; the counts and the largest k are reported with the result instead.
-        warnings.simplefilter("ignore", UserWarning)
-        warnings.filterwarnings("ignore", message="overflow encountered in exp")
+    with quiet_psis():
         log_weights, pareto_k, degenerate = psis_log_weights(tree)
         elpd = az.loo(tree, pointwise=True, var_name="joint", reff=relative_efficiency(tree),
                       log_weights=log_weights, pareto_k=pareto_k)

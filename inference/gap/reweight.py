@@ -51,7 +51,7 @@ from scipy.special import logsumexp
 
 from ..summary import summarize
 from .compiled import SAMPLE_DIMS
-from .loo import joint_log_likelihood, psis_log_weights, relative_efficiency
+from .loo import joint_log_likelihood, psis_log_weights, quiet_psis, relative_efficiency
 
 __all__ = ["smoothed_log_weights", "reweighted_fit", "reweighted_loo", "good_k"]
 
@@ -75,7 +75,8 @@ def smoothed_log_weights(log_w, r_eff=1.0):
     tree = from_dict({"posterior": {"w": log_w.reshape(1, -1)},
                       "log_likelihood": {"joint": -log_w.reshape(1, -1, 1)}},
                      dims={"joint": ["observation"]})
-    lw, k, _ = psis_log_weights(tree, r_eff=r_eff)
+    with quiet_psis():  # k̂ is returned, and the caller refits where it is high
+        lw, k, _ = psis_log_weights(tree, r_eff=r_eff)
     return np.asarray(lw.values, float).reshape(-1), float(np.asarray(k.values)[0])
 
 
@@ -145,9 +146,10 @@ def reweighted_loo(fit, log_w, *, base=None):
     def psis_loo(weights):
         ratio_tree = xr.DataTree.from_dict({"posterior": tree["posterior"].to_dataset(),
                                             "log_likelihood": xr.Dataset({"joint": ll - weights})})
-        lw, k, degenerate = psis_log_weights(ratio_tree, r_eff=r_eff)
-        return az.loo(tree, pointwise=True, var_name="joint", reff=r_eff, log_weights=lw,
-                      pareto_k=k), degenerate
+        with quiet_psis():  # k̂ is reported with each setting (and refits where high)
+            lw, k, degenerate = psis_log_weights(ratio_tree, r_eff=r_eff)
+            return az.loo(tree, pointwise=True, var_name="joint", reff=r_eff,
+                          log_weights=lw, pareto_k=k), degenerate
 
     elpd, degenerate = psis_loo(w)
     k = np.asarray(elpd.pareto_k, float).copy()

@@ -14,7 +14,6 @@ level: about four minutes.
 
 import json
 import math
-import os
 import subprocess
 import sys
 
@@ -166,9 +165,10 @@ def test_command_line_json_holds_the_pooling_block(paths, tmp_path):
     out = tmp_path / "gap-out"
     proc = subprocess.run([*JANSSEN, "gap", *paths, "--pool", POOL, "--json", "--draws", "150",
                            "--tune", "150", "--seed", "3", "--set", "K=1.08", "--out", str(out)],
-                          capture_output=True, text=True, timeout=900,
-                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    # the report gives Pareto k and its refits: ArviZ's high-k warnings stay off stderr
+    assert "Warning" not in proc.stderr, proc.stderr[-2000:]
     report = json.loads(proc.stdout)
     pooling = report["pooling"]
     assert pooling["names"] == POOL.split(","), pooling
