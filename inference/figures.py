@@ -229,12 +229,16 @@ def _slider_stickslip_figure(plt, tree, frame, ci_prob):
     ax_t.plot(t[ok], f_max[ok] / load[ok], "o", ms=2.5, color=colors[0],
               label="F_max / F_N at the observed stick time")
     post = tree["posterior"]
-    mu0 = np.asarray(post["mu_s0_slider"]).ravel()
+    # pooled runs (--pool mu_s0_slider): the band of the population median; the runs'
+    # own levels are in runs_mu_s0_slider.png
+    pooled = "mu_s0_slider_pop_mean" in post
+    mu0 = np.asarray(post["mu_s0_slider_pop_mean" if pooled else "mu_s0_slider"]).ravel()
     beta = np.asarray(post["beta_s_slider"]).ravel() if "beta_s_slider" in post \
         else np.zeros_like(mu0)
     if ok.any():
         _aging_band(ax_t, t[ok], mu0, beta, levels, color=colors[1],
-                    label=f"µs0 + βs log10 t ({100 * ci_prob:g}% posterior)")
+                    label=f"{'population median ' if pooled else ''}µs0 + βs log10 t "
+                          f"({100 * ci_prob:g}% posterior)")
     ax_t.set_xscale("log")
     ax_t.set_xlabel("stick time t [s]")
     ax_t.set_ylabel("µ = F / F_N [-]")

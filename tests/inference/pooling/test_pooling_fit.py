@@ -213,6 +213,12 @@ def test_spring_slider_runs_pool_mu_s0_slider(tmp_path):
     assert s["ci_low"] <= np.exp(np.mean(np.log(levels))) <= s["ci_high"], s
     assert np.asarray(post["beta_s_slider"]).ndim == 2, "beta_s_slider is shared"
     assert set(result.runs) == {str(p) for p in paths}, result.runs
+    # the figures of a pooled spring slider (its aging band read a vector of levels)
+    from janssen.inference.fitting import write_outputs
+
+    write_outputs(result, tmp_path / "out")
+    written = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"slider_stickslip.png", "runs_mu_s0_slider.png", "runs.csv"} <= written, written
 
 
 def test_the_population_spread_prior_is_the_users_to_set(tmp_path, capsys):
