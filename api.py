@@ -153,7 +153,7 @@ def fit(datasets=None, *, engine="nuts", draws=1000, tune=None, chains=2, seed=D
         An earlier fit (engine ``"nuts"``) of the same design, the same files or others
         of the same columns: each chain starts from that fit's adapted step size and
         metric and tunes its step size alone for a short phase
-        (:data:`janssen.inference.engines.WARM_START_TUNE` steps unless ``tune`` is
+        (``janssen.inference.engines.WARM_START_TUNE`` steps unless ``tune`` is
         given), from these data's own starts: about 0.07 s less CPU for a second
         fit of ``stickslip.csv`` (``python -m janssen.inference.validation.bench_refit``).
         Never implicit: without it a fit's draws do not depend on what the process
