@@ -102,7 +102,6 @@ def command_fit(args) -> int:
     from .fitting import (
         beta_s_notes,
         check_conditions,
-        check_pop_sd_priors,
         declared_setup,
         fit,
         load_inputs,
@@ -121,7 +120,6 @@ def command_fit(args) -> int:
     datasets = load_inputs(args.files, setup=declared_setup(args.set))
     check_conditions(datasets, requested, fixed, constants)  # before sampling: exit 2
     pool = _pool_names(args, datasets, fixed)  # refusals before sampling: exit 2
-    check_pop_sd_priors(priors, pool)
 
     def fit_run(files, *, pool=pool, mode="partial"):
         return fit(files, engine=args.engine, draws=args.draws, tune=args.tune,

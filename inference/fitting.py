@@ -191,9 +191,9 @@ def parse_priors(texts) -> dict:
 def check_pop_sd_priors(priors, pool) -> None:
     """``--prior NAME_pop_sd`` only with ``--pool NAME`` (one line, exit 2)."""
     for name in priors:
-        if name.endswith("_pop_sd") and name.removesuffix("_pop_sd") not in pool:
-            raise UsageError(f"--prior {name}: {name.removesuffix('_pop_sd')} is not pooled "
-                             f"(give --pool {name.removesuffix('_pop_sd')})")
+        pooled = name.removesuffix("_pop_sd")
+        if pooled != name and pooled not in pool:
+            raise UsageError(f"--prior {name}: {pooled} is not pooled (give --pool {pooled})")
 
 
 def _build(datasets, priors, fixed, constants, column_law="own", pool=(), pool_mode="partial"):
